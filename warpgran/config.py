@@ -1,0 +1,447 @@
+"""Configuration: TOML -> validated, frozen dataclasses.
+
+Units (MODEL.md): mean grain diameter ``sigma_g = 1``, grain mass ``m0 = 1``, time unit = one
+tray period, so the tray angular frequency is ``omega = 2*pi``.
+
+Every key has one name everywhere: the TOML key ``contact.k`` is the field ``Config.contact.k``
+and the HDF5 attribute ``contact.k``. Unknown keys are errors (with a did-you-mean), every value
+is checked once, here, and every failure is a :class:`ConfigError` whose one-line message names
+the key and the allowed range.
+
+Use::
+
+    cfg = load_config("configs/smoke.toml", overrides=["drive.A0=0.75", "run.realisations=8"])
+    cfg = load_config({"inclusions": {"mode": "fixed", "d": 1.0}})
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import sys
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+OMEGA = 2.0 * math.pi
+"""Tray angular frequency in the time unit of one tray period."""
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, of the wrong type or out of its allowed range."""
+
+
+def _f(default, doc, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None, kind=None):
+    return field(
+        default=default,
+        metadata=dict(doc=doc, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices, kind=kind),
+    )
+
+
+@dataclass(frozen=True)
+class Box:
+    """Periodic square box."""
+
+    L: float = _f(32.0, "box side [sigma_g]", lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Grains:
+    """Polydisperse grains: diameters uniform on [1-p, 1+p], mass sigma^3, drag gamma_s sigma^2."""
+
+    phi: float = _f(0.75, "packing fraction N pi <sigma^2> / (4 L^2), inclusions not counted",
+                    lo=0.0, hi=0.9, lo_open=True, hi_open=True)
+    polydispersity: float = _f(0.1, "half-width p of the uniform diameter distribution [sigma_g]",
+                               lo=0.0, hi=0.5, hi_open=True)
+
+
+@dataclass(frozen=True)
+class Inclusions:
+    """Intruders (bronze spheres): diameter 1.5, mass 50, drag to the lab frame."""
+
+    mode: str = _f("none", "none | free (pair) | fixed (pair) | single (one fixed)",
+                   choices=("none", "free", "fixed", "single"))
+    diameter: float = _f(1.5, "inclusion diameter [sigma_g]", lo=0.0, lo_open=True)
+    mass: float = _f(50.0, "inclusion mass M [m0]", lo=0.0, lo_open=True)
+    gamma: float = _f(20.0, "inclusion drag gamma_I to the lab frame [m0/tau]", lo=0.0)
+    d: float = _f(2.0, "fixed pair surface gap [sigma_g]", lo=0.0)
+    alpha: float = _f(0.0, "fixed pair angle of X_a - X_b to the shaking axis e_x [rad]",
+                      lo=-math.pi, hi=math.pi)
+    fixed_velocity: str = _f("evolve", "fixed inclusions: velocity evolves under its own equation of motion, or is zero",
+                             choices=("evolve", "zero"))
+    d_min: float = _f(4.0, "free pair: smallest initial surface gap [sigma_g]", lo=0.0)
+    d_max: float = _f(7.0, "free pair: largest initial surface gap [sigma_g]", lo=0.0)
+
+
+@dataclass(frozen=True)
+class Contact:
+    """Clamped linear spring-dashpot normal contact, F = max(0, k delta - gamma v_n) n."""
+
+    k: float = _f(2.5e4, "normal stiffness [m0/tau^2]", lo=0.0, lo_open=True)
+    gamma: float = _f(33.0, "normal dashpot [m0/tau]", lo=0.0)
+    max_overlap: float = _f(0.2, "overlap delta / contact distance that stops a run as unstable",
+                            lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+
+
+@dataclass(frozen=True)
+class Substrate:
+    """Tray drag on grains, gamma_s_i = gamma_s sigma_i^2."""
+
+    gamma_s: float = _f(20.0, "drag of a unit grain to the tray [m0/tau]", lo=0.0)
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Gaussian white random force, <F_a(t) F_b(t')> = 2 Lambda_a delta_ab delta(t-t')."""
+
+    Lambda_x: float = _f(50.0, "noise strength along the shaking axis [m0^2 sigma_g^2 / tau^3]", lo=0.0)
+    Lambda_y: float = _f(25.0, "noise strength across the shaking axis [m0^2 sigma_g^2 / tau^3]", lo=0.0)
+
+
+@dataclass(frozen=True)
+class Drive:
+    """Tray velocity v_s(t) = A0 omega sin(omega t) e_x, omega = 2 pi."""
+
+    A0: float = _f(1.5, "tray displacement amplitude [sigma_g]", lo=0.0)
+
+
+@dataclass(frozen=True)
+class Integrator:
+    """Time stepping; see :mod:`warpgran.integrate`."""
+
+    scheme: str = _f("paper", "paper (MODEL.md / Appendix A exponential integrator)", choices=("paper",))
+    tray_time: str = _f("start", "where in the step v_s is evaluated: start (t) or midpoint (t + dt/2)",
+                        choices=("start", "midpoint"))
+
+
+@dataclass(frozen=True)
+class Neighbors:
+    """Periodic grouped HashGrid with a skin; see :mod:`warpgran.neighbors`."""
+
+    skin: float = _f(0.3, "extra query radius; a particle may move this far between rebuilds [sigma_g]",
+                     lo=0.0, lo_open=True)
+    rebuild_every: int = _f(0, "steps between grid rebuilds; 0 = largest safe divisor of the steps per cycle",
+                            lo=0, kind=int)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Initial conditions built on the host (see :mod:`warpgran.scene`)."""
+
+    overlap_tolerance: float = _f(0.01, "largest overlap delta [sigma_g] allowed in an initial state",
+                                  lo=0.0, lo_open=True, hi=0.1)
+    relax_time: float = _f(4.0, "longest soft relaxation of the initial packing [tau]", lo=0.0)
+
+
+@dataclass(frozen=True)
+class Measure:
+    """What is accumulated during the measured cycles."""
+
+    sample_phase: float = _f(0.0, "tray phase (fraction of a cycle) of once-per-cycle samples",
+                             lo=0.0, hi=1.0, hi_open=True)
+    force_every: int = _f(1, "steps between fixed-pair force samples", lo=1, kind=int)
+    blocks: int = _f(16, "time blocks per realisation for correlated error bars", lo=1, kind=int)
+
+
+@dataclass(frozen=True)
+class Run:
+    """Length, statistics, randomness and device."""
+
+    dt: float = _f(2e-4, "time step [tau]; 1/dt must be an integer (steps per tray cycle)",
+                   lo=0.0, lo_open=True)
+    cycles: int = _f(10, "measured tray cycles per realisation", lo=0, kind=int)
+    transient_cycles: int = _f(5, "cycles discarded before measuring", lo=0, kind=int)
+    realisations: int = _f(4, "independent realisations", lo=1, kind=int)
+    seed: int = _f(2024, "root seed; realisation i uses SeedSequence(seed, spawn_key=(i,))", lo=0, kind=int)
+    device: str = _f("auto", "warp device: auto | cpu | cuda | cuda:N")
+    precision: str = _f("float32", "kernel floating point type", choices=("float32", "float64"))
+    batch: int = _f(0, "realisations advanced together on one device; 0 = all", lo=0, kind=int)
+
+
+SECTIONS = {
+    "box": Box, "grains": Grains, "inclusions": Inclusions, "contact": Contact,
+    "substrate": Substrate, "noise": Noise, "drive": Drive, "integrator": Integrator,
+    "neighbors": Neighbors, "scene": Scene, "measure": Measure, "run": Run,
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole, validated configuration. Build it with :func:`load_config`."""
+
+    box: Box = field(default_factory=Box)
+    grains: Grains = field(default_factory=Grains)
+    inclusions: Inclusions = field(default_factory=Inclusions)
+    contact: Contact = field(default_factory=Contact)
+    substrate: Substrate = field(default_factory=Substrate)
+    noise: Noise = field(default_factory=Noise)
+    drive: Drive = field(default_factory=Drive)
+    integrator: Integrator = field(default_factory=Integrator)
+    neighbors: Neighbors = field(default_factory=Neighbors)
+    scene: Scene = field(default_factory=Scene)
+    measure: Measure = field(default_factory=Measure)
+    run: Run = field(default_factory=Run)
+
+    # ---- derived quantities (pure functions of the fields) ----
+    @property
+    def steps_per_cycle(self) -> int:
+        """Integer number of steps per tray period, 1/dt."""
+        return int(round(1.0 / self.run.dt))
+
+    @property
+    def n_grains(self) -> int:
+        """N = round(4 phi L^2 / (pi <sigma^2>)), <sigma^2> = 1 + p^2/3 (MODEL.md)."""
+        p = self.grains.polydispersity
+        return int(round(4.0 * self.grains.phi * self.box.L**2 / (math.pi * (1.0 + p * p / 3.0))))
+
+    @property
+    def n_inclusions(self) -> int:
+        return {"none": 0, "free": 2, "fixed": 2, "single": 1}[self.inclusions.mode]
+
+    @property
+    def sigma_max(self) -> float:
+        """Largest diameter present [sigma_g]."""
+        s = 1.0 + self.grains.polydispersity
+        return max(s, self.inclusions.diameter) if self.n_inclusions else s
+
+    @property
+    def contact_time_min(self) -> float:
+        """Shortest binary contact time among present species [tau] (see :func:`contact_time`)."""
+        m_small = (1.0 - self.grains.polydispersity) ** 3
+        mu = m_small / 2.0  # two smallest grains: the lightest reduced mass, hence the fastest contact
+        if self.n_inclusions:
+            M = self.inclusions.mass
+            mu = min(mu, m_small * M / (m_small + M))
+        return contact_time(self.contact.k, self.contact.gamma, mu)
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        return {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+
+    def to_toml(self) -> str:
+        """The resolved configuration as TOML text (loadable by :func:`load_config`)."""
+        lines = []
+        for name, sec in self.to_dict().items():
+            lines.append(f"[{name}]")
+            for k, v in sec.items():
+                lines.append(f"{k} = {_toml_value(v)}")
+            lines.append("")
+        return "\n".join(lines)
+
+    def replace(self, overrides: Sequence[str] | Mapping[str, Any]) -> "Config":
+        """A new validated Config with dotted overrides applied (``["drive.A0=0.75"]`` or a dict)."""
+        return load_config(self.to_dict(), overrides=overrides)
+
+
+def contact_time(k: float, gamma: float, mu: float) -> float:
+    """Duration of a binary contact of the unclamped linear spring-dashpot [tau].
+
+    t_c = pi / sqrt(k/mu - (gamma / (2 mu))^2) for reduced mass mu. The clamp max(0, .) ends the
+    contact slightly earlier; this is the bound used to validate dt. Overdamped contacts (no
+    oscillation) have no such time and are rejected by validation.
+    """
+    w2 = k / mu - (gamma / (2.0 * mu)) ** 2
+    return math.pi / math.sqrt(w2) if w2 > 0 else math.inf
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf") if not math.isnan(v) else "nan"
+    return repr(v)
+
+
+def _parse_value(text: str):
+    """Parse the right-hand side of a ``key=value`` override as a TOML value (bare words are strings)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _did_you_mean(word, options):
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def _range_text(m) -> str:
+    if m["choices"]:
+        return "one of " + ", ".join(repr(c) for c in m["choices"])
+    lo, hi = m["lo"], m["hi"]
+    kind = "an integer" if m["kind"] is int else "a number"
+    if lo is None and hi is None:
+        return kind
+    left = "" if lo is None else (f"{lo} <" if m["lo_open"] else f"{lo} <=")
+    right = "" if hi is None else (f"< {hi}" if m["hi_open"] else f"<= {hi}")
+    return f"{kind} with {left} value {right}".replace("  ", " ").strip()
+
+
+def _check_field(key: str, f: dataclasses.Field, value):
+    m = f.metadata
+    if f.type in ("str", str) or isinstance(f.default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} = {value!r}: expected a string, {_range_text(m)}")
+        if m["choices"] and value not in m["choices"]:
+            raise ConfigError(f"{key} = {value!r}: expected {_range_text(m)}{_did_you_mean(value, m['choices'])}")
+        return value
+    if m["kind"] is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise ConfigError(f"{key} = {value!r}: expected {_range_text(m)}")
+    else:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key} = {value!r}: expected {_range_text(m)}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{key} = {value!r}: expected a finite number, {_range_text(m)}")
+    lo, hi = m["lo"], m["hi"]
+    bad = (lo is not None and (value < lo or (m["lo_open"] and value == lo))) or \
+          (hi is not None and (value > hi or (m["hi_open"] and value == hi)))
+    if bad:
+        raise ConfigError(f"{key} = {value!r}: out of range, expected {_range_text(m)}")
+    return value
+
+
+def _merge_overrides(data: dict, overrides) -> dict:
+    items = overrides.items() if isinstance(overrides, Mapping) else [_split_override(o) for o in overrides]
+    for key, value in items:
+        if isinstance(value, str) and not isinstance(overrides, Mapping):
+            value = _parse_value(value)
+        parts = key.split(".")
+        if len(parts) != 2:
+            raise ConfigError(f"override '{key}': expected section.key=value, for example drive.A0=0.75")
+        sec, name = parts
+        if sec not in SECTIONS:
+            raise ConfigError(f"unknown section '{sec}' in override '{key}'{_did_you_mean(sec, SECTIONS)}")
+        data.setdefault(sec, {})
+        if not isinstance(data[sec], dict):
+            raise ConfigError(f"[{sec}] must be a table")
+        data[sec][name] = value
+    return data
+
+
+def _split_override(text: str):
+    if "=" not in text:
+        raise ConfigError(f"override '{text}': expected section.key=value, for example drive.A0=0.75")
+    k, v = text.split("=", 1)
+    return k.strip(), v.strip()
+
+
+def load_config(source: str | Path | Mapping | None = None, overrides: Sequence[str] | Mapping | None = None) -> Config:
+    """Read, override and validate a configuration.
+
+    Parameters
+    ----------
+    source:
+        A TOML file path, a mapping ``{section: {key: value}}``, or None for MODEL.md's defaults.
+    overrides:
+        Dotted overrides, either ``["drive.A0=0.75", "run.device=cpu"]`` (values parsed as TOML,
+        bare words as strings) or a mapping ``{"drive.A0": 0.75}``.
+
+    Raises
+    ------
+    ConfigError
+        With a one-line message naming the key and its allowed range.
+    """
+    if source is None:
+        data: dict = {}
+    elif isinstance(source, Mapping):
+        data = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in source.items()}
+    else:
+        path = Path(source)
+        try:
+            text = path.read_text()
+        except FileNotFoundError:
+            raise ConfigError(f"config file '{path}' does not exist") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise ConfigError(f"config file '{path}' cannot be read: {e.__class__.__name__}: {e}") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"config file '{path}' is not valid TOML: {e}") from None
+    data = _merge_overrides(data, overrides or [])
+    return _build(data)
+
+
+def _build(data: Mapping) -> Config:
+    sections = {}
+    for sec, values in data.items():
+        if sec == "sweep":
+            raise ConfigError("[sweep] belongs to an ensemble config: use warpgran.ensemble to run it")
+        if sec not in SECTIONS:
+            raise ConfigError(f"unknown section [{sec}]{_did_you_mean(sec, SECTIONS)}; "
+                              f"allowed: {', '.join(SECTIONS)}")
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"[{sec}] must be a table of key = value, got {values!r}")
+        cls = SECTIONS[sec]
+        known = {f.name: f for f in fields(cls)}
+        kw = {}
+        for key, value in values.items():
+            if key not in known:
+                raise ConfigError(f"unknown key '{sec}.{key}'{_did_you_mean(key, known)}; "
+                                  f"allowed in [{sec}]: {', '.join(known)}")
+            kw[key] = _check_field(f"{sec}.{key}", known[key], value)
+        sections[sec] = cls(**kw)
+    cfg = Config(**sections)
+    _check_consistency(cfg)
+    return cfg
+
+
+def _check_consistency(cfg: Config) -> None:
+    """Cross-field checks: time step, box size, inclusion geometry, device name."""
+    dt = cfg.run.dt
+    spc = 1.0 / dt
+    if abs(spc - round(spc)) > 1e-6 * spc:
+        raise ConfigError(f"run.dt = {dt!r}: 1/dt = {spc:.6g} must be an integer number of steps per tray cycle")
+    tc = cfg.contact_time_min
+    if not math.isfinite(tc):
+        raise ConfigError(f"contact.gamma = {cfg.contact.gamma!r}: contacts are overdamped for contact.k = "
+                          f"{cfg.contact.k!r}; expected gamma < 2 sqrt(k mu) for the lightest pair")
+    if dt > tc / 10.0:
+        raise ConfigError(f"run.dt = {dt!r}: out of range, expected dt <= t_c/10 = {tc / 10:.4g} "
+                          f"(shortest contact time t_c = {tc:.4g} for contact.k = {cfg.contact.k!r})")
+    if cfg.n_grains < 1:
+        raise ConfigError(f"grains.phi = {cfg.grains.phi!r}: gives no grain in a box of side {cfg.box.L!r}")
+    reach = cfg.sigma_max + cfg.neighbors.skin
+    if cfg.box.L < 3.0 * reach:
+        raise ConfigError(f"box.L = {cfg.box.L!r}: out of range, expected L >= 3 x interaction range "
+                          f"(sigma_max + skin = {reach:.4g}) = {3 * reach:.4g}")
+    inc = cfg.inclusions
+    if cfg.n_inclusions:
+        if inc.diameter >= cfg.box.L / 3.0:
+            raise ConfigError(f"inclusions.diameter = {inc.diameter!r}: expected < L/3 = {cfg.box.L / 3:.4g}")
+        if inc.mode == "fixed":
+            r = inc.d + inc.diameter
+            if r >= cfg.box.L / 2.0:
+                raise ConfigError(f"inclusions.d = {inc.d!r}: out of range, the centre distance d + diameter "
+                                  f"= {r:.4g} must be < L/2 = {cfg.box.L / 2:.4g} (minimum image)")
+        if inc.mode == "free":
+            if inc.d_min > inc.d_max:
+                raise ConfigError(f"inclusions.d_min = {inc.d_min!r}: expected <= inclusions.d_max = {inc.d_max!r}")
+            if inc.d_max + inc.diameter >= cfg.box.L / 2.0:
+                raise ConfigError(f"inclusions.d_max = {inc.d_max!r}: out of range, d_max + diameter "
+                                  f"must be < L/2 = {cfg.box.L / 2:.4g}")
+        if inc.mode in ("free",) and inc.gamma == 0.0 and cfg.noise.Lambda_x + cfg.noise.Lambda_y > 0:
+            raise ConfigError("inclusions.gamma = 0.0: free inclusions with noise need gamma > 0 "
+                              "(no stationary state otherwise)")
+    if cfg.substrate.gamma_s == 0.0 and cfg.noise.Lambda_x + cfg.noise.Lambda_y > 0:
+        raise ConfigError("substrate.gamma_s = 0.0: grains with noise need gamma_s > 0 (no stationary state otherwise)")
+    # area left for grains: the packing must be physically possible
+    area_incl = cfg.n_inclusions * math.pi * inc.diameter**2 / 4.0
+    phi_eff = cfg.grains.phi * cfg.box.L**2 / (cfg.box.L**2 - area_incl)
+    if phi_eff >= 0.9:
+        raise ConfigError(f"grains.phi = {cfg.grains.phi!r}: with the inclusions the grains would pack at "
+                          f"{phi_eff:.3f} of the free area, expected < 0.9")
+    dev = cfg.run.device
+    if not (dev in ("auto", "cpu", "cuda") or (dev.startswith("cuda:") and dev[5:].isdigit())):
+        raise ConfigError(f"run.device = {dev!r}: expected auto, cpu, cuda or cuda:N")

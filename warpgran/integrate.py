@@ -1,0 +1,167 @@
+"""Time integration: the paper's exponential (Ornstein-Uhlenbeck) integrator.
+
+Scheme ``paper`` (Appendix A with MODEL.md's corrections). Per step dt, for particle i of mass
+m_i and drag gamma_i, with ``Gamma_i = exp(-gamma_i dt / m_i)`` and the deterministic force
+``Phi_i = F_contact_i(x(t), v(t)) + s_i gamma_i v_s(t*)`` (``s_i = 1`` for grains, 0 for
+inclusions, which drag against the lab frame):
+
+    p_i(t+dt) = Gamma_i p_i(t) + (1 - Gamma_i)(m_i/gamma_i) Phi_i
+                + sqrt(Lambda_a m_i (1 - Gamma_i^2) / gamma_i) zeta
+    x_i(t+dt) = x_i(t) + (3 p_i(t) + p_i(t+dt)) dt / (4 m_i)
+
+with zeta a standard normal per particle, axis and step. The kernel works with velocities:
+
+    v' = v + a_i (s_i v_s(t*) - v) + (a_i / gamma_i) F + c_i (sqrt(Lambda_x) z_x, sqrt(Lambda_y) z_y)
+
+where ``a_i = 1 - Gamma_i = -expm1(-gamma_i dt/m_i)`` and ``c_i = sqrt((1 - Gamma_i^2)/(gamma_i m_i))``,
+precomputed in float64 on the host (``1 - Gamma`` is about 4e-3: computed in float32 inside the
+kernel it would lose three digits). The limit gamma -> 0 is taken analytically (free flight with
+Wiener noise). ``integrator.tray_time`` chooses t* = t (``start``) or t + dt/2 (``midpoint``).
+A free particle then has the exact stationary variance ``<(v_a - s v_s,a)^2> = Lambda_a/(gamma m)``
+for constant v_s.
+
+Fixed inclusions keep their positions; their velocity evolves under the same update
+(``fixed_velocity = "evolve"``, the paper's choice: the dashpot sees it) or is held at zero.
+"""
+
+
+import functools
+import math
+
+import numpy as np
+import warp as wp
+
+from .contact import STATUS_NONFINITE, STATUS_SKIN
+from .noise import DYNAMICS_STREAM, gaussian_pair_func, philox4x32_10
+from .space import minimum_image, wrap
+
+
+def phi1(z: np.ndarray) -> np.ndarray:
+    """(1 - exp(-z)) / z, exactly 1 at z = 0, accurate for all z >= 0 (float64)."""
+    z = np.asarray(z, dtype=np.float64)
+    out = np.ones_like(z)
+    nz = z > 0
+    out[nz] = -np.expm1(-z[nz]) / z[nz]
+    return out
+
+
+def ou_constants(mass, gamma, dt: float) -> np.ndarray:
+    """Per-particle constants ``(a, a/gamma, c)`` of the velocity update, in float64.
+
+    a = 1 - exp(-gamma dt / m), a/gamma = (dt/m) phi1(gamma dt/m),
+    c = sqrt((1 - exp(-2 gamma dt/m)) / (gamma m)) = sqrt(2 dt phi1(2 gamma dt/m)) / m.
+    """
+    m = np.asarray(mass, dtype=np.float64)
+    g = np.asarray(gamma, dtype=np.float64)
+    z = g * dt / m
+    a = -np.expm1(-z)
+    a_over_g = dt / m * phi1(z)
+    c = np.sqrt(2.0 * dt * phi1(2.0 * z)) / m
+    return np.stack([a, a_over_g, c], axis=-1)
+
+
+@functools.lru_cache(maxsize=None)
+def step_kernel(scalar, noise: bool, n_incl: int, pinned: bool, zero_velocity: bool,
+                tray: bool, track_images: bool):
+    """Build the integration kernel for floating type ``scalar`` and the scene's needs.
+
+    Compile-time switches drop what a scene does not use: ``noise`` (no Philox without noise),
+    ``n_incl``/``pinned``/``zero_velocity`` (fixed inclusions get no position update),
+    ``tray`` (no tray velocity when A0 = 0), ``track_images`` (periodic image counters for
+    unwrapped displacements).
+    """
+    vec2 = wp.types.vector(2, scalar)
+    vec3 = wp.types.vector(3, scalar)
+    vec4 = wp.types.vector(4, scalar)
+    gaussian_pair = gaussian_pair_func(scalar)
+
+    @wp.struct
+    class StepParams:
+        dt: scalar
+        L: scalar
+        A0_omega: scalar  # tray velocity amplitude A0 omega
+        tray_offset: scalar  # 0 (v_s at t) or 0.5 (at t + dt/2), in steps
+        steps_per_cycle: wp.int64
+        sqrt_Lambda_x: scalar
+        sqrt_Lambda_y: scalar
+        skin: scalar
+        n: int  # particles per realisation
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def integrate(
+        p: StepParams,
+        clock: wp.array(dtype=wp.int64),
+        keys: wp.array(dtype=wp.vec2ui),
+        consts: wp.array(dtype=vec4),
+        force: wp.array(dtype=vec2),
+        x_build: wp.array(dtype=vec3),
+        # outputs
+        x: wp.array(dtype=vec3),
+        v: wp.array(dtype=vec2),
+        image: wp.array(dtype=wp.vec2i),
+        status: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        g = i // p.n
+        li = i - g * p.n
+        step = clock[0]
+        c = consts[i]  # (a, a/gamma, noise amplitude, tray coupling s)
+        vi = v[i]
+        target = vec2(scalar(0.0), scalar(0.0))
+        if wp.static(tray):
+            # the phase is an exact integer count of steps: no drift over millions of cycles
+            ph = (scalar(step % p.steps_per_cycle) + p.tray_offset) / scalar(p.steps_per_cycle)
+            target = vec2(c[3] * p.A0_omega * wp.sin(scalar(6.283185307179586) * ph), scalar(0.0))
+        vn = vi + c[0] * (target - vi) + c[1] * force[i]
+        if wp.static(noise):
+            k = keys[g]
+            w = philox4x32_10(wp.uint32(step), wp.uint32(step >> wp.int64(32)), wp.uint32(li),
+                              wp.uint32(DYNAMICS_STREAM), k[0], k[1])
+            z = gaussian_pair(w[0], w[1])
+            vn = vn + c[2] * vec2(p.sqrt_Lambda_x * scalar(z[0]), p.sqrt_Lambda_y * scalar(z[1]))
+        is_pinned = False
+        if wp.static(pinned):
+            is_pinned = li < n_incl
+            if wp.static(zero_velocity):
+                if is_pinned:
+                    vn = vec2(scalar(0.0), scalar(0.0))
+        if not (wp.isfinite(vn[0]) and wp.isfinite(vn[1])):
+            if wp.atomic_cas(status, 0, 0, STATUS_NONFINITE) == 0:
+                status[1] = g
+                status[2] = li
+                status[3] = wp.int32(step % wp.int64(1000000000))
+                status[4] = wp.int32(step / wp.int64(1000000000))
+        v[i] = vn
+        if not is_pinned:
+            xi = x[i]
+            dx = (scalar(3.0) * vi + vn) * (p.dt * scalar(0.25))
+            ux = xi[0] + dx[0]
+            uy = xi[1] + dx[1]
+            nx = wrap(ux, p.L)
+            ny = wrap(uy, p.L)
+            if wp.static(track_images):
+                im = image[i]
+                image[i] = wp.vec2i(im[0] + int(wp.round((ux - nx) / p.L)), im[1] + int(wp.round((uy - ny) / p.L)))
+            x[i] = vec3(nx, ny, scalar(0.0))
+            xb = x_build[i]
+            moved = minimum_image(vec2(nx - xb[0], ny - xb[1]), p.L)
+            if wp.dot(moved, moved) > p.skin * p.skin:
+                if wp.atomic_cas(status, 0, 0, STATUS_SKIN) == 0:
+                    status[1] = g
+                    status[2] = li
+                    status[3] = wp.int32(step % wp.int64(1000000000))
+                    status[4] = wp.int32(step / wp.int64(1000000000))
+
+    return StepParams, integrate
+
+
+@wp.kernel(enable_backward=False)
+def advance_clock(clock: wp.array(dtype=wp.int64)):
+    # one thread: the step counter lives on the device so a captured graph sees it advance
+    clock[0] = clock[0] + wp.int64(1)
+
+
+def tray_velocity(step, steps_per_cycle: int, A0: float, offset: float = 0.0):
+    """Host reference of the kernel's tray velocity v_s = A0 omega sin(omega t), t = (step + offset) dt."""
+    ph = (np.mod(step, steps_per_cycle) + offset) / steps_per_cycle
+    return A0 * 2.0 * math.pi * np.sin(2.0 * math.pi * ph)

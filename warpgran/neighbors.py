@@ -1,0 +1,94 @@
+"""Neighbour search: a periodic, grouped ``wp.HashGrid`` and its brute-force reference.
+
+All realisations of a batch share one grid; realisation (slot) ``g`` is group ``g``, so a query
+visits only its own realisation's particles. Warp wraps cell indices modulo the grid dimension,
+so the grid is periodic exactly when ``dim * cell_width == L``: the cell width is ``L / dim``
+with ``dim = floor(L / (sigma_max + skin))``, which is at least the largest query radius
+``r_i + r_max + skin``. A query then spans at most three cells per axis and never visits a cell
+twice (Warp clamps the span to ``dim`` cells).
+
+Rebuild policy (a skin): the grid is rebuilt every ``rebuild_every`` steps from the positions of
+that moment. A neighbour j of i is found while j has moved less than ``skin`` since the rebuild
+(the query is centred on i's current position), and the step kernel checks exactly that for
+every particle and step, stopping the run if it fails. The default interval is the largest
+divisor of the steps per cycle below ``skin / (2 v_bound dt)`` (capped at 100 steps), with
+``v_bound`` = tray speed plus six thermal standard deviations, a factor 2 of margin.
+"""
+
+
+import functools
+import math
+
+import numpy as np
+import warp as wp
+
+from .config import OMEGA, Config
+from .space import minimum_image, minimum_image_np
+
+MAX_REBUILD_EVERY = 100
+
+
+def grid_dim(L: float, sigma_max: float, skin: float) -> int:
+    """Cells per axis of the periodic grid: floor(L / (sigma_max + skin)), at least 3."""
+    dim = int(math.floor(L / (sigma_max + skin)))
+    if dim < 3:
+        raise ValueError(f"box.L = {L}: fewer than 3 grid cells of width sigma_max + skin = {sigma_max + skin}")
+    return dim
+
+
+def default_rebuild_every(cfg: Config) -> int:
+    """Steps between rebuilds for ``neighbors.rebuild_every = 0`` (see module docstring)."""
+    spc = cfg.steps_per_cycle
+    m_min = (1.0 - cfg.grains.polydispersity) ** 3
+    g_min = cfg.substrate.gamma_s * (1.0 - cfg.grains.polydispersity) ** 2
+    thermal = math.sqrt(max(cfg.noise.Lambda_x, cfg.noise.Lambda_y) / (g_min * m_min)) if g_min > 0 else 0.0
+    v_bound = cfg.drive.A0 * OMEGA + 6.0 * thermal + 1.0
+    limit = min(MAX_REBUILD_EVERY, int(cfg.neighbors.skin / (2.0 * v_bound * cfg.run.dt)))
+    return max(d for d in range(1, max(limit, 1) + 1) if spc % d == 0)
+
+
+def brute_force_pairs(x: np.ndarray, cutoff: np.ndarray | float, L: float) -> set[tuple[int, int]]:
+    """All pairs i < j with minimum-image distance below ``cutoff`` (scalar or (n, n) matrix)."""
+    d = minimum_image_np(x[:, None, :] - x[None, :, :], L)
+    r = np.linalg.norm(d, axis=-1)
+    mask = np.triu(r < cutoff, k=1)
+    return {(int(i), int(j)) for i, j in zip(*np.nonzero(mask))}
+
+
+@functools.lru_cache(maxsize=None)
+def neighbor_list_kernel(scalar):
+    """A kernel listing, for each particle, the particles of its group within ``r_i + r_j``.
+
+    It runs the same grouped query as the contact kernel; the tests compare its pairs with
+    :func:`brute_force_pairs`. Output: ``count[i]`` and ``nbr[i, :count[i]]`` (global indices).
+    """
+    vec3 = wp.types.vector(3, scalar)
+    vec2 = wp.types.vector(2, scalar)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def list_neighbors(
+        grid: wp.uint64,
+        x: wp.array(dtype=vec3),
+        radius: wp.array(dtype=scalar),
+        reach_extra: scalar,
+        L: scalar,
+        n: int,
+        # outputs
+        count: wp.array(dtype=wp.int32),
+        nbr: wp.array2d(dtype=wp.int32),
+    ):
+        tid = wp.tid()
+        i = wp.hash_grid_point_id(grid, tid)
+        xi = x[i]
+        c = int(0)
+        for j in wp.hash_grid_query(grid, xi, radius[i] + reach_extra, i // n):
+            if j != i:
+                dx = minimum_image(vec2(xi[0] - x[j][0], xi[1] - x[j][1]), L)
+                reach = radius[i] + radius[j]
+                if wp.dot(dx, dx) < reach * reach:
+                    if c < nbr.shape[1]:
+                        nbr[i, c] = j
+                    c += 1
+        count[i] = c
+
+    return list_neighbors

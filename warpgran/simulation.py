@@ -1,0 +1,386 @@
+"""The simulation: state, parameters, grid and kernels of a batch of realisations on one device.
+
+A batch holds R realisations of the same scene type, each with the same number n of particles
+(inclusions first, then grains), stored flat: particle ``j`` of batch slot ``g`` is index
+``g * n + j``. Slot ``g`` runs realisation ``indices[g]``; its initial state and noise depend
+only on ``(run.seed, indices[g])``, never on R or on the slot, so a realisation's trajectory is
+the same bitwise in any batch on the same device and precision.
+
+Library use::
+
+    import warpgran as wg
+    cfg = wg.load_config("configs/smoke.toml", overrides=["inclusions.mode=fixed", "inclusions.d=1.0"])
+    sim = wg.Simulation(cfg, device="cpu")
+    sim.run(cycles=2)
+    x, v = sim.positions(), sim.velocities()        # (R, n, 2) numpy arrays
+    F = sim.inclusion_grain_forces()                 # (R, n_incl, 2): F_a, F_b of the last step
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Iterable, Sequence
+
+import numpy as np
+import warp as wp
+
+from . import contact as _contact
+from .config import OMEGA, Config
+from .integrate import advance_clock, ou_constants, step_kernel
+from .neighbors import default_rebuild_every, grid_dim
+from .noise import realisation_key
+from .scene import SceneState, build_scene
+
+log = logging.getLogger(__name__)
+
+#: status-array layout written by the kernels: code, slot, particle, step mod 1e9, step div 1e9
+_STATUS_LEN = 8
+#: status checks (a host synchronisation) at least this often, in steps
+CHECK_EVERY_STEPS = 5000
+
+
+class SimulationError(RuntimeError):
+    """The dynamics became unstable or an initial state could not be built; no result is valid."""
+
+
+def resolve_device(name: str) -> str:
+    """Map ``auto`` to ``cuda:0`` when a CUDA device exists, else ``cpu``; check other names."""
+    wp.init()
+    if name == "auto":
+        return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
+    if name.startswith("cuda"):
+        count = wp.get_cuda_device_count()
+        idx = int(name.split(":")[1]) if ":" in name else 0
+        if idx >= count:
+            raise SimulationError(f"run.device = {name!r}: this machine has {count} CUDA device(s)")
+        return f"cuda:{idx}"
+    return name
+
+
+class Simulation:
+    """A batch of independent realisations of one scene on one Warp device.
+
+    Parameters
+    ----------
+    cfg:
+        A validated :class:`~warpgran.config.Config`.
+    realisations:
+        Global realisation indices to run in this batch (default ``range(cfg.run.realisations)``).
+    device:
+        Warp device (``cpu``, ``cuda:0``, ``auto``); default ``cfg.run.device``.
+    relax:
+        Remove initial overlaps by a soft relaxation (default True; tests may set states directly).
+    scenes:
+        Optional prebuilt :class:`~warpgran.scene.SceneState` per realisation (all of the same n).
+    """
+
+    def __init__(self, cfg: Config, realisations: Iterable[int] | None = None, device: str | None = None,
+                 relax: bool = True, scenes: Sequence[SceneState] | None = None):
+        self.cfg = cfg
+        self.indices = np.asarray(list(range(cfg.run.realisations)) if realisations is None else list(realisations),
+                                  dtype=np.int64)
+        if self.indices.size == 0:
+            raise ValueError("a simulation needs at least one realisation")
+        self.device = resolve_device(device or cfg.run.device)
+        self.scalar = wp.float64 if cfg.run.precision == "float64" else wp.float32
+        self._np_scalar = np.float64 if cfg.run.precision == "float64" else np.float32
+        self.scenes = list(scenes) if scenes is not None else [build_scene(cfg, int(i)) for i in self.indices]
+        if len(self.scenes) != len(self.indices):
+            raise ValueError("scenes and realisations differ in length")
+        self.n = self.scenes[0].n
+        self.n_incl = self.scenes[0].n_incl
+        if any(s.n != self.n or s.n_incl != self.n_incl for s in self.scenes):
+            raise ValueError("all scenes of a batch must have the same particle and inclusion counts")
+        self.R = len(self.indices)
+        self.spc = cfg.steps_per_cycle
+        self.rebuild_every = cfg.neighbors.rebuild_every or default_rebuild_every(cfg)
+        if self.spc % self.rebuild_every:
+            raise SimulationError(f"neighbors.rebuild_every = {self.rebuild_every}: must divide the "
+                                  f"{self.spc} steps per cycle")
+        self.observers: list = []
+        self._graph = None
+        self._failed: str | None = None
+        self._build_device_state()
+        self._build_kernels()
+        if relax:
+            self.relax()
+
+    # ------------------------------------------------------------------ construction
+    def _build_device_state(self):
+        cfg, R, n, sc = self.cfg, self.R, self.n, self._np_scalar
+        x = np.zeros((R * n, 3))
+        x[:, :2] = np.concatenate([s.x for s in self.scenes])
+        diameter = np.concatenate([s.diameter for s in self.scenes])
+        self.mass = np.concatenate([s.mass for s in self.scenes])
+        self.gamma = np.concatenate([s.gamma for s in self.scenes])
+        self.tray = np.concatenate([s.tray for s in self.scenes])
+        self.diameter = diameter
+        vec2 = wp.types.vector(2, self.scalar)
+        vec3 = wp.types.vector(3, self.scalar)
+        vec4 = wp.types.vector(4, self.scalar)
+        self._vec2, self._vec3, self._vec4 = vec2, vec3, vec4
+        dev = self.device
+        self.x = wp.array(x.astype(sc), dtype=vec3, device=dev)
+        self.x_build = wp.array(x.astype(sc), dtype=vec3, device=dev)
+        self.v = wp.zeros(R * n, dtype=vec2, device=dev)
+        self.force = wp.zeros(R * n, dtype=vec2, device=dev)
+        self.image = wp.zeros(R * n, dtype=wp.vec2i, device=dev)
+        self.force_grains_on_incl = wp.zeros(max(R * self.n_incl, 1), dtype=vec2, device=dev)
+        self.radius = wp.array((0.5 * diameter).astype(sc), dtype=self.scalar, device=dev)
+        self.overlap_max = wp.zeros(R, dtype=self.scalar, device=dev)
+        self.status = wp.zeros(_STATUS_LEN, dtype=wp.int32, device=dev)
+        self.clock = wp.zeros(1, dtype=wp.int64, device=dev)
+        keys = np.stack([realisation_key(cfg.run.seed, int(i)) for i in self.indices])
+        self.keys = wp.array(keys, dtype=wp.vec2ui, device=dev)
+        self.groups = wp.array(np.repeat(np.arange(R, dtype=np.int32), n), dtype=wp.int32, device=dev)
+        self.consts = wp.array(self._consts(self.gamma, self.tray, self.mass).astype(sc), dtype=vec4, device=dev)
+        dim = grid_dim(cfg.box.L, cfg.sigma_max, cfg.neighbors.skin)
+        self.cell_width = cfg.box.L / dim
+        self.grid = wp.HashGrid(dim, dim, 1, device=dev, dtype=self.scalar)
+        self.grid.reserve(R * n, with_groups=True)
+
+    def _consts(self, gamma, tray, mass):
+        c = ou_constants(mass, gamma, self.cfg.run.dt)
+        return np.concatenate([c, tray[:, None]], axis=1)
+
+    def _build_kernels(self):
+        cfg, S = self.cfg, self.scalar
+        fixed = cfg.inclusions.mode in ("fixed", "single")
+        self._CP, self._contact = _contact.contact_kernel(S, self.n_incl, False)
+        _, self._contact_relax = _contact.contact_kernel(S, self.n_incl, True)
+        noise = cfg.noise.Lambda_x > 0 or cfg.noise.Lambda_y > 0
+        tray = cfg.drive.A0 > 0
+        self._SP, self._step = step_kernel(S, noise, self.n_incl, fixed and self.n_incl > 0,
+                                           cfg.inclusions.fixed_velocity == "zero", tray, True)
+        _, self._step_relax = step_kernel(S, False, self.n_incl, self.n_incl > 0, True, False, False)
+        cp = self._CP()
+        cp.k = S(cfg.contact.k)
+        cp.gamma = S(cfg.contact.gamma)
+        cp.L = S(cfg.box.L)
+        cp.reach_extra = S(0.5 * cfg.sigma_max + cfg.neighbors.skin)
+        cp.max_overlap = S(cfg.contact.max_overlap)
+        cp.n = self.n
+        self._cp = cp
+        sp = self._SP()
+        sp.dt = S(cfg.run.dt)
+        sp.L = S(cfg.box.L)
+        sp.A0_omega = S(cfg.drive.A0 * OMEGA)
+        sp.tray_offset = S(0.5 if cfg.integrator.tray_time == "midpoint" else 0.0)
+        sp.steps_per_cycle = self.spc
+        sp.sqrt_Lambda_x = S(math.sqrt(cfg.noise.Lambda_x))
+        sp.sqrt_Lambda_y = S(math.sqrt(cfg.noise.Lambda_y))
+        sp.skin = S(cfg.neighbors.skin)
+        sp.n = self.n
+        self._sp = sp
+
+    # ------------------------------------------------------------------ stepping
+    def _rebuild(self):
+        self.grid.build(self.x, self.cell_width, groups=self.groups)
+        wp.copy(self.x_build, self.x)
+
+    def _launch_step(self, relax: bool = False):
+        dim = self.R * self.n
+        wp.launch(self._contact_relax if relax else self._contact, dim=dim, device=self.device,
+                  inputs=[self._cp, self.grid.id, self.clock, self.x, self.v, self.radius],
+                  outputs=[self.force, self.force_grains_on_incl, self.overlap_max, self.status])
+        if not relax:
+            for ob in self.observers:
+                ob.launch_step(self)
+        wp.launch(self._step_relax if relax else self._step, dim=dim, device=self.device,
+                  inputs=[self._sp, self.clock, self.keys, self._relax_consts if relax else self.consts,
+                          self.force, self.x_build],
+                  outputs=[self.x, self.v, self.image, self.status])
+        wp.launch(advance_clock, dim=1, device=self.device, inputs=[self.clock])
+
+    def _chunk(self, steps: int, relax: bool = False):
+        self._rebuild()
+        for _ in range(steps):
+            self._launch_step(relax)
+        if not relax:
+            for ob in self.observers:
+                ob.launch_chunk(self)
+
+    def _use_graph(self) -> bool:
+        return wp.get_device(self.device).is_cuda
+
+    def _replay_chunks(self, count: int):
+        S = self.rebuild_every
+        if not self._use_graph():
+            for _ in range(count):
+                self._chunk(S)
+            return
+        if self._graph is None:
+            self._chunk(S)  # a real chunk: loads every module and warms the grid before capture
+            count -= 1
+            with wp.ScopedCapture(device=self.device) as cap:  # records, does not execute
+                self._chunk(S)
+            self._graph = cap.graph
+        for _ in range(count):
+            wp.capture_launch(self._graph)
+
+    def run(self, cycles: int | None = None, steps: int | None = None) -> "Simulation":
+        """Advance every realisation by ``cycles`` tray periods (or ``steps`` time steps).
+
+        Order of operations, per chunk of ``rebuild_every`` steps::
+
+            rebuild the grouped HashGrid from x; x_build <- x
+            repeat rebuild_every times:
+                F <- contact forces of (x(t), v(t)); grain forces on inclusions
+                observers' per-step kernels (they read F and the clock)
+                v, x <- integrator (v_s at t or t + dt/2; noise keyed by (key, step, particle))
+                step <- step + 1   (device counter: a captured graph sees it advance)
+            observers' per-chunk kernels (gated on device by the clock)
+
+        On CUDA a chunk is captured once as a graph and replayed. The kernels' status record is
+        checked every ``CHECK_EVERY_STEPS`` steps and at the end; on instability this raises
+        :class:`SimulationError` naming the realisation, step, particle and likely cause, and
+        the state may no longer be read.
+        """
+        self._require_ok()
+        if (cycles is None) == (steps is None):
+            raise ValueError("give exactly one of cycles or steps")
+        total = int(cycles) * self.spc if cycles is not None else int(steps)
+        if total < 0:
+            raise ValueError("cannot run backwards")
+        S = self.rebuild_every
+        full, rest = divmod(total, S)
+        per_check = max(1, CHECK_EVERY_STEPS // S)
+        done = 0
+        while done < full:
+            k = min(per_check, full - done)
+            self._replay_chunks(k)
+            done += k
+            self._check_status()
+        if rest:
+            self._chunk(rest)
+            self._check_status()
+        return self
+
+    def relax(self):
+        """Remove initial overlaps: overdamped contacts, no noise, no tray, inclusions held.
+
+        Each particle gets the drag 2 sqrt(k m_i) (a critically damped contact), to the lab frame,
+        until the largest overlap of every realisation is below ``scene.overlap_tolerance`` or
+        ``scene.relax_time`` has passed (then :class:`SimulationError`). The clock restarts at 0
+        and velocities at zero afterwards.
+        """
+        cfg = self.cfg
+        g_relax = 2.0 * np.sqrt(cfg.contact.k * self.mass)
+        self._relax_consts = wp.array(self._consts(g_relax, np.zeros_like(self.tray), self.mass).astype(self._np_scalar),
+                                      dtype=self._vec4, device=self.device)
+        tol = cfg.scene.overlap_tolerance
+        S = self.rebuild_every
+        check = max(S, (500 // S) * S)
+        max_steps = int(cfg.scene.relax_time / cfg.run.dt)
+        done = 0
+        worst = np.inf
+        while True:
+            self.overlap_max.zero_()
+            self._chunk(S, relax=True)  # measures the overlaps at the start of this chunk's steps
+            worst_slots = self.overlap_max.numpy().astype(np.float64)
+            worst = float(worst_slots.max())
+            self._check_status()
+            if worst < tol:  # overlap_max holds the largest absolute overlap delta [sigma_g]
+                break
+            if done >= max_steps:
+                g = int(np.argmax(worst_slots))
+                raise SimulationError(
+                    f"realisation {int(self.indices[g])}: initial packing still overlaps by "
+                    f"delta = {worst:.3g} after scene.relax_time = {cfg.scene.relax_time} "
+                    f"(scene.overlap_tolerance = {tol}); lower grains.phi or raise scene.relax_time")
+            for _ in range(check // S - 1):
+                self._chunk(S, relax=True)
+            done += check
+            self._check_status()
+        self.v.zero_()
+        self.clock.zero_()
+        self.image.zero_()
+        log.debug("relaxed in %d steps, largest overlap %.3g", done, worst)
+
+    # ------------------------------------------------------------------ safety
+    def _check_status(self):
+        st = self.status.numpy()
+        if st[0] == 0:
+            return
+        code, slot, particle = int(st[0]), int(st[1]), int(st[2])
+        step = int(st[4]) * 1_000_000_000 + int(st[3])
+        cfg = self.cfg
+        where = (f"realisation {int(self.indices[slot])} (batch slot {slot}), particle {particle} "
+                 f"({'inclusion' if particle < self.n_incl else 'grain'}), step {step} (t = {step * cfg.run.dt:.6g})")
+        cause = (f"likely cause: run.dt = {cfg.run.dt} too large for contact.k = {cfg.contact.k} "
+                 f"(shortest contact time {cfg.contact_time_min:.4g}; try dt <= t_c/50)")
+        if code == _contact.STATUS_OVERLAP:
+            msg = f"overlap above contact.max_overlap = {cfg.contact.max_overlap} of the contact distance at {where}; {cause}"
+        elif code == _contact.STATUS_NONFINITE:
+            msg = f"non-finite velocity at {where}; {cause}"
+        elif code == _contact.STATUS_SKIN:
+            msg = (f"moved farther than neighbors.skin = {cfg.neighbors.skin} between grid rebuilds at {where}; "
+                   f"{cause}, or neighbors.rebuild_every = {self.rebuild_every} too large")
+        else:  # pragma: no cover
+            msg = f"unknown kernel status {code} at {where}"
+        self._failed = msg
+        raise SimulationError(msg)
+
+    def _require_ok(self):
+        if self._failed:
+            raise SimulationError("this simulation failed earlier and holds no valid state: " + self._failed)
+
+    # ------------------------------------------------------------------ state access
+    @property
+    def step(self) -> int:
+        """Steps taken since the initial state."""
+        return int(self.clock.numpy()[0])
+
+    @property
+    def time(self) -> float:
+        """Simulated time [tau] = step * dt (exact integer steps underneath)."""
+        return self.step * self.cfg.run.dt
+
+    def _host(self, arr, width=2):
+        self._require_ok()
+        a = arr.numpy().astype(np.float64)
+        return a.reshape(self.R, -1, a.shape[-1])[..., :width] if a.ndim > 1 else a.reshape(self.R, -1)
+
+    def positions(self, unwrapped: bool = False) -> np.ndarray:
+        """Positions (R, n, 2) [sigma_g], wrapped into [0, L) or unwrapped with image counts."""
+        x = self._host(self.x)
+        if unwrapped:
+            x = x + self.cfg.box.L * self.image.numpy().reshape(self.R, self.n, 2)
+        return x
+
+    def velocities(self) -> np.ndarray:
+        """Velocities (R, n, 2) [sigma_g/tau]."""
+        return self._host(self.v)
+
+    def contact_forces(self) -> np.ndarray:
+        """Total contact force on every particle from the last force evaluation (R, n, 2) [m0 sigma_g/tau^2]."""
+        return self._host(self.force)
+
+    def inclusion_grain_forces(self) -> np.ndarray:
+        """Grain contact force on each inclusion from the last force evaluation (R, n_incl, 2)."""
+        if self.n_incl == 0:
+            return np.zeros((self.R, 0, 2))
+        return self._host(self.force_grains_on_incl)
+
+    def set_state(self, x: np.ndarray | None = None, v: np.ndarray | None = None):
+        """Overwrite positions and/or velocities, shape (R, n, 2) (wrapped into the box)."""
+        L = self.cfg.box.L
+        if x is not None:
+            x = np.asarray(x, dtype=np.float64).reshape(self.R * self.n, 2)
+            x3 = np.zeros((self.R * self.n, 3))
+            x3[:, :2] = x - L * np.floor(x / L)
+            self.x.assign(x3.astype(self._np_scalar))
+            self.x_build.assign(x3.astype(self._np_scalar))
+        if v is not None:
+            self.v.assign(np.asarray(v, dtype=np.float64).reshape(self.R * self.n, 2).astype(self._np_scalar))
+
+    def grain_kinetic_energies(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per realisation (e_k, t_k) of the grains now: (1/N) sum m|v|^2/2 and with v - V_cm (R,) each."""
+        v = self.velocities()[:, self.n_incl:]
+        m = self.mass.reshape(self.R, self.n)[:, self.n_incl:]
+        ek = 0.5 * np.mean(m * np.sum(v * v, axis=-1), axis=1)
+        vcm = np.sum(m[..., None] * v, axis=1) / np.sum(m, axis=1)[:, None]
+        dv = v - vcm[:, None, :]
+        tk = 0.5 * np.mean(m * np.sum(dv * dv, axis=-1), axis=1)
+        return ek, tk
