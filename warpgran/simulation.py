@@ -98,6 +98,8 @@ class Simulation:
         if self.spc % self.rebuild_every:
             raise SimulationError(f"neighbors.rebuild_every = {self.rebuild_every}: must divide the "
                                   f"{self.spc} steps per cycle")
+        #: objects with ``launch_step(sim)`` and ``launch_chunk(sim)`` that launch accumulator
+        #: kernels; they are captured into the chunk graph with the dynamics (see :meth:`run`)
         self.observers: list = []
         self._graph = None
         self._failed: str | None = None
@@ -219,6 +221,10 @@ class Simulation:
         for _ in range(count):
             wp.capture_launch(self._graph)
 
+    def invalidate_graph(self):
+        """Forget the captured chunk graph (after adding observers or changing parameters)."""
+        self._graph = None
+
     def run(self, cycles: int | None = None, steps: int | None = None) -> "Simulation":
         """Advance every realisation by ``cycles`` tray periods (or ``steps`` time steps).
 
@@ -231,6 +237,11 @@ class Simulation:
                 v, x <- integrator (v_s at t or t + dt/2; noise keyed by (key, step, particle))
                 step <- step + 1   (device counter: a captured graph sees it advance)
             observers' per-chunk kernels (gated on device by the clock)
+
+        During ``launch_step`` the device clock holds the index n of the step being taken and
+        ``force`` holds F(x(n), v(n)); during ``launch_chunk`` it holds the step after the chunk.
+        Observers gate themselves on the device clock, so the same graph serves every chunk.
+        Add observers before the first ``run`` (or call :meth:`invalidate_graph`).
 
         On CUDA a chunk is captured once as a graph and replayed. The kernels' status record is
         checked every ``CHECK_EVERY_STEPS`` steps and at the end; on instability this raises
@@ -374,6 +385,28 @@ class Simulation:
             self.x_build.assign(x3.astype(self._np_scalar))
         if v is not None:
             self.v.assign(np.asarray(v, dtype=np.float64).reshape(self.R * self.n, 2).astype(self._np_scalar))
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Everything needed to continue this batch exactly (host copies, native precision).
+
+        Keys: ``x`` (R n, 3), ``v`` (R n, 2), ``image`` (R n, 2), ``clock`` (1,), ``indices`` (R,).
+        The noise needs no state: it is a function of (key, step, particle).
+        """
+        self._require_ok()
+        return {"x": self.x.numpy().copy(), "v": self.v.numpy().copy(), "image": self.image.numpy().copy(),
+                "clock": self.clock.numpy().copy(), "indices": self.indices.copy()}
+
+    def load_state_dict(self, state: dict[str, np.ndarray]):
+        """Restore a :meth:`state_dict` of a batch with the same realisations and config."""
+        if not np.array_equal(np.asarray(state["indices"]), self.indices):
+            raise ValueError("checkpoint holds other realisations than this batch")
+        self.x.assign(state["x"])
+        self.x_build.assign(state["x"])
+        self.v.assign(state["v"])
+        self.image.assign(state["image"])
+        self.clock.assign(state["clock"])
+        self.status.zero_()
+        self._failed = None
 
     def grain_kinetic_energies(self) -> tuple[np.ndarray, np.ndarray]:
         """Per realisation (e_k, t_k) of the grains now: (1/N) sum m|v|^2/2 and with v - V_cm (R,) each."""
