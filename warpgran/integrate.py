@@ -32,7 +32,7 @@ import numpy as np
 import warp as wp
 
 from .contact import STATUS_NONFINITE, STATUS_SKIN
-from .noise import DYNAMICS_STREAM, gaussian_pair_func, philox4x32_10
+from .noise import gaussian_pair_func, philox4x32_10
 from .space import minimum_image, wrap
 
 
@@ -62,13 +62,14 @@ def ou_constants(mass, gamma, dt: float) -> np.ndarray:
 
 @functools.lru_cache(maxsize=None)
 def step_kernel(scalar, noise: bool, n_incl: int, pinned: bool, zero_velocity: bool,
-                tray: bool, track_images: bool):
+                tray: bool, track_images: bool, freezable: bool = False):
     """Build the integration kernel for floating type ``scalar`` and the scene's needs.
 
     Compile-time switches drop what a scene does not use: ``noise`` (no Philox without noise),
     ``n_incl``/``pinned``/``zero_velocity`` (fixed inclusions get no position update),
     ``tray`` (no tray velocity when A0 = 0), ``track_images`` (periodic image counters for
-    unwrapped displacements).
+    unwrapped displacements), ``freezable`` (realisations with ``frozen[g] != 0`` are not
+    advanced: the initial relaxation stops each realisation on its own criterion).
     """
     vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
@@ -86,6 +87,7 @@ def step_kernel(scalar, noise: bool, n_incl: int, pinned: bool, zero_velocity: b
         sqrt_Lambda_y: scalar
         skin: scalar
         n: int  # particles per realisation
+        stream: wp.uint32  # counter word 3: separates the relaxation's noise from the dynamics'
 
     @wp.kernel(enable_backward=False, module="unique")
     def integrate(
@@ -95,6 +97,7 @@ def step_kernel(scalar, noise: bool, n_incl: int, pinned: bool, zero_velocity: b
         consts: wp.array(dtype=vec4),
         force: wp.array(dtype=vec2),
         x_build: wp.array(dtype=vec3),
+        frozen: wp.array(dtype=wp.int32),
         # outputs
         x: wp.array(dtype=vec3),
         v: wp.array(dtype=vec2),
@@ -104,6 +107,9 @@ def step_kernel(scalar, noise: bool, n_incl: int, pinned: bool, zero_velocity: b
         i = wp.tid()
         g = i // p.n
         li = i - g * p.n
+        if wp.static(freezable):
+            if frozen[g] != 0:
+                return
         step = clock[0]
         c = consts[i]  # (a, a/gamma, noise amplitude, tray coupling s)
         vi = v[i]
@@ -116,7 +122,7 @@ def step_kernel(scalar, noise: bool, n_incl: int, pinned: bool, zero_velocity: b
         if wp.static(noise):
             k = keys[g]
             w = philox4x32_10(wp.uint32(step), wp.uint32(step >> wp.int64(32)), wp.uint32(li),
-                              wp.uint32(DYNAMICS_STREAM), k[0], k[1])
+                              p.stream, k[0], k[1])
             z = gaussian_pair(w[0], w[1])
             vn = vn + c[2] * vec2(p.sqrt_Lambda_x * scalar(z[0]), p.sqrt_Lambda_y * scalar(z[1]))
         is_pinned = False

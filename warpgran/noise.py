@@ -27,8 +27,10 @@ U32_SHIFT = wp.constant(wp.uint64(32))
 
 #: spawn-key component that separates the noise key from the scene's random stream
 NOISE_STREAM = 1
-#: counter word 3 of the dynamics noise (other streams may use other values)
+#: counter word 3 of the dynamics noise
 DYNAMICS_STREAM = 0
+#: counter word 3 of the initial relaxation's anneal noise
+RELAX_STREAM = 1
 
 
 @wp.func

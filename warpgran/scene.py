@@ -72,11 +72,23 @@ def inclusion_positions(cfg: Config, rng: np.random.Generator) -> np.ndarray:
 
 
 def _lattice(L: float, n_sites: int) -> np.ndarray:
-    """A periodic triangular lattice of at least ``n_sites`` sites in the square box."""
-    # rows spaced a*sqrt(3)/2, an even number of rows so the stagger is periodic
-    a = math.sqrt(2.0 * L * L / (math.sqrt(3.0) * n_sites))
-    n_col = max(1, int(math.ceil(L / a)))
-    n_row = max(2, 2 * int(math.ceil(L / (a * math.sqrt(3.0)))))
+    """A periodic triangular lattice of at least ``n_sites`` sites in the square box.
+
+    Rows are an even number apart (so the stagger is periodic); among the row and column counts
+    with enough sites, the one closest to an undistorted lattice (row spacing sqrt(3)/2 of the
+    column spacing) with the fewest extra sites is chosen.
+    """
+    best = None
+    a0 = math.sqrt(2.0 * L * L / (math.sqrt(3.0) * n_sites))
+    r0 = L / (a0 * math.sqrt(3.0) / 2.0)
+    for n_row in range(max(2, 2 * int(r0 / 2) - 4), 2 * int(r0 / 2) + 8, 2):
+        n_col = max(1, int(math.ceil(n_sites / n_row)))
+        ax, ay = L / n_col, L / n_row
+        distortion = abs(ay / (ax * math.sqrt(3.0) / 2.0) - 1.0)
+        score = distortion + 0.5 * (n_col * n_row - n_sites) / n_sites
+        if best is None or score < best[0]:
+            best = (score, n_col, n_row)
+    _, n_col, n_row = best
     ax, ay = L / n_col, L / n_row
     i, j = np.meshgrid(np.arange(n_col), np.arange(n_row), indexing="xy")
     xs = (i + 0.5 * (j % 2)) * ax
@@ -95,8 +107,8 @@ def build_scene(cfg: Config, index: int) -> SceneState:
     sig = rng.uniform(1.0 - p, 1.0 + p, size=N) if p > 0 else np.ones(N)
 
     # keep lattice sites whose grain would not reach into an inclusion
-    n_sites = int(math.ceil(1.02 * N)) + 8
-    for _ in range(60):
+    n_sites = N
+    for _ in range(200):
         sites = _lattice(L, n_sites)
         ok = np.ones(len(sites), dtype=bool)
         for Xc in X:
@@ -105,7 +117,7 @@ def build_scene(cfg: Config, index: int) -> SceneState:
             ok &= np.linalg.norm(dd, axis=1) > 0.5 * (inc.diameter + 1.0 - p)
         if ok.sum() >= N:
             break
-        n_sites = int(math.ceil(n_sites * 1.02)) + 4
+        n_sites = n_sites + max(1, (N - int(ok.sum())) // 2)
     else:  # pragma: no cover - config validation keeps the free area large enough
         raise ValueError(f"grains.phi = {cfg.grains.phi}: no room for {N} grains around the inclusions")
     free = np.flatnonzero(ok)

@@ -29,7 +29,7 @@ from . import contact as _contact
 from .config import OMEGA, Config
 from .integrate import advance_clock, ou_constants, step_kernel
 from .neighbors import default_rebuild_every, grid_dim
-from .noise import realisation_key
+from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
 from .scene import SceneState, build_scene
 
 log = logging.getLogger(__name__)
@@ -131,6 +131,7 @@ class Simulation:
         self.force_grains_on_incl = wp.zeros(max(R * self.n_incl, 1), dtype=vec2, device=dev)
         self.radius = wp.array((0.5 * diameter).astype(sc), dtype=self.scalar, device=dev)
         self.overlap_max = wp.zeros(R, dtype=self.scalar, device=dev)
+        self.frozen = wp.zeros(R, dtype=wp.int32, device=dev)
         self.status = wp.zeros(_STATUS_LEN, dtype=wp.int32, device=dev)
         self.clock = wp.zeros(1, dtype=wp.int64, device=dev)
         keys = np.stack([realisation_key(cfg.run.seed, int(i)) for i in self.indices])
@@ -155,7 +156,9 @@ class Simulation:
         tray = cfg.drive.A0 > 0
         self._SP, self._step = step_kernel(S, noise, self.n_incl, fixed and self.n_incl > 0,
                                            cfg.inclusions.fixed_velocity == "zero", tray, True)
-        _, self._step_relax = step_kernel(S, False, self.n_incl, self.n_incl > 0, True, False, False)
+        # initial relaxation: overdamped quench (no noise) and anneal (noise, no tray), per-slot freezing
+        _, self._step_quench = step_kernel(S, False, self.n_incl, self.n_incl > 0, True, False, False, True)
+        _, self._step_anneal = step_kernel(S, noise, self.n_incl, self.n_incl > 0, True, False, False, True)
         cp = self._CP()
         cp.k = S(cfg.contact.k)
         cp.gamma = S(cfg.contact.gamma)
@@ -174,32 +177,43 @@ class Simulation:
         sp.sqrt_Lambda_y = S(math.sqrt(cfg.noise.Lambda_y))
         sp.skin = S(cfg.neighbors.skin)
         sp.n = self.n
+        sp.stream = DYNAMICS_STREAM
         self._sp = sp
+        ap = self._SP()
+        for f in ("dt", "L", "A0_omega", "tray_offset", "steps_per_cycle", "sqrt_Lambda_x", "sqrt_Lambda_y", "skin", "n"):
+            setattr(ap, f, getattr(sp, f))
+        ap.stream = RELAX_STREAM
+        self._sp_relax = ap
 
     # ------------------------------------------------------------------ stepping
     def _rebuild(self):
         self.grid.build(self.x, self.cell_width, groups=self.groups)
         wp.copy(self.x_build, self.x)
 
-    def _launch_step(self, relax: bool = False):
+    def _launch_step(self, mode: str = "run"):
         dim = self.R * self.n
+        relax = mode != "run"
         wp.launch(self._contact_relax if relax else self._contact, dim=dim, device=self.device,
                   inputs=[self._cp, self.grid.id, self.clock, self.x, self.v, self.radius],
                   outputs=[self.force, self.force_grains_on_incl, self.overlap_max, self.status])
         if not relax:
             for ob in self.observers:
                 ob.launch_step(self)
-        wp.launch(self._step_relax if relax else self._step, dim=dim, device=self.device,
-                  inputs=[self._sp, self.clock, self.keys, self._relax_consts if relax else self.consts,
-                          self.force, self.x_build],
+        kernel, params, consts = {
+            "run": (self._step, self._sp, self.consts),
+            "quench": (self._step_quench, self._sp_relax, getattr(self, "_relax_consts", None)),
+            "anneal": (self._step_anneal, self._sp_relax, self.consts),
+        }[mode]
+        wp.launch(kernel, dim=dim, device=self.device,
+                  inputs=[params, self.clock, self.keys, consts, self.force, self.x_build, self.frozen],
                   outputs=[self.x, self.v, self.image, self.status])
         wp.launch(advance_clock, dim=1, device=self.device, inputs=[self.clock])
 
-    def _chunk(self, steps: int, relax: bool = False):
+    def _chunk(self, steps: int, mode: str = "run"):
         self._rebuild()
         for _ in range(steps):
-            self._launch_step(relax)
-        if not relax:
+            self._launch_step(mode)
+        if mode == "run":
             for ob in self.observers:
                 ob.launch_chunk(self)
 
@@ -220,6 +234,16 @@ class Simulation:
             self._graph = cap.graph
         for _ in range(count):
             wp.capture_launch(self._graph)
+
+    def evaluate_forces(self) -> "Simulation":
+        """Rebuild the grid and evaluate the contact forces of the current state, without stepping."""
+        self._require_ok()
+        self._rebuild()
+        wp.launch(self._contact, dim=self.R * self.n, device=self.device,
+                  inputs=[self._cp, self.grid.id, self.clock, self.x, self.v, self.radius],
+                  outputs=[self.force, self.force_grains_on_incl, self.overlap_max, self.status])
+        self._check_status()
+        return self
 
     def invalidate_graph(self):
         """Forget the captured chunk graph (after adding observers or changing parameters)."""
@@ -269,12 +293,18 @@ class Simulation:
         return self
 
     def relax(self):
-        """Remove initial overlaps: overdamped contacts, no noise, no tray, inclusions held.
+        """Remove initial overlaps: an overdamped quench, then, where that jams, growth.
 
-        Each particle gets the drag 2 sqrt(k m_i) (a critically damped contact), to the lab frame,
-        until the largest overlap of every realisation is below ``scene.overlap_tolerance`` or
-        ``scene.relax_time`` has passed (then :class:`SimulationError`). The clock restarts at 0
-        and velocities at zero afterwards.
+        Quench: each particle gets the drag 2 sqrt(k m_i) (a critically damped contact) to the lab
+        frame, no noise, no tray, for 0.5 tau; then the largest overlap of each realisation is
+        measured over one chunk, and a realisation below ``scene.overlap_tolerance`` is frozen
+        there (so its initial state does not depend on the rest of the batch). Dense packings
+        (phi >~ 0.8) jam in the quench: their grains shrink to the packing fraction 0.75, are
+        annealed (the model's own drag and noise, no tray) while they grow back to full size
+        over a growth time (1 tau, doubled at every retry), and are quenched and measured again,
+        until ``scene.relax_time`` has passed (then :class:`SimulationError`). Inclusions are held
+        in place throughout and keep their size. The clock restarts at 0 and velocities at zero
+        afterwards; the anneal's noise uses its own counter stream.
         """
         cfg = self.cfg
         g_relax = 2.0 * np.sqrt(cfg.contact.k * self.mass)
@@ -282,32 +312,49 @@ class Simulation:
                                       dtype=self._vec4, device=self.device)
         tol = cfg.scene.overlap_tolerance
         S = self.rebuild_every
-        check = max(S, (500 // S) * S)
+        quench = max(1, int(round(0.5 / cfg.run.dt / S)))
         max_steps = int(cfg.scene.relax_time / cfg.run.dt)
+        radius_full = (0.5 * self.diameter).astype(self._np_scalar)
+        is_grain = (self.tray > 0).reshape(self.R, self.n)
+        frozen = np.zeros(self.R, dtype=np.int32)
+        self.frozen.zero_()
         done = 0
-        worst = np.inf
+        grow_chunks = max(1, int(round(1.0 / cfg.run.dt / S)))
+        lam0 = min(1.0, math.sqrt(0.75 / cfg.grains.phi))
+        rounds = 0
         while True:
+            if rounds:  # growth from lam0 to 1 for the realisations still jammed
+                for c in range(grow_chunks):
+                    lam = lam0 + (1.0 - lam0) * (c + 1) / grow_chunks
+                    scale = np.where(is_grain & (frozen[:, None] == 0), lam, 1.0).ravel()
+                    self.radius.assign((radius_full * scale).astype(self._np_scalar))
+                    self._chunk(S, "anneal")
+                done += grow_chunks * S
+                grow_chunks *= 2
+                self.v.zero_()
+            for _ in range(quench - 1):
+                self._chunk(S, "quench")
             self.overlap_max.zero_()
-            self._chunk(S, relax=True)  # measures the overlaps at the start of this chunk's steps
+            self._chunk(S, "quench")
             worst_slots = self.overlap_max.numpy().astype(np.float64)
-            worst = float(worst_slots.max())
             self._check_status()
-            if worst < tol:  # overlap_max holds the largest absolute overlap delta [sigma_g]
+            frozen[worst_slots < tol] = 1
+            self.frozen.assign(frozen)
+            done += quench * S
+            rounds += 1
+            if frozen.all():
                 break
-            if done >= max_steps:
-                g = int(np.argmax(worst_slots))
+            if done + grow_chunks * S > max_steps:
+                g = int(np.argmax(np.where(frozen, -np.inf, worst_slots)))
                 raise SimulationError(
                     f"realisation {int(self.indices[g])}: initial packing still overlaps by "
-                    f"delta = {worst:.3g} after scene.relax_time = {cfg.scene.relax_time} "
+                    f"delta = {worst_slots[g]:.3g} after scene.relax_time = {cfg.scene.relax_time} "
                     f"(scene.overlap_tolerance = {tol}); lower grains.phi or raise scene.relax_time")
-            for _ in range(check // S - 1):
-                self._chunk(S, relax=True)
-            done += check
-            self._check_status()
         self.v.zero_()
         self.clock.zero_()
         self.image.zero_()
-        log.debug("relaxed in %d steps, largest overlap %.3g", done, worst)
+        self.frozen.zero_()
+        log.debug("relaxed in %d steps (%d rounds), largest overlap %.3g", done, rounds, float(worst_slots.max()))
 
     # ------------------------------------------------------------------ safety
     def _check_status(self):

@@ -1,0 +1,28 @@
+"""Shared fixtures: the Warp devices to test on (CPU always, CUDA when present)."""
+
+import os
+
+import pytest
+import warp as wp
+
+wp.config.quiet = True
+wp.init()
+
+DEVICES = ["cpu"] + (["cuda:0"] if wp.get_cuda_device_count() > 0 else [])
+if os.environ.get("WARPGRAN_TEST_DEVICES"):
+    DEVICES = os.environ["WARPGRAN_TEST_DEVICES"].split(",")
+
+
+@pytest.fixture(params=DEVICES)
+def device(request):
+    """Each device test runs on the CPU and, where one exists, on CUDA."""
+    return request.param
+
+
+def tiny(*overrides, L=10.0, **kw):
+    """A small validated config for fast tests (box 10 x 10, dt = 5e-4, no transient)."""
+    from warpgran import load_config
+
+    base = [f"box.L={L}", "run.dt=5e-4", "run.transient_cycles=0", "run.cycles=1", "run.realisations=2",
+            "run.device=cpu"]
+    return load_config(None, base + list(overrides))

@@ -1,0 +1,85 @@
+"""Config: defaults, overrides, and one clear one-line message per mistake."""
+
+import math
+
+import pytest
+
+from warpgran.config import ConfigError, load_config
+
+
+def test_defaults_follow_model_md():
+    cfg = load_config()
+    assert cfg.box.L == 32.0 and cfg.contact.k == 2.5e4 and cfg.contact.gamma == 33.0
+    assert cfg.substrate.gamma_s == 20.0 and cfg.noise.Lambda_x == 50.0 and cfg.noise.Lambda_y == 25.0
+    # N = round(4 phi L^2 / (pi <sigma^2>)), <sigma^2> = 1 + p^2/3
+    assert cfg.n_grains == round(4 * 0.75 * 32**2 / (math.pi * (1 + 0.01 / 3)))
+    assert cfg.steps_per_cycle * cfg.run.dt == pytest.approx(1.0)
+
+
+def test_overrides_from_strings_and_dicts(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text('[drive]\nA0 = 0.75\n[inclusions]\nmode = "fixed"\nd = 1.0\n')
+    cfg = load_config(p, overrides=["inclusions.alpha=0.5", "run.device=cpu", "run.precision=float64"])
+    assert (cfg.drive.A0, cfg.inclusions.mode, cfg.inclusions.alpha) == (0.75, "fixed", 0.5)
+    assert cfg.run.precision == "float64"
+    assert load_config({"drive": {"A0": 1.0}}, {"grains.phi": 0.6}).grains.phi == 0.6
+    # the resolved TOML reads back to the same config
+    assert load_config(None, None).replace(["drive.A0=0.3"]).drive.A0 == 0.3
+    q = tmp_path / "r.toml"
+    q.write_text(cfg.to_toml())
+    assert load_config(q) == cfg
+
+
+BAD = [
+    (["grains.phi=0.95"], "grains.phi = 0.95: out of range, expected a number with 0.0 < value < 0.9"),
+    (["grains.phi=0"], "grains.phi = 0.0: out of range"),
+    (["contact.k=-1"], "contact.k = -1.0: out of range"),
+    (["contact.kk=3"], "unknown key 'contact.kk' (did you mean 'k'?)"),
+    (["contcat.k=3"], "unknown section 'contcat' in override 'contcat.k' (did you mean 'contact'?)"),
+    (["run.dt=3e-4"], "run.dt = 0.0003: 1/dt = 3333.33 must be an integer number of steps per tray cycle"),
+    (["run.dt=0.002"], "run.dt = 0.002: out of range, expected dt <= t_c/10"),
+    (["box.L=3"], "box.L = 3.0: out of range, expected L >= 3 x interaction range"),
+    (["inclusions.mode=fixd"], "inclusions.mode = 'fixd': expected one of 'none', 'free', 'fixed', 'single' (did you mean 'fixed'?)"),
+    (["inclusions.mode=fixed", "inclusions.d=20"], "inclusions.d = 20.0: out of range, the centre distance"),
+    (["inclusions.mode=fixed", "inclusions.d=-1"], "inclusions.d = -1.0: out of range"),
+    (["inclusions.mode=free", "inclusions.d_min=8", "inclusions.d_max=5"], "inclusions.d_min = 8.0: expected <="),
+    (["inclusions.mode=single", "inclusions.diameter=12"], "inclusions.diameter = 12.0: expected < L/3"),
+    (["run.cycles=1.5"], "run.cycles = 1.5: expected an integer with 0 <= value"),
+    (["run.cycles=true"], "run.cycles = True: expected an integer"),
+    (["run.precision=float16"], "run.precision = 'float16': expected one of 'float32', 'float64'"),
+    (["run.device=gpu"], "run.device = 'gpu': expected auto, cpu, cuda or cuda:N"),
+    (["drive.A0=-1"], "drive.A0 = -1.0: out of range"),
+    (["drive.A0=nan"], "drive.A0 = nan: expected a finite number"),
+    (["noise.Lambda_x=abc"], "noise.Lambda_x = 'abc': expected a number"),
+    (["substrate.gamma_s=0"], "substrate.gamma_s = 0.0: grains with noise need gamma_s > 0"),
+    (["contact.gamma=1e5"], "contact.gamma = 100000.0: contacts are overdamped"),
+    (["drive"], "override 'drive': expected section.key=value"),
+    (["drive.A0.x=1"], "override 'drive.A0.x': expected section.key=value"),
+    (["inclusions.mode=single", "grains.phi=0.89", "inclusions.diameter=3.0", "box.L=10"], "with the inclusions the grains would pack at"),
+]
+
+
+@pytest.mark.parametrize("overrides,message", BAD, ids=[b[0][-1] for b in BAD])
+def test_each_mistake_has_its_own_one_line_message(overrides, message):
+    with pytest.raises(ConfigError) as e:
+        load_config(None, overrides)
+    text = str(e.value)
+    assert message in text
+    assert "\n" not in text
+
+
+def test_file_errors(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[box\nL = 3")
+    with pytest.raises(ConfigError, match="is not valid TOML"):
+        load_config(bad)
+    sec = tmp_path / "sec.toml"
+    sec.write_text("[boxx]\nL = 30.0\n")
+    with pytest.raises(ConfigError, match=r"unknown section \[boxx\] \(did you mean 'box'\?\)"):
+        load_config(sec)
+    notable = tmp_path / "nt.toml"
+    notable.write_text("box = 3\n")
+    with pytest.raises(ConfigError, match=r"\[box\] must be a table"):
+        load_config(notable)

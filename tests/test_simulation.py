@@ -1,0 +1,147 @@
+"""The batched simulation: batch independence, intruders, scenes, numerical safety, bed energetics."""
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import tiny
+from warpgran import Simulation, SimulationError
+from warpgran.config import OMEGA
+from warpgran.scene import build_scene, max_overlap_np
+
+
+def _run(cfg, indices, device, steps=400):
+    sim = Simulation(cfg, realisations=indices, device=device)
+    sim.run(steps=steps)
+    return sim
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_trajectory_does_not_depend_on_batch(device, precision):
+    cfg = tiny("inclusions.mode=free", "inclusions.d_min=0.5", "inclusions.d_max=2.0", f"run.precision={precision}",
+               "grains.phi=0.7", L=9.0)
+    alone = _run(cfg, [3], device)
+    batch = _run(cfg, [0, 1, 2, 3, 4], device)
+    other = _run(cfg, [3, 1], device)
+    x = alone.positions()[0]
+    np.testing.assert_array_equal(batch.positions()[3], x)  # bitwise, slot 3 of 5
+    np.testing.assert_array_equal(other.positions()[0], x)  # slot 0 of another batch
+    np.testing.assert_array_equal(other.velocities()[0], alone.velocities()[0])
+    assert not np.array_equal(batch.positions()[2], x)  # and realisations do differ
+
+
+def test_initial_state_depends_on_seed_and_index_only():
+    cfg = tiny("inclusions.mode=free", "inclusions.d_min=0.5", "inclusions.d_max=2.0")
+    a, b = build_scene(cfg, 7), build_scene(cfg, 7)
+    np.testing.assert_array_equal(a.x, b.x)
+    assert not np.array_equal(a.x, build_scene(cfg, 8).x)
+    assert not np.array_equal(a.x, build_scene(cfg.replace(["run.seed=9"]), 7).x)
+
+
+@pytest.mark.parametrize("phi,tolerance", [(0.6, 0.01), (0.8, 0.01), (0.85, 0.05)])
+def test_scenes_start_without_overlaps(phi, tolerance):
+    # below phi ~ 0.8 the quench removes overlaps to any small tolerance; at 0.85 the packing jams
+    # and the default tolerance 0.05 (the dynamics' own overlap scale) applies
+    cfg = tiny("inclusions.mode=fixed", "inclusions.d=0.5", f"grains.phi={phi}", "run.realisations=3",
+               f"scene.overlap_tolerance={tolerance}", "scene.relax_time=8", L=12.0)
+    sim = Simulation(cfg)
+    x = sim.positions()
+    D = sim.diameter.reshape(sim.R, sim.n)
+    for g in range(sim.R):
+        # the last chunk's final update is not measured on the device: allow its 1% change
+        assert max_overlap_np(x[g], D[g], cfg.box.L) < 1.01 * tolerance
+    # the inclusions stayed where the scene put them
+    np.testing.assert_allclose(x[:, :2], np.stack([s.x[:2] for s in sim.scenes]), atol=1e-5)
+
+
+@pytest.mark.parametrize("fixed_velocity", ["evolve", "zero"])
+def test_fixed_inclusions_never_move_free_ones_do(device, fixed_velocity):
+    cfg = tiny("inclusions.mode=fixed", "inclusions.d=1.0", f"inclusions.fixed_velocity={fixed_velocity}")
+    sim = Simulation(cfg, device=device)
+    x0 = sim.positions()[:, :2].copy()
+    sim.run(steps=500)
+    np.testing.assert_array_equal(sim.positions()[:, :2], x0)
+    v = sim.velocities()[:, :2]
+    if fixed_velocity == "zero":
+        assert np.all(v == 0)
+    else:
+        assert np.all(np.abs(v) > 0)  # noise and contacts move the velocity, not the position
+    free = Simulation(cfg.replace(["inclusions.mode=free", "inclusions.d_min=0.5", "inclusions.d_max=2.0"]), device=device)
+    y0 = free.positions()[:, :2].copy()
+    free.run(steps=500)
+    assert np.all(np.linalg.norm(free.positions()[:, :2] - y0, axis=-1) > 0)
+    assert np.all(free.positions()[:, 2:] != 0)
+
+
+def test_unstable_runs_stop_with_a_clear_error(device):
+    cfg = tiny("inclusions.mode=fixed", "inclusions.d=1.0")
+    sim = Simulation(cfg, device=device)
+    v = sim.velocities()
+    v[1, 17] = [np.nan, 0.0]
+    sim.set_state(v=v)
+    with pytest.raises(SimulationError, match=r"non-finite velocity at realisation 1 \(batch slot 1\), "
+                                              r"particle 17 \(grain\), step 0 .*likely cause: run.dt"):
+        sim.run(steps=10)
+    with pytest.raises(SimulationError, match="failed earlier"):
+        sim.positions()  # no garbage handed back
+
+    sim = Simulation(cfg, device=device)
+    v = sim.velocities()
+    v[0, 5] = [4000.0, 0.0]  # 2 sigma per step: beyond the skin, or deep into a neighbour
+    sim.set_state(v=v)
+    with pytest.raises(SimulationError, match=r"(moved farther than neighbors.skin|overlap above contact.max_overlap)"
+                                              r".*realisation 0 .*step [0-9]"):
+        sim.run(steps=50)
+
+    sim = Simulation(cfg, device=device)
+    x = sim.positions()
+    x[1, 9] = x[1, 10] + [0.3, 0.0]  # two grains 0.3 apart: overlap ~0.7 of a contact
+    sim.set_state(x=x)
+    with pytest.raises(SimulationError, match=r"overlap above contact.max_overlap = 0.2 .*realisation 1 .*"
+                                              r"particle (9|10) \(grain\), step 0"):
+        sim.run(steps=1)
+
+
+def test_state_dict_roundtrip_continues_exactly(device):
+    cfg = tiny("inclusions.mode=free", "inclusions.d_min=0.5", "inclusions.d_max=2.0")
+    a = Simulation(cfg, device=device)
+    a.run(steps=200)
+    s = a.state_dict()
+    a.run(steps=300)
+    b = Simulation(cfg, device=device)
+    b.load_state_dict(s)
+    b.run(steps=300)
+    np.testing.assert_array_equal(a.positions(), b.positions())
+    np.testing.assert_array_equal(a.velocities(), b.velocities())
+    assert a.step == b.step == 500
+
+
+@pytest.mark.slow
+def test_dense_bed_ek_minus_tk_near_pi2_A0_squared():
+    # e_k - t_k = (M/2N) |V_cm|^2. A dense bed moves with the tray as one body of mass
+    # sum sigma^3 and drag gamma_s sum sigma^2, whose steady response has <|V_cm|^2> =
+    # (A0 w)^2 / (2 (1 + (w/kappa)^2)), kappa = gamma_s <sigma^2>/<sigma^3>; with
+    # M/N = <sigma^3> = 1 + p^2 this is (1 + p^2) pi^2 A0^2 / (1 + (w/kappa)^2) = 0.919 pi^2 A0^2
+    # at p = 0.1 (so "near pi^2 A0^2" means 8% below), plus the centre-of-mass noise
+    # (Lambda_x + Lambda_y)/(2 gamma_s <sigma^2> N) = 1.4e-2 for N = 130
+    A0, p, gs = 1.0, 0.1, 20.0
+    cfg = tiny(f"drive.A0={A0}", "grains.phi=0.75", "run.realisations=4", "run.dt=5e-4", L=12.0)
+    sim = Simulation(cfg)
+    sim.run(cycles=2)
+    N = sim.n
+    kappa = gs * (1 + p * p / 3) / (1 + p * p)
+    expected = (1 + p * p) * math.pi**2 * A0**2 / (1 + (OMEGA / kappa) ** 2)
+    expected += (cfg.noise.Lambda_x + cfg.noise.Lambda_y) / (2 * gs * (1 + p * p / 3) * N)
+    samples = []
+    for _ in range(4 * 40):  # 4 cycles, 40 phases each
+        sim.run(steps=cfg.steps_per_cycle // 40)
+        ek, tk = sim.grain_kinetic_energies()
+        samples.append(ek - tk)
+    s = np.array(samples)  # (160, R)
+    per_real = s.mean(axis=0)
+    se = per_real.std(ddof=1) / math.sqrt(len(per_real))
+    # 4 standard errors across realisations, plus 1% for the first-order phase lag of the
+    # integrator (w dt / 2 = 1.6e-3 rad changes |V|^2 by less than 1e-5) and collisional
+    # momentum exchange with the noise, which the rigid-body estimate leaves out
+    assert per_real.mean() == pytest.approx(expected, abs=4 * se + 0.01 * expected)

@@ -1,0 +1,134 @@
+"""Throughput benchmarks: particle-steps per second against batch size, scene and precision.
+
+    python -m warpgran.bench --device cuda:0 --batches 1,16,128,1024,4096 --json bench.json
+
+prints one table row per (scene, phi, precision, realisations) with the wall time per step and
+the particle-steps per second, all measured in the same process, one after another. Variants
+(rebuild interval, accumulators on/off, noise on/off) are rows of their own so that ratios are
+side by side. Speed is only ever measured here, never in unit tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .config import ConfigError, load_config
+from .observables import Measurement
+from .simulation import Simulation, resolve_device
+
+SCENES = {
+    "bed": ["inclusions.mode=none"],
+    "fixed": ["inclusions.mode=fixed", "inclusions.d=2.0"],
+    "free": ["inclusions.mode=free"],
+}
+
+
+@dataclass
+class Row:
+    scene: str
+    phi: float
+    precision: str
+    realisations: int
+    particles: int
+    variant: str
+    steps: int
+    seconds: float
+
+    @property
+    def steps_per_s(self) -> float:
+        return self.steps / self.seconds
+
+    @property
+    def particle_steps_per_s(self) -> float:
+        return self.steps * self.particles / self.seconds
+
+
+def time_batch(overrides: list[str], device: str, steps: int, accumulators: bool = True,
+               warmup_steps: int | None = None) -> tuple[int, float, int]:
+    """Wall time of ``steps`` steps of one batch (after a warm-up that compiles and captures).
+
+    Returns (particles in the batch, seconds, steps actually timed). The initial relaxation and
+    the warm-up are not timed. ``accumulators`` attaches the config's accumulators.
+    """
+    cfg = load_config(None, overrides)
+    if accumulators:
+        m = Measurement(cfg, range(cfg.run.realisations), device=device)
+        sim = m.sim
+    else:
+        sim = Simulation(cfg, device=device)
+    S = sim.rebuild_every
+    steps = max(S, (steps // S) * S)
+    sim.run(steps=warmup_steps or 2 * S)
+    wp.synchronize_device(sim.device)
+    t0 = time.perf_counter()
+    sim.run(steps=steps)
+    wp.synchronize_device(sim.device)
+    return sim.R * sim.n, time.perf_counter() - t0, steps
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m warpgran.bench", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--scenes", default="bed,fixed,free")
+    ap.add_argument("--phi", default="0.6,0.75")
+    ap.add_argument("--batches", default="1,16,128")
+    ap.add_argument("--precision", default="float32")
+    ap.add_argument("--L", type=float, default=32.0)
+    ap.add_argument("--steps", type=int, default=2000, help="timed steps per row")
+    ap.add_argument("--variants", default="default",
+                    help="comma list: default, bare (no accumulators), nonoise, rebuild=K")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra config override")
+    ap.add_argument("--json", default=None, help="also write the rows as JSON here")
+    args = ap.parse_args(argv)
+    device = resolve_device(args.device)
+    rows: list[Row] = []
+    name = wp.get_device(device).name
+    print(f"# warpgran.bench on {device} ({name}), warp {wp.config.version}, {time.strftime('%Y-%m-%d')}")
+    print(f"# {'scene':6s} {'phi':>5s} {'prec':8s} {'R':>6s} {'particles':>10s} {'variant':14s} "
+          f"{'us/step':>9s} {'steps/s':>10s} {'pstep/s':>10s}")
+    for scene in args.scenes.split(","):
+        for phi in [float(p) for p in args.phi.split(",")]:
+            for prec in args.precision.split(","):
+                for R in [int(b) for b in args.batches.split(",")]:
+                    for variant in args.variants.split(","):
+                        ov = SCENES[scene] + [f"grains.phi={phi}", f"run.precision={prec}", f"box.L={args.L}",
+                                              f"run.realisations={R}", "run.transient_cycles=0",
+                                              "run.cycles=1000000"] + args.set
+                        acc = True
+                        if variant == "bare":
+                            acc = False
+                        elif variant == "nonoise":
+                            ov += ["noise.Lambda_x=0", "noise.Lambda_y=0"]
+                        elif variant.startswith("rebuild="):
+                            ov += [f"neighbors.rebuild_every={int(variant.split('=')[1])}"]
+                        elif variant != "default":
+                            raise SystemExit(f"--variants: unknown variant {variant!r}")
+                        try:
+                            particles, sec, steps = time_batch(ov, device, args.steps, accumulators=acc)
+                        except ConfigError as e:
+                            raise SystemExit(f"error: {e}")
+                        row = Row(scene, phi, prec, R, particles, variant, steps, sec)
+                        rows.append(row)
+                        print(f"  {scene:6s} {phi:5.2f} {prec:8s} {R:6d} {particles:10d} {variant:14s} "
+                              f"{1e6 * sec / steps:9.1f} {row.steps_per_s:10.3g} {row.particle_steps_per_s:10.3g}",
+                              flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"device": device, "device_name": name, "warp": wp.config.version,
+                       "host": platform.node(), "date": time.strftime("%Y-%m-%d"),
+                       "argv": sys.argv, "rows": [dict(r.__dict__, steps_per_s=r.steps_per_s,
+                                                       particle_steps_per_s=r.particle_steps_per_s)
+                                                  for r in rows]}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
