@@ -134,7 +134,10 @@ class Neighbors:
 class Scene:
     """Initial conditions built on the host (see :mod:`warpgran.scene`)."""
 
-    overlap_tolerance: float = _f(0.01, "largest overlap delta [sigma_g] allowed in an initial state",
+    # 0.05: the driven bed's own largest instantaneous overlap is 0.017 (phi = 0.75) to 0.028
+    # (phi = 0.85) in a 12 x 12 box (docs/validation.md); dense packings (phi >= 0.85) jam near
+    # 0.02-0.05 in the relaxation, below what the dynamics produce within a few contact times
+    overlap_tolerance: float = _f(0.05, "largest overlap delta [sigma_g] allowed in an initial state",
                                   lo=0.0, lo_open=True, hi=0.1)
     relax_time: float = _f(4.0, "longest soft relaxation of the initial packing [tau]", lo=0.0)
 
@@ -147,6 +150,20 @@ class Measure:
                              lo=0.0, hi=1.0, hi_open=True)
     force_every: int = _f(1, "steps between fixed-pair force samples", lo=1, kind=int)
     blocks: int = _f(16, "time blocks per realisation for correlated error bars", lo=1, kind=int)
+    landscape_bin: float = _f(0.05, "free pair: bin width of the r = X_a - X_b histograms [sigma_g]",
+                              lo=0.0, lo_open=True, hi=1.0)
+    angle_bins: int = _f(18, "free pair: bins of the folded angle alpha in [0, pi/2] (polar histogram)",
+                         lo=1, kind=int)
+    profiles: str = _f("auto", "strip profiles along the inclusion axis: auto (fixed and single scenes), on, off",
+                       choices=("auto", "on", "off"))
+    profile_cell: float = _f(0.2, "profile cell size along and across the axis [sigma_g]", lo=0.0, lo_open=True, hi=1.0)
+    profile_width: float = _f(1.0, "profile strip width across the axis [sigma_g]", lo=0.0, lo_open=True)
+    jumps: str = _f("auto", "one-cycle jumps P(Delta) and MSD: auto (bed scenes), on, off",
+                    choices=("auto", "on", "off"))
+    jump_range: float = _f(4.0, "largest |Delta| histogrammed per component [sigma_g]", lo=0.0, lo_open=True)
+    jump_bin: float = _f(0.02, "bin width of the jump histograms [sigma_g]", lo=0.0, lo_open=True)
+    msd_max_lag: int = _f(1024, "longest MSD lag [cycles]; time origins restart every min(this, run.cycles) cycles",
+                          lo=1, kind=int)
 
 
 @dataclass(frozen=True)
@@ -161,7 +178,8 @@ class Run:
     seed: int = _f(2024, "root seed; realisation i uses SeedSequence(seed, spawn_key=(i,))", lo=0, kind=int)
     device: str = _f("auto", "warp device: auto | cpu | cuda | cuda:N")
     precision: str = _f("float32", "kernel floating point type", choices=("float32", "float64"))
-    batch: int = _f(0, "realisations advanced together on one device; 0 = all", lo=0, kind=int)
+    batch: int = _f(0, "realisations advanced together on one device (one ensemble task); "
+                       "0 = auto (warpgran.ensemble.auto_batch)", lo=0, kind=int)
 
 
 SECTIONS = {
@@ -412,14 +430,14 @@ def _check_consistency(cfg: Config) -> None:
                           f"(shortest contact time t_c = {tc:.4g} for contact.k = {cfg.contact.k!r})")
     if cfg.n_grains < 1:
         raise ConfigError(f"grains.phi = {cfg.grains.phi!r}: gives no grain in a box of side {cfg.box.L!r}")
+    inc = cfg.inclusions
+    if cfg.n_inclusions and inc.diameter >= cfg.box.L / 3.0:
+        raise ConfigError(f"inclusions.diameter = {inc.diameter!r}: expected < L/3 = {cfg.box.L / 3:.4g}")
     reach = cfg.sigma_max + cfg.neighbors.skin
     if cfg.box.L < 3.0 * reach:
         raise ConfigError(f"box.L = {cfg.box.L!r}: out of range, expected L >= 3 x interaction range "
                           f"(sigma_max + skin = {reach:.4g}) = {3 * reach:.4g}")
-    inc = cfg.inclusions
     if cfg.n_inclusions:
-        if inc.diameter >= cfg.box.L / 3.0:
-            raise ConfigError(f"inclusions.diameter = {inc.diameter!r}: expected < L/3 = {cfg.box.L / 3:.4g}")
         if inc.mode == "fixed":
             r = inc.d + inc.diameter
             if r >= cfg.box.L / 2.0:

@@ -22,16 +22,15 @@ import functools
 import numpy as np
 import warp as wp
 
+# result layouts (columns, bins) live with their reader, which must not import warp
+from .analysis import (BED_COLUMNS, JUMP_COLUMNS, MSD_COLUMNS, PAIR_BLOCK_COLUMNS, PAIR_COLUMNS,  # noqa: F401
+                       PROFILE_COLUMNS, jump_geometry, landscape_geometry, msd_lags, profile_geometry)
 from .config import Config
 from .simulation import Simulation
 from .space import minimum_image
 
 # ---------------------------------------------------------------- fixed-pair forces
 
-#: columns of PairForces' per-realisation sums
-PAIR_COLUMNS = ("count", "Fa_x", "Fa_y", "Fb_x", "Fb_y", "F_r", "F_t", "F_r2", "F_t2")
-#: columns of PairForces' per-block sums
-PAIR_BLOCK_COLUMNS = ("count", "F_r", "F_t")
 
 
 @functools.lru_cache(maxsize=None)
@@ -152,8 +151,6 @@ class PairForces:
 
 # ---------------------------------------------------------------- bed kinetic energies
 
-#: columns of BedEnergies' per-realisation sums
-BED_COLUMNS = ("count", "e_k", "t_k", "e_k2", "t_k2")
 
 
 @functools.lru_cache(maxsize=None)
@@ -195,7 +192,9 @@ def _bed_energy_kernel(scalar, n_incl: int):
             smv2 += mj * (vx * vx + vy * vy)
             px += mj * vx
             py += mj * vy
-        N = wp.float64(p.n - n_incl)
+        # a scene of inclusions only (tests) has no grains: energies 0, not 0/0
+        N = wp.max(wp.float64(p.n - n_incl), wp.float64(1.0))
+        sm = wp.max(sm, wp.float64(1.0e-300))
         ek = wp.float64(0.5) * smv2 / N
         # sum m |v - V_cm|^2 = sum m v^2 - |P|^2 / M
         tk = wp.float64(0.5) * (smv2 - (px * px + py * py) / sm) / N
@@ -262,19 +261,499 @@ class BedEnergies:
         self.series.assign(s["bed_energy_series"])
 
 
+# ---------------------------------------------------------------- once-per-cycle sampling
+
+
+def sample_step(cfg: Config, rebuild_every: int) -> int:
+    """Step within the cycle (0 <= s < steps_per_cycle) of once-per-cycle samples.
+
+    Chunk kernels run only at chunk ends, every ``rebuild_every`` steps, so the sampled step is
+    the chunk end nearest to ``measure.sample_phase * steps_per_cycle`` (modulo the cycle): the
+    realised phase is ``sample_step / steps_per_cycle``, within ``rebuild_every / 2`` steps of
+    the requested one.
+    """
+    spc = cfg.steps_per_cycle
+    S = rebuild_every
+    return int(round(cfg.measure.sample_phase * spc / S)) * S % spc
+
+
+def cycle_window(cfg: Config, rebuild_every: int) -> tuple[int, int, int]:
+    """(first, end, s): once-per-cycle samples at steps first, first + spc, ... < end.
+
+    ``s`` is :func:`sample_step`; ``first`` is the first step = s (mod spc) after the transient
+    (``transient_cycles * spc + s``, or one cycle later when s = 0: a measured cycle's end), and
+    ``end = first + cycles * spc``, so there are exactly ``run.cycles`` samples, all chunk ends.
+    """
+    spc = cfg.steps_per_cycle
+    s = sample_step(cfg, rebuild_every)
+    first = cfg.run.transient_cycles * spc + (s if s > 0 else spc)
+    return first, first + cfg.run.cycles * spc, s
+
+
+# ---------------------------------------------------------------- free-pair landscape
+
+
+@functools.lru_cache(maxsize=None)
+def _landscape_kernel(scalar):
+    vec2 = wp.types.vector(2, scalar)
+    vec3 = wp.types.vector(3, scalar)
+
+    @wp.struct
+    class LandscapeParams:
+        start: wp.int64
+        end: wp.int64
+        spc: wp.int64
+        phase_step: wp.int64
+        n: int
+        L: scalar
+        nb: int
+        bin_xy: wp.float64
+        n_r: int
+        bin_r: wp.float64
+        n_alpha: int
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def accumulate_landscape(
+        p: LandscapeParams,
+        clock: wp.array(dtype=wp.int64),
+        x: wp.array(dtype=vec3),
+        # outputs
+        hist: wp.array2d(dtype=wp.int64),
+        polar: wp.array3d(dtype=wp.int64),
+    ):
+        g = wp.tid()
+        step = clock[0]
+        # once per cycle, at the chunk end nearest the sample phase, inside the measured window
+        if step < p.start or step >= p.end:
+            return
+        if step % p.spc != p.phase_step:
+            return
+        xa = x[g * p.n]
+        xb = x[g * p.n + 1]
+        # r = X_a - X_b, minimum image (MODEL.md, dimer geometry)
+        r = minimum_image(vec2(xa[0] - xb[0], xa[1] - xb[1]), p.L)
+        rx = wp.float64(r[0])
+        ry = wp.float64(r[1])
+        half = wp.float64(0.5) * wp.float64(p.L)
+        ix = wp.clamp(int(wp.floor((rx + half) / p.bin_xy)), 0, p.nb - 1)
+        iy = wp.clamp(int(wp.floor((ry + half) / p.bin_xy)), 0, p.nb - 1)
+        # integer counts are order independent, so the shared histogram may use atomics
+        wp.atomic_add(hist, ix, iy, wp.int64(1))
+        rn = wp.sqrt(rx * rx + ry * ry)
+        # radial bin n_r collects r >= L/2 (the corners of the minimum-image square), so the
+        # polar histogram holds every sample and normalises itself
+        ir = wp.min(int(wp.floor(rn / p.bin_r)), p.n_r)
+        # fold r -> -r and y -> -y: alpha into [0, pi/2]
+        a = wp.atan2(wp.abs(ry), wp.abs(rx))
+        ia = wp.clamp(int(wp.floor(a / wp.float64(1.5707963267948966) * wp.float64(p.n_alpha))), 0, p.n_alpha - 1)
+        polar[g, ir, ia] = polar[g, ir, ia] + wp.int64(1)
+
+    return LandscapeParams, accumulate_landscape
+
+
+class PairLandscape:
+    """Free-pair histograms of r = X_a - X_b (MODEL.md, Measurements 1-3).
+
+    Sampled once per tray cycle at step ``s`` of the cycle (see :func:`sample_step`) for the
+    ``run.cycles`` measured cycles. Results:
+
+    * ``pair_landscape`` (nb, nb) int64, reduction "sum": counts of (r_x, r_y) in bins of width
+      ``L/nb`` on [-L/2, L/2]^2, index ``[i_x, i_y]`` (raw, unfolded).
+    * ``pair_polar`` (R, n_r + 1, n_alpha) int64, reduction "stack": per realisation counts of
+      (r, alpha) with r in bins of ``L/(2 n_r)`` on [0, L/2), the last radial bin holding every
+      r >= L/2, and alpha folded into [0, pi/2] in ``measure.angle_bins`` bins; used for
+      jackknife errors of P(d), P_<, P_> and T_eff.
+    """
+
+    def __init__(self, sim: Simulation):
+        cfg = sim.cfg
+        if sim.n_incl != 2:
+            raise ValueError("PairLandscape needs a pair of inclusions (inclusions.mode = free)")
+        P, self.kernel = _landscape_kernel(sim.scalar)
+        geo = landscape_geometry(cfg.box.L, cfg.measure.landscape_bin)
+        start, end, s = cycle_window(cfg, sim.rebuild_every)
+        p = P()
+        p.start, p.end, p.spc, p.phase_step = start, end, sim.spc, s
+        p.n = sim.n
+        p.L = sim.scalar(cfg.box.L)
+        p.nb = geo["nb"]
+        p.bin_xy = geo["bin_xy"]
+        p.n_r = geo["n_r"]
+        p.bin_r = geo["bin_r"]
+        p.n_alpha = cfg.measure.angle_bins
+        self.p = p
+        self.hist = wp.zeros((geo["nb"], geo["nb"]), dtype=wp.int64, device=sim.device)
+        self.polar = wp.zeros((sim.R, geo["n_r"] + 1, cfg.measure.angle_bins), dtype=wp.int64, device=sim.device)
+
+    def launch_step(self, sim: Simulation):
+        pass
+
+    def launch_chunk(self, sim: Simulation):
+        wp.launch(self.kernel, dim=sim.R, device=sim.device, inputs=[self.p, sim.clock, sim.x],
+                  outputs=[self.hist, self.polar])
+
+    def results(self) -> dict[str, np.ndarray]:
+        return {"pair_landscape": self.hist.numpy().copy(), "pair_polar": self.polar.numpy().copy()}
+
+    def state_dict(self):
+        return self.results()
+
+    def load_state_dict(self, s):
+        self.hist.assign(s["pair_landscape"])
+        self.polar.assign(s["pair_polar"])
+
+
+# ---------------------------------------------------------------- strip profiles
+
+@functools.lru_cache(maxsize=None)
+def _profile_kernel(scalar, n_incl: int):
+    vec3 = wp.types.vector(3, scalar)
+    vec2 = wp.types.vector(2, scalar)
+
+    @wp.struct
+    class ProfileParams:
+        start: wp.int64
+        every: wp.int64
+        n: int
+        L: wp.float64
+        ns: int
+        nu: int
+        cell: wp.float64
+        ux: wp.float64  # axis direction without a pair (single inclusion, bed)
+        uy: wp.float64
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def accumulate_profile(
+        p: ProfileParams,
+        clock: wp.array(dtype=wp.int64),
+        x: wp.array(dtype=vec3),
+        v: wp.array(dtype=vec2),
+        mass: wp.array(dtype=wp.float64),
+        area: wp.array(dtype=wp.float64),
+        # outputs
+        acc: wp.array4d(dtype=wp.float64),
+        samples: wp.array(dtype=wp.float64),
+    ):
+        g = wp.tid()
+        step = clock[0]
+        if step < p.start:
+            return
+        if (step - p.start) % p.every != wp.int64(0):
+            return
+        base = g * p.n
+        L = p.L
+        # strip origin and axis: pair midpoint and rhat = (X_b - X_a)/|X_b - X_a|
+        ox = wp.float64(0.5) * L
+        oy = wp.float64(0.5) * L
+        ex = p.ux
+        ey = p.uy
+        if wp.static(n_incl >= 1):
+            xa = x[base]
+            ox = wp.float64(xa[0])
+            oy = wp.float64(xa[1])
+        if wp.static(n_incl == 2):
+            xb = x[base + 1]
+            rx = wp.float64(xb[0]) - ox
+            ry = wp.float64(xb[1]) - oy
+            rx = rx - L * wp.round(rx / L)
+            ry = ry - L * wp.round(ry / L)
+            rn = wp.sqrt(rx * rx + ry * ry)
+            ex = rx / rn
+            ey = ry / rn
+            ox = ox + wp.float64(0.5) * rx
+            oy = oy + wp.float64(0.5) * ry
+        # one thread per realisation, grains in index order: deterministic float64 sums
+        sm = wp.float64(0.0)
+        px = wp.float64(0.0)
+        py = wp.float64(0.0)
+        for j in range(n_incl, p.n):
+            mj = mass[base + j]
+            vj = v[base + j]
+            sm += mj
+            px += mj * wp.float64(vj[0])
+            py += mj * wp.float64(vj[1])
+        sm = wp.max(sm, wp.float64(1.0e-300))  # no grains: nothing is binned below
+        vcx = px / sm
+        vcy = py / sm
+        half_s = wp.float64(0.5) * wp.float64(p.ns) * p.cell
+        half_u = wp.float64(0.5) * wp.float64(p.nu) * p.cell
+        for j in range(n_incl, p.n):
+            i = base + j
+            xi = x[i]
+            dx = wp.float64(xi[0]) - ox
+            dy = wp.float64(xi[1]) - oy
+            dx = dx - L * wp.round(dx / L)
+            dy = dy - L * wp.round(dy / L)
+            s = dx * ex + dy * ey
+            u = -dx * ey + dy * ex  # along that = rhat rotated by +pi/2
+            a = int(wp.floor((s + half_s) / p.cell))
+            b = int(wp.floor((u + half_u) / p.cell))
+            if a >= 0 and a < p.ns and b >= 0 and b < p.nu:
+                vj = v[i]
+                vx = wp.float64(vj[0])
+                vy = wp.float64(vj[1])
+                mj = mass[i]
+                acc[g, a, b, 0] = acc[g, a, b, 0] + wp.float64(1.0)
+                acc[g, a, b, 1] = acc[g, a, b, 1] + area[i]
+                acc[g, a, b, 2] = acc[g, a, b, 2] + wp.float64(0.5) * mj * (vx * vx + vy * vy)
+                acc[g, a, b, 3] = acc[g, a, b, 3] + wp.float64(0.5) * mj * ((vx - vcx) * (vx - vcx) + (vy - vcy) * (vy - vcy))
+        samples[g] = samples[g] + wp.float64(1.0)
+
+    return ProfileParams, accumulate_profile
+
+
+class Profiles:
+    """Grain profiles in a strip along the inclusion axis (MODEL.md, Measurements 7).
+
+    Strip of length L and width ``measure.profile_width`` centred on the axis: for a pair the
+    midpoint of X_a, X_b and the direction rhat = (X_b - X_a)/|X_b - X_a|; for one inclusion
+    its centre and the direction (cos alpha, sin alpha) of ``inclusions.alpha``; without
+    inclusions the box centre and e_x. Coordinates s = (x - origin).rhat (along), u = (x - origin).that
+    (across), minimum image; cells of ``L/ns`` in both (see :func:`profile_geometry`). A grain is
+    binned by its centre. Near the strip ends (|s| -> L/2) a cell may lie partly outside the
+    minimum-image square for oblique axes and is then under-sampled.
+
+    Sampled at chunk ends (every ``rebuild_every`` steps, all tray phases) after the transient.
+    Results, reduction "stack": ``profile`` (R, ns, nu, 4) float64 sums over samples of
+    :data:`PROFILE_COLUMNS` per cell: number of grains, grain area pi sigma^2/4 [sigma_g^2],
+    m|v|^2/2 and m|v - V_cm|^2/2 [m0 sigma_g^2/tau^2] (V_cm the grains' centre-of-mass velocity
+    at that sample); ``profile_samples`` (R,) the number of samples.
+    """
+
+    def __init__(self, sim: Simulation):
+        cfg = sim.cfg
+        P, self.kernel = _profile_kernel(sim.scalar, sim.n_incl)
+        geo = profile_geometry(cfg.box.L, cfg.measure.profile_cell, cfg.measure.profile_width)
+        p = P()
+        p.start = cfg.run.transient_cycles * sim.spc
+        p.every = sim.rebuild_every
+        p.n = sim.n
+        p.L = float(cfg.box.L)
+        p.ns, p.nu, p.cell = geo["ns"], geo["nu"], geo["cell"]
+        a = cfg.inclusions.alpha if sim.n_incl == 1 else 0.0
+        p.ux, p.uy = float(np.cos(a)), float(np.sin(a))
+        self.p = p
+        self.mass = wp.array(sim.mass, dtype=wp.float64, device=sim.device)
+        self.area = wp.array(np.pi * sim.diameter**2 / 4.0, dtype=wp.float64, device=sim.device)
+        self.acc = wp.zeros((sim.R, geo["ns"], geo["nu"], len(PROFILE_COLUMNS)), dtype=wp.float64, device=sim.device)
+        self.samples = wp.zeros(sim.R, dtype=wp.float64, device=sim.device)
+
+    def launch_step(self, sim: Simulation):
+        pass
+
+    def launch_chunk(self, sim: Simulation):
+        wp.launch(self.kernel, dim=sim.R, device=sim.device,
+                  inputs=[self.p, sim.clock, sim.x, sim.v, self.mass, self.area], outputs=[self.acc, self.samples])
+
+    def results(self) -> dict[str, np.ndarray]:
+        return {"profile": self.acc.numpy().copy(), "profile_samples": self.samples.numpy().copy()}
+
+    def state_dict(self):
+        return self.results()
+
+    def load_state_dict(self, s):
+        self.acc.assign(s["profile"])
+        self.samples.assign(s["profile_samples"])
+
+
+# ---------------------------------------------------------------- one-cycle jumps and MSD
+
+@functools.lru_cache(maxsize=None)
+def _jump_kernel(scalar, n_incl: int):
+    vec3 = wp.types.vector(3, scalar)
+
+    @wp.struct
+    class JumpParams:
+        start: wp.int64
+        end: wp.int64
+        spc: wp.int64
+        phase_step: wp.int64
+        n: int
+        L: wp.float64
+        nbin: int
+        bin: wp.float64
+        J: wp.float64
+        max_lag: wp.int64
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def accumulate_jumps(
+        p: JumpParams,
+        clock: wp.array(dtype=wp.int64),
+        x: wp.array(dtype=vec3),
+        image: wp.array(dtype=wp.vec2i),
+        lag_index: wp.array(dtype=wp.int32),
+        prev: wp.array(dtype=wp.vec2d),
+        origin: wp.array(dtype=wp.vec2d),
+        meta: wp.array2d(dtype=wp.int64),
+        # outputs
+        mom: wp.array2d(dtype=wp.float64),
+        hist_xy: wp.array2d(dtype=wp.int64),
+        hist_abs: wp.array(dtype=wp.int64),
+        msd: wp.array3d(dtype=wp.float64),
+    ):
+        g = wp.tid()
+        step = clock[0]
+        if step < p.start or step >= p.end:
+            return
+        if step % p.spc != p.phase_step:
+            return
+        k = meta[g, 0]  # samples taken so far: this one is cycle k of the measurement
+        lag = k - meta[g, 1]
+        li = int(-1)
+        if k > wp.int64(0) and lag <= p.max_lag:
+            li = int(lag_index[int(lag)])
+        restart = k == wp.int64(0) or lag == p.max_lag
+        base = g * p.n
+        for j in range(n_incl, p.n):
+            i = base + j
+            xi = x[i]
+            im = image[i]
+            # unwrapped position from the tracked image counts
+            u = wp.vec2d(wp.float64(xi[0]) + p.L * wp.float64(im[0]), wp.float64(xi[1]) + p.L * wp.float64(im[1]))
+            if k > wp.int64(0):
+                d = u - prev[i]
+                dx = d[0]
+                dy = d[1]
+                mom[g, 0] = mom[g, 0] + wp.float64(1.0)
+                mom[g, 1] = mom[g, 1] + dx
+                mom[g, 2] = mom[g, 2] + dx * dx
+                mom[g, 3] = mom[g, 3] + dx * dx * dx
+                mom[g, 4] = mom[g, 4] + dx * dx * dx * dx
+                mom[g, 5] = mom[g, 5] + dy
+                mom[g, 6] = mom[g, 6] + dy * dy
+                mom[g, 7] = mom[g, 7] + dy * dy * dy
+                mom[g, 8] = mom[g, 8] + dy * dy * dy * dy
+                # integer histograms shared by the batch: atomics are order independent
+                bx = int(wp.floor((dx + p.J) / p.bin))
+                if bx >= 0 and bx < p.nbin:
+                    wp.atomic_add(hist_xy, 0, bx, wp.int64(1))
+                by = int(wp.floor((dy + p.J) / p.bin))
+                if by >= 0 and by < p.nbin:
+                    wp.atomic_add(hist_xy, 1, by, wp.int64(1))
+                ba = int(wp.floor(wp.sqrt(dx * dx + dy * dy) / p.bin))
+                if ba < p.nbin // 2:
+                    wp.atomic_add(hist_abs, ba, wp.int64(1))
+            if li >= 0:
+                e = u - origin[i]
+                msd[g, li, 1] = msd[g, li, 1] + wp.float64(1.0)
+                msd[g, li, 2] = msd[g, li, 2] + wp.dot(e, e)
+            prev[i] = u
+            if restart:
+                origin[i] = u
+        if restart:
+            meta[g, 1] = k
+        meta[g, 0] = k + wp.int64(1)
+
+    return JumpParams, accumulate_jumps
+
+
+class Jumps:
+    """Grain displacements over one tray cycle, P(Delta), and the mean squared displacement.
+
+    Unwrapped grain positions u = x + L * image are read once per cycle at the sample step (see
+    :func:`sample_step`) of each measured cycle; Delta = u(cycle k) - u(cycle k-1), so a
+    realisation of ``run.cycles`` cycles gives ``run.cycles - 1`` jumps per grain. Displacements
+    are in the lab frame (the tray returns to the same place after a period), centre-of-mass
+    drift included. MSD: time origins at cycles 0, T, 2T, ... with T = the longest lag
+    (see :func:`msd_lags`), |u(origin + lag) - u(origin)|^2 summed over grains at each lag.
+
+    Results: ``jump_moments`` (R, 9) "stack", sums of :data:`JUMP_COLUMNS`; ``jump_hist_xy``
+    (2, nbin) int64 "sum", counts of Delta_x (row 0) and Delta_y (row 1) in bins of
+    ``measure.jump_bin`` on [-J, J]; ``jump_hist_abs`` (nbin/2,) int64 "sum", counts of |Delta|
+    on [0, J] (see :func:`jump_geometry`); ``msd`` (R, n_lags, 3) "stack", columns
+    :data:`MSD_COLUMNS` (lag [cycles], grain-samples, sum of |Delta r|^2 [sigma_g^2]).
+    """
+
+    def __init__(self, sim: Simulation):
+        cfg = sim.cfg
+        P, self.kernel = _jump_kernel(sim.scalar, sim.n_incl)
+        geo = jump_geometry(cfg.measure.jump_range, cfg.measure.jump_bin)
+        start, end, s = cycle_window(cfg, sim.rebuild_every)
+        lags = msd_lags(cfg.run.cycles, cfg.measure.msd_max_lag)
+        p = P()
+        p.start, p.end, p.spc, p.phase_step = start, end, sim.spc, s
+        p.n = sim.n
+        p.L = float(cfg.box.L)
+        p.nbin, p.bin, p.J = geo["nbin"], geo["bin"], geo["J"]
+        p.max_lag = int(lags[-1])
+        self.p = p
+        table = np.full(int(lags[-1]) + 1, -1, dtype=np.int32)
+        table[lags] = np.arange(len(lags), dtype=np.int32)
+        dev = sim.device
+        self.lag_index = wp.array(table, dtype=wp.int32, device=dev)
+        self.prev = wp.zeros(sim.R * sim.n, dtype=wp.vec2d, device=dev)
+        self.origin = wp.zeros(sim.R * sim.n, dtype=wp.vec2d, device=dev)
+        self.meta = wp.zeros((sim.R, 2), dtype=wp.int64, device=dev)
+        self.mom = wp.zeros((sim.R, len(JUMP_COLUMNS)), dtype=wp.float64, device=dev)
+        self.hist_xy = wp.zeros((2, geo["nbin"]), dtype=wp.int64, device=dev)
+        self.hist_abs = wp.zeros(geo["nbin"] // 2, dtype=wp.int64, device=dev)
+        m = np.zeros((sim.R, len(lags), len(MSD_COLUMNS)))
+        m[:, :, 0] = lags
+        self.msd = wp.array(m, dtype=wp.float64, device=dev)
+
+    def launch_step(self, sim: Simulation):
+        pass
+
+    def launch_chunk(self, sim: Simulation):
+        wp.launch(self.kernel, dim=sim.R, device=sim.device,
+                  inputs=[self.p, sim.clock, sim.x, sim.image, self.lag_index, self.prev, self.origin, self.meta],
+                  outputs=[self.mom, self.hist_xy, self.hist_abs, self.msd])
+
+    def results(self) -> dict[str, np.ndarray]:
+        return {"jump_moments": self.mom.numpy().copy(), "jump_hist_xy": self.hist_xy.numpy().copy(),
+                "jump_hist_abs": self.hist_abs.numpy().copy(), "msd": self.msd.numpy().copy()}
+
+    def state_dict(self):
+        s = self.results()
+        s.update({"jump_prev": self.prev.numpy().copy(), "jump_origin": self.origin.numpy().copy(),
+                  "jump_meta": self.meta.numpy().copy()})
+        return s
+
+    def load_state_dict(self, s):
+        self.mom.assign(s["jump_moments"])
+        self.hist_xy.assign(s["jump_hist_xy"])
+        self.hist_abs.assign(s["jump_hist_abs"])
+        self.msd.assign(s["msd"])
+        self.prev.assign(s["jump_prev"])
+        self.origin.assign(s["jump_origin"])
+        self.meta.assign(s["jump_meta"])
+
+
 REDUCTIONS = {
     "pair_forces": "stack",
     "pair_force_blocks": "stack",
     "bed_energies": "stack",
     "bed_energy_series": "stack",
+    "pair_landscape": "sum",
+    "pair_polar": "stack",
+    "profile": "stack",
+    "profile_samples": "stack",
+    "jump_moments": "stack",
+    "jump_hist_xy": "sum",
+    "jump_hist_abs": "sum",
+    "msd": "stack",
 }
 
 
 def enabled_accumulators(cfg: Config) -> list[type]:
-    """The accumulator classes a config needs (only these are compiled and launched)."""
+    """The accumulator classes a config needs (only these are compiled and launched).
+
+    Always :class:`BedEnergies`; :class:`PairForces` for fixed pairs and single inclusions;
+    :class:`PairLandscape` for free pairs; :class:`Profiles` where ``measure.profiles`` is
+    ``on``, or ``auto`` with fixed/single inclusions; :class:`Jumps` where ``measure.jumps`` is
+    ``on``, or ``auto`` in a bed (no inclusions).
+    """
+    mode = cfg.inclusions.mode
     acc: list[type] = [BedEnergies]
-    if cfg.inclusions.mode in ("fixed", "single"):
+    if mode in ("fixed", "single"):
         acc.append(PairForces)
+    if mode == "free":
+        acc.append(PairLandscape)
+    m = cfg.measure
+    if m.profiles == "on" or (m.profiles == "auto" and mode in ("fixed", "single")):
+        acc.append(Profiles)
+    if m.jumps == "on" or (m.jumps == "auto" and mode == "none"):
+        acc.append(Jumps)
     return acc
 
 

@@ -1,0 +1,138 @@
+"""Figures from synthetic results and from a tiny real measurement: every figure renders to PNG and PDF."""
+
+import numpy as np
+from matplotlib.figure import Figure
+
+import warpgran as wg
+from warpgran import analysis as an
+from warpgran import plot
+from warpgran.observables import Measurement
+
+L = 10.0
+
+
+def cfgdict(mode, phi=0.75, A0=1.5, d=2.0, alpha=0.0):
+    return {"box.L": L, "grains.phi": phi, "drive.A0": A0, "inclusions.mode": mode, "inclusions.d": d,
+            "inclusions.alpha": alpha, "measure.jump_bin": 0.1, "noise.Lambda_x": 50.0}
+
+
+def free_record(rng, A0):
+    geo = an.landscape_geometry(L, 0.25)
+    R, n = 8, 4000
+    polar = np.zeros((R, geo["n_r"] + 1, 6), dtype=np.int64)
+    hist = np.zeros((geo["nb"], geo["nb"]), dtype=np.int64)
+    e = np.linspace(-L / 2, L / 2, geo["nb"] + 1)
+    for g in range(R):
+        r = rng.uniform(-L / 2, L / 2, size=(n, 2))
+        r = r[np.hypot(r[:, 0], r[:, 1]) > 1.5][: n // 2]
+        hist += np.histogram2d(r[:, 0], r[:, 1], bins=[e, e])[0].astype(np.int64)
+        ir = np.minimum((np.hypot(r[:, 0], r[:, 1]) / geo["bin_r"]).astype(int), geo["n_r"])
+        ia = np.minimum((np.arctan2(np.abs(r[:, 1]), np.abs(r[:, 0])) / (np.pi / 2) * 6).astype(int), 5)
+        np.add.at(polar[g], (ir, ia), 1)
+    return {"config": cfgdict("free", A0=A0), "pair_landscape": hist, "pair_polar": polar,
+            "bed_energies": bed(rng)}
+
+
+def bed(rng, R=4):
+    # sums over 10 samples of e_k ~ 30, t_k ~ 10 (the synthetic profiles' bulk values)
+    return np.stack([np.full(R, 10.0), 10 * (30 + 0.1 * rng.normal(size=R)), 10 * (10 + 0.1 * rng.normal(size=R)),
+                     np.full(R, 9000.0), np.full(R, 1000.0)], axis=1)
+
+
+def fixed_record(rng, mode, d, alpha, A0=1.5, profile=False):
+    R, B = 4, 4
+    F2 = -(1 + np.cos(alpha) ** 2)
+    pf = np.zeros((R, 9))
+    pf[:, 0] = 100
+    pf[:, 5] = 100 * (F2 / max(d, 0.5) ** 2 + 0.01 * rng.normal(size=R))
+    pf[:, 6] = 100 * 0.01 * rng.normal(size=R)
+    pf[:, 7] = pf[:, 5] ** 2 / 100 + 1
+    pf[:, 8] = 1
+    blk = np.zeros((R, B, 3))
+    blk[..., 0] = 25
+    blk[..., 1] = pf[:, 5, None] / B + 0.01 * rng.normal(size=(R, B))
+    blk[..., 2] = pf[:, 6, None] / B
+    geo = an.profile_geometry(L, 0.2, 1.0)
+    prof = np.zeros((R, geo["ns"], geo["nu"], 4))
+    prof[..., 0] = 5
+    prof[..., 1] = 50 * 0.04 * 0.75  # 50 samples of cells 0.2 x 0.2 at phi = 0.75
+    prof[..., 2] = 5 * 30 * (1 + 0.01 * rng.normal(size=prof.shape[:3]))
+    prof[..., 3] = 5 * 10 * (1 + 0.01 * rng.normal(size=prof.shape[:3]))
+    rec = {"config": cfgdict(mode, d=d, alpha=alpha, A0=A0), "pair_forces": pf, "pair_force_blocks": blk,
+           "bed_energies": bed(rng)}
+    if profile:
+        rec.update({"profile": prof, "profile_samples": np.full(R, 50.0)})
+    return rec
+
+
+def bed_record(rng, phi):
+    R = 4
+    D = [rng.normal(scale=0.3, size=(500, 2)) for _ in range(R)]
+    mom = np.zeros((R, 9))
+    for g, x in enumerate(D):
+        mom[g, 0] = len(x)
+        for j in range(4):
+            mom[g, 1 + j] = np.sum(x[:, 0] ** (j + 1))
+            mom[g, 5 + j] = np.sum(x[:, 1] ** (j + 1))
+    geo = an.jump_geometry(2.0, 0.1)
+    allD = np.concatenate(D)
+    e = np.linspace(-geo["J"], geo["J"], geo["nbin"] + 1)
+    hxy = np.stack([np.histogram(allD[:, k], bins=e)[0] for k in range(2)])
+    ha = np.histogram(np.linalg.norm(allD, axis=1), bins=geo["nbin"] // 2, range=(0, geo["J"]))[0]
+    lags = an.msd_lags(100, 64)
+    msd = np.zeros((R, lags.size, 3))
+    msd[:, :, 0] = lags
+    msd[:, :, 1] = 10
+    msd[:, :, 2] = 10 * 0.2 * lags * (1 + 0.05 * rng.normal(size=(R, lags.size)))
+    return {"config": cfgdict("none", phi=phi), "bed_energies": bed(rng), "jump_moments": mom,
+            "jump_hist_xy": hxy, "jump_hist_abs": ha, "msd": msd}
+
+
+def test_render_writes_every_supported_figure(tmp_path):
+    rng = np.random.default_rng(30)
+    recs = [free_record(rng, A0) for A0 in (0.75, 1.5)]
+    for A0 in (0.25, 0.5, 1.0, 1.5):
+        for alpha in (0.0, np.pi / 4, np.pi / 2):
+            recs += [fixed_record(rng, "fixed", d, alpha, A0) for d in (0.0, 1.0, 3.0, 3.5, 4.0)]
+    recs.append(fixed_record(rng, "fixed", 2.0, 0.0, 1.5, profile=True))
+    recs.append(fixed_record(rng, "single", 0.0, 0.0, profile=True))
+    recs += [bed_record(rng, phi) for phi in (0.6, 0.75)]
+    paths = plot.render(recs, tmp_path)
+    names = {p.name for p in paths}
+    for stem in ("fig2_landscape", "fig3_anisotropy", "fig4_radial", "fig5_angular", "fig6_forces",
+                 "fig7_long_range", "fig8_9_formation_energy", "fig10_profiles_0", "fig11_kinetic_energies",
+                 "fig12_jumps"):
+        for ext in ("png", "pdf"):
+            assert f"{stem}.{ext}" in names
+            assert (tmp_path / f"{stem}.{ext}").stat().st_size > 1000
+    table = (tmp_path / "table_teff.csv").read_text().splitlines()
+    assert table[0].startswith("A0,phi,alpha,kT_eff")
+    # one row per alpha at the one A0 (1.5) that has both fixed and free pairs, plus the angle average
+    assert len(table) - 1 == 3 + 1
+
+
+def test_each_figure_function_returns_a_figure():
+    rng = np.random.default_rng(31)
+    rec = free_record(rng, 1.5)
+    dens = an.landscape_density(rec["pair_landscape"], L)
+    assert isinstance(plot.fig_landscape([dens], ["x"]), Figure)
+    rad = an.radial_density(rec["pair_polar"], L)
+    fit = an.inverse_distance_fit(rad, 1.0, 3.0)
+    assert isinstance(plot.fig_radial([fit], ["x"]), Figure)
+    assert isinstance(plot.fig_angular([an.conditional_angular(rec["pair_polar"], L)], ["x"]), Figure)
+    f = an.fold_landscape(rec["pair_landscape"])
+    assert isinstance(plot.fig_anisotropy(f / f.sum(), L / rec["pair_landscape"].shape[0], fit["P_inf"]), Figure)
+
+
+def test_render_from_a_real_measurement(tmp_path):
+    """Results straight from Measurement.results() (plus config) render without reshaping."""
+    base = {"box.L": 8.0, "grains.phi": 0.3, "run.dt": 5e-4, "run.cycles": 3, "run.transient_cycles": 1,
+            "run.device": "cpu", "inclusions.d_min": 1.0, "inclusions.d_max": 2.0, "measure.landscape_bin": 0.25}
+    recs = []
+    for mode in ("free", "fixed", "none"):
+        cfg = wg.load_config(None, overrides={**base, "inclusions.mode": mode})
+        m = Measurement(cfg, [0, 1], device="cpu").advance()
+        recs.append({**m.results(), "config": cfg})
+    paths = plot.render(recs, tmp_path)
+    names = {p.name for p in paths}
+    assert {"fig2_landscape.png", "fig6_forces.png", "fig10_profiles_0.png", "fig12_jumps.png"} <= names

@@ -1,0 +1,436 @@
+"""One function per paper figure, from analysed arrays (see :mod:`warpgran.analysis`), and :func:`render`.
+
+Every function takes the outputs of analysis functions and returns a
+:class:`matplotlib.figure.Figure` built with matplotlib's object API (no pyplot, no global
+backend switch). Error bars are the analysis' standard errors. :func:`render` goes from raw
+results (one record per condition) to PNG and PDF files of every figure the data supports.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from . import analysis as an
+
+SIGMA_I = an.INCLUSION_DIAMETER
+
+
+def _colors(n):
+    from matplotlib import colormaps
+
+    cmap = colormaps["viridis"]
+    return [cmap(x) for x in np.linspace(0.0, 0.9, max(n, 1))]
+
+
+def _label(key) -> str:
+    A0, phi = key[:2]
+    s = f"phi={phi:g}, A0={A0:g}"
+    if len(key) > 2 and key[2] is not None:
+        s += f", alpha={math.degrees(key[2]):.0f} deg"
+    return s
+
+
+def fig_landscape(densities: Sequence[dict], labels: Sequence[str], r_max: float = 5.0) -> Figure:
+    """Fig. 2: heat maps with contours of -ln P(r_x, r_y) (one panel per condition), contact disc in grey."""
+    n = max(len(densities), 1)
+    fig = Figure(figsize=(3.2 * n, 3.0), layout="constrained")
+    axes = fig.subplots(1, n, squeeze=False)[0]
+    for ax, dens, lab in zip(axes, densities, labels):
+        c = dens["centres"]
+        m = np.abs(c) <= r_max
+        F = an.minus_log(dens["P"][np.ix_(m, m)]).T  # rows = r_y for imshow/contour
+        X, Y = np.meshgrid(c[m], c[m])
+        im = ax.pcolormesh(X, Y, F, shading="nearest", cmap="magma_r")
+        if np.isfinite(F).sum() > 4:
+            ax.contour(X, Y, np.nan_to_num(F, nan=np.nanmax(F)), levels=8, colors="k", linewidths=0.5)
+        ax.add_patch(_disc(SIGMA_I))
+        ax.set_aspect("equal")
+        ax.set_xlabel("r_x [sigma_g]")
+        ax.set_ylabel("r_y [sigma_g]")
+        ax.set_title(lab, fontsize=8)
+        fig.colorbar(im, ax=ax, label="-ln P")
+    return fig
+
+
+def _disc(radius):
+    from matplotlib.patches import Circle
+
+    return Circle((0, 0), radius, color="0.7", zorder=3)
+
+
+def fig_anisotropy(folded_P: np.ndarray, bin_width: float, P_inf: float, label: str = "") -> Figure:
+    """Fig. 3: first-quadrant -ln(P / P(inf)) at long range; the exclusion zone P < P(inf) outlined in magenta."""
+    fig = Figure(figsize=(4.2, 3.6), layout="constrained")
+    ax = fig.subplots()
+    nq = folded_P.shape[0]
+    c = bin_width * (np.arange(nq) + 0.5)
+    X, Y = np.meshgrid(c, c)
+    F = (an.minus_log(folded_P) + math.log(P_inf)).T
+    im = ax.pcolormesh(X, Y, F, shading="nearest", cmap="RdBu_r", vmin=-1, vmax=1)
+    good = np.nan_to_num(F, nan=0.0)
+    if np.ptp(good) > 0:
+        ax.contour(X, Y, good, levels=[0.0], colors="magenta", linewidths=1.0)
+    ax.add_patch(_disc(SIGMA_I))
+    ax.set_aspect("equal")
+    ax.set_xlabel("|r_x| [sigma_g]")
+    ax.set_ylabel("|r_y| [sigma_g]")
+    ax.set_title(label, fontsize=8)
+    fig.colorbar(im, ax=ax, label="-ln(P/P(inf))")
+    return fig
+
+
+def fig_radial(fits: Sequence[dict], labels: Sequence[str]) -> Figure:
+    """Fig. 4: -ln(P(d)/P(inf)) against d with error bars and the fitted a/d tail (dashed)."""
+    fig = Figure(figsize=(4.5, 3.4), layout="constrained")
+    ax = fig.subplots()
+    for fit, lab, col in zip(fits, labels, _colors(len(fits))):
+        d = fit["d"]
+        m = d >= 0
+        ax.errorbar(d[m], fit["minus_log_ratio"][m], yerr=fit["minus_log_ratio_err"][m], fmt=".", ms=3, color=col,
+                    label=f"{lab}: a = {fit['a']:.3g} +- {fit['a_err']:.2g}")
+        if np.isfinite(fit["a"]):
+            dd = np.linspace(max(fit["range"][0], 0.2), d.max(), 100)
+            ax.plot(dd, fit["a"] / dd, "--", color=col)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel("d [sigma_g]")
+    ax.set_ylabel("-ln(P(d)/P(inf))")
+    ax.legend(fontsize=7)
+    return fig
+
+
+def fig_angular(angulars: Sequence[dict], labels: Sequence[str]) -> Figure:
+    """Fig. 5: P_<(r*; alpha) (a) and P_>(r*; alpha) (b) with the isotropic 2/pi (dashed)."""
+    fig = Figure(figsize=(7.0, 3.0), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for a, lab, col in zip(angulars, labels, _colors(len(angulars))):
+        for ax, k in zip(axes, ("P_lt", "P_gt")):
+            ax.errorbar(np.degrees(a["alpha"]), a[k], yerr=a[k + "_err"], fmt="o-", ms=3, color=col, label=lab)
+    for ax, t in zip(axes, ("(a) d < r*", "(b) d > r*")):
+        ax.axhline(2 / np.pi, color="k", ls="--", lw=0.8)
+        ax.set_xlabel("alpha [deg]")
+        ax.set_title(t, fontsize=9)
+    axes[0].set_ylabel("P(alpha)")
+    axes[0].legend(fontsize=7)
+    return fig
+
+
+def fig_forces(curves: Mapping) -> Figure:
+    """Fig. 6: F_r (top) and F_t (bottom) against d, one panel column per phi, colour by alpha,
+    squares for the largest A0 and circles for the others."""
+    phis = sorted({k[1] for k in curves})
+    A0s = sorted({k[0] for k in curves})
+    alphas = sorted({k[2] for k in curves})
+    cols = dict(zip(alphas, _colors(len(alphas))))
+    fig = Figure(figsize=(3.6 * len(phis), 5.0), layout="constrained")
+    axes = fig.subplots(2, len(phis), squeeze=False)
+    for (A0, phi, alpha), c in sorted(curves.items()):
+        j = phis.index(phi)
+        mk = "s" if A0 == A0s[-1] else "o"
+        lab = f"A0={A0:g}, alpha={math.degrees(alpha):.0f}"
+        axes[0, j].errorbar(c["d"], c["F_r"], yerr=c["F_r_err"], fmt=mk + "-", ms=3, color=cols[alpha], label=lab)
+        axes[1, j].errorbar(c["d"], c["F_t"], yerr=c["F_t_err"], fmt=mk + "-", ms=3, color=cols[alpha])
+    for j, phi in enumerate(phis):
+        axes[0, j].set_title(f"phi = {phi:g}", fontsize=9)
+        for i, name in enumerate(("F_r", "F_t")):
+            axes[i, j].axhline(0, color="k", lw=0.5)
+            axes[i, j].set_ylabel(name + " [m0 sigma_g / tau^2]")
+            axes[i, j].set_xlabel("d [sigma_g]")
+    axes[0, 0].legend(fontsize=6)
+    return fig
+
+
+def fig_long_range(curves: Mapping, tail_fits: Mapping, cos2_fits: Mapping, threshold: dict | None = None) -> Figure:
+    """Fig. 7: (a) F_r d^2 with the fitted F_2 (lines), (b) F_2 against cos^2 alpha with
+    B_2 cos^2 + B_0, (c) B_2 against A0 with the threshold-linear fit."""
+    fig = Figure(figsize=(10.0, 3.2), layout="constrained")
+    axes = fig.subplots(1, 3)
+    keys = sorted(curves)
+    for key, col in zip(keys, _colors(len(keys))):
+        c = curves[key]
+        m = c["d"] > 0
+        axes[0].errorbar(c["d"][m], c["F_r"][m] * c["d"][m] ** 2, yerr=c["F_r_err"][m] * c["d"][m] ** 2, fmt=".",
+                         ms=3, color=col, label=_label(key))
+        if key in tail_fits:
+            axes[0].axhline(tail_fits[key]["F_2"], color=col, ls="--", lw=0.8)
+    axes[0].set_xlabel("d [sigma_g]")
+    axes[0].set_ylabel("F_r d^2")
+    axes[0].legend(fontsize=5)
+    groups = sorted(cos2_fits)
+    for g, col in zip(groups, _colors(len(groups))):
+        pts = [(k[2], tail_fits[k]) for k in tail_fits if k[:2] == g]
+        a = np.array([p[0] for p in pts])
+        F2 = np.array([p[1]["F_2"] for p in pts])
+        E = np.array([p[1]["F_2_err"] for p in pts])
+        axes[1].errorbar(np.cos(a) ** 2, F2, yerr=E, fmt="o", ms=3, color=col, label=_label(g))
+        x = np.linspace(0, 1, 20)
+        f = cos2_fits[g]
+        axes[1].plot(x, f["B_2"] * x + f["B_0"], color=col, lw=0.8)
+    axes[1].set_xlabel("cos^2 alpha")
+    axes[1].set_ylabel("F_2")
+    axes[1].legend(fontsize=6)
+    if cos2_fits:
+        A0 = np.array([g[0] for g in groups])
+        B2 = np.array([cos2_fits[g]["B_2"] for g in groups])
+        E = np.array([cos2_fits[g]["B_2_err"] for g in groups])
+        axes[2].errorbar(A0, B2, yerr=E, fmt="s", ms=4)
+        if threshold is not None:
+            x = np.linspace(0, A0.max() * 1.05, 100)
+            axes[2].plot(x, threshold["F"] * (threshold["B_0"] + np.maximum(0, x - threshold["A0c"])), "k-", lw=0.8,
+                         label=f"A0c = {threshold['A0c']:.2f} +- {threshold['A0c_err']:.2f}")
+            axes[2].legend(fontsize=7)
+    axes[2].set_xlabel("A0 [sigma_g]")
+    axes[2].set_ylabel("B_2")
+    return fig
+
+
+def fig_formation_energy(rows: Sequence[dict]) -> Figure:
+    """Figs. 8 and 9: U_alpha(d) (lines, with error band) and -kT_eff ln P + U_0 (points) for
+    each angle, and the angle-averaged <U>_alpha (right panel)."""
+    fig = Figure(figsize=(8.0, 3.4), layout="constrained")
+    axes = fig.subplots(1, 2)
+    per = [r for r in rows if r["alpha"] is not None]
+    avg = [r for r in rows if r["alpha"] is None]
+    for ax, sel in ((axes[0], per), (axes[1], avg)):
+        for r, col in zip(sel, _colors(len(sel))):
+            lab = _label((r["A0"], r["phi"], r["alpha"])) + f": kT = {r['kT']:.3g} +- {r['kT_err']:.2g}"
+            ax.plot(r["d"], r["U"], color=col, label=lab)
+            ax.fill_between(r["d"], r["U"] - r["U_err"], r["U"] + r["U_err"], color=col, alpha=0.25, lw=0)
+            ax.plot(r["d_fit"], -r["kT"] * r["lnP_fit"] + r["U0"], "o", ms=3, mfc="none", color=col)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_xlabel("d [sigma_g]")
+        ax.legend(fontsize=6)
+    axes[0].set_ylabel("U_alpha(d)")
+    axes[1].set_ylabel("<U>_alpha(d)")
+    return fig
+
+
+def fig_profiles(excess: dict, additive: dict | None = None, title: str = "") -> Figure:
+    """Fig. 10: delta e_k(h), delta t_k(h) and delta phi(h) against the surface distance h; hollow
+    points: the superposition of single-inclusion profiles in the gap."""
+    fig = Figure(figsize=(4.8, 3.4), layout="constrained")
+    ax = fig.subplots()
+    h = excess["h"]
+    inner = np.isfinite(h) & (h < 0)
+    for key, col in (("delta_e_k", "C0"), ("delta_t_k", "C3"), ("delta_phi", "c")):
+        if key in excess:
+            ho, vo, eo = an.fold_outer(excess, key)  # h > 0: both sides averaged
+            hh = np.concatenate([h[inner], ho])
+            vv = np.concatenate([excess[key][inner], vo])
+            ee = np.concatenate([excess[key + "_err"][inner], eo])
+            o = np.argsort(hh)
+            ax.errorbar(hh[o], vv[o], yerr=ee[o], fmt="-", lw=0.8, color=col, label=key)
+            if additive and key in additive:
+                hh, v, e = additive[key]
+                ax.errorbar(hh, v, yerr=e, fmt="o", mfc="none", ms=3, color=col)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.axvline(0, color="k", lw=0.5, ls=":")
+    ax.set_xlabel("h [sigma_g]")
+    ax.set_ylabel("relative excess")
+    ax.set_title(title, fontsize=8)
+    ax.legend(fontsize=7)
+    return fig
+
+
+def fig_kinetic_energies(points: Sequence[dict]) -> Figure:
+    """Fig. 11: (a) t_k / Lambda_x, (b) e_k - t_k against pi^2 A0^2 (dashed), (c) e_k / (m omega^2 sigma^2),
+    against phi, one line per A0. ``points`` are dicts with ``phi``, ``A0``, ``Lambda_x`` and
+    :func:`warpgran.analysis.bed_energy_stats` keys."""
+    fig = Figure(figsize=(10.0, 3.0), layout="constrained")
+    axes = fig.subplots(1, 3)
+    A0s = sorted({p["A0"] for p in points})
+    for A0, col in zip(A0s, _colors(len(A0s))):
+        ps = sorted([p for p in points if p["A0"] == A0], key=lambda p: p["phi"])
+        phi = np.array([p["phi"] for p in ps])
+        lam = np.array([p.get("Lambda_x", 1.0) for p in ps])
+        get = lambda k: np.array([p[k] for p in ps])  # noqa: E731
+        axes[0].errorbar(phi, get("t_k") / lam, yerr=get("t_k_err") / lam, fmt="o-", ms=3, color=col, label=f"A0={A0:g}")
+        axes[1].errorbar(phi, get("e_k_minus_t_k"), yerr=get("e_k_minus_t_k_err"), fmt="o-", ms=3, color=col)
+        axes[1].axhline(np.pi**2 * A0**2, color=col, ls="--", lw=0.8)
+        w2 = (2 * np.pi) ** 2
+        axes[2].errorbar(phi, get("e_k") / w2, yerr=get("e_k_err") / w2, fmt="o-", ms=3, color=col)
+    for ax, lab in zip(axes, ("t_k / Lambda_x", "e_k - t_k", "e_k / (m0 omega^2 sigma_g^2)")):
+        ax.set_xlabel("phi")
+        ax.set_ylabel(lab)
+    axes[0].legend(fontsize=7)
+    return fig
+
+
+def fig_jumps(dists: Sequence[dict], stats: Sequence[dict], labels: Sequence[str],
+              msds: Sequence[dict] | None = None) -> Figure:
+    """Fig. 12: P(Delta_x), P(Delta_y) (log scale) with Gaussians of the measured variance
+    (dashed), excess kurtosis in the legend; MSD against lag (right) when given."""
+    n = 3 if msds else 2
+    fig = Figure(figsize=(3.4 * n, 3.0), layout="constrained")
+    axes = fig.subplots(1, n)
+    for dist, st, lab, col in zip(dists, stats, labels, _colors(len(dists))):
+        for k, ax in enumerate(axes[:2]):
+            ax_ = "xy"[k]
+            P, E = dist["P_xy"][k], dist["P_xy_err"][k]
+            m = P > 0
+            ax.errorbar(dist["centres"][m], P[m], yerr=E[m], fmt=".", ms=2, color=col,
+                        label=f"{lab}: kurt = {st['kurtosis_' + ax_]:.2f} +- {st['kurtosis_' + ax_ + '_err']:.2f}")
+            v = st["var_" + ax_]
+            x = dist["centres"]
+            ax.plot(x, np.exp(-((x - st["mean_" + ax_]) ** 2) / (2 * v)) / np.sqrt(2 * np.pi * v), "--", color=col, lw=0.8)
+            ax.set_yscale("log")
+            ax.set_xlabel(f"Delta_{ax_} [sigma_g]")
+            ax.set_ylabel(f"P(Delta_{ax_})")
+    axes[0].legend(fontsize=6)
+    if msds:
+        for cur, lab, col in zip(msds, labels, _colors(len(msds))):
+            axes[2].errorbar(cur["lag"], cur["msd"], yerr=cur["msd_err"], fmt="o-", ms=3, color=col, label=lab)
+        axes[2].set_xscale("log")
+        axes[2].set_yscale("log")
+        axes[2].set_xlabel("lag [cycles]")
+        axes[2].set_ylabel("MSD [sigma_g^2]")
+    return fig
+
+
+# ------------------------------------------------------------------ render
+
+
+def _records(results) -> list[dict]:
+    if isinstance(results, Mapping):
+        return [dict(results)]
+    return [dict(r) for r in results]
+
+
+def _cond(rec) -> dict:
+    c = an.condition(rec["config"]) if "config" in rec else {}
+    c.update({k: rec[k] for k in ("L", "phi", "A0", "mode", "d", "alpha") if k in rec})
+    return c
+
+
+def _save(fig: Figure, outdir: Path, name: str, written: list):
+    for ext in ("png", "pdf"):
+        p = outdir / f"{name}.{ext}"
+        fig.savefig(p, dpi=150)
+        written.append(p)
+
+
+def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> list[Path]:
+    """Write PNG and PDF of every paper figure the data supports; return the paths written.
+
+    ``results`` is one record or a list of records, one per condition. A record is a mapping
+    of result names (as :meth:`warpgran.observables.Measurement.results`, "stack" results
+    concatenated over realisations, "sum" results summed) plus ``config``: the run's
+    :class:`~warpgran.config.Config` or its ``to_dict()`` (or the keys ``L``, ``phi``, ``A0``,
+    ``mode``, ``d``, ``alpha`` directly). Figures: free pairs give the landscapes, anisotropy,
+    radial and angular figures; fixed pairs the forces, the long-range fits (several angles),
+    and with free pairs at the same (A0, phi) the formation energies and ``table_teff.csv``
+    (the paper's Table I); profiles give one profile figure per fixed-pair record (with the
+    additivity points when a single-inclusion record of the same A0, phi exists); bed energies
+    the kinetic-energy figure (several phi); jumps the jump figure.
+    """
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    recs = [(r, _cond(r)) for r in _records(results)]
+    written: list[Path] = []
+    free = [(r, c) for r, c in recs if "pair_polar" in r]
+    fixed = [(r, c) for r, c in recs if "pair_forces" in r and c.get("mode") == "fixed"]
+    singles = [(r, c) for r, c in recs if "profile" in r and c.get("mode") == "single"]
+
+    if free:
+        labels = [_label((c["A0"], c["phi"])) for _, c in free]
+        dens = [an.landscape_density(r["pair_landscape"], c["L"]) for r, c in free]
+        _save(fig_landscape(dens, labels), outdir, "fig2_landscape", written)
+        rads = [an.radial_density(r["pair_polar"], c["L"]) for r, c in free]
+        fits = []
+        for rad, (_, c) in zip(rads, free):
+            dmax = c["L"] / 2 - SIGMA_I - 0.5
+            try:
+                fits.append(an.inverse_distance_fit(rad, d_min=min(tail_d_min, 0.5 * dmax), d_max=dmax))
+            except (ValueError, np.linalg.LinAlgError):  # too few samples for a tail: ideal-gas reference
+                P0 = 1.0 / c["L"] ** 2
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    fits.append({"d": rad["d"], "a": np.nan, "a_err": np.nan, "P_inf": P0, "range": (np.inf, None),
+                                 "minus_log_ratio": an.minus_log(rad["P"]) + np.log(P0),
+                                 "minus_log_ratio_err": rad["P_err"] / rad["P"]})
+        _save(fig_radial(fits, labels), outdir, "fig4_radial", written)
+        k = int(np.argmax([c["phi"] * 10 + c["A0"] for _, c in free]))
+        folded = an.fold_landscape(free[k][0]["pair_landscape"])
+        bw = free[k][1]["L"] / free[k][0]["pair_landscape"].shape[0]
+        Pf = folded / (folded.sum() * 4 * bw * bw)
+        _save(fig_anisotropy(Pf, bw, fits[k]["P_inf"], labels[k]), outdir, "fig3_anisotropy", written)
+        angs = [an.conditional_angular(r["pair_polar"], c["L"], r_star=r_star) for r, c in free]
+        _save(fig_angular(angs, labels), outdir, "fig5_angular", written)
+
+    if fixed:
+        curves = an.force_curves([{**r, **{k: c[k] for k in ("d", "alpha", "A0", "phi")}} for r, c in fixed])
+        _save(fig_forces(curves), outdir, "fig6_forces", written)
+        tail = {}
+        for key, cur in curves.items():
+            if np.sum(cur["d"] >= tail_d_min) >= 2:
+                tail[key] = an.inverse_square_fit(cur["d"], cur["F_r"], cur["F_r_err"], tail_d_min)
+        cos2 = {}
+        for g in sorted({k[:2] for k in tail}):
+            ks = [k for k in tail if k[:2] == g]
+            if len(ks) >= 3:
+                cos2[g] = an.cos2_fit([k[2] for k in ks], [tail[k]["F_2"] for k in ks], [tail[k]["F_2_err"] for k in ks])
+        thr = None
+        if len(cos2) >= 4:
+            g = sorted(cos2)
+            thr = an.threshold_linear_fit([x[0] for x in g], [cos2[x]["B_2"] for x in g], [cos2[x]["B_2_err"] for x in g])
+        if tail:
+            _save(fig_long_range(curves, tail, cos2, thr), outdir, "fig7_long_range", written)
+        lands = {(c["A0"], c["phi"]): {"pair_polar": r["pair_polar"], "L": c["L"]} for r, c in free}
+        if lands and any(k[:2] in lands for k in curves):
+            rows = an.effective_temperature_table({k: v for k, v in curves.items() if k[:2] in lands and k in tail},
+                                                  lands, tail_d_min)
+            if rows:
+                _save(fig_formation_energy(rows), outdir, "fig8_9_formation_energy", written)
+                p = outdir / "table_teff.csv"
+                with open(p, "w") as f:
+                    f.write("A0,phi,alpha,kT_eff,kT_eff_err,U0,U0_err,chi2,dof\n")
+                    for r in rows:
+                        a = "" if r["alpha"] is None else f"{r['alpha']:.6g}"
+                        f.write(f"{r['A0']:g},{r['phi']:g},{a},{r['kT']:.6g},{r['kT_err']:.3g},{r['U0']:.6g},"
+                                f"{r['U0_err']:.3g},{r['chi2']:.4g},{r['dof']}\n")
+                written.append(p)
+
+    bulk_of = {}
+    for r, c in recs:
+        if "bed_energies" in r:
+            bulk_of[id(r)] = an.bed_energy_stats(r["bed_energies"])
+    for i, (r, c) in enumerate([x for x in fixed if "profile" in x[0]]):
+        b = bulk_of[id(r)]
+        strip = an.profile_strip(r["profile"], r["profile_samples"], c["L"])
+        ex = an.profile_excess(strip, {"e_k": b["e_k"], "t_k": b["t_k"], "phi": c.get("phi")}, c["d"])
+        add = None
+        for rs, cs in singles:
+            if (cs["A0"], cs["phi"]) == (c["A0"], c["phi"]):
+                bs = bulk_of[id(rs)]
+                st1 = an.profile_strip(rs["profile"], rs["profile_samples"], cs["L"])
+                ex1 = an.profile_excess(st1, {"e_k": bs["e_k"], "t_k": bs["t_k"], "phi": cs.get("phi")}, None)
+                hh = ex["h"][np.isfinite(ex["h"]) & (ex["h"] < 0)]
+                add = {k: (hh, *an.additivity(ex1, k, c["d"], hh)) for k in ("delta_e_k", "delta_t_k", "delta_phi")}
+                break
+        title = _label((c["A0"], c["phi"], c["alpha"])) + f", d={c['d']:g}"
+        _save(fig_profiles(ex, add, title), outdir, f"fig10_profiles_{i}", written)
+
+    pts = [{"phi": c["phi"], "A0": c["A0"], "Lambda_x": _lambda_x(r), **bulk_of[id(r)]}
+           for r, c in recs if id(r) in bulk_of and c.get("mode", "none") == "none"]
+    if len({p["phi"] for p in pts}) >= 2:
+        _save(fig_kinetic_energies(pts), outdir, "fig11_kinetic_energies", written)
+
+    jumps = [(r, c) for r, c in recs if "jump_moments" in r]
+    if jumps:
+        bins = [an.config_value(r["config"], "measure.jump_bin") if "config" in r else r["jump_bin"] for r, _ in jumps]
+        dists = [an.jump_distribution(r["jump_hist_xy"], r["jump_hist_abs"], b) for (r, _), b in zip(jumps, bins)]
+        stats = [an.jump_statistics(r["jump_moments"]) for r, _ in jumps]
+        msds = [an.msd_curve(r["msd"]) for r, _ in jumps]
+        _save(fig_jumps(dists, stats, [_label((c["A0"], c["phi"])) for _, c in jumps], msds), outdir,
+              "fig12_jumps", written)
+    return written
+
+
+def _lambda_x(rec) -> float:
+    try:
+        return float(an.config_value(rec["config"], "noise.Lambda_x"))
+    except (KeyError, AttributeError, TypeError):
+        return 1.0
