@@ -1,0 +1,318 @@
+"""The ensemble: scheduling, exact reductions across rank counts, restart, failure handling.
+
+Every comparison of observables here is bitwise (``np.array_equal``): the ensemble promises
+identical results for any rank count and after a restart on the same device type, so there is
+no tolerance to justify. Runs use a tiny scene (L = 8, dt = 5e-4, 2-3 cycles) on the CPU.
+"""
+
+import io
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from warpgran import ensemble as ens
+from warpgran import io as wio
+from warpgran.observables import REDUCTIONS, Measurement
+from warpgran.sweep import load_ensemble
+
+ROOT = Path(__file__).resolve().parents[1]
+MPIRUN = shutil.which("mpirun") or (str(Path(sys.executable).with_name("mpirun"))
+                                    if Path(sys.executable).with_name("mpirun").exists() else None)
+needs_mpirun = pytest.mark.skipif(MPIRUN is None, reason="mpirun not found (pip install mpich mpi4py)")
+
+TINY = """
+[box]
+L = 8.0
+[grains]
+phi = 0.5
+[inclusions]
+mode = "fixed"
+[run]
+dt = 5e-4
+transient_cycles = 1
+cycles = {cycles}
+realisations = 3
+batch = 2
+device = "cpu"
+[sweep]
+"inclusions.d" = [0.5, 1.0]
+"""
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    def make(cycles=2, name="tiny.toml"):
+        p = tmp_path / name
+        p.write_text(TINY.format(cycles=cycles))
+        return p
+    return make
+
+
+def _env(**extra):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    lib = Path(sys.prefix) / "lib"
+    if (lib / "libmpi.so").exists() or (lib / "libmpi.so.12").exists():
+        env["LD_LIBRARY_PATH"] = str(lib) + os.pathsep + env.get("LD_LIBRARY_PATH", "")
+    env.update(extra)
+    return env
+
+
+def _run(args, n=None, timeout=240, **env):
+    """Run the ensemble in a subprocess: under ``mpirun -n n``, or serially without MPI (n=None)."""
+    cmd = [sys.executable, "-m", "warpgran.ensemble", *map(str, args), "--no-figure"]
+    if n is None:
+        env.setdefault("WARPGRAN_NO_MPI", "1")
+    else:
+        cmd = [MPIRUN, "-n", str(n), *cmd]
+    t0 = time.monotonic()
+    p = subprocess.run(cmd, cwd=ROOT, env=_env(**env), capture_output=True, text=True, timeout=timeout)
+    return p, time.monotonic() - t0
+
+
+def _main(args, monkeypatch, **env):
+    """Run the ensemble in this process on one rank (no MPI)."""
+    monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    return ens.main([*map(str, args), "--no-figure", "--quiet"])
+
+
+def _observables(path):
+    out = {}
+    with h5py.File(path) as f:
+        f["observables"].visititems(lambda n, o: out.__setitem__(n, o[()]) if isinstance(o, h5py.Dataset) else None)
+    return out
+
+
+def _assert_same_observables(a, b):
+    oa, ob = _observables(a), _observables(b)
+    assert oa.keys() == ob.keys()
+    differ = [k for k in oa if not np.array_equal(oa[k], ob[k], equal_nan=True)]
+    assert not differ, f"observables differ: {differ}"
+
+
+def _error_lines(stderr):
+    return [ln for ln in stderr.splitlines() if ln.startswith("warpgran.ensemble")]
+
+
+# ------------------------------------------------------------------ scheduling (no simulation)
+
+@pytest.mark.parametrize("size", range(1, 9))
+def test_assignment_covers_every_task_once(size):
+    for n_tasks in (0, 1, 5, 8, 17, 64):
+        got = [t for r in range(size) for t in ens.assign_tasks(n_tasks, r, size)]
+        assert sorted(got) == list(range(n_tasks))
+
+
+def test_tasks_are_batches_in_realisation_order():
+    tasks = ens.make_tasks([5, 2], [2, 4])
+    assert [(t.id, t.point, t.first, t.stop) for t in tasks] == [(0, 0, 0, 2), (1, 0, 2, 4), (2, 0, 4, 5), (3, 1, 0, 2)]
+
+
+class FakeComm:
+    """Ranks spread over named hosts; Split_type groups ranks of one host, as COMM_TYPE_SHARED does."""
+
+    def __init__(self, rank, hosts):
+        self.rank_, self.hosts = rank, hosts
+
+    def Get_rank(self):
+        return self.rank_
+
+    def Split_type(self, split_type, key=0):
+        same = [r for r, h in enumerate(self.hosts) if h == self.hosts[self.rank_]]
+        return FakeComm(same.index(self.rank_), [0] * len(same))
+
+
+def test_device_per_rank_with_fake_communicator():
+    hosts = ["a", "a", "a", "b", "b", "b", "b", "b"]
+    local = [ens.local_rank(FakeComm(r, hosts), split_type="shared") for r in range(8)]
+    assert local == [0, 1, 2, 0, 1, 2, 3, 4]
+    assert [ens.device_for_rank("auto", lr, 2) for lr in local] == [f"cuda:{i}" for i in (0, 1, 0, 0, 1, 0, 1, 0)]
+    assert ens.device_for_rank("auto", 3, 0) == "cpu"
+    assert ens.device_for_rank("cpu", 3, 4) == "cpu"
+    assert ens.device_for_rank("cuda:1", 0, 4) == "cuda:1"
+    assert ens.local_rank(ens.SerialComm()) == 0
+
+
+def test_auto_batch_rule():
+    assert ens.auto_batch("cpu", 248, 100) == 9          # ceil(2000 / 248)
+    assert ens.auto_batch("cpu", 5000, 100) == 1
+    assert ens.auto_batch("cuda:0", 975, 10_000) == 1026  # ceil(1e6 / 975)
+    assert ens.auto_batch("cuda:0", 10, 10_000) == ens.CUDA_MAX_BATCH
+    assert ens.auto_batch("cuda:0", 975, 16) == 16
+
+
+def test_combine_stacks_in_realisation_order_and_sums():
+    tasks = ens.make_tasks([5], [2])
+    results = {t.id: {"rows": np.arange(t.first, t.stop)[:, None] * 1.0,
+                      "hist": np.full(3, t.size, dtype=np.int64),
+                      "unlisted": np.zeros((t.size, 2))} for t in tasks}
+    out = ens.combine(tasks, results, {"rows": "stack", "hist": "sum"})
+    assert np.array_equal(out["rows"][0][:, 0], np.arange(5.0)) and out["rows"][1] == "stack"
+    assert out["hist"][0].dtype == np.int64 and list(out["hist"][0]) == [5, 5, 5]
+    assert out["unlisted"][0].shape == (5, 2)
+
+
+def test_progress_lines_when_not_a_tty():
+    s = io.StringIO()
+    tasks = ens.make_tasks([4], [2])
+    p = ens.Progress(tasks, [100], [1000], [3], stream=s, every=0.0)
+    p.update(0, 1)
+    p.update(1, 3, finished=True)
+    p.close()
+    lines = s.getvalue().splitlines()
+    assert lines and all(ln.startswith("progress: ") for ln in lines)
+    assert "tasks 1/2" in lines[-1] and "particle-steps/s" in lines[-1] and "ETA" in lines[-1]
+
+
+def test_default_config_is_valid_and_shipped_twice():
+    e = load_ensemble(ens.DEFAULT_CONFIG)
+    assert e.keys == ("inclusions.alpha", "inclusions.d") and len(e.points) == 16
+    assert all(p.cfg.inclusions.mode == "fixed" for p in e.points)
+    assert (ROOT / "configs" / "default.toml").read_text() == ens.DEFAULT_CONFIG.read_text()
+
+
+# ------------------------------------------------------------------ runs on one rank (in process)
+
+def test_serial_run_equals_direct_measurement(tiny, tmp_path, monkeypatch):
+    cfg_path = tiny()
+    out = tmp_path / "r.h5"
+    assert _main([cfg_path, "--out", out], monkeypatch) == 0
+    assert out.exists() and not (tmp_path / "r.h5.run").exists()
+    assert not [p for p in tmp_path.iterdir() if ".tmp" in p.name]
+    e = load_ensemble(cfg_path)
+    with h5py.File(out) as f:
+        for p in e.points:
+            # one batch of all realisations: batching and scheduling change no bit
+            direct = Measurement(p.cfg, range(p.cfg.run.realisations), device="cpu").advance().results()
+            g = f[f"observables/point_{p.index:04d}"]
+            assert set(direct) == set(g)
+            for name, arr in direct.items():
+                assert g[name].attrs["reduction"] == REDUCTIONS[name]
+                assert np.array_equal(g[name]["value"][()], arr), name
+            assert f[f"parameters/points/point_{p.index:04d}/config"][()].decode() == p.cfg.to_toml()
+        assert f["run"].attrs["ranks"] == 1
+        assert list(f["run/tasks/point"][()]) == [0, 0, 1, 1]
+        assert f["run/versions"].attrs["mpi4py"] == "not used"
+    # the figure: warpgran.plot's paper layout, and the generic fallback for other sweeps
+    png = ens.figure(out)
+    assert png == out.with_suffix(".png") and png.stat().st_size > 0
+    ens._generic_force_figure(out, wio.read_sweep(out)).savefig(tmp_path / "generic.png")
+
+
+def test_resume_after_interruption_equals_uninterrupted(tiny, tmp_path, monkeypatch, capsys):
+    cfg_path = tiny()
+    ref, out = tmp_path / "ref.h5", tmp_path / "r.h5"
+    assert _main([cfg_path, "--out", ref], monkeypatch) == 0
+    # 3 cycles per task, a checkpoint after cycles 1 and 2: task 0 finishes, task 1 stops at cycle 1
+    rc = _main([cfg_path, "--out", out, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="3")
+    assert rc == 1 and not out.exists()
+    run_dir = tmp_path / "r.h5.run"
+    assert sorted(p.name for p in run_dir.iterdir()) == ["manifest.json", "task-000000.done.h5", "task-000001.ckpt.h5"]
+    capsys.readouterr()
+    # a rerun without --resume, or a --resume with another config, is refused in one line
+    assert _main([cfg_path, "--out", out], monkeypatch) == 2
+    assert _main([cfg_path, "--out", out, "--resume", "--set", "drive.A0=1.0"], monkeypatch) == 2
+    err = _error_lines(capsys.readouterr().err)
+    assert len(err) == 2 and "pass --resume" in err[0] and "differs" in err[1] and "drive.A0" in err[1]
+    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
+    assert _main([cfg_path, "--out", out, "--resume"], monkeypatch) == 0
+    _assert_same_observables(ref, out)
+    with h5py.File(out) as f:
+        assert list(f["run/tasks/resumed"][()]) == [True, True, False, False]
+        assert f["run"].attrs["resumed"]
+    assert not run_dir.exists()
+
+
+def test_simulation_error_is_one_line(tmp_path, monkeypatch, capsys):
+    cfg = tmp_path / "dense.toml"
+    cfg.write_text('[box]\nL = 8.0\n[grains]\nphi = 0.85\n[scene]\nrelax_time = 0.0\noverlap_tolerance = 0.001\n'
+                   '[run]\ndt = 5e-4\ncycles = 1\nrealisations = 1\ndevice = "cpu"\n')
+    out = tmp_path / "dense.h5"
+    assert _main([cfg, "--out", out], monkeypatch) == 1
+    stderr = capsys.readouterr().err
+    err = _error_lines(stderr)
+    assert "Traceback" not in stderr
+    assert len(err) == 1 and "initial packing still overlaps" in err[0] and "Traceback" not in err[0]
+    assert not out.exists()
+
+
+# ------------------------------------------------------------------ command line in a subprocess
+
+@pytest.mark.parametrize("text, needle", [
+    ('[inclusions]\nmode = "fixed"\n[sweep]\n"inclusions.dd" = [1.0]\n', "unknown key 'inclusions.dd'"),
+    ('[inclusions]\nmode = "fixed"\n[sweep]\n"inclusions.d" = []\n', "non-empty list"),
+    ('[run]\ncycles = -1\n', "run.cycles"),
+])
+def test_bad_config_one_line_no_file(tmp_path, text, needle):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    out = tmp_path / "bad.h5"
+    p, _ = _run([cfg, "--out", out])
+    assert p.returncode == 2
+    assert "Traceback" not in p.stderr
+    lines = _error_lines(p.stderr)
+    assert len(lines) == 1 and needle in lines[0]
+    assert not list(tmp_path.glob("bad.h5*"))
+
+
+@pytest.mark.mpi
+@needs_mpirun
+def test_one_two_three_ranks_identical(tiny, tmp_path):
+    cfg_path = tiny()
+    outs = []
+    for n in (1, 2, 3):
+        out = tmp_path / f"n{n}.h5"
+        p, _ = _run([cfg_path, "--out", out], n=n)
+        assert p.returncode == 0, p.stderr
+        outs.append(out)
+        with h5py.File(out) as f:
+            assert f["run"].attrs["ranks"] == n
+            assert sorted(set(f["run/tasks/rank"][()])) == list(range(min(n, 4)))
+            assert f["run/versions"].attrs["mpi_library"] != "none (serial)"
+    _assert_same_observables(outs[0], outs[1])
+    _assert_same_observables(outs[0], outs[2])
+
+
+@pytest.mark.mpi
+@needs_mpirun
+def test_interrupted_mpi_run_resumes_on_other_rank_count(tiny, tmp_path, monkeypatch):
+    cfg_path = tiny()
+    ref, out = tmp_path / "ref.h5", tmp_path / "r.h5"
+    p, _ = _run([cfg_path, "--out", out, "--checkpoint-every", "0"], n=2, WARPGRAN_TEST_INTERRUPT_AFTER="1")
+    assert p.returncode != 0 and not out.exists() and (tmp_path / "r.h5.run").exists()
+    assert _main([cfg_path, "--out", out, "--resume"], monkeypatch) == 0
+    assert _main([cfg_path, "--out", ref], monkeypatch) == 0
+    _assert_same_observables(ref, out)
+
+
+@pytest.mark.mpi
+@needs_mpirun
+def test_failure_on_rank_1_ends_the_job_quickly(tiny, tmp_path):
+    cfg_path = tiny(cycles=400)  # minutes of work for rank 0 if nothing stopped it
+    out = tmp_path / "r.h5"
+    p, wall = _run([cfg_path, "--out", out], n=2, timeout=120, WARPGRAN_TEST_FAIL_RANK="1")
+    assert p.returncode != 0
+    assert wall < 30.0, f"job took {wall:.1f} s to end"  # startup of 2 ranks is ~3 s here
+    assert "WARPGRAN_TEST_FAIL_RANK=1" in p.stderr
+    assert not out.exists()
+
+
+@pytest.mark.mpi
+@needs_mpirun
+def test_bad_config_under_mpirun_one_line(tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text('[inclusions]\nmode = "fixed"\n[sweep]\n"inclusions.dd" = [1.0]\n')
+    out = tmp_path / "bad.h5"
+    p, _ = _run([cfg, "--out", out], n=2)
+    assert p.returncode != 0 and "Traceback" not in p.stderr
+    assert len(_error_lines(p.stderr)) == 1
+    assert not list(tmp_path.glob("bad.h5*"))

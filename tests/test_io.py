@@ -1,0 +1,106 @@
+"""HDF5 schema, atomic writes, run directories, derived statistics (no simulation)."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from warpgran import io as wio
+
+
+def test_atomic_path_replaces_only_on_success(tmp_path):
+    target = tmp_path / "r.h5"
+    target.write_text("old")
+    with pytest.raises(RuntimeError):
+        with wio.atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("killed")
+    assert target.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.h5"]  # no temporary left
+    with wio.atomic_path(target) as tmp:
+        assert tmp.parent == target.parent and tmp.name.startswith("r.h5.tmp")
+        tmp.write_text("new")
+    assert target.read_text() == "new"
+
+
+def test_save_load_arrays_round_trip_bitwise(tmp_path):
+    rng = np.random.default_rng(1)
+    arrays = {"sim/x": rng.random((6, 3)).astype(np.float32), "sim/clock": np.array([12345678901], dtype=np.int64),
+              "acc/hist": rng.integers(0, 9, (4, 5)), "flat": rng.random(3)}
+    wio.save_arrays(tmp_path / "c.h5", arrays, {"fingerprint": "abc", "cycles_done": 3})
+    back, attrs = wio.load_arrays(tmp_path / "c.h5")
+    assert back.keys() == arrays.keys()
+    for k in arrays:
+        assert back[k].dtype == arrays[k].dtype and np.array_equal(back[k], arrays[k])
+    assert attrs["fingerprint"] == "abc" and attrs["cycles_done"] == 3
+
+
+def _manifest(d=1.0, tasks=((0, 0, 2), (0, 2, 3))):
+    return {"points": [f"[inclusions]\nd = {d!r}\n[run]\nseed = 3\n"], "tasks": [list(t) for t in tasks]}
+
+
+def test_run_directory_manifest_check(tmp_path):
+    rd = wio.RunDirectory(tmp_path / "x.h5")
+    assert rd.path == tmp_path / "x.h5.run" and not rd.exists()
+    rd.create(_manifest())
+    assert rd.exists() and json.loads(rd.manifest_path.read_text())["format"] == wio.RUNDIR_VERSION
+    rd.check(_manifest())  # same: no error
+    with pytest.raises(wio.ManifestMismatch, match=r"sweep point 0 differs .*inclusions.d: 1.0 there, 2.0 here"):
+        rd.check(_manifest(d=2.0))
+    with pytest.raises(wio.ManifestMismatch, match="task layout differs"):
+        rd.check(_manifest(tasks=((0, 0, 3),)))
+    with pytest.raises(wio.ManifestMismatch, match="1 sweep point"):
+        rd.check({"points": _manifest()["points"] * 2, "tasks": []})
+    assert rd.task_path(12, "done").name == "task-000012.done.h5"
+    rd.remove()
+    assert not rd.path.exists()
+
+
+def test_realisation_statistics():
+    # rows: count, sum of a, sum of a^2 (a2 is skipped), sum of b
+    table = np.array([[2.0, 2.0, 2.5, 4.0],
+                      [4.0, 12.0, 40.0, 4.0],
+                      [0.0, 0.0, 0.0, 0.0]])  # a realisation without samples is left out
+    st = wio.realisation_statistics(table, ("count", "a", "a2", "b"))
+    assert set(st) == {"a", "b"}
+    per = np.array([1.0, 3.0])
+    assert st["a"]["value"] == per.mean() and st["a"]["count"] == 2 and st["a"]["samples"] == 6
+    assert st["a"]["error"] == pytest.approx(per.std(ddof=1) / np.sqrt(2), rel=1e-15)
+    one = wio.realisation_statistics(table[:1], ("count", "a", "a2", "b"))
+    assert one["a"]["value"] == 1.0 and np.isnan(one["a"]["error"])
+
+
+def test_write_results_layout(tmp_path):
+    pair = np.array([[4.0, 0, 0, 0, 0, -8.0, 4.0, 20.0, 8.0],
+                     [2.0, 0, 0, 0, 0, -2.0, 0.0, 4.0, 0.0]])
+    pair2 = pair.copy()
+    pair2[:, 5] *= 2  # F_r sums doubled: per-realisation means -4 and -2
+    obs = [{"pair_forces": (pair, "stack"), "future_hist": (np.arange(6, dtype=np.int64).reshape(2, 3), "sum")},
+           {"pair_forces": (pair2, "stack"), "future_hist": (np.ones((2, 3), dtype=np.int64), "sum")}]
+    points = [{"index": p, "label": f"inclusions.d={d!r}", "values": {"inclusions.d": d}, "config": f"d={d}",
+               "seed": 11 + p, "realisations": np.arange(2), "task": np.array([2 * p, 2 * p])}
+              for p, d in enumerate([0.0, 1.0])]
+    tasks = [{"point": p, "first": 0, "stop": 2, "rank": p, "device": "cpu", "device_name": "CPU", "host": "h",
+              "wall_time": 1.5, "resumed": False} for p in range(2)]
+    out = wio.write_results(tmp_path / "sub" / "r.h5", ensemble_text="[sweep]\n", sweep={"inclusions.d": [0.0, 1.0]},
+                            points=points, observables=obs, tasks=tasks, run={"ranks": 2}, versions={"warpgran": "9"},
+                            author="tester", seed_policy="p")
+    assert sorted(p.name for p in out.parent.iterdir()) == ["r.h5"]
+    with h5py.File(out) as f:
+        assert list(f["h5md"].attrs["version"]) == [1, 1]
+        assert f["h5md/author"].attrs["name"] == "tester"
+        assert f["h5md/creator"].attrs["name"] == "warpgran" and f["h5md/creator"].attrs["version"] == "9"
+        assert f["parameters/points/point_0001/config"][()].decode() == "d=1.0"
+        assert f["parameters/points/point_0001"].attrs["seed"] == 12
+        g = f["observables/point_0001/pair_forces"]
+        assert g.attrs["reduction"] == "stack" and np.array_equal(g["value"][()], pair2)
+        assert g["F_r/value"][()] == -3.0 and g["F_r/count"][()] == 2
+        assert "F_r2" not in g
+        h = f["observables/point_0000/future_hist"]  # an unknown name flows through as raw data
+        assert h.attrs["reduction"] == "sum" and h["value"].dtype == np.int64 and "columns" not in h.attrs
+        assert f["run"].attrs["ranks"] == 2 and list(f["run/tasks/rank"][()]) == [0, 1]
+    v, e, n = wio.read_summary(out, "pair_forces", "F_r")
+    assert v == pytest.approx([-1.5, -3.0]) and list(n) == [2, 2]
+    assert list(wio.read_sweep(out)["inclusions.d"]) == [0.0, 1.0]
+    assert set(wio.read_observables(out, 0)) == {"pair_forces", "future_hist"}

@@ -1,0 +1,859 @@
+"""The ensemble: sweep points x realisations over MPI ranks, exact reductions, one HDF5 file.
+
+Run::
+
+    mpirun -n 2 python -m warpgran.ensemble                      # the embedded default (~2 min)
+    mpirun -n 4 python -m warpgran.ensemble configs/x.toml --out results/x.h5 --set run.realisations=64
+    mpirun -n 4 python -m warpgran.ensemble configs/x.toml --out results/x.h5 --resume
+    python -m warpgran.ensemble configs/x.toml                   # serial; works without mpi4py
+
+What happens, in order (every rank runs the same steps; ``rank`` 0 also writes):
+
+1. Every rank reads the config, expands its ``[sweep]`` (:mod:`warpgran.sweep`) and validates
+   every point; an error on any rank stops every rank before any work, with one line on stderr
+   and exit code 2, and no file is written.
+2. Each rank picks its device (:func:`device_for_rank`: ``cuda:<local rank % GPUs>``).
+3. Rank 0 fixes the task list: task = (sweep point, batch of consecutive realisation indices),
+   batches of ``run.batch`` realisations (0 = :func:`auto_batch` for rank 0's device); tasks are
+   numbered point by point, batches in realisation order. Task ``t`` runs on rank
+   ``t % size`` (:func:`assign_tasks`). Every realisation's trajectory depends only on
+   ``(config, realisation index)`` (see :mod:`warpgran.simulation`), never on its rank or batch.
+4. Rank 0 creates (or, with ``--resume``, checks) the run directory ``<out>.run/`` and loads
+   every Warp module once (the ranks share one kernel cache), then all ranks start.
+5. Each rank runs its tasks cycle by cycle (:class:`~warpgran.observables.Measurement`),
+   checkpointing every ``--checkpoint-every`` seconds and writing a completion record per task;
+   with ``--resume`` completed tasks are read back, never recomputed, and started ones continue
+   from their checkpoint, to the same bits as an uninterrupted run.
+6. Results are gathered to rank 0 and combined per point (:func:`combine`): "stack" results
+   (one row per realisation) are concatenated in realisation order, "sum" results (int64
+   counts) summed. The same config therefore gives identical observables on 1, 2 or N ranks
+   (bitwise on the same device type). Rank 0 writes the HDF5 file (:mod:`warpgran.io`)
+   atomically, draws a figure where the sweep has ``inclusions.d``, and removes the run dir.
+
+Failures: a user mistake (bad config, mismatched ``--resume``) is one line on stderr and exit
+code 2; an exception on any rank (:class:`~warpgran.simulation.SimulationError` as one line,
+others with a traceback) calls ``COMM_WORLD.Abort(1)`` when there is more than one rank, which
+ends every rank within seconds instead of leaving them waiting in a collective.
+
+Test hooks (environment variables, for the test suite only):
+
+* ``WARPGRAN_TEST_FAIL_RANK=r``: rank ``r`` raises ``RuntimeError`` before its first task.
+* ``WARPGRAN_TEST_INTERRUPT_AFTER=k``: a rank raises after writing its ``k``-th checkpoint, as
+  if the job had been killed (the run directory stays for ``--resume``).
+* ``WARPGRAN_NO_MPI=1``: do not import mpi4py; run on one rank (as without MPI installed).
+
+This is the only module that imports MPI (lazily); the physics modules never do.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import os
+import platform
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from . import io as wio
+from .config import ConfigError
+from .sweep import Ensemble, load_ensemble
+
+log = logging.getLogger("warpgran.ensemble")
+
+#: the embedded default ensemble config
+DEFAULT_CONFIG = Path(__file__).with_name("defaults") / "default.toml"
+#: MPI tag of progress messages to rank 0
+PROGRESS_TAG = 17
+#: exit codes: user mistakes, failures
+EXIT_USAGE, EXIT_FAILURE = 2, 1
+
+#: particles per batch at which a CUDA device is near its throughput plateau. PROVISIONAL:
+#: from WARP.md's H100 measurement of this model (2.2e9 particle-steps/s at 1024 x 975 grains,
+#: 2.3e9 at 4096 x 975); the performance work will measure the optimum per GPU.
+CUDA_PARTICLES_PER_BATCH = 1_000_000
+#: largest auto batch on CUDA (realisations)
+CUDA_MAX_BATCH = 4096
+#: particles per batch on CPU that make launch overhead negligible (a few microseconds per
+#: launch against about 0.4 microseconds per particle-step of one serial core)
+CPU_PARTICLES_PER_BATCH = 2000
+
+
+class _TestInterrupt(RuntimeError):
+    """Raised by the WARPGRAN_TEST_INTERRUPT_AFTER hook."""
+
+
+# ------------------------------------------------------------------ communicators
+
+class SerialComm:
+    """A one-rank stand-in for ``mpi4py.MPI.COMM_WORLD`` (no MPI installed, or not wanted)."""
+
+    rank = 0
+    size = 1
+
+    def Get_rank(self):
+        return 0
+
+    def Get_size(self):
+        return 1
+
+    def bcast(self, obj, root=0):
+        return obj
+
+    def gather(self, obj, root=0):
+        return [obj]
+
+    def allgather(self, obj):
+        return [obj]
+
+    def barrier(self):
+        pass
+
+    def iprobe(self, source=None, tag=None):
+        return False
+
+    def isend(self, obj, dest, tag=0):  # pragma: no cover - never called with one rank
+        raise RuntimeError("SerialComm has no other rank")
+
+    def Split_type(self, split_type, key=0):
+        return self
+
+    def Abort(self, code=1):  # pragma: no cover
+        os._exit(code)
+
+
+def get_comm():
+    """``mpi4py.MPI.COMM_WORLD``, or :class:`SerialComm` if mpi4py is missing or WARPGRAN_NO_MPI=1."""
+    if os.environ.get("WARPGRAN_NO_MPI"):
+        return SerialComm()
+    try:
+        from mpi4py import MPI
+    except Exception as e:  # ImportError, or a libmpi that cannot be loaded (RuntimeError)
+        log.debug("mpi4py not usable (%s): running on one rank", e)
+        return SerialComm()
+    return MPI.COMM_WORLD
+
+
+def local_rank(comm, split_type=None) -> int:
+    """This rank's index among the ranks of its node: ``comm.Split_type(COMM_TYPE_SHARED)``.
+
+    ``split_type`` defaults to ``MPI.COMM_TYPE_SHARED`` (tests pass a fake communicator and any
+    value). :class:`SerialComm` is rank 0 of its node.
+    """
+    if isinstance(comm, SerialComm):
+        return 0
+    if split_type is None:
+        from mpi4py import MPI
+
+        split_type = MPI.COMM_TYPE_SHARED
+    node = comm.Split_type(split_type, key=comm.Get_rank())
+    r = node.Get_rank()
+    if hasattr(node, "Free"):
+        node.Free()
+    return r
+
+
+def device_for_rank(requested: str, local: int, n_cuda: int) -> str:
+    """The Warp device of a rank: a pure function of the request, local rank and GPU count.
+
+    ``auto`` -> ``cuda:<local % n_cuda>`` when the node has GPUs, else ``cpu``; ``cuda`` ->
+    ``cuda:<local % n_cuda>`` (``cuda:0`` with no GPU, which then fails with a clear message);
+    ``cpu`` and an explicit ``cuda:N`` are taken as given (every rank on that device).
+    """
+    if requested in ("auto", "cuda"):
+        if n_cuda > 0:
+            return f"cuda:{local % n_cuda}"
+        return "cpu" if requested == "auto" else "cuda:0"
+    return requested
+
+
+def auto_batch(device: str, n_particles: int, realisations: int) -> int:
+    """Realisations per task when ``run.batch = 0``, for one rank's device.
+
+    * CUDA: enough realisations that a batch holds about :data:`CUDA_PARTICLES_PER_BATCH`
+      particles (one grouped grid, one launch per kernel and step for all of them), at most
+      :data:`CUDA_MAX_BATCH`. A 975-particle realisation gives 1026. PROVISIONAL: the constant
+      comes from one H100 measurement (WARP.md) and will be replaced by the performance work.
+    * CPU: Warp runs kernels serially on one core, so a batch does not run faster per particle;
+      it only amortises launch overhead. The smallest batch with about
+      :data:`CPU_PARTICLES_PER_BATCH` particles does that and keeps tasks small, which balances
+      the load over ranks and keeps checkpoints and lost work on interruption small.
+
+    Never more than ``realisations``. The batch size never changes a result (a realisation's
+    trajectory does not depend on its batch); it fixes the task list, which ``--resume`` checks.
+    """
+    if device.startswith("cuda"):
+        b = min(CUDA_MAX_BATCH, math.ceil(CUDA_PARTICLES_PER_BATCH / max(n_particles, 1)))
+    else:
+        b = math.ceil(CPU_PARTICLES_PER_BATCH / max(n_particles, 1))
+    return max(1, min(int(b), int(realisations)))
+
+
+# ------------------------------------------------------------------ tasks
+
+@dataclass(frozen=True)
+class Task:
+    """A batch of consecutive realisations ``first .. stop-1`` of sweep point ``point``."""
+
+    id: int
+    point: int
+    first: int
+    stop: int
+
+    @property
+    def indices(self) -> list[int]:
+        return list(range(self.first, self.stop))
+
+    @property
+    def size(self) -> int:
+        return self.stop - self.first
+
+
+def make_tasks(realisations: Sequence[int], batches: Sequence[int]) -> list[Task]:
+    """Tasks of points with ``realisations[p]`` realisations in batches of ``batches[p]``.
+
+    Numbered point by point, each point's batches in realisation order: a pure function of
+    its arguments, so every rank builds the same list.
+    """
+    tasks: list[Task] = []
+    for p, (R, B) in enumerate(zip(realisations, batches)):
+        if B < 1:
+            raise ValueError("batch size must be >= 1")
+        for first in range(0, R, B):
+            tasks.append(Task(len(tasks), p, first, min(first + B, R)))
+    return tasks
+
+
+def assign_tasks(n_tasks: int, rank: int, size: int) -> list[int]:
+    """Task ids of ``rank`` among ``size`` ranks: round robin, ``t % size == rank``.
+
+    Every task goes to exactly one rank; which rank runs a task cannot change its result.
+    """
+    if not 0 <= rank < size:
+        raise ValueError(f"rank {rank} outside 0..{size - 1}")
+    return list(range(rank, n_tasks, size))
+
+
+def combine(tasks: Sequence[Task], results: Mapping[int, Mapping[str, np.ndarray]],
+            reductions: Mapping[str, str]) -> dict[str, tuple[np.ndarray, str]]:
+    """Combine one point's task results: name -> (array, reduction).
+
+    ``tasks`` are the point's tasks in realisation order. "stack" arrays are concatenated along
+    their leading (realisation) axis in that order; "sum" arrays are added in task order (exact
+    for the int64 counts they hold). A name missing from ``reductions`` is stacked when its
+    leading axis matches the batch size (with a warning), else it is an error.
+    """
+    names = list(results[tasks[0].id])
+    out: dict[str, tuple[np.ndarray, str]] = {}
+    for name in names:
+        arrs = [np.asarray(results[t.id][name]) for t in tasks]
+        red = reductions.get(name)
+        if red is None:
+            if all(a.ndim >= 1 and a.shape[0] == t.size for a, t in zip(arrs, tasks)):
+                log.warning("result %r has no entry in observables.REDUCTIONS: stacked per realisation", name)
+                red = "stack"
+            else:
+                raise RuntimeError(f"result {name!r} has no entry in observables.REDUCTIONS")
+        if red == "stack":
+            for a, t in zip(arrs, tasks):
+                if a.shape[0] != t.size:
+                    raise RuntimeError(f"result {name!r} of task {t.id}: {a.shape[0]} rows for {t.size} realisations")
+            out[name] = (np.concatenate(arrs, axis=0), "stack")
+        elif red == "sum":
+            total = arrs[0].copy()
+            for a in arrs[1:]:
+                total += a
+            out[name] = (total, "sum")
+        else:
+            raise RuntimeError(f"result {name!r}: unknown reduction {red!r}")
+    return out
+
+
+def _manifest_point_toml(cfg) -> str:
+    """A point's resolved TOML as the run directory records it (the device is a run-time choice)."""
+    return cfg.replace({"run.device": "auto"}).to_toml()
+
+
+def _task_fingerprint(point_toml: str, task: Task) -> str:
+    import hashlib
+
+    return hashlib.sha256(f"{point_toml}\n{task.point}:{task.first}:{task.stop}".encode()).hexdigest()
+
+
+# ------------------------------------------------------------------ progress
+
+def _fmt_time(s: float) -> str:
+    if not math.isfinite(s):
+        return "?"
+    s = int(round(s))
+    h, r = divmod(s, 3600)
+    m, s = divmod(r, 60)
+    return f"{h}h{m:02d}m{s:02d}s" if h else (f"{m}m{s:02d}s" if m else f"{s}s")
+
+
+class Progress:
+    """Rank 0's view of all ranks' progress: tasks, cycles, particle-steps per second, ETA.
+
+    ``work`` of a task = realisations x particles x steps per cycle x cycles (particle-steps).
+    On a TTY one line is redrawn (at most twice a second); otherwise a line is printed every
+    ``every`` seconds and at the end. Output goes to ``stream`` (stderr).
+    """
+
+    def __init__(self, tasks: Sequence[Task], particles: Sequence[int], steps_per_cycle: Sequence[int],
+                 total_cycles: Sequence[int], stream=None, every: float = 30.0, enabled: bool = True):
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.every = 0.5 if self.tty else every
+        self.enabled = enabled
+        self.unit = {t.id: t.size * particles[t.point] * steps_per_cycle[t.point] for t in tasks}
+        self.cycles_total = {t.id: total_cycles[t.point] for t in tasks}
+        self.total = sum(self.unit[t] * self.cycles_total[t] for t in self.unit)
+        self.done_cycles = {t: 0 for t in self.unit}
+        self.finished: set[int] = set()
+        self.skipped = 0.0  # work found done at start (resume): not counted in the rate
+        self.t0 = time.monotonic()
+        self.last = -math.inf
+
+    def update(self, task: int, cycles: int, finished: bool = False, resumed_from: int | None = None):
+        if resumed_from is not None:
+            self.skipped += self.unit[task] * resumed_from
+        self.done_cycles[task] = cycles
+        if finished:
+            self.finished.add(task)
+        self.show()
+
+    def work_done(self) -> float:
+        return sum(self.unit[t] * c for t, c in self.done_cycles.items())
+
+    def line(self) -> str:
+        el = time.monotonic() - self.t0
+        done = self.work_done()
+        rate = (done - self.skipped) / el if el > 0 else 0.0
+        eta = (self.total - done) / rate if rate > 0 else math.inf
+        cyc = sum(self.done_cycles.values())
+        ctot = sum(self.cycles_total.values())
+        return (f"tasks {len(self.finished)}/{len(self.unit)}  cycles {cyc}/{ctot}  "
+                f"{100.0 * done / max(self.total, 1):5.1f}%  {rate:.3g} particle-steps/s  "
+                f"elapsed {_fmt_time(el)}  ETA {_fmt_time(eta)}")
+
+    def show(self, force: bool = False):
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if not force and now - self.last < self.every:
+            return
+        self.last = now
+        if self.tty:
+            self.stream.write("\r\x1b[K" + self.line())
+        else:
+            self.stream.write("progress: " + self.line() + "\n")
+        self.stream.flush()
+
+    def close(self):
+        if self.enabled:
+            self.show(force=True)
+            if self.tty:
+                self.stream.write("\n")
+                self.stream.flush()
+
+
+# ------------------------------------------------------------------ running
+
+def _kernel_signature(cfg) -> tuple:
+    """What selects compiled kernels (not box size or rates): for the one-time module warm-up."""
+    return (cfg.run.precision, cfg.inclusions.mode, cfg.inclusions.fixed_velocity,
+            cfg.noise.Lambda_x > 0 or cfg.noise.Lambda_y > 0, cfg.drive.A0 > 0,
+            tuple(sorted(vars(cfg.measure).items())))
+
+
+def _warm_up(points, device: str):
+    """Compile and load every Warp module the points need (rank 0, before the others start)."""
+    from .observables import Measurement
+
+    seen = set()
+    for pt in points:
+        sig = _kernel_signature(pt.cfg)
+        if sig in seen:
+            continue
+        seen.add(sig)
+        m = Measurement(pt.cfg, [0], device=device)
+        m.sim.run(steps=1)  # one step and one chunk end: every kernel launched once
+
+
+def _device_name(device: str) -> str:
+    import warp as wp
+
+    try:
+        return str(wp.get_device(device).name)
+    except Exception:  # pragma: no cover
+        return device
+
+
+class _Messenger:
+    """Non-root ranks send progress to rank 0 (throttled); rank 0 drains and applies them."""
+
+    def __init__(self, comm, progress: Progress | None, every: float = 1.0):
+        self.comm, self.progress, self.every = comm, progress, every
+        self.requests = []
+        self.last = -math.inf
+        self.done_ranks: set[int] = set()
+
+    def send(self, msg: tuple, force: bool = False):
+        if self.comm.Get_rank() == 0:
+            self.apply(msg)
+            return
+        now = time.monotonic()
+        if force or now - self.last >= self.every:
+            self.last = now
+            self.requests.append(self.comm.isend(msg, dest=0, tag=PROGRESS_TAG))
+
+    def apply(self, msg: tuple):
+        kind = msg[0]
+        if kind == "done":
+            self.done_ranks.add(msg[1])
+        elif self.progress is not None:
+            _, task, cycles, finished, resumed_from = msg
+            self.progress.update(task, cycles, finished, resumed_from)
+
+    def poll(self):
+        if self.comm.Get_rank() != 0 or self.comm.Get_size() == 1:
+            return
+        while self.comm.iprobe(tag=PROGRESS_TAG):
+            self.apply(self.comm.recv(tag=PROGRESS_TAG))
+
+    def finish(self):
+        """Tell rank 0 this rank is done; rank 0 waits until every rank said so."""
+        size = self.comm.Get_size()
+        if size == 1:
+            return
+        if self.comm.Get_rank() != 0:
+            self.requests.append(self.comm.isend(("done", self.comm.Get_rank()), dest=0, tag=PROGRESS_TAG))
+            for r in self.requests:
+                r.wait()
+            return
+        self.done_ranks.add(0)
+        while len(self.done_ranks) < size:
+            self.poll()
+            time.sleep(0.02)
+
+
+def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprint: str, resume: bool,
+              checkpoint_every: float, messenger: _Messenger, hooks: dict) -> tuple[dict, dict]:
+    """Run (or read back) one task; returns (results, meta). Writes checkpoints and a done record."""
+    from .observables import Measurement
+
+    done_path = rundir.task_path(task.id, "done")
+    if resume and done_path.exists():
+        arrays, attrs = wio.load_arrays(done_path)
+        if attrs.get("fingerprint") != fingerprint:
+            raise ConfigError(f"--resume: {done_path} belongs to another config or task layout")
+        meta = {k: attrs[k] for k in ("rank", "device", "device_name", "host", "wall_time")}
+        meta["resumed"] = True
+        total = cfg.run.transient_cycles + cfg.run.cycles
+        messenger.send(("cycles", task.id, total, True, total), force=True)
+        log.info("task %d: read back from %s", task.id, done_path.name)
+        return arrays, meta
+    t0 = time.monotonic()
+    m = Measurement(cfg, task.indices, device=device)  # builds the scenes and relaxes them
+    ckpt = rundir.task_path(task.id, "ckpt")
+    wall_before = 0.0
+    resumed = False
+    if resume and ckpt.exists():
+        state, attrs = wio.load_arrays(ckpt)
+        if attrs.get("fingerprint") != fingerprint:
+            raise ConfigError(f"--resume: {ckpt} belongs to another config or task layout")
+        m.load_state_dict(state)
+        wall_before = float(attrs["wall_time"])
+        resumed = True
+        log.info("task %d: resumed at cycle %d of %d", task.id, m.cycles_done, m.total_cycles)
+        messenger.send(("cycles", task.id, m.cycles_done, False, m.cycles_done), force=True)
+    last_ckpt = time.monotonic()
+    while not m.finished:
+        m.advance(1)
+        messenger.send(("cycles", task.id, m.cycles_done, False, None))
+        messenger.poll()
+        now = time.monotonic()
+        if not m.finished and now - last_ckpt >= checkpoint_every:
+            wio.save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
+                                                   "wall_time": wall_before + now - t0})
+            last_ckpt = now
+            hooks["checkpoints"] += 1
+            if hooks["interrupt_after"] and hooks["checkpoints"] >= hooks["interrupt_after"]:
+                raise _TestInterrupt(f"test hook WARPGRAN_TEST_INTERRUPT_AFTER={hooks['interrupt_after']}: "
+                                     f"interrupted after {hooks['checkpoints']} checkpoint(s)")
+    results = m.results()
+    meta = {"rank": hooks["rank"], "device": device, "device_name": _device_name(device), "host": platform.node(),
+            "wall_time": wall_before + time.monotonic() - t0, "resumed": resumed}
+    wio.save_arrays(done_path, results, {**{k: v for k, v in meta.items() if k != "resumed"},
+                                         "fingerprint": fingerprint})
+    if ckpt.exists():
+        ckpt.unlink()
+    messenger.send(("cycles", task.id, m.total_cycles, True, None), force=True)
+    log.info("task %d (point %d, realisations %d-%d) done in %.1f s on %s", task.id, task.point, task.first,
+             task.stop - 1, meta["wall_time"], device)
+    return results, meta
+
+
+def _agree(comm, error: str | None) -> str | None:
+    """Collective: the first error any rank met (every rank reaches this, so nobody waits forever)."""
+    errs = comm.allgather(error)
+    return next((e for e in errs if e), None)
+
+
+class _UsageError(Exception):
+    """A one-line user mistake found collectively: every rank exits with EXIT_USAGE."""
+
+
+def run(args: argparse.Namespace, comm) -> int:
+    """The ensemble run on this rank (see the module docstring); returns the exit code."""
+    rank, size = comm.Get_rank(), comm.Get_size()
+    started = datetime.now(timezone.utc)
+    t_start = time.monotonic()
+
+    # 1. config, on every rank; an error anywhere stops everyone before any work
+    err = None
+    ens: Ensemble | None = None
+    source = args.config if args.config is not None else DEFAULT_CONFIG
+    try:
+        ens = load_ensemble(source, args.set or [])
+        if args.device is not None:
+            ens.points[0].cfg.replace({"run.device": args.device})  # validates the name
+    except ConfigError as e:
+        err = str(e)
+    err = _agree(comm, err)
+    if err:
+        raise _UsageError(err)
+    assert ens is not None
+    out = Path(args.out) if args.out else Path("results") / (Path(source).stem + ".h5")
+
+    # 2. device per rank
+    import warp as wp
+
+    from .simulation import SimulationError, resolve_device
+
+    if not args.verbose:
+        wp.config.log_level = wp.LOG_WARNING
+    err = None
+    try:
+        wp.init()
+        n_cuda = wp.get_cuda_device_count()
+        requested = args.device or ens.points[0].cfg.run.device
+        device = resolve_device(device_for_rank(requested, local_rank(comm), n_cuda))
+    except SimulationError as e:
+        err = f"rank {rank}: {e}"
+    err = _agree(comm, err)
+    if err:
+        raise _UsageError(err)
+    devices = comm.gather((device, _device_name(device), platform.node()))
+
+    # 3. tasks: batch sizes from rank 0's device, so every rank holds the same list
+    pts = ens.points
+    particles = [p.cfg.n_grains + p.cfg.n_inclusions for p in pts]
+    batches = None
+    if rank == 0:
+        batches = [p.cfg.run.batch or auto_batch(device, n, p.cfg.run.realisations) for p, n in zip(pts, particles)]
+    batches = comm.bcast(batches)
+    tasks = make_tasks([p.cfg.run.realisations for p in pts], batches)
+    point_toml = [_manifest_point_toml(p.cfg) for p in pts]
+    fingerprints = {t.id: _task_fingerprint(point_toml[t.point], t) for t in tasks}
+    mine = assign_tasks(len(tasks), rank, size)
+
+    # 4. run directory and module warm-up (rank 0)
+    rundir = wio.RunDirectory(out)
+    manifest = {"points": point_toml, "tasks": [[t.point, t.first, t.stop] for t in tasks]}
+    err = None
+    resumed_run = False
+    if rank == 0:
+        try:
+            if rundir.exists() and not rundir.has_tasks():
+                log.info("%s holds no task yet: starting anew", rundir.path)
+                rundir.remove()
+            if rundir.exists():
+                if not args.resume:
+                    raise ConfigError(f"{rundir.path} holds checkpoints of an unfinished run: pass --resume to "
+                                      f"continue it, or delete that directory to start over")
+                rundir.check(manifest)
+                resumed_run = True
+            else:
+                if args.resume:
+                    log.info("--resume: no run directory %s, starting a new run", rundir.path)
+                rundir.create(manifest)
+        except (ConfigError, wio.ManifestMismatch) as e:
+            err = str(e)
+    err = _agree(comm, err)
+    if err:
+        raise _UsageError(err)
+    resumed_run = comm.bcast(resumed_run)
+    log.info("%d sweep point(s), %d task(s) on %d rank(s); batches %s; devices %s; result %s",
+             len(pts), len(tasks), size, sorted(set(batches)), sorted({d[0] for d in devices or [(device,)]}), out)
+    if rank == 0 and size > 1:
+        _warm_up(pts, device)
+    comm.barrier()
+
+    # 5. this rank's tasks
+    progress = None
+    if rank == 0:
+        progress = Progress(tasks, particles, [p.cfg.steps_per_cycle for p in pts],
+                            [p.cfg.run.transient_cycles + p.cfg.run.cycles for p in pts],
+                            every=args.progress_every, enabled=not args.quiet)
+    messenger = _Messenger(comm, progress)
+    hooks = {"rank": rank, "checkpoints": 0,
+             "interrupt_after": int(os.environ.get("WARPGRAN_TEST_INTERRUPT_AFTER", "0") or 0)}
+    fail_rank = os.environ.get("WARPGRAN_TEST_FAIL_RANK")
+    if fail_rank is not None and fail_rank.strip() != "" and int(fail_rank) == rank:
+        raise RuntimeError(f"test hook WARPGRAN_TEST_FAIL_RANK={rank}: rank {rank} fails on purpose")
+    t_compute = time.monotonic()
+    local = []
+    for t in mine:
+        task = tasks[t]
+        res, meta = _run_task(task, pts[task.point].cfg, device, rundir, fingerprints[t], args.resume,
+                              args.checkpoint_every, messenger, hooks)
+        local.append((t, res, meta))
+    rank_wall = time.monotonic() - t_compute
+    messenger.finish()
+    if progress is not None:
+        progress.close()
+
+    # 6. gather, combine in realisation order, write
+    gathered = comm.gather((local, rank_wall))
+    if rank != 0:
+        return 0
+    from .observables import REDUCTIONS
+
+    results, metas, rank_walls = {}, {}, []
+    for items, wall in gathered:
+        rank_walls.append(wall)
+        for t, res, meta in items:
+            results[t], metas[t] = res, meta
+    observables, points_meta = [], []
+    for p, pt in enumerate(pts):
+        ptasks = [t for t in tasks if t.point == p]
+        observables.append(combine(ptasks, results, REDUCTIONS))
+        points_meta.append({"index": p, "label": pt.label, "values": dict(pt.values), "config": pt.cfg.to_toml(),
+                            "seed": pt.cfg.run.seed, "realisations": np.arange(pt.cfg.run.realisations),
+                            "task": np.concatenate([[t.id] * t.size for t in ptasks])})
+    task_rows = [{"point": t.point, "first": t.first, "stop": t.stop, **metas[t.id]} for t in tasks]
+    vers = wio.versions()
+    vers.update(_mpi_versions(comm))
+    finished = datetime.now(timezone.utc)
+    run_attrs = {
+        "ranks": size, "wall_time": time.monotonic() - t_start, "started": started.isoformat(),
+        "finished": finished.isoformat(), "resumed": resumed_run, "command": " ".join(sys.argv),
+        "rank_device": wio._str_array([d[0] for d in devices]),
+        "rank_device_name": wio._str_array([d[1] for d in devices]),
+        "rank_host": wio._str_array([d[2] for d in devices]),
+        "rank_wall_time": np.asarray(rank_walls, dtype=np.float64),
+        "particle_steps": float(sum(t.size * particles[t.point] * pts[t.point].cfg.steps_per_cycle
+                                    * (pts[t.point].cfg.run.transient_cycles + pts[t.point].cfg.run.cycles)
+                                    for t in tasks)),
+        "checkpoint_every": float(args.checkpoint_every),
+    }
+    wio.write_results(out, ensemble_text=ens.text, sweep=ens.sweep, points=points_meta, observables=observables,
+                      tasks=task_rows, run=run_attrs, versions=vers, seed_policy=SEED_POLICY)
+    rundir.remove()
+    log.info("wrote %s (%.1f s)", out, time.monotonic() - t_start)
+    if not args.no_figure:
+        try:
+            fig_path = figure(out)
+        except Exception as e:  # noqa: BLE001 - the result file is written; a figure is a convenience
+            log.warning("no figure: %s: %s", e.__class__.__name__, e)
+        else:
+            if fig_path:
+                log.info("wrote %s", fig_path)
+    return 0
+
+
+SEED_POLICY = ("no sweep: run.seed; sweep point: SeedSequence(run.seed, spawn_key=(h,)) with h from the "
+               "SHA-256 of its swept values (warpgran.sweep.point_seed); realisation i of a point: keys "
+               "SeedSequence(seed, spawn_key=(i, stream))")
+
+
+def _mpi_versions(comm) -> dict[str, str]:
+    if isinstance(comm, SerialComm):
+        return {"mpi4py": "not used", "mpi_library": "none (serial)"}
+    import mpi4py
+    from mpi4py import MPI
+
+    return {"mpi4py": mpi4py.__version__, "mpi_library": MPI.Get_library_version().strip().splitlines()[0],
+            "mpi_standard": "%d.%d" % MPI.Get_version()}
+
+
+# ------------------------------------------------------------------ figure
+
+def _sweep_label(key: str, value) -> str:
+    if isinstance(value, bytes):
+        value = value.decode()
+    if key == "inclusions.alpha":
+        return rf"$\alpha$ = {math.degrees(float(value)):.0f}$^\circ$"
+    if isinstance(value, str):
+        return f"{key.split('.')[-1]} = {value}"
+    return f"{key.split('.')[-1]} = {float(value):.4g}"
+
+
+def figure(result: str | os.PathLike, path: str | os.PathLike | None = None) -> Path | None:
+    """F_r and F_t against the gap d, one curve per value of the other swept keys (PNG).
+
+    Sweeps over d, alpha, A0 and phi only are drawn by :func:`warpgran.plot.fig_forces` (the
+    paper's layout, errors from :func:`warpgran.analysis.force_curves`); other sweeps, or if
+    that is unavailable, by a small figure here (errors: standard errors across realisations
+    from ``/observables/summary``). Drawn only when the sweep has ``inclusions.d`` and the points measured fixed-pair forces;
+    returns the figure's path (default: the result file with ``.png``) or None. Uses
+    matplotlib's object API (no pyplot state); the file is written atomically.
+    """
+    import h5py
+
+    result = Path(result)
+    with h5py.File(result, "r") as f:
+        if "inclusions.d" not in f["parameters/sweep"] or "pair_forces" not in f["observables/summary"]:
+            return None
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        log.warning("matplotlib is not installed: no figure")
+        return None
+    sweep = wio.read_sweep(result)
+    path = Path(path) if path else result.with_suffix(".png")
+    fig = None
+    if set(sweep) <= PAPER_FORCE_KEYS:
+        fig = _paper_force_figure(result, len(sweep["inclusions.d"]))
+    if fig is None:
+        fig = _generic_force_figure(result, sweep)
+    with wio.atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    return path
+
+
+#: sweeps over only these keys are drawn with warpgran.plot.fig_forces (the paper's Fig. 6 layout)
+PAPER_FORCE_KEYS = {"inclusions.d", "inclusions.alpha", "drive.A0", "grains.phi"}
+
+
+def _paper_force_figure(result: Path, n_points: int):
+    """warpgran.plot.fig_forces of the points' pair forces, or None if plot/analysis lack it."""
+    import h5py
+
+    try:
+        from . import analysis, plot
+        records = []
+        with h5py.File(result, "r") as f:
+            for p in range(n_points):
+                g = f[f"observables/{wio.point_group_name(p)}"]
+                text = f[f"parameters/points/{wio.point_group_name(p)}/config"][()]
+                rec = {"config": wio._toml_loads(text.decode() if isinstance(text, bytes) else text),
+                       "pair_forces": g["pair_forces/value"][()]}
+                if "pair_force_blocks" in g:
+                    rec["pair_force_blocks"] = g["pair_force_blocks/value"][()]
+                records.append(rec)
+        return plot.fig_forces(analysis.force_curves(records))
+    except Exception as e:  # noqa: BLE001 - fall back to the generic figure
+        log.debug("warpgran.plot.fig_forces not usable (%s: %s): generic figure", e.__class__.__name__, e)
+        return None
+
+
+def _generic_force_figure(result: Path, sweep: Mapping[str, np.ndarray]):
+    import h5py
+    from matplotlib.figure import Figure
+
+    d = np.asarray(sweep["inclusions.d"], dtype=float)
+    others = [k for k in sweep if k != "inclusions.d"]
+    labels = [", ".join(_sweep_label(k, sweep[k][i]) for k in others) for i in range(len(d))]
+    with h5py.File(result, "r") as f:
+        text = f["parameters/points/point_0000/config"][()]
+    cfg0 = wio._toml_loads(text.decode() if isinstance(text, bytes) else text)
+    fig = Figure(figsize=(9.0, 3.8), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for ax, col, name in zip(axes, ("F_r", "F_t"), ("radial force $F_r$", "tangential force $F_t$")):
+        v, e, _ = wio.read_summary(result, "pair_forces", col)
+        for lab in dict.fromkeys(labels):
+            sel = np.array([lb == lab for lb in labels])
+            order = np.argsort(d[sel])
+            ax.errorbar(d[sel][order], v[sel][order], yerr=e[sel][order], marker="o", ms=4, capsize=2,
+                        label=lab or None)
+        ax.axhline(0.0, color="0.6", lw=0.8)
+        ax.set_xlabel(r"surface gap $d$ [$\sigma_g$]")
+        ax.set_ylabel(name + r" [$m_0 \sigma_g / \tau^2$]")
+        if others:
+            ax.legend(fontsize=8)
+    fig.suptitle(f"fixed pair: $\\phi$ = {cfg0['grains']['phi']}, $A_0$ = {cfg0['drive']['A0']}, "
+                 f"L = {cfg0['box']['L']}  (mean $\\pm$ s.e. over {cfg0['run']['realisations']} realisations)",
+                 fontsize=10)
+    return fig
+
+
+# ------------------------------------------------------------------ command line
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(
+        prog="python -m warpgran.ensemble",
+        description="Run a sweep x realisations ensemble over MPI ranks (mpirun -n N python -m warpgran.ensemble) "
+                    "into one HDF5 file. Without CONFIG: the embedded default (F_r(d) of a fixed pair at two angles).")
+    ap.add_argument("config", nargs="?", help="ensemble TOML (a config with an optional [sweep] table)")
+    ap.add_argument("--out", help="result file (default results/<config name>.h5)")
+    ap.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="override, e.g. --set run.realisations=8 or --set 'sweep.inclusions.d=[0.0, 1.0]' "
+                         "(repeatable)")
+    ap.add_argument("--device", help="warp device for every rank: auto (cuda:<local rank %% GPUs>, else cpu), "
+                                     "cpu, cuda, cuda:N (default run.device)")
+    ap.add_argument("--resume", action="store_true",
+                    help="continue an interrupted run from <out>.run/ (starts anew if there is none)")
+    ap.add_argument("--checkpoint-every", type=float, default=600.0, metavar="SECONDS",
+                    help="wall time between checkpoints of a rank's running task (0 = after every cycle; default 600)")
+    ap.add_argument("--progress-every", type=float, default=30.0, metavar="SECONDS",
+                    help="seconds between progress lines when stderr is not a terminal (default 30)")
+    ap.add_argument("--no-figure", action="store_true", help="do not draw the F(d) figure")
+    ap.add_argument("--quiet", action="store_true", help="no progress output")
+    ap.add_argument("--verbose", action="store_true", help="debug logging and Warp's module messages")
+    return ap.parse_args(argv)
+
+
+def _setup_logging(rank: int, verbose: bool):
+    level = logging.DEBUG if verbose else (logging.INFO if rank == 0 else logging.WARNING)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(f"%(asctime)s rank {rank} %(levelname)s %(name)s: %(message)s",
+                                           datefmt="%H:%M:%S"))
+    root = logging.getLogger("warpgran")
+    root.handlers[:] = [handler]
+    root.setLevel(level)
+    root.propagate = False
+
+
+def _error(msg: str):
+    sys.stderr.write(f"warpgran.ensemble: error: {msg}\n")
+    sys.stderr.flush()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit code (0 ok, 2 user mistake, 1 failure; Abort(1) with several ranks)."""
+    args = parse_args(argv)
+    comm = get_comm()
+    rank, size = comm.Get_rank(), comm.Get_size()
+    _setup_logging(rank, args.verbose)
+    try:
+        return run(args, comm)
+    except _UsageError as e:
+        if rank == 0:
+            _error(str(e))
+        return EXIT_USAGE
+    except BaseException as e:  # noqa: BLE001 - every failure must end every rank
+        from .simulation import SimulationError
+
+        if isinstance(e, (SimulationError, ConfigError, _TestInterrupt)):
+            _error(f"rank {rank}: {e}" if size > 1 else str(e))
+        elif isinstance(e, KeyboardInterrupt):
+            _error(f"rank {rank}: interrupted")
+        else:
+            sys.stderr.write(f"warpgran.ensemble: rank {rank} failed:\n{traceback.format_exc()}")
+            sys.stderr.flush()
+        if size > 1:
+            comm.Abort(EXIT_FAILURE)
+        return EXIT_FAILURE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

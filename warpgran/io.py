@@ -1,0 +1,394 @@
+"""HDF5 files of an ensemble run: the result schema, atomic writes, checkpoints and restart.
+
+Three kinds of file, all HDF5 and all written under a temporary name in the target directory,
+then renamed with :func:`os.replace` (atomic on POSIX), so a reader or a restart never sees a
+half-written file:
+
+* the **result file** (one per run, written by rank 0 at the end), laid out as H5MD 1.1 where it
+  fits and documented dataset by dataset in ``docs/output.md`` (:func:`write_results`);
+* per-task **checkpoints** ``task-NNNNNN.ckpt.h5`` (a :class:`~warpgran.observables.Measurement`
+  state dict) and **completion records** ``task-NNNNNN.done.h5`` (the task's results), kept in
+  the run directory ``<result>.run/`` beside the result file (:class:`RunDirectory`);
+* the run directory's ``manifest.json``: the resolved config of every point and the task
+  layout, which a ``--resume`` must match.
+
+This module knows nothing about MPI: the ensemble passes in what it gathered.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import getpass
+import json
+import os
+import platform
+import shutil
+import sys
+from pathlib import Path
+from typing import Any, Iterator, Mapping, Sequence
+
+import h5py
+import numpy as np
+
+#: H5MD version written in ``/h5md/version``
+H5MD_VERSION = (1, 1)
+#: version of the layout below ``/parameters``, ``/observables`` and ``/run``
+SCHEMA_VERSION = 1
+#: version of the run-directory format (manifest, checkpoint and completion records)
+RUNDIR_VERSION = 1
+
+_STR = h5py.string_dtype()
+
+
+# ------------------------------------------------------------------ atomic files
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
+
+    The temporary name is ``<path>.tmp<pid>`` (same directory, hence same file system, so the
+    rename is atomic). On an exception the temporary file is removed and ``path`` is untouched.
+    """
+    path = Path(path)
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _write_tree(group: h5py.Group, arrays: Mapping[str, np.ndarray]):
+    for key, arr in arrays.items():
+        group.create_dataset(key, data=np.asarray(arr))
+
+
+def _read_tree(group: h5py.Group, prefix: str = "") -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
+    for key, item in group.items():
+        if isinstance(item, h5py.Group):
+            out.update(_read_tree(item, f"{prefix}{key}/"))
+        else:
+            out[prefix + key] = item[()]
+    return out
+
+
+def save_arrays(path: str | os.PathLike, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any] = ()):
+    """Write ``arrays`` (keys may contain ``/``: nested groups) and root ``attrs`` atomically."""
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            _write_tree(f.require_group("arrays"), arrays)
+            for k, v in dict(attrs).items():
+                f.attrs[k] = v
+
+
+def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Read a file of :func:`save_arrays`: (arrays by key, root attributes)."""
+    with h5py.File(path, "r") as f:
+        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        return _read_tree(f["arrays"]), attrs
+
+
+# ------------------------------------------------------------------ run directory
+
+class ManifestMismatch(ValueError):
+    """A ``--resume`` found a run directory made by a different config or task layout."""
+
+
+def _toml_loads(text: str) -> dict:
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+    return tomllib.loads(text)
+
+
+def _first_difference(a: Mapping, b: Mapping, prefix: str = "") -> str | None:
+    for key in list(a) + [k for k in b if k not in a]:
+        if key not in a or key not in b:
+            return f"{prefix}{key}"
+        va, vb = a[key], b[key]
+        if isinstance(va, Mapping) and isinstance(vb, Mapping):
+            d = _first_difference(va, vb, f"{prefix}{key}.")
+            if d:
+                return d
+        elif va != vb:
+            return f"{prefix}{key}: {va!r} there, {vb!r} here"
+    return None
+
+
+class RunDirectory:
+    """The checkpoints of one run: ``<result file>.run/`` (``manifest.json``, per-task files).
+
+    A task ``t`` is *done* when ``task-{t:06d}.done.h5`` exists (its results), *started* when
+    ``task-{t:06d}.ckpt.h5`` exists (a Measurement state dict). Both are written atomically; a
+    done record replaces the checkpoint. After the result file is written the directory is
+    removed.
+    """
+
+    def __init__(self, result_path: str | os.PathLike):
+        result_path = Path(result_path)
+        self.path = result_path.with_name(result_path.name + ".run")
+        self.manifest_path = self.path / "manifest.json"
+
+    def exists(self) -> bool:
+        return self.manifest_path.exists()
+
+    def has_tasks(self) -> bool:
+        """Whether any task left a checkpoint or a completion record (work a restart would keep)."""
+        return any(self.path.glob("task-*.h5"))
+
+    def create(self, manifest: Mapping):
+        """Start a new run directory with ``manifest`` (JSON-serialisable), replacing none."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        with atomic_path(self.manifest_path) as tmp:
+            tmp.write_text(json.dumps({"format": RUNDIR_VERSION, **manifest}, indent=1))
+
+    def check(self, manifest: Mapping):
+        """Raise :class:`ManifestMismatch` (one line) unless the stored manifest matches ``manifest``.
+
+        ``manifest`` has ``points`` (resolved TOML per point, device left out) and ``tasks``
+        (``[point, first realisation, stop]`` per task).
+        """
+        try:
+            old = json.loads(self.manifest_path.read_text())
+        except (OSError, ValueError) as e:
+            raise ManifestMismatch(f"--resume: {self.manifest_path} cannot be read ({e})") from None
+        if old.get("format") != RUNDIR_VERSION:
+            raise ManifestMismatch(f"--resume: {self.path} has run-directory format {old.get('format')!r}, "
+                                   f"this warpgran writes {RUNDIR_VERSION}")
+        pa, pb = old.get("points", []), list(manifest["points"])
+        if len(pa) != len(pb):
+            raise ManifestMismatch(f"--resume: the interrupted run has {len(pa)} sweep point(s), this config "
+                                   f"{len(pb)}; refusing to mix them")
+        for p, (ta, tb) in enumerate(zip(pa, pb)):
+            if ta != tb:
+                d = _first_difference(_toml_loads(ta), _toml_loads(tb))
+                raise ManifestMismatch(f"--resume: the config of sweep point {p} differs from the interrupted "
+                                       f"run's ({d}); refusing to mix them")
+        ta, tb = [list(t) for t in old.get("tasks", [])], [list(t) for t in manifest["tasks"]]
+        if ta != tb:
+            raise ManifestMismatch(f"--resume: the task layout differs from the interrupted run's "
+                                   f"({len(ta)} tasks there, {len(tb)} here; batch sizes depend on run.batch "
+                                   f"and the device type): pass --set run.batch=N to match")
+
+    def task_path(self, task: int, kind: str) -> Path:
+        return self.path / f"task-{task:06d}.{kind}.h5"
+
+    def remove(self):
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
+# ------------------------------------------------------------------ derived statistics
+
+def result_columns(name: str) -> tuple[str, ...] | None:
+    """Column names of a per-realisation table result, or None when unknown.
+
+    Looks up ``observables.COLUMNS[name]`` when the observables module defines such a mapping,
+    then the module's ``PAIR_COLUMNS`` / ``PAIR_BLOCK_COLUMNS`` / ``BED_COLUMNS``.
+    """
+    from . import observables as obs
+
+    known = dict(getattr(obs, "COLUMNS", {}) or {})
+    fallback = {"pair_forces": "PAIR_COLUMNS", "pair_force_blocks": "PAIR_BLOCK_COLUMNS",
+                "bed_energies": "BED_COLUMNS"}
+    if name in known:
+        return tuple(known[name])
+    if name in fallback and hasattr(obs, fallback[name]):
+        return tuple(getattr(obs, fallback[name]))
+    return None
+
+
+def realisation_statistics(table: np.ndarray, columns: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """Means and standard errors across realisations of a table of per-realisation sums.
+
+    ``table`` is (R, C) with ``columns[0] == "count"`` (samples summed in each row) and the other
+    columns sums of a sampled quantity. For each column ``c`` other than the count and the sums
+    of squares (``c2`` beside ``c``): the per-realisation time average ``a_i = sum_i / count_i``,
+    then ``value = mean_i a_i``, ``error = std(a_i, ddof=1) / sqrt(n)`` (the standard error
+    across the ``n`` realisations with samples: they are independent, so this error is honest
+    about time correlation within a realisation), ``count = n`` and ``samples = sum_i count_i``.
+    ``error`` is NaN for n < 2, ``value`` NaN for n = 0. Same units as the summed quantity.
+    """
+    table = np.asarray(table, dtype=np.float64)
+    cnt = table[:, 0]
+    ok = cnt > 0
+    n = int(ok.sum())
+    out = {}
+    for k, c in enumerate(columns):
+        if k == 0 or (c.endswith("2") and c[:-1] in columns):
+            continue
+        a = table[ok, k] / cnt[ok]
+        value = float(a.mean()) if n else float("nan")
+        error = float(a.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+        out[c] = {"value": value, "error": error, "count": n, "samples": int(cnt.sum())}
+    return out
+
+
+# ------------------------------------------------------------------ the result file
+
+def versions() -> dict[str, str]:
+    """Versions of warpgran, warp, numpy, h5py and Python (the ensemble adds mpi4py and MPI)."""
+    import warp
+
+    from . import __version__
+
+    return {"warpgran": __version__, "warp": warp.config.version, "numpy": np.__version__,
+            "h5py": h5py.__version__, "hdf5": h5py.version.hdf5_version, "python": platform.python_version()}
+
+
+def _str_array(values) -> np.ndarray:
+    return np.array([str(v) for v in values], dtype=_STR)
+
+
+def _value_array(values) -> np.ndarray:
+    if all(isinstance(v, str) for v in values):
+        return _str_array(values)
+    if all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in values):
+        return np.asarray(values, dtype=np.int64)
+    return np.asarray(values, dtype=np.float64)
+
+
+def _write_stat(g: h5py.Group, value, error, count, samples=None):
+    g.create_dataset("value", data=value)
+    g.create_dataset("error", data=error)
+    g.create_dataset("count", data=count)
+    if samples is not None:
+        g.attrs["samples"] = samples
+
+
+def point_group_name(p: int) -> str:
+    """Name of sweep point ``p``'s groups: ``point_0000``."""
+    return f"point_{p:04d}"
+
+
+def write_results(path: str | os.PathLike, *, ensemble_text: str, sweep: Mapping[str, Sequence],
+                  points: Sequence[Mapping[str, Any]], observables: Sequence[Mapping[str, tuple]],
+                  tasks: Sequence[Mapping[str, Any]], run: Mapping[str, Any], versions: Mapping[str, str],
+                  author: str | None = None, seed_policy: str = "") -> Path:
+    """Write the result file of a run atomically (layout in ``docs/output.md``).
+
+    Parameters
+    ----------
+    ensemble_text:
+        The ensemble config after ``--set`` overrides, as TOML with its ``[sweep]`` table.
+    sweep:
+        Swept dotted key -> list of values, in file order.
+    points:
+        Per sweep point: ``index``, ``label``, ``values`` (key -> value), ``config`` (resolved
+        TOML), ``seed``, ``realisations`` (R,), ``task`` (R,) id of the task that ran each one.
+    observables:
+        Per point: result name -> ``(array, reduction)``; "stack" arrays have R rows in
+        realisation order, "sum" arrays are summed over the point's realisations.
+    tasks:
+        Per task: ``point``, ``first``, ``stop``, ``rank``, ``device``, ``device_name``, ``host``,
+        ``wall_time`` [s], ``resumed`` (bool).
+    run:
+        Root attributes of ``/run`` (ranks, wall_time, started, finished, ...).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            h = f.create_group("h5md")
+            h.attrs["version"] = np.asarray(H5MD_VERSION, dtype=np.int32)
+            a = h.create_group("author")
+            a.attrs["name"] = author or os.environ.get("WARPGRAN_AUTHOR") or _user()
+            c = h.create_group("creator")
+            c.attrs["name"] = "warpgran"
+            c.attrs["version"] = versions.get("warpgran", "")
+
+            par = f.create_group("parameters")
+            par.attrs["schema_version"] = SCHEMA_VERSION
+            par.attrs["n_points"] = len(points)
+            par.attrs["sweep_keys"] = _str_array(list(sweep))
+            par.attrs["seed_policy"] = seed_policy
+            par.create_dataset("config", data=ensemble_text, dtype=_STR)
+            sw = par.create_group("sweep")
+            for key in sweep:
+                sw.create_dataset(key, data=_value_array([pt["values"][key] for pt in points]))
+            pg = par.create_group("points")
+            for pt in points:
+                g = pg.create_group(point_group_name(pt["index"]))
+                g.attrs["index"] = pt["index"]
+                g.attrs["label"] = pt["label"]
+                g.attrs["seed"] = np.int64(pt["seed"])
+                g.attrs["n_realisations"] = len(pt["realisations"])
+                for k, v in pt["values"].items():
+                    g.attrs[k] = v
+                g.create_dataset("config", data=pt["config"], dtype=_STR)
+                g.create_dataset("realisation", data=np.asarray(pt["realisations"], dtype=np.int64))
+                g.create_dataset("task", data=np.asarray(pt["task"], dtype=np.int64))
+
+            obs = f.create_group("observables")
+            summary: dict[str, dict[str, list]] = {}
+            for pt, res in zip(points, observables):
+                g = obs.create_group(point_group_name(pt["index"]))
+                R = len(pt["realisations"])
+                for name, (arr, reduction) in res.items():
+                    og = g.create_group(name)
+                    og.attrs["reduction"] = reduction
+                    og.create_dataset("value", data=arr)
+                    og.create_dataset("count", data=np.int64(R))
+                    cols = result_columns(name)
+                    if cols is not None and arr.ndim >= 2 and arr.shape[-1] == len(cols):
+                        og.attrs["columns"] = _str_array(cols)
+                    if reduction == "stack" and cols is not None and arr.ndim == 2 and cols[0] == "count" \
+                            and arr.shape[1] == len(cols):
+                        for col, st in realisation_statistics(arr, cols).items():
+                            _write_stat(og.create_group(col), st["value"], st["error"], st["count"], st["samples"])
+                            summary.setdefault(name, {}).setdefault(col, []).append(st)
+            sg = obs.create_group("summary")
+            sg.attrs["points"] = len(points)
+            for name, cols in summary.items():
+                if any(len(v) != len(points) for v in cols.values()):
+                    continue  # a table some points lack: no per-point summary
+                tg = sg.create_group(name)
+                for col, sts in cols.items():
+                    _write_stat(tg.create_group(col), np.array([s["value"] for s in sts]),
+                                np.array([s["error"] for s in sts]),
+                                np.array([s["count"] for s in sts], dtype=np.int64))
+
+            rg = f.create_group("run")
+            for k, v in run.items():
+                rg.attrs[k] = v
+            vg = rg.create_group("versions")
+            for k, v in versions.items():
+                vg.attrs[k] = str(v)
+            tg = rg.create_group("tasks")
+            for key in ("point", "first", "stop", "rank"):
+                tg.create_dataset(key, data=np.asarray([t[key] for t in tasks], dtype=np.int64))
+            tg.create_dataset("wall_time", data=np.asarray([t["wall_time"] for t in tasks], dtype=np.float64))
+            tg.create_dataset("resumed", data=np.asarray([t["resumed"] for t in tasks], dtype=bool))
+            for key in ("device", "device_name", "host"):
+                tg.create_dataset(key, data=_str_array([t[key] for t in tasks]))
+    return path
+
+
+def _user() -> str:
+    try:
+        return getpass.getuser()
+    except Exception:  # pragma: no cover - no user database (containers)
+        return "unknown"
+
+
+def read_summary(path: str | os.PathLike, table: str, column: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(value, error, count) per sweep point of ``/observables/summary/<table>/<column>``."""
+    with h5py.File(path, "r") as f:
+        g = f[f"observables/summary/{table}/{column}"]
+        return g["value"][()], g["error"][()], g["count"][()]
+
+
+def read_sweep(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Swept key -> values per point, from ``/parameters/sweep``."""
+    with h5py.File(path, "r") as f:
+        keys = [k.decode() if isinstance(k, bytes) else str(k) for k in f["parameters"].attrs["sweep_keys"]]
+        return {k: f[f"parameters/sweep/{k}"][()] for k in keys}
+
+
+def read_observables(path: str | os.PathLike, point: int) -> dict[str, np.ndarray]:
+    """Result name -> raw value array of sweep point ``point``."""
+    with h5py.File(path, "r") as f:
+        g = f[f"observables/{point_group_name(point)}"]
+        return {k: g[k]["value"][()] for k in g}
