@@ -1,0 +1,307 @@
+"""Stability and accuracy map of the paper's integrator over (dt, phi, A0, k).
+
+Run::
+
+    python -m warpgran.stability --out docs/stability.json            # the map (~10 min, 2 CPU cores)
+    python -m warpgran.stability --out m.json --k 1e4 --phi 0.7 --A0 1.5 --factors 10 100
+
+Two parts, both written to the JSON file and printed as tables:
+
+1. **Binary collision** (host, numpy, no Warp): the restitution coefficient of a head-on
+   collision of the two smallest grains (reduced mass ``mu = (1-p)^3 / 2``), integrated with the
+   paper's scheme (velocity from the force at the start of the step, position with
+   ``(3 v + v') dt / 4``, no drag) at ``dt = t_c / f``, against the same collision at
+   ``dt = t_c / 10^4`` (converged to 1e-4). This isolates the integrator's error on one contact:
+   the scheme's position update adds energy (for an undamped spring one step multiplies the
+   phase-space area by ``1 + 3 (omega dt)^2 / 4``), so stiff, weakly damped contacts come out
+   too elastic, and at ``f = 10`` with ``k >= 1e5`` they gain energy (restitution > 1).
+
+2. **Driven bed** (Warp, CPU): for every (k, phi, A0) a bed of grains in a box of side
+   ``--L`` (default 10), ``--realisations`` realisations (default 4) advanced together, one
+   transient and ``--cycles`` measured tray cycles, at ``dt = 1/spc`` with ``spc`` the smallest
+   multiple of 10 such that ``dt <= t_c / f``, for each factor ``f`` in ``--factors`` (default
+   10, 20, 40, 100; the largest is the reference). ``t_c`` is :attr:`Config.contact_time_min`,
+   the shortest binary contact time; validation rejects ``f < 10``. Recorded per run: the mean
+   grain kinetic energy ``e_k`` and fluctuation energy ``t_k`` over the measured cycles (mean of
+   the realisations' time averages, standard error across realisations), or the engine's error
+   (``overlap``: above ``contact.max_overlap``; ``nonfinite``; ``skin``: moved beyond the
+   neighbour skin between rebuilds; ``relax``: the initial packing could not be relaxed).
+   A run is *accurate* when ``e_k`` and ``t_k`` are both within ``--tolerance`` (default 3 %)
+   of the reference's at the same (k, phi, A0); *unresolved* when the statistical error of a
+   difference (standard errors added in quadrature) exceeds half the tolerance, so that the
+   comparison cannot tell; else *inaccurate*.
+
+Everything but ``dt`` (and the derived rebuild interval) is the MODEL.md default. Noise is keyed
+by step, so runs at different dt see different noise: the differences are statistical as well
+as systematic, hence the error bars.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+K_VALUES = (1e3, 1e4, 2.5e4, 1e5, 1e6)
+PHI_VALUES = (0.5, 0.7, 0.85)
+A0_VALUES = (0.0, 1.5, 3.0)
+FACTORS = (10, 20, 40, 100)
+
+
+# ------------------------------------------------------------------ part 1: one binary collision
+
+def restitution(k: float, gamma: float, mu: float, factor: float, v0: float = 1.0) -> float:
+    """Restitution coefficient of a head-on collision integrated with the paper's scheme.
+
+    Relative coordinate ``delta`` (overlap, positive in contact) and approach velocity ``u``:
+    ``u' = u - dt F / mu`` with ``F = max(0, k delta + gamma u)`` evaluated at the start of the
+    step, ``delta' = delta + dt (3 u + u') / 4``; ``dt = t_c / factor``. The contact starts a
+    quarter step before the first overlapping step (a phase that does not favour either side).
+    """
+    w2 = k / mu - (gamma / (2.0 * mu)) ** 2
+    dt = math.pi / math.sqrt(w2) / factor
+    x, u = -0.25 * dt * v0, v0
+    for _ in range(100 * int(factor) + 1000):
+        f = max(0.0, k * x + gamma * u) if x > 0 else 0.0
+        un = u - dt / mu * f
+        x = x + dt * (3.0 * u + un) / 4.0
+        u = un
+        if x < 0.0 and u < 0.0:
+            return -u / v0
+    raise RuntimeError("collision did not end")  # pragma: no cover
+
+
+def collision_table(k_values, factors, gamma: float, polydispersity: float) -> list[dict]:
+    mu = (1.0 - polydispersity) ** 3 / 2.0
+    rows = []
+    for k in k_values:
+        if k / mu <= (gamma / (2.0 * mu)) ** 2:
+            continue
+        ref = restitution(k, gamma, mu, 1e4)
+        for f in factors:
+            e = restitution(k, gamma, mu, f)
+            rows.append({"k": k, "factor": f, "restitution": e, "restitution_exact": ref,
+                         "relative_error": e / ref - 1.0})
+    return rows
+
+
+# ------------------------------------------------------------------ part 2: the driven bed
+
+def _point_config(k, phi, A0, factor, L, cycles, realisations):
+    from .config import load_config
+
+    base = load_config(None, [f"box.L={L}", f"contact.k={k}", "run.dt=1e-7", "run.device=cpu"])
+    tc = base.contact_time_min
+    spc = int(math.ceil(factor / tc / 10.0) * 10)
+    return base.replace({"run.dt": 1.0 / spc, "grains.phi": phi, "drive.A0": A0, "run.transient_cycles": 1,
+                         "run.cycles": cycles, "run.realisations": realisations}), tc, spc
+
+
+def _classify(msg: str) -> str:
+    for needle, code in (("overlap above", "overlap"), ("non-finite", "nonfinite"), ("moved farther", "skin"),
+                         ("initial packing", "relax")):
+        if needle in msg:
+            return code
+    return "error"
+
+
+def run_point(job: tuple) -> dict:
+    """One (k, phi, A0, factor) run: energies or the engine's error (picklable, for workers)."""
+    k, phi, A0, factor, L, cycles, R = job
+    import warp as wp
+
+    wp.config.quiet = True
+    from .config import ConfigError
+    from .observables import Measurement
+    from .simulation import SimulationError
+
+    rec = {"k": k, "phi": phi, "A0": A0, "factor": factor}
+    t0 = time.monotonic()
+    try:
+        cfg, tc, spc = _point_config(k, phi, A0, factor, L, cycles, R)
+    except ConfigError as e:
+        rec.update(status="config", error=str(e))
+        return rec
+    rec.update(dt=cfg.run.dt, t_c=tc, dt_over_tc=cfg.run.dt / tc, steps_per_cycle=spc, n_grains=cfg.n_grains)
+    try:
+        m = Measurement(cfg, range(R), device="cpu")
+        rec["rebuild_every"] = m.sim.rebuild_every
+        m.advance()
+        bed = m.results()["bed_energies"]
+    except SimulationError as e:
+        rec.update(status=_classify(str(e)), error=str(e), wall_s=time.monotonic() - t0)
+        return rec
+    a = bed[:, 1:3] / bed[:, :1]  # per-realisation time averages of e_k, t_k
+    rec.update(status="ok", e_k=float(a[:, 0].mean()), t_k=float(a[:, 1].mean()),
+               e_k_se=float(a[:, 0].std(ddof=1) / math.sqrt(R)), t_k_se=float(a[:, 1].std(ddof=1) / math.sqrt(R)),
+               wall_s=time.monotonic() - t0)
+    return rec
+
+
+def judge(records: list[dict], tolerance: float) -> None:
+    """Add ``verdict`` (and deviations from the reference) to every record, in place."""
+    ref_f = max(r["factor"] for r in records)
+    refs = {(r["k"], r["phi"], r["A0"]): r for r in records if r["factor"] == ref_f}
+    for r in records:
+        if r["status"] != "ok":
+            r["verdict"] = r["status"]
+            continue
+        ref = refs.get((r["k"], r["phi"], r["A0"]))
+        if r["factor"] == ref_f:
+            r["verdict"] = "reference"
+            continue
+        if ref is None or ref["status"] != "ok":
+            r["verdict"] = "no reference"
+            continue
+        worst_dev, worst_sig = 0.0, 0.0
+        for q in ("e_k", "t_k"):
+            dev = r[q] / ref[q] - 1.0
+            sig = math.hypot(r[q + "_se"], ref[q + "_se"]) / ref[q]
+            r[q + "_dev"], r[q + "_dev_se"] = dev, sig
+            worst_dev, worst_sig = max(worst_dev, abs(dev)), max(worst_sig, sig)
+        if worst_dev <= tolerance:
+            r["verdict"] = "accurate" if worst_sig <= 0.5 * tolerance else "unresolved"
+        else:
+            r["verdict"] = "inaccurate" if worst_dev - 2.0 * worst_sig > tolerance or worst_sig <= 0.5 * tolerance \
+                else "unresolved"
+
+
+# ------------------------------------------------------------------ output
+
+def print_tables(data: dict, stream=sys.stdout) -> None:
+    w = stream.write
+    w("Binary collision of the two smallest grains, paper's scheme (restitution at dt = t_c/f; "
+      "exact = f -> infinity)\n")
+    fs = sorted({r["factor"] for r in data["collision"]})
+    w(f"{'k':>8} {'exact':>7} " + " ".join(f"{'f=' + str(f):>8}" for f in fs) + "\n")
+    for k in sorted({r["k"] for r in data["collision"]}):
+        rows = {r["factor"]: r for r in data["collision"] if r["k"] == k}
+        w(f"{k:8.3g} {rows[fs[0]]['restitution_exact']:7.3f} "
+          + " ".join(f"{rows[f]['restitution']:8.3f}" for f in fs) + "\n")
+    w("\nDriven bed: e_k and t_k deviation from the dt = t_c/%d reference (%%, +- s.e.), or the engine's error\n"
+      % max(r["factor"] for r in data["bed"]))
+    fs = sorted({r["factor"] for r in data["bed"]})[:-1]
+    w(f"{'k':>8} {'phi':>5} {'A0':>4} | " + " | ".join(f"{'t_c/' + str(f):^27}" for f in fs) + "\n")
+    for key in sorted({(r["k"], r["phi"], r["A0"]) for r in data["bed"]}):
+        rows = {r["factor"]: r for r in data["bed"] if (r["k"], r["phi"], r["A0"]) == key}
+        cells = []
+        for f in fs:
+            r = rows.get(f)
+            if r is None:
+                cells.append(f"{'-':^27}")
+            elif "e_k_dev" in r:
+                cells.append(f"{100 * r['e_k_dev']:+5.1f}({100 * r['e_k_dev_se']:3.1f}) "
+                             f"{100 * r['t_k_dev']:+5.1f}({100 * r['t_k_dev_se']:3.1f}) {r['verdict'][:5]:>5}")
+            else:
+                cells.append(f"{r['verdict']:^27}")
+        w(f"{key[0]:8.3g} {key[1]:5.2f} {key[2]:4.1f} | " + " | ".join(cells) + "\n")
+
+
+def figure(data: dict, path: str | os.PathLike) -> Path:
+    """Two panels: restitution against dt/t_c per k; the bed's worst deviation against dt/t_c."""
+    from matplotlib.figure import Figure
+
+    from . import io as wio
+
+    fig = Figure(figsize=(10.0, 4.0), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    for k in sorted({r["k"] for r in data["collision"]}):
+        rows = sorted((r for r in data["collision"] if r["k"] == k), key=lambda r: r["factor"])
+        ax1.plot([1.0 / r["factor"] for r in rows], [r["restitution"] for r in rows], "o-",
+                 label=f"k = {k:.3g} (exact {rows[0]['restitution_exact']:.3f})")
+    ax1.axhline(1.0, color="0.5", lw=0.8, ls="--")
+    ax1.set_xscale("log")
+    ax1.set_xlabel(r"$\Delta t / t_c$")
+    ax1.set_ylabel("restitution coefficient (binary collision)")
+    ax1.legend(fontsize=7)
+    markers = {0.5: "o", 0.7: "s", 0.85: "^"}
+    colors = {}
+    for r in data["bed"]:
+        if "e_k_dev" not in r:
+            continue
+        c = colors.setdefault(r["k"], f"C{len(colors)}")
+        dev = max(abs(r["e_k_dev"]), abs(r["t_k_dev"]))
+        ax2.scatter(r["dt_over_tc"] * (1.0 + 0.04 * (r["A0"] - 1.5)), 100 * dev, color=c,
+                    marker=markers.get(r["phi"], "x"), s=18)
+    for k, c in colors.items():
+        ax2.scatter([], [], color=c, label=f"k = {k:.3g}")
+    for phi, mk in markers.items():
+        ax2.scatter([], [], color="0.3", marker=mk, label=rf"$\phi$ = {phi}")
+    ax2.axhline(100 * data["parameters"]["tolerance"], color="0.5", lw=0.8, ls="--")
+    ax2.set_xscale("log")
+    ax2.set_yscale("log")
+    ax2.set_xlabel(r"$\Delta t / t_c$")
+    ax2.set_ylabel(r"driven bed: max(|$\delta e_k$|, |$\delta t_k$|) [%]")
+    ax2.legend(fontsize=7, ncol=2)
+    fig.suptitle(f"paper's integrator, L = {data['parameters']['L']}, {data['parameters']['realisations']} "
+                 f"realisations x {data['parameters']['cycles']} cycles, reference dt = t_c/"
+                 f"{max(data['parameters']['factors'])}", fontsize=10)
+    path = Path(path)
+    with wio.atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    return path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m warpgran.stability", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default="docs/stability.json", help="JSON output (default docs/stability.json)")
+    ap.add_argument("--figure", help="PNG of the map (default: the JSON path with .png)")
+    ap.add_argument("--k", type=float, nargs="+", default=list(K_VALUES))
+    ap.add_argument("--phi", type=float, nargs="+", default=list(PHI_VALUES))
+    ap.add_argument("--A0", type=float, nargs="+", default=list(A0_VALUES))
+    ap.add_argument("--factors", type=int, nargs="+", default=list(FACTORS),
+                    help="dt = t_c / factor; the largest is the reference (>= 10: validation rejects dt > t_c/10)")
+    ap.add_argument("--L", type=float, default=10.0)
+    ap.add_argument("--cycles", type=int, default=3, help="measured cycles after one transient cycle")
+    ap.add_argument("--realisations", type=int, default=4)
+    ap.add_argument("--tolerance", type=float, default=0.03)
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    args = ap.parse_args(argv)
+    from .config import Config
+
+    d = Config()
+    t0 = time.monotonic()
+    factors = sorted(set(args.factors))
+    collision = collision_table(args.k, factors, d.contact.gamma, d.grains.polydispersity)
+    jobs = [(k, phi, A0, f, args.L, args.cycles, args.realisations)
+            for k in args.k for phi in args.phi for A0 in args.A0 for f in factors]
+    jobs.sort(key=lambda j: -j[0] * j[3])  # longest first (steps ~ sqrt(k) * factor): balances workers
+    if args.workers > 1:
+        with ProcessPoolExecutor(args.workers) as pool:
+            bed = list(pool.map(run_point, jobs))
+    else:
+        bed = [run_point(j) for j in jobs]
+    judge(bed, args.tolerance)
+    bed.sort(key=lambda r: (r["k"], r["phi"], r["A0"], r["factor"]))
+    data = {"command": "python -m warpgran.stability " + " ".join(argv if argv is not None else sys.argv[1:]),
+            "date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "host": platform.node(),
+            "cpu_count": os.cpu_count(), "wall_s": None,
+            "parameters": {"L": args.L, "cycles": args.cycles, "transient_cycles": 1,
+                           "realisations": args.realisations, "factors": factors, "tolerance": args.tolerance,
+                           "gamma": d.contact.gamma, "polydispersity": d.grains.polydispersity,
+                           "max_overlap": d.contact.max_overlap, "skin": d.neighbors.skin},
+            "collision": collision, "bed": bed}
+    data["wall_s"] = time.monotonic() - t0
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(data, indent=1))
+    print_tables(data)
+    try:
+        fig = figure(data, args.figure or out.with_suffix(".png"))
+        print(f"\nwrote {out} and {fig} in {data['wall_s']:.0f} s")
+    except ImportError:  # pragma: no cover - matplotlib missing
+        print(f"\nwrote {out} in {data['wall_s']:.0f} s (no matplotlib: no figure)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
