@@ -19,7 +19,7 @@ def _edge_heavy_positions(rng, n, L):
     return x
 
 
-def test_grid_pairs_equal_brute_force_across_edges_and_groups(device):
+def test_grid_pairs_equal_brute_force_across_edges_and_realisations(device):
     cfg = tiny("inclusions.mode=fixed", "inclusions.d=0.5", "run.realisations=3", "grains.phi=0.5", L=9.0)
     sim = Simulation(cfg, device=device, relax=False)
     rng = np.random.default_rng(5)
@@ -29,10 +29,13 @@ def test_grid_pairs_equal_brute_force_across_edges_and_groups(device):
     sim._rebuild()
     count = wp.zeros(sim.R * sim.n, dtype=wp.int32, device=sim.device)
     nbr = wp.zeros((sim.R * sim.n, 64), dtype=wp.int32, device=sim.device)
+    foreign = wp.zeros(sim.R * sim.n, dtype=wp.int32, device=sim.device)
+    p = sim._params["run"]
     wp.launch(neighbor_list_kernel(sim.scalar), dim=sim.R * sim.n, device=sim.device,
-              inputs=[sim.grid.id, sim.x, sim.radius, sim._cp.reach_extra, sim._cp.L, sim.n],
-              outputs=[count, nbr])
+              inputs=[sim.grid.id, sim.x, sim.radius, p.reach_extra, p.L, sim.n],
+              outputs=[count, nbr, foreign])
     count, nbr = count.numpy(), nbr.numpy()
+    assert foreign.numpy().sum() == 0, "a query was handed another realisation's particles"
     assert count.max() <= nbr.shape[1]
     radius = sim.radius.numpy().astype(np.float64).reshape(sim.R, sim.n)
     xs = sim.positions()

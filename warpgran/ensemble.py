@@ -30,10 +30,17 @@ What happens, in order (every rank runs the same steps; ``rank`` 0 also writes):
    (bitwise on the same device type). Rank 0 writes the HDF5 file (:mod:`warpgran.io`)
    atomically, draws a figure where the sweep has ``inclusions.d``, and removes the run dir.
 
-Failures: a user mistake (bad config, mismatched ``--resume``) is one line on stderr and exit
-code 2; an exception on any rank (:class:`~warpgran.simulation.SimulationError` as one line,
+Failures: a user mistake (bad config, mismatched ``--resume``, an output path that cannot be
+written, a result path that another run holds, a damaged checkpoint at ``--resume``) is one line
+on stderr and exit code 2, before any work; an exception on any rank (:class:`~warpgran.simulation.SimulationError` as one line,
 others with a traceback) calls ``COMM_WORLD.Abort(1)`` when there is more than one rank, which
-ends every rank within seconds instead of leaving them waiting in a collective.
+ends every rank within seconds instead of leaving them waiting in a collective. An ``OSError``
+(a full disk, a file system gone read-only) is one line too. Nothing computed is lost: completed
+tasks stay in the run directory until the result file is written, so ``--resume`` after any
+failure (a killed rank, a full disk while writing the result) recomputes none of them.
+
+Two runs aimed at one result path: rank 0 holds ``<out>.lock`` (:class:`warpgran.io.OutputLock`)
+from step 4 to the end; the second run stops with exit code 2 and touches nothing.
 
 Test hooks (environment variables, for the test suite only):
 
@@ -451,7 +458,7 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
 
     done_path = rundir.task_path(task.id, "done")
     if resume and done_path.exists():
-        arrays, attrs = wio.load_arrays(done_path)
+        arrays, attrs = _load_task_file(done_path)
         if attrs.get("fingerprint") != fingerprint:
             raise ConfigError(f"--resume: {done_path} belongs to another config or task layout")
         meta = {k: attrs[k] for k in ("rank", "device", "device_name", "host", "wall_time")}
@@ -466,7 +473,7 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
     wall_before = 0.0
     resumed = False
     if resume and ckpt.exists():
-        state, attrs = wio.load_arrays(ckpt)
+        state, attrs = _load_task_file(ckpt)
         if attrs.get("fingerprint") != fingerprint:
             raise ConfigError(f"--resume: {ckpt} belongs to another config or task layout")
         m.load_state_dict(state)
@@ -501,6 +508,13 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
     return results, meta
 
 
+def _load_task_file(path: Path):
+    try:
+        return wio.load_arrays(path)
+    except wio.CorruptFile as e:
+        raise ConfigError(f"--resume: {e}; delete that file to recompute its task from the start") from None
+
+
 def _agree(comm, error: str | None) -> str | None:
     """Collective: the first error any rank met (every rank reaches this, so nobody waits forever)."""
     errs = comm.allgather(error)
@@ -511,8 +525,21 @@ class _UsageError(Exception):
     """A one-line user mistake found collectively: every rank exits with EXIT_USAGE."""
 
 
+class _WriteError(OSError):
+    """The result file could not be written (a full disk, ...); the run directory is kept."""
+
+
 def run(args: argparse.Namespace, comm) -> int:
     """The ensemble run on this rank (see the module docstring); returns the exit code."""
+    locks: list[wio.OutputLock] = []  # rank 0's lock of the result path, released however the run ends
+    try:
+        return _run(args, comm, locks)
+    finally:
+        for lock in locks:
+            lock.release()
+
+
+def _run(args: argparse.Namespace, comm, locks: list) -> int:
     rank, size = comm.Get_rank(), comm.Get_size()
     started = datetime.now(timezone.utc)
     t_start = time.monotonic()
@@ -532,6 +559,14 @@ def run(args: argparse.Namespace, comm) -> int:
         raise _UsageError(err)
     assert ens is not None
     out = Path(args.out) if args.out else Path("results") / (Path(source).stem + ".h5")
+    if rank == 0:  # only rank 0 writes
+        try:
+            wio.check_output_path(out, protect=[source] if not isinstance(source, Mapping) else [])
+        except wio.OutputPathError as e:
+            err = str(e)
+    err = _agree(comm, err)
+    if err:
+        raise _UsageError(err)
 
     # 2. device per rank
     import warp as wp
@@ -565,13 +600,14 @@ def run(args: argparse.Namespace, comm) -> int:
     fingerprints = {t.id: _task_fingerprint(point_toml[t.point], t) for t in tasks}
     mine = assign_tasks(len(tasks), rank, size)
 
-    # 4. run directory and module warm-up (rank 0)
+    # 4. lock, run directory and module warm-up (rank 0)
     rundir = wio.RunDirectory(out)
     manifest = {"points": point_toml, "tasks": [[t.point, t.first, t.stop] for t in tasks]}
     err = None
     resumed_run = False
     if rank == 0:
         try:
+            locks.append(wio.OutputLock(out).acquire())
             if rundir.exists() and not rundir.has_tasks():
                 log.info("%s holds no task yet: starting anew", rundir.path)
                 rundir.remove()
@@ -580,13 +616,18 @@ def run(args: argparse.Namespace, comm) -> int:
                     raise ConfigError(f"{rundir.path} holds checkpoints of an unfinished run: pass --resume to "
                                       f"continue it, or delete that directory to start over")
                 rundir.check(manifest)
+                for stale in rundir.remove_temporaries():
+                    log.info("removed %s (half-written by an interrupted writer)", stale.name)
+                rundir.verify()
                 resumed_run = True
             else:
                 if args.resume:
                     log.info("--resume: no run directory %s, starting a new run", rundir.path)
                 rundir.create(manifest)
-        except (ConfigError, wio.ManifestMismatch) as e:
+        except (ConfigError, wio.ManifestMismatch, wio.OutputBusy, wio.CorruptFile) as e:
             err = str(e)
+        except OSError as e:
+            err = f"--out {out}: cannot create the run directory {rundir.path} ({e.strerror or e})"
     err = _agree(comm, err)
     if err:
         raise _UsageError(err)
@@ -655,8 +696,13 @@ def run(args: argparse.Namespace, comm) -> int:
                                     for t in tasks)),
         "checkpoint_every": float(args.checkpoint_every),
     }
-    wio.write_results(out, ensemble_text=ens.text, sweep=ens.sweep, points=points_meta, observables=observables,
-                      tasks=task_rows, run=run_attrs, versions=vers, seed_policy=SEED_POLICY)
+    try:
+        wio.write_results(out, ensemble_text=ens.text, sweep=ens.sweep, points=points_meta, observables=observables,
+                          tasks=task_rows, run=run_attrs, versions=vers, seed_policy=SEED_POLICY)
+    except OSError as e:
+        raise _WriteError(f"cannot write the result file {out} ({e.strerror or e}); "
+                          f"{'the previous result is untouched; ' if out.exists() else ''}every task's "
+                          f"result is kept in {rundir.path}: rerun with --resume to write it") from None
     rundir.remove()
     log.info("wrote %s (%.1f s)", out, time.monotonic() - t_start)
     if not args.no_figure:
@@ -788,8 +834,29 @@ def _generic_force_figure(result: Path, sweep: Mapping[str, np.ndarray]):
 
 # ------------------------------------------------------------------ command line
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (no usage block), exit code EXIT_USAGE."""
+
+    def error(self, message):
+        _error(message.replace("\n", " ") + " (see --help)")
+        raise SystemExit(EXIT_USAGE)
+
+
+def _seconds(name: str, allow_zero: bool):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} {text!r}: expected a number of seconds") from None
+        if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+            raise argparse.ArgumentTypeError(f"{name} {text!r}: expected a finite number of seconds "
+                                             f"{'>= 0' if allow_zero else '> 0'}")
+        return v
+    return parse
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="python -m warpgran.ensemble",
         description="Run a sweep x realisations ensemble over MPI ranks (mpirun -n N python -m warpgran.ensemble) "
                     "into one HDF5 file. Without CONFIG: the embedded default (F_r(d) of a fixed pair at two angles).")
@@ -802,9 +869,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                                      "cpu, cuda, cuda:N (default run.device)")
     ap.add_argument("--resume", action="store_true",
                     help="continue an interrupted run from <out>.run/ (starts anew if there is none)")
-    ap.add_argument("--checkpoint-every", type=float, default=600.0, metavar="SECONDS",
+    ap.add_argument("--checkpoint-every", type=_seconds("--checkpoint-every", True), default=600.0, metavar="SECONDS",
                     help="wall time between checkpoints of a rank's running task (0 = after every cycle; default 600)")
-    ap.add_argument("--progress-every", type=float, default=30.0, metavar="SECONDS",
+    ap.add_argument("--progress-every", type=_seconds("--progress-every", False), default=30.0, metavar="SECONDS",
                     help="seconds between progress lines when stderr is not a terminal (default 30)")
     ap.add_argument("--no-figure", action="store_true", help="do not draw the F(d) figure")
     ap.add_argument("--quiet", action="store_true", help="no progress output")
@@ -843,8 +910,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BaseException as e:  # noqa: BLE001 - every failure must end every rank
         from .simulation import SimulationError
 
-        if isinstance(e, (SimulationError, ConfigError, _TestInterrupt)):
+        if isinstance(e, (SimulationError, ConfigError, _TestInterrupt, _WriteError)):
             _error(f"rank {rank}: {e}" if size > 1 else str(e))
+        elif isinstance(e, OSError) and (e.errno is not None or e.filename is not None):
+            _error(f"rank {rank}: {e}" if size > 1 else f"{e}")
         elif isinstance(e, KeyboardInterrupt):
             _error(f"rank {rank}: interrupted")
         else:

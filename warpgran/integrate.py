@@ -31,7 +31,9 @@ import math
 import numpy as np
 import warp as wp
 
-from .contact import STATUS_NONFINITE, STATUS_SKIN
+from dataclasses import dataclass
+
+from .contact import STATUS_NONFINITE, STATUS_OVERLAP, STATUS_SKIN, normal_force
 from .noise import gaussian_pair_func, philox4x32_10
 from .space import minimum_image, wrap
 
@@ -60,17 +62,42 @@ def ou_constants(mass, gamma, dt: float) -> np.ndarray:
     return np.stack([a, a_over_g, c], axis=-1)
 
 
-@functools.lru_cache(maxsize=None)
-def step_kernel(scalar, noise: bool, n_incl: int, pinned: bool, zero_velocity: bool,
-                tray: bool, track_images: bool, freezable: bool = False):
-    """Build the integration kernel for floating type ``scalar`` and the scene's needs.
+@dataclass(frozen=True)
+class StepVariant:
+    """Compile-time switches of the step kernel: what a scene or a stage does not need is dropped.
 
-    Compile-time switches drop what a scene does not use: ``noise`` (no Philox without noise),
-    ``n_incl``/``pinned``/``zero_velocity`` (fixed inclusions get no position update),
-    ``tray`` (no tray velocity when A0 = 0), ``track_images`` (periodic image counters for
-    unwrapped displacements), ``freezable`` (realisations with ``frozen[g] != 0`` are not
-    advanced: the initial relaxation stops each realisation on its own criterion).
+    ``integrate`` (False: contact forces only), ``noise`` (no Philox without noise), ``tray``
+    (no tray velocity when A0 = 0), ``n_incl`` / ``pinned`` / ``zero_velocity`` (fixed inclusions
+    get no position update), ``track_images`` (periodic image counters for unwrapped
+    displacements), ``track_overlap`` (largest overlap per realisation, for the initial
+    relaxation; otherwise overlaps beyond ``contact.max_overlap`` stop the run), ``freezable``
+    (realisations with ``frozen[g] != 0`` are copied, not advanced).
     """
+
+    integrate: bool = True
+    noise: bool = True
+    tray: bool = True
+    n_incl: int = 0
+    pinned: bool = False
+    zero_velocity: bool = False
+    track_images: bool = True
+    track_overlap: bool = False
+    freezable: bool = False
+
+
+@functools.lru_cache(maxsize=None)
+def step_kernel(scalar, variant: StepVariant):
+    """Build the fused step kernel for floating type ``scalar``: contacts, then the integrator.
+
+    One thread per particle, in the grid's cell order: it gathers the contact forces of its
+    neighbours from the state buffers ``(x_in, v_in)`` at step n and writes particle i's state at
+    step n + 1 into ``(x_out, v_out)``. Reading one buffer and writing the other makes the fusion
+    race-free, so a whole step is one launch. The step index is read from ``clock_in`` and
+    ``clock_in + 1`` written to ``clock_out`` (the simulation alternates both pairs).
+    Returns ``(StepParams, kernel)``.
+    """
+    V = variant
+    n_incl = V.n_incl
     vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
     vec4 = wp.types.vector(4, scalar)
@@ -78,6 +105,10 @@ def step_kernel(scalar, noise: bool, n_incl: int, pinned: bool, zero_velocity: b
 
     @wp.struct
     class StepParams:
+        k: scalar
+        gamma: scalar
+        max_overlap: scalar  # delta / reach that flags a run as unstable
+        reach_extra: scalar  # largest radius + skin: the query radius is r_i + reach_extra
         dt: scalar
         L: scalar
         A0_omega: scalar  # tray velocity amplitude A0 omega
@@ -86,85 +117,132 @@ def step_kernel(scalar, noise: bool, n_incl: int, pinned: bool, zero_velocity: b
         sqrt_Lambda_x: scalar
         sqrt_Lambda_y: scalar
         skin: scalar
-        n: int  # particles per realisation
+        n: int  # particles per realisation; particle i belongs to slot i // n
         stream: wp.uint32  # counter word 3: separates the relaxation's noise from the dynamics'
 
     @wp.kernel(enable_backward=False, module="unique")
-    def integrate(
+    def step(
         p: StepParams,
-        clock: wp.array(dtype=wp.int64),
+        grid: wp.uint64,
+        clock_in: wp.array(dtype=wp.int64),
         keys: wp.array(dtype=wp.vec2ui),
         consts: wp.array(dtype=vec4),
-        force: wp.array(dtype=vec2),
+        radius: wp.array(dtype=scalar),
+        x_in: wp.array(dtype=vec3),
+        v_in: wp.array(dtype=vec2),
         x_build: wp.array(dtype=vec3),
         frozen: wp.array(dtype=wp.int32),
         # outputs
-        x: wp.array(dtype=vec3),
-        v: wp.array(dtype=vec2),
+        clock_out: wp.array(dtype=wp.int64),
+        x_out: wp.array(dtype=vec3),
+        v_out: wp.array(dtype=vec2),
+        force: wp.array(dtype=vec2),
+        force_grains_on_incl: wp.array(dtype=vec2),
         image: wp.array(dtype=wp.vec2i),
+        overlap_max: wp.array(dtype=scalar),
         status: wp.array(dtype=wp.int32),
     ):
-        i = wp.tid()
+        tid = wp.tid()
+        step_n = clock_in[0]
+        if wp.static(V.integrate):
+            if tid == 0:
+                clock_out[0] = step_n + wp.int64(1)
+        i = wp.hash_grid_point_id(grid, tid)
         g = i // p.n
         li = i - g * p.n
-        if wp.static(freezable):
+        xi = x_in[i]
+        vi = v_in[i]
+        if wp.static(V.freezable):
             if frozen[g] != 0:
+                x_out[i] = xi
+                v_out[i] = vi
                 return
-        step = clock[0]
+        ri = radius[i]
+
+        # ---- contacts: gather over this realisation's cells (its own z layer of the grid)
+        f = vec2(scalar(0.0), scalar(0.0))
+        fg = vec2(scalar(0.0), scalar(0.0))
+        worst = scalar(0.0)  # largest delta / reach
+        worst_abs = scalar(0.0)  # largest delta [sigma_g]
+        for j in wp.hash_grid_query(grid, xi, ri + p.reach_extra):
+            if j != i:
+                xj = x_in[j]
+                dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
+                reach = ri + radius[j]
+                r2 = wp.dot(dx, dx)
+                if r2 < reach * reach:
+                    dist = wp.sqrt(r2)
+                    fij = normal_force(dx, vi - v_in[j], dist, reach, p.k, p.gamma)
+                    f = f + fij
+                    worst = wp.max(worst, (reach - dist) / reach)
+                    if wp.static(V.track_overlap):
+                        worst_abs = wp.max(worst_abs, reach - dist)
+                    if wp.static(n_incl > 0):
+                        if j - g * p.n >= n_incl:
+                            fg = fg + fij
+        force[i] = f
+        if wp.static(n_incl > 0):
+            if li < n_incl:
+                force_grains_on_incl[g * n_incl + li] = fg
+        if wp.static(V.track_overlap):
+            wp.atomic_max(overlap_max, g, worst_abs)
+        if wp.static(not V.track_overlap):
+            if worst > p.max_overlap:
+                _flag(status, STATUS_OVERLAP, g, li, step_n)
+        if wp.static(not V.integrate):
+            return
+
+        # ---- the paper's exponential integrator (module docstring)
         c = consts[i]  # (a, a/gamma, noise amplitude, tray coupling s)
-        vi = v[i]
         target = vec2(scalar(0.0), scalar(0.0))
-        if wp.static(tray):
+        if wp.static(V.tray):
             # the phase is an exact integer count of steps: no drift over millions of cycles
-            ph = (scalar(step % p.steps_per_cycle) + p.tray_offset) / scalar(p.steps_per_cycle)
+            ph = (scalar(step_n % p.steps_per_cycle) + p.tray_offset) / scalar(p.steps_per_cycle)
             target = vec2(c[3] * p.A0_omega * wp.sin(scalar(6.283185307179586) * ph), scalar(0.0))
-        vn = vi + c[0] * (target - vi) + c[1] * force[i]
-        if wp.static(noise):
+        vn = vi + c[0] * (target - vi) + c[1] * f
+        if wp.static(V.noise):
             k = keys[g]
-            w = philox4x32_10(wp.uint32(step), wp.uint32(step >> wp.int64(32)), wp.uint32(li),
+            w = philox4x32_10(wp.uint32(step_n), wp.uint32(step_n >> wp.int64(32)), wp.uint32(li),
                               p.stream, k[0], k[1])
             z = gaussian_pair(w[0], w[1])
             vn = vn + c[2] * vec2(p.sqrt_Lambda_x * scalar(z[0]), p.sqrt_Lambda_y * scalar(z[1]))
         is_pinned = False
-        if wp.static(pinned):
+        if wp.static(V.pinned):
             is_pinned = li < n_incl
-            if wp.static(zero_velocity):
+            if wp.static(V.zero_velocity):
                 if is_pinned:
                     vn = vec2(scalar(0.0), scalar(0.0))
         if not (wp.isfinite(vn[0]) and wp.isfinite(vn[1])):
-            if wp.atomic_cas(status, 0, 0, STATUS_NONFINITE) == 0:
-                status[1] = g
-                status[2] = li
-                status[3] = wp.int32(step % wp.int64(1000000000))
-                status[4] = wp.int32(step / wp.int64(1000000000))
-        v[i] = vn
-        if not is_pinned:
-            xi = x[i]
-            dx = (scalar(3.0) * vi + vn) * (p.dt * scalar(0.25))
-            ux = xi[0] + dx[0]
-            uy = xi[1] + dx[1]
+            _flag(status, STATUS_NONFINITE, g, li, step_n)
+        v_out[i] = vn
+        if is_pinned:
+            x_out[i] = xi
+        else:
+            dxy = (scalar(3.0) * vi + vn) * (p.dt * scalar(0.25))
+            ux = xi[0] + dxy[0]
+            uy = xi[1] + dxy[1]
             nx = wrap(ux, p.L)
             ny = wrap(uy, p.L)
-            if wp.static(track_images):
+            if wp.static(V.track_images):
                 im = image[i]
                 image[i] = wp.vec2i(im[0] + int(wp.round((ux - nx) / p.L)), im[1] + int(wp.round((uy - ny) / p.L)))
-            x[i] = vec3(nx, ny, scalar(0.0))
+            x_out[i] = vec3(nx, ny, xi[2])  # z carries the realisation's grid layer
             xb = x_build[i]
             moved = minimum_image(vec2(nx - xb[0], ny - xb[1]), p.L)
             if wp.dot(moved, moved) > p.skin * p.skin:
-                if wp.atomic_cas(status, 0, 0, STATUS_SKIN) == 0:
-                    status[1] = g
-                    status[2] = li
-                    status[3] = wp.int32(step % wp.int64(1000000000))
-                    status[4] = wp.int32(step / wp.int64(1000000000))
+                _flag(status, STATUS_SKIN, g, li, step_n)
 
-    return StepParams, integrate
+    return StepParams, step
 
 
-@wp.kernel(enable_backward=False)
-def advance_clock(clock: wp.array(dtype=wp.int64)):
-    # one thread: the step counter lives on the device so a captured graph sees it advance
-    clock[0] = clock[0] + wp.int64(1)
+@wp.func
+def _flag(status: wp.array(dtype=wp.int32), code: int, g: int, li: int, step: wp.int64):
+    # the first offender wins the record: code, slot, particle, step (mod 1e9, div 1e9)
+    if wp.atomic_cas(status, 0, 0, code) == 0:
+        status[1] = g
+        status[2] = li
+        status[3] = wp.int32(step % wp.int64(1000000000))
+        status[4] = wp.int32(step / wp.int64(1000000000))
 
 
 def tray_velocity(step, steps_per_cycle: int, A0: float, offset: float = 0.0):

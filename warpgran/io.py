@@ -12,17 +12,29 @@ half-written file:
 * the run directory's ``manifest.json``: the resolved config of every point and the task
   layout, which a ``--resume`` must match.
 
+Faults (docs/reliability.md): every checkpoint and completion record carries a SHA-256 of its
+arrays and attributes, checked when it is read (:class:`CorruptFile`: a truncated, overwritten
+or bit-flipped file is refused, never half-trusted); the temporary file is flushed to disk
+(``fsync``) before the rename, so a crash or a full disk leaves either the old file or the new
+one; an exclusive lock ``<result>.lock`` (:class:`OutputLock`) keeps two runs from writing the
+same result and run directory at once; :func:`check_output_path` refuses an output path that
+cannot be written before any work starts.
+
 This module knows nothing about MPI: the ensemble passes in what it gathered.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import getpass
+import hashlib
 import json
 import os
 import platform
+import secrets
 import shutil
+import socket
 import sys
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
@@ -34,8 +46,11 @@ import numpy as np
 H5MD_VERSION = (1, 1)
 #: version of the layout below ``/parameters``, ``/observables`` and ``/run``
 SCHEMA_VERSION = 1
-#: version of the run-directory format (manifest, checkpoint and completion records)
-RUNDIR_VERSION = 1
+#: version of the run-directory format (manifest, checkpoint and completion records);
+#: 2: checkpoints and completion records carry a SHA-256 (attribute ``sha256``)
+RUNDIR_VERSION = 2
+#: root attribute of :func:`save_arrays` files that holds the checksum
+CHECKSUM_ATTR = "sha256"
 
 _STR = h5py.string_dtype()
 
@@ -46,17 +61,60 @@ _STR = h5py.string_dtype()
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
 
-    The temporary name is ``<path>.tmp<pid>`` (same directory, hence same file system, so the
-    rename is atomic). On an exception the temporary file is removed and ``path`` is untouched.
+    The temporary name is ``<path>.tmp<pid>.<random hex>`` (same directory, hence same file
+    system, so the rename is atomic; unique even for two processes of one pid on two hosts). The
+    temporary file is flushed to disk (``fsync``) before the rename, so after a crash or on a
+    full disk ``path`` holds either the old or the new content. On an exception the temporary
+    file is removed and ``path`` is untouched.
     """
     path = Path(path)
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}.{secrets.token_hex(4)}")
     try:
         yield tmp
+        _fsync(tmp)
         os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def _fsync(path: Path):
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class CorruptFile(ValueError):
+    """A checkpoint or completion record is truncated, not HDF5, or fails its checksum."""
+
+
+class OutputPathError(ValueError):
+    """The result path cannot be written (a directory, under a file, a read-only place)."""
+
+
+class OutputBusy(RuntimeError):
+    """Another run holds the lock of this result path."""
+
+
+def _digest(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> str:
+    """SHA-256 over keys, dtypes, shapes and bytes of ``arrays`` and the values of ``attrs``."""
+    h = hashlib.sha256()
+    for key in sorted(arrays):
+        a = np.ascontiguousarray(arrays[key])
+        h.update(f"a:{key}:{a.dtype.str}:{a.shape}:".encode())
+        h.update(a.tobytes() if a.dtype.kind != "O" else repr(a.tolist()).encode())
+    for key in sorted(attrs):
+        v = attrs[key]
+        if isinstance(v, bytes):
+            v = v.decode()
+        if isinstance(v, str):
+            h.update(f"t:{key}:s:".encode() + v.encode())
+        else:
+            a = np.asarray(v)
+            h.update(f"t:{key}:{a.dtype.str}:{a.shape}:".encode() + a.tobytes())
+    return h.hexdigest()
 
 
 def _write_tree(group: h5py.Group, arrays: Mapping[str, np.ndarray]):
@@ -75,19 +133,136 @@ def _read_tree(group: h5py.Group, prefix: str = "") -> dict[str, np.ndarray]:
 
 
 def save_arrays(path: str | os.PathLike, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any] = ()):
-    """Write ``arrays`` (keys may contain ``/``: nested groups) and root ``attrs`` atomically."""
+    """Write ``arrays`` (keys may contain ``/``: nested groups) and root ``attrs`` atomically.
+
+    The root attribute ``sha256`` (:data:`CHECKSUM_ATTR`) holds the digest of both, which
+    :func:`load_arrays` checks.
+    """
+    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    attrs = dict(attrs)
+    if CHECKSUM_ATTR in attrs:
+        raise ValueError(f"attribute name {CHECKSUM_ATTR!r} is reserved for the checksum")
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             _write_tree(f.require_group("arrays"), arrays)
-            for k, v in dict(attrs).items():
+            for k, v in attrs.items():
                 f.attrs[k] = v
+            f.attrs[CHECKSUM_ATTR] = _digest(arrays, attrs)
 
 
 def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Read a file of :func:`save_arrays`: (arrays by key, root attributes)."""
-    with h5py.File(path, "r") as f:
-        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
-        return _read_tree(f["arrays"]), attrs
+    """Read a file of :func:`save_arrays`: (arrays by key, root attributes, checksum removed).
+
+    Raises :class:`CorruptFile` (one line) when the file cannot be read as HDF5 (truncated,
+    overwritten), lacks its checksum, or its content does not match the checksum.
+    """
+    path = Path(path)
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+            arrays = _read_tree(f["arrays"])
+    except FileNotFoundError:
+        raise
+    except Exception as e:  # noqa: BLE001 - h5py raises OSError, KeyError or RuntimeError on damage
+        msg = str(e).splitlines()[0] if str(e) else e.__class__.__name__
+        raise CorruptFile(f"{path} is damaged (truncated or not a warpgran HDF5 file: {msg})") from None
+    stored = attrs.pop(CHECKSUM_ATTR, None)
+    if stored is None:
+        raise CorruptFile(f"{path} has no checksum (written by an older warpgran, or damaged)")
+    if _digest(arrays, attrs) != stored:
+        raise CorruptFile(f"{path} is damaged: its content does not match its SHA-256 checksum")
+    return arrays, attrs
+
+
+def check_output_path(path: str | os.PathLike, protect: Sequence[str | os.PathLike] = ()) -> Path:
+    """Raise :class:`OutputPathError` (one line) unless a result can be written at ``path``.
+
+    ``path`` must not be a directory nor one of ``protect`` (the input files); its nearest
+    existing ancestor must be a directory in which this process can create a file (checked by
+    creating and removing a probe, since ``os.access`` says yes to root on a read-only file
+    system). Creates nothing that stays.
+    """
+    path = Path(path)
+    if path.name in ("", ".", ".."):
+        raise OutputPathError(f"--out {str(path)!r}: expected a file name")
+    if path.is_dir():
+        raise OutputPathError(f"--out {path}: is a directory, expected a file name")
+    for p in protect:
+        try:
+            if path.exists() and os.path.samefile(path, p):
+                raise OutputPathError(f"--out {path}: is the input file {p}; refusing to overwrite it")
+        except OSError:
+            pass
+    anc = path.parent
+    while not anc.exists():
+        if anc.is_symlink() or anc == anc.parent:
+            break
+        anc = anc.parent
+    if not anc.is_dir():
+        raise OutputPathError(f"--out {path}: {anc} is not a directory")
+    probe = anc / f".{path.name}.probe{os.getpid()}.{secrets.token_hex(4)}"
+    try:
+        fd = os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
+    except OSError as e:
+        raise OutputPathError(f"--out {path}: cannot create files in {anc} ({e.strerror or e})") from None
+    os.close(fd)
+    os.unlink(probe)
+    return path
+
+
+class OutputLock:
+    """An exclusive lock ``<result>.lock`` held by the one run that writes this result.
+
+    ``acquire`` takes a non-blocking ``flock`` on the lock file and checks that the locked file
+    is still the one at the path (a run that released it meanwhile unlinks it), so two
+    processes can never both hold it; a second run gets :class:`OutputBusy` naming the holder.
+    ``release`` unlinks the file, then unlocks. A killed process releases the lock with its
+    file descriptor (the kernel does it), leaving a stale file that the next run locks and
+    reuses. ``flock`` is local to a host on some network file systems: do not aim runs on two
+    hosts at one result path.
+    """
+
+    def __init__(self, result_path: str | os.PathLike):
+        result_path = Path(result_path)
+        self.path = result_path.with_name(result_path.name + ".lock")
+        self.fd: int | None = None
+
+    def acquire(self) -> "OutputLock":
+        import fcntl
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        while True:
+            fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as e:
+                holder = ""
+                with contextlib.suppress(OSError):
+                    holder = os.pread(fd, 200, 0).decode(errors="replace").strip()
+                os.close(fd)
+                if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                    raise OutputBusy(f"another run is writing this result (lock {self.path} held"
+                                     f"{' by ' + holder if holder else ''}): wait for it, or pass another --out") from None
+                raise
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # the holder released (unlinked) it between our open and flock: retry
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
+        self.fd = fd
+        return self
+
+    def release(self):
+        if self.fd is None:
+            return
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self.path)
+        os.close(self.fd)
+        self.fd = None
 
 
 # ------------------------------------------------------------------ run directory
@@ -175,6 +350,21 @@ class RunDirectory:
 
     def task_path(self, task: int, kind: str) -> Path:
         return self.path / f"task-{task:06d}.{kind}.h5"
+
+    def verify(self):
+        """Check every checkpoint and completion record (:class:`CorruptFile` names the first bad one)."""
+        for p in sorted(self.path.glob("task-*.h5")):
+            try:
+                load_arrays(p)
+            except CorruptFile as e:
+                raise CorruptFile(f"--resume: {e}; delete that file to recompute its task from the start") from None
+
+    def remove_temporaries(self) -> list[Path]:
+        """Delete half-written temporaries (``*.tmp*``) that a killed writer left; returns them."""
+        stale = [p for p in self.path.glob("*.tmp*") if p.is_file()]
+        for p in stale:
+            p.unlink()
+        return stale
 
     def remove(self):
         shutil.rmtree(self.path, ignore_errors=True)

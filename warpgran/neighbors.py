@@ -1,7 +1,10 @@
-"""Neighbour search: a periodic, grouped ``wp.HashGrid`` and its brute-force reference.
+"""Neighbour search: a periodic ``wp.HashGrid`` shared by a batch, and its brute-force reference.
 
-All realisations of a batch share one grid; realisation (slot) ``g`` is group ``g``, so a query
-visits only its own realisation's particles. Warp wraps cell indices modulo the grid dimension,
+All realisations of a batch share one grid of ``dim x dim x 2R`` cells; realisation (slot) ``g``
+lives in the z layer ``2g + 1`` (its particles carry z = (2g + 1.25) w), so a query of radius
+below the cell width w spans layers 2g to 2g + 2, of which only its own holds particles. This
+replaces Warp's grouped grids (warp-lang >= 1.16), whose per-cell binary search over the group
+keys costs about 2 log2(R n_cell) dependent loads per cell at large R. Warp wraps cell indices modulo the grid dimension,
 so the grid is periodic exactly when ``dim * cell_width == L``: the cell width is ``L / dim``
 with ``dim = floor(L / (sigma_max + skin))``, which is at least the largest query radius
 ``r_i + r_max + skin``. A query then spans at most three cells per axis and never visits a cell
@@ -57,10 +60,12 @@ def brute_force_pairs(x: np.ndarray, cutoff: np.ndarray | float, L: float) -> se
 
 @functools.lru_cache(maxsize=None)
 def neighbor_list_kernel(scalar):
-    """A kernel listing, for each particle, the particles of its group within ``r_i + r_j``.
+    """A kernel listing, for each particle, the particles within ``r_i + r_j``.
 
-    It runs the same grouped query as the contact kernel; the tests compare its pairs with
-    :func:`brute_force_pairs`. Output: ``count[i]`` and ``nbr[i, :count[i]]`` (global indices).
+    It runs the same query as the step kernel; the tests compare its pairs with
+    :func:`brute_force_pairs`. Output: ``count[i]``, ``nbr[i, :count[i]]`` (global indices) and
+    ``foreign[i]``, the number of candidates the query returned from other realisations (the
+    z-layer layout must make it zero).
     """
     vec3 = wp.types.vector(3, scalar)
     vec2 = wp.types.vector(2, scalar)
@@ -76,13 +81,17 @@ def neighbor_list_kernel(scalar):
         # outputs
         count: wp.array(dtype=wp.int32),
         nbr: wp.array2d(dtype=wp.int32),
+        foreign: wp.array(dtype=wp.int32),
     ):
         tid = wp.tid()
         i = wp.hash_grid_point_id(grid, tid)
         xi = x[i]
         c = int(0)
-        for j in wp.hash_grid_query(grid, xi, radius[i] + reach_extra, i // n):
-            if j != i:
+        alien = int(0)
+        for j in wp.hash_grid_query(grid, xi, radius[i] + reach_extra):
+            if j // n != i // n:
+                alien += 1
+            elif j != i:
                 dx = minimum_image(vec2(xi[0] - x[j][0], xi[1] - x[j][1]), L)
                 reach = radius[i] + radius[j]
                 if wp.dot(dx, dx) < reach * reach:
@@ -90,5 +99,6 @@ def neighbor_list_kernel(scalar):
                         nbr[i, c] = j
                     c += 1
         count[i] = c
+        foreign[i] = alien
 
     return list_neighbors

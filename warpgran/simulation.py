@@ -18,6 +18,7 @@ Library use::
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from typing import Iterable, Sequence
@@ -27,7 +28,7 @@ import warp as wp
 
 from . import contact as _contact
 from .config import OMEGA, Config
-from .integrate import advance_clock, ou_constants, step_kernel
+from .integrate import StepVariant, ou_constants, step_kernel
 from .neighbors import default_rebuild_every, grid_dim
 from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
 from .scene import SceneState, build_scene
@@ -101,7 +102,8 @@ class Simulation:
         #: objects with ``launch_step(sim)`` and ``launch_chunk(sim)`` that launch accumulator
         #: kernels; they are captured into the chunk graph with the dynamics (see :meth:`run`)
         self.observers: list = []
-        self._graph = None
+        self._graphs: dict[int, object] = {}
+        self._warm = False
         self._failed: str | None = None
         self._build_device_state()
         self._build_kernels()
@@ -111,8 +113,6 @@ class Simulation:
     # ------------------------------------------------------------------ construction
     def _build_device_state(self):
         cfg, R, n, sc = self.cfg, self.R, self.n, self._np_scalar
-        x = np.zeros((R * n, 3))
-        x[:, :2] = np.concatenate([s.x for s in self.scenes])
         diameter = np.concatenate([s.diameter for s in self.scenes])
         self.mass = np.concatenate([s.mass for s in self.scenes])
         self.gamma = np.concatenate([s.gamma for s in self.scenes])
@@ -123,9 +123,20 @@ class Simulation:
         vec4 = wp.types.vector(4, self.scalar)
         self._vec2, self._vec3, self._vec4 = vec2, vec3, vec4
         dev = self.device
-        self.x = wp.array(x.astype(sc), dtype=vec3, device=dev)
-        self.x_build = wp.array(x.astype(sc), dtype=vec3, device=dev)
-        self.v = wp.zeros(R * n, dtype=vec2, device=dev)
+        # one HashGrid for the batch: x and y wrap modulo dim (periodic per realisation), and slot g
+        # lives in z layer 2g + 1 (z = (2g + 1.25) w); a query (radius < w) spans layers 2g .. 2g + 2,
+        # of which only 2g + 1 holds particles, so it sees its own realisation and no binary search
+        # over groups is needed
+        dim = grid_dim(cfg.box.L, cfg.sigma_max, cfg.neighbors.skin)
+        self.cell_width = cfg.box.L / dim
+        self._z = np.repeat((2.0 * np.arange(R) + 1.25) * self.cell_width, n)
+        x = self._with_layers(np.concatenate([s.x for s in self.scenes]))
+        self._xbuf = [wp.array(x, dtype=vec3, device=dev), wp.array(x, dtype=vec3, device=dev)]
+        self._vbuf = [wp.zeros(R * n, dtype=vec2, device=dev), wp.zeros(R * n, dtype=vec2, device=dev)]
+        self._clockbuf = wp.zeros(2, dtype=wp.int64, device=dev)
+        self._clocks = [self._clockbuf[0:1], self._clockbuf[1:2]]
+        self._cur = 0  # which buffer (and clock slot) holds the current state
+        self.x_build = wp.array(x, dtype=vec3, device=dev)
         self.force = wp.zeros(R * n, dtype=vec2, device=dev)
         self.image = wp.zeros(R * n, dtype=wp.vec2i, device=dev)
         self.force_grains_on_incl = wp.zeros(max(R * self.n_incl, 1), dtype=vec2, device=dev)
@@ -133,15 +144,32 @@ class Simulation:
         self.overlap_max = wp.zeros(R, dtype=self.scalar, device=dev)
         self.frozen = wp.zeros(R, dtype=wp.int32, device=dev)
         self.status = wp.zeros(_STATUS_LEN, dtype=wp.int32, device=dev)
-        self.clock = wp.zeros(1, dtype=wp.int64, device=dev)
         keys = np.stack([realisation_key(cfg.run.seed, int(i)) for i in self.indices])
         self.keys = wp.array(keys, dtype=wp.vec2ui, device=dev)
-        self.groups = wp.array(np.repeat(np.arange(R, dtype=np.int32), n), dtype=wp.int32, device=dev)
         self.consts = wp.array(self._consts(self.gamma, self.tray, self.mass).astype(sc), dtype=vec4, device=dev)
-        dim = grid_dim(cfg.box.L, cfg.sigma_max, cfg.neighbors.skin)
-        self.cell_width = cfg.box.L / dim
-        self.grid = wp.HashGrid(dim, dim, 1, device=dev, dtype=self.scalar)
-        self.grid.reserve(R * n, with_groups=True)
+        self.grid = wp.HashGrid(dim, dim, 2 * R, device=dev, dtype=self.scalar)
+        self.grid.reserve(R * n)
+
+    def _with_layers(self, xy: np.ndarray) -> np.ndarray:
+        x = np.empty((self.R * self.n, 3))
+        x[:, :2] = xy.reshape(-1, 2)
+        x[:, 2] = self._z
+        return x.astype(self._np_scalar)
+
+    @property
+    def x(self) -> wp.array:
+        """Device positions of the current step (vec3; z encodes the realisation's grid layer)."""
+        return self._xbuf[self._cur]
+
+    @property
+    def v(self) -> wp.array:
+        """Device velocities of the current step (vec2)."""
+        return self._vbuf[self._cur]
+
+    @property
+    def clock(self) -> wp.array:
+        """Device step counter of the current step (int64, one element)."""
+        return self._clocks[self._cur]
 
     def _consts(self, gamma, tray, mass):
         c = ou_constants(mass, gamma, self.cfg.run.dt)
@@ -149,25 +177,25 @@ class Simulation:
 
     def _build_kernels(self):
         cfg, S = self.cfg, self.scalar
-        fixed = cfg.inclusions.mode in ("fixed", "single")
-        self._CP, self._contact = _contact.contact_kernel(S, self.n_incl, False)
-        _, self._contact_relax = _contact.contact_kernel(S, self.n_incl, True)
+        fixed = cfg.inclusions.mode in ("fixed", "single") and self.n_incl > 0
         noise = cfg.noise.Lambda_x > 0 or cfg.noise.Lambda_y > 0
-        tray = cfg.drive.A0 > 0
-        self._SP, self._step = step_kernel(S, noise, self.n_incl, fixed and self.n_incl > 0,
-                                           cfg.inclusions.fixed_velocity == "zero", tray, True)
-        # initial relaxation: overdamped quench (no noise) and anneal (noise, no tray), per-slot freezing
-        _, self._step_quench = step_kernel(S, False, self.n_incl, self.n_incl > 0, True, False, False, True)
-        _, self._step_anneal = step_kernel(S, noise, self.n_incl, self.n_incl > 0, True, False, False, True)
-        cp = self._CP()
-        cp.k = S(cfg.contact.k)
-        cp.gamma = S(cfg.contact.gamma)
-        cp.L = S(cfg.box.L)
-        cp.reach_extra = S(0.5 * cfg.sigma_max + cfg.neighbors.skin)
-        cp.max_overlap = S(cfg.contact.max_overlap)
-        cp.n = self.n
-        self._cp = cp
+        run = StepVariant(noise=noise, tray=cfg.drive.A0 > 0, n_incl=self.n_incl, pinned=fixed,
+                          zero_velocity=cfg.inclusions.fixed_velocity == "zero")
+        # the initial relaxation holds every inclusion, tracks overlaps and freezes done realisations
+        relax = dict(tray=False, n_incl=self.n_incl, pinned=self.n_incl > 0, zero_velocity=True,
+                     track_images=False, track_overlap=True, freezable=True)
+        self._SP, k_run = step_kernel(S, run)
+        self._kernels = {
+            "run": k_run,
+            "forces": step_kernel(S, dataclasses.replace(run, integrate=False))[1],
+            "quench": step_kernel(S, StepVariant(noise=False, **relax))[1],
+            "anneal": step_kernel(S, StepVariant(noise=noise, **relax))[1],
+        }
         sp = self._SP()
+        sp.k = S(cfg.contact.k)
+        sp.gamma = S(cfg.contact.gamma)
+        sp.max_overlap = S(cfg.contact.max_overlap)
+        sp.reach_extra = S(0.5 * cfg.sigma_max + cfg.neighbors.skin)
         sp.dt = S(cfg.run.dt)
         sp.L = S(cfg.box.L)
         sp.A0_omega = S(cfg.drive.A0 * OMEGA)
@@ -178,36 +206,31 @@ class Simulation:
         sp.skin = S(cfg.neighbors.skin)
         sp.n = self.n
         sp.stream = DYNAMICS_STREAM
-        self._sp = sp
         ap = self._SP()
-        for f in ("dt", "L", "A0_omega", "tray_offset", "steps_per_cycle", "sqrt_Lambda_x", "sqrt_Lambda_y", "skin", "n"):
+        for f in ("k", "gamma", "max_overlap", "reach_extra", "dt", "L", "A0_omega", "tray_offset",
+                  "steps_per_cycle", "sqrt_Lambda_x", "sqrt_Lambda_y", "skin", "n"):
             setattr(ap, f, getattr(sp, f))
         ap.stream = RELAX_STREAM
-        self._sp_relax = ap
+        self._params = {"run": sp, "forces": sp, "quench": ap, "anneal": ap}
 
     # ------------------------------------------------------------------ stepping
     def _rebuild(self):
-        self.grid.build(self.x, self.cell_width, groups=self.groups)
+        self.grid.build(self.x, self.cell_width)
         wp.copy(self.x_build, self.x)
 
     def _launch_step(self, mode: str = "run"):
-        dim = self.R * self.n
-        relax = mode != "run"
-        wp.launch(self._contact_relax if relax else self._contact, dim=dim, device=self.device,
-                  inputs=[self._cp, self.grid.id, self.clock, self.x, self.v, self.radius],
-                  outputs=[self.force, self.force_grains_on_incl, self.overlap_max, self.status])
-        if not relax:
+        cur, nxt = self._cur, 1 - self._cur
+        consts = self._relax_consts if mode == "quench" else self.consts
+        wp.launch(self._kernels[mode], dim=self.R * self.n, device=self.device,
+                  inputs=[self._params[mode], self.grid.id, self._clocks[cur], self.keys, consts, self.radius,
+                          self._xbuf[cur], self._vbuf[cur], self.x_build, self.frozen],
+                  outputs=[self._clocks[nxt], self._xbuf[nxt], self._vbuf[nxt], self.force,
+                           self.force_grains_on_incl, self.image, self.overlap_max, self.status])
+        if mode == "run":
+            # observers see step n: x(n), v(n), F(x(n), v(n)) and the clock n (the old buffers)
             for ob in self.observers:
                 ob.launch_step(self)
-        kernel, params, consts = {
-            "run": (self._step, self._sp, self.consts),
-            "quench": (self._step_quench, self._sp_relax, getattr(self, "_relax_consts", None)),
-            "anneal": (self._step_anneal, self._sp_relax, self.consts),
-        }[mode]
-        wp.launch(kernel, dim=dim, device=self.device,
-                  inputs=[params, self.clock, self.keys, consts, self.force, self.x_build, self.frozen],
-                  outputs=[self.x, self.v, self.image, self.status])
-        wp.launch(advance_clock, dim=1, device=self.device, inputs=[self.clock])
+        self._cur = nxt
 
     def _chunk(self, steps: int, mode: str = "run"):
         self._rebuild()
@@ -226,44 +249,56 @@ class Simulation:
             for _ in range(count):
                 self._chunk(S)
             return
-        if self._graph is None:
-            self._chunk(S)  # a real chunk: loads every module and warms the grid before capture
+        while count > 0:
+            # a chunk's graph depends on which buffer it starts from (both occur if S is odd)
+            start = self._cur
+            graph = self._graphs.get(start)
+            if graph is None:
+                if not self._warm:
+                    self._chunk(S)  # a real chunk: loads every module and warms the grid before capture
+                    self._warm = True
+                    count -= 1
+                    continue
+                with wp.ScopedCapture(device=self.device) as cap:  # records, does not execute
+                    self._chunk(S)
+                self._cur = start
+                graph = self._graphs[start] = cap.graph
+            wp.capture_launch(graph)
+            self._cur = start ^ (S % 2)
             count -= 1
-            with wp.ScopedCapture(device=self.device) as cap:  # records, does not execute
-                self._chunk(S)
-            self._graph = cap.graph
-        for _ in range(count):
-            wp.capture_launch(self._graph)
 
     def evaluate_forces(self) -> "Simulation":
         """Rebuild the grid and evaluate the contact forces of the current state, without stepping."""
         self._require_ok()
         self._rebuild()
-        wp.launch(self._contact, dim=self.R * self.n, device=self.device,
-                  inputs=[self._cp, self.grid.id, self.clock, self.x, self.v, self.radius],
-                  outputs=[self.force, self.force_grains_on_incl, self.overlap_max, self.status])
+        cur = self._cur
+        wp.launch(self._kernels["forces"], dim=self.R * self.n, device=self.device,
+                  inputs=[self._params["run"], self.grid.id, self._clocks[cur], self.keys, self.consts, self.radius,
+                          self._xbuf[cur], self._vbuf[cur], self.x_build, self.frozen],
+                  outputs=[self._clocks[1 - cur], self._xbuf[1 - cur], self._vbuf[1 - cur], self.force,
+                           self.force_grains_on_incl, self.image, self.overlap_max, self.status])
         self._check_status()
         return self
 
     def invalidate_graph(self):
-        """Forget the captured chunk graph (after adding observers or changing parameters)."""
-        self._graph = None
+        """Forget the captured chunk graphs (after adding observers or changing parameters)."""
+        self._graphs = {}
 
     def run(self, cycles: int | None = None, steps: int | None = None) -> "Simulation":
         """Advance every realisation by ``cycles`` tray periods (or ``steps`` time steps).
 
         Order of operations, per chunk of ``rebuild_every`` steps::
 
-            rebuild the grouped HashGrid from x; x_build <- x
-            repeat rebuild_every times:
-                F <- contact forces of (x(t), v(t)); grain forces on inclusions
-                observers' per-step kernels (they read F and the clock)
-                v, x <- integrator (v_s at t or t + dt/2; noise keyed by (key, step, particle))
-                step <- step + 1   (device counter: a captured graph sees it advance)
-            observers' per-chunk kernels (gated on device by the clock)
+            rebuild the HashGrid from x (one z layer per realisation); x_build <- x
+            repeat rebuild_every times, with state buffers A (step n) and B (step n + 1):
+                one fused kernel, a thread per particle:
+                    F_i <- contact forces of (x_A, v_A) over i's neighbours; grain forces on inclusions
+                    v_B, x_B <- the integrator (v_s at t or t + dt/2; noise keyed by (key, n, particle))
+                    clock_B <- clock_A + 1   (device counter: a captured graph sees it advance)
+                observers' per-step kernels (they see x_A, v_A, F and clock_A = n)
+                swap A and B
+            observers' per-chunk kernels (they see the state after the chunk; gated on the clock)
 
-        During ``launch_step`` the device clock holds the index n of the step being taken and
-        ``force`` holds F(x(n), v(n)); during ``launch_chunk`` it holds the step after the chunk.
         Observers gate themselves on the device clock, so the same graph serves every chunk.
         Add observers before the first ``run`` (or call :meth:`invalidate_graph`).
 
@@ -426,10 +461,9 @@ class Simulation:
         L = self.cfg.box.L
         if x is not None:
             x = np.asarray(x, dtype=np.float64).reshape(self.R * self.n, 2)
-            x3 = np.zeros((self.R * self.n, 3))
-            x3[:, :2] = x - L * np.floor(x / L)
-            self.x.assign(x3.astype(self._np_scalar))
-            self.x_build.assign(x3.astype(self._np_scalar))
+            x3 = self._with_layers(x - L * np.floor(x / L))
+            self.x.assign(x3)
+            self.x_build.assign(x3)
         if v is not None:
             self.v.assign(np.asarray(v, dtype=np.float64).reshape(self.R * self.n, 2).astype(self._np_scalar))
 

@@ -79,10 +79,13 @@ class LammpsModel:
     scaled by sigma^2), ``A0`` tray amplitude, ``Lambda_x``/``Lambda_y`` noise strengths. With
     ``gamma_s = Lambda = 0`` no ``fix addforce`` is created. ``v`` optional initial velocities.
     ``seed`` seeds LAMMPS's per-atom Gaussian generator. ``skin`` the neighbour skin.
+    ``damping`` and ``limit_damping`` exist only to show that the other LAMMPS conventions
+    (``mass_velocity``: gamma scaled by the effective mass; no clamp) give another collision.
     """
 
     def __init__(self, x, diameter, mass, L, *, k, gamma, dt, gamma_s=0.0, A0=0.0,
-                 Lambda_x=0.0, Lambda_y=0.0, v=None, seed=12345, skin=0.3):
+                 Lambda_x=0.0, Lambda_y=0.0, v=None, seed=12345, skin=0.3,
+                 damping="velocity", limit_damping=True):
         x = np.asarray(x, dtype=np.float64)
         n = len(x)
         self.n, self.L, self.dt = n, float(L), float(dt)
@@ -116,7 +119,8 @@ class LammpsModel:
         self.mass_read_back = rmass
         lmp.commands_list([
             "pair_style granular",
-            f"pair_coeff * * hooke {k!r} {gamma!r} damping velocity tangential linear_nohistory 0 0 limit_damping",
+            f"pair_coeff * * hooke {k!r} {gamma!r} damping {damping} tangential linear_nohistory 0 0"
+            + (" limit_damping" if limit_damping else ""),
             f"neighbor {skin!r} bin",
             "neigh_modify delay 0 every 1 check yes",
             f"timestep {dt!r}",
@@ -173,17 +177,19 @@ def kinetic_energies(v, m):
 
 
 # ---------------------------------------------------------------------------- (a) collision
-def collision_truth(k, gamma, m1, m2, v0):
+def collision_truth(k, gamma, m1, m2, v0, clamp=True):
     """Restitution and contact time of mu r'' = max(0, k (R - r) - gamma r'), from touch at speed v0.
 
     r is the centre distance minus the contact distance R (so r = 0 at touch), mu the reduced
-    mass; restitution = outgoing / incoming relative speed. DOP853 at rtol 1e-12.
+    mass; restitution = outgoing / incoming relative speed. DOP853 at rtol 1e-12. ``clamp=False``
+    is the plain spring-dashpot (contact ends at s = 0, where the force is attractive).
     """
     mu = m1 * m2 / (m1 + m2)
 
     def rhs(t, y):
         s, u = y  # s = r - R (negative in contact), u = ds/dt
-        return [u, max(0.0, -k * s - gamma * u) / mu]
+        f = -k * s - gamma * u
+        return [u, (max(0.0, f) if clamp else f) / mu]
 
     def leave(t, y):
         return y[0]
@@ -221,10 +227,10 @@ def collision_setup(d1=0.9, d2=1.1, v0=2.0, gap=0.02, L=8.0):
     return x, v, np.array([d1, d2]), np.array([m1, m2]), R
 
 
-def collision_lammps(dt, k=2.5e4, gamma=33.0, d1=0.9, d2=1.1, v0=2.0, L=8.0):
+def collision_lammps(dt, k=2.5e4, gamma=33.0, d1=0.9, d2=1.1, v0=2.0, L=8.0, **model_kw):
     """(restitution, contact time) of the head-on collision in LAMMPS (velocity Verlet)."""
     x, v, diam, mass, R = collision_setup(d1, d2, v0, L=L)
-    mdl = LammpsModel(x, diam, mass, L, k=k, gamma=gamma, dt=dt, v=v)
+    mdl = LammpsModel(x, diam, mass, L, k=k, gamma=gamma, dt=dt, v=v, **model_kw)
     try:
         def gap():
             xs, _, _ = mdl.state()
@@ -385,9 +391,9 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-collision", action="store_true")
     ap.add_argument("--skip-bed", action="store_true")
     ap.add_argument("--L", type=float, default=12.0)
-    ap.add_argument("--dt", default="2e-4,1e-4", help="comma list of bed time steps")
-    ap.add_argument("--realisations", type=int, default=8)
-    ap.add_argument("--transient", type=int, default=5)
+    ap.add_argument("--dt", default="2e-4,1e-4,5e-5", help="comma list of bed time steps")
+    ap.add_argument("--realisations", type=int, default=12)
+    ap.add_argument("--transient", type=int, default=3)
     ap.add_argument("--cycles", type=int, default=10)
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
