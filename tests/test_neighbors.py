@@ -32,7 +32,7 @@ def test_grid_pairs_equal_brute_force_across_edges_and_realisations(device):
     foreign = wp.zeros(sim.R * sim.n, dtype=wp.int32, device=sim.device)
     p = sim._params["run"]
     wp.launch(neighbor_list_kernel(sim.scalar), dim=sim.R * sim.n, device=sim.device,
-              inputs=[sim.grid.id, sim.x, sim.radius, p.reach_extra, p.L, sim.n],
+              inputs=[sim.grid.id, sim.x, sim.radius, p.reach_extra, p.L, sim.n, sim.n_incl],
               outputs=[count, nbr, foreign])
     count, nbr = count.numpy(), nbr.numpy()
     assert foreign.numpy().sum() == 0, "a query was handed another realisation's particles"

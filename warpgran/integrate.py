@@ -108,7 +108,7 @@ def step_kernel(scalar, variant: StepVariant):
         k: scalar
         gamma: scalar
         max_overlap: scalar  # delta / reach that flags a run as unstable
-        reach_extra: scalar  # largest radius + skin: the query radius is r_i + reach_extra
+        reach_extra: scalar  # largest grain radius + skin: the grid query radius is r_i + reach_extra
         dt: scalar
         L: scalar
         A0_omega: scalar  # tray velocity amplitude A0 omega
@@ -164,8 +164,11 @@ def step_kernel(scalar, variant: StepVariant):
         fg = vec2(scalar(0.0), scalar(0.0))
         worst = scalar(0.0)  # largest delta / reach
         worst_abs = scalar(0.0)  # largest delta [sigma_g]
+        # grains come from the grid (query radius r_i + largest grain radius + skin); the few
+        # inclusions of the realisation are visited directly, so their size does not widen
+        # every grain's query
         for j in wp.hash_grid_query(grid, xi, ri + p.reach_extra):
-            if j != i:
+            if j != i and j - g * p.n >= n_incl:
                 xj = x_in[j]
                 dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
                 reach = ri + radius[j]
@@ -174,12 +177,24 @@ def step_kernel(scalar, variant: StepVariant):
                     dist = wp.sqrt(r2)
                     fij = normal_force(dx, vi - v_in[j], dist, reach, p.k, p.gamma)
                     f = f + fij
+                    fg = fg + fij
                     worst = wp.max(worst, (reach - dist) / reach)
                     if wp.static(V.track_overlap):
                         worst_abs = wp.max(worst_abs, reach - dist)
-                    if wp.static(n_incl > 0):
-                        if j - g * p.n >= n_incl:
-                            fg = fg + fij
+        if wp.static(n_incl > 0):
+            for kk in range(n_incl):
+                j = g * p.n + kk
+                if j != i:
+                    xj = x_in[j]
+                    dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
+                    reach = ri + radius[j]
+                    r2 = wp.dot(dx, dx)
+                    if r2 < reach * reach:
+                        dist = wp.sqrt(r2)
+                        f = f + normal_force(dx, vi - v_in[j], dist, reach, p.k, p.gamma)
+                        worst = wp.max(worst, (reach - dist) / reach)
+                        if wp.static(V.track_overlap):
+                            worst_abs = wp.max(worst_abs, reach - dist)
         force[i] = f
         if wp.static(n_incl > 0):
             if li < n_incl:

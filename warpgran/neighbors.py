@@ -1,14 +1,20 @@
 """Neighbour search: a periodic ``wp.HashGrid`` shared by a batch, and its brute-force reference.
 
-All realisations of a batch share one grid of ``dim x dim x 2R`` cells; realisation (slot) ``g``
-lives in the z layer ``2g + 1`` (its particles carry z = (2g + 1.25) w), so a query of radius
-below the cell width w spans layers 2g to 2g + 2, of which only its own holds particles. This
-replaces Warp's grouped grids (warp-lang >= 1.16), whose per-cell binary search over the group
-keys costs about 2 log2(R n_cell) dependent loads per cell at large R. Warp wraps cell indices modulo the grid dimension,
-so the grid is periodic exactly when ``dim * cell_width == L``: the cell width is ``L / dim``
-with ``dim = floor(L / (sigma_max + skin))``, which is at least the largest query radius
-``r_i + r_max + skin``. A query then spans at most three cells per axis and never visits a cell
-twice (Warp clamps the span to ``dim`` cells).
+Warp wraps cell indices modulo the grid dimension, so the grid is periodic exactly when
+``dim * cell_width == L``. The cell width is ``w = L / dim`` with
+``dim = floor(L / (sigma_g,max + skin))``, at least the largest grain query radius
+``r_i + r_g,max + skin``: a grain's query spans at most three cells per axis and never visits a
+cell twice (Warp clamps the span to ``dim`` cells). Inclusions are not found through the grid
+by grains: the step kernel visits the few inclusions of a realisation directly, so that a large
+intruder does not widen every grain's cells. Inclusions query the grid with their own radius.
+
+All realisations of a batch share one grid of ``dim x dim x (m R)`` cells. Realisation (slot)
+``g`` lives in z layer ``m g + 1`` (its particles carry ``z = (m g + 1 + eps) w``, eps = 0.03):
+a query of radius r spans layers ``floor(m g + 1 + eps -/+ r/w)``, which touches no other
+realisation's layer while ``r/w < m - 1 + eps``; ``m = max(2, floor(r_max/w) + 2)``. A grain's
+query (r < w) visits two layers, its own and an empty one. This replaces Warp's grouped grids
+(warp-lang >= 1.16), whose per-cell binary search over (cell, group) keys costs about
+2 log2(R n_cell) dependent loads per cell at large batch sizes R.
 
 Rebuild policy (a skin): the grid is rebuilt every ``rebuild_every`` steps from the positions of
 that moment. A neighbour j of i is found while j has moved less than ``skin`` since the rebuild
@@ -17,7 +23,6 @@ every particle and step, stopping the run if it fails. The default interval is t
 divisor of the steps per cycle below ``skin / (2 v_bound dt)`` (capped at 100 steps), with
 ``v_bound`` = tray speed plus six thermal standard deviations, a factor 2 of margin.
 """
-
 
 import functools
 import math
@@ -29,6 +34,19 @@ from .config import OMEGA, Config
 from .space import minimum_image, minimum_image_np
 
 MAX_REBUILD_EVERY = 100
+#: offset of a realisation's particles inside its z layer, in cell widths (float32 keeps
+#: z / w exact to 2e-2 up to 1e5 realisations, so the layer index is never in doubt)
+LAYER_EPS = 0.03
+
+
+def layers_per_realisation(query_max: float, cell_width: float) -> int:
+    """z layers per realisation, m, such that a query of radius ``query_max`` stays in its own."""
+    return max(2, int(math.floor(query_max / cell_width)) + 2)
+
+
+def layer_z(slot, layers: int, cell_width: float):
+    """z coordinate of the particles of batch slot(s) ``slot``: (m g + 1 + eps) w."""
+    return (layers * np.asarray(slot, dtype=np.float64) + 1.0 + LAYER_EPS) * cell_width
 
 
 def grid_dim(L: float, sigma_max: float, skin: float) -> int:
@@ -78,6 +96,7 @@ def neighbor_list_kernel(scalar):
         reach_extra: scalar,
         L: scalar,
         n: int,
+        n_incl: int,
         # outputs
         count: wp.array(dtype=wp.int32),
         nbr: wp.array2d(dtype=wp.int32),
@@ -88,10 +107,20 @@ def neighbor_list_kernel(scalar):
         xi = x[i]
         c = int(0)
         alien = int(0)
+        g = i // n
         for j in wp.hash_grid_query(grid, xi, radius[i] + reach_extra):
-            if j // n != i // n:
+            if j // n != g:
                 alien += 1
-            elif j != i:
+            elif j != i and j - g * n >= n_incl:
+                dx = minimum_image(vec2(xi[0] - x[j][0], xi[1] - x[j][1]), L)
+                reach = radius[i] + radius[j]
+                if wp.dot(dx, dx) < reach * reach:
+                    if c < nbr.shape[1]:
+                        nbr[i, c] = j
+                    c += 1
+        for kk in range(n_incl):  # inclusions are visited directly, as in the step kernel
+            j = g * n + kk
+            if j != i:
                 dx = minimum_image(vec2(xi[0] - x[j][0], xi[1] - x[j][1]), L)
                 reach = radius[i] + radius[j]
                 if wp.dot(dx, dx) < reach * reach:

@@ -29,7 +29,7 @@ import warp as wp
 from . import contact as _contact
 from .config import OMEGA, Config
 from .integrate import StepVariant, ou_constants, step_kernel
-from .neighbors import default_rebuild_every, grid_dim
+from .neighbors import default_rebuild_every, grid_dim, layer_z, layers_per_realisation
 from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
 from .scene import SceneState, build_scene
 
@@ -123,13 +123,13 @@ class Simulation:
         vec4 = wp.types.vector(4, self.scalar)
         self._vec2, self._vec3, self._vec4 = vec2, vec3, vec4
         dev = self.device
-        # one HashGrid for the batch: x and y wrap modulo dim (periodic per realisation), and slot g
-        # lives in z layer 2g + 1 (z = (2g + 1.25) w); a query (radius < w) spans layers 2g .. 2g + 2,
-        # of which only 2g + 1 holds particles, so it sees its own realisation and no binary search
-        # over groups is needed
-        dim = grid_dim(cfg.box.L, cfg.sigma_max, cfg.neighbors.skin)
+        # one HashGrid for the batch (see warpgran.neighbors): x and y wrap modulo dim, and slot g
+        # lives in z layer m g + 1
+        dim = grid_dim(cfg.box.L, 1.0 + cfg.grains.polydispersity, cfg.neighbors.skin)
         self.cell_width = cfg.box.L / dim
-        self._z = np.repeat((2.0 * np.arange(R) + 1.25) * self.cell_width, n)
+        query_max = 0.5 * cfg.sigma_max + 0.5 * (1.0 + cfg.grains.polydispersity) + cfg.neighbors.skin
+        self._layers = layers_per_realisation(query_max, self.cell_width)
+        self._z = np.repeat(layer_z(np.arange(R), self._layers, self.cell_width), n)
         x = self._with_layers(np.concatenate([s.x for s in self.scenes]))
         self._xbuf = [wp.array(x, dtype=vec3, device=dev), wp.array(x, dtype=vec3, device=dev)]
         self._vbuf = [wp.zeros(R * n, dtype=vec2, device=dev), wp.zeros(R * n, dtype=vec2, device=dev)]
@@ -147,7 +147,7 @@ class Simulation:
         keys = np.stack([realisation_key(cfg.run.seed, int(i)) for i in self.indices])
         self.keys = wp.array(keys, dtype=wp.vec2ui, device=dev)
         self.consts = wp.array(self._consts(self.gamma, self.tray, self.mass).astype(sc), dtype=vec4, device=dev)
-        self.grid = wp.HashGrid(dim, dim, 2 * R, device=dev, dtype=self.scalar)
+        self.grid = wp.HashGrid(dim, dim, self._layers * R, device=dev, dtype=self.scalar)
         self.grid.reserve(R * n)
 
     def _with_layers(self, xy: np.ndarray) -> np.ndarray:
@@ -195,7 +195,7 @@ class Simulation:
         sp.k = S(cfg.contact.k)
         sp.gamma = S(cfg.contact.gamma)
         sp.max_overlap = S(cfg.contact.max_overlap)
-        sp.reach_extra = S(0.5 * cfg.sigma_max + cfg.neighbors.skin)
+        sp.reach_extra = S(0.5 * (1.0 + cfg.grains.polydispersity) + cfg.neighbors.skin)
         sp.dt = S(cfg.run.dt)
         sp.L = S(cfg.box.L)
         sp.A0_omega = S(cfg.drive.A0 * OMEGA)

@@ -1,0 +1,306 @@
+"""Faults: a killed rank, damaged checkpoints, a full disk, two runs on one result path.
+
+The promise under test (docs/reliability.md): whatever fails, nothing already computed is lost
+and nothing wrong is written. A run that resumes after a fault gives the same result file
+observables, bitwise, as an uninterrupted run (same device type; ``np.array_equal``, so there is
+no tolerance to justify). Runs use test_ensemble's tiny scene (L = 8, 2 sweep points x 2 tasks).
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from warpgran import ensemble as ens
+from warpgran import io as wio
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_ensemble import (MPIRUN, TINY, _assert_same_observables, _env, _error_lines, _main,  # noqa: E402
+                           needs_mpirun)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """Uninterrupted serial runs of the tiny config with 2 and 5 measured cycles: (config, result) each."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("WARPGRAN_NO_MPI", "1")
+    d = tmp_path_factory.mktemp("ref")
+    out = {}
+    for cycles in (2, 5):
+        cfg = d / f"tiny{cycles}.toml"
+        cfg.write_text(TINY.format(cycles=cycles))
+        res = d / f"ref{cycles}.h5"
+        assert ens.main([str(cfg), "--out", str(res), "--no-figure", "--quiet"]) == 0
+        out[cycles] = (cfg, res)
+    mp.undo()
+    return out
+
+
+def _file_bytes(path):
+    return Path(path).read_bytes()
+
+
+# ------------------------------------------------------------------ a killed rank
+
+def _rank_pid(mpirun_pid: int, rank: int) -> int | None:
+    """The pid of MPI rank ``rank`` among the descendants of ``mpirun_pid`` (PMI_RANK of hydra)."""
+    children: dict[int, list[int]] = {}
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                ppid = int((p / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(p.name))
+    todo, seen = [mpirun_pid], []
+    while todo:
+        q = todo.pop()
+        seen.append(q)
+        todo.extend(children.get(q, []))
+    for pid in seen:
+        try:
+            env = (Path("/proc") / str(pid) / "environ").read_bytes().split(b"\0")
+            cmd = (Path("/proc") / str(pid) / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"warpgran.ensemble" in cmd and f"PMI_RANK={rank}".encode() in env:
+            return pid
+    return None
+
+
+@pytest.mark.mpi
+@needs_mpirun
+def test_sigkill_of_one_rank_then_resume_is_bitwise(reference, tmp_path, monkeypatch):
+    cfg, ref = reference[5]
+    out = tmp_path / "r.h5"
+    run_dir = tmp_path / "r.h5.run"
+    cmd = [MPIRUN, "-n", "2", sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out),
+           "--checkpoint-every", "0", "--no-figure", "--quiet"]
+    p = subprocess.Popen(cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # rank 1 runs tasks 1 and 3; kill it once its first task has checkpointed (mid-task, mid-run)
+    deadline = time.monotonic() + 120
+    victim = None
+    while time.monotonic() < deadline and p.poll() is None:
+        if (run_dir / "task-000001.ckpt.h5").exists():
+            victim = _rank_pid(p.pid, 1)
+            if victim:
+                os.kill(victim, signal.SIGKILL)
+                break
+        time.sleep(0.01)
+    _, stderr = p.communicate(timeout=120)
+    assert victim is not None, f"rank 1 never checkpointed: {stderr}"
+    assert p.returncode != 0 and not out.exists()
+    left = sorted(q.name for q in run_dir.iterdir())
+    assert "task-000001.ckpt.h5" in left or "task-000001.done.h5" in left, left
+    # resume on one rank (the rank count never changes a result): nothing done is recomputed
+    assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
+    _assert_same_observables(ref, out)
+    with h5py.File(out) as f:
+        resumed = list(f["run/tasks/resumed"][()])
+    assert resumed[1], "rank 1's checkpointed task was recomputed from scratch"
+    assert not run_dir.exists() and not (tmp_path / "r.h5.lock").exists()
+
+
+# ------------------------------------------------------------------ damaged checkpoints
+
+def _flip_byte_of(path: Path, needle: bytes):
+    data = bytearray(path.read_bytes())
+    i = data.find(needle)
+    assert i >= 0
+    data[i] ^= 0x01
+    path.write_bytes(bytes(data))
+
+
+def test_checksum_detects_truncation_bit_flips_and_edits(tmp_path):
+    x = np.arange(64, dtype=np.float64) * 0.5 + 1.0
+    good = tmp_path / "c.h5"
+    wio.save_arrays(good, {"sim/x": x, "acc/n": np.arange(5)}, {"fingerprint": "abc", "cycles_done": 3})
+    arrays, attrs = wio.load_arrays(good)
+    assert np.array_equal(arrays["sim/x"], x) and attrs == {"fingerprint": "abc", "cycles_done": 3}
+    raw = good.read_bytes()
+
+    cases = {}
+    trunc = tmp_path / "truncated.h5"
+    trunc.write_bytes(raw[: len(raw) * 2 // 3])
+    cases[trunc] = "damaged"
+    empty = tmp_path / "empty.h5"
+    empty.write_bytes(b"")
+    cases[empty] = "damaged"
+    flip = tmp_path / "flipped.h5"
+    flip.write_bytes(raw)
+    _flip_byte_of(flip, x[17:18].tobytes())  # one bit of one stored float: h5py reads it without complaint
+    cases[flip] = "checksum"
+    edited = tmp_path / "edited.h5"
+    edited.write_bytes(raw)
+    with h5py.File(edited, "r+") as f:
+        f.attrs["cycles_done"] = 4  # a wrong cycle count would resume at the wrong place
+    cases[edited] = "checksum"
+    old = tmp_path / "old.h5"
+    with h5py.File(old, "w") as f:
+        f.create_group("arrays").create_dataset("x", data=x)
+    cases[old] = "no checksum"
+    for path, needle in cases.items():
+        with pytest.raises(wio.CorruptFile, match=needle) as e:
+            wio.load_arrays(path)
+        assert str(path) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_corrupt_checkpoint_is_refused_then_recomputed(reference, tmp_path, monkeypatch, capsys):
+    cfg, ref = reference[2]
+    out = tmp_path / "r.h5"
+    # 3 cycles per task, a checkpoint after cycles 1 and 2: task 0 finishes, task 1 stops at cycle 1
+    assert _main([cfg, "--out", out, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="3") == 1
+    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
+    run_dir = tmp_path / "r.h5.run"
+    ckpt = run_dir / "task-000001.ckpt.h5"
+    state, _ = wio.load_arrays(ckpt)
+    _flip_byte_of(ckpt, np.ascontiguousarray(state["sim/v"]).tobytes()[:16])  # a velocity bit flipped on disk
+    before = {q.name: q.read_bytes() for q in run_dir.iterdir()}
+    capsys.readouterr()
+    assert _main([cfg, "--out", out, "--resume"], monkeypatch) == ens.EXIT_USAGE
+    err = _error_lines(capsys.readouterr().err)
+    assert len(err) == 1 and "task-000001.ckpt.h5" in err[0] and "checksum" in err[0] and "delete" in err[0]
+    assert not out.exists() and {q.name: q.read_bytes() for q in run_dir.iterdir()} == before  # refused, untouched
+    ckpt.unlink()  # as the message says: that task starts over, the finished one is kept
+    assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
+    _assert_same_observables(ref, out)
+    with h5py.File(out) as f:
+        assert list(f["run/tasks/resumed"][()]) == [True, False, False, False]
+
+
+def test_half_written_temporaries_of_a_killed_writer_are_ignored_and_removed(reference, tmp_path, monkeypatch):
+    cfg, ref = reference[2]
+    out = tmp_path / "r.h5"
+    assert _main([cfg, "--out", out, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="3") == 1
+    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
+    run_dir = tmp_path / "r.h5.run"
+    # what a SIGKILL during save_arrays leaves: a partial temporary beside the real files
+    (run_dir / "task-000001.ckpt.h5.tmp4242.deadbeef").write_bytes(b"\x89HDF\r\n partial")
+    (run_dir / "task-000002.done.h5.tmp4242.cafebabe").write_bytes(b"")
+    assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
+    _assert_same_observables(ref, out)
+    assert not run_dir.exists()
+
+
+# ------------------------------------------------------------------ a full disk
+
+def test_full_disk_while_writing_the_result_keeps_the_previous_one(reference, tmp_path, monkeypatch, capsys):
+    cfg, ref = reference[2]
+    out = tmp_path / "r.h5"
+    out.write_bytes(_file_bytes(ref))  # the previous result of this path
+    previous = _file_bytes(out)
+    real = h5py.Group.create_dataset
+    calls = {"n": 0}
+
+    def create_dataset(self, *a, **k):
+        # only the result file's temporary (r.h5.tmp<pid>.<hex>); completion records are not hit
+        if Path(self.file.filename).name.startswith("r.h5.tmp"):
+            calls["n"] += 1
+            if calls["n"] == 25:  # mid-write: some groups done, most not
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(h5py.Group, "create_dataset", create_dataset)
+    capsys.readouterr()
+    assert _main([cfg, "--out", out], monkeypatch) == ens.EXIT_FAILURE
+    assert calls["n"] == 25
+    err = _error_lines(capsys.readouterr().err)
+    assert len(err) == 1 and "No space left on device" in err[0] and "--resume" in err[0]
+    assert _file_bytes(out) == previous  # the previous result, byte for byte
+    assert not [q for q in tmp_path.iterdir() if ".tmp" in q.name]
+    run_dir = tmp_path / "r.h5.run"
+    assert sorted(q.name for q in run_dir.glob("task-*")) == [f"task-{t:06d}.done.h5" for t in range(4)]
+    monkeypatch.setattr(h5py.Group, "create_dataset", real)
+    # space freed: --resume writes the result from the completion records, recomputing nothing
+    assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
+    _assert_same_observables(ref, out)
+    with h5py.File(out) as f:
+        assert all(f["run/tasks/resumed"][()])
+
+
+@pytest.fixture
+def tiny_tmpfs(tmp_path):
+    d = tmp_path / "mnt"
+    d.mkdir()
+    p = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(d)], capture_output=True)
+    if p.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({p.stderr.decode().strip()}); the monkeypatched ENOSPC test covers it")
+    yield d
+    subprocess.run(["umount", str(d)], capture_output=True)
+
+
+def test_real_full_disk_keeps_the_previous_result(reference, tiny_tmpfs):
+    _, ref = reference[2]
+    target = tiny_tmpfs / "r.h5"
+    target.write_bytes(_file_bytes(ref))
+    previous = _file_bytes(target)
+    filler = tiny_tmpfs / "filler"
+    with open(filler, "wb") as f:  # fill the disk to the last byte
+        try:
+            while True:
+                f.write(b"\0" * 4096)
+                f.flush()
+        except OSError as e:
+            assert e.errno == errno.ENOSPC
+    with pytest.raises(OSError):
+        with wio.atomic_path(target) as tmp:
+            tmp.write_bytes(previous)  # a new result as large as the old one cannot fit
+    assert _file_bytes(target) == previous
+    assert sorted(q.name for q in tiny_tmpfs.iterdir()) == ["filler", "r.h5"]
+    with pytest.raises(OSError):  # a checkpoint on a full disk: refused, nothing left behind
+        wio.save_arrays(tiny_tmpfs / "c.h5", {"x": np.zeros(20000)})
+    assert sorted(q.name for q in tiny_tmpfs.iterdir()) == ["filler", "r.h5"]
+
+
+# ------------------------------------------------------------------ two runs, one result path
+
+def test_output_lock_is_exclusive_and_survives_a_killed_holder(tmp_path):
+    a = wio.OutputLock(tmp_path / "r.h5").acquire()
+    with pytest.raises(wio.OutputBusy, match=f"pid {os.getpid()}"):
+        wio.OutputLock(tmp_path / "r.h5").acquire()  # flock: a second open file description conflicts
+    a.release()
+    assert not (tmp_path / "r.h5.lock").exists()
+    # a holder killed by SIGKILL: the kernel drops its flock, the stale file is reused
+    code = ("import sys, os; sys.path.insert(0, %r); from warpgran import io; "
+            "io.OutputLock(%r).acquire(); os.kill(os.getpid(), 9)") % (str(ROOT), str(tmp_path / "r.h5"))
+    subprocess.run([sys.executable, "-c", code], timeout=60)
+    assert (tmp_path / "r.h5.lock").exists()
+    b = wio.OutputLock(tmp_path / "r.h5").acquire()
+    b.release()
+    # temporaries are unique per call, not only per process
+    with wio.atomic_path(tmp_path / "x") as t1, wio.atomic_path(tmp_path / "x") as t2:
+        assert t1 != t2
+        t1.write_text("1")
+        t2.write_text("2")
+
+
+def test_two_concurrent_runs_on_one_result_path(reference, tmp_path):
+    cfg, ref = reference[2]
+    out = tmp_path / "r.h5"
+    cmd = [sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out), "--no-figure", "--quiet"]
+    env = _env(WARPGRAN_NO_MPI="1")
+    first = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not (tmp_path / "r.h5.lock").exists() and time.monotonic() < deadline and first.poll() is None:
+        time.sleep(0.01)
+    assert first.poll() is None, "the first run ended before the second started"
+    second = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert first.poll() is None, "the second run was refused only after the first ended: not a concurrency test"
+    _, err1 = first.communicate(timeout=240)
+    assert first.returncode == 0, err1
+    assert second.returncode == ens.EXIT_USAGE and "Traceback" not in second.stderr
+    lines = _error_lines(second.stderr)
+    assert len(lines) == 1 and "another run is writing" in lines[0] and "--out" in lines[0]
+    _assert_same_observables(ref, out)
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["r.h5"]
