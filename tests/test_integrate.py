@@ -106,10 +106,10 @@ def _collision_truth(k, gamma, mu, v0):
     return sol.y_events[0][0][1] / v0, sol.t_events[0][0]
 
 
-def _collision_sim(device, dt, v0):
+def _collision_sim(device, dt, v0, scheme="paper"):
     cfg = tiny("noise.Lambda_x=0", "noise.Lambda_y=0", "drive.A0=0", "substrate.gamma_s=0",
                "grains.polydispersity=0", f"run.dt={dt}", "run.precision=float64", "run.realisations=1",
-               "neighbors.rebuild_every=1", L=8.0)
+               "neighbors.rebuild_every=1", f"integrator.scheme={scheme}", L=8.0)
     gap = 0.02
     sim = Simulation(cfg, device=device, relax=False, scenes=[grains([[4.0 + 0.5 + gap / 2, 4.0],
                                                                          [4.0 - 0.5 - gap / 2, 4.0]], gamma=0.0)])
@@ -153,3 +153,14 @@ def test_binary_collision_restitution_contact_time_and_order(device):
     # at dt = t_c/227 that is 1.6% and 0.15%; the bounds allow the contact-phase scatter of
     # the discrete steps (errors at neighbouring dt differ by up to a factor 1.6 from the line)
     assert err_e[-1] < 0.025 * e_true and err_t[-1] < 0.0025 * tc_true, (err_e, err_t)
+
+
+@pytest.mark.parametrize("scheme,bound", [("trapezoid", 0.08), ("symplectic_euler", 0.015)])
+def test_other_drifts_converge_to_the_same_collision(device, scheme, bound):
+    # same truth, same cost per step; measured errors at dt = 5e-4 (t_c/28): paper +0.106,
+    # trapezoid +0.073, symplectic Euler +0.010 (docs/validation.md); bounds ~10% above them
+    k, gamma, mu, v0 = 2.5e4, 33.0, 0.5, 2.0
+    e_true, tc_true = _collision_truth(k, gamma, mu, v0)
+    e, tc = _collision_sim(device, 5e-4, v0, scheme=scheme)
+    assert abs(e - e_true) < bound
+    assert abs(tc - tc_true) < 1.5e-4  # all are first order in t_c: ~0.3 dt

@@ -115,7 +115,9 @@ class Drive:
 class Integrator:
     """Time stepping; see :mod:`warpgran.integrate`."""
 
-    scheme: str = _f("paper", "paper (MODEL.md / Appendix A exponential integrator)", choices=("paper",))
+    scheme: str = _f("paper", "exact OU velocity step with drift x' = x + (w v + (1-w) v') dt: "
+                     "paper (w = 3/4, Appendix A), trapezoid (w = 1/2), symplectic_euler (w = 0)",
+                     choices=("paper", "trapezoid", "symplectic_euler"))
     tray_time: str = _f("start", "where in the step v_s is evaluated: start (t) or midpoint (t + dt/2)",
                         choices=("start", "midpoint"))
 

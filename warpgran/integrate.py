@@ -1,4 +1,4 @@
-"""Time integration: the paper's exponential (Ornstein-Uhlenbeck) integrator.
+"""Time integration: the paper's exponential (Ornstein-Uhlenbeck) integrator and its relatives.
 
 Scheme ``paper`` (Appendix A with MODEL.md's corrections). Per step dt, for particle i of mass
 m_i and drag gamma_i, with ``Gamma_i = exp(-gamma_i dt / m_i)`` and the deterministic force
@@ -20,10 +20,14 @@ Wiener noise). ``integrator.tray_time`` chooses t* = t (``start``) or t + dt/2 (
 A free particle then has the exact stationary variance ``<(v_a - s v_s,a)^2> = Lambda_a/(gamma m)``
 for constant v_s.
 
+The schemes differ only in the drift ``x' = x + (w v + (1 - w) v') dt`` (:data:`DRIFT_WEIGHT`):
+``paper`` w = 3/4, ``trapezoid`` w = 1/2 (exact for a constant force), ``symplectic_euler`` w = 0
+(kick, then drift with the new velocity). All cost one force evaluation per step; their errors
+are compared in ``docs/validation.md`` and ``docs/benchmarks.md``.
+
 Fixed inclusions keep their positions; their velocity evolves under the same update
 (``fixed_velocity = "evolve"``, the paper's choice: the dashpot sees it) or is held at zero.
 """
-
 
 import functools
 import math
@@ -36,6 +40,10 @@ from dataclasses import dataclass
 from .contact import STATUS_NONFINITE, STATUS_OVERLAP, STATUS_SKIN, normal_force
 from .noise import gaussian_pair_func, philox4x32_10
 from .space import minimum_image, wrap
+
+
+#: drift weight w of x' = x + (w v + (1 - w) v') dt, per ``integrator.scheme``
+DRIFT_WEIGHT = {"paper": 0.75, "trapezoid": 0.5, "symplectic_euler": 0.0}
 
 
 def phi1(z: np.ndarray) -> np.ndarray:
@@ -110,6 +118,8 @@ def step_kernel(scalar, variant: StepVariant):
         max_overlap: scalar  # delta / reach that flags a run as unstable
         reach_extra: scalar  # largest grain radius + skin: the grid query radius is r_i + reach_extra
         dt: scalar
+        drift_old: scalar  # x' = x + drift_old v + drift_new v': (3/4, 1/4) dt for the paper's scheme
+        drift_new: scalar
         L: scalar
         A0_omega: scalar  # tray velocity amplitude A0 omega
         tray_offset: scalar  # 0 (v_s at t) or 0.5 (at t + dt/2), in steps
@@ -233,7 +243,7 @@ def step_kernel(scalar, variant: StepVariant):
         if is_pinned:
             x_out[i] = xi
         else:
-            dxy = (scalar(3.0) * vi + vn) * (p.dt * scalar(0.25))
+            dxy = p.drift_old * vi + p.drift_new * vn
             ux = xi[0] + dxy[0]
             uy = xi[1] + dxy[1]
             nx = wrap(ux, p.L)

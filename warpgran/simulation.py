@@ -28,7 +28,7 @@ import warp as wp
 
 from . import contact as _contact
 from .config import OMEGA, Config
-from .integrate import StepVariant, ou_constants, step_kernel
+from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_kernel
 from .neighbors import default_rebuild_every, grid_dim, layer_z, layers_per_realisation
 from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
 from .scene import SceneState, build_scene
@@ -197,6 +197,9 @@ class Simulation:
         sp.max_overlap = S(cfg.contact.max_overlap)
         sp.reach_extra = S(0.5 * (1.0 + cfg.grains.polydispersity) + cfg.neighbors.skin)
         sp.dt = S(cfg.run.dt)
+        w = DRIFT_WEIGHT[cfg.integrator.scheme]
+        sp.drift_old = S(w * cfg.run.dt)
+        sp.drift_new = S((1.0 - w) * cfg.run.dt)
         sp.L = S(cfg.box.L)
         sp.A0_omega = S(cfg.drive.A0 * OMEGA)
         sp.tray_offset = S(0.5 if cfg.integrator.tray_time == "midpoint" else 0.0)
@@ -207,7 +210,7 @@ class Simulation:
         sp.n = self.n
         sp.stream = DYNAMICS_STREAM
         ap = self._SP()
-        for f in ("k", "gamma", "max_overlap", "reach_extra", "dt", "L", "A0_omega", "tray_offset",
+        for f in ("k", "gamma", "max_overlap", "reach_extra", "dt", "drift_old", "drift_new", "L", "A0_omega", "tray_offset",
                   "steps_per_cycle", "sqrt_Lambda_x", "sqrt_Lambda_y", "skin", "n"):
             setattr(ap, f, getattr(sp, f))
         ap.stream = RELAX_STREAM
