@@ -29,6 +29,38 @@ from .config import Config
 from .simulation import Simulation
 from .space import minimum_image
 
+class Accumulator:
+    """Base of the accumulators: device arrays named as their results, checkpointed as they are.
+
+    Subclasses launch their kernels from ``launch_step`` / ``launch_chunk`` (no-ops here) and
+    name their result arrays in ``_results`` (and any further checkpoint state in
+    ``_extra_state``); ``results``, ``state_dict`` and ``load_state_dict`` follow from those.
+    """
+
+    def launch_step(self, sim: Simulation):
+        pass
+
+    def launch_chunk(self, sim: Simulation):
+        pass
+
+    def _results(self) -> dict[str, wp.array]:
+        raise NotImplementedError
+
+    def _extra_state(self) -> dict[str, wp.array]:
+        return {}
+
+    def results(self) -> dict[str, np.ndarray]:
+        """Host copies of the result arrays (see :data:`REDUCTIONS` for how they combine)."""
+        return {k: a.numpy().copy() for k, a in self._results().items()}
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        return {k: a.numpy().copy() for k, a in {**self._results(), **self._extra_state()}.items()}
+
+    def load_state_dict(self, state: dict[str, np.ndarray]):
+        for k, a in {**self._results(), **self._extra_state()}.items():
+            a.assign(state[k])
+
+
 # ---------------------------------------------------------------- fixed-pair forces
 
 
@@ -105,7 +137,7 @@ def _pair_force_kernel(scalar, n_incl: int):
     return PairParams, accumulate_pair_forces
 
 
-class PairForces:
+class PairForces(Accumulator):
     """Grain contact forces on fixed inclusions: F_a, F_b, F_r, F_t (MODEL.md, Measurements 4).
 
     ``F_r = (F_b - F_a)/2 . rhat`` (negative = attraction), ``F_t = (F_b - F_a) . that``
@@ -135,18 +167,8 @@ class PairForces:
         wp.launch(self.kernel, dim=sim.R, device=sim.device,
                   inputs=[self.p, sim.clock, sim.x, sim.force_grains_on_incl], outputs=[self.acc, self.blk])
 
-    def launch_chunk(self, sim: Simulation):
-        pass
-
-    def results(self) -> dict[str, np.ndarray]:
-        return {"pair_forces": self.acc.numpy().copy(), "pair_force_blocks": self.blk.numpy().copy()}
-
-    def state_dict(self):
-        return self.results()
-
-    def load_state_dict(self, s):
-        self.acc.assign(s["pair_forces"])
-        self.blk.assign(s["pair_force_blocks"])
+    def _results(self):
+        return {"pair_forces": self.acc, "pair_force_blocks": self.blk}
 
 
 # ---------------------------------------------------------------- bed kinetic energies
@@ -218,7 +240,7 @@ def _bed_energy_kernel(scalar, n_incl: int):
     return BedParams, accumulate_bed_energies
 
 
-class BedEnergies:
+class BedEnergies(Accumulator):
     """Grain kinetic energies e_k = (1/N) sum m|v|^2/2 and t_k = (1/N) sum m|v - V_cm|^2/2.
 
     V_cm is the grains' centre-of-mass velocity; inclusions are excluded. Sampled at chunk ends
@@ -243,22 +265,12 @@ class BedEnergies:
         self.acc = wp.zeros((sim.R, len(BED_COLUMNS)), dtype=wp.float64, device=sim.device)
         self.series = wp.zeros((sim.R, p.series_len, 3), dtype=wp.float64, device=sim.device)
 
-    def launch_step(self, sim: Simulation):
-        pass
-
     def launch_chunk(self, sim: Simulation):
         wp.launch(self.kernel, dim=sim.R, device=sim.device,
                   inputs=[self.p, sim.clock, sim.v, self.mass], outputs=[self.acc, self.series])
 
-    def results(self) -> dict[str, np.ndarray]:
-        return {"bed_energies": self.acc.numpy().copy(), "bed_energy_series": self.series.numpy().copy()}
-
-    def state_dict(self):
-        return self.results()
-
-    def load_state_dict(self, s):
-        self.acc.assign(s["bed_energies"])
-        self.series.assign(s["bed_energy_series"])
+    def _results(self):
+        return {"bed_energies": self.acc, "bed_energy_series": self.series}
 
 
 # ---------------------------------------------------------------- once-per-cycle sampling
@@ -351,7 +363,7 @@ def _landscape_kernel(scalar):
     return LandscapeParams, accumulate_landscape
 
 
-class PairLandscape:
+class PairLandscape(Accumulator):
     """Free-pair histograms of r = X_a - X_b (MODEL.md, Measurements 1-3).
 
     Sampled once per tray cycle at step ``s`` of the cycle (see :func:`sample_step`) for the
@@ -385,22 +397,12 @@ class PairLandscape:
         self.hist = wp.zeros((geo["nb"], geo["nb"]), dtype=wp.int64, device=sim.device)
         self.polar = wp.zeros((sim.R, geo["n_r"] + 1, cfg.measure.angle_bins), dtype=wp.int64, device=sim.device)
 
-    def launch_step(self, sim: Simulation):
-        pass
-
     def launch_chunk(self, sim: Simulation):
         wp.launch(self.kernel, dim=sim.R, device=sim.device, inputs=[self.p, sim.clock, sim.x],
                   outputs=[self.hist, self.polar])
 
-    def results(self) -> dict[str, np.ndarray]:
-        return {"pair_landscape": self.hist.numpy().copy(), "pair_polar": self.polar.numpy().copy()}
-
-    def state_dict(self):
-        return self.results()
-
-    def load_state_dict(self, s):
-        self.hist.assign(s["pair_landscape"])
-        self.polar.assign(s["pair_polar"])
+    def _results(self):
+        return {"pair_landscape": self.hist, "pair_polar": self.polar}
 
 
 # ---------------------------------------------------------------- strip profiles
@@ -502,7 +504,7 @@ def _profile_kernel(scalar, n_incl: int):
     return ProfileParams, accumulate_profile
 
 
-class Profiles:
+class Profiles(Accumulator):
     """Grain profiles in a strip along the inclusion axis (MODEL.md, Measurements 7).
 
     Strip of length L and width ``measure.profile_width`` centred on the axis: for a pair the
@@ -538,22 +540,12 @@ class Profiles:
         self.acc = wp.zeros((sim.R, geo["ns"], geo["nu"], len(PROFILE_COLUMNS)), dtype=wp.float64, device=sim.device)
         self.samples = wp.zeros(sim.R, dtype=wp.float64, device=sim.device)
 
-    def launch_step(self, sim: Simulation):
-        pass
-
     def launch_chunk(self, sim: Simulation):
         wp.launch(self.kernel, dim=sim.R, device=sim.device,
                   inputs=[self.p, sim.clock, sim.x, sim.v, self.mass, self.area], outputs=[self.acc, self.samples])
 
-    def results(self) -> dict[str, np.ndarray]:
-        return {"profile": self.acc.numpy().copy(), "profile_samples": self.samples.numpy().copy()}
-
-    def state_dict(self):
-        return self.results()
-
-    def load_state_dict(self, s):
-        self.acc.assign(s["profile"])
-        self.samples.assign(s["profile_samples"])
+    def _results(self):
+        return {"profile": self.acc, "profile_samples": self.samples}
 
 
 # ---------------------------------------------------------------- one-cycle jumps and MSD
@@ -647,7 +639,7 @@ def _jump_kernel(scalar, n_incl: int):
     return JumpParams, accumulate_jumps
 
 
-class Jumps:
+class Jumps(Accumulator):
     """Grain displacements over one tray cycle, P(Delta), and the mean squared displacement.
 
     Unwrapped grain positions u = x + L * image are read once per cycle at the sample step (see
@@ -691,32 +683,17 @@ class Jumps:
         m[:, :, 0] = lags
         self.msd = wp.array(m, dtype=wp.float64, device=dev)
 
-    def launch_step(self, sim: Simulation):
-        pass
-
     def launch_chunk(self, sim: Simulation):
         wp.launch(self.kernel, dim=sim.R, device=sim.device,
                   inputs=[self.p, sim.clock, sim.x, sim.image, self.lag_index, self.prev, self.origin, self.meta],
                   outputs=[self.mom, self.hist_xy, self.hist_abs, self.msd])
 
-    def results(self) -> dict[str, np.ndarray]:
-        return {"jump_moments": self.mom.numpy().copy(), "jump_hist_xy": self.hist_xy.numpy().copy(),
-                "jump_hist_abs": self.hist_abs.numpy().copy(), "msd": self.msd.numpy().copy()}
+    def _results(self):
+        return {"jump_moments": self.mom, "jump_hist_xy": self.hist_xy, "jump_hist_abs": self.hist_abs,
+                "msd": self.msd}
 
-    def state_dict(self):
-        s = self.results()
-        s.update({"jump_prev": self.prev.numpy().copy(), "jump_origin": self.origin.numpy().copy(),
-                  "jump_meta": self.meta.numpy().copy()})
-        return s
-
-    def load_state_dict(self, s):
-        self.mom.assign(s["jump_moments"])
-        self.hist_xy.assign(s["jump_hist_xy"])
-        self.hist_abs.assign(s["jump_hist_abs"])
-        self.msd.assign(s["msd"])
-        self.prev.assign(s["jump_prev"])
-        self.origin.assign(s["jump_origin"])
-        self.meta.assign(s["jump_meta"])
+    def _extra_state(self):
+        return {"jump_prev": self.prev, "jump_origin": self.origin, "jump_meta": self.meta}
 
 
 REDUCTIONS = {
