@@ -32,12 +32,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """Uninterrupted serial runs of the tiny config with 2 and 5 measured cycles: (config, result) each."""
+    """An uninterrupted serial run of the tiny config (2 measured cycles): {2: (config, result)}."""
     mp = pytest.MonkeyPatch()
     mp.setenv("WARPGRAN_NO_MPI", "1")
     d = tmp_path_factory.mktemp("ref")
     out = {}
-    for cycles in (2, 5):
+    for cycles in (2,):
         cfg = d / f"tiny{cycles}.toml"
         cfg.write_text(TINY.format(cycles=cycles))
         res = d / f"ref{cycles}.h5"
@@ -82,13 +82,14 @@ def _rank_pid(mpirun_pid: int, rank: int) -> int | None:
 @pytest.mark.mpi
 @needs_mpirun
 def test_sigkill_of_one_rank_then_resume_is_bitwise(reference, tmp_path, monkeypatch):
-    cfg, ref = reference[5]
+    cfg, ref = reference[2]
     out = tmp_path / "r.h5"
     run_dir = tmp_path / "r.h5.run"
     cmd = [MPIRUN, "-n", "2", sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out),
            "--checkpoint-every", "0", "--no-figure", "--quiet"]
     p = subprocess.Popen(cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # rank 1 runs tasks 1 and 3; kill it once its first task has checkpointed (mid-task, mid-run)
+    # rank 1 runs tasks 1 and 3 (3 cycles each); kill it once task 1 has checkpointed its first cycle,
+    # so it still has at least two cycles and a whole task to go
     deadline = time.monotonic() + 120
     victim = None
     while time.monotonic() < deadline and p.poll() is None:
@@ -246,7 +247,7 @@ def test_real_full_disk_keeps_the_previous_result(reference, tiny_tmpfs):
     target.write_bytes(_file_bytes(ref))
     previous = _file_bytes(target)
     filler = tiny_tmpfs / "filler"
-    with open(filler, "wb") as f:  # fill the disk to the last byte
+    with open(filler, "wb", buffering=0) as f:  # fill the disk to the last page
         try:
             while True:
                 f.write(b"\0" * 4096)
@@ -304,3 +305,22 @@ def test_two_concurrent_runs_on_one_result_path(reference, tmp_path):
     assert len(lines) == 1 and "another run is writing" in lines[0] and "--out" in lines[0]
     _assert_same_observables(ref, out)
     assert sorted(q.name for q in tmp_path.iterdir()) == ["r.h5"]
+
+
+# ------------------------------------------------------------------ an unstable point
+
+def test_unstable_point_stops_with_the_engine_error_and_writes_no_numbers(tmp_path, monkeypatch, capsys):
+    # beyond the stable region (docs/reliability.md): one grid rebuild per tray cycle lets grains
+    # move past the 0.3 skin, which the engine's own check reports (dt itself cannot be made
+    # unstable through the CLI: validation rejects dt > t_c/10 before any work, see test_bad_input)
+    cfg = tmp_path / "u.toml"
+    cfg.write_text('[box]\nL = 8.0\n[grains]\nphi = 0.7\n[run]\ndt = 5e-4\ntransient_cycles = 0\ncycles = 2\n'
+                   'realisations = 2\ndevice = "cpu"\n')
+    out = tmp_path / "u.h5"
+    capsys.readouterr()
+    assert _main([cfg, "--out", out, "--set", "neighbors.rebuild_every=2000"], monkeypatch) == ens.EXIT_FAILURE
+    stderr = capsys.readouterr().err
+    err = _error_lines(stderr)
+    assert "Traceback" not in stderr and len(err) == 1
+    assert "moved farther than neighbors.skin = 0.3" in err[0] and "neighbors.rebuild_every = 2000" in err[0]
+    assert not out.exists() and not list(tmp_path.glob("u.h5.tmp*")) and not list(tmp_path.glob("u.h5.run/*.done.h5"))

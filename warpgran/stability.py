@@ -232,6 +232,13 @@ def figure(data: dict, path: str | os.PathLike) -> Path:
         dev = max(abs(r["e_k_dev"]), abs(r["t_k_dev"]))
         ax2.scatter(r["dt_over_tc"] * (1.0 + 0.04 * (r["A0"] - 1.5)), 100 * dev, color=c,
                     marker=markers.get(r["phi"], "x"), s=18)
+    failed = [r for r in data["bed"] if r["status"] not in ("ok", "config") and "dt_over_tc" in r]
+    if failed:  # runs the engine stopped: drawn above the data
+        top = 3.0 * max([100 * max(abs(r["e_k_dev"]), abs(r["t_k_dev"])) for r in data["bed"] if "e_k_dev" in r] + [10])
+        for r in failed:
+            c = colors.setdefault(r["k"], f"C{len(colors)}")
+            ax2.scatter(r["dt_over_tc"] * (1.0 + 0.04 * (r["A0"] - 1.5)), top, color=c, marker="x", s=30)
+        ax2.scatter([], [], color="0.3", marker="x", label="engine stopped the run")
     for k, c in colors.items():
         ax2.scatter([], [], color=c, label=f"k = {k:.3g}")
     for phi, mk in markers.items():
