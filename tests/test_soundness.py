@@ -152,9 +152,6 @@ def test_positions_stay_wrapped_and_images_consistent_over_many_cycles():
         assert abs(cm[-1, axis] - cm[4, axis]) < 5 * sd
 
 
-@pytest.mark.xfail(strict=True, reason="Simulation.set_state wraps in float64 and then casts: a position just "
-                                       "below L or 0 becomes exactly L (bug reported; simulation.py is being "
-                                       "restructured, not edited here)")
 def test_set_state_wraps_into_the_half_open_box():
     cfg = tiny("grains.phi=0.05", "drive.A0=0.0", "run.realisations=1")
     sim = Simulation(cfg, device="cpu")

@@ -25,6 +25,7 @@ divisor of the steps per cycle below ``skin / (2 v_bound dt)`` (capped at 100 st
 """
 
 import functools
+import logging
 import math
 
 import numpy as np
@@ -32,6 +33,8 @@ import warp as wp
 
 from .config import OMEGA, Config
 from .space import minimum_image, minimum_image_np
+
+log = logging.getLogger(__name__)
 
 MAX_REBUILD_EVERY = 100
 #: offset of a realisation's particles inside its z layer, in cell widths (float32 keeps
@@ -64,8 +67,13 @@ def default_rebuild_every(cfg: Config) -> int:
     g_min = cfg.substrate.gamma_s * (1.0 - cfg.grains.polydispersity) ** 2
     thermal = math.sqrt(max(cfg.noise.Lambda_x, cfg.noise.Lambda_y) / (g_min * m_min)) if g_min > 0 else 0.0
     v_bound = cfg.drive.A0 * OMEGA + 6.0 * thermal + 1.0
-    limit = min(MAX_REBUILD_EVERY, int(cfg.neighbors.skin / (2.0 * v_bound * cfg.run.dt)))
-    return max(d for d in range(1, max(limit, 1) + 1) if spc % d == 0)
+    limit = max(1, min(MAX_REBUILD_EVERY, int(cfg.neighbors.skin / (2.0 * v_bound * cfg.run.dt))))
+    best = max(d for d in range(1, limit + 1) if spc % d == 0)
+    if best * 4 < limit:
+        log.warning("neighbors.rebuild_every = %d: the %d steps per cycle have no divisor near the safe "
+                    "interval %d, so the grid is rebuilt %.0fx more often than needed; choose run.dt with "
+                    "1/dt a multiple of 10", best, spc, limit, limit / best)
+    return best
 
 
 def brute_force_pairs(x: np.ndarray, cutoff: np.ndarray | float, L: float) -> set[tuple[int, int]]:

@@ -404,15 +404,18 @@ class Simulation:
         cfg = self.cfg
         where = (f"realisation {int(self.indices[slot])} (batch slot {slot}), particle {particle} "
                  f"({'inclusion' if particle < self.n_incl else 'grain'}), step {step} (t = {step * cfg.run.dt:.6g})")
-        cause = (f"likely cause: run.dt = {cfg.run.dt} too large for contact.k = {cfg.contact.k} "
-                 f"(shortest contact time {cfg.contact_time_min:.4g}; try dt <= t_c/50)")
+        dt_cause = (f"likely cause: run.dt = {cfg.run.dt} too large for contact.k = {cfg.contact.k} "
+                    f"(shortest contact time {cfg.contact_time_min:.4g} = {cfg.contact_time_min / cfg.run.dt:.0f} dt; "
+                    f"dense or stiff beds need dt <= t_c/40 or less, docs/reliability.md)")
         if code == _contact.STATUS_OVERLAP:
-            msg = f"overlap above contact.max_overlap = {cfg.contact.max_overlap} of the contact distance at {where}; {cause}"
+            msg = (f"overlap above contact.max_overlap = {cfg.contact.max_overlap} of the contact distance at "
+                   f"{where}; {dt_cause}")
         elif code == _contact.STATUS_NONFINITE:
-            msg = f"non-finite velocity at {where}; {cause}"
+            msg = f"non-finite velocity at {where}; {dt_cause}, or a non-finite state was set"
         elif code == _contact.STATUS_SKIN:
             msg = (f"moved farther than neighbors.skin = {cfg.neighbors.skin} between grid rebuilds at {where}; "
-                   f"{cause}, or neighbors.rebuild_every = {self.rebuild_every} too large")
+                   f"likely cause: neighbors.rebuild_every = {self.rebuild_every} too large for the speeds "
+                   f"reached (raise neighbors.skin or lower rebuild_every), or an unstable run.dt = {cfg.run.dt}")
         else:  # pragma: no cover
             msg = f"unknown kernel status {code} at {where}"
         self._failed = msg
@@ -463,8 +466,12 @@ class Simulation:
         """Overwrite positions and/or velocities, shape (R, n, 2) (wrapped into the box)."""
         L = self.cfg.box.L
         if x is not None:
-            x = np.asarray(x, dtype=np.float64).reshape(self.R * self.n, 2)
-            x3 = self._with_layers(x - L * np.floor(x / L))
+            # round to the kernel precision first, then wrap: wrapping in float64 and casting can
+            # turn a position just below L into exactly L
+            x = np.asarray(x, dtype=np.float64).reshape(self.R * self.n, 2).astype(self._np_scalar)
+            x = x - self._np_scalar(L) * np.floor(x / self._np_scalar(L))
+            x = np.where(x >= L, x - self._np_scalar(L), x)
+            x3 = self._with_layers(x)
             self.x.assign(x3)
             self.x_build.assign(x3)
         if v is not None:
