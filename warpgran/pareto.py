@@ -11,7 +11,7 @@ bar. For each row the table gives the bias against the reference (with its combi
 wall time, and the wall time of the measured cycles (the transient, which compiles and captures, is not
 timed), and the wall time needed to reach a statistical error equal to 1% of the reference
 value, ``T_1% = wall * (se / (0.01 |ref|))^2`` (errors fall as 1/sqrt(time)). A row is on the
-Pareto front if no other row has both a smaller |bias| and a smaller T_1%.
+Pareto front if no other row has both a smaller bias bound |bias| + 2 se and a smaller T_1%.
 
 Speed numbers are only meaningful on the device they were measured on: report the card.
 """
@@ -66,8 +66,12 @@ def measure(device: str, scheme: str, tray_time: str, dt: float, precision: str,
 
 
 def pareto_front(rows: list[dict], key: str) -> list[int]:
-    """Indices of rows not dominated in (|bias of key|, T_1% of key)."""
-    pts = [(abs(r[f"{key}_bias"]), r[f"{key}_T1"]) for r in rows]
+    """Indices of rows not dominated in (bias bound, T_1% of key).
+
+    The bias bound is ``|bias| + 2 se(bias)``, a 95% upper bound on the systematic error: a row
+    whose bias is merely unresolved does not count as accurate.
+    """
+    pts = [(abs(r[f"{key}_bias"]) + 2 * r[f"{key}_bias_se"], r[f"{key}_T1"]) for r in rows]
     return [i for i, (b, t) in enumerate(pts)
             if not any((b2 <= b and t2 <= t) and (b2 < b or t2 < t) for b2, t2 in pts)]
 
