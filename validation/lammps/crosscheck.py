@@ -28,7 +28,8 @@ Run (2 CPU cores, minutes)::
     cd /work/main && PYTHONPATH=. LD_LIBRARY_PATH=/tmp/venv/lib \\
         /tmp/venv/bin/python validation/lammps/crosscheck.py --json crosscheck.json
 
-``--quick`` runs a smaller version. The functions are also used by
+``--quick`` is a one-minute smoke run (4 realisations x 2 cycles; its error bars are not
+reliable). The functions are also used by
 ``tests/test_lammps_crosscheck.py`` and ``validation/lammps/speed.py``.
 """
 
@@ -364,6 +365,24 @@ def run_bed(L=12.0, dt=2e-4, realisations=8, transient_cycles=5, cycles=10, samp
 
 
 # ---------------------------------------------------------------------------- CLI
+def git_state():
+    """Short HEAD of the warpgran checkout, marked when warpgran/ has uncommitted changes."""
+    import subprocess
+    from pathlib import Path
+
+    import warpgran
+
+    root = Path(warpgran.__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "warpgran"], capture_output=True,
+                               text=True).stdout.strip()
+        return (head or "unknown") + ("+uncommitted warpgran/ changes" if dirty else "")
+    except OSError:
+        return "unknown"
+
+
 def _print_collision(c):
     print(f"# (a) head-on collision: d = {c['d1']}, {c['d2']} (m = d^3), v0 = {c['v0']}, k = {c['k']}, gamma = {c['gamma']}")
     print(f"#     ODE truth: e = {c['e_true']:.6f}, t_c = {c['tc_true']:.6f}")
@@ -387,7 +406,8 @@ def _print_bed(b):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small version (about a minute)")
+    ap.add_argument("--quick", action="store_true",
+                    help="smoke run (about a minute; 4 realisations x 2 cycles: error bars not reliable)")
     ap.add_argument("--skip-collision", action="store_true")
     ap.add_argument("--skip-bed", action="store_true")
     ap.add_argument("--L", type=float, default=12.0)
@@ -405,8 +425,10 @@ def main(argv=None) -> int:
     ver = new_lammps()
     lver = ver.version()
     ver.close()
-    print(f"# warpgran vs LAMMPS {lver}, warp {wp.config.version}, {time.strftime('%Y-%m-%d')}, {platform.node()}")
-    out = dict(lammps_version=lver, warp=wp.config.version, date=time.strftime("%Y-%m-%d"), argv=sys.argv)
+    print(f"# warpgran {git_state()} vs LAMMPS {lver}, warp {wp.config.version}, {time.strftime('%Y-%m-%d')}, "
+          f"{platform.node()}")
+    out = dict(lammps_version=lver, warp=wp.config.version, warpgran_git=git_state(), date=time.strftime("%Y-%m-%d"),
+               argv=sys.argv)
     if not args.skip_collision:
         out["collision"] = run_collision(dts=(2e-4, 1e-4) if args.quick else (2e-4, 1e-4, 5e-5))
         _print_collision(out["collision"])

@@ -33,7 +33,6 @@ import os
 import platform
 import pstats
 import re
-import subprocess
 import sys
 import tempfile
 import time
@@ -125,17 +124,6 @@ def profile_warpgran(sim, steps, top=14):
     return s.getvalue()
 
 
-def _git_state(root):
-    try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "warpgran"], capture_output=True,
-                               text=True).stdout.strip()
-        return head + ("+uncommitted warpgran/ changes" if dirty else "")
-    except OSError:
-        return "unknown"
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--L", type=float, default=32.0)
@@ -152,16 +140,13 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     wp.config.quiet = True
     wp.init()
-    import warpgran as wg
-
     cfg = cc.bed_config(L=args.L, dt=args.dt, phi=args.phi, extra=["run.transient_cycles=0", "run.cycles=1000"])
     N = cfg.n_grains
-    sim0, x, diam, mass = cc.relaxed_states(cfg.replace(["run.precision=float64"]), [0])
-    root = Path(wg.__file__).resolve().parent.parent
+    _, x, diam, mass = cc.relaxed_states(cfg.replace(["run.precision=float64"]), [0])
     lver = cc.new_lammps()
     lammps_version = lver.version()
     lver.close()
-    header = (f"# CPU per core: warpgran (warp {wp.config.version}, {_git_state(root)}) vs LAMMPS {lammps_version} serial; "
+    header = (f"# CPU per core: warpgran (warp {wp.config.version}, {cc.git_state()}) vs LAMMPS {lammps_version} serial; "
               f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; {time.strftime('%Y-%m-%d')}\n"
               f"# bed phi = {args.phi}, L = {args.L}, N = {N}, dt = {args.dt}, drag + noise + tray; "
               f"{args.repeats} interleaved rounds (median, min-max)")
@@ -196,7 +181,7 @@ def main(argv=None) -> int:
               f"{r['min']:9.3g} {r['max']:9.3g} {r['ratio_to_lammps']:8.3f}")
     print(f"# LAMMPS timing breakdown (% of its run): {breakdown}")
     out = dict(header=header, date=time.strftime("%Y-%m-%d"), lammps_version=lammps_version, warp=wp.config.version,
-               warpgran_git=_git_state(root), N=N, L=args.L, phi=args.phi, dt=args.dt, argv=sys.argv,
+               warpgran_git=cc.git_state(), N=N, L=args.L, phi=args.phi, dt=args.dt, argv=sys.argv,
                lammps_breakdown_percent=breakdown, rows=rows,
                rebuild_every=sims[next(iter(sims))].rebuild_every)
     if args.profile:
