@@ -124,10 +124,10 @@ class Integrator:
 
 @dataclass(frozen=True)
 class Neighbors:
-    """Periodic grouped HashGrid with a skin; see :mod:`warpgran.neighbors`."""
+    """Verlet lists built from a periodic HashGrid; see :mod:`warpgran.neighbors`."""
 
-    skin: float = _f(0.3, "extra query radius; a particle may move this far between rebuilds [sigma_g]",
-                     lo=0.0, lo_open=True)
+    skin: float = _f(0.4, "Verlet-list skin: pairs closer than r_i + r_j + skin are listed; each particle "
+                     "may move skin/2 between rebuilds [sigma_g]", lo=0.0, lo_open=True)
     rebuild_every: int = _f(0, "steps between grid rebuilds; 0 = largest safe divisor of the steps per cycle",
                             lo=0, kind=int)
 

@@ -98,7 +98,8 @@ def step_kernel(scalar, variant: StepVariant):
     """Build the fused step kernel for floating type ``scalar``: contacts, then the integrator.
 
     One thread per particle, in the grid's cell order: it gathers the contact forces of its
-    neighbours from the state buffers ``(x_in, v_in)`` at step n and writes particle i's state at
+    Verlet-list neighbours (``count``, ``nbr``: :func:`warpgran.neighbors.neighbor_list_kernel`)
+    from the state buffers ``(x_in, v_in)`` at step n and writes particle i's state at
     step n + 1 into ``(x_out, v_out)``. Reading one buffer and writing the other makes the fusion
     race-free, so a whole step is one launch. The step index is read from ``clock_in`` and
     ``clock_in + 1`` written to ``clock_out`` (the simulation alternates both pairs).
@@ -116,7 +117,7 @@ def step_kernel(scalar, variant: StepVariant):
         k: scalar
         gamma: scalar
         max_overlap: scalar  # delta / reach that flags a run as unstable
-        reach_extra: scalar  # largest grain radius + skin: the grid query radius is r_i + reach_extra
+        reach_extra: scalar  # largest grain radius + skin (the list builder's grid query radius is r_i + this)
         dt: scalar
         drift_old: scalar  # x' = x + drift_old v + drift_new v': (3/4, 1/4) dt for the paper's scheme
         drift_new: scalar
@@ -126,7 +127,7 @@ def step_kernel(scalar, variant: StepVariant):
         steps_per_cycle: wp.int64
         sqrt_Lambda_x: scalar
         sqrt_Lambda_y: scalar
-        skin: scalar
+        half_skin: scalar  # a listed pair stays valid while each particle moves less than skin/2
         n: int  # particles per realisation; particle i belongs to slot i // n
         stream: wp.uint32  # counter word 3: separates the relaxation's noise from the dynamics'
 
@@ -134,6 +135,8 @@ def step_kernel(scalar, variant: StepVariant):
     def step(
         p: StepParams,
         grid: wp.uint64,
+        count: wp.array(dtype=wp.int32),
+        nbr: wp.array2d(dtype=wp.int32),
         clock_in: wp.array(dtype=wp.int64),
         keys: wp.array(dtype=wp.vec2ui),
         consts: wp.array(dtype=vec4),
@@ -174,37 +177,23 @@ def step_kernel(scalar, variant: StepVariant):
         fg = vec2(scalar(0.0), scalar(0.0))
         worst = scalar(0.0)  # largest delta / reach
         worst_abs = scalar(0.0)  # largest delta [sigma_g]
-        # grains come from the grid (query radius r_i + largest grain radius + skin); the few
-        # inclusions of the realisation are visited directly, so their size does not widen
-        # every grain's query
-        for j in wp.hash_grid_query(grid, xi, ri + p.reach_extra):
-            if j != i and j - g * p.n >= n_incl:
-                xj = x_in[j]
-                dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
-                reach = ri + radius[j]
-                r2 = wp.dot(dx, dx)
-                if r2 < reach * reach:
-                    dist = wp.sqrt(r2)
-                    fij = normal_force(dx, vi - v_in[j], dist, reach, p.k, p.gamma)
-                    f = f + fij
-                    fg = fg + fij
-                    worst = wp.max(worst, (reach - dist) / reach)
-                    if wp.static(V.track_overlap):
-                        worst_abs = wp.max(worst_abs, reach - dist)
-        if wp.static(n_incl > 0):
-            for kk in range(n_incl):
-                j = g * p.n + kk
-                if j != i:
-                    xj = x_in[j]
-                    dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
-                    reach = ri + radius[j]
-                    r2 = wp.dot(dx, dx)
-                    if r2 < reach * reach:
-                        dist = wp.sqrt(r2)
-                        f = f + normal_force(dx, vi - v_in[j], dist, reach, p.k, p.gamma)
-                        worst = wp.max(worst, (reach - dist) / reach)
-                        if wp.static(V.track_overlap):
-                            worst_abs = wp.max(worst_abs, reach - dist)
+        # the Verlet list of the last rebuild (warpgran.neighbors): grains and inclusions alike
+        for kk in range(wp.min(count[i], nbr.shape[0])):
+            j = nbr[kk, i]
+            xj = x_in[j]
+            dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
+            reach = ri + radius[j]
+            r2 = wp.dot(dx, dx)
+            if r2 < reach * reach:
+                dist = wp.sqrt(r2)
+                fij = normal_force(dx, vi - v_in[j], dist, reach, p.k, p.gamma)
+                f = f + fij
+                if wp.static(n_incl > 0):
+                    if j - g * p.n >= n_incl:
+                        fg = fg + fij
+                worst = wp.max(worst, (reach - dist) / reach)
+                if wp.static(V.track_overlap):
+                    worst_abs = wp.max(worst_abs, reach - dist)
         force[i] = f
         if wp.static(n_incl > 0):
             if li < n_incl:
@@ -254,7 +243,7 @@ def step_kernel(scalar, variant: StepVariant):
             x_out[i] = vec3(nx, ny, xi[2])  # z carries the realisation's grid layer
             xb = x_build[i]
             moved = minimum_image(vec2(nx - xb[0], ny - xb[1]), p.L)
-            if wp.dot(moved, moved) > p.skin * p.skin:
+            if wp.dot(moved, moved) > p.half_skin * p.half_skin:
                 _flag(status, STATUS_SKIN, g, li, step_n)
 
     return StepParams, step

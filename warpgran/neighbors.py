@@ -16,12 +16,14 @@ query (r < w) visits two layers, its own and an empty one. This replaces Warp's 
 (warp-lang >= 1.16), whose per-cell binary search over (cell, group) keys costs about
 2 log2(R n_cell) dependent loads per cell at large batch sizes R.
 
-Rebuild policy (a skin): the grid is rebuilt every ``rebuild_every`` steps from the positions of
-that moment. A neighbour j of i is found while j has moved less than ``skin`` since the rebuild
-(the query is centred on i's current position), and the step kernel checks exactly that for
-every particle and step, stopping the run if it fails. The default interval is the largest
-divisor of the steps per cycle below ``skin / (2 v_bound dt)`` (capped at 100 steps), with
-``v_bound`` = tray speed plus six thermal standard deviations, a factor 2 of margin.
+Rebuild policy (a Verlet list with a skin): at every grid rebuild, each particle lists the
+particles within ``r_i + r_j + skin`` (:func:`neighbor_list_kernel`); the step kernel walks only
+that list, about 6 neighbours per grain instead of the grid's 18 candidates. A pair missing from
+the list cannot come into contact before one of its particles has moved ``skin/2`` since the
+rebuild, and the step kernel checks exactly that for every particle and step, stopping the run
+if it fails. The rebuild interval is the largest divisor of the steps per cycle below
+``(skin/2) / (2 v_bound dt)`` (capped at 100 steps), with ``v_bound`` = tray speed plus six
+thermal standard deviations: a factor 2 of margin.
 """
 
 import functools
@@ -32,6 +34,7 @@ import numpy as np
 import warp as wp
 
 from .config import OMEGA, Config
+from .contact import STATUS_NEIGHBORS
 from .space import minimum_image, minimum_image_np
 
 log = logging.getLogger(__name__)
@@ -67,7 +70,7 @@ def default_rebuild_every(cfg: Config) -> int:
     g_min = cfg.substrate.gamma_s * (1.0 - cfg.grains.polydispersity) ** 2
     thermal = math.sqrt(max(cfg.noise.Lambda_x, cfg.noise.Lambda_y) / (g_min * m_min)) if g_min > 0 else 0.0
     v_bound = cfg.drive.A0 * OMEGA + 6.0 * thermal + 1.0
-    limit = max(1, min(MAX_REBUILD_EVERY, int(cfg.neighbors.skin / (2.0 * v_bound * cfg.run.dt))))
+    limit = max(1, min(MAX_REBUILD_EVERY, int(0.5 * cfg.neighbors.skin / (2.0 * v_bound * cfg.run.dt))))
     best = max(d for d in range(1, limit + 1) if spc % d == 0)
     if best * 4 < limit:
         log.warning("neighbors.rebuild_every = %d: the %d steps per cycle have no divisor near the safe "
@@ -86,12 +89,15 @@ def brute_force_pairs(x: np.ndarray, cutoff: np.ndarray | float, L: float) -> se
 
 @functools.lru_cache(maxsize=None)
 def neighbor_list_kernel(scalar):
-    """A kernel listing, for each particle, the particles within ``r_i + r_j``.
+    """The Verlet-list builder: for each particle, the particles j with r_ij < r_i + r_j + cut.
 
-    It runs the same query as the step kernel; the tests compare its pairs with
-    :func:`brute_force_pairs`. Output: ``count[i]``, ``nbr[i, :count[i]]`` (global indices) and
-    ``foreign[i]``, the number of candidates the query returned from other realisations (the
-    z-layer layout must make it zero).
+    Run at every grid rebuild with ``cut = skin``; the step kernel then walks only this list.
+    Grains come from the grid query (radius ``r_i + reach_extra``), the realisation's inclusions
+    are checked directly. Layout ``nbr[k, i]`` (k-th neighbour of i; consecutive threads read
+    consecutive addresses). Outputs ``count[i]`` (the true count; beyond ``nbr.shape[0]`` the
+    list is truncated and ``status`` records :data:`~warpgran.contact.STATUS_NEIGHBORS`) and
+    ``foreign[i]``, the candidates the query returned from other realisations (the z-layer
+    layout makes it zero; the tests check it).
     """
     vec3 = wp.types.vector(3, scalar)
     vec2 = wp.types.vector(2, scalar)
@@ -102,6 +108,7 @@ def neighbor_list_kernel(scalar):
         x: wp.array(dtype=vec3),
         radius: wp.array(dtype=scalar),
         reach_extra: scalar,
+        cut: scalar,
         L: scalar,
         n: int,
         n_incl: int,
@@ -109,33 +116,55 @@ def neighbor_list_kernel(scalar):
         count: wp.array(dtype=wp.int32),
         nbr: wp.array2d(dtype=wp.int32),
         foreign: wp.array(dtype=wp.int32),
+        status: wp.array(dtype=wp.int32),
     ):
         tid = wp.tid()
         i = wp.hash_grid_point_id(grid, tid)
         xi = x[i]
+        ri = radius[i]
         c = int(0)
         alien = int(0)
         g = i // n
-        for j in wp.hash_grid_query(grid, xi, radius[i] + reach_extra):
+        m = nbr.shape[0]
+        for j in wp.hash_grid_query(grid, xi, ri + reach_extra):
             if j // n != g:
                 alien += 1
             elif j != i and j - g * n >= n_incl:
                 dx = minimum_image(vec2(xi[0] - x[j][0], xi[1] - x[j][1]), L)
-                reach = radius[i] + radius[j]
+                reach = ri + radius[j] + cut
                 if wp.dot(dx, dx) < reach * reach:
-                    if c < nbr.shape[1]:
-                        nbr[i, c] = j
+                    if c < m:
+                        nbr[c, i] = j
                     c += 1
-        for kk in range(n_incl):  # inclusions are visited directly, as in the step kernel
+        for kk in range(n_incl):  # inclusions are visited directly: they do not widen the grid
             j = g * n + kk
             if j != i:
                 dx = minimum_image(vec2(xi[0] - x[j][0], xi[1] - x[j][1]), L)
-                reach = radius[i] + radius[j]
+                reach = ri + radius[j] + cut
                 if wp.dot(dx, dx) < reach * reach:
-                    if c < nbr.shape[1]:
-                        nbr[i, c] = j
+                    if c < m:
+                        nbr[c, i] = j
                     c += 1
         count[i] = c
         foreign[i] = alien
+        if c > m:
+            if wp.atomic_cas(status, 0, 0, STATUS_NEIGHBORS) == 0:
+                status[1] = g
+                status[2] = i - g * n
+                status[3] = c
+                status[4] = 0
 
     return list_neighbors
+
+
+def max_neighbors(cfg: Config) -> int:
+    """Rows of the Verlet list: twice the neighbours of the widest particle at packing 1.15/area.
+
+    A particle of radius r_i has its listed neighbours' centres within r_i + r_g,max + skin;
+    1.15 grains per unit area is above the densest packing of unit disks (2/sqrt(3) = 1.155), so
+    the factor 2 covers crowding by smaller grains. An overflow stops the run with a message.
+    """
+    r_g = 0.5 * (1.0 + cfg.grains.polydispersity)
+    r_i = 0.5 * cfg.sigma_max
+    area = math.pi * ((r_i + r_g + cfg.neighbors.skin) ** 2 - (r_i if cfg.n_inclusions else 0.0) ** 2)
+    return max(8, int(math.ceil(2.0 * 1.15 * area)))

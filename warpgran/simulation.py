@@ -29,7 +29,8 @@ import warp as wp
 from . import contact as _contact
 from .config import OMEGA, Config
 from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_kernel
-from .neighbors import default_rebuild_every, grid_dim, layer_z, layers_per_realisation
+from .neighbors import (default_rebuild_every, grid_dim, layer_z, layers_per_realisation, max_neighbors,
+                        neighbor_list_kernel)
 from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
 from .scene import SceneState, build_scene
 
@@ -149,6 +150,10 @@ class Simulation:
         self.consts = wp.array(self._consts(self.gamma, self.tray, self.mass).astype(sc), dtype=vec4, device=dev)
         self.grid = wp.HashGrid(dim, dim, self._layers * R, device=dev, dtype=self.scalar)
         self.grid.reserve(R * n)
+        self.nbr_count = wp.zeros(R * n, dtype=wp.int32, device=dev)
+        self.nbr = wp.zeros((max_neighbors(cfg), R * n), dtype=wp.int32, device=dev)
+        self._foreign = wp.zeros(R * n, dtype=wp.int32, device=dev)
+        self._list_kernel = neighbor_list_kernel(self.scalar)
 
     def _with_layers(self, xy: np.ndarray) -> np.ndarray:
         x = np.empty((self.R * self.n, 3))
@@ -206,26 +211,32 @@ class Simulation:
         sp.steps_per_cycle = self.spc
         sp.sqrt_Lambda_x = S(math.sqrt(cfg.noise.Lambda_x))
         sp.sqrt_Lambda_y = S(math.sqrt(cfg.noise.Lambda_y))
-        sp.skin = S(cfg.neighbors.skin)
+        sp.half_skin = S(0.5 * cfg.neighbors.skin)
         sp.n = self.n
         sp.stream = DYNAMICS_STREAM
         ap = self._SP()
         for f in ("k", "gamma", "max_overlap", "reach_extra", "dt", "drift_old", "drift_new", "L", "A0_omega", "tray_offset",
-                  "steps_per_cycle", "sqrt_Lambda_x", "sqrt_Lambda_y", "skin", "n"):
+                  "steps_per_cycle", "sqrt_Lambda_x", "sqrt_Lambda_y", "half_skin", "n"):
             setattr(ap, f, getattr(sp, f))
         ap.stream = RELAX_STREAM
         self._params = {"run": sp, "forces": sp, "quench": ap, "anneal": ap}
+        self._list_cut = S(cfg.neighbors.skin)
 
     # ------------------------------------------------------------------ stepping
     def _rebuild(self):
         self.grid.build(self.x, self.cell_width)
         wp.copy(self.x_build, self.x)
+        p = self._params["run"]
+        wp.launch(self._list_kernel, dim=self.R * self.n, device=self.device,
+                  inputs=[self.grid.id, self.x, self.radius, p.reach_extra, self._list_cut, p.L, self.n, self.n_incl],
+                  outputs=[self.nbr_count, self.nbr, self._foreign, self.status])
 
     def _launch_step(self, mode: str = "run"):
         cur, nxt = self._cur, 1 - self._cur
         consts = self._relax_consts if mode == "quench" else self.consts
         wp.launch(self._kernels[mode], dim=self.R * self.n, device=self.device,
-                  inputs=[self._params[mode], self.grid.id, self._clocks[cur], self.keys, consts, self.radius,
+                  inputs=[self._params[mode], self.grid.id, self.nbr_count, self.nbr, self._clocks[cur], self.keys,
+                          consts, self.radius,
                           self._xbuf[cur], self._vbuf[cur], self.x_build, self.frozen],
                   outputs=[self._clocks[nxt], self._xbuf[nxt], self._vbuf[nxt], self.force,
                            self.force_grains_on_incl, self.image, self.overlap_max, self.status])
@@ -276,7 +287,8 @@ class Simulation:
         self._rebuild()
         cur = self._cur
         wp.launch(self._kernels["forces"], dim=self.R * self.n, device=self.device,
-                  inputs=[self._params["run"], self.grid.id, self._clocks[cur], self.keys, self.consts, self.radius,
+                  inputs=[self._params["run"], self.grid.id, self.nbr_count, self.nbr, self._clocks[cur], self.keys,
+                          self.consts, self.radius,
                           self._xbuf[cur], self._vbuf[cur], self.x_build, self.frozen],
                   outputs=[self._clocks[1 - cur], self._xbuf[1 - cur], self._vbuf[1 - cur], self.force,
                            self.force_grains_on_incl, self.image, self.overlap_max, self.status])
@@ -412,8 +424,13 @@ class Simulation:
                    f"{where}; {dt_cause}")
         elif code == _contact.STATUS_NONFINITE:
             msg = f"non-finite velocity at {where}; {dt_cause}, or a non-finite state was set"
+        elif code == _contact.STATUS_NEIGHBORS:
+            msg = (f"neighbour list overflow: {int(st[3])} neighbours of {where.split(', step')[0]} exceed its "
+                   f"{self.nbr.shape[0]} rows; likely cause: a collapsed, overlapping state (an unstable "
+                   f"run.dt = {cfg.run.dt}) or a very large neighbors.skin = {cfg.neighbors.skin}")
         elif code == _contact.STATUS_SKIN:
-            msg = (f"moved farther than neighbors.skin = {cfg.neighbors.skin} between grid rebuilds at {where}; "
+            msg = (f"moved farther than neighbors.skin/2 = {0.5 * cfg.neighbors.skin} between neighbour-list "
+                   f"rebuilds at {where}; "
                    f"likely cause: neighbors.rebuild_every = {self.rebuild_every} too large for the speeds "
                    f"reached (raise neighbors.skin or lower rebuild_every), or an unstable run.dt = {cfg.run.dt}")
         else:  # pragma: no cover
