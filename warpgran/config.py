@@ -115,7 +115,9 @@ class Drive:
 class Integrator:
     """Time stepping; see :mod:`warpgran.integrate`."""
 
-    scheme: str = _f("paper", "exact OU velocity step with drift x' = x + (w v + (1-w) v') dt: "
+    # default from the run-time-against-error front (docs/benchmarks.md): at equal cost per step
+    # symplectic_euler's t_k and restitution errors are 10-40x smaller than the paper's drift
+    scheme: str = _f("symplectic_euler", "exact OU velocity step with drift x' = x + (w v + (1-w) v') dt: "
                      "paper (w = 3/4, Appendix A), trapezoid (w = 1/2), symplectic_euler (w = 0)",
                      choices=("paper", "trapezoid", "symplectic_euler"))
     tray_time: str = _f("start", "where in the step v_s is evaluated: start (t) or midpoint (t + dt/2)",
@@ -172,7 +174,9 @@ class Measure:
 class Run:
     """Length, statistics, randomness and device."""
 
-    dt: float = _f(2e-4, "time step [tau]; 1/dt must be an integer (steps per tray cycle)",
+    # t_c/24 for the smallest grains: with symplectic_euler t_k is within 0.3% of its dt -> 0
+    # limit and the restitution within 1.5% (docs/benchmarks.md, docs/validation.md)
+    dt: float = _f(5e-4, "time step [tau]; 1/dt must be an integer (steps per tray cycle)",
                    lo=0.0, lo_open=True)
     cycles: int = _f(10, "measured tray cycles per realisation", lo=0, kind=int)
     transient_cycles: int = _f(5, "cycles discarded before measuring", lo=0, kind=int)
