@@ -102,7 +102,9 @@ def _point_config(k, phi, A0, factor, L, cycles, realisations):
     base = load_config(None, [f"box.L={L}", f"contact.k={k}", "run.dt=1e-7", "run.device=cpu"])
     tc = base.contact_time_min
     spc = int(math.ceil(factor / tc / 10.0) * 10)
+    # the map is of the paper's integrator (the engine's default scheme is symplectic_euler)
     return base.replace({"run.dt": 1.0 / spc, "grains.phi": phi, "drive.A0": A0, "run.transient_cycles": 1,
+                         "integrator.scheme": "paper",
                          "run.cycles": cycles, "run.realisations": realisations}), tc, spc
 
 
