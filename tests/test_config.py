@@ -55,7 +55,7 @@ BAD = [
     (["contact.gamma=1e5"], "contact.gamma = 100000.0: contacts are overdamped"),
     (["drive"], "override 'drive': expected section.key=value"),
     (["drive.A0.x=1"], "override 'drive.A0.x': expected section.key=value"),
-    (["inclusions.mode=single", "grains.phi=0.89", "inclusions.diameter=3.0", "box.L=10.5"], "with the inclusions the grains would pack at"),
+    (["inclusions.mode=single", "grains.phi=0.89", "inclusions.diameter=3.0", "box.L=11"], "with the inclusions the grains would pack at"),
 ]
 
 

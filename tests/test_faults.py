@@ -322,5 +322,5 @@ def test_unstable_point_stops_with_the_engine_error_and_writes_no_numbers(tmp_pa
     stderr = capsys.readouterr().err
     err = _error_lines(stderr)
     assert "Traceback" not in stderr and len(err) == 1
-    assert "moved farther than neighbors.skin/2 = 0.2" in err[0] and "neighbors.rebuild_every = 2000" in err[0]
+    assert "moved farther than neighbors.skin/2 = 0.3" in err[0] and "neighbors.rebuild_every = 2000" in err[0]
     assert not out.exists() and not list(tmp_path.glob("u.h5.tmp*")) and not list(tmp_path.glob("u.h5.run/*.done.h5"))

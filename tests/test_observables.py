@@ -58,8 +58,9 @@ def test_landscape_matches_numpy_and_is_gated():
     sim.set_state(x=x)
     acc = PairLandscape(sim)
     s = sample_step(cfg, sim.rebuild_every)
-    # the realised phase is the chunk end nearest the requested one
-    assert abs(s / sim.spc - 0.3) <= 0.5 * sim.rebuild_every / sim.spc
+    # the realised phase is the chunk end nearest the requested one (a tie is exactly half a chunk
+    # away: compare in integer steps, where no rounding enters)
+    assert abs(s - round(0.3 * sim.spc)) * 2 <= sim.rebuild_every
     first, end, s2 = cycle_window(cfg, sim.rebuild_every)
     assert s2 == s and first == cfg.run.transient_cycles * sim.spc + s and end == first + cfg.run.cycles * sim.spc
     for step in (s, first + sim.rebuild_every, end):

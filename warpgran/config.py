@@ -128,7 +128,8 @@ class Integrator:
 class Neighbors:
     """Verlet lists built from a periodic HashGrid; see :mod:`warpgran.neighbors`."""
 
-    skin: float = _f(0.4, "Verlet-list skin: pairs closer than r_i + r_j + skin are listed; each particle "
+    # 0.6 with its rebuild interval is the fastest measured on an H100 (docs/benchmarks.md)
+    skin: float = _f(0.6, "Verlet-list skin: pairs closer than r_i + r_j + skin are listed; each particle "
                      "may move skin/2 between rebuilds [sigma_g]", lo=0.0, lo_open=True)
     rebuild_every: int = _f(0, "steps between grid rebuilds; 0 = largest safe divisor of the steps per cycle",
                             lo=0, kind=int)

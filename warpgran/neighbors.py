@@ -22,8 +22,10 @@ that list, about 6 neighbours per grain instead of the grid's 18 candidates. A p
 the list cannot come into contact before one of its particles has moved ``skin/2`` since the
 rebuild, and the step kernel checks exactly that for every particle and step, stopping the run
 if it fails. The rebuild interval is the largest divisor of the steps per cycle below
-``(skin/2) / (2 v_bound dt)`` (capped at 100 steps), with ``v_bound`` = tray speed plus six
-thermal standard deviations: a factor 2 of margin.
+``(skin/2) / (1.5 v_bound dt)`` (capped at 100 steps), with ``v_bound`` = tray speed plus six
+thermal standard deviations plus 1: a factor 1.5 of margin (at the defaults a grain may move
+at 37 sigma_g/tau, 2.5 times the fastest grain seen in 1e8 particle-steps of the paper's bed,
+docs/benchmarks.md).
 """
 
 import functools
@@ -70,7 +72,7 @@ def default_rebuild_every(cfg: Config) -> int:
     g_min = cfg.substrate.gamma_s * (1.0 - cfg.grains.polydispersity) ** 2
     thermal = math.sqrt(max(cfg.noise.Lambda_x, cfg.noise.Lambda_y) / (g_min * m_min)) if g_min > 0 else 0.0
     v_bound = cfg.drive.A0 * OMEGA + 6.0 * thermal + 1.0
-    limit = max(1, min(MAX_REBUILD_EVERY, int(0.5 * cfg.neighbors.skin / (2.0 * v_bound * cfg.run.dt))))
+    limit = max(1, min(MAX_REBUILD_EVERY, int(0.5 * cfg.neighbors.skin / (1.5 * v_bound * cfg.run.dt))))
     best = max(d for d in range(1, limit + 1) if spc % d == 0)
     if best * 4 < limit:
         log.warning("neighbors.rebuild_every = %d: the %d steps per cycle have no divisor near the safe "
