@@ -242,13 +242,15 @@ def fig_kinetic_energies(points: Sequence[dict]) -> Figure:
     :func:`warpgran.analysis.bed_energy_stats` keys."""
     fig = Figure(figsize=(10.0, 3.0), layout="constrained")
     axes = fig.subplots(1, 3)
-    A0s = sorted({p["A0"] for p in points})
-    for A0, col in zip(A0s, _colors(len(A0s))):
-        ps = sorted([p for p in points if p["A0"] == A0], key=lambda p: p["phi"])
+    groups = sorted({(p["A0"], p.get("Lambda_x", 1.0)) for p in points})
+    several_lambda = len({g[1] for g in groups}) > 1
+    for (A0, lam_x), col in zip(groups, _colors(len(groups))):
+        ps = sorted([p for p in points if (p["A0"], p.get("Lambda_x", 1.0)) == (A0, lam_x)], key=lambda p: p["phi"])
         phi = np.array([p["phi"] for p in ps])
         lam = np.array([p.get("Lambda_x", 1.0) for p in ps])
         get = lambda k: np.array([p[k] for p in ps])  # noqa: E731
-        axes[0].errorbar(phi, get("t_k") / lam, yerr=get("t_k_err") / lam, fmt="o-", ms=3, color=col, label=f"A0={A0:g}")
+        lab = f"A0={A0:g}" + (f", Lambda_x={lam_x:g}" if several_lambda else "")
+        axes[0].errorbar(phi, get("t_k") / lam, yerr=get("t_k_err") / lam, fmt="o-", ms=3, color=col, label=lab)
         axes[1].errorbar(phi, get("e_k_minus_t_k"), yerr=get("e_k_minus_t_k_err"), fmt="o-", ms=3, color=col)
         axes[1].axhline(np.pi**2 * A0**2, color=col, ls="--", lw=0.8)
         w2 = (2 * np.pi) ** 2
@@ -380,8 +382,15 @@ def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> lis
             _save(fig_long_range(curves, tail, cos2, thr), outdir, "fig7_long_range", written)
         lands = {(c["A0"], c["phi"]): {"pair_polar": r["pair_polar"], "L": c["L"]} for r, c in free}
         if lands and any(k[:2] in lands for k in curves):
-            rows = an.effective_temperature_table({k: v for k, v in curves.items() if k[:2] in lands and k in tail},
-                                                  lands, tail_d_min)
+            try:
+                rows = an.effective_temperature_table({k: v for k, v in curves.items() if k[:2] in lands and k in tail},
+                                                      lands, tail_d_min)
+            except (ValueError, np.linalg.LinAlgError) as e:  # a landscape too sparse at the fixed-pair gaps
+                import warnings
+
+                warnings.warn(f"no formation-energy figure or T_eff table: {e.__class__.__name__}: {e} "
+                              f"(too few free-pair samples at the fixed-pair gaps?)", stacklevel=2)
+                rows = []
             if rows:
                 _save(fig_formation_energy(rows), outdir, "fig8_9_formation_energy", written)
                 p = outdir / "table_teff.csv"
@@ -402,14 +411,15 @@ def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> lis
         strip = an.profile_strip(r["profile"], r["profile_samples"], c["L"])
         ex = an.profile_excess(strip, {"e_k": b["e_k"], "t_k": b["t_k"], "phi": c.get("phi")}, c["d"])
         add = None
-        for rs, cs in singles:
-            if (cs["A0"], cs["phi"]) == (c["A0"], c["phi"]):
-                bs = bulk_of[id(rs)]
-                st1 = an.profile_strip(rs["profile"], rs["profile_samples"], cs["L"])
-                ex1 = an.profile_excess(st1, {"e_k": bs["e_k"], "t_k": bs["t_k"], "phi": cs.get("phi")}, None)
-                hh = ex["h"][np.isfinite(ex["h"]) & (ex["h"] < 0)]
-                add = {k: (hh, *an.additivity(ex1, k, c["d"], hh)) for k in ("delta_e_k", "delta_t_k", "delta_phi")}
-                break
+        # the single-inclusion profile along the same axis (same alpha) when there is one
+        same = [x for x in singles if (x[1]["A0"], x[1]["phi"]) == (c["A0"], c["phi"])]
+        same.sort(key=lambda x: x[1].get("alpha") != c.get("alpha"))
+        for rs, cs in same[:1]:
+            bs = bulk_of[id(rs)]
+            st1 = an.profile_strip(rs["profile"], rs["profile_samples"], cs["L"])
+            ex1 = an.profile_excess(st1, {"e_k": bs["e_k"], "t_k": bs["t_k"], "phi": cs.get("phi")}, None)
+            hh = ex["h"][np.isfinite(ex["h"]) & (ex["h"] < 0)]
+            add = {k: (hh, *an.additivity(ex1, k, c["d"], hh)) for k in ("delta_e_k", "delta_t_k", "delta_phi")}
         title = _label((c["A0"], c["phi"], c["alpha"])) + f", d={c['d']:g}"
         _save(fig_profiles(ex, add, title), outdir, f"fig10_profiles_{i}", written)
 
@@ -427,6 +437,34 @@ def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> lis
         _save(fig_jumps(dists, stats, [_label((c["A0"], c["phi"])) for _, c in jumps], msds), outdir,
               "fig12_jumps", written)
     return written
+
+
+def read_records(*paths) -> list[dict]:
+    """:func:`render`'s records from ensemble result files (``python -m warpgran.ensemble --out``).
+
+    One record per sweep point of every file, in file and point order: each result's raw
+    ``value`` ("stack" results with one row per realisation, "sum" results summed) plus
+    ``config``, the point's resolved config as a ``{section: {key: value}}`` mapping. Records
+    of several files can be rendered together (free and fixed pairs for Table I; fixed pairs
+    and single inclusions for the profile additivity)::
+
+        plot.render(plot.read_records("results/fig02.h5", "results/fig06.h5"), "results/table1")
+    """
+    import h5py
+
+    from . import io as wio
+
+    out = []
+    for path in paths:
+        with h5py.File(path, "r") as f:
+            n = int(f["parameters"].attrs["n_points"])
+            for p in range(n):
+                g = f[f"observables/{wio.point_group_name(p)}"]
+                text = f[f"parameters/points/{wio.point_group_name(p)}/config"][()]
+                rec = {k: g[k]["value"][()] for k in g}
+                rec["config"] = wio._toml_loads(text.decode() if isinstance(text, bytes) else text)
+                out.append(rec)
+    return out
 
 
 def _lambda_x(rec) -> float:

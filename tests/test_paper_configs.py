@@ -1,0 +1,187 @@
+"""configs/paper/: every paper config loads, keeps MODEL.md's parameters, documents valid
+commands, and runs tiny through the ensemble CLI into the figure it is meant for.
+
+The full-size configs are only expanded and validated here (sweep expansion + validation, the
+ensemble's own path, :func:`warpgran.sweep.load_ensemble`); the runs shrink each config with
+``--set`` overrides (box 10 x 10, dt = 5e-4, one or a few cycles, 1-24 sweep points) and go
+through :func:`warpgran.ensemble.main` in this process on one rank, then
+:func:`warpgran.plot.render` on :func:`warpgran.plot.read_records` of the result files.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+
+import pytest
+
+from warpgran import ensemble as ens
+from warpgran import plot
+from warpgran.sweep import load_ensemble
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "configs" / "paper"
+CONFIGS = sorted(p.name for p in PAPER.glob("*.toml"))
+
+PI4, PI2 = "0.7853981633974483", "1.5707963267948966"
+#: shrink every run: small box, coarse step, no transient, one cycle, two realisations
+TINY = ["box.L=10", "run.dt=5e-4", "run.transient_cycles=0", "run.cycles=1", "run.realisations=2"]
+#: free pairs in a 10 x 10 box: start closer, coarser bins, a few cycles (one sample per cycle)
+FREE = ["inclusions.d_min=1.0", "inclusions.d_max=2.0", "measure.landscape_bin=0.25", "measure.angle_bins=6",
+        "run.cycles=4"]
+FREE_FIGS = ["fig2_landscape", "fig3_anisotropy", "fig4_radial", "fig5_angular"]
+#: the free-pair companion of the formation-energy figures. In a 10 x 10 box the pair stays
+#: near contact, so P(d, alpha) > 0 is only sure there: coarse radial bins, one angle bin (every
+#: alpha reads the angle average), and fixed-pair gaps within [0, 0.5]
+FREE_COMPANION = ("fig02_landscape.toml", FREE + ["run.realisations=4", "run.cycles=16", "measure.landscape_bin=0.5",
+                                                  "measure.angle_bins=1", "sweep.grains.phi=[0.75]",
+                                                  "sweep.drive.A0=[1.5]"])
+#: fixed pairs for U_alpha(d): three gaps, two of them on the "tail" (render's tail_d_min = 0.25)
+FIXED_U = ["sweep.grains.phi=[0.75]", "sweep.drive.A0=[1.5]", f"sweep.inclusions.alpha=[0.0, {PI2}]",
+           "sweep.inclusions.d=[0.0, 0.25, 0.5]"]
+
+#: config -> (its tiny overrides, companion runs rendered with it, render's tail_d_min, expected outputs)
+CASES = {
+    "fig02_landscape.toml": (FREE + ["sweep.grains.phi=[0.75]", "sweep.drive.A0=[0.75, 1.5]"], [], 3.0, FREE_FIGS),
+    "fig03_anisotropy.toml": (FREE, [], 3.0, FREE_FIGS),
+    "fig04_radial.toml": (FREE + ["sweep.grains.phi=[0.6]", "sweep.drive.A0=[1.5]"], [], 3.0, FREE_FIGS),
+    "fig05_angular.toml": (FREE + ["sweep.grains.phi=[0.6, 0.75]", "sweep.drive.A0=[0.75]"], [], 3.0, FREE_FIGS),
+    "fig06_forces.toml": (["sweep.grains.phi=[0.75]", "sweep.drive.A0=[1.5]", f"sweep.inclusions.alpha=[0.0, {PI4}]",
+                           "sweep.inclusions.d=[0.0, 1.0]"], [], 3.0, ["fig6_forces"]),
+    # four amplitudes and three angles: the smallest sweep that reaches B_2(A0) and its threshold fit
+    "fig07_long_range.toml": (["sweep.drive.A0=[0.25, 0.5, 1.0, 1.5]", f"sweep.inclusions.alpha=[0.0, {PI4}, {PI2}]",
+                               "sweep.inclusions.d=[1.0, 2.0]"], [], 1.0, ["fig6_forces", "fig7_long_range"]),
+    "fig08_formation_energy.toml": (FIXED_U, [FREE_COMPANION], 0.25, ["fig8_9_formation_energy", "table_teff.csv"]),
+    "fig09_formation_energy_average.toml": (FIXED_U, [FREE_COMPANION], 0.25,
+                                            ["fig8_9_formation_energy", "table_teff.csv"]),
+    "table1_teff.toml": (FIXED_U, [FREE_COMPANION], 0.25, ["table_teff.csv", "fig8_9_formation_energy"]),
+    "fig10_profiles.toml": (["sweep.inclusions.alpha=[0.0]", "sweep.inclusions.d=[2.0]"],
+                            [("fig10_single.toml", ["sweep.inclusions.alpha=[0.0]"])], 3.0, ["fig10_profiles_0"]),
+    "fig10_single.toml": (["sweep.inclusions.alpha=[0.0]"],
+                          [("fig10_profiles.toml", ["sweep.inclusions.alpha=[0.0]", "sweep.inclusions.d=[2.0]"])], 3.0,
+                          ["fig10_profiles_0"]),
+    # jumps need two once-per-cycle samples
+    "fig11_kinetic_energies.toml": (["run.cycles=2", "sweep.grains.phi=[0.6, 0.75]", "sweep.drive.A0=[1.5]"], [], 3.0,
+                                    ["fig11_kinetic_energies", "fig12_jumps"]),
+    "fig12_jumps.toml": (["run.cycles=3", "sweep.grains.phi=[0.6, 0.8]"], [], 3.0, ["fig12_jumps"]),
+}
+
+#: configs that are another config's ensemble point for point (==) or a subset of its points (<=)
+SHARED = [
+    ("fig03_anisotropy.toml", "<=", "fig02_landscape.toml"),
+    ("fig04_radial.toml", "==", "fig02_landscape.toml"),
+    ("fig05_angular.toml", "==", "fig02_landscape.toml"),
+    ("fig08_formation_energy.toml", "<=", "fig06_forces.toml"),
+    ("fig09_formation_energy_average.toml", "==", "fig06_forces.toml"),
+    ("table1_teff.toml", "==", "fig06_forces.toml"),
+]
+
+#: MODEL.md's parameters, which every paper config keeps
+MODEL = {"box.L": 32.0, "contact.k": 2.5e4, "contact.gamma": 33.0, "substrate.gamma_s": 20.0, "noise.Lambda_x": 50.0,
+         "noise.Lambda_y": 25.0, "inclusions.diameter": 1.5, "inclusions.mass": 50.0, "grains.polydispersity": 0.1}
+
+
+def _get(cfg, key):
+    sec, name = key.split(".")
+    return getattr(getattr(cfg, sec), name)
+
+
+def _header(name: str) -> list[str]:
+    lines = []
+    for line in (PAPER / name).read_text().splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line[1:].strip())
+    return lines
+
+
+def test_every_case_has_a_config_and_every_config_a_case():
+    assert CONFIGS, "configs/paper/ is empty"
+    assert set(CASES) == set(CONFIGS)
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_config_expands_validates_and_keeps_model_parameters(name):
+    raw = tomllib.loads((PAPER / name).read_text())
+    # the engine's defaults for the step and the scheme (they may change; the configs follow)
+    assert "dt" not in raw.get("run", {}) and "integrator" not in raw, f"{name} pins the integrator or run.dt"
+    ensm = load_ensemble(PAPER / name)
+    assert ensm.points
+    for pt in ensm.points:
+        for key, value in MODEL.items():
+            assert _get(pt.cfg, key) == value, f"{name} point {pt.index}: {key} = {_get(pt.cfg, key)} != {value}"
+        assert pt.cfg.run.realisations >= 256 and pt.cfg.run.transient_cycles >= 64
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_header_documents_runnable_commands(name):
+    """The comment block names its figure, the full command, and reduced commands that validate."""
+    head = _header(name)
+    assert head and (head[0].startswith("Paper Fig.") or head[0].startswith("Paper Table")), head[:1]
+    text = "\n".join(head)
+    assert f"python -m warpgran.ensemble configs/paper/{name} --out results/" in text
+    assert "mpirun -n" in text and "--set run." in text and "Statistics" in text
+    assert "plot.render(plot.read_records(" in text
+    n_sets = 0
+    for line in head:  # every --set written in the header is a valid override (of the config it names)
+        if "--set" not in line:
+            continue
+        words = shlex.split(line.replace("...", " ").rstrip("\\"))
+        sets = [words[i + 1] for i, w in enumerate(words[:-1]) if w == "--set"]
+        named = [w[len("configs/paper/"):] for w in words if w.startswith("configs/paper/")]
+        load_ensemble(PAPER / (named[0] if named else name), sets)
+        n_sets += len(sets)
+    assert n_sets > 0
+
+
+@pytest.mark.parametrize("name, rel, other", SHARED)
+def test_configs_that_share_runs_are_the_same_points(name, rel, other):
+    """The docs tell users to run one ensemble for several figures: the points (seeds included) agree."""
+    a = {pt.cfg.to_toml() for pt in load_ensemble(PAPER / name).points}
+    b = {pt.cfg.to_toml() for pt in load_ensemble(PAPER / other).points}
+    assert (a == b) if rel == "==" else (a <= b and a != b)
+
+
+# ------------------------------------------------------------------ tiny runs
+
+
+@pytest.fixture(scope="module")
+def runner(tmp_path_factory):
+    """Run a config tiny through ensemble.main (one rank, CPU) once per (config, overrides)."""
+    root = tmp_path_factory.mktemp("paper")
+    done: dict = {}
+    mp = pytest.MonkeyPatch()
+    mp.setenv("WARPGRAN_NO_MPI", "1")
+
+    def run(name: str, sets: list[str]) -> Path:
+        key = (name, tuple(sets))
+        if key not in done:
+            out = root / f"run{len(done):02d}_{Path(name).stem}.h5"
+            argv = [str(PAPER / name), "--out", str(out), "--device", "cpu", "--no-figure", "--quiet"]
+            for s in TINY + list(sets):
+                argv += ["--set", s]
+            assert ens.main(argv) == 0, f"{name} {sets}"
+            assert out.exists()
+            done[key] = out
+        return done[key]
+
+    yield run
+    mp.undo()
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_tiny_run_renders_its_figures(name, runner, tmp_path):
+    sets, companions, tail_d_min, expected = CASES[name]
+    paths = [runner(name, sets)] + [runner(n, s) for n, s in companions]
+    written = {p.name for p in plot.render(plot.read_records(*paths), tmp_path, tail_d_min=tail_d_min)}
+    for stem in expected:
+        names = [stem] if "." in stem else [f"{stem}.png", f"{stem}.pdf"]
+        for n in names:
+            assert n in written, f"{name}: {n} not rendered (got {sorted(written)})"
+            assert (tmp_path / n).stat().st_size > 100
