@@ -145,6 +145,12 @@ class Scene:
     overlap_tolerance: float = _f(0.05, "largest overlap delta [sigma_g] allowed in an initial state",
                                   lo=0.0, lo_open=True, hi=0.1)
     relax_time: float = _f(4.0, "longest soft relaxation of the initial packing [tau]", lo=0.0)
+    # every realisation starts from the same lattice orientation, which a dense bed remembers for
+    # hundreds of cycles (docs/reproduction.md): melting it first removes that shared bias
+    melt_time: float = _f(2.0, "anneal the starting lattice at packing melt_phi for this long before "
+                          "growing to full size; 0 = keep the lattice [tau]", lo=0.0)
+    melt_phi: float = _f(0.6, "packing fraction of the shrunken grains while the lattice melts",
+                         lo=0.0, hi=0.9, lo_open=True, hi_open=True)
 
 
 @dataclass(frozen=True)

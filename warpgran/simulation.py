@@ -343,8 +343,12 @@ class Simulation:
         return self
 
     def relax(self):
-        """Remove initial overlaps: an overdamped quench, then, where that jams, growth.
+        """Melt the starting lattice, then remove overlaps: an overdamped quench and, where that jams, growth.
 
+        Melt (``scene.melt_time > 0`` and ``grains.phi > scene.melt_phi``): the grains shrink to the
+        packing fraction ``melt_phi``, are annealed (the model's drag and noise, no tray) for
+        ``melt_time``, and grow back to full size over 1 tau while annealing, so that no
+        realisation keeps the lattice's orientation.
         Quench: each particle gets the drag 2 sqrt(k m_i) (a critically damped contact) to the lab
         frame, no noise, no tray, for 0.5 tau; then the largest overlap of each realisation is
         measured over one chunk, and a realisation below ``scene.overlap_tolerance`` is frozen
@@ -372,6 +376,19 @@ class Simulation:
         grow_chunks = max(1, int(round(1.0 / cfg.run.dt / S)))
         lam0 = min(1.0, math.sqrt(0.75 / cfg.grains.phi))
         rounds = 0
+        if cfg.scene.melt_time > 0 and cfg.scene.melt_phi < cfg.grains.phi:
+            # melt the lattice at a fluid packing, then grow back: the orientation is forgotten
+            lam_m = math.sqrt(cfg.scene.melt_phi / cfg.grains.phi)
+            melt_chunks = max(1, int(round(cfg.scene.melt_time / cfg.run.dt / S)))
+            self.radius.assign((radius_full * np.where(is_grain, lam_m, 1.0).ravel()).astype(self._np_scalar))
+            for _ in range(melt_chunks):
+                self._chunk(S, "anneal")
+            for c in range(grow_chunks):
+                lam = lam_m + (1.0 - lam_m) * (c + 1) / grow_chunks
+                self.radius.assign((radius_full * np.where(is_grain, lam, 1.0).ravel()).astype(self._np_scalar))
+                self._chunk(S, "anneal")
+            self.v.zero_()
+            done += (melt_chunks + grow_chunks) * S
         while True:
             if rounds:  # growth from lam0 to 1 for the realisations still jammed
                 for c in range(grow_chunks):
