@@ -87,6 +87,22 @@ def bed():
           f"+- {per.std(ddof=1) / 2:.4f}; expected {expected:.4f} (pi^2 A0^2 = {math.pi**2:.4f})")
 
 
+def melt():
+    from scipy.spatial import cKDTree
+
+    def psi6(x, L):
+        pairs = cKDTree(x, boxsize=L).query_pairs(1.25, output_type="ndarray")
+        d = x[pairs[:, 1]] - x[pairs[:, 0]]
+        d -= L * np.round(d / L)
+        return abs(np.mean(np.exp(6j * np.arctan2(d[:, 1], d[:, 0]))))
+
+    for t in (0.0, 2.0):
+        cfg = tiny("grains.phi=0.75", "run.realisations=3", f"scene.melt_time={t}", L=20.0)
+        x = Simulation(cfg).positions()
+        print(f"relaxed phi = 0.75 bed, scene.melt_time = {t}: global |psi_6| per realisation "
+              + ", ".join(f"{psi6(x[g], 20.0):.3f}" for g in range(3)))
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cpu")
@@ -95,3 +111,4 @@ if __name__ == "__main__":
     tray(a.device)
     collision(a.device)
     bed()
+    melt()
