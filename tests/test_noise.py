@@ -1,7 +1,6 @@
 """Counter-based noise: Philox known answers, Box-Muller, statistics, no repeats."""
 
 import numpy as np
-import pytest
 import warp as wp
 
 from warpgran.noise import gaussian_pair_f32, gaussian_pair_f64, gaussian_pair_np, philox4x32_10, philox4x32_10_np

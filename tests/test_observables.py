@@ -9,7 +9,7 @@ from warpgran.observables import (REDUCTIONS, BedEnergies, Jumps, Measurement, P
                                   cycle_window, enabled_accumulators, sample_step)
 from warpgran.scene import SceneState
 from warpgran.simulation import Simulation
-from warpgran.space import minimum_image_np, wrap_np
+from warpgran.space import minimum_image_np
 
 BASE = {"box.L": 10.0, "grains.phi": 0.2, "run.dt": 5e-4, "run.cycles": 4, "run.transient_cycles": 1,
         "run.realisations": 2, "run.device": "cpu", "run.precision": "float64",
@@ -170,7 +170,7 @@ def test_jumps_and_msd_match_numpy():
         mom[:, 1 + j] = (D[..., 0] ** (j + 1)).sum(axis=(0, 2))
         mom[:, 5 + j] = (D[..., 1] ** (j + 1)).sum(axis=(0, 2))
     geo = an.jump_geometry(1.0, 0.1)
-    J, b, nb = geo["J"], geo["bin"], geo["nbin"]
+    J, nb = geo["J"], geo["nbin"]
     hxy = np.stack([np.histogram(D[..., a].ravel(), bins=nb, range=(-J, J))[0] for a in range(2)])
     habs = np.histogram(np.linalg.norm(D, axis=-1).ravel(), bins=nb // 2, range=(0, J))[0]
     # MSD with time origins at multiples of the longest lag T: origin(c) = floor((c - 1)/T) T

@@ -17,7 +17,7 @@ averages (:func:`block_mean_error`); fits are weighted least squares with absolu
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 

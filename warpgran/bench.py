@@ -17,7 +17,6 @@ import sys
 import time
 from dataclasses import dataclass
 
-import numpy as np
 import warp as wp
 
 from .config import ConfigError, load_config

@@ -368,6 +368,21 @@ def _split_override(text: str):
     return k.strip(), v.strip()
 
 
+def read_toml(source: str | Path) -> dict:
+    """The TOML table of a file, or a :class:`ConfigError` saying why it cannot be read."""
+    path = Path(source)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"config file '{path}' does not exist") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"config file '{path}' cannot be read: {e.__class__.__name__}: {e}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"config file '{path}' is not valid TOML: {e}") from None
+
+
 def load_config(source: str | Path | Mapping | None = None, overrides: Sequence[str] | Mapping | None = None) -> Config:
     """Read, override and validate a configuration.
 
@@ -389,17 +404,7 @@ def load_config(source: str | Path | Mapping | None = None, overrides: Sequence[
     elif isinstance(source, Mapping):
         data = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in source.items()}
     else:
-        path = Path(source)
-        try:
-            text = path.read_text()
-        except FileNotFoundError:
-            raise ConfigError(f"config file '{path}' does not exist") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise ConfigError(f"config file '{path}' cannot be read: {e.__class__.__name__}: {e}") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"config file '{path}' is not valid TOML: {e}") from None
+        data = read_toml(source)
     data = _merge_overrides(data, overrides or [])
     return _build(data)
 

@@ -24,7 +24,6 @@ import math
 import sys
 import time
 
-import numpy as np
 import warp as wp
 
 from .analysis import PAIR_COLUMNS, BED_COLUMNS

@@ -49,7 +49,6 @@ from concurrent.futures import ProcessPoolExecutor
 from datetime import datetime, timezone
 from pathlib import Path
 
-import numpy as np
 
 K_VALUES = (1e3, 1e4, 2.5e4, 1e5, 1e6)
 PHI_VALUES = (0.5, 0.7, 0.85)

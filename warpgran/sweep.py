@@ -29,19 +29,13 @@ import copy
 import difflib
 import hashlib
 import itertools
-import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .config import SECTIONS, Config, ConfigError, _parse_value, _split_override, load_config
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from .config import SECTIONS, Config, ConfigError, _parse_value, _split_override, load_config, read_toml
 
 #: keys that cannot vary between points (one device per rank)
 UNSWEEPABLE = ("run.device",)
@@ -141,17 +135,7 @@ def load_ensemble(source: str | Path | Mapping | None, overrides: Sequence[str] 
     elif isinstance(source, Mapping):
         data = copy.deepcopy(dict(source))
     else:
-        path = Path(source)
-        try:
-            text = path.read_text()
-        except FileNotFoundError:
-            raise ConfigError(f"config file '{path}' does not exist") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise ConfigError(f"config file '{path}' cannot be read: {e.__class__.__name__}: {e}") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"config file '{path}' is not valid TOML: {e}") from None
+        data = read_toml(source)
     raw_sweep = data.pop("sweep", {})
     if not isinstance(raw_sweep, Mapping):
         raise ConfigError(f"[sweep] must be a table of \"section.key\" = [values], got {raw_sweep!r}")
