@@ -21,7 +21,7 @@ import warp as wp
 from conftest import tiny
 from warpgran.integrate import tray_velocity
 from warpgran.noise import DYNAMICS_STREAM, gaussian_pair_np, philox4x32_10_np, realisation_key
-from warpgran.observables import Measurement
+from warpgran.observables import Measurement, field_every
 from warpgran.simulation import Simulation
 
 CYCLES_6E6 = 6_000_000
@@ -169,13 +169,15 @@ def test_bed_accumulators_equal_float64_sums_of_the_samples():
     bed = next(a for a in m.accumulators if hasattr(a, "acc") and a.acc.shape[1] == 5)
     assert bed.acc.dtype == wp.float64
     S = sim.rebuild_every
+    every = field_every(cfg, S)
     host = np.zeros((sim.R, 3))
     while not m.finished:
-        sim.run(steps=S)  # one chunk: the accumulator samples at its end
-        ek, tk = sim.grain_kinetic_energies()
-        host += np.stack([np.ones(sim.R), ek, tk], axis=1)
+        sim.run(steps=S)  # one chunk: the accumulator samples at its end when it is a sample step
+        if sim.step % every == 0:
+            ek, tk = sim.grain_kinetic_energies()
+            host += np.stack([np.ones(sim.R), ek, tk], axis=1)
     acc = m.results()["bed_energies"]
-    assert np.array_equal(acc[:, 0], host[:, 0]) and acc[0, 0] == sim.spc // S
+    assert np.array_equal(acc[:, 0], host[:, 0]) and acc[0, 0] == sim.spc // every
     # the same float32 velocities summed in float64 in another order: agreement to ~N eps ~ 1e-14;
     # a float32 accumulator would be off by ~1e-7 sqrt(samples) ~ 1e-6
     np.testing.assert_allclose(acc[:, 1:3], host[:, 1:], rtol=1e-12)

@@ -161,6 +161,8 @@ class Measure:
                              lo=0.0, hi=1.0, hi_open=True)
     force_every: int = _f(1, "steps between fixed-pair force samples", lo=1, kind=int)
     blocks: int = _f(16, "time blocks per realisation for correlated error bars", lo=1, kind=int)
+    field_every: int = _f(0, "steps between bed-energy and profile samples; 0 = auto (at most 32 per cycle, "
+                          "a multiple of the rebuild interval dividing the cycle)", lo=0, kind=int)
     landscape_bin: float = _f(0.05, "free pair: bin width of the r = X_a - X_b histograms [sigma_g]",
                               lo=0.0, lo_open=True, hi=1.0)
     angle_bins: int = _f(18, "free pair: bins of the folded angle alpha in [0, pi/2] (polar histogram)",

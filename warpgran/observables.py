@@ -25,7 +25,7 @@ import warp as wp
 # result layouts (columns, bins) live with their reader, which must not import warp
 from .analysis import (BED_COLUMNS, JUMP_COLUMNS, MSD_COLUMNS, PAIR_BLOCK_COLUMNS, PAIR_COLUMNS,  # noqa: F401
                        PROFILE_COLUMNS, jump_geometry, landscape_geometry, msd_lags, profile_geometry)
-from .config import Config
+from .config import Config, ConfigError
 from .simulation import Simulation
 from .space import minimum_image
 
@@ -199,6 +199,11 @@ def _bed_energy_kernel(scalar, n_incl: int):
     ):
         g = wp.tid()
         step = clock[0]
+        # skip the serial loop below unless this step is a time-series point or a measured sample
+        in_series = step % p.series_every == wp.int64(0) and int(step / p.series_every) < p.series_len
+        sampled = step >= p.start and (step - p.start) % p.every == wp.int64(0)
+        if not (in_series or sampled):
+            return
         # one thread per realisation sums its grains in a fixed order: deterministic, no atomics
         sm = wp.float64(0.0)
         smv2 = wp.float64(0.0)
@@ -244,7 +249,7 @@ class BedEnergies(Accumulator):
     """Grain kinetic energies e_k = (1/N) sum m|v|^2/2 and t_k = (1/N) sum m|v - V_cm|^2/2.
 
     V_cm is the grains' centre-of-mass velocity; inclusions are excluded. Sampled at chunk ends
-    (every ``rebuild_every`` steps, all tray phases alike) after the transient; per realisation
+    (every ``measure.field_every`` steps, see :func:`field_every`; all tray phases alike) after the transient; per realisation
     sums of e_k, t_k and their squares, and a coarse time series (about 64 points per run,
     transient included). Units: [m0 sigma_g^2 / tau^2].
     """
@@ -254,11 +259,10 @@ class BedEnergies(Accumulator):
         P, self.kernel = _bed_energy_kernel(sim.scalar, sim.n_incl)
         p = P()
         p.start = cfg.run.transient_cycles * sim.spc
-        p.every = sim.rebuild_every
+        p.every = field_every(cfg, sim.rebuild_every)
         p.n = sim.n
         total = (cfg.run.transient_cycles + cfg.run.cycles) * sim.spc
-        S = sim.rebuild_every
-        p.series_every = max(S, (max(total // 64, 1) // S) * S)
+        p.series_every = max(p.every, (max(total // 64, 1) // p.every) * p.every)
         p.series_len = int(total // p.series_every) + 1
         self.p = p
         self.mass = wp.array(sim.mass, dtype=wp.float64, device=sim.device)
@@ -274,6 +278,27 @@ class BedEnergies(Accumulator):
 
 
 # ---------------------------------------------------------------- once-per-cycle sampling
+
+
+def field_every(cfg: Config, rebuild_every: int) -> int:
+    """Steps between samples of the bed energies and the profiles (``measure.field_every``).
+
+    0 (auto): the smallest multiple of the rebuild interval that divides the steps per cycle and
+    gives at most 32 samples per cycle, so that every tray phase is sampled alike. Both kernels
+    loop over a realisation's grains in one thread (deterministic sums); sampling at every chunk
+    cost 3.5x at one realisation on an H100 (docs/benchmarks.md), and samples 0.04 tau apart
+    are already correlated.
+    """
+    S, spc = rebuild_every, cfg.steps_per_cycle
+    if cfg.measure.field_every:
+        if cfg.measure.field_every % S:
+            raise ConfigError(f"measure.field_every = {cfg.measure.field_every}: must be a multiple of the "
+                             f"rebuild interval {S}")
+        return cfg.measure.field_every
+    for k in range(S, spc + 1, S):
+        if spc % k == 0 and spc // k <= 32:
+            return k
+    return S
 
 
 def sample_step(cfg: Config, rebuild_every: int) -> int:
@@ -515,7 +540,7 @@ class Profiles(Accumulator):
     binned by its centre. Near the strip ends (|s| -> L/2) a cell may lie partly outside the
     minimum-image square for oblique axes and is then under-sampled.
 
-    Sampled at chunk ends (every ``rebuild_every`` steps, all tray phases) after the transient.
+    Sampled every ``measure.field_every`` steps (:func:`field_every`; all tray phases) after the transient.
     Results, reduction "stack": ``profile`` (R, ns, nu, 4) float64 sums over samples of
     :data:`PROFILE_COLUMNS` per cell: number of grains, grain area pi sigma^2/4 [sigma_g^2],
     m|v|^2/2 and m|v - V_cm|^2/2 [m0 sigma_g^2/tau^2] (V_cm the grains' centre-of-mass velocity
@@ -528,7 +553,7 @@ class Profiles(Accumulator):
         geo = profile_geometry(cfg.box.L, cfg.measure.profile_cell, cfg.measure.profile_width)
         p = P()
         p.start = cfg.run.transient_cycles * sim.spc
-        p.every = sim.rebuild_every
+        p.every = field_every(cfg, sim.rebuild_every)
         p.n = sim.n
         p.L = float(cfg.box.L)
         p.ns, p.nu, p.cell = geo["ns"], geo["nu"], geo["cell"]
