@@ -25,8 +25,8 @@ trajectories differ; the script compares statistics both resolve at small dt:
 
 Run (2 CPU cores, minutes)::
 
-    cd /work/main && PYTHONPATH=. LD_LIBRARY_PATH=/tmp/venv/lib \\
-        /tmp/venv/bin/python validation/lammps/crosscheck.py --json crosscheck.json
+    PYTHONPATH=. LD_LIBRARY_PATH=.venv/lib \\
+        python validation/lammps/crosscheck.py --json crosscheck.json
 
 ``--quick`` is a one-minute smoke run (4 realisations x 2 cycles; its error bars are not
 reliable). The functions are also used by

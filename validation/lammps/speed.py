@@ -16,7 +16,7 @@ that drifts of the machine hit both alike:
 
 Throughput is particle-steps per second (particles x steps / wall seconds). Run::
 
-    cd /work/main && OMP_NUM_THREADS=1 PYTHONPATH=. /tmp/venv/bin/python validation/lammps/speed.py \\
+    OMP_NUM_THREADS=1 PYTHONPATH=. python validation/lammps/speed.py \\
         --json validation/lammps/results/speed.json
 
 ``--profile`` also runs cProfile over a warpgran R = 1 run and times Warp's per-launch overhead
