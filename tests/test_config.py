@@ -53,6 +53,7 @@ BAD = [
     (["noise.Lambda_x=abc"], "noise.Lambda_x = 'abc': expected a number"),
     (["substrate.gamma_s=0"], "substrate.gamma_s = 0.0: grains with noise need gamma_s > 0"),
     (["contact.gamma=1e5"], "contact.gamma = 100000.0: contacts are overdamped"),
+    (["neighbors.rebuild_every=7"], "neighbors.rebuild_every = 7: must divide the 2000 steps per cycle"),
     (["drive"], "override 'drive': expected section.key=value"),
     (["drive.A0.x=1"], "override 'drive.A0.x': expected section.key=value"),
     (["inclusions.mode=single", "grains.phi=0.89", "inclusions.diameter=3.0", "box.L=11"], "with the inclusions the grains would pack at"),

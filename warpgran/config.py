@@ -441,6 +441,10 @@ def _check_consistency(cfg: Config) -> None:
     spc = 1.0 / dt
     if abs(spc - round(spc)) > 1e-6 * spc:
         raise ConfigError(f"run.dt = {dt!r}: 1/dt = {spc:.6g} must be an integer number of steps per tray cycle")
+    spc_int = int(round(spc))
+    if cfg.neighbors.rebuild_every and spc_int % cfg.neighbors.rebuild_every:
+        raise ConfigError(f"neighbors.rebuild_every = {cfg.neighbors.rebuild_every}: must divide the "
+                          f"{spc_int} steps per cycle (1/run.dt), or be 0 for the automatic interval")
     tc = cfg.contact_time_min
     if not math.isfinite(tc):
         raise ConfigError(f"contact.gamma = {cfg.contact.gamma!r}: contacts are overdamped for contact.k = "
