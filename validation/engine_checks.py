@@ -22,6 +22,7 @@ wp.config.quiet = True
 
 from conftest import tiny  # noqa: E402
 from test_integrate import _collision_sim, _collision_truth, _tray_fit, grains  # noqa: E402
+from test_simulation import dense_bed_ek_minus_tk  # noqa: E402
 
 from warpgran import Simulation  # noqa: E402
 from warpgran.config import OMEGA  # noqa: E402
@@ -69,20 +70,7 @@ def collision(device):
 
 
 def bed():
-    A0, p, gs = 1.0, 0.1, 20.0
-    cfg = tiny(f"drive.A0={A0}", "grains.phi=0.75", "run.realisations=4", "run.dt=5e-4", L=12.0)
-    sim = Simulation(cfg)
-    sim.run(cycles=2)
-    N = sim.n
-    kappa = gs * (1 + p * p / 3) / (1 + p * p)
-    rigid = (1 + p * p) * math.pi**2 * A0**2 / (1 + (OMEGA / kappa) ** 2)
-    expected = rigid + (cfg.noise.Lambda_x + cfg.noise.Lambda_y) / (2 * gs * (1 + p * p / 3) * N)
-    s = []
-    for _ in range(160):
-        sim.run(steps=cfg.steps_per_cycle // 40)
-        ek, tk = sim.grain_kinetic_energies()
-        s.append(ek - tk)
-    per = np.array(s).mean(axis=0)
+    per, expected = dense_bed_ek_minus_tk()
     print(f"bed <e_k - t_k> (phi 0.75, A0 1, L 12, 4 realisations x 4 cycles): {per.mean():.4f} "
           f"+- {per.std(ddof=1) / 2:.4f}; expected {expected:.4f} (pi^2 A0^2 = {math.pi**2:.4f})")
 

@@ -31,6 +31,7 @@ docs/benchmarks.md).
 import functools
 import logging
 import math
+from typing import Any
 
 import numpy as np
 import warp as wp
@@ -89,6 +90,13 @@ def brute_force_pairs(x: np.ndarray, cutoff: np.ndarray | float, L: float) -> se
     return {(int(i), int(j)) for i, j in zip(*np.nonzero(mask))}
 
 
+@wp.func
+def _within(xi: Any, xj: Any, reach: Any, L: Any):
+    # minimum-image distance of two points (vec3; z is the grid layer, not a coordinate) below reach
+    dx = minimum_image(wp.vector(xi[0] - xj[0], xi[1] - xj[1]), L)
+    return wp.dot(dx, dx) < reach * reach
+
+
 @functools.lru_cache(maxsize=None)
 def neighbor_list_kernel(scalar):
     """The Verlet-list builder: for each particle, the particles j with r_ij < r_i + r_j + cut.
@@ -102,7 +110,6 @@ def neighbor_list_kernel(scalar):
     layout makes it zero; the tests check it).
     """
     vec3 = wp.types.vector(3, scalar)
-    vec2 = wp.types.vector(2, scalar)
 
     @wp.kernel(enable_backward=False, module="unique")
     def list_neighbors(
@@ -132,18 +139,14 @@ def neighbor_list_kernel(scalar):
             if j // n != g:
                 alien += 1
             elif j != i and j - g * n >= n_incl:
-                dx = minimum_image(vec2(xi[0] - x[j][0], xi[1] - x[j][1]), L)
-                reach = ri + radius[j] + cut
-                if wp.dot(dx, dx) < reach * reach:
+                if _within(xi, x[j], ri + radius[j] + cut, L):
                     if c < m:
                         nbr[c, i] = j
                     c += 1
         for kk in range(n_incl):  # inclusions are visited directly: they do not widen the grid
             j = g * n + kk
             if j != i:
-                dx = minimum_image(vec2(xi[0] - x[j][0], xi[1] - x[j][1]), L)
-                reach = ri + radius[j] + cut
-                if wp.dot(dx, dx) < reach * reach:
+                if _within(xi, x[j], ri + radius[j] + cut, L):
                     if c < m:
                         nbr[c, i] = j
                     c += 1

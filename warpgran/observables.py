@@ -173,8 +173,6 @@ class PairForces(Accumulator):
 
 # ---------------------------------------------------------------- bed kinetic energies
 
-
-
 @functools.lru_cache(maxsize=None)
 def _bed_energy_kernel(scalar, n_incl: int):
     vec2 = wp.types.vector(2, scalar)
