@@ -4,7 +4,7 @@
 
 prints one table row per (scene, phi, precision, realisations) with the wall time per step and
 the particle-steps per second, all measured in the same process, one after another. Variants
-(rebuild interval, accumulators on/off, noise on/off) are rows of their own so that ratios are
+(rebuild interval, accumulators on/off, noise on/off, the contact pass's threads) are rows of their own so that ratios are
 side by side. Speed is only ever measured here, never in unit tests.
 """
 
@@ -83,7 +83,8 @@ def main(argv=None) -> int:
     ap.add_argument("--L", type=float, default=32.0)
     ap.add_argument("--steps", type=int, default=2000, help="timed steps per row")
     ap.add_argument("--variants", default="default",
-                    help="comma list: default, bare (no accumulators), nonoise, rebuild=K")
+                    help="comma list of variants, each tokens joined by '+': default, bare (no accumulators), "
+                         "nonoise, particle / pair (neighbors.parallel), rebuild=K, field_every=K")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra config override")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     args = ap.parse_args(argv)
@@ -102,14 +103,18 @@ def main(argv=None) -> int:
                                               f"run.realisations={R}", "run.transient_cycles=0",
                                               "run.cycles=1000000"] + args.set
                         acc = True
-                        if variant == "bare":
-                            acc = False
-                        elif variant == "nonoise":
-                            ov += ["noise.Lambda_x=0", "noise.Lambda_y=0"]
-                        elif variant.startswith("rebuild="):
-                            ov += [f"neighbors.rebuild_every={int(variant.split('=')[1])}"]
-                        elif variant != "default":
-                            raise SystemExit(f"--variants: unknown variant {variant!r}")
+                        for token in variant.split("+"):  # e.g. "pair+bare"
+                            if token == "bare":
+                                acc = False
+                            elif token == "nonoise":
+                                ov += ["noise.Lambda_x=0", "noise.Lambda_y=0"]
+                            elif token in ("particle", "pair"):
+                                ov += [f"neighbors.parallel={token}"]
+                            elif token.startswith(("rebuild=", "field_every=")):
+                                key = "neighbors.rebuild_every" if token[0] == "r" else "measure.field_every"
+                                ov += [f"{key}={int(token.split('=')[1])}"]
+                            elif token != "default":
+                                raise SystemExit(f"--variants: unknown variant {token!r}")
                         try:
                             particles, sec, steps = time_batch(ov, device, args.steps, accumulators=acc)
                         except ConfigError as e:

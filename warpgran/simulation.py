@@ -28,7 +28,7 @@ import warp as wp
 
 from . import contact as _contact
 from .config import OMEGA, Config
-from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_kernel
+from .integrate import DRIFT_WEIGHT, PAIR_LANES, StepVariant, ou_constants, pair_kernel, step_kernel
 from .neighbors import (default_rebuild_every, grid_dim, layer_z, layers_per_realisation, max_neighbors,
                         neighbor_list_kernel)
 from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
@@ -38,6 +38,9 @@ log = logging.getLogger(__name__)
 
 #: status-array layout written by the kernels: code, slot, particle, step mod 1e9, step div 1e9
 _STATUS_LEN = 8
+#: ``neighbors.parallel = "auto"`` takes the pair pass on a GPU below this many particles per
+#: batch (docs/benchmarks.md: where one thread per particle leaves the GPU waiting on loads)
+PAIR_PARALLEL_MAX = 65536
 #: status checks (a host synchronisation) at least this often, in steps
 CHECK_EVERY_STEPS = 5000
 
@@ -106,6 +109,11 @@ class Simulation:
         self._graphs: dict[int, object] = {}
         self._warm = False
         self._failed: str | None = None
+        mode = cfg.neighbors.parallel
+        if mode == "auto":
+            mode = "pair" if wp.get_device(self.device).is_cuda and self.R * self.n < PAIR_PARALLEL_MAX else "particle"
+        #: the contact pass actually used: "particle" (fused) or "pair" (see ``neighbors.parallel``)
+        self.parallel = mode
         self._build_device_state()
         self._build_kernels()
         if relax:
@@ -152,6 +160,8 @@ class Simulation:
         self.grid.reserve(R * n)
         self.nbr_count = wp.zeros(R * n, dtype=wp.int32, device=dev)
         self.nbr = wp.zeros((max_neighbors(cfg), R * n), dtype=wp.int32, device=dev)
+        # the pair pass's per-slot forces, in grid order (a placeholder for the fused kernel)
+        self.pair_force = wp.zeros(self.nbr.shape if self.parallel == "pair" else (1, 1), dtype=vec2, device=dev)
         self._foreign = wp.zeros(R * n, dtype=wp.int32, device=dev)
         self._list_kernel = neighbor_list_kernel(self.scalar)
 
@@ -189,13 +199,17 @@ class Simulation:
         # the initial relaxation holds every inclusion, tracks overlaps and freezes done realisations
         relax = dict(tray=False, n_incl=self.n_incl, pinned=self.n_incl > 0, zero_velocity=True,
                      track_images=False, track_overlap=True, freezable=True)
-        self._SP, k_run = step_kernel(S, run)
-        self._kernels = {
-            "run": k_run,
-            "forces": step_kernel(S, dataclasses.replace(run, integrate=False))[1],
-            "quench": step_kernel(S, StepVariant(noise=False, **relax))[1],
-            "anneal": step_kernel(S, StepVariant(noise=noise, **relax))[1],
+        pairs = self.parallel == "pair"
+        variants = {
+            "run": run,
+            "forces": dataclasses.replace(run, integrate=False),
+            "quench": StepVariant(noise=False, **relax),
+            "anneal": StepVariant(noise=noise, **relax),
         }
+        variants = {mode: dataclasses.replace(v, pairs=pairs) for mode, v in variants.items()}
+        self._SP = step_kernel(S, variants["run"])[0]
+        self._kernels = {mode: step_kernel(S, v)[1] for mode, v in variants.items()}
+        self._pair_kernels = {mode: pair_kernel(S, v) for mode, v in variants.items()} if pairs else {}
         sp = self._SP()
         sp.k = S(cfg.contact.k)
         sp.gamma = S(cfg.contact.gamma)
@@ -231,15 +245,25 @@ class Simulation:
                   inputs=[self.grid.id, self.x, self.radius, p.reach_extra, self._list_cut, p.L, self.n, self.n_incl],
                   outputs=[self.nbr_count, self.nbr, self._foreign, self.status])
 
-    def _launch_step(self, mode: str = "run"):
-        cur, nxt = self._cur, 1 - self._cur
+    def _launch_dynamics(self, mode: str, cur: int, nxt: int):
+        # the pair pass (if any), then the step kernel: state cur -> nxt
         consts = self._relax_consts if mode == "quench" else self.consts
+        p = self._params[mode]
+        if self.parallel == "pair":
+            wp.launch(self._pair_kernels[mode], dim=(PAIR_LANES, self.R * self.n), device=self.device,
+                      inputs=[p, self.grid.id, self.nbr_count, self.nbr, self._clocks[cur], self.radius,
+                              self._xbuf[cur], self._vbuf[cur], self.frozen],
+                      outputs=[self.pair_force, self.overlap_max, self.status])
         wp.launch(self._kernels[mode], dim=self.R * self.n, device=self.device,
-                  inputs=[self._params[mode], self.grid.id, self.nbr_count, self.nbr, self._clocks[cur], self.keys,
+                  inputs=[p, self.grid.id, self.nbr_count, self.nbr, self._clocks[cur], self.keys,
                           consts, self.radius,
-                          self._xbuf[cur], self._vbuf[cur], self.x_build, self.frozen],
+                          self._xbuf[cur], self._vbuf[cur], self.x_build, self.frozen, self.pair_force],
                   outputs=[self._clocks[nxt], self._xbuf[nxt], self._vbuf[nxt], self.force,
                            self.force_grains_on_incl, self.image, self.overlap_max, self.status])
+
+    def _launch_step(self, mode: str = "run"):
+        cur, nxt = self._cur, 1 - self._cur
+        self._launch_dynamics(mode, cur, nxt)
         if mode == "run":
             # observers see step n: x(n), v(n), F(x(n), v(n)) and the clock n (the old buffers)
             for ob in self.observers:
@@ -285,13 +309,7 @@ class Simulation:
         """Rebuild the grid and evaluate the contact forces of the current state, without stepping."""
         self._require_ok()
         self._rebuild()
-        cur = self._cur
-        wp.launch(self._kernels["forces"], dim=self.R * self.n, device=self.device,
-                  inputs=[self._params["run"], self.grid.id, self.nbr_count, self.nbr, self._clocks[cur], self.keys,
-                          self.consts, self.radius,
-                          self._xbuf[cur], self._vbuf[cur], self.x_build, self.frozen],
-                  outputs=[self._clocks[1 - cur], self._xbuf[1 - cur], self._vbuf[1 - cur], self.force,
-                           self.force_grains_on_incl, self.image, self.overlap_max, self.status])
+        self._launch_dynamics("forces", self._cur, 1 - self._cur)
         self._check_status()
         return self
 
