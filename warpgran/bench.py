@@ -88,6 +88,15 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra config override")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     args = ap.parse_args(argv)
+    # every name is checked before the first row runs: a typo must not cost the rows before it
+    for scene in args.scenes.split(","):
+        if scene not in SCENES:
+            ap.error(f"--scenes: unknown scene {scene!r}, expected one of {', '.join(SCENES)}")
+    for variant in args.variants.split(","):
+        for token in variant.split("+"):
+            if token not in ("default", "bare", "nonoise", "particle", "pair") and not (
+                    token.startswith(("rebuild=", "field_every=")) and token.split("=", 1)[1].isdigit()):
+                ap.error(f"--variants: unknown variant {token!r}")
     device = resolve_device(args.device)
     rows: list[Row] = []
     name = wp.get_device(device).name
@@ -113,8 +122,6 @@ def main(argv=None) -> int:
                             elif token.startswith(("rebuild=", "field_every=")):
                                 key = "neighbors.rebuild_every" if token[0] == "r" else "measure.field_every"
                                 ov += [f"{key}={int(token.split('=')[1])}"]
-                            elif token != "default":
-                                raise SystemExit(f"--variants: unknown variant {token!r}")
                         try:
                             particles, sec, steps = time_batch(ov, device, args.steps, accumulators=acc)
                         except ConfigError as e:
@@ -128,7 +135,7 @@ def main(argv=None) -> int:
         with open(args.json, "w") as f:
             json.dump({"device": device, "device_name": name, "warp": wp.config.version,
                        "host": platform.node(), "date": time.strftime("%Y-%m-%d"),
-                       "argv": sys.argv, "rows": [dict(r.__dict__, steps_per_s=r.steps_per_s,
+                       "argv": ["python", "-m", "warpgran.bench"] + list(sys.argv[1:] if argv is None else argv), "rows": [dict(r.__dict__, steps_per_s=r.steps_per_s,
                                                        particle_steps_per_s=r.particle_steps_per_s)
                                                   for r in rows]}, f, indent=1)
     return 0

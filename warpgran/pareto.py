@@ -91,6 +91,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.transient < 1:
         ap.error("--transient must be at least 1 (it compiles and captures outside the timing)")
+    if a.realisations < 2:
+        ap.error("--realisations must be at least 2 (the errors are standard errors across realisations)")
     device = resolve_device(a.device)
     name = wp.get_device(device).name
     common = dict(device=device, realisations=a.realisations, L=a.L, cycles=a.cycles, transient=a.transient)
@@ -122,7 +124,7 @@ def main(argv=None) -> int:
             f"{rows[i]['scheme']}/{rows[i]['tray_time']}/{rows[i]['precision']} dt={rows[i]['dt']:.3g}" for i in front))
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"device": device, "device_name": name, "date": time.strftime("%Y-%m-%d"), "argv": sys.argv,
+            json.dump({"device": device, "device_name": name, "date": time.strftime("%Y-%m-%d"), "argv": ["python", "-m", "warpgran.pareto"] + list(sys.argv[1:] if argv is None else argv),
                        "reference": ref, "rows": rows}, f, indent=1)
     if a.plot:
         from matplotlib.figure import Figure
