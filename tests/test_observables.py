@@ -275,3 +275,38 @@ def test_measurement_checkpoint_resumes_exactly_with_all_accumulators():
             assert ra[k].shape[0] == 2
     assert ra["pair_landscape"].sum() == 2 * cfg.run.cycles
     assert ra["jump_moments"][:, 0].sum() == 2 * (cfg.run.cycles - 1) * cfg.n_grains
+
+
+def test_pair_forces_read_once_per_chunk_equal_per_step_sums():
+    """The chunk-end accumulator sums exactly the per-step forces the step kernel wrote.
+
+    Host reference: after every chunk the ring holds that chunk's S steps (row = step % S);
+    F_r and F_t are recomputed in float64 from them and summed in step order. The sums agree to
+    1e-12 relative (float64 round-off of the same terms; the device may fuse multiply-adds).
+    A partial chunk at the end (3 steps) checks that only its own rows are read.
+    """
+    cfg = make_cfg(inclusions__mode="fixed", inclusions__d=0.25, run__transient_cycles=0, run__cycles=1,
+                   measure__blocks=4)
+    sim = Simulation(cfg)
+    acc = PairForces(sim)
+    sim.observers.append(acc)
+    S, L = sim.rebuild_every, cfg.box.L
+    X = sim.positions()[:, :2]  # fixed inclusions: rhat constant
+    rhat = minimum_image_np(X[:, 1] - X[:, 0], L)
+    rhat /= np.linalg.norm(rhat, axis=-1, keepdims=True)
+    that = np.stack([-rhat[:, 1], rhat[:, 0]], axis=-1)
+    ref = np.zeros((sim.R, 5))  # count, F_r, F_t, F_r^2, F_t^2
+    for steps in [S] * 5 + [3]:
+        start = sim.step
+        sim.run(steps=steps)
+        ring = sim.force_grains_on_incl.numpy().astype(np.float64).reshape(S, sim.R, 2, 2)
+        for step in range(start, start + steps):
+            f = ring[step % S]
+            df = f[:, 1] - f[:, 0]
+            fr, ft = 0.5 * np.sum(df * rhat, axis=-1), np.sum(df * that, axis=-1)
+            ref += np.stack([np.ones(sim.R), fr, ft, fr * fr, ft * ft], axis=-1)
+        np.testing.assert_allclose(sim.inclusion_grain_forces(), ring[(sim.step - 1) % S].reshape(sim.R, 2, 2))
+    pf = acc.results()["pair_forces"]
+    assert np.all(pf[:, 0] == 5 * S + 3)
+    np.testing.assert_allclose(pf[:, [5, 6, 7, 8]], ref[:, 1:], rtol=1e-12, atol=1e-9)
+    assert np.all(np.abs(ref[:, 1]) > 0)  # grains did push on the pair

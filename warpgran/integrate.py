@@ -162,7 +162,7 @@ def step_kernel(scalar, variant: StepVariant):
         x_out: wp.array(dtype=vec3),
         v_out: wp.array(dtype=vec2),
         force: wp.array(dtype=vec2),
-        force_grains_on_incl: wp.array(dtype=vec2),
+        force_grains_on_incl: wp.array2d(dtype=vec2),
         image: wp.array(dtype=wp.vec2i),
         overlap_max: wp.array(dtype=scalar),
         status: wp.array(dtype=wp.int32),
@@ -220,7 +220,9 @@ def step_kernel(scalar, variant: StepVariant):
         force[i] = f
         if wp.static(n_incl > 0):
             if li < n_incl:
-                force_grains_on_incl[g * n_incl + li] = fg
+                # row step % rows: a ring of the last rows steps, read once per chunk by the
+                # pair-force accumulator instead of a launch of its own every step
+                force_grains_on_incl[int(step_n % wp.int64(force_grains_on_incl.shape[0])), g * n_incl + li] = fg
         if wp.static(not V.pairs):  # the pair pass checks overlaps itself
             if wp.static(V.track_overlap):
                 wp.atomic_max(overlap_max, g, worst_abs)

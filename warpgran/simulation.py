@@ -148,7 +148,9 @@ class Simulation:
         self.x_build = wp.array(x, dtype=vec3, device=dev)
         self.force = wp.zeros(R * n, dtype=vec2, device=dev)
         self.image = wp.zeros(R * n, dtype=wp.vec2i, device=dev)
-        self.force_grains_on_incl = wp.zeros(max(R * self.n_incl, 1), dtype=vec2, device=dev)
+        # grain forces on the inclusions, row step % rows (see keep_inclusion_force_history)
+        self.force_grains_on_incl = wp.zeros((1, max(R * self.n_incl, 1)), dtype=vec2, device=dev)
+        self._forces_evaluated = False  # whether the last evaluation was evaluate_forces (no step)
         self.radius = wp.array((0.5 * diameter).astype(sc), dtype=self.scalar, device=dev)
         self.overlap_max = wp.zeros(R, dtype=self.scalar, device=dev)
         self.frozen = wp.zeros(R, dtype=wp.int32, device=dev)
@@ -274,6 +276,10 @@ class Simulation:
         self._rebuild()
         for _ in range(steps):
             self._launch_step(mode)
+        self._forces_evaluated = False
+        #: steps of the chunk whose end the observers' ``launch_chunk`` sees (rebuild_every, or fewer
+        #: for the remainder of a run)
+        self.chunk_steps = steps
         if mode == "run":
             for ob in self.observers:
                 ob.launch_chunk(self)
@@ -310,6 +316,7 @@ class Simulation:
         self._require_ok()
         self._rebuild()
         self._launch_dynamics("forces", self._cur, 1 - self._cur)
+        self._forces_evaluated = True
         self._check_status()
         return self
 
@@ -512,7 +519,24 @@ class Simulation:
         """Grain contact force on each inclusion from the last force evaluation (R, n_incl, 2)."""
         if self.n_incl == 0:
             return np.zeros((self.R, 0, 2))
-        return self._host(self.force_grains_on_incl)
+        self._require_ok()
+        rows = self.force_grains_on_incl.shape[0]
+        last = self.step if self._forces_evaluated else self.step - 1  # the step the forces belong to
+        a = self.force_grains_on_incl.numpy()[last % rows].astype(np.float64)
+        return a.reshape(self.R, self.n_incl, 2)
+
+    def keep_inclusion_force_history(self):
+        """Keep the grain forces on the inclusions of every step of a chunk, not only the last.
+
+        ``force_grains_on_incl`` becomes a ring of ``rebuild_every`` rows, row ``step % rows``
+        holding the forces of that step, so that an accumulator can read a whole chunk at its end
+        (:class:`warpgran.observables.PairForces`) instead of launching a kernel every step.
+        """
+        rows = self.rebuild_every
+        if self.force_grains_on_incl.shape[0] != rows:
+            self.force_grains_on_incl = wp.zeros((rows, self.force_grains_on_incl.shape[1]), dtype=self._vec2,
+                                                 device=self.device)
+            self.invalidate_graph()
 
     def set_state(self, x: np.ndarray | None = None, v: np.ndarray | None = None):
         """Overwrite positions and/or velocities, shape (R, n, 2) (wrapped into the box)."""
