@@ -264,8 +264,9 @@ def step_kernel(scalar, variant: StepVariant):
             nx = wrap(ux, p.L)
             ny = wrap(uy, p.L)
             if wp.static(V.track_images):
-                im = image[i]
-                image[i] = wp.vec2i(im[0] + int(wp.round((ux - nx) / p.L)), im[1] + int(wp.round((uy - ny) / p.L)))
+                if ux != nx or uy != ny:  # a crossing (rare): read and write the counter only then
+                    im = image[i]
+                    image[i] = wp.vec2i(im[0] + int(wp.round((ux - nx) / p.L)), im[1] + int(wp.round((uy - ny) / p.L)))
             x_out[i] = vec3(nx, ny, xi[2])  # z carries the realisation's grid layer
             xb = x_build[i]
             moved = minimum_image(vec2(nx - xb[0], ny - xb[1]), p.L)

@@ -1,7 +1,9 @@
 """The periodic square box: minimum image and wrapping.
 
 Positions live in [0, L) along x and y. The displacement between two particles is the minimum
-image ``d - L round(d / L)``, valid while every pair distance of interest is below L/2.
+image ``d - L round(d / L)``, valid while every pair distance of interest is below L/2. On the
+device both functions assume their inputs come from wrapped positions (a difference of two, or
+one plus a step's displacement) and fold by one box length instead of dividing by L.
 """
 
 
@@ -12,16 +14,33 @@ import warp as wp
 
 
 @wp.func
+def _fold(a: Any, L: Any, half: Any):
+    if a > half:
+        return a - L
+    if a < -half:
+        return a + L
+    return a
+
+
+@wp.func
 def minimum_image(d: Any, L: Any):
-    # round() is symmetric (half away from zero), so minimum_image(-d) == -minimum_image(d) bitwise,
+    # d = x_i - x_j of two wrapped positions, so each component lies in (-L, L): a compare and a
+    # select per axis, where d - L round(d / L) costs a division. Equal to it bitwise except
+    # within an ulp of |d| = L/2, and odd in d (minimum_image(-d) == -minimum_image(d) bitwise),
     # which keeps F_ij = -F_ji exact
-    return type(d)(d[0] - L * wp.round(d[0] / L), d[1] - L * wp.round(d[1] / L))
+    half = L * type(L)(0.5)
+    return type(d)(_fold(d[0], L, half), _fold(d[1], L, half))
 
 
 @wp.func
 def wrap(x: Any, L: Any):
-    # x - L floor(x / L) can round up to exactly L for x slightly below 0: fold that back to 0
-    y = x - L * wp.floor(x / L)
+    # x within one box length of [0, L) (a position after one step): add or subtract L once, no
+    # division; x slightly below 0 gives x + L == L in floating point: fold that to 0 as well
+    y = x
+    if y < type(L)(0.0):
+        y = y + L
+    elif y >= L:
+        y = y - L
     if y >= L:
         y = y - L
     return y
