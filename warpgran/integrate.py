@@ -187,7 +187,7 @@ def step_kernel(scalar, variant: StepVariant):
         # ---- contacts: gather over this realisation's cells (its own z layer of the grid)
         f = vec2(scalar(0.0), scalar(0.0))
         fg = vec2(scalar(0.0), scalar(0.0))
-        worst = scalar(0.0)  # largest delta / reach
+        worst = scalar(0.0)  # largest delta - max_overlap reach (> 0: an overlap beyond the bound)
         worst_abs = scalar(0.0)  # largest delta [sigma_g]
         if wp.static(V.pairs):
             # the pair pass (pair_kernel) left each listed pair's force in its slot: the same
@@ -214,7 +214,7 @@ def step_kernel(scalar, variant: StepVariant):
                     if wp.static(n_incl > 0):
                         if j - g * p.n >= n_incl:
                             fg = fg + fij
-                    worst = wp.max(worst, (reach - dist) / reach)
+                    worst = wp.max(worst, (reach - dist) - p.max_overlap * reach)  # no division
                     if wp.static(V.track_overlap):
                         worst_abs = wp.max(worst_abs, reach - dist)
         force[i] = f
@@ -227,7 +227,7 @@ def step_kernel(scalar, variant: StepVariant):
             if wp.static(V.track_overlap):
                 wp.atomic_max(overlap_max, g, worst_abs)
             if wp.static(not V.track_overlap):
-                if worst > p.max_overlap:
+                if worst > scalar(0.0):
                     _flag(status, STATUS_OVERLAP, g, li, step_n)
         if wp.static(not V.integrate):
             return
@@ -338,14 +338,14 @@ def pair_kernel(scalar, variant: StepVariant):
             if r2 < reach * reach:
                 dist = wp.sqrt(r2)
                 fij = normal_force(dx, vi - v_in[j], dist, reach, p.k, p.gamma)
-                worst = wp.max(worst, (reach - dist) / reach)
+                worst = wp.max(worst, (reach - dist) - p.max_overlap * reach)
                 worst_abs = wp.max(worst_abs, reach - dist)
             pair_force[kk, s] = fij
         if wp.static(V.track_overlap):
             if worst_abs > scalar(0.0):
                 wp.atomic_max(overlap_max, g, worst_abs)
         if wp.static(not V.track_overlap):
-            if worst > p.max_overlap:
+            if worst > scalar(0.0):
                 _flag(status, STATUS_OVERLAP, g, i - g * p.n, clock_in[0])
 
     return pair_forces
