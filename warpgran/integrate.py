@@ -237,7 +237,13 @@ def step_kernel(scalar, variant: StepVariant):
         target = vec2(scalar(0.0), scalar(0.0))
         if wp.static(V.tray):
             # the phase is an exact integer count of steps: no drift over millions of cycles
-            ph = (scalar(step_n % p.steps_per_cycle) + p.tray_offset) / scalar(p.steps_per_cycle)
+            # (a 32-bit remainder while the step fits in 31 bits: int64 division is emulated and
+            # was a large share of the per-particle work; the same integer either way)
+            if step_n < wp.int64(2147483647):
+                kc = int(step_n) % int(p.steps_per_cycle)
+            else:
+                kc = int(step_n % p.steps_per_cycle)
+            ph = (scalar(kc) + p.tray_offset) / scalar(p.steps_per_cycle)
             target = vec2(c[3] * p.A0_omega * wp.sin(scalar(6.283185307179586) * ph), scalar(0.0))
         vn = vi + c[0] * (target - vi) + c[1] * f
         if wp.static(V.noise):
