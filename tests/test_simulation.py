@@ -31,29 +31,6 @@ def test_trajectory_does_not_depend_on_batch(device, precision):
     assert not np.array_equal(batch.positions()[2], x)  # and realisations do differ
 
 
-@pytest.mark.parametrize("mode", ["none", "fixed", "free"])
-def test_pair_and_particle_contact_passes_agree_bitwise(device, mode):
-    # neighbors.parallel only changes which threads compute the pair forces: the step kernel sums
-    # the same terms in list order, so relaxation and dynamics agree bit for bit (a different
-    # rounding would show as a mismatch in the last bit within these 300 steps, which amplify it)
-    extra = {"fixed": ["inclusions.d=0.25"], "free": ["inclusions.d_min=0.5", "inclusions.d_max=2.0"]}.get(mode, [])
-    runs = {}
-    for parallel in ("particle", "pair"):
-        cfg = tiny(f"inclusions.mode={mode}", *extra, "grains.phi=0.75", f"neighbors.parallel={parallel}", L=9.0)
-        sim = _run(cfg, [0, 1], device, steps=300)
-        assert sim.parallel == parallel
-        runs[parallel] = sim
-    a, b = runs["particle"], runs["pair"]
-    np.testing.assert_array_equal(a.positions(), b.positions())
-    np.testing.assert_array_equal(a.velocities(), b.velocities())
-    np.testing.assert_array_equal(a.contact_forces(), b.contact_forces())
-    np.testing.assert_array_equal(a.inclusion_grain_forces(), b.inclusion_grain_forces())
-
-
-def test_parallel_auto_takes_the_fused_kernel_on_the_cpu():
-    assert Simulation(tiny(), relax=False).parallel == "particle"
-
-
 def test_initial_state_depends_on_seed_and_index_only():
     cfg = tiny("inclusions.mode=free", "inclusions.d_min=0.5", "inclusions.d_max=2.0")
     a, b = build_scene(cfg, 7), build_scene(cfg, 7)
@@ -97,9 +74,8 @@ def test_fixed_inclusions_never_move_free_ones_do(device, fixed_velocity):
     assert np.all(free.positions()[:, 2:] != 0)
 
 
-@pytest.mark.parametrize("parallel", ["particle", "pair"])
-def test_unstable_runs_stop_with_a_clear_error(device, parallel):
-    cfg = tiny("inclusions.mode=fixed", "inclusions.d=1.0", f"neighbors.parallel={parallel}")
+def test_unstable_runs_stop_with_a_clear_error(device):
+    cfg = tiny("inclusions.mode=fixed", "inclusions.d=1.0")
     sim = Simulation(cfg, device=device)
     v = sim.velocities()
     v[1, 17] = [np.nan, 0.0]

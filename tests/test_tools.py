@@ -31,7 +31,7 @@ STEPS = 16
 SCENES = ("bed", "fixed", "free")
 # "field_every=10" alone is invalid here (the default rebuild interval at dt = 5e-4, L = 8 is 16, and
 # field_every must be a multiple of it): it is tested as an error below and run with rebuild=5 here
-VARIANTS = ("default", "bare", "pair+bare", "particle", "rebuild=5", "rebuild=5+field_every=10")
+VARIANTS = ("default", "bare", "nonoise+bare", "notray", "rebuild=5", "rebuild=5+field_every=10")
 # the free pair's default initial gaps (d_min = 4, d_max = 7) do not fit L = 8 (d_max + diameter must
 # be < L/2); these only affect the free scene (config.py validates d_min/d_max only for mode = free)
 EXTRA_SET = ["inclusions.d_min=1.0", "inclusions.d_max=2.0"]
@@ -54,6 +54,10 @@ def _scene_config(scene, variant="default"):
     for token in variant.split("+"):
         if token.startswith("rebuild="):
             ov.append(f"neighbors.rebuild_every={token.split('=')[1]}")
+        elif token == "notray":  # no tray: a slower bound on grain speeds, so a longer rebuild interval
+            ov.append("drive.A0=0")
+        elif token == "nonoise":
+            ov += ["noise.Lambda_x=0", "noise.Lambda_y=0"]
     return load_config(None, ov)
 
 

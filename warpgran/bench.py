@@ -4,7 +4,7 @@
 
 prints one table row per (scene, phi, precision, realisations) with the wall time per step and
 the particle-steps per second, all measured in the same process, one after another. Variants
-(rebuild interval, accumulators on/off, noise on/off, the contact pass's threads) are rows of their own so that ratios are
+(rebuild interval, accumulators on/off, noise on/off, tray on/off) are rows of their own so that ratios are
 side by side. Speed is only ever measured here, never in unit tests.
 """
 
@@ -84,7 +84,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2000, help="timed steps per row")
     ap.add_argument("--variants", default="default",
                     help="comma list of variants, each tokens joined by '+': default, bare (no accumulators), "
-                         "nonoise, notray, particle / pair (neighbors.parallel), rebuild=K, field_every=K")
+                         "nonoise, notray, rebuild=K, field_every=K")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra config override")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     args = ap.parse_args(argv)
@@ -94,7 +94,7 @@ def main(argv=None) -> int:
             ap.error(f"--scenes: unknown scene {scene!r}, expected one of {', '.join(SCENES)}")
     for variant in args.variants.split(","):
         for token in variant.split("+"):
-            if token not in ("default", "bare", "nonoise", "notray", "particle", "pair") and not (
+            if token not in ("default", "bare", "nonoise", "notray") and not (
                     token.startswith(("rebuild=", "field_every=")) and token.split("=", 1)[1].isdigit()):
                 ap.error(f"--variants: unknown variant {token!r}")
     device = resolve_device(args.device)
@@ -119,8 +119,6 @@ def main(argv=None) -> int:
                                 ov += ["noise.Lambda_x=0", "noise.Lambda_y=0"]
                             elif token == "notray":  # A0 = 0: no tray velocity (phase, sine) in the step
                                 ov += ["drive.A0=0"]
-                            elif token in ("particle", "pair"):
-                                ov += [f"neighbors.parallel={token}"]
                             elif token.startswith(("rebuild=", "field_every=")):
                                 key = "neighbors.rebuild_every" if token[0] == "r" else "measure.field_every"
                                 ov += [f"{key}={int(token.split('=')[1])}"]

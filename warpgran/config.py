@@ -133,12 +133,6 @@ class Neighbors:
                      "may move skin/2 between rebuilds [sigma_g]", lo=0.0, lo_open=True)
     rebuild_every: int = _f(0, "steps between grid rebuilds; 0 = largest safe divisor of the steps per cycle",
                             lo=0, kind=int)
-    # one thread per particle saturates a GPU from about 1e5 particles; below, each thread's chain
-    # of dependent neighbour loads sets the step time, and splitting it over threads shortens it
-    parallel: str = _f("auto", "threads of the contact pass: particle (one per particle, fused with the "
-                       "integrator), pair (one per listed pair, then one per particle sums and integrates), "
-                       "auto (pair on a GPU for batches below 65536 particles, else particle); "
-                       "both sum the same terms in the same order", choices=("auto", "particle", "pair"))
 
 
 @dataclass(frozen=True)

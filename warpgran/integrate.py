@@ -79,8 +79,7 @@ class StepVariant:
     get no position update), ``track_images`` (periodic image counters for unwrapped
     displacements), ``track_overlap`` (largest overlap per realisation, for the initial
     relaxation; otherwise overlaps beyond ``contact.max_overlap`` stop the run), ``freezable``
-    (realisations with ``frozen[g] != 0`` are copied, not advanced), ``pairs`` (the contact
-    forces were computed by :func:`pair_kernel`, one thread per listed pair, and are only summed).
+    (realisations with ``frozen[g] != 0`` are copied, not advanced).
     """
 
     integrate: bool = True
@@ -92,7 +91,6 @@ class StepVariant:
     track_images: bool = True
     track_overlap: bool = False
     freezable: bool = False
-    pairs: bool = False
 
 
 @functools.lru_cache(maxsize=None)
@@ -131,8 +129,7 @@ def step_kernel(scalar, variant: StepVariant):
     step n + 1 into ``(x_out, v_out)``. Reading one buffer and writing the other makes the fusion
     race-free, so a whole step is one launch. The step index is read from ``clock_in`` and
     ``clock_in + 1`` written to ``clock_out`` (the simulation alternates both pairs).
-    With ``variant.pairs`` the forces come from the pair pass (:func:`pair_kernel`) through
-    ``pair_force`` instead, summed in the same order. Returns ``(StepParams, kernel)``.
+    Returns ``(StepParams, kernel)``.
     """
     V = variant
     n_incl = V.n_incl
@@ -156,7 +153,6 @@ def step_kernel(scalar, variant: StepVariant):
         v_in: wp.array(dtype=vec2),
         x_build: wp.array(dtype=vec3),
         frozen: wp.array(dtype=wp.int32),
-        pair_force: wp.array2d(dtype=vec2),
         # outputs
         clock_out: wp.array(dtype=wp.int64),
         x_out: wp.array(dtype=vec3),
@@ -189,46 +185,34 @@ def step_kernel(scalar, variant: StepVariant):
         fg = vec2(scalar(0.0), scalar(0.0))
         worst = scalar(0.0)  # largest delta - max_overlap reach (> 0: an overlap beyond the bound)
         worst_abs = scalar(0.0)  # largest delta [sigma_g]
-        if wp.static(V.pairs):
-            # the pair pass (pair_kernel) left each listed pair's force in its slot: the same
-            # terms summed in the same order as below, so both layouts give the same sum
-            for kk in range(wp.min(count[i], nbr.shape[0])):
-                fij = pair_force[kk, tid]
+        # the Verlet list of the last rebuild (warpgran.neighbors): grains and inclusions alike
+        for kk in range(wp.min(count[i], nbr.shape[0])):
+            j = nbr[kk, i]
+            xj = x_in[j]
+            dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
+            reach = ri + radius[j]
+            r2 = wp.dot(dx, dx)
+            if r2 < reach * reach:
+                dist = wp.sqrt(r2)
+                fij = normal_force(dx, vi - v_in[j], dist, reach, p.k, p.gamma)
                 f = f + fij
                 if wp.static(n_incl > 0):
-                    if li < n_incl:
-                        if nbr[kk, i] - g * p.n >= n_incl:
-                            fg = fg + fij
-        else:
-            # the Verlet list of the last rebuild (warpgran.neighbors): grains and inclusions alike
-            for kk in range(wp.min(count[i], nbr.shape[0])):
-                j = nbr[kk, i]
-                xj = x_in[j]
-                dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
-                reach = ri + radius[j]
-                r2 = wp.dot(dx, dx)
-                if r2 < reach * reach:
-                    dist = wp.sqrt(r2)
-                    fij = normal_force(dx, vi - v_in[j], dist, reach, p.k, p.gamma)
-                    f = f + fij
-                    if wp.static(n_incl > 0):
-                        if j - g * p.n >= n_incl:
-                            fg = fg + fij
-                    worst = wp.max(worst, (reach - dist) - p.max_overlap * reach)  # no division
-                    if wp.static(V.track_overlap):
-                        worst_abs = wp.max(worst_abs, reach - dist)
+                    if j - g * p.n >= n_incl:
+                        fg = fg + fij
+                worst = wp.max(worst, (reach - dist) - p.max_overlap * reach)  # no division
+                if wp.static(V.track_overlap):
+                    worst_abs = wp.max(worst_abs, reach - dist)
         force[i] = f
         if wp.static(n_incl > 0):
             if li < n_incl:
                 # row step % rows: a ring of the last rows steps, read once per chunk by the
                 # pair-force accumulator instead of a launch of its own every step
                 force_grains_on_incl[int(step_n % wp.int64(force_grains_on_incl.shape[0])), g * n_incl + li] = fg
-        if wp.static(not V.pairs):  # the pair pass checks overlaps itself
-            if wp.static(V.track_overlap):
-                wp.atomic_max(overlap_max, g, worst_abs)
-            if wp.static(not V.track_overlap):
-                if worst > scalar(0.0):
-                    _flag(status, STATUS_OVERLAP, g, li, step_n)
+        if wp.static(V.track_overlap):
+            wp.atomic_max(overlap_max, g, worst_abs)
+        if wp.static(not V.track_overlap):
+            if worst > scalar(0.0):
+                _flag(status, STATUS_OVERLAP, g, li, step_n)
         if wp.static(not V.integrate):
             return
 
@@ -280,81 +264,6 @@ def step_kernel(scalar, variant: StepVariant):
                 _flag(status, STATUS_SKIN, g, li, step_n)
 
     return StepParams, step
-
-
-#: threads per particle of the pair pass; each handles the list slots lane, lane + 8, ...
-#: (about one of the 6 to 8 listed neighbours of a grain at phi = 0.75)
-PAIR_LANES = 8
-
-
-@functools.lru_cache(maxsize=None)
-def pair_kernel(scalar, variant: StepVariant):
-    """Build the pair pass: the contact force of every listed pair, one thread per list slot.
-
-    Launched with ``dim = (PAIR_LANES, N)`` before a step kernel built with ``pairs=True``. The
-    thread ``(lane, s)`` takes particle ``i = point_id(s)`` (grid order) and its list slots
-    ``kk = lane, lane + PAIR_LANES, ...``, and writes ``F_ij`` of slot kk (zero if apart) into
-    ``pair_force[kk, s]``. It makes the overlap checks that the fused kernel would. Splitting a
-    particle's neighbours over threads shortens the chain of dependent loads that each thread
-    waits on, which is what limits a small batch on a GPU; the sum stays in the step kernel, in
-    list order. Returns the kernel (its parameters are :func:`step_params`).
-    """
-    V = variant
-    vec2 = wp.types.vector(2, scalar)
-    vec3 = wp.types.vector(3, scalar)
-    StepParams = step_params(scalar)
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def pair_forces(
-        p: StepParams,
-        grid: wp.uint64,
-        count: wp.array(dtype=wp.int32),
-        nbr: wp.array2d(dtype=wp.int32),
-        clock_in: wp.array(dtype=wp.int64),
-        radius: wp.array(dtype=scalar),
-        x_in: wp.array(dtype=vec3),
-        v_in: wp.array(dtype=vec2),
-        frozen: wp.array(dtype=wp.int32),
-        # outputs
-        pair_force: wp.array2d(dtype=vec2),
-        overlap_max: wp.array(dtype=scalar),
-        status: wp.array(dtype=wp.int32),
-    ):
-        lane, s = wp.tid()
-        i = wp.hash_grid_point_id(grid, s)
-        c = wp.min(count[i], nbr.shape[0])
-        if lane >= c:
-            return
-        g = i // p.n
-        if wp.static(V.freezable):
-            if frozen[g] != 0:
-                return
-        xi = x_in[i]
-        vi = v_in[i]
-        ri = radius[i]
-        worst = scalar(0.0)
-        worst_abs = scalar(0.0)
-        for kk in range(lane, c, wp.static(PAIR_LANES)):
-            j = nbr[kk, i]
-            xj = x_in[j]
-            dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
-            reach = ri + radius[j]
-            r2 = wp.dot(dx, dx)
-            fij = vec2(scalar(0.0), scalar(0.0))
-            if r2 < reach * reach:
-                dist = wp.sqrt(r2)
-                fij = normal_force(dx, vi - v_in[j], dist, reach, p.k, p.gamma)
-                worst = wp.max(worst, (reach - dist) - p.max_overlap * reach)
-                worst_abs = wp.max(worst_abs, reach - dist)
-            pair_force[kk, s] = fij
-        if wp.static(V.track_overlap):
-            if worst_abs > scalar(0.0):
-                wp.atomic_max(overlap_max, g, worst_abs)
-        if wp.static(not V.track_overlap):
-            if worst > scalar(0.0):
-                _flag(status, STATUS_OVERLAP, g, i - g * p.n, clock_in[0])
-
-    return pair_forces
 
 
 @wp.func

@@ -28,7 +28,7 @@ import warp as wp
 
 from . import contact as _contact
 from .config import OMEGA, Config
-from .integrate import DRIFT_WEIGHT, PAIR_LANES, StepVariant, ou_constants, pair_kernel, step_kernel
+from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_kernel
 from .neighbors import (default_rebuild_every, grid_dim, layer_z, layers_per_realisation, max_neighbors,
                         neighbor_list_kernel)
 from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
@@ -38,9 +38,6 @@ log = logging.getLogger(__name__)
 
 #: status-array layout written by the kernels: code, slot, particle, step mod 1e9, step div 1e9
 _STATUS_LEN = 8
-#: ``neighbors.parallel = "auto"`` takes the pair pass on a GPU below this many particles per
-#: batch (docs/benchmarks.md: where one thread per particle leaves the GPU waiting on loads)
-PAIR_PARALLEL_MAX = 65536
 #: status checks (a host synchronisation) at least this often, in steps
 CHECK_EVERY_STEPS = 5000
 
@@ -109,11 +106,6 @@ class Simulation:
         self._graphs: dict[int, object] = {}
         self._warm = False
         self._failed: str | None = None
-        mode = cfg.neighbors.parallel
-        if mode == "auto":
-            mode = "pair" if wp.get_device(self.device).is_cuda and self.R * self.n < PAIR_PARALLEL_MAX else "particle"
-        #: the contact pass actually used: "particle" (fused) or "pair" (see ``neighbors.parallel``)
-        self.parallel = mode
         self._build_device_state()
         self._build_kernels()
         if relax:
@@ -162,8 +154,6 @@ class Simulation:
         self.grid.reserve(R * n)
         self.nbr_count = wp.zeros(R * n, dtype=wp.int32, device=dev)
         self.nbr = wp.zeros((max_neighbors(cfg), R * n), dtype=wp.int32, device=dev)
-        # the pair pass's per-slot forces, in grid order (a placeholder for the fused kernel)
-        self.pair_force = wp.zeros(self.nbr.shape if self.parallel == "pair" else (1, 1), dtype=vec2, device=dev)
         self._foreign = wp.zeros(R * n, dtype=wp.int32, device=dev)
         self._list_kernel = neighbor_list_kernel(self.scalar)
 
@@ -201,17 +191,14 @@ class Simulation:
         # the initial relaxation holds every inclusion, tracks overlaps and freezes done realisations
         relax = dict(tray=False, n_incl=self.n_incl, pinned=self.n_incl > 0, zero_velocity=True,
                      track_images=False, track_overlap=True, freezable=True)
-        pairs = self.parallel == "pair"
         variants = {
             "run": run,
             "forces": dataclasses.replace(run, integrate=False),
             "quench": StepVariant(noise=False, **relax),
             "anneal": StepVariant(noise=noise, **relax),
         }
-        variants = {mode: dataclasses.replace(v, pairs=pairs) for mode, v in variants.items()}
         self._SP = step_kernel(S, variants["run"])[0]
         self._kernels = {mode: step_kernel(S, v)[1] for mode, v in variants.items()}
-        self._pair_kernels = {mode: pair_kernel(S, v) for mode, v in variants.items()} if pairs else {}
         sp = self._SP()
         sp.k = S(cfg.contact.k)
         sp.gamma = S(cfg.contact.gamma)
@@ -248,18 +235,13 @@ class Simulation:
                   outputs=[self.nbr_count, self.nbr, self._foreign, self.status])
 
     def _launch_dynamics(self, mode: str, cur: int, nxt: int):
-        # the pair pass (if any), then the step kernel: state cur -> nxt
+        # one step kernel: state cur -> nxt
         consts = self._relax_consts if mode == "quench" else self.consts
         p = self._params[mode]
-        if self.parallel == "pair":
-            wp.launch(self._pair_kernels[mode], dim=(PAIR_LANES, self.R * self.n), device=self.device,
-                      inputs=[p, self.grid.id, self.nbr_count, self.nbr, self._clocks[cur], self.radius,
-                              self._xbuf[cur], self._vbuf[cur], self.frozen],
-                      outputs=[self.pair_force, self.overlap_max, self.status])
         wp.launch(self._kernels[mode], dim=self.R * self.n, device=self.device,
                   inputs=[p, self.grid.id, self.nbr_count, self.nbr, self._clocks[cur], self.keys,
                           consts, self.radius,
-                          self._xbuf[cur], self._vbuf[cur], self.x_build, self.frozen, self.pair_force],
+                          self._xbuf[cur], self._vbuf[cur], self.x_build, self.frozen],
                   outputs=[self._clocks[nxt], self._xbuf[nxt], self._vbuf[nxt], self.force,
                            self.force_grains_on_incl, self.image, self.overlap_max, self.status])
 
