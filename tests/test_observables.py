@@ -310,3 +310,14 @@ def test_pair_forces_read_once_per_chunk_equal_per_step_sums():
     assert np.all(pf[:, 0] == 5 * S + 3)
     np.testing.assert_allclose(pf[:, [5, 6, 7, 8]], ref[:, 1:], rtol=1e-12, atol=1e-9)
     assert np.all(np.abs(ref[:, 1]) > 0)  # grains did push on the pair
+
+
+def test_field_every_samples_every_phase_alike_even_for_a_prime_chunk_count():
+    from warpgran.observables import field_every
+
+    cfg = make_cfg()
+    assert field_every(cfg, 16) == 80  # spc 2000 = 125 chunks of 16: 25 samples a cycle
+    # spc 5080 = 127 chunks of 40 (a prime): the only divisor with <= 32 samples is the whole cycle,
+    # which would sample phase 0 only (the stability map met it at k = 1e4, dt = t_c/100)
+    cfg = make_cfg(run__dt=1.0 / 5080)
+    assert field_every(cfg, 40) == 40

@@ -292,7 +292,8 @@ def field_every(cfg: Config, rebuild_every: int) -> int:
     """Steps between samples of the bed energies and the profiles (``measure.field_every``).
 
     0 (auto): the smallest multiple of the rebuild interval that divides the steps per cycle and
-    gives at most 32 samples per cycle, so that every tray phase is sampled alike. Both kernels
+    gives at most 32 samples per cycle, so that every tray phase is sampled alike; where that
+    leaves fewer than 8 samples per cycle (chunks per cycle a prime above 32), every chunk. Both kernels
     loop over a realisation's grains in one thread (deterministic sums); sampling at every chunk
     cost 3.5x at one realisation on an H100 (docs/benchmarks.md), and samples 0.04 tau apart
     are already correlated.
@@ -305,7 +306,10 @@ def field_every(cfg: Config, rebuild_every: int) -> int:
         return cfg.measure.field_every
     for k in range(S, spc + 1, S):
         if spc % k == 0 and spc // k <= 32:
-            return k
+            # fewer than 8 phases a cycle would bias e_k (which follows the tray's phase): when
+            # the chunks per cycle are a prime above 32 the only divisor left is the whole cycle,
+            # always sampled at tray phase 0; sample every chunk then
+            return k if spc // k >= 8 else S
     return S
 
 
