@@ -31,6 +31,26 @@ def test_trajectory_does_not_depend_on_batch(device, precision):
     assert not np.array_equal(batch.positions()[2], x)  # and realisations do differ
 
 
+@pytest.mark.parametrize("mode", ["none", "fixed", "free"])
+def test_grouped_neighbour_gathering_is_bitwise_the_same(device, mode, monkeypatch):
+    # StepVariant.gather = 4 only reorders loads; the terms are summed in list order, so the
+    # relaxation and the dynamics agree bit for bit with one slot at a time (300 steps of a
+    # chaotic bed would amplify any difference in the last bit)
+    from warpgran import simulation
+
+    extra = {"fixed": ["inclusions.d=0.25"], "free": ["inclusions.d_min=0.5", "inclusions.d_max=2.0"]}.get(mode, [])
+    cfg = tiny(f"inclusions.mode={mode}", *extra, "grains.phi=0.75", L=9.0)
+    runs = []
+    for gather in (1, 4):
+        monkeypatch.setattr(simulation, "GATHER", gather)
+        runs.append(_run(cfg, [0, 1], device, steps=300))
+    a, b = runs
+    np.testing.assert_array_equal(a.positions(), b.positions())
+    np.testing.assert_array_equal(a.velocities(), b.velocities())
+    np.testing.assert_array_equal(a.contact_forces(), b.contact_forces())
+    np.testing.assert_array_equal(a.inclusion_grain_forces(), b.inclusion_grain_forces())
+
+
 def test_initial_state_depends_on_seed_and_index_only():
     cfg = tiny("inclusions.mode=free", "inclusions.d_min=0.5", "inclusions.d_max=2.0")
     a, b = build_scene(cfg, 7), build_scene(cfg, 7)

@@ -21,6 +21,7 @@ import warp as wp
 
 from .config import ConfigError, load_config
 from .observables import Measurement
+from . import simulation
 from .simulation import Simulation, resolve_device
 
 SCENES = {
@@ -84,7 +85,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2000, help="timed steps per row")
     ap.add_argument("--variants", default="default",
                     help="comma list of variants, each tokens joined by '+': default, bare (no accumulators), "
-                         "nonoise, notray, rebuild=K, field_every=K")
+                         "nonoise, notray, rebuild=K, field_every=K, gather=1|4")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra config override")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     args = ap.parse_args(argv)
@@ -95,7 +96,7 @@ def main(argv=None) -> int:
     for variant in args.variants.split(","):
         for token in variant.split("+"):
             if token not in ("default", "bare", "nonoise", "notray") and not (
-                    token.startswith(("rebuild=", "field_every=")) and token.split("=", 1)[1].isdigit()):
+                    token.startswith(("rebuild=", "field_every=", "gather=")) and token.split("=", 1)[1].isdigit()):
                 ap.error(f"--variants: unknown variant {token!r}")
     device = resolve_device(args.device)
     rows: list[Row] = []
@@ -112,6 +113,7 @@ def main(argv=None) -> int:
                                               f"run.realisations={R}", "run.transient_cycles=0",
                                               "run.cycles=1000000"] + args.set
                         acc = True
+                        simulation.GATHER = None
                         for token in variant.split("+"):  # e.g. "pair+bare"
                             if token == "bare":
                                 acc = False
@@ -119,6 +121,8 @@ def main(argv=None) -> int:
                                 ov += ["noise.Lambda_x=0", "noise.Lambda_y=0"]
                             elif token == "notray":  # A0 = 0: no tray velocity (phase, sine) in the step
                                 ov += ["drive.A0=0"]
+                            elif token.startswith("gather="):  # the step kernel's neighbour gathering
+                                simulation.GATHER = int(token.split("=")[1])
                             elif token.startswith(("rebuild=", "field_every=")):
                                 key = "neighbors.rebuild_every" if token[0] == "r" else "measure.field_every"
                                 ov += [f"{key}={int(token.split('=')[1])}"]
