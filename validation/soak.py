@@ -51,8 +51,9 @@ Z_MAX = 4.0
 
 
 def ensemble(config: str, out: Path, sets: list[str], resume: bool, seconds: float | None, log: Path,
-             checkpoint_every: float) -> tuple[str, float]:
-    """Run the ensemble CLI; SIGKILL its process group after ``seconds``. Returns (outcome, wall)."""
+             checkpoint_every: float, kill_at_checkpoint: bool = False) -> tuple[str, float]:
+    """Run the ensemble CLI; SIGKILL its process group after ``seconds`` (or, with
+    ``kill_at_checkpoint``, as soon as its first checkpoint exists). Returns (outcome, wall)."""
     cmd = [sys.executable, "-m", "warpgran.ensemble", config, "--out", str(out), "--no-figure",
            "--checkpoint-every", str(checkpoint_every), "--progress-every", "60"]
     cmd += [a for s in sets for a in ("--set", s)]
@@ -66,6 +67,13 @@ def ensemble(config: str, out: Path, sets: list[str], resume: bool, seconds: flo
         f.flush()
         proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env, cwd=ROOT, start_new_session=True)
         try:
+            if kill_at_checkpoint:
+                while proc.poll() is None and cycles_done(out) is None:
+                    if seconds is not None and time.monotonic() - t0 > seconds:
+                        raise subprocess.TimeoutExpired(cmd, seconds)
+                    time.sleep(0.05)
+                if proc.poll() is None:
+                    raise subprocess.TimeoutExpired(cmd, 0)
             rc = proc.wait(timeout=seconds)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)  # no clean-up of any kind: a crash, not a stop
@@ -160,6 +168,8 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--kill-after", type=float, default=120.0, help="SIGKILL the first run after this [s]")
     ap.add_argument("--budget", type=float, default=540.0, help="wall time of this call [s]")
+    ap.add_argument("--kill-at-checkpoint", action="store_true",
+                    help="kill the first run as soon as it has written a checkpoint (tests)")
     ap.add_argument("--checkpoint-every", type=float, default=60.0)
     ap.add_argument("--reference-cycles", type=int, default=400)
     ap.add_argument("--reference-realisations", type=int, default=16)
@@ -173,8 +183,9 @@ def main(argv=None) -> int:
     def left() -> float:
         return args.budget - (time.monotonic() - t_start)
 
-    def phase(resume: bool, seconds: float):
-        outcome, wall = ensemble(args.config, out, args.set, resume, seconds, log, args.checkpoint_every)
+    def phase(resume: bool, seconds: float, at_checkpoint: bool = False):
+        outcome, wall = ensemble(args.config, out, args.set, resume, seconds, log, args.checkpoint_every,
+                                 at_checkpoint)
         rec["phases"].append({"resume": resume, "outcome": outcome, "wall_s": round(wall, 1),
                               "cycles_done_after": cycles_done(out), "date": time.strftime("%Y-%m-%d %H:%M:%S")})
         rec_path.write_text(json.dumps(rec, indent=1))
@@ -184,7 +195,7 @@ def main(argv=None) -> int:
 
     if not out.exists():
         if not RunDirectory(out).exists():
-            if phase(False, min(args.kill_after, left())) != "killed" and not out.exists():
+            if phase(False, min(args.kill_after, left()), args.kill_at_checkpoint) != "killed" and not out.exists():
                 return 1
         while not out.exists() and left() > 30:
             outcome = phase(True, left())

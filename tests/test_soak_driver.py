@@ -1,0 +1,33 @@
+"""validation/soak.py end to end at a tiny size on the CPU: SIGKILL after the first checkpoint,
+resume, and the exact checks (no step or sample lost, every number finite).
+
+The soak itself (1e5 cycles) is a GPU run recorded in docs/reliability.md; this test keeps its
+driver working. Its statistical checks are reported, not asserted here: with 2 realisations
+the standard errors have one degree of freedom.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_soak_driver_kills_resumes_and_checks(tmp_path):
+    out = tmp_path / "soak"
+    cmd = [sys.executable, str(ROOT / "validation" / "soak.py"), "--out", str(out),
+           "--set", "box.L=7", "--set", "run.cycles=60", "--set", "run.transient_cycles=1",
+           "--set", "run.realisations=2", "--set", "run.device=cpu",
+           "--kill-at-checkpoint", "--kill-after", "120", "--budget", "300", "--checkpoint-every", "0",
+           "--reference-cycles", "10", "--reference-realisations", "2"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    rec = json.loads((out / "soak.json").read_text())
+    first, second = rec["phases"][0], rec["phases"][1]
+    assert first["outcome"] == "killed" and first["cycles_done_after"] >= 1, (rec, r.stderr[-2000:])
+    assert second["resume"] and second["outcome"] == "finished"
+    checks = rec["checks"]
+    assert checks["passed"]["no_step_or_sample_lost"], checks
+    assert checks["passed"]["finite"]
+    assert checks["bed_samples_expected"] > 0 and checks["jump_counts_expected"] > 0
+    assert r.returncode in (0, 1)  # 1 only if a statistical check fired (one degree of freedom here)
