@@ -75,6 +75,19 @@ def test_scenes_start_without_overlaps(phi, tolerance):
     np.testing.assert_allclose(x[:, :2], np.stack([s.x[:2] for s in sim.scenes]), atol=1e-5)
 
 
+def test_dense_packing_relaxes_within_the_default_relax_time():
+    # phi = 0.85 jams after the lattice melt and needs a growth retry; the melt (3 tau) used to
+    # count against scene.relax_time = 4 and left no time for it (realisation 2 of these 4 failed
+    # with delta = 0.055 > 0.05, found by the stability map)
+    cfg = tiny("grains.phi=0.85", "run.dt=1e-3", "run.realisations=4", L=10.0)
+    sim = Simulation(cfg)
+    D = sim.diameter.reshape(sim.R, sim.n)
+    x = sim.positions()
+    for g in range(sim.R):
+        # the last chunk's final update is not measured on the device: allow its 1% change
+        assert max_overlap_np(x[g], D[g], cfg.box.L) < 1.01 * cfg.scene.overlap_tolerance
+
+
 @pytest.mark.parametrize("fixed_velocity", ["evolve", "zero"])
 def test_fixed_inclusions_never_move_free_ones_do(device, fixed_velocity):
     cfg = tiny("inclusions.mode=fixed", "inclusions.d=1.0", f"inclusions.fixed_velocity={fixed_velocity}")

@@ -144,7 +144,7 @@ class Scene:
     # 0.02-0.05 in the relaxation, below what the dynamics produce within a few contact times
     overlap_tolerance: float = _f(0.05, "largest overlap delta [sigma_g] allowed in an initial state",
                                   lo=0.0, lo_open=True, hi=0.1)
-    relax_time: float = _f(4.0, "longest soft relaxation of the initial packing [tau]", lo=0.0)
+    relax_time: float = _f(4.0, "longest soft relaxation of the initial packing, after the melt [tau]", lo=0.0)
     # every realisation starts from the same lattice orientation, which a dense bed remembers for
     # hundreds of cycles (docs/reproduction.md): melting it first removes that shared bias
     melt_time: float = _f(2.0, "anneal the starting lattice at packing melt_phi for this long before "

@@ -370,7 +370,7 @@ class Simulation:
         (phi >~ 0.8) jam in the quench: their grains shrink to the packing fraction 0.75, are
         annealed (the model's own drag and noise, no tray) while they grow back to full size
         over a growth time (1 tau, doubled at every retry), and are quenched and measured again,
-        until ``scene.relax_time`` has passed (then :class:`SimulationError`). Inclusions are held
+        until ``scene.relax_time`` has passed after the melt (then :class:`SimulationError`). Inclusions are held
         in place throughout and keep their size. The clock restarts at 0 and velocities at zero
         afterwards; the anneal's noise uses its own counter stream.
         """
@@ -402,7 +402,8 @@ class Simulation:
                 self.radius.assign((radius_full * np.where(is_grain, lam, 1.0).ravel()).astype(self._np_scalar))
                 self._chunk(S, "anneal")
             self.v.zero_()
-            done += (melt_chunks + grow_chunks) * S
+            # the melt does not count against scene.relax_time: it took 3 of its 4 default tau,
+            # which left a jammed dense packing (phi = 0.85) no time for a retry
         while True:
             if rounds:  # growth from lam0 to 1 for the realisations still jammed
                 for c in range(grow_chunks):
