@@ -289,9 +289,28 @@ def test_interrupted_mpi_run_resumes_on_other_rank_count(tiny, tmp_path, monkeyp
     ref, out = tmp_path / "ref.h5", tmp_path / "r.h5"
     p, _ = _run([cfg_path, "--out", out, "--checkpoint-every", "0"], n=2, WARPGRAN_TEST_INTERRUPT_AFTER="1")
     assert p.returncode != 0 and not out.exists() and (tmp_path / "r.h5.run").exists()
+    _wait_for_lock(out)
     assert _main([cfg_path, "--out", out, "--resume"], monkeypatch) == 0
     assert _main([cfg_path, "--out", ref], monkeypatch) == 0
     _assert_same_observables(ref, out)
+
+
+def _wait_for_lock(out, timeout=20.0):
+    # mpirun can return after MPI_Abort while an aborted rank is still exiting with the output
+    # lock open (the kernel drops it at exit): wait for that, as a user told "wait for it" would
+    import time
+
+    from warpgran.io import OutputBusy, OutputLock
+
+    t0 = time.monotonic()
+    while True:
+        try:
+            OutputLock(out).acquire().release()
+            return
+        except OutputBusy:
+            if time.monotonic() - t0 > timeout:
+                raise
+            time.sleep(0.1)
 
 
 @pytest.mark.mpi

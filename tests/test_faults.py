@@ -25,7 +25,7 @@ from warpgran import io as wio
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_ensemble import (MPIRUN, TINY, _assert_same_observables, _env, _error_lines, _main,  # noqa: E402
-                           needs_mpirun)
+                           _wait_for_lock, needs_mpirun)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -105,6 +105,7 @@ def test_sigkill_of_one_rank_then_resume_is_bitwise(reference, tmp_path, monkeyp
     left = sorted(q.name for q in run_dir.iterdir())
     assert "task-000001.ckpt.h5" in left or "task-000001.done.h5" in left, left
     # resume on one rank (the rank count never changes a result): nothing done is recomputed
+    _wait_for_lock(out)
     assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
     _assert_same_observables(ref, out)
     with h5py.File(out) as f:
