@@ -24,6 +24,8 @@ from .observables import Measurement
 from . import simulation
 from .simulation import Simulation, resolve_device
 
+DEFAULT_GATHER = simulation.GATHER
+
 SCENES = {
     "bed": ["inclusions.mode=none"],
     "fixed": ["inclusions.mode=fixed", "inclusions.d=2.0"],
@@ -113,7 +115,7 @@ def main(argv=None) -> int:
                                               f"run.realisations={R}", "run.transient_cycles=0",
                                               "run.cycles=1000000"] + args.set
                         acc = True
-                        simulation.GATHER = None
+                        simulation.GATHER = DEFAULT_GATHER
                         for token in variant.split("+"):  # e.g. "pair+bare"
                             if token == "bare":
                                 acc = False

@@ -80,8 +80,8 @@ class StepVariant:
     displacements), ``track_overlap`` (largest overlap per realisation, for the initial
     relaxation; otherwise overlaps beyond ``contact.max_overlap`` stop the run), ``freezable``
     (realisations with ``frozen[g] != 0`` are copied, not advanced), ``gather`` (1: one list
-    slot at a time; 4: four slots' loads issued together, for small batches on a GPU, where each
-    thread's chain of dependent loads sets the step time; the same sums bit for bit).
+    slot at a time; 4: four slots' loads issued together, which shortens each thread's chain of
+    dependent loads; the same sums bit for bit; 4 is the simulation's choice).
     """
 
     integrate: bool = True
@@ -213,9 +213,9 @@ def step_kernel(scalar, variant: StepVariant):
         nc = wp.min(count[i], nbr.shape[0])
         if wp.static(V.gather == 4):
             # four list slots at a time: their loads do not depend on each other, so a thread
-            # waits for two memory round trips per group instead of three per neighbour (what
-            # limits a small batch); slots past the end repeat the last one and are masked. The
-            # terms are added in list order, as below: the same sum bit for bit
+            # waits for two memory round trips per group instead of three per neighbour; slots
+            # past the end repeat the last one and are masked. The terms are added in list
+            # order, as below: the same sum bit for bit
             for kk in range(0, nc, 4):
                 k1 = wp.min(kk + 1, nc - 1)
                 k2 = wp.min(kk + 2, nc - 1)

@@ -38,10 +38,10 @@ log = logging.getLogger(__name__)
 
 #: status-array layout written by the kernels: code, slot, particle, step mod 1e9, step div 1e9
 _STATUS_LEN = 8
-#: batches of fewer particles than this gather four neighbours at a time on a GPU (StepVariant.gather;
-#: the same results bit for bit, docs/benchmarks.md); ``GATHER = 1`` or ``4`` forces a choice
-GATHER_GROUP_MAX = 65536
-GATHER: int | None = None
+#: neighbours the step kernel gathers at a time (StepVariant.gather): 4, faster on an H100 at
+#: every batch size measured and the same results bit for bit as 1 (docs/benchmarks.md); the
+#: benchmark's ``gather=1`` variant sets 1
+GATHER = 4
 #: status checks (a host synchronisation) at least this often, in steps
 CHECK_EVERY_STEPS = 5000
 
@@ -195,9 +195,8 @@ class Simulation:
         # the initial relaxation holds every inclusion, tracks overlaps and freezes done realisations
         relax = dict(tray=False, n_incl=self.n_incl, pinned=self.n_incl > 0, zero_velocity=True,
                      track_images=False, track_overlap=True, freezable=True)
-        gather = GATHER or (4 if wp.get_device(self.device).is_cuda and self.R * self.n < GATHER_GROUP_MAX else 1)
-        run = dataclasses.replace(run, gather=gather)
-        relax["gather"] = gather
+        run = dataclasses.replace(run, gather=GATHER)
+        relax["gather"] = GATHER
         variants = {
             "run": run,
             "forces": dataclasses.replace(run, integrate=False),
