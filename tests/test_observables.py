@@ -321,3 +321,17 @@ def test_field_every_samples_every_phase_alike_even_for_a_prime_chunk_count():
     # which would sample phase 0 only (the stability map met it at k = 1e4, dt = t_c/100)
     cfg = make_cfg(run__dt=1.0 / 5080)
     assert field_every(cfg, 40) == 40
+
+
+def test_inclusion_forces_after_evaluate_then_run_are_the_last_steps(device):
+    # a graph replay runs no Python, so run() itself must forget that evaluate_forces came last
+    cfg = make_cfg(inclusions__mode="fixed", inclusions__d=0.25, run__transient_cycles=0, run__cycles=1,
+                   run__device=device)
+    sim = Simulation(cfg, device=device)
+    sim.observers.append(PairForces(sim))
+    S = sim.rebuild_every
+    sim.run(steps=2 * S)  # warm: captures the chunk graph on CUDA
+    sim.evaluate_forces()
+    sim.run(steps=2 * S)  # full chunks only: graph replays on CUDA
+    ring = sim.force_grains_on_incl.numpy().astype(np.float64)
+    np.testing.assert_array_equal(sim.inclusion_grain_forces(), ring[(sim.step - 1) % S].reshape(sim.R, 2, 2))

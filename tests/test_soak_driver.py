@@ -29,5 +29,19 @@ def test_soak_driver_kills_resumes_and_checks(tmp_path):
     checks = rec["checks"]
     assert checks["passed"]["no_step_or_sample_lost"], checks
     assert checks["passed"]["finite"]
+    assert checks["passed"]["killed_after_a_checkpoint_and_resumed"]
     assert checks["bed_samples_expected"] > 0 and checks["jump_counts_expected"] > 0
     assert r.returncode in (0, 1)  # 1 only if a statistical check fired (one degree of freedom here)
+
+
+def test_soak_driver_without_transient_counts_exactly(tmp_path):
+    # no transient: step 0 is no chunk end, so one bed sample fewer (and series point 0 unwritten)
+    out = tmp_path / "soak"
+    cmd = [sys.executable, str(ROOT / "validation" / "soak.py"), "--out", str(out),
+           "--set", "box.L=7", "--set", "run.cycles=30", "--set", "run.transient_cycles=0",
+           "--set", "run.realisations=2", "--set", "run.device=cpu",
+           "--kill-at-checkpoint", "--kill-after", "120", "--budget", "300", "--checkpoint-every", "0",
+           "--reference-cycles", "5", "--reference-realisations", "2"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    checks = json.loads((out / "soak.json").read_text())["checks"]
+    assert checks["passed"]["no_step_or_sample_lost"], (checks, r.stderr[-2000:])

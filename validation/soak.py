@@ -17,7 +17,9 @@ final checks run and everything is recorded in ``soak/soak.json``:
 * no drift: the mean one-cycle jump of the grains is zero;
 * the soak's <t_k> and <e_k - t_k> agree with an independent short reference run of the same
   config (16 realisations, another seed);
-* every number finite.
+* every number finite;
+* and the run was really interrupted: some phase was SIGKILLed after a checkpoint and a later
+  resume finished it.
 
 "Agree" is within 4 combined standard errors. Errors across realisations (8 in the soak) have
 few degrees of freedom: for a Student t with 7 of them, |t| > 4 happens with probability 0.005
@@ -118,21 +120,25 @@ def checks(out: Path, ref: Path, config: str, sets: list[str], ref_sets: list[st
     grains = scene.n - scene.n_incl
     series = obs["bed_energy_series"]  # (R, points, (step, e_k, t_k)), transient included
     stamps = series[:, :, 0]
-    series_every = stamps[0, 1] - stamps[0, 0]
-    measured = stamps >= T0 * spc
+    total = (T0 + cfg.run.cycles) * spc
+    # BedEnergies' series interval (its __init__), from the config rather than from the data
+    series_every = max(every, (max(total // 64, 1) // every) * every)
+    # step 0 is never a chunk end, so point 0 of the series is never written
+    measured = (stamps >= T0 * spc) & (stamps > 0)
     bed, bed_ref = analysis.bed_energy_stats(obs["bed_energies"]), analysis.bed_energy_stats(obs_ref["bed_energies"])
     jumps = analysis.jump_statistics(obs["jump_moments"], groups=obs["jump_moments"].shape[0])
     r = {
         "realisations": cfg.run.realisations, "cycles": cfg.run.cycles, "steps_per_cycle": spc,
         "steps": (T0 + cfg.run.cycles) * spc,
-        # BedEnergies samples steps start, start + every, ..., end (both ends): cycles spc / every + 1
+        # BedEnergies samples the chunk ends start, start + every, ..., end: cycles spc / every + 1,
+        # less the one at step 0 (never a chunk end) without a transient
         "bed_samples_per_realisation": obs["bed_energies"][:, 0].tolist(),
-        "bed_samples_expected": cfg.run.cycles * spc // every + 1,
+        "bed_samples_expected": cfg.run.cycles * spc // every + (1 if T0 > 0 else 0),
         # Jumps: run.cycles - 1 one-cycle jumps per grain (its docstring)
         "jump_counts": obs["jump_moments"][:, 0].tolist(),
         "jump_counts_expected": (cfg.run.cycles - 1) * grains,
         # the series' step stamps: exact multiples of its interval, the same in every realisation
-        "series_stamps_exact": bool(np.all(stamps == np.arange(stamps.shape[1]) * series_every)),
+        "series_stamps_exact": bool(np.all(stamps[:, 1:] == np.arange(1, stamps.shape[1]) * series_every)),
         "last_series_step": int(stamps.max()),
         "soak": bed, "reference": bed_ref,
         "reference_config": {"realisations": cfg_ref.run.realisations, "cycles": cfg_ref.run.cycles,
@@ -208,10 +214,23 @@ def main(argv=None) -> int:
     ref_sets = [f"run.cycles={args.reference_cycles}", f"run.realisations={args.reference_realisations}",
                 "run.seed=7"]
     if not ref.exists():
-        t0 = time.monotonic()
-        ensemble(args.config, ref, args.set + ref_sets, False, None, log, 1e9)
-        rec["reference_wall_s"] = round(time.monotonic() - t0, 1)
+        # resumable (a call's budget may end inside it) and bounded by what is left of the budget
+        outcome, wall = ensemble(args.config, ref, args.set + ref_sets, True, max(left(), 30.0), log,
+                                 args.checkpoint_every)
+        rec["reference_wall_s"] = round(rec.get("reference_wall_s", 0.0) + wall, 1)
+        rec_path.write_text(json.dumps(rec, indent=1))
+        if outcome == "killed":
+            print("soak: the reference run did not finish within --budget; rerun the same command to resume",
+                  flush=True)
+            return 3
+        if outcome != "finished":
+            print(f"soak: the reference run {outcome}; see {log}", flush=True)
+            return 1
     rec["checks"] = checks(out, ref, args.config, args.set, ref_sets)
+    # the point of the soak: at least one SIGKILL after a checkpoint, then a resume that finished
+    killed = [i for i, p in enumerate(rec["phases"]) if p["outcome"] == "killed" and p["cycles_done_after"]]
+    rec["checks"]["passed"]["killed_after_a_checkpoint_and_resumed"] = bool(
+        killed and any(p["resume"] and p["outcome"] == "finished" for p in rec["phases"][killed[0] + 1:]))
     rec["wall_s_total"] = round(sum(p["wall_s"] for p in rec["phases"]), 1)
     rec_path.write_text(json.dumps(rec, indent=1))
     print(json.dumps(rec["checks"], indent=1))

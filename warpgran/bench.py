@@ -97,8 +97,8 @@ def main(argv=None) -> int:
             ap.error(f"--scenes: unknown scene {scene!r}, expected one of {', '.join(SCENES)}")
     for variant in args.variants.split(","):
         for token in variant.split("+"):
-            if token not in ("default", "bare", "nonoise", "notray") and not (
-                    token.startswith(("rebuild=", "field_every=", "gather=")) and token.split("=", 1)[1].isdigit()):
+            if token not in ("default", "bare", "nonoise", "notray", "gather=1", "gather=4") and not (
+                    token.startswith(("rebuild=", "field_every=")) and token.split("=", 1)[1].isdigit()):
                 ap.error(f"--variants: unknown variant {token!r}")
     device = resolve_device(args.device)
     rows: list[Row] = []

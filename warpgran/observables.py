@@ -293,7 +293,8 @@ def field_every(cfg: Config, rebuild_every: int) -> int:
 
     0 (auto): the smallest multiple of the rebuild interval that divides the steps per cycle and
     gives at most 32 samples per cycle, so that every tray phase is sampled alike; where that
-    leaves fewer than 8 samples per cycle (chunks per cycle a prime above 32), every chunk. Both kernels
+    leaves fewer than 8 samples per cycle (no divisor of the chunks per cycle between 8 and 32,
+    e.g. a prime above 32), every chunk. Both kernels
     loop over a realisation's grains in one thread (deterministic sums); sampling at every chunk
     cost 3.5x at one realisation on an H100 (docs/benchmarks.md), and samples 0.04 tau apart
     are already correlated.

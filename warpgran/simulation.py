@@ -147,6 +147,7 @@ class Simulation:
         # grain forces on the inclusions, row step % rows (see keep_inclusion_force_history)
         self.force_grains_on_incl = wp.zeros((1, max(R * self.n_incl, 1)), dtype=vec2, device=dev)
         self._forces_evaluated = False  # whether the last evaluation was evaluate_forces (no step)
+        self.chunk_steps = self.rebuild_every
         self.radius = wp.array((0.5 * diameter).astype(sc), dtype=self.scalar, device=dev)
         self.overlap_max = wp.zeros(R, dtype=self.scalar, device=dev)
         self.frozen = wp.zeros(R, dtype=wp.int32, device=dev)
@@ -264,7 +265,6 @@ class Simulation:
         self._rebuild()
         for _ in range(steps):
             self._launch_step(mode)
-        self._forces_evaluated = False
         #: steps of the chunk whose end the observers' ``launch_chunk`` sees (rebuild_every, or fewer
         #: for the remainder of a run)
         self.chunk_steps = steps
@@ -338,6 +338,7 @@ class Simulation:
         self._require_ok()
         if (cycles is None) == (steps is None):
             raise ValueError("give exactly one of cycles or steps")
+        self._forces_evaluated = False  # graph replays run no Python: reset it here, not per chunk
         total = int(cycles) * self.spc if cycles is not None else int(steps)
         if total < 0:
             raise ValueError("cannot run backwards")
