@@ -17,7 +17,7 @@ import pytest
 
 from warpgran import bench, pareto
 from warpgran.config import load_config
-from warpgran.neighbors import default_rebuild_every
+from warpgran.neighbors import rebuild_interval
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -97,7 +97,7 @@ def test_bench_particle_counts(bench_json):
 def test_bench_steps_and_seconds(bench_json):
     for r in bench_json["rows"]:
         cfg = _scene_config(r["scene"], r["variant"])
-        S = cfg.neighbors.rebuild_every or default_rebuild_every(cfg)  # as Simulation resolves it
+        S = rebuild_interval(cfg)  # as Simulation resolves it
         if "rebuild=5" in r["variant"]:
             assert S == 5
         # bench times whole chunks: max(S, floor(steps / S) * S) (bench.time_batch); exact integers

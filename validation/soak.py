@@ -108,21 +108,19 @@ def halves(series: np.ndarray, measured: np.ndarray, column) -> tuple[float, flo
 
 
 def checks(out: Path, ref: Path, config: str, sets: list[str], ref_sets: list[str]) -> dict:
-    from warpgran.neighbors import default_rebuild_every
-    from warpgran.observables import field_every
+    from warpgran.neighbors import rebuild_interval
+    from warpgran.observables import bed_series_every, field_every
     from warpgran.scene import build_scene
 
     cfg, cfg_ref = load_config(config, sets), load_config(config, sets + ref_sets)
     obs, obs_ref = read_observables(out, 0), read_observables(ref, 0)
     spc, T0 = cfg.steps_per_cycle, cfg.run.transient_cycles
-    every = field_every(cfg, cfg.neighbors.rebuild_every or default_rebuild_every(cfg))
+    every = field_every(cfg, rebuild_interval(cfg))
     scene = build_scene(cfg, 0)
     grains = scene.n - scene.n_incl
     series = obs["bed_energy_series"]  # (R, points, (step, e_k, t_k)), transient included
     stamps = series[:, :, 0]
-    total = (T0 + cfg.run.cycles) * spc
-    # BedEnergies' series interval (its __init__), from the config rather than from the data
-    series_every = max(every, (max(total // 64, 1) // every) * every)
+    series_every = bed_series_every(cfg, every)  # from the config, not from the data
     # step 0 is never a chunk end, so point 0 of the series is never written
     measured = (stamps >= T0 * spc) & (stamps > 0)
     bed, bed_ref = analysis.bed_energy_stats(obs["bed_energies"]), analysis.bed_energy_stats(obs_ref["bed_energies"])

@@ -82,6 +82,11 @@ def default_rebuild_every(cfg: Config) -> int:
     return best
 
 
+def rebuild_interval(cfg: Config) -> int:
+    """Steps between rebuilds as a simulation uses them: ``neighbors.rebuild_every``, or the default."""
+    return cfg.neighbors.rebuild_every or default_rebuild_every(cfg)
+
+
 def brute_force_pairs(x: np.ndarray, cutoff: np.ndarray | float, L: float) -> set[tuple[int, int]]:
     """All pairs i < j with minimum-image distance below ``cutoff`` (scalar or (n, n) matrix)."""
     d = minimum_image_np(x[:, None, :] - x[None, :, :], L)

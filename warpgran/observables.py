@@ -270,7 +270,7 @@ class BedEnergies(Accumulator):
         p.every = field_every(cfg, sim.rebuild_every)
         p.n = sim.n
         total = (cfg.run.transient_cycles + cfg.run.cycles) * sim.spc
-        p.series_every = max(p.every, (max(total // 64, 1) // p.every) * p.every)
+        p.series_every = bed_series_every(cfg, p.every)
         p.series_len = int(total // p.series_every) + 1
         self.p = p
         self.mass = wp.array(sim.mass, dtype=wp.float64, device=sim.device)
@@ -283,6 +283,13 @@ class BedEnergies(Accumulator):
 
     def _results(self):
         return {"bed_energies": self.acc, "bed_energy_series": self.series}
+
+
+def bed_series_every(cfg: Config, every: int) -> int:
+    """Steps between points of the bed-energy time series: about 64 over the whole run
+    (transient included), a multiple of the sampling interval ``every``."""
+    total = (cfg.run.transient_cycles + cfg.run.cycles) * cfg.steps_per_cycle
+    return max(every, (max(total // 64, 1) // every) * every)
 
 
 # ---------------------------------------------------------------- once-per-cycle sampling

@@ -29,8 +29,8 @@ import warp as wp
 from . import contact as _contact
 from .config import OMEGA, Config
 from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_kernel
-from .neighbors import (default_rebuild_every, grid_dim, layer_z, layers_per_realisation, max_neighbors,
-                        neighbor_list_kernel)
+from .neighbors import (grid_dim, layer_z, layers_per_realisation, max_neighbors, neighbor_list_kernel,
+                        rebuild_interval)
 from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
 from .scene import SceneState, build_scene
 
@@ -100,7 +100,7 @@ class Simulation:
             raise ValueError("all scenes of a batch must have the same particle and inclusion counts")
         self.R = len(self.indices)
         self.spc = cfg.steps_per_cycle
-        self.rebuild_every = cfg.neighbors.rebuild_every or default_rebuild_every(cfg)
+        self.rebuild_every = rebuild_interval(cfg)
         if self.spc % self.rebuild_every:
             raise SimulationError(f"neighbors.rebuild_every = {self.rebuild_every}: must divide the "
                                   f"{self.spc} steps per cycle")

@@ -139,9 +139,9 @@ def _point_config(k, phi, A0, factor, L, cycles, realisations, scheme):
     # existed: its auto value is one sample per cycle, at tray phase 0 where v_s = 0, when the
     # chunks per cycle are a prime above 32 (spc = 5080 = 40 x 127 at k = 1e4, f = 100), and
     # e_k then misses the tray-following motion
-    from .neighbors import default_rebuild_every
+    from .neighbors import rebuild_interval
 
-    every = cfg.neighbors.rebuild_every or default_rebuild_every(cfg)
+    every = rebuild_interval(cfg)
     return cfg.replace({"measure.field_every": every}), tc, spc
 
 
