@@ -14,15 +14,20 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_soak_driver_kills_resumes_and_checks(tmp_path):
+def _soak(tmp_path, cycles: int, transient: int, reference_cycles: int):
+    """Run the driver tiny on the CPU, killed after its first checkpoint; (process, soak.json)."""
     out = tmp_path / "soak"
     cmd = [sys.executable, str(ROOT / "validation" / "soak.py"), "--out", str(out),
-           "--set", "box.L=7", "--set", "run.cycles=60", "--set", "run.transient_cycles=1",
+           "--set", "box.L=7", "--set", f"run.cycles={cycles}", "--set", f"run.transient_cycles={transient}",
            "--set", "run.realisations=2", "--set", "run.device=cpu",
            "--kill-at-checkpoint", "--kill-after", "120", "--budget", "300", "--checkpoint-every", "0",
-           "--reference-cycles", "10", "--reference-realisations", "2"]
+           "--reference-cycles", str(reference_cycles), "--reference-realisations", "2"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    rec = json.loads((out / "soak.json").read_text())
+    return r, json.loads((out / "soak.json").read_text())
+
+
+def test_soak_driver_kills_resumes_and_checks(tmp_path):
+    r, rec = _soak(tmp_path, cycles=60, transient=1, reference_cycles=10)
     first, second = rec["phases"][0], rec["phases"][1]
     assert first["outcome"] == "killed" and first["cycles_done_after"] >= 1, (rec, r.stderr[-2000:])
     assert second["resume"] and second["outcome"] == "finished"
@@ -36,12 +41,6 @@ def test_soak_driver_kills_resumes_and_checks(tmp_path):
 
 def test_soak_driver_without_transient_counts_exactly(tmp_path):
     # no transient: step 0 is no chunk end, so one bed sample fewer (and series point 0 unwritten)
-    out = tmp_path / "soak"
-    cmd = [sys.executable, str(ROOT / "validation" / "soak.py"), "--out", str(out),
-           "--set", "box.L=7", "--set", "run.cycles=30", "--set", "run.transient_cycles=0",
-           "--set", "run.realisations=2", "--set", "run.device=cpu",
-           "--kill-at-checkpoint", "--kill-after", "120", "--budget", "300", "--checkpoint-every", "0",
-           "--reference-cycles", "5", "--reference-realisations", "2"]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    checks = json.loads((out / "soak.json").read_text())["checks"]
+    r, rec = _soak(tmp_path, cycles=30, transient=0, reference_cycles=5)
+    checks = rec["checks"]
     assert checks["passed"]["no_step_or_sample_lost"], (checks, r.stderr[-2000:])
