@@ -29,6 +29,13 @@ from .config import Config, ConfigError
 from .simulation import Simulation
 from .space import minimum_image
 
+#: threads of a realisation's block in the chunk kernels that sum over its grains (bed energies,
+#: jumps): one thread per realisation looping over ~1000 grains was a chain of dependent loads
+#: of ~100 us on an H100, most of a step's cost at small batches (docs/benchmarks.md). The sums
+#: are fixed-order for a given value, so results do not depend on the batch
+REDUCE_LANES = 256
+
+
 class Accumulator:
     """Base of the accumulators: device arrays named as their results, checkpointed as they are.
 
@@ -205,28 +212,32 @@ def _bed_energy_kernel(scalar, n_incl: int):
         acc: wp.array2d(dtype=wp.float64),
         series: wp.array3d(dtype=wp.float64),
     ):
-        g = wp.tid()
+        g, lane = wp.tid()
         step = clock[0]
-        # skip the serial loop below unless this step is a time-series point or a measured sample
+        # skip the sums below unless this step is a time-series point or a measured sample (the
+        # clock is the same for the whole block, so the block returns or reduces together)
         in_series = step % p.series_every == wp.int64(0) and int(step / p.series_every) < p.series_len
         sampled = step >= p.start and (step - p.start) % p.every == wp.int64(0)
         if not (in_series or sampled):
             return
-        # one thread per realisation sums its grains in a fixed order: deterministic, no atomics
-        sm = wp.float64(0.0)
-        smv2 = wp.float64(0.0)
-        px = wp.float64(0.0)
-        py = wp.float64(0.0)
-        for j in range(n_incl, p.n):
+        # a block per realisation: each lane sums a strided share of the grains in a fixed order,
+        # then a tree over the lanes (fixed for a given block size: deterministic, no atomics; on
+        # the CPU one lane, the plain sum in grain order)
+        s = wp.vec4d()  # sum m, sum m v^2, P_x, P_y
+        for j in range(n_incl + lane, p.n, wp.block_dim()):
             i = g * p.n + j
             mj = mass[i]
             vj = v[i]
             vx = wp.float64(vj[0])
             vy = wp.float64(vj[1])
-            sm += mj
-            smv2 += mj * (vx * vx + vy * vy)
-            px += mj * vx
-            py += mj * vy
+            s = s + wp.vec4d(mj, mj * (vx * vx + vy * vy), mj * vx, mj * vy)
+        tot = wp.tile_sum(wp.tile(s, preserve_type=True))[0]
+        if lane != 0:
+            return
+        sm = tot[0]
+        smv2 = tot[1]
+        px = tot[2]
+        py = tot[3]
         # a scene of inclusions only (tests) has no grains: energies 0, not 0/0
         N = wp.max(wp.float64(p.n - n_incl), wp.float64(1.0))
         sm = wp.max(sm, wp.float64(1.0e-300))
@@ -278,8 +289,8 @@ class BedEnergies(Accumulator):
         self.series = wp.zeros((sim.R, p.series_len, 3), dtype=wp.float64, device=sim.device)
 
     def launch_chunk(self, sim: Simulation):
-        wp.launch(self.kernel, dim=sim.R, device=sim.device,
-                  inputs=[self.p, sim.clock, sim.v, self.mass], outputs=[self.acc, self.series])
+        wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=REDUCE_LANES, device=sim.device,
+                        inputs=[self.p, sim.clock, sim.v, self.mass], outputs=[self.acc, self.series])
 
     def _results(self):
         return {"bed_energies": self.acc, "bed_energy_series": self.series}
@@ -598,6 +609,7 @@ class Profiles(Accumulator):
 @functools.lru_cache(maxsize=None)
 def _jump_kernel(scalar, n_incl: int):
     vec3 = wp.types.vector(3, scalar)
+    vec11d = wp.types.vector(11, wp.float64)
 
     @wp.struct
     class JumpParams:
@@ -628,7 +640,7 @@ def _jump_kernel(scalar, n_incl: int):
         hist_abs: wp.array(dtype=wp.int64),
         msd: wp.array3d(dtype=wp.float64),
     ):
-        g = wp.tid()
+        g, lane = wp.tid()
         step = clock[0]
         if step < p.start or step >= p.end:
             return
@@ -641,7 +653,10 @@ def _jump_kernel(scalar, n_incl: int):
             li = int(lag_index[int(lag)])
         restart = k == wp.int64(0) or lag == p.max_lag
         base = g * p.n
-        for j in range(n_incl, p.n):
+        # a block per realisation, each lane a strided share of the grains (see bed energies):
+        # s = the jump moments (JUMP_COLUMNS) and the MSD's grain-samples and sum |e|^2
+        s = vec11d()
+        for j in range(n_incl + lane, p.n, wp.block_dim()):
             i = base + j
             xi = x[i]
             im = image[i]
@@ -651,15 +666,15 @@ def _jump_kernel(scalar, n_incl: int):
                 d = u - prev[i]
                 dx = d[0]
                 dy = d[1]
-                mom[g, 0] = mom[g, 0] + wp.float64(1.0)
-                mom[g, 1] = mom[g, 1] + dx
-                mom[g, 2] = mom[g, 2] + dx * dx
-                mom[g, 3] = mom[g, 3] + dx * dx * dx
-                mom[g, 4] = mom[g, 4] + dx * dx * dx * dx
-                mom[g, 5] = mom[g, 5] + dy
-                mom[g, 6] = mom[g, 6] + dy * dy
-                mom[g, 7] = mom[g, 7] + dy * dy * dy
-                mom[g, 8] = mom[g, 8] + dy * dy * dy * dy
+                s[0] += wp.float64(1.0)
+                s[1] += dx
+                s[2] += dx * dx
+                s[3] += dx * dx * dx
+                s[4] += dx * dx * dx * dx
+                s[5] += dy
+                s[6] += dy * dy
+                s[7] += dy * dy * dy
+                s[8] += dy * dy * dy * dy
                 # integer histograms shared by the batch: atomics are order independent
                 bx = int(wp.floor((dx + p.J) / p.bin))
                 if bx >= 0 and bx < p.nbin:
@@ -672,11 +687,21 @@ def _jump_kernel(scalar, n_incl: int):
                     wp.atomic_add(hist_abs, ba, wp.int64(1))
             if li >= 0:
                 e = u - origin[i]
-                msd[g, li, 1] = msd[g, li, 1] + wp.float64(1.0)
-                msd[g, li, 2] = msd[g, li, 2] + wp.dot(e, e)
+                s[9] += wp.float64(1.0)
+                s[10] += wp.dot(e, e)
             prev[i] = u
             if restart:
                 origin[i] = u
+        # the tree over lanes is also the barrier: every lane has read meta before lane 0 writes it
+        tot = wp.tile_sum(wp.tile(s, preserve_type=True))[0]
+        if lane != 0:
+            return
+        if k > wp.int64(0):
+            for c in range(9):
+                mom[g, c] = mom[g, c] + tot[c]
+        if li >= 0:
+            msd[g, li, 1] = msd[g, li, 1] + tot[9]
+            msd[g, li, 2] = msd[g, li, 2] + tot[10]
         if restart:
             meta[g, 1] = k
         meta[g, 0] = k + wp.int64(1)
@@ -729,9 +754,10 @@ class Jumps(Accumulator):
         self.msd = wp.array(m, dtype=wp.float64, device=dev)
 
     def launch_chunk(self, sim: Simulation):
-        wp.launch(self.kernel, dim=sim.R, device=sim.device,
-                  inputs=[self.p, sim.clock, sim.x, sim.image, self.lag_index, self.prev, self.origin, self.meta],
-                  outputs=[self.mom, self.hist_xy, self.hist_abs, self.msd])
+        wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=REDUCE_LANES, device=sim.device,
+                        inputs=[self.p, sim.clock, sim.x, sim.image, self.lag_index, self.prev, self.origin,
+                                self.meta],
+                        outputs=[self.mom, self.hist_xy, self.hist_abs, self.msd])
 
     def _results(self):
         return {"jump_moments": self.mom, "jump_hist_xy": self.hist_xy, "jump_hist_abs": self.hist_abs,
