@@ -29,15 +29,21 @@ def test_grid_pairs_equal_brute_force_across_edges_and_realisations(device):
     sim._rebuild()
     count = wp.zeros(sim.R * sim.n, dtype=wp.int32, device=sim.device)
     nbr = wp.zeros((64, sim.R * sim.n), dtype=wp.int32, device=sim.device)
+    order = wp.zeros(sim.R * sim.n, dtype=wp.int32, device=sim.device)
     foreign = wp.zeros(sim.R * sim.n, dtype=wp.int32, device=sim.device)
     status = wp.zeros(8, dtype=wp.int32, device=sim.device)
     p = sim._params["run"]
     # cut = 0: the list of pairs in contact, compared with brute force (the engine uses cut = skin)
     wp.launch(neighbor_list_kernel(sim.scalar), dim=sim.R * sim.n, device=sim.device,
               inputs=[sim.grid.id, sim.x, sim.radius, p.reach_extra, sim.scalar(0.0), p.L, sim.n, sim.n_incl],
-              outputs=[count, nbr, foreign, status])
+              outputs=[count, nbr, order, foreign, status])
     count, nbr = count.numpy(), nbr.numpy().T
     assert status.numpy()[0] == 0
+    # the thread order is a permutation (every particle stepped once), and each list ascends (the
+    # force sum's order does not depend on the grid's cell order)
+    assert np.array_equal(np.sort(order.numpy()), np.arange(sim.R * sim.n))
+    for i in range(sim.R * sim.n):
+        assert np.all(np.diff(nbr[i, :count[i]]) > 0)
     assert foreign.numpy().sum() == 0, "a query was handed another realisation's particles"
     assert count.max() <= nbr.shape[1]
     radius = sim.radius.numpy().astype(np.float64).reshape(sim.R, sim.n)

@@ -51,6 +51,36 @@ def test_grouped_neighbour_gathering_is_bitwise_the_same(device, mode, monkeypat
     np.testing.assert_array_equal(a.inclusion_grain_forces(), b.inclusion_grain_forces())
 
 
+@pytest.mark.parametrize("mode", ["none", "fixed"])
+def test_trajectory_does_not_depend_on_the_rebuild_schedule(device, mode, monkeypatch):
+    # each neighbour list is in index order, so the forces are summed in the same order whenever
+    # the list was built: the overlapped rebuild (each list built half an interval ahead, on a
+    # side stream on CUDA, in order on the CPU) and a shorter rebuild interval give the same
+    # trajectory bit for bit as the plain schedule (320 steps of a chaotic bed would amplify any
+    # difference in the last bit)
+    from warpgran import simulation
+
+    extra = ["inclusions.d=0.25"] if mode == "fixed" else []
+    cfg = tiny(f"inclusions.mode={mode}", *extra, "grains.phi=0.75", L=9.0)
+    state = Simulation(cfg, realisations=[0, 1], device=device).state_dict()
+    runs = []
+    for overlap, every in ((False, 0), (True, 0), (False, 4)):
+        monkeypatch.setattr(simulation, "OVERLAP", overlap)
+        c = cfg.replace([f"neighbors.rebuild_every={every}"]) if every else cfg
+        sim = Simulation(c, realisations=[0, 1], device=device, relax=False)
+        assert sim._overlap == overlap and (every or sim.rebuild_every == 16)
+        sim.load_state_dict(state)
+        sim.run(steps=320)
+        runs.append(sim)
+    a = runs[0]
+    for b in runs[1:]:
+        np.testing.assert_array_equal(a.positions(), b.positions())
+        np.testing.assert_array_equal(a.velocities(), b.velocities())
+        np.testing.assert_array_equal(a.contact_forces(), b.contact_forces())
+        np.testing.assert_array_equal(a.inclusion_grain_forces(), b.inclusion_grain_forces())
+    assert not np.array_equal(a.x.numpy(), state["x"])  # the grains did move
+
+
 def test_initial_state_depends_on_seed_and_index_only():
     cfg = tiny("inclusions.mode=free", "inclusions.d_min=0.5", "inclusions.d_max=2.0")
     a, b = build_scene(cfg, 7), build_scene(cfg, 7)

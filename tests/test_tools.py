@@ -31,7 +31,7 @@ STEPS = 16
 SCENES = ("bed", "fixed", "free")
 # "field_every=10" alone is invalid here (the default rebuild interval at dt = 5e-4, L = 8 is 16, and
 # field_every must be a multiple of it): it is tested as an error below and run with rebuild=5 here
-VARIANTS = ("default", "bare", "nonoise+bare", "notray", "rebuild=5", "rebuild=5+field_every=10")
+VARIANTS = ("default", "bare", "nonoise+bare", "notray", "rebuild=5", "rebuild=5+field_every=10", "overlap=1")
 # the free pair's default initial gaps (d_min = 4, d_max = 7) do not fit L = 8 (d_max + diameter must
 # be < L/2); these only affect the free scene (config.py validates d_min/d_max only for mode = free)
 EXTRA_SET = ["inclusions.d_min=1.0", "inclusions.d_max=2.0"]

@@ -25,6 +25,7 @@ from . import simulation
 from .simulation import Simulation, resolve_device
 
 DEFAULT_GATHER = simulation.GATHER
+DEFAULT_OVERLAP = simulation.OVERLAP
 
 SCENES = {
     "bed": ["inclusions.mode=none"],
@@ -87,7 +88,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2000, help="timed steps per row")
     ap.add_argument("--variants", default="default",
                     help="comma list of variants, each tokens joined by '+': default, bare (no accumulators), "
-                         "nonoise, notray, rebuild=K, field_every=K, gather=1|4")
+                         "nonoise, notray, rebuild=K, field_every=K, gather=1|4, overlap=0|1")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra config override")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     args = ap.parse_args(argv)
@@ -97,7 +98,8 @@ def main(argv=None) -> int:
             ap.error(f"--scenes: unknown scene {scene!r}, expected one of {', '.join(SCENES)}")
     for variant in args.variants.split(","):
         for token in variant.split("+"):
-            if token not in ("default", "bare", "nonoise", "notray", "gather=1", "gather=4") and not (
+            if token not in ("default", "bare", "nonoise", "notray", "gather=1", "gather=4",
+                             "overlap=0", "overlap=1") and not (
                     token.startswith(("rebuild=", "field_every=")) and token.split("=", 1)[1].isdigit()):
                 ap.error(f"--variants: unknown variant {token!r}")
     device = resolve_device(args.device)
@@ -116,6 +118,7 @@ def main(argv=None) -> int:
                                               "run.cycles=1000000"] + args.set
                         acc = True
                         simulation.GATHER = DEFAULT_GATHER
+                        simulation.OVERLAP = DEFAULT_OVERLAP
                         for token in variant.split("+"):  # e.g. "pair+bare"
                             if token == "bare":
                                 acc = False
@@ -125,6 +128,8 @@ def main(argv=None) -> int:
                                 ov += ["drive.A0=0"]
                             elif token.startswith("gather="):  # the step kernel's neighbour gathering
                                 simulation.GATHER = int(token.split("=")[1])
+                            elif token.startswith("overlap="):  # list rebuilds beside the steps, or not
+                                simulation.OVERLAP = token == "overlap=1"
                             elif token.startswith(("rebuild=", "field_every=")):
                                 key = "neighbors.rebuild_every" if token[0] == "r" else "measure.field_every"
                                 ov += [f"{key}={int(token.split('=')[1])}"]

@@ -126,12 +126,14 @@ def step_params(scalar):
 def step_kernel(scalar, variant: StepVariant):
     """Build the fused step kernel for floating type ``scalar``: contacts, then the integrator.
 
-    One thread per particle, in the grid's cell order: it gathers the contact forces of its
+    One thread per particle, in the grid's cell order of the last rebuild (``order``, written by
+    the list builder): it gathers the contact forces of its
     Verlet-list neighbours (``count``, ``nbr``: :func:`warpgran.neighbors.neighbor_list_kernel`)
     from the state buffers ``(x_in, v_in)`` at step n and writes particle i's state at
     step n + 1 into ``(x_out, v_out)``. Reading one buffer and writing the other makes the fusion
     race-free, so a whole step is one launch. The step index is read from ``clock_in`` and
-    ``clock_in + 1`` written to ``clock_out`` (the simulation alternates both pairs).
+    ``clock_in + 1`` written to ``clock_out`` (the simulation alternates both pairs). With
+    ``snap != 0`` it also copies x(n) into ``x_snap``, for a list built beside the next steps.
     Returns ``(StepParams, kernel)``.
     """
     V = variant
@@ -166,7 +168,7 @@ def step_kernel(scalar, variant: StepVariant):
     @wp.kernel(enable_backward=False, module="unique")
     def step(
         p: StepParams,
-        grid: wp.uint64,
+        order: wp.array(dtype=wp.int32),
         count: wp.array(dtype=wp.int32),
         nbr: wp.array2d(dtype=wp.int32),
         clock_in: wp.array(dtype=wp.int64),
@@ -177,6 +179,7 @@ def step_kernel(scalar, variant: StepVariant):
         v_in: wp.array(dtype=vec2),
         x_build: wp.array(dtype=vec3),
         frozen: wp.array(dtype=wp.int32),
+        snap: int,
         # outputs
         clock_out: wp.array(dtype=wp.int64),
         x_out: wp.array(dtype=vec3),
@@ -186,17 +189,22 @@ def step_kernel(scalar, variant: StepVariant):
         image: wp.array(dtype=wp.vec2i),
         overlap_max: wp.array(dtype=scalar),
         status: wp.array(dtype=wp.int32),
+        x_snap: wp.array(dtype=vec3),
     ):
         tid = wp.tid()
         step_n = clock_in[0]
         if wp.static(V.integrate):
             if tid == 0:
                 clock_out[0] = step_n + wp.int64(1)
-        i = wp.hash_grid_point_id(grid, tid)
+        i = order[tid]
         g = i // p.n
         li = i - g * p.n
         xi = x_in[i]
         vi = v_in[i]
+        if snap != 0:
+            # the positions of step n for a neighbour list built beside the next steps (the
+            # simulation's overlapped rebuild): this step's input buffer is overwritten at n + 1
+            x_snap[i] = xi
         if wp.static(V.freezable):
             if frozen[g] != 0:
                 x_out[i] = xi

@@ -102,11 +102,29 @@ def _within(xi: Any, xj: Any, reach: Any, L: Any):
     return wp.dot(dx, dx) < reach * reach
 
 
+@wp.func
+def _insert(nbr: wp.array2d(dtype=wp.int32), i: int, c: int, j: int):
+    # put j into i's list of c entries, kept in ascending order: the step kernel then adds the
+    # contact forces in index order whatever the grid's cell order was at the rebuild, so a
+    # trajectory does not depend on when (or on which stream) its lists were built
+    if c < nbr.shape[0]:
+        k = c
+        while k > 0:
+            if nbr[k - 1, i] < j:
+                break
+            nbr[k, i] = nbr[k - 1, i]
+            k -= 1
+        nbr[k, i] = j
+
+
 @functools.lru_cache(maxsize=None)
 def neighbor_list_kernel(scalar):
     """The Verlet-list builder: for each particle, the particles j with r_ij < r_i + r_j + cut.
 
     Run at every grid rebuild with ``cut = skin``; the step kernel then walks only this list.
+    Each list is in ascending particle index (so the force sum is independent of the rebuild
+    schedule), and ``order[tid]`` is the particle of the tid-th grid point, the step kernel's
+    thread order.
     Grains come from the grid query (radius ``r_i + reach_extra``), the realisation's inclusions
     are checked directly. Layout ``nbr[k, i]`` (k-th neighbour of i; consecutive threads read
     consecutive addresses). Outputs ``count[i]`` (the true count; beyond ``nbr.shape[0]`` the
@@ -129,11 +147,13 @@ def neighbor_list_kernel(scalar):
         # outputs
         count: wp.array(dtype=wp.int32),
         nbr: wp.array2d(dtype=wp.int32),
+        order: wp.array(dtype=wp.int32),
         foreign: wp.array(dtype=wp.int32),
         status: wp.array(dtype=wp.int32),
     ):
         tid = wp.tid()
         i = wp.hash_grid_point_id(grid, tid)
+        order[tid] = i  # the step kernel's thread order (cell order: neighbours are near in memory)
         xi = x[i]
         ri = radius[i]
         c = int(0)
@@ -145,15 +165,13 @@ def neighbor_list_kernel(scalar):
                 alien += 1
             elif j != i and j - g * n >= n_incl:
                 if _within(xi, x[j], ri + radius[j] + cut, L):
-                    if c < m:
-                        nbr[c, i] = j
+                    _insert(nbr, i, c, j)
                     c += 1
         for kk in range(n_incl):  # inclusions are visited directly: they do not widen the grid
             j = g * n + kk
             if j != i:
                 if _within(xi, x[j], ri + radius[j] + cut, L):
-                    if c < m:
-                        nbr[c, i] = j
+                    _insert(nbr, i, c, j)
                     c += 1
         count[i] = c
         foreign[i] = alien

@@ -42,6 +42,12 @@ _STATUS_LEN = 8
 #: every batch size measured and the same results bit for bit as 1 (docs/benchmarks.md); the
 #: benchmark's ``gather=1`` variant sets 1
 GATHER = 4
+#: overlapped neighbour-list rebuilds (see :meth:`Simulation.run`): None chooses them on CUDA for
+#: batches of at most OVERLAP_MAX_PARTICLES particles, where a step leaves most of the GPU idle;
+#: True or False forces them (the benchmark's ``overlap=1|0``; True on the CPU runs the same
+#: schedule in order, for the tests). Results are the same bit for bit either way
+OVERLAP: bool | None = None
+OVERLAP_MAX_PARTICLES = 16384
 #: status checks (a host synchronisation) at least this often, in steps
 CHECK_EVERY_STEPS = 5000
 
@@ -141,7 +147,6 @@ class Simulation:
         self._clockbuf = wp.zeros(2, dtype=wp.int64, device=dev)
         self._clocks = [self._clockbuf[0:1], self._clockbuf[1:2]]
         self._cur = 0  # which buffer (and clock slot) holds the current state
-        self.x_build = wp.array(x, dtype=vec3, device=dev)
         self.force = wp.zeros(R * n, dtype=vec2, device=dev)
         self.image = wp.zeros(R * n, dtype=wp.vec2i, device=dev)
         # grain forces on the inclusions, row step % rows (see keep_inclusion_force_history)
@@ -157,10 +162,28 @@ class Simulation:
         self.consts = wp.array(self._consts(self.gamma, self.tray, self.mass).astype(sc), dtype=vec4, device=dev)
         self.grid = wp.HashGrid(dim, dim, self._layers * R, device=dev, dtype=self.scalar)
         self.grid.reserve(R * n)
-        self.nbr_count = wp.zeros(R * n, dtype=wp.int32, device=dev)
-        self.nbr = wp.zeros((max_neighbors(cfg), R * n), dtype=wp.int32, device=dev)
+        # neighbour lists: buffer 0, and buffer 1 for the overlapped rebuild (see run()). Each
+        # buffer holds the positions it was built from (the skin check's reference), the lists
+        # and the grid order of its rebuild
+        self._overlap = self._choose_overlap()
+        self._lists = []
+        for _ in range(2 if self._overlap else 1):
+            self._lists.append(dict(
+                x_ref=wp.array(x, dtype=vec3, device=dev),
+                count=wp.zeros(R * n, dtype=wp.int32, device=dev),
+                nbr=wp.zeros((max_neighbors(cfg), R * n), dtype=wp.int32, device=dev),
+                order=wp.array(np.arange(R * n, dtype=np.int32), dtype=wp.int32, device=dev)))
+        self.x_build, self.nbr_count, self.nbr = (self._lists[0][k] for k in ("x_ref", "count", "nbr"))
         self._foreign = wp.zeros(R * n, dtype=wp.int32, device=dev)
         self._list_kernel = neighbor_list_kernel(self.scalar)
+        self._side = wp.Stream(dev) if self._overlap and wp.get_device(dev).is_cuda else None
+
+    def _choose_overlap(self) -> bool:
+        half = self.rebuild_every // 2
+        possible = self.rebuild_every % 2 == 0 and half >= 2
+        if OVERLAP is None:
+            return possible and wp.get_device(self.device).is_cuda and self.R * self.n <= OVERLAP_MAX_PARTICLES
+        return bool(OVERLAP) and possible
 
     def _with_layers(self, xy: np.ndarray) -> np.ndarray:
         x = np.empty((self.R * self.n, 3))
@@ -233,38 +256,69 @@ class Simulation:
         self._list_cut = S(cfg.neighbors.skin)
 
     # ------------------------------------------------------------------ stepping
-    def _rebuild(self):
-        self.grid.build(self.x, self.cell_width)
-        wp.copy(self.x_build, self.x)
+    def _build_lists(self, b: int):
+        # grid and lists of buffer b from its reference positions x_ref
+        lst = self._lists[b]
+        self.grid.build(lst["x_ref"], self.cell_width)
         p = self._params["run"]
         wp.launch(self._list_kernel, dim=self.R * self.n, device=self.device,
-                  inputs=[self.grid.id, self.x, self.radius, p.reach_extra, self._list_cut, p.L, self.n, self.n_incl],
-                  outputs=[self.nbr_count, self.nbr, self._foreign, self.status])
+                  inputs=[self.grid.id, lst["x_ref"], self.radius, p.reach_extra, self._list_cut, p.L, self.n,
+                          self.n_incl],
+                  outputs=[lst["count"], lst["nbr"], lst["order"], self._foreign, self.status])
 
-    def _launch_dynamics(self, mode: str, cur: int, nxt: int):
-        # one step kernel: state cur -> nxt
+    def _rebuild(self):
+        wp.copy(self.x_build, self.x)
+        self._build_lists(0)
+
+    def _launch_dynamics(self, mode: str, cur: int, nxt: int, b: int = 0, snap: int = -1):
+        # one step kernel: state cur -> nxt with list buffer b; snap >= 0: x(n) into buffer snap
         consts = self._relax_consts if mode == "quench" else self.consts
         p = self._params[mode]
+        lst = self._lists[b]
         wp.launch(self._kernels[mode], dim=self.R * self.n, device=self.device,
-                  inputs=[p, self.grid.id, self.nbr_count, self.nbr, self._clocks[cur], self.keys,
+                  inputs=[p, lst["order"], lst["count"], lst["nbr"], self._clocks[cur], self.keys,
                           consts, self.radius,
-                          self._xbuf[cur], self._vbuf[cur], self.x_build, self.frozen],
+                          self._xbuf[cur], self._vbuf[cur], lst["x_ref"], self.frozen, int(snap >= 0)],
                   outputs=[self._clocks[nxt], self._xbuf[nxt], self._vbuf[nxt], self.force,
-                           self.force_grains_on_incl, self.image, self.overlap_max, self.status])
+                           self.force_grains_on_incl, self.image, self.overlap_max, self.status,
+                           self._lists[snap]["x_ref"] if snap >= 0 else lst["x_ref"]])
 
-    def _launch_step(self, mode: str = "run"):
+    def _launch_step(self, mode: str = "run", b: int = 0, snap: int = -1):
         cur, nxt = self._cur, 1 - self._cur
-        self._launch_dynamics(mode, cur, nxt)
+        self._launch_dynamics(mode, cur, nxt, b, snap)
         if mode == "run":
             # observers see step n: x(n), v(n), F(x(n), v(n)) and the clock n (the old buffers)
             for ob in self.observers:
                 ob.launch_step(self)
         self._cur = nxt
 
+    def _overlapped_steps(self, steps: int):
+        # two halves of h steps; half k steps with the list built from x at the start of half
+        # k - 1 (buffer k % 2, valid for 2h = rebuild_every steps, the plain interval) while
+        # the list for half k + 1 is built from x at the start of half k, on a side stream on
+        # CUDA (in order on the CPU). Buffer 0 holds a valid list at entry (run() builds it)
+        h = steps // 2
+        main = wp.get_stream(self.device) if self._side is not None else None
+        for b in (0, 1):
+            self._launch_step("run", b, snap=1 - b)
+            if main is not None:
+                self._side.wait_stream(main)
+                with wp.ScopedStream(self._side):
+                    self._build_lists(1 - b)
+            else:
+                self._build_lists(1 - b)
+            for _ in range(h - 1):
+                self._launch_step("run", b)
+            if main is not None:
+                main.wait_stream(self._side)
+
     def _chunk(self, steps: int, mode: str = "run"):
-        self._rebuild()
-        for _ in range(steps):
-            self._launch_step(mode)
+        if self._overlap and mode == "run" and steps == self.rebuild_every:
+            self._overlapped_steps(steps)
+        else:
+            self._rebuild()
+            for _ in range(steps):
+                self._launch_step(mode)
         #: steps of the chunk whose end the observers' ``launch_chunk`` sees (rebuild_every, or fewer
         #: for the remainder of a run)
         self.chunk_steps = steps
@@ -346,6 +400,8 @@ class Simulation:
         full, rest = divmod(total, S)
         per_check = max(1, CHECK_EVERY_STEPS // S)
         done = 0
+        if self._overlap and full:
+            self._rebuild()  # the overlapped chunks start from a list in buffer 0
         while done < full:
             k = min(per_check, full - done)
             self._replay_chunks(k)
