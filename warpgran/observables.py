@@ -33,7 +33,7 @@ from .space import minimum_image
 #: jumps): one thread per realisation looping over ~1000 grains was a chain of dependent loads
 #: of ~100 us on an H100, most of a step's cost at small batches (docs/benchmarks.md). The sums
 #: are fixed-order for a given value, so results do not depend on the batch
-REDUCE_LANES = 256
+REDUCE_LANES = 256  # a power of two (the profile's cells are dealt to lanes by c & (lanes - 1))
 
 
 class Accumulator:
@@ -312,10 +312,10 @@ def field_every(cfg: Config, rebuild_every: int) -> int:
     0 (auto): the smallest multiple of the rebuild interval that divides the steps per cycle and
     gives at most 32 samples per cycle, so that every tray phase is sampled alike; where that
     leaves fewer than 8 samples per cycle (no divisor of the chunks per cycle between 8 and 32,
-    e.g. a prime above 32), every chunk. Both kernels
-    loop over a realisation's grains in one thread (deterministic sums); sampling at every chunk
-    cost 3.5x at one realisation on an H100 (docs/benchmarks.md), and samples 0.04 tau apart
-    are already correlated.
+    e.g. a prime above 32), every chunk. Sampling at every chunk cost 3.5x at one realisation on
+    an H100 when these kernels summed a realisation's grains in one thread (docs/benchmarks.md;
+    they now use a block of :data:`REDUCE_LANES` lanes), and samples 0.04 tau apart are already
+    correlated.
     """
     S, spc = rebuild_every, cfg.steps_per_cycle
     if cfg.measure.field_every:
@@ -488,18 +488,21 @@ def _profile_kernel(scalar, n_incl: int):
         v: wp.array(dtype=vec2),
         mass: wp.array(dtype=wp.float64),
         area: wp.array(dtype=wp.float64),
+        cell_of: wp.array(dtype=wp.int32),
         # outputs
         acc: wp.array4d(dtype=wp.float64),
         samples: wp.array(dtype=wp.float64),
     ):
-        g = wp.tid()
+        g, lane = wp.tid()
         step = clock[0]
+        # the gate is the same for the whole block (one clock): it returns or bins together
         if step < p.start:
             return
         if (step - p.start) % p.every != wp.int64(0):
             return
         base = g * p.n
         L = p.L
+        lanes = wp.block_dim()
         # strip origin and axis: pair midpoint and rhat = (X_b - X_a)/|X_b - X_a|
         ox = wp.float64(0.5) * L
         oy = wp.float64(0.5) * L
@@ -520,33 +523,43 @@ def _profile_kernel(scalar, n_incl: int):
             ey = ry / rn
             ox = ox + wp.float64(0.5) * rx
             oy = oy + wp.float64(0.5) * ry
-        # one thread per realisation, grains in index order: deterministic float64 sums
-        sm = wp.float64(0.0)
-        px = wp.float64(0.0)
-        py = wp.float64(0.0)
-        for j in range(n_incl, p.n):
+        # a block per realisation. V_cm: strided shares, a tree over lanes (see bed energies)
+        s = wp.vec3d()
+        for j in range(n_incl + lane, p.n, lanes):
             mj = mass[base + j]
             vj = v[base + j]
-            sm += mj
-            px += mj * wp.float64(vj[0])
-            py += mj * wp.float64(vj[1])
-        sm = wp.max(sm, wp.float64(1.0e-300))  # no grains: nothing is binned below
-        vcx = px / sm
-        vcy = py / sm
+            s = s + wp.vec3d(mj, mj * wp.float64(vj[0]), mj * wp.float64(vj[1]))
+        # each lane finds the cell of its share of the grains (-1: outside the strip)
         half_s = wp.float64(0.5) * wp.float64(p.ns) * p.cell
         half_u = wp.float64(0.5) * wp.float64(p.nu) * p.cell
-        for j in range(n_incl, p.n):
+        for j in range(n_incl + lane, p.n, lanes):
             i = base + j
             xi = x[i]
             dx = wp.float64(xi[0]) - ox
             dy = wp.float64(xi[1]) - oy
             dx = dx - L * wp.round(dx / L)
             dy = dy - L * wp.round(dy / L)
-            s = dx * ex + dy * ey
+            sa = dx * ex + dy * ey
             u = -dx * ey + dy * ex  # along that = rhat rotated by +pi/2
-            a = int(wp.floor((s + half_s) / p.cell))
+            a = int(wp.floor((sa + half_s) / p.cell))
             b = int(wp.floor((u + half_u) / p.cell))
+            c = int(-1)
             if a >= 0 and a < p.ns and b >= 0 and b < p.nu:
+                c = a * p.nu + b
+            cell_of[i] = c
+        # the tree is also the block's barrier: every cell_of of the realisation is written
+        tot = wp.tile_sum(wp.tile(s, preserve_type=True))[0]
+        sm = wp.max(tot[0], wp.float64(1.0e-300))  # no grains: nothing is binned below
+        vcx = tot[1] / sm
+        vcy = tot[2] / sm
+        # cell c belongs to lane c mod lanes (a power of two), which adds its grains in index
+        # order: the same float64 sums, in the same order, as one thread binning every grain
+        for j in range(n_incl, p.n):
+            i = base + j
+            c = cell_of[i]
+            if c >= 0 and (c & (lanes - 1)) == lane:
+                a = c / p.nu
+                b = c - a * p.nu
                 vj = v[i]
                 vx = wp.float64(vj[0])
                 vy = wp.float64(vj[1])
@@ -555,7 +568,8 @@ def _profile_kernel(scalar, n_incl: int):
                 acc[g, a, b, 1] = acc[g, a, b, 1] + area[i]
                 acc[g, a, b, 2] = acc[g, a, b, 2] + wp.float64(0.5) * mj * (vx * vx + vy * vy)
                 acc[g, a, b, 3] = acc[g, a, b, 3] + wp.float64(0.5) * mj * ((vx - vcx) * (vx - vcx) + (vy - vcy) * (vy - vcy))
-        samples[g] = samples[g] + wp.float64(1.0)
+        if lane == 0:
+            samples[g] = samples[g] + wp.float64(1.0)
 
     return ProfileParams, accumulate_profile
 
@@ -595,10 +609,12 @@ class Profiles(Accumulator):
         self.area = wp.array(np.pi * sim.diameter**2 / 4.0, dtype=wp.float64, device=sim.device)
         self.acc = wp.zeros((sim.R, geo["ns"], geo["nu"], len(PROFILE_COLUMNS)), dtype=wp.float64, device=sim.device)
         self.samples = wp.zeros(sim.R, dtype=wp.float64, device=sim.device)
+        self.cell_of = wp.zeros(sim.R * sim.n, dtype=wp.int32, device=sim.device)  # scratch: a grain's cell
 
     def launch_chunk(self, sim: Simulation):
-        wp.launch(self.kernel, dim=sim.R, device=sim.device,
-                  inputs=[self.p, sim.clock, sim.x, sim.v, self.mass, self.area], outputs=[self.acc, self.samples])
+        wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=REDUCE_LANES, device=sim.device,
+                        inputs=[self.p, sim.clock, sim.x, sim.v, self.mass, self.area, self.cell_of],
+                        outputs=[self.acc, self.samples])
 
     def _results(self):
         return {"profile": self.acc, "profile_samples": self.samples}
