@@ -4,6 +4,7 @@ import ast
 import pathlib
 
 import numpy as np
+import pytest
 from scipy.signal import lfilter
 
 from warpgran import analysis as an
@@ -400,3 +401,19 @@ def test_bed_energy_stats():
     assert abs(st["e_k"] - 3.0) < 4 * st["e_k_err"] and abs(st["e_k_minus_t_k"] - 2.0) < 4 * st["e_k_minus_t_k_err"]
     # 1600 independent samples of sd 0.1: error 0.0025, estimated from 16 realisations (18% scatter)
     assert abs(st["e_k_err"] / 0.0025 - 1) < 3 * 0.18
+
+
+def test_contact_density_counts_the_contact_annulus_only():
+    L, diameter = 32.0, 1.5
+    geo = an.landscape_geometry(L, 0.05)
+    pol = np.zeros((2, geo["n_r"] + 1, 6), dtype=np.int64)
+    edges = 0.05 * np.arange(geo["n_r"] + 1)
+    k = int(round(1.45 / 0.05))  # the bin [1.45, 1.5): inside d in [-0.1, 0.1)
+    pol[0, k, 2] = 5
+    pol[0, k - 2, 0] = 7  # [1.35, 1.4): d < -0.1, outside
+    pol[0, k + 3, 5] = 7  # [1.6, 1.65): d >= 0.1, outside
+    pol[0, -1, 0] = 5  # r >= L/2: counts toward the samples only
+    pol[1, 100, 3] = 10  # far apart: density 0 at contact
+    area = np.pi * (1.6 ** 2 - 1.4 ** 2)
+    assert edges[k] == pytest.approx(1.45)
+    np.testing.assert_allclose(an.contact_density(pol, L, diameter), [5 / (24 * area), 0.0], rtol=1e-12)

@@ -78,6 +78,26 @@ def test_landscape_matches_numpy_and_is_gated():
     assert res["pair_landscape"].sum() == sim.R and res["pair_polar"].sum() == sim.R
 
 
+def test_landscape_every_samples_each_chunk_multiple_of_the_measured_cycles():
+    cfg = make_cfg(inclusions__mode="free", run__realisations=3, run__cycles=2)
+    S = Simulation(cfg, relax=False).rebuild_every
+    spc = cfg.steps_per_cycle
+    every = next(k * S for k in range(2, spc) if spc % (k * S) == 0)  # 80 at dt = 5e-4: a multiple of S dividing the cycle
+    cfg = cfg.replace([f"measure.landscape_every={every}"])
+    sim = Simulation(cfg, relax=False)
+    acc = PairLandscape(sim)
+    t0 = cfg.run.transient_cycles * sim.spc
+    t1 = t0 + cfg.run.cycles * sim.spc
+    sampled = [step for step in range(0, t1 + 3 * S, S) if t0 < step <= t1 and (step - t0) % every == 0]
+    for step in range(0, t1 + 3 * S, S):  # every chunk end, transient and after the end included
+        set_clock(sim, step)
+        acc.launch_chunk(sim)
+    assert len(sampled) == cfg.run.cycles * sim.spc // every
+    assert acc.results()["pair_polar"].sum() == len(sampled) * sim.R
+    with pytest.raises(wg.ConfigError, match="measure.landscape_every"):
+        PairLandscape(Simulation(cfg.replace([f"measure.landscape_every={S + 1}"]), relax=False))
+
+
 # ------------------------------------------------------------------ strip profiles
 
 

@@ -160,9 +160,13 @@ def test_pareto_smoke(tmp_path):
     tc = None
     for r in [ref] + rows:
         assert r["realisations"] == P_REAL
-        for key in ("t_k", "t_k_se", "F_r", "F_r_se", "wall_s"):
+        for key in ("t_k", "t_k_se", "F_r", "F_r_se", "P0", "P0_se", "wall_s", "wall_free_s"):
             assert math.isfinite(r[key]), (key, r)
-        assert r["wall_s"] > 0
+        assert r["wall_s"] > 0 and r["wall_free_s"] > 0
+        # a density [sigma_g^-2] of pairs that start at contact: positive, and below the 1/area
+        # of the contact annulus (all samples in it)
+        assert 0 < r["P0"] < 1 / (math.pi * ((1.5 + 0.1) ** 2 - (1.5 - 0.1) ** 2))
+        assert r["landscape_every"] > 0 and round(1 / r["dt"]) % r["landscape_every"] == 0
         assert r["t_k"] > 0  # a ratio of kinetic energies
         assert r["t_k_se"] > 0 and r["F_r_se"] > 0  # two independent noisy realisations differ
         assert r["particle_steps"] == P_REAL * n * P_CYCLES * round(1 / r["dt"])  # exact integers
@@ -170,15 +174,16 @@ def test_pareto_smoke(tmp_path):
         tc = tc or r["dt"] / r["dt_over_tc"]
         assert r["dt"] / r["dt_over_tc"] == pytest.approx(tc, rel=1e-12)
     for r in rows:
-        for key in ("t_k", "F_r"):
+        for key in pareto.OBSERVABLES:
             # the documented definitions, recomputed from the written values (JSON round-trips
             # doubles exactly, so 1e-12 covers only the order of float64 operations)
             assert r[f"{key}_bias"] == pytest.approx(r[key] - ref[key], rel=1e-12, abs=1e-12)
             assert r[f"{key}_bias_se"] == pytest.approx(math.hypot(r[f"{key}_se"], ref[f"{key}_se"]), rel=1e-12)
-            T1 = r["wall_s"] * (r[f"{key}_se"] / (0.01 * abs(ref[key]))) ** 2
+            wall = r["wall_free_s"] if key == "P0" else r["wall_s"]
+            T1 = wall * (r[f"{key}_se"] / (0.01 * abs(ref[key]))) ** 2
             assert r[f"{key}_T1"] == pytest.approx(T1, rel=1e-12)
-            assert math.isfinite(r[f"{key}_T1"]) and r[f"{key}_T1"] > 0
-    for key in ("t_k", "F_r"):
+            assert math.isfinite(r[f"{key}_T1"]) and r[f"{key}_T1"] >= 0
+    for key in pareto.OBSERVABLES:
         assert pareto.pareto_front(rows, key)  # a non-empty set of points always has a front
     if plot is not None:
         assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -257,6 +257,23 @@ def radial_density(polar: np.ndarray, L: float, diameter: float = INCLUSION_DIAM
     return {"r": r, "d": r - diameter, "P": P, "P_err": err, "samples": float(n_per.sum())}
 
 
+def contact_density(polar: np.ndarray, L: float, diameter: float = INCLUSION_DIAMETER,
+                    half_width: float = 0.1) -> np.ndarray:
+    """Per realisation density at contact P(d = 0) [sigma_g^-2] of the free pair, shape (R,).
+
+    Counts of ``pair_polar`` (R, n_r + 1, n_alpha) with r in [diameter - w, diameter + w), w =
+    ``half_width`` [sigma_g] rounded out to whole radial bins (overlapping contacts included),
+    over (the realisation's samples x the annulus area); averaged over the angle.
+    """
+    pol = np.asarray(polar, dtype=np.float64)
+    edges, _ = _polar_bins(pol, L)
+    tol = 1e-6 * (edges[1] - edges[0])  # an edge within rounding of d -/+ w is that edge
+    lo = max(int(np.searchsorted(edges, diameter - half_width + tol, side="right")) - 1, 0)
+    hi = min(int(np.searchsorted(edges, diameter + half_width - tol, side="left")), len(edges) - 1)
+    area = np.pi * (edges[hi] ** 2 - edges[lo] ** 2)
+    return pol[:, lo:hi].sum(axis=(1, 2)) / (pol.sum(axis=(1, 2)) * area)
+
+
 def radial_density_from_landscape(hist: np.ndarray, L: float, r_edges: np.ndarray) -> np.ndarray:
     """Angle average of the 2D landscape density over the cells whose centres fall in each annulus."""
     dens = landscape_density(hist, L)

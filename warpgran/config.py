@@ -167,6 +167,9 @@ class Measure:
                               lo=0.0, lo_open=True, hi=1.0)
     angle_bins: int = _f(18, "free pair: bins of the folded angle alpha in [0, pi/2] (polar histogram)",
                          lo=1, kind=int)
+    landscape_every: int = _f(0, "free pair: steps between landscape samples; 0 = once per cycle at "
+                              "sample_phase, else a multiple of the rebuild interval dividing the cycle",
+                              lo=0, kind=int)
     profiles: str = _f("auto", "strip profiles along the inclusion axis: auto (fixed and single scenes), on, off",
                        choices=("auto", "on", "off"))
     profile_cell: float = _f(0.2, "profile cell size along and across the axis [sigma_g]", lo=0.0, lo_open=True, hi=1.0)

@@ -332,6 +332,20 @@ def field_every(cfg: Config, rebuild_every: int) -> int:
     return S
 
 
+def landscape_every(cfg: Config, rebuild_every: int) -> int:
+    """Steps between free-pair landscape samples: ``measure.landscape_every``, 0 for once a cycle.
+
+    A non-zero value must be a multiple of the rebuild interval (samples are taken at chunk ends)
+    and divide the steps per cycle (every tray phase sampled alike); the samples are then at
+    steps transient_end + k every, k = 1 .. cycles spc / every.
+    """
+    k, S, spc = cfg.measure.landscape_every, rebuild_every, cfg.steps_per_cycle
+    if k and (k % S or spc % k):
+        raise ConfigError(f"measure.landscape_every = {k}: must be a multiple of the rebuild interval {S} "
+                          f"that divides the {spc} steps per cycle")
+    return k
+
+
 def sample_step(cfg: Config, rebuild_every: int) -> int:
     """Step within the cycle (0 <= s < steps_per_cycle) of once-per-cycle samples.
 
@@ -379,6 +393,9 @@ def _landscape_kernel(scalar):
         n_r: int
         bin_r: wp.float64
         n_alpha: int
+        every: wp.int64  # measure.landscape_every (0: once per cycle)
+        first: wp.int64  # end of the transient
+        last: wp.int64  # end of the measured cycles
 
     @wp.kernel(enable_backward=False, module="unique")
     def accumulate_landscape(
@@ -391,11 +408,18 @@ def _landscape_kernel(scalar):
     ):
         g = wp.tid()
         step = clock[0]
-        # once per cycle, at the chunk end nearest the sample phase, inside the measured window
-        if step < p.start or step >= p.end:
-            return
-        if step % p.spc != p.phase_step:
-            return
+        if p.every > wp.int64(0):
+            # every `every` steps of the measured cycles (transient_end, transient_end + cycles spc]
+            if step <= p.first or step > p.last:
+                return
+            if (step - p.first) % p.every != wp.int64(0):
+                return
+        else:
+            # once per cycle, at the chunk end nearest the sample phase, inside the measured window
+            if step < p.start or step >= p.end:
+                return
+            if step % p.spc != p.phase_step:
+                return
         xa = x[g * p.n]
         xb = x[g * p.n + 1]
         # r = X_a - X_b, minimum image (MODEL.md, dimer geometry)
@@ -423,7 +447,8 @@ class PairLandscape(Accumulator):
     """Free-pair histograms of r = X_a - X_b (MODEL.md, Measurements 1-3).
 
     Sampled once per tray cycle at step ``s`` of the cycle (see :func:`sample_step`) for the
-    ``run.cycles`` measured cycles. Results:
+    ``run.cycles`` measured cycles, or every ``measure.landscape_every`` steps of them
+    (:func:`landscape_every`). Results:
 
     * ``pair_landscape`` (nb, nb) int64, reduction "sum": counts of (r_x, r_y) in bins of width
       ``L/nb`` on [-L/2, L/2]^2, index ``[i_x, i_y]`` (raw, unfolded).
@@ -449,6 +474,9 @@ class PairLandscape(Accumulator):
         p.n_r = geo["n_r"]
         p.bin_r = geo["bin_r"]
         p.n_alpha = cfg.measure.angle_bins
+        p.every = landscape_every(cfg, sim.rebuild_every)
+        p.first = cfg.run.transient_cycles * sim.spc
+        p.last = p.first + cfg.run.cycles * sim.spc
         self.p = p
         self.hist = wp.zeros((geo["nb"], geo["nb"]), dtype=wp.int64, device=sim.device)
         self.polar = wp.zeros((sim.R, geo["n_r"] + 1, cfg.measure.angle_bins), dtype=wp.int64, device=sim.device)

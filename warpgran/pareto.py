@@ -4,8 +4,12 @@
 
 For each integrator variant (scheme x tray_time), time step (t_c/12 to t_c/100) and precision,
 one batch of fixed-pair realisations (d = 0, alpha = 0, the paper's phi = 0.75, A0 = 1.5, L = 32)
-is run through the same protocol, and two observables are measured with standard errors across
-realisations: the grains' relative kinetic energy <t_k> and the radial force at contact F_r.
+and one of free pairs are run through the same protocol, and three observables are measured with
+standard errors across realisations: the grains' relative kinetic energy <t_k> and the radial
+force at contact F_r (fixed pair), and the free pair's density at contact P(d = 0) (see
+:func:`warpgran.analysis.contact_density`; the pairs start at contact, d_min = d_max = 0, and the landscape is
+sampled at every tray phase alike, ``measure.landscape_every``, so over a short run P(d = 0) is
+the density at contact of pairs that started there, the same quantity for every row).
 The reference is the paper's scheme in float64 at dt = 1/16000 (t_c/195), with its own error
 bar. For each row the table gives the bias against the reference (with its combined error), the
 wall time, and the wall time of the measured cycles (the transient, which compiles and captures, is not
@@ -26,42 +30,60 @@ import time
 
 import warp as wp
 
-from .analysis import PAIR_COLUMNS, BED_COLUMNS
+import numpy as np
+
+from .analysis import PAIR_COLUMNS, BED_COLUMNS, contact_density
 from .config import load_config
-from .observables import Measurement
+from .neighbors import rebuild_interval
+from .observables import Measurement, field_every
 from .simulation import resolve_device
 
 REFERENCE = ("paper", "start", 6.25e-5, "float64")
 DTS = (1e-3, 5e-4, 2.5e-4, 2e-4, 1.25e-4)
+OBSERVABLES = ("t_k", "F_r", "P0")
 
 
-def measure(device: str, scheme: str, tray_time: str, dt: float, precision: str, realisations: int,
-            L: float, cycles: int, transient: int) -> dict:
-    """One row: mean and standard error of t_k and F_r across realisations, and the wall time."""
-    cfg = load_config(None, [
-        "inclusions.mode=fixed", "inclusions.d=0.0", "inclusions.alpha=0.0", f"box.L={L}",
-        f"integrator.scheme={scheme}", f"integrator.tray_time={tray_time}", f"run.dt={dt}",
-        f"run.precision={precision}", f"run.realisations={realisations}", f"run.cycles={cycles}",
-        f"run.transient_cycles={transient}", "measure.profiles=off",
-        "measure.jumps=off"])
+def _timed_run(cfg, realisations: int, device: str, transient: int):
     m = Measurement(cfg, range(realisations), device=device)
     m.advance(transient)  # compiles, captures and settles: not timed
     wp.synchronize_device(m.sim.device)
     t0 = time.perf_counter()
     m.advance()
     wp.synchronize_device(m.sim.device)
-    wall = time.perf_counter() - t0
+    return m, time.perf_counter() - t0
+
+
+def _mean_se(values: np.ndarray) -> tuple[float, float]:
+    return float(values.mean()), float(values.std(ddof=1) / math.sqrt(len(values)))
+
+
+def measure(device: str, scheme: str, tray_time: str, dt: float, precision: str, realisations: int,
+            L: float, cycles: int, transient: int) -> dict:
+    """One row: mean and standard error across realisations of t_k, F_r and P(d = 0), and wall times.
+
+    ``wall_s`` is the fixed pair's (t_k, F_r), ``wall_free_s`` the free pair's (P0).
+    """
+    common = [f"box.L={L}", f"integrator.scheme={scheme}", f"integrator.tray_time={tray_time}", f"run.dt={dt}",
+              f"run.precision={precision}", f"run.realisations={realisations}", f"run.cycles={cycles}",
+              f"run.transient_cycles={transient}", "measure.profiles=off", "measure.jumps=off"]
+    cfg = load_config(None, ["inclusions.mode=fixed", "inclusions.d=0.0", "inclusions.alpha=0.0"] + common)
+    m, wall = _timed_run(cfg, realisations, device, transient)
     r = m.results()
     pf = r["pair_forces"]
     fr = pf[:, PAIR_COLUMNS.index("F_r")] / pf[:, PAIR_COLUMNS.index("count")]
     be = r["bed_energies"]
     tk = be[:, BED_COLUMNS.index("t_k")] / be[:, BED_COLUMNS.index("count")]
-    R = len(fr)
-    return {"scheme": scheme, "tray_time": tray_time, "dt": dt, "dt_over_tc": dt / cfg.contact_time_min,
-            "precision": precision, "realisations": R, "wall_s": wall,
-            "particle_steps": R * m.sim.n * cycles * cfg.steps_per_cycle,
-            "t_k": float(tk.mean()), "t_k_se": float(tk.std(ddof=1) / math.sqrt(R)),
-            "F_r": float(fr.mean()), "F_r_se": float(fr.std(ddof=1) / math.sqrt(R))}
+    free = load_config(None, ["inclusions.mode=free", "inclusions.d_min=0.0", "inclusions.d_max=0.0"] + common)
+    every = field_every(free, rebuild_interval(free))  # every tray phase alike, about 25 a cycle
+    free = free.replace([f"measure.landscape_every={every}"])
+    mf, wall_free = _timed_run(free, realisations, device, transient)
+    p0 = contact_density(mf.results()["pair_polar"], L, free.inclusions.diameter)
+    row = {"scheme": scheme, "tray_time": tray_time, "dt": dt, "dt_over_tc": dt / cfg.contact_time_min,
+           "precision": precision, "realisations": len(fr), "wall_s": wall, "wall_free_s": wall_free,
+           "particle_steps": len(fr) * m.sim.n * cycles * cfg.steps_per_cycle, "landscape_every": every}
+    for key, values in (("t_k", tk), ("F_r", fr), ("P0", p0)):
+        row[key], row[f"{key}_se"] = _mean_se(values)
+    return row
 
 
 def pareto_front(rows: list[dict], key: str) -> list[int]:
@@ -101,24 +123,27 @@ def main(argv=None) -> int:
           flush=True)
     ref = measure(scheme=REFERENCE[0], tray_time=REFERENCE[1], dt=REFERENCE[2], precision=REFERENCE[3], **common)
     print(f"# reference {REFERENCE}: t_k = {ref['t_k']:.4f} +- {ref['t_k_se']:.4f}, "
-          f"F_r = {ref['F_r']:.3f} +- {ref['F_r_se']:.3f}, wall {ref['wall_s']:.1f} s", flush=True)
+          f"F_r = {ref['F_r']:.3f} +- {ref['F_r_se']:.3f}, P(d=0) = {ref['P0']:.4f} +- {ref['P0_se']:.4f}, "
+          f"wall {ref['wall_s']:.1f} + {ref['wall_free_s']:.1f} s", flush=True)
     rows = []
     print(f"# {'scheme':16s} {'tray':8s} {'dt':>9s} {'t_c/dt':>6s} {'prec':8s} {'wall_s':>7s} "
-          f"{'t_k bias':>16s} {'T1%(t_k)':>9s} {'F_r bias':>16s} {'T1%(F_r)':>9s}")
+          f"{'t_k bias':>16s} {'T1%(t_k)':>9s} {'F_r bias':>16s} {'T1%(F_r)':>9s} {'P0 bias':>16s} {'T1%(P0)':>9s}")
     for scheme in a.schemes.split(","):
         for tray in a.tray_times.split(","):
             for prec in a.precisions.split(","):
                 for dt in [float(d) for d in a.dts.split(",")]:
                     r = measure(scheme=scheme, tray_time=tray, dt=dt, precision=prec, **common)
-                    for key in ("t_k", "F_r"):
+                    for key in OBSERVABLES:
+                        wall = r["wall_free_s"] if key == "P0" else r["wall_s"]
                         r[f"{key}_bias"] = r[key] - ref[key]
                         r[f"{key}_bias_se"] = math.hypot(r[f"{key}_se"], ref[f"{key}_se"])
-                        r[f"{key}_T1"] = r["wall_s"] * (r[f"{key}_se"] / (0.01 * abs(ref[key]))) ** 2
+                        r[f"{key}_T1"] = wall * (r[f"{key}_se"] / (0.01 * abs(ref[key]))) ** 2
                     rows.append(r)
                     print(f"  {scheme:16s} {tray:8s} {dt:9.3g} {1 / r['dt_over_tc']:6.0f} {prec:8s} {r['wall_s']:7.2f} "
                           f"{r['t_k_bias']:+8.4f}+-{r['t_k_bias_se']:.4f} {r['t_k_T1']:9.3g} "
-                          f"{r['F_r_bias']:+8.2f}+-{r['F_r_bias_se']:.2f} {r['F_r_T1']:9.3g}", flush=True)
-    for key in ("t_k", "F_r"):
+                          f"{r['F_r_bias']:+8.2f}+-{r['F_r_bias_se']:.2f} {r['F_r_T1']:9.3g} "
+                          f"{r['P0_bias']:+8.4f}+-{r['P0_bias_se']:.4f} {r['P0_T1']:9.3g}", flush=True)
+    for key in OBSERVABLES:
         front = pareto_front(rows, key)
         print(f"# Pareto front for {key}: " + "; ".join(
             f"{rows[i]['scheme']}/{rows[i]['tray_time']}/{rows[i]['precision']} dt={rows[i]['dt']:.3g}" for i in front))
@@ -129,8 +154,8 @@ def main(argv=None) -> int:
     if a.plot:
         from matplotlib.figure import Figure
 
-        fig = Figure(figsize=(10, 4))
-        for ax, key in zip(fig.subplots(1, 2), ("t_k", "F_r")):
+        fig = Figure(figsize=(15, 4))
+        for ax, key in zip(fig.subplots(1, 3), OBSERVABLES):
             for scheme, mk in zip(a.schemes.split(","), "osd^v"):
                 sel = [r for r in rows if r["scheme"] == scheme and r["precision"] == "float32"
                        and r["tray_time"] == "midpoint"] or [r for r in rows if r["scheme"] == scheme]
