@@ -26,6 +26,12 @@ if it fails. The rebuild interval is the largest divisor of the steps per cycle 
 thermal standard deviations plus 1: a factor 1.5 of margin (at the defaults a grain may move
 at 37 sigma_g/tau, 2.5 times the fastest grain seen in 1e8 particle-steps of the paper's bed,
 docs/benchmarks.md).
+
+Each list is kept in ascending particle index, so the step kernel adds a particle's contact
+forces in index order whichever valid list it walks: a trajectory is the same bit for bit for
+any rebuild interval and schedule (tested). That allows the overlapped rebuild of
+:class:`~warpgran.simulation.Simulation` (small batches on CUDA): the list for the next half
+interval is built on a side stream, from a snapshot of the positions, while the steps run.
 """
 
 import functools
