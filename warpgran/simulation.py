@@ -381,6 +381,14 @@ class Simulation:
                 swap A and B
             observers' per-chunk kernels (they see the state after the chunk; gated on the clock)
 
+        Overlapped rebuild (on CUDA for batches of at most ``OVERLAP_MAX_PARTICLES`` particles,
+        where a step leaves most of the GPU idle; see :data:`OVERLAP`): the chunk is two halves
+        of ``rebuild_every / 2`` steps; the first step of a half also copies x into the other
+        list buffer, whose grid and lists are then built on a side stream while the half's
+        remaining steps run with the list built at the start of the previous half (valid for
+        ``rebuild_every`` steps, as in the plain schedule). The lists are in index order, so
+        both schedules give the same trajectory bit for bit.
+
         Observers gate themselves on the device clock, so the same graph serves every chunk.
         Add observers before the first ``run`` (or call :meth:`invalidate_graph`).
 
