@@ -182,7 +182,10 @@ class Simulation:
         half = self.rebuild_every // 2
         possible = self.rebuild_every % 2 == 0 and half >= 2
         if OVERLAP is None:
-            return possible and wp.get_device(self.device).is_cuda and self.R * self.n <= OVERLAP_MAX_PARTICLES
+            # halves of fewer than 8 steps are shorter than a side rebuild (on an H100 at R = 8,
+            # dt = 1e-3, halves of 4 steps: 29.2 against 22.2 us/step without, docs/benchmarks.md)
+            return (possible and half >= 8 and wp.get_device(self.device).is_cuda
+                    and self.R * self.n <= OVERLAP_MAX_PARTICLES)
         return bool(OVERLAP) and possible
 
     def _with_layers(self, xy: np.ndarray) -> np.ndarray:
