@@ -136,3 +136,23 @@ def test_render_from_a_real_measurement(tmp_path):
     paths = plot.render(recs, tmp_path)
     names = {p.name for p in paths}
     assert {"fig2_landscape.png", "fig6_forces.png", "fig10_profiles_0.png", "fig12_jumps.png"} <= names
+
+
+def test_jump_figure_of_a_whole_sweep_saves():
+    # 32 conditions (fig11's phi x A0 sweep records jumps at every point): a legend of 32 lines
+    # inside a 3-inch panel collapsed the axes and savefig failed (OverflowError on the log axis)
+    rng = np.random.default_rng(32)
+    centres = np.linspace(-4.0, 4.0, 400)  # the default jump range and bin: 400 bins of 0.02
+    dists, stats = [], []
+    for k in range(32):
+        var = 0.003 * (1 + k)  # down to a caged bed's
+        P = rng.poisson(1e5 * 0.02 * np.exp(-centres ** 2 / (2 * var)) / np.sqrt(2 * np.pi * var)) / (1e5 * 0.02)
+        dists.append({"centres": centres, "P_xy": np.stack([P, P]), "P_xy_err": np.stack([0.1 * P, 0.1 * P])})
+        st = {f"{q}_{a}": v for a in "xy" for q, v in (("mean", 0.0), ("var", var), ("kurtosis", 0.1))}
+        st.update({f"kurtosis_{a}_err": 0.05 for a in "xy"})
+        stats.append(st)
+    import io
+    buf = io.BytesIO()
+    labels = [f"phi={0.5 + 0.05 * (k // 4):g}, A0={(0.5, 0.75, 1.0, 1.5)[k % 4]:g}" for k in range(32)]
+    plot.fig_jumps(dists, stats, labels).savefig(buf, format="png")
+    assert buf.getbuffer().nbytes > 1000

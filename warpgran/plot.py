@@ -267,7 +267,12 @@ def fig_jumps(dists: Sequence[dict], stats: Sequence[dict], labels: Sequence[str
     """Fig. 12: P(Delta_x), P(Delta_y) (log scale) with Gaussians of the measured variance
     (dashed), excess kurtosis in the legend; MSD against lag (right) when given."""
     n = 3 if msds else 2
-    fig = Figure(figsize=(3.4 * n, 3.0), layout="constrained")
+    # many conditions (a whole phi x A0 sweep): the legend goes below the panels, two columns,
+    # and the figure grows with it (inside a panel it squeezed the axes to zero size, and the
+    # log axes could not be drawn)
+    below = len(dists) > 6
+    fig = Figure(figsize=(3.4 * n, 3.0 + (0.11 * math.ceil(len(dists) / 2) if below else 0.0)),
+                 layout="constrained")
     axes = fig.subplots(1, n)
     for dist, st, lab, col in zip(dists, stats, labels, _colors(len(dists))):
         for k, ax in enumerate(axes[:2]):
@@ -282,7 +287,10 @@ def fig_jumps(dists: Sequence[dict], stats: Sequence[dict], labels: Sequence[str
             ax.set_yscale("log")
             ax.set_xlabel(f"Delta_{ax_} [sigma_g]")
             ax.set_ylabel(f"P(Delta_{ax_})")
-    axes[0].legend(fontsize=6)
+    if below:
+        fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=2, fontsize=6)
+    else:
+        axes[0].legend(fontsize=6)
     if msds:
         for cur, lab, col in zip(msds, labels, _colors(len(msds))):
             axes[2].errorbar(cur["lag"], cur["msd"], yerr=cur["msd_err"], fmt="o-", ms=3, color=col, label=lab)
