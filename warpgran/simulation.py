@@ -47,7 +47,8 @@ GATHER = 4
 #: True or False forces them (the benchmark's ``overlap=1|0``; True on the CPU runs the same
 #: schedule in order, for the tests). Results are the same bit for bit either way
 OVERLAP: bool | None = None
-OVERLAP_MAX_PARTICLES = 16384
+#: measured on an H100 (docs/benchmarks.md): faster at every batch up to R = 64 (62400 particles)
+OVERLAP_MAX_PARTICLES = 65536
 #: status checks (a host synchronisation) at least this often, in steps
 CHECK_EVERY_STEPS = 5000
 
