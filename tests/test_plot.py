@@ -154,5 +154,10 @@ def test_jump_figure_of_a_whole_sweep_saves():
     import io
     buf = io.BytesIO()
     labels = [f"phi={0.5 + 0.05 * (k // 4):g}, A0={(0.5, 0.75, 1.0, 1.5)[k % 4]:g}" for k in range(32)]
-    plot.fig_jumps(dists, stats, labels).savefig(buf, format="png")
+    fig = plot.fig_jumps(dists, stats, labels)
+    fig.savefig(buf, format="png")
     assert buf.getbuffer().nbytes > 1000
+    # the Gaussians are drawn only down to (0.3 of) the smallest measured density, not to 1e-240
+    p_min = min(d["P_xy"][0][d["P_xy"][0] > 0].min() for d in dists)
+    dashed = [ln for ln in fig.axes[0].lines if ln.get_linestyle() == "--"]
+    assert len(dashed) == 32 and all(np.min(ln.get_ydata()) >= 0.3 * p_min for ln in dashed if len(ln.get_ydata()))

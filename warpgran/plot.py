@@ -279,11 +279,17 @@ def fig_jumps(dists: Sequence[dict], stats: Sequence[dict], labels: Sequence[str
             ax_ = "xy"[k]
             P, E = dist["P_xy"][k], dist["P_xy_err"][k]
             m = P > 0
-            ax.errorbar(dist["centres"][m], P[m], yerr=E[m], fmt=".", ms=2, color=col,
+            # a bin of one count has E = P: its lower bar would reach 0, -inf on the log axis
+            low = np.minimum(E[m], 0.9 * P[m])
+            ax.errorbar(dist["centres"][m], P[m], yerr=[low, E[m]], fmt=".", ms=2, color=col,
                         label=f"{lab}: kurt = {st['kurtosis_' + ax_]:.2f} +- {st['kurtosis_' + ax_ + '_err']:.2f}")
             v = st["var_" + ax_]
             x = dist["centres"]
-            ax.plot(x, np.exp(-((x - st["mean_" + ax_]) ** 2) / (2 * v)) / np.sqrt(2 * np.pi * v), "--", color=col, lw=0.8)
+            g = np.exp(-((x - st["mean_" + ax_]) ** 2) / (2 * v)) / np.sqrt(2 * np.pi * v)
+            # the Gaussian only down to the smallest measured density: over the whole range it
+            # falls to 1e-240 and squeezes the data into the top of the axis
+            shown = g >= 0.3 * P[m].min() if m.any() else np.zeros(len(g), dtype=bool)
+            ax.plot(x[shown], g[shown], "--", color=col, lw=0.8)
             ax.set_yscale("log")
             ax.set_xlabel(f"Delta_{ax_} [sigma_g]")
             ax.set_ylabel(f"P(Delta_{ax_})")
