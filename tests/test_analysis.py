@@ -417,3 +417,14 @@ def test_contact_density_counts_the_contact_annulus_only():
     area = np.pi * (1.6 ** 2 - 1.4 ** 2)
     assert edges[k] == pytest.approx(1.45)
     np.testing.assert_allclose(an.contact_density(pol, L, diameter), [5 / (24 * area), 0.0], rtol=1e-12)
+
+
+def test_contact_density_refuses_an_empty_annulus_and_marks_empty_realisations():
+    L = 32.0
+    geo = an.landscape_geometry(L, 0.05)
+    pol = np.zeros((2, geo["n_r"] + 1, 6), dtype=np.int64)
+    pol[0, 29, 0] = 3
+    with pytest.raises(ValueError, match="half_width"):
+        an.contact_density(pol, L, 1.5, half_width=0.0)
+    p0 = an.contact_density(pol, L, 1.5)
+    assert p0[0] > 0 and np.isnan(p0[1])  # realisation 1 has no samples: NaN, not 0/0 warnings

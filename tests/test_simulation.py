@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import warp as wp
 import pytest
 
 from conftest import tiny
@@ -79,6 +80,35 @@ def test_trajectory_does_not_depend_on_the_rebuild_schedule(device, mode, monkey
         np.testing.assert_array_equal(a.contact_forces(), b.contact_forces())
         np.testing.assert_array_equal(a.inclusion_grain_forces(), b.inclusion_grain_forces())
     assert not np.array_equal(a.x.numpy(), state["x"])  # the grains did move
+
+
+def test_first_step_of_an_overlapped_half_checks_its_own_list(monkeypatch):
+    # in the overlapped schedule x(n) at a half's start was compared only with the previous
+    # list's reference (by the step before): the first step of a half compares it with its own.
+    # A grain 0.002 beyond skin/2 from that reference, which the step carries back inside
+    # (0.005 towards it), is flagged now and was not before (the control below)
+    from warpgran import simulation
+    from warpgran.contact import STATUS_SKIN
+
+    monkeypatch.setattr(simulation, "OVERLAP", True)
+    cfg = tiny("inclusions.mode=none", "grains.phi=0.3", "noise.Lambda_x=0", "noise.Lambda_y=0", "drive.A0=0",
+               L=9.0)
+    for snap, flagged in ((0, True), (-1, False)):
+        sim = Simulation(cfg, realisations=[0], device="cpu")
+        assert sim._overlap
+        v = np.zeros((1, sim.n, 2))
+        v[0, 0, 0] = 10.0 / (1.0 - cfg.substrate.gamma_s * cfg.run.dt)  # about 0.005 in one step
+        sim.set_state(v=v)
+        ref = sim._lists[1]["x_ref"]
+        wp.copy(ref, sim.x)
+        sim._build_lists(1)
+        xr = ref.numpy()
+        xr[0, 0] += 0.5 * cfg.neighbors.skin + 0.002
+        ref.assign(xr)
+        sim.status.zero_()
+        sim._launch_step("run", b=1, snap=snap)
+        st = sim.status.numpy()
+        assert (st[0] == STATUS_SKIN and st[2] == 0) == flagged, st
 
 
 def test_initial_state_depends_on_seed_and_index_only():

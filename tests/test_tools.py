@@ -166,7 +166,8 @@ def test_pareto_smoke(tmp_path):
         # a density [sigma_g^-2] of pairs that start at contact: positive, and below the 1/area
         # of the contact annulus (all samples in it)
         assert 0 < r["P0"] < 1 / (math.pi * ((1.5 + 0.1) ** 2 - (1.5 - 0.1) ** 2))
-        assert r["landscape_every"] > 0 and round(1 / r["dt"]) % r["landscape_every"] == 0
+        # P(d = 0) is sampled 25 times a cycle in every row, the reference included
+        assert r["landscape_every"] * pareto.LANDSCAPE_PER_CYCLE == round(1 / r["dt"])
         assert r["t_k"] > 0  # a ratio of kinetic energies
         assert r["t_k_se"] > 0 and r["F_r_se"] > 0  # two independent noisy realisations differ
         assert r["particle_steps"] == P_REAL * n * P_CYCLES * round(1 / r["dt"])  # exact integers
@@ -205,6 +206,13 @@ def test_pareto_rejects_zero_transient():
     with pytest.raises(SystemExit) as e:  # argparse's error exit, before any device work
         pareto.main(["--device", "cpu", "--transient", "0"])
     assert e.value.code == 2
+
+
+@pytest.mark.parametrize("dt", ["3e-4", str(1 / 1024)])  # 3333.3 steps a cycle; 1024, not divisible by 25
+def test_pareto_rejects_a_dt_whose_cycle_is_not_sampled_alike(dt, capsys):
+    with pytest.raises(SystemExit) as e:  # before any device work
+        pareto.main(["--device", "cpu", "--dts", dt])
+    assert e.value.code == 2 and "--dts" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------------------------------------

@@ -270,8 +270,12 @@ def contact_density(polar: np.ndarray, L: float, diameter: float = INCLUSION_DIA
     tol = 1e-6 * (edges[1] - edges[0])  # an edge within rounding of d -/+ w is that edge
     lo = max(int(np.searchsorted(edges, diameter - half_width + tol, side="right")) - 1, 0)
     hi = min(int(np.searchsorted(edges, diameter + half_width - tol, side="left")), len(edges) - 1)
+    if hi <= lo:
+        raise ValueError(f"contact_density: half_width = {half_width} spans no radial bin of width {edges[1] - edges[0]}")
     area = np.pi * (edges[hi] ** 2 - edges[lo] ** 2)
-    return pol[:, lo:hi].sum(axis=(1, 2)) / (pol.sum(axis=(1, 2)) * area)
+    samples = pol.sum(axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):  # a realisation without samples: NaN
+        return np.where(samples > 0, pol[:, lo:hi].sum(axis=(1, 2)) / (samples * area), np.nan)
 
 
 def radial_density_from_landscape(hist: np.ndarray, L: float, r_edges: np.ndarray) -> np.ndarray:

@@ -205,6 +205,12 @@ def step_kernel(scalar, variant: StepVariant):
             # the positions of step n for a neighbour list built beside the next steps (the
             # simulation's overlapped rebuild): this step's input buffer is overwritten at n + 1
             x_snap[i] = xi
+            # the first step of a half also checks its input against its own list's reference:
+            # the previous step checked x(n) only against the previous list's
+            xb0 = x_build[i]
+            moved0 = minimum_image(vec2(xi[0] - xb0[0], xi[1] - xb0[1]), p.L)
+            if wp.dot(moved0, moved0) > p.half_skin * p.half_skin:
+                _flag(status, STATUS_SKIN, g, li, step_n)
         if wp.static(V.freezable):
             if frozen[g] != 0:
                 x_out[i] = xi

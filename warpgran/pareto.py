@@ -35,12 +35,14 @@ import numpy as np
 from .analysis import PAIR_COLUMNS, BED_COLUMNS, contact_density
 from .config import load_config
 from .neighbors import rebuild_interval
-from .observables import Measurement, field_every
+from .observables import Measurement
 from .simulation import resolve_device
 
 REFERENCE = ("paper", "start", 6.25e-5, "float64")
 DTS = (1e-3, 5e-4, 2.5e-4, 2e-4, 1.25e-4)
 OBSERVABLES = ("t_k", "F_r", "P0")
+#: free-pair landscape samples per tray cycle for P(d = 0) (every 0.04 tau)
+LANDSCAPE_PER_CYCLE = 25
 
 
 def _timed_run(cfg, realisations: int, device: str, transient: int):
@@ -74,8 +76,15 @@ def measure(device: str, scheme: str, tray_time: str, dt: float, precision: str,
     be = r["bed_energies"]
     tk = be[:, BED_COLUMNS.index("t_k")] / be[:, BED_COLUMNS.index("count")]
     free = load_config(None, ["inclusions.mode=free", "inclusions.d_min=0.0", "inclusions.d_max=0.0"] + common)
-    every = field_every(free, rebuild_interval(free))  # every tray phase alike, about 25 a cycle
-    free = free.replace([f"measure.landscape_every={every}"])
+    # P0 sampled at the same times (in tau) for every row: LANDSCAPE_PER_CYCLE times a cycle, at
+    # chunk ends, so the rebuild interval becomes a divisor of that period where it is not one
+    # (the trajectory does not depend on the rebuild interval: index-ordered lists)
+    every = free.steps_per_cycle // LANDSCAPE_PER_CYCLE
+    S = rebuild_interval(free)
+    over = [f"measure.landscape_every={every}"]
+    if every % S:
+        over.append(f"neighbors.rebuild_every={max(k for k in range(1, S + 1) if every % k == 0)}")
+    free = free.replace(over)
     mf, wall_free = _timed_run(free, realisations, device, transient)
     p0 = contact_density(mf.results()["pair_polar"], L, free.inclusions.diameter)
     row = {"scheme": scheme, "tray_time": tray_time, "dt": dt, "dt_over_tc": dt / cfg.contact_time_min,
@@ -115,6 +124,11 @@ def main(argv=None) -> int:
         ap.error("--transient must be at least 1 (it compiles and captures outside the timing)")
     if a.realisations < 2:
         ap.error("--realisations must be at least 2 (the errors are standard errors across realisations)")
+    for d in a.dts.split(","):
+        spc = round(1.0 / float(d))
+        if abs(spc * float(d) - 1.0) > 1e-9 or spc % LANDSCAPE_PER_CYCLE:
+            ap.error(f"--dts: dt = {d} must give a whole number of steps per cycle divisible by "
+                     f"{LANDSCAPE_PER_CYCLE} (P(d = 0) is sampled {LANDSCAPE_PER_CYCLE} times a cycle)")
     device = resolve_device(a.device)
     name = wp.get_device(device).name
     common = dict(device=device, realisations=a.realisations, L=a.L, cycles=a.cycles, transient=a.transient)
