@@ -165,6 +165,14 @@ def step_kernel(scalar, variant: StepVariant):
                     worst_abs = wp.max(worst_abs, reach - dist)
         return f, fg, worst, worst_abs
 
+    @wp.func
+    def check_skin(p: StepParams, status: wp.array(dtype=wp.int32), x: scalar, y: scalar, xb: vec3, g: int,
+                   li: int, step_n: wp.int64):
+        # a listed pair stays valid while each particle is within skin/2 of its list's reference
+        moved = minimum_image(vec2(x - xb[0], y - xb[1]), p.L)
+        if wp.dot(moved, moved) > p.half_skin * p.half_skin:
+            _flag(status, STATUS_SKIN, g, li, step_n)
+
     @wp.kernel(enable_backward=False, module="unique")
     def step(
         p: StepParams,
@@ -207,10 +215,7 @@ def step_kernel(scalar, variant: StepVariant):
             x_snap[i] = xi
             # the first step of a half also checks its input against its own list's reference:
             # the previous step checked x(n) only against the previous list's
-            xb0 = x_build[i]
-            moved0 = minimum_image(vec2(xi[0] - xb0[0], xi[1] - xb0[1]), p.L)
-            if wp.dot(moved0, moved0) > p.half_skin * p.half_skin:
-                _flag(status, STATUS_SKIN, g, li, step_n)
+            check_skin(p, status, xi[0], xi[1], x_build[i], g, li, step_n)
         if wp.static(V.freezable):
             if frozen[g] != 0:
                 x_out[i] = xi
@@ -315,10 +320,7 @@ def step_kernel(scalar, variant: StepVariant):
                     im = image[i]
                     image[i] = wp.vec2i(im[0] + int(wp.round((ux - nx) / p.L)), im[1] + int(wp.round((uy - ny) / p.L)))
             x_out[i] = vec3(nx, ny, xi[2])  # z carries the realisation's grid layer
-            xb = x_build[i]
-            moved = minimum_image(vec2(nx - xb[0], ny - xb[1]), p.L)
-            if wp.dot(moved, moved) > p.half_skin * p.half_skin:
-                _flag(status, STATUS_SKIN, g, li, step_n)
+            check_skin(p, status, nx, ny, x_build[i], g, li, step_n)
 
     return StepParams, step
 

@@ -551,17 +551,16 @@ def _profile_kernel(scalar, n_incl: int):
             ey = ry / rn
             ox = ox + wp.float64(0.5) * rx
             oy = oy + wp.float64(0.5) * ry
-        # a block per realisation. V_cm: strided shares, a tree over lanes (see bed energies)
+        # a block per realisation: each lane sums its strided share of the grains for V_cm (a
+        # tree over lanes, see bed energies) and finds their cells (-1: outside the strip)
         s = wp.vec3d()
-        for j in range(n_incl + lane, p.n, lanes):
-            mj = mass[base + j]
-            vj = v[base + j]
-            s = s + wp.vec3d(mj, mj * wp.float64(vj[0]), mj * wp.float64(vj[1]))
-        # each lane finds the cell of its share of the grains (-1: outside the strip)
         half_s = wp.float64(0.5) * wp.float64(p.ns) * p.cell
         half_u = wp.float64(0.5) * wp.float64(p.nu) * p.cell
         for j in range(n_incl + lane, p.n, lanes):
             i = base + j
+            mj = mass[i]
+            vj = v[i]
+            s = s + wp.vec3d(mj, mj * wp.float64(vj[0]), mj * wp.float64(vj[1]))
             xi = x[i]
             dx = wp.float64(xi[0]) - ox
             dy = wp.float64(xi[1]) - oy
