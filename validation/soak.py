@@ -6,7 +6,9 @@ runs ``python -m warpgran.ensemble validation/soak.toml --out soak/soak.h5`` (on
 checkpoint every ``--checkpoint-every`` seconds), SIGKILLs it ``--kill-after`` seconds in, and
 resumes it with ``--resume``. A run longer than ``--budget`` seconds of wall time (all phases of
 this call) is SIGKILLed again and left to a later call of the same command, which resumes it
-(the run directory ``soak/soak.h5.run/`` is all that is needed). When the result file exists the
+(the run directory ``soak/soak.h5.run/`` is all that is needed; a later call may add speed
+settings such as ``--set neighbors.skin=1.5``, which ``--resume`` accepts where they move no
+sample: ``warpgran.ensemble.SPEED_SETTINGS``). When the result file exists the
 final checks run and everything is recorded in ``soak/soak.json``:
 
 * no step or sample lost or repeated across the kills (exact integer checks): the bed-energy
@@ -190,7 +192,7 @@ def main(argv=None) -> int:
     def phase(resume: bool, seconds: float, at_checkpoint: bool = False):
         outcome, wall = ensemble(args.config, out, args.set, resume, seconds, log, args.checkpoint_every,
                                  at_checkpoint)
-        rec["phases"].append({"resume": resume, "outcome": outcome, "wall_s": round(wall, 1),
+        rec["phases"].append({"resume": resume, "set": args.set, "outcome": outcome, "wall_s": round(wall, 1),
                               "cycles_done_after": cycles_done(out), "date": time.strftime("%Y-%m-%d %H:%M:%S")})
         rec_path.write_text(json.dumps(rec, indent=1))
         print(f"soak: {'resume' if resume else 'start'} -> {outcome} after {wall:.0f} s, "
