@@ -119,6 +119,41 @@ def test_initial_state_depends_on_seed_and_index_only():
     assert not np.array_equal(a.x, build_scene(cfg.replace(["run.seed=9"]), 7).x)
 
 
+@pytest.mark.parametrize("start", ["gap", "area"])
+def test_free_pair_start_follows_its_closed_form(start):
+    # r = X_a - X_b (minimum image) of 4000 starts against the exact CDF of |r|: "gap", d uniform
+    # in [d_min, d_max]; "area", r uniform over the L x L minimum-image square outside the disc
+    # |r| < r0 = diameter + d_min, whose CDF for r0 <= rho <= L/2 is pi (rho^2 - r0^2) / (L^2 - pi r0^2).
+    # The Kolmogorov-Smirnov p-value of a correct sampler is uniform: p < 1e-3 is a false alarm once
+    # in a thousand runs (the seeds are fixed, so this one is decided once). The angle (folded
+    # into [0, pi/2)) must be uniform in both within |r| <= L/2 (the square's corners lie at 45
+    # degrees), tested the same way
+    from scipy import stats
+
+    from warpgran.scene import inclusion_positions, scene_rng
+    from warpgran.space import minimum_image_np
+
+    L, diameter, d_min, d_max = 12.0, 1.5, 0.5, 3.0
+    cfg = tiny("inclusions.mode=free", f"inclusions.start={start}", f"inclusions.d_min={d_min}",
+               f"inclusions.d_max={d_max}", L=L)
+    X = np.stack([inclusion_positions(cfg, scene_rng(5, i)) for i in range(4000)])
+    assert X.min() >= 0.0 and X.max() < L
+    r = minimum_image_np(X[:, 0] - X[:, 1], L)
+    rho, ang = np.hypot(r[:, 0], r[:, 1]), np.mod(np.arctan2(r[:, 1], r[:, 0]), np.pi / 2)
+    r0 = diameter + d_min
+    if start == "gap":
+        cdf = lambda q: np.clip((q - r0) / (d_max - d_min), 0.0, 1.0)  # noqa: E731
+        inside = rho <= np.inf
+    else:
+        inside = rho <= L / 2  # the disc of radius L/2: beyond it the square's corners
+        frac = (np.pi * ((L / 2) ** 2 - r0**2)) / (L**2 - np.pi * r0**2)  # P(|r| <= L/2)
+        cdf = lambda q: np.pi * (np.clip(q, r0, L / 2) ** 2 - r0**2) / (L**2 - np.pi * r0**2) / frac  # noqa: E731
+        assert abs(inside.mean() - frac) < 4 * np.sqrt(frac * (1 - frac) / rho.size)  # binomial, 4 sigma
+    assert rho.min() >= r0 - 1e-9
+    assert stats.kstest(rho[inside], cdf).pvalue > 1e-3
+    assert stats.kstest(ang[inside], "uniform", args=(0.0, np.pi / 2)).pvalue > 1e-3
+
+
 @pytest.mark.parametrize("phi,tolerance", [(0.6, 0.01), (0.8, 0.01), (0.85, 0.05)])
 def test_scenes_start_without_overlaps(phi, tolerance):
     # below phi ~ 0.8 the quench removes overlaps to any small tolerance; at 0.85 the packing jams

@@ -76,7 +76,13 @@ class Inclusions:
     fixed_velocity: str = _f("evolve", "fixed inclusions: velocity evolves under its own equation of motion, or is zero",
                              choices=("evolve", "zero"))
     d_min: float = _f(4.0, "free pair: smallest initial surface gap [sigma_g]", lo=0.0)
-    d_max: float = _f(7.0, "free pair: largest initial surface gap [sigma_g]", lo=0.0)
+    d_max: float = _f(7.0, "free pair: largest initial surface gap (start = gap) [sigma_g]", lo=0.0)
+    # a pair's relative position diffuses at about 0.025 sigma_g^2 per cycle at phi 0.6-0.75, so
+    # the box's slowest mode relaxes in L^2 / (4 pi^2 D) ~ 1000 cycles (L = 32), and many short
+    # realisations remember a gap start: docs/reproduction.md, "The free pair's start"
+    start: str = _f("gap", "free pair start: gap (surface gap uniform in [d_min, d_max], angle uniform: "
+                    "the paper's) or area (X_a - X_b uniform over the periodic box with gap >= d_min: "
+                    "the ideal-gas distribution)", choices=("gap", "area"))
 
 
 @dataclass(frozen=True)

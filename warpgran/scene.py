@@ -53,7 +53,10 @@ def inclusion_positions(cfg: Config, rng: np.random.Generator) -> np.ndarray:
     """Inclusion centres (n_incl, 2), centred in the box.
 
     ``fixed``: r = X_a - X_b has length d + diameter at angle alpha to e_x; ``free``: d uniform in
-    [d_min, d_max] and alpha uniform in [0, 2 pi); ``single``: the box centre.
+    [d_min, d_max] and alpha uniform in [0, 2 pi) (``start = "gap"``), or r uniform over the
+    periodic box's minimum-image square [-L/2, L/2)^2 with |r| >= diameter + d_min
+    (``start = "area"``, by rejection: the ideal-gas distribution of r, flat at P(inf) = 1/L^2);
+    ``single``: the box centre. Positions wrapped into [0, L).
     """
     inc, L = cfg.inclusions, cfg.box.L
     centre = np.array([L / 2.0, L / 2.0])
@@ -61,6 +64,11 @@ def inclusion_positions(cfg: Config, rng: np.random.Generator) -> np.ndarray:
         return centre[None, :].copy()
     if inc.mode == "fixed":
         d, alpha = inc.d, inc.alpha
+    elif inc.mode == "free" and inc.start == "area":
+        while True:  # accepts with probability 1 - pi (d_min + diameter)^2 / L^2 > 1 - pi / 4
+            r = rng.uniform(-L / 2.0, L / 2.0, size=2)
+            if math.hypot(*r) >= inc.diameter + inc.d_min:
+                return wrap_np(np.stack([centre + 0.5 * r, centre - 0.5 * r]), L)
     elif inc.mode == "free":
         d = rng.uniform(inc.d_min, inc.d_max)
         alpha = rng.uniform(0.0, 2.0 * math.pi)
@@ -68,7 +76,7 @@ def inclusion_positions(cfg: Config, rng: np.random.Generator) -> np.ndarray:
         return np.zeros((0, 2))
     r = d + inc.diameter
     half = 0.5 * r * np.array([math.cos(alpha), math.sin(alpha)])
-    return np.stack([centre + half, centre - half])
+    return wrap_np(np.stack([centre + half, centre - half]), L)
 
 
 def _lattice(L: float, n_sites: int) -> np.ndarray:
