@@ -302,11 +302,15 @@ def _manifest_point_toml(cfg) -> str:
     from .observables import sampling_schedule
 
     run = cfg.replace({"run.device": SPEED_SETTINGS["run.device"]})
+    quiet = logging.getLogger("warpgran.neighbors")  # no rebuild-interval warning for a run not made
+    was, quiet.disabled = quiet.disabled, True
     try:
         plain = run.replace(SPEED_SETTINGS)
         same = sampling_schedule(run, rebuild_interval(run)) == sampling_schedule(plain, rebuild_interval(plain))
     except ConfigError:  # the defaults do not fit this point (a small box, an explicit field_every)
         same = False
+    finally:
+        quiet.disabled = was
     return (plain if same else run).to_toml()
 
 
