@@ -172,7 +172,11 @@ def fig_long_range(curves: Mapping, tail_fits: Mapping, cos2_fits: Mapping, thre
         axes[1].plot(x, f["B_2"] * x + f["B_0"], color=col, lw=0.8)
     axes[1].set_xlabel("cos^2 alpha")
     axes[1].set_ylabel("F_2")
-    axes[1].legend(fontsize=6)
+    if groups:
+        axes[1].legend(fontsize=6)
+    else:  # a cos^2 fit needs three angles at one (A0, phi)
+        axes[1].text(0.5, 0.5, "fewer than 3 angles:\nno cos^2 fit", ha="center", va="center",
+                     transform=axes[1].transAxes, fontsize=8)
     if cos2_fits:
         A0 = np.array([g[0] for g in groups])
         B2 = np.array([cos2_fits[g]["B_2"] for g in groups])
