@@ -43,6 +43,7 @@ BAD = [
     (["inclusions.mode=fixed", "inclusions.d=20"], "inclusions.d = 20.0: out of range, the centre distance"),
     (["inclusions.mode=fixed", "inclusions.d=-1"], "inclusions.d = -1.0: out of range"),
     (["inclusions.mode=free", "inclusions.d_min=8", "inclusions.d_max=5"], "inclusions.d_min = 8.0: expected <="),
+    (["inclusions.mode=free", "inclusions.start=area", "inclusions.d_min=15"], "inclusions.d_min = 15.0: out of range"),
     (["inclusions.mode=single", "inclusions.diameter=12"], "inclusions.diameter = 12.0: expected < L/3"),
     (["run.cycles=1.5"], "run.cycles = 1.5: expected an integer with 0 <= value"),
     (["run.cycles=true"], "run.cycles = True: expected an integer"),

@@ -223,36 +223,19 @@ def test_resume_after_interruption_equals_uninterrupted(tiny, tmp_path, monkeypa
     assert _main([cfg_path, "--out", out, "--resume", "--set", "drive.A0=1.0"], monkeypatch) == 2
     err = _error_lines(capsys.readouterr().err)
     assert len(err) == 2 and "pass --resume" in err[0] and "differs" in err[1] and "drive.A0" in err[1]
-    # the skin and rebuild interval are speed settings, which a resume may change where they
-    # leave every sample in place: skin 0.8 rebuilds every 20 steps instead of 16 and keeps the
-    # profiles' 80-step interval; skin 1.0 (every 25) would move it to 100, and is refused
-    assert _main([cfg_path, "--out", out, "--resume", "--set", "neighbors.skin=1.0"], monkeypatch) == 2
+    # nor another skin: a trajectory from a given state does not depend on it, but the tasks not
+    # yet started would relax their scenes in other chunks (Simulation.relax counts rebuild
+    # intervals), so the run would not equal an uninterrupted one
+    assert _main([cfg_path, "--out", out, "--resume", "--set", "neighbors.skin=0.8"], monkeypatch) == 2
     err = _error_lines(capsys.readouterr().err)
-    assert len(err) == 1 and "neighbors.skin: 0.6 there, 1.0 here" in err[0]
+    assert len(err) == 1 and "neighbors.skin: 0.6 there, 0.8 here" in err[0]
     monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
-    assert _main([cfg_path, "--out", out, "--resume", "--set", "neighbors.skin=0.8"], monkeypatch) == 0
+    assert _main([cfg_path, "--out", out, "--resume"], monkeypatch) == 0
     _assert_same_observables(ref, out)
     with h5py.File(out) as f:
         assert list(f["run/tasks/resumed"][()]) == [True, True, False, False]
         assert f["run"].attrs["resumed"]
     assert not run_dir.exists()
-
-
-def test_manifest_leaves_out_speed_settings_only_where_no_sample_moves():
-    from warpgran import load_config
-
-    base = ["box.L=8.0", "run.dt=5e-4", "run.device=cpu", "inclusions.mode=fixed"]
-    man = lambda *o: ens._manifest_point_toml(load_config(None, base + list(o)))  # noqa: E731
-    plain = man()
-    assert "skin = 0.6" in plain and 'device = "auto"' in plain
-    # rebuild every 20 (skin 0.8) or 40 steps: the profiles stay at every 80 steps, phase 0 once a cycle
-    assert man("neighbors.skin=0.8") == plain == man("neighbors.rebuild_every=40")
-    # every 25 steps (skin 1.0): profiles every 100 steps; an explicit field_every = 4 needs rebuilds
-    # every 4 (the default's 16 does not divide it); sample_phase = 0.3 lands on step 600 with
-    # rebuilds every 40 and on 608 with 16: each is a different run, recorded as given
-    assert "skin = 1.0" in man("neighbors.skin=1.0")
-    assert "rebuild_every = 4" in man("neighbors.rebuild_every=4", "measure.field_every=4")
-    assert man("measure.sample_phase=0.3", "neighbors.rebuild_every=40") != man("measure.sample_phase=0.3")
 
 
 def test_simulation_error_is_one_line(tmp_path, monkeypatch, capsys):

@@ -6,9 +6,7 @@ runs ``python -m warpgran.ensemble validation/soak.toml --out soak/soak.h5`` (on
 checkpoint every ``--checkpoint-every`` seconds), SIGKILLs it ``--kill-after`` seconds in, and
 resumes it with ``--resume``. A run longer than ``--budget`` seconds of wall time (all phases of
 this call) is SIGKILLed again and left to a later call of the same command, which resumes it
-(the run directory ``soak/soak.h5.run/`` is all that is needed; a later call may add speed
-settings such as ``--set neighbors.skin=1.5``, which ``--resume`` accepts where they move no
-sample: ``warpgran.ensemble.SPEED_SETTINGS``). When the result file exists the
+(the run directory ``soak/soak.h5.run/`` is all that is needed). When the result file exists the
 final checks run and everything is recorded in ``soak/soak.json``:
 
 * no step or sample lost or repeated across the kills (exact integer checks): the bed-energy

@@ -476,12 +476,15 @@ def _check_consistency(cfg: Config) -> None:
             if r >= cfg.box.L / 2.0:
                 raise ConfigError(f"inclusions.d = {inc.d!r}: out of range, the centre distance d + diameter "
                                   f"= {r:.4g} must be < L/2 = {cfg.box.L / 2:.4g} (minimum image)")
-        if inc.mode == "free":
+        if inc.mode == "free" and inc.start == "gap":
             if inc.d_min > inc.d_max:
                 raise ConfigError(f"inclusions.d_min = {inc.d_min!r}: expected <= inclusions.d_max = {inc.d_max!r}")
             if inc.d_max + inc.diameter >= cfg.box.L / 2.0:
                 raise ConfigError(f"inclusions.d_max = {inc.d_max!r}: out of range, d_max + diameter "
                                   f"must be < L/2 = {cfg.box.L / 2:.4g}")
+        if inc.mode == "free" and inc.start == "area" and inc.d_min + inc.diameter >= cfg.box.L / 2.0:
+            raise ConfigError(f"inclusions.d_min = {inc.d_min!r}: out of range, d_min + diameter "
+                              f"must be < L/2 = {cfg.box.L / 2:.4g}")
         if inc.mode in ("free",) and inc.gamma == 0.0 and cfg.noise.Lambda_x + cfg.noise.Lambda_y > 0:
             raise ConfigError("inclusions.gamma = 0.0: free inclusions with noise need gamma > 0 "
                               "(no stationary state otherwise)")

@@ -70,7 +70,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from . import io as wio
-from .config import ConfigError, Neighbors, Run
+from .config import ConfigError
 from .sweep import Ensemble, load_ensemble
 
 log = logging.getLogger("warpgran.ensemble")
@@ -283,35 +283,15 @@ def combine(tasks: Sequence[Task], results: Mapping[int, Mapping[str, np.ndarray
     return out
 
 
-#: Settings that change how fast a run goes and none of its numbers, recorded in the run
-#: directory's manifest at their defaults so that a ``--resume`` may change them: the device, and
-#: the neighbour-list skin and rebuild interval, which give the same trajectory bit for bit
-#: (index-ordered lists; tests/test_simulation.py) where they leave every sample in place.
-SPEED_SETTINGS = {"run.device": Run().device, "neighbors.skin": Neighbors().skin,
-                  "neighbors.rebuild_every": Neighbors().rebuild_every}
-
-
 def _manifest_point_toml(cfg) -> str:
-    """A point's resolved TOML as the run directory records it and ``--resume`` compares it.
+    """A point's resolved TOML as the run directory records it (the device is a run-time choice).
 
-    :data:`SPEED_SETTINGS` are written at their defaults. The skin and the rebuild interval are
-    kept as given where they move a sample (:func:`warpgran.observables.sampling_schedule`
-    differs from the defaults'): results would differ, so a resume must then repeat them.
+    The neighbour-list skin and rebuild interval stay in it, although a trajectory from a given
+    state does not depend on them (index-ordered lists, tests/test_simulation.py): the scene's
+    relaxation counts its phases in rebuild intervals, so a task that starts after a ``--resume``
+    with other values would start from another state.
     """
-    from .neighbors import rebuild_interval
-    from .observables import sampling_schedule
-
-    run = cfg.replace({"run.device": SPEED_SETTINGS["run.device"]})
-    quiet = logging.getLogger("warpgran.neighbors")  # no rebuild-interval warning for a run not made
-    was, quiet.disabled = quiet.disabled, True
-    try:
-        plain = run.replace(SPEED_SETTINGS)
-        same = sampling_schedule(run, rebuild_interval(run)) == sampling_schedule(plain, rebuild_interval(plain))
-    except ConfigError:  # the defaults do not fit this point (a small box, an explicit field_every)
-        same = False
-    finally:
-        quiet.disabled = was
-    return (plain if same else run).to_toml()
+    return cfg.replace({"run.device": "auto"}).to_toml()
 
 
 def _task_fingerprint(point_toml: str, task: Task) -> str:

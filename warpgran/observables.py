@@ -372,20 +372,6 @@ def cycle_window(cfg: Config, rebuild_every: int) -> tuple[int, int, int]:
     return first, first + cfg.run.cycles * spc, s
 
 
-def sampling_schedule(cfg: Config, rebuild_every: int) -> dict[str, int]:
-    """Where every accumulator samples, resolved for the rebuild interval ``rebuild_every`` [steps].
-
-    The rebuild interval enters the numbers of a run only through this schedule (the
-    bed-energy, profile and landscape intervals and the once-per-cycle sample's step); the
-    trajectory itself does not depend on it, nor on the skin (each neighbour list is kept in
-    index order). Two rebuild settings with equal schedules give the same results bit for bit,
-    which lets ``--resume`` change them (:func:`warpgran.ensemble._manifest_point_toml`).
-    """
-    S = rebuild_every
-    return {"field_every": field_every(cfg, S), "landscape_every": landscape_every(cfg, S),
-            "sample_step": sample_step(cfg, S)}
-
-
 # ---------------------------------------------------------------- free-pair landscape
 
 
