@@ -143,7 +143,7 @@ def test_free_pair_start_follows_its_closed_form(start):
     r0 = diameter + d_min
     if start == "gap":
         cdf = lambda q: np.clip((q - r0) / (d_max - d_min), 0.0, 1.0)  # noqa: E731
-        inside = rho <= np.inf
+        inside = np.ones(rho.size, dtype=bool)
     else:
         inside = rho <= L / 2  # the disc of radius L/2: beyond it the square's corners
         frac = (np.pi * ((L / 2) ** 2 - r0**2)) / (L**2 - np.pi * r0**2)  # P(|r| <= L/2)

@@ -78,7 +78,8 @@ def measure(device: str, scheme: str, tray_time: str, dt: float, precision: str,
     free = load_config(None, ["inclusions.mode=free", "inclusions.d_min=0.0", "inclusions.d_max=0.0"] + common)
     # P0 sampled at the same times (in tau) for every row: LANDSCAPE_PER_CYCLE times a cycle, at
     # chunk ends, so the rebuild interval becomes a divisor of that period where it is not one
-    # (the trajectory does not depend on the rebuild interval: index-ordered lists)
+    # (that moves the relaxed start, which Simulation.relax counts in rebuild intervals, not the
+    # dynamics from it: index-ordered lists)
     every = free.steps_per_cycle // LANDSCAPE_PER_CYCLE
     S = rebuild_interval(free)
     over = [f"measure.landscape_every={every}"]
