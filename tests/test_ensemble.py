@@ -238,6 +238,36 @@ def test_resume_after_interruption_equals_uninterrupted(tiny, tmp_path, monkeypa
     assert not run_dir.exists()
 
 
+def test_resume_of_a_run_written_before_a_field_existed(tiny, tmp_path, monkeypatch, capsys):
+    # a run directory written by a warpgran without inclusions.start (added 2026-12-13): its
+    # manifest texts and checkpoint fingerprints lack the key; this warpgran reads them with the
+    # default ("gap", the old behaviour), resumes, and equals an uninterrupted run
+    cfg_path = tiny()
+    ref, out = tmp_path / "ref.h5", tmp_path / "r.h5"
+    assert _main([cfg_path, "--out", ref], monkeypatch) == 0
+    current = ens._manifest_point_toml
+
+    def older(cfg):
+        text = current(cfg)
+        assert 'start = "gap"\n' in text
+        return text.replace('start = "gap"\n', "")
+
+    monkeypatch.setattr(ens, "_manifest_point_toml", older)
+    rc = _main([cfg_path, "--out", out, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="3")
+    assert rc == 1 and (tmp_path / "r.h5.run" / "task-000001.ckpt.h5").exists()
+    monkeypatch.setattr(ens, "_manifest_point_toml", current)
+    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
+    capsys.readouterr()
+    # a real difference is still refused, named
+    assert _main([cfg_path, "--out", out, "--resume", "--set", "drive.A0=1.0"], monkeypatch) == 2
+    err = _error_lines(capsys.readouterr().err)
+    assert len(err) == 1 and "differs" in err[0]
+    assert _main([cfg_path, "--out", out, "--resume"], monkeypatch) == 0
+    _assert_same_observables(ref, out)
+    with h5py.File(out) as f:
+        assert f["run"].attrs["resumed"]
+
+
 def test_simulation_error_is_one_line(tmp_path, monkeypatch, capsys):
     cfg = tmp_path / "dense.toml"
     cfg.write_text('[box]\nL = 8.0\n[grains]\nphi = 0.85\n[scene]\nrelax_time = 0.0\noverlap_tolerance = 0.001\n'

@@ -55,6 +55,7 @@ This is the only module that imports MPI (lazily); the physics modules never do.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import math
 import os
@@ -69,8 +70,13 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
 from . import io as wio
-from .config import ConfigError
+from .config import ConfigError, load_config
 from .sweep import Ensemble, load_ensemble
 
 log = logging.getLogger("warpgran.ensemble")
@@ -292,6 +298,34 @@ def _manifest_point_toml(cfg) -> str:
     with other values would start from another state.
     """
     return cfg.replace({"run.device": "auto"}).to_toml()
+
+
+def _adopt_older_points(rundir, point_toml: list[str]) -> list[str]:
+    """The run directory's own point texts where they differ from ``point_toml`` only by fields
+    added to warpgran after the run was started, at their defaults (e.g. ``inclusions.start``).
+
+    A stored text is read with this warpgran's defaults filling what it lacks; if that resolves
+    to the current point's text, the stored text is kept, so that the manifest check and the
+    task fingerprints of its checkpoints match. A field whose default would change an old run's
+    physics must come with a new run-directory format instead. Anything else is left to
+    :meth:`RunDirectory.check` to refuse.
+    """
+    try:
+        old = json.loads(rundir.manifest_path.read_text()).get("points", [])
+    except (OSError, ValueError):
+        return point_toml  # check() reports the unreadable manifest
+    if len(old) != len(point_toml):
+        return point_toml
+    out = []
+    for ta, tb in zip(old, point_toml):
+        if ta != tb:
+            try:
+                if _manifest_point_toml(load_config(tomllib.loads(ta))) == tb:
+                    tb = ta
+            except (ConfigError, tomllib.TOMLDecodeError, TypeError):
+                pass  # a field this warpgran no longer knows: check() names it
+        out.append(tb)
+    return out
 
 
 def _task_fingerprint(point_toml: str, task: Task) -> str:
@@ -603,7 +637,6 @@ def _run(args: argparse.Namespace, comm, locks: list) -> int:
     batches = comm.bcast(batches)
     tasks = make_tasks([p.cfg.run.realisations for p in pts], batches)
     point_toml = [_manifest_point_toml(p.cfg) for p in pts]
-    fingerprints = {t.id: _task_fingerprint(point_toml[t.point], t) for t in tasks}
     mine = assign_tasks(len(tasks), rank, size)
 
     # 4. lock, run directory and module warm-up (rank 0)
@@ -621,6 +654,8 @@ def _run(args: argparse.Namespace, comm, locks: list) -> int:
                 if not args.resume:
                     raise ConfigError(f"{rundir.path} holds checkpoints of an unfinished run: pass --resume to "
                                       f"continue it, or delete that directory to start over")
+                point_toml = _adopt_older_points(rundir, point_toml)
+                manifest["points"] = point_toml
                 rundir.check(manifest)
                 for stale in rundir.remove_temporaries():
                     log.info("removed %s (half-written by an interrupted writer)", stale.name)
@@ -638,6 +673,8 @@ def _run(args: argparse.Namespace, comm, locks: list) -> int:
     if err:
         raise _UsageError(err)
     resumed_run = comm.bcast(resumed_run)
+    point_toml = comm.bcast(point_toml)  # a resume may adopt an older warpgran's texts (rank 0)
+    fingerprints = {t.id: _task_fingerprint(point_toml[t.point], t) for t in tasks}
     log.info("%d sweep point(s), %d task(s) on %d rank(s); batches %s; devices %s; result %s",
              len(pts), len(tasks), size, sorted(set(batches)), sorted({d[0] for d in devices or [(device,)]}), out)
     if rank == 0 and size > 1:
