@@ -428,3 +428,20 @@ def test_contact_density_refuses_an_empty_annulus_and_marks_empty_realisations()
         an.contact_density(pol, L, 1.5, half_width=0.0)
     p0 = an.contact_density(pol, L, 1.5)
     assert p0[0] > 0 and np.isnan(p0[1])  # realisation 1 has no samples: NaN, not 0/0 warnings
+
+
+def test_coarsen_landscape_keeps_counts_and_display_factor_is_smallest():
+    rng = np.random.default_rng(3)
+    h = rng.integers(0, 5, size=(12, 12))
+    c = an.coarsen_landscape(h, 3)
+    assert c.shape == (4, 4) and c.sum() == h.sum() and c[1, 2] == h[3:6, 6:9].sum()
+    with pytest.raises(ValueError, match="does not divide"):
+        an.coarsen_landscape(h, 5)
+    # mean count per raw cell 2 (exactly): factor 1 meets 2, factor 2 (36 cells) meets 8, and an
+    # odd cell count (factor 4: 3 x 3) is skipped when folding needs an even one
+    flat = np.full((12, 12), 2)
+    assert an.display_factor(flat, 2.0) == 1
+    assert an.display_factor(flat, 8.0) == 2
+    assert an.display_factor(flat, 9.0) == 3  # 4 x 4 cells of 18
+    assert an.display_factor(flat, 20.0) == 6  # 4: 3 x 3 cells, odd, skipped; 6: 2 x 2 of 72
+    assert an.display_factor(flat, 20.0, even=False) == 4

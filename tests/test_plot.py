@@ -161,3 +161,17 @@ def test_jump_figure_of_a_whole_sweep_saves():
     p_min = min(d["P_xy"][0][d["P_xy"][0] > 0].min() for d in dists)
     dashed = [ln for ln in fig.axes[0].lines if ln.get_linestyle() == "--"]
     assert len(dashed) == 32 and all(np.min(ln.get_ydata()) >= 0.3 * p_min for ln in dashed if len(ln.get_ydata()))
+
+
+def test_b2_threshold_fits_one_packing_only():
+    # two packings with two amplitudes each are not a B_2(A0) curve: no fit (the reduced GPU sweep
+    # of 2026-12-13 had phi {0.6, 0.75} x A0 {0.75, 1.5}); with four amplitudes at phi = 0.75 the
+    # fit uses exactly those, whatever phi = 0.6 adds
+    def fits(pts):
+        return {(A0, phi): {"B_2": B, "B_2_err": 1.0} for A0, phi, B in pts}
+
+    assert plot.b2_threshold(fits([(0.75, 0.6, 6.0), (1.5, 0.6, 30.0), (0.75, 0.75, 42.0), (1.5, 0.75, 74.0)])) is None
+    at75 = [(0.25, 0.75, -2.0), (0.5, 0.75, -2.0), (1.0, 0.75, -6.0), (1.5, 0.75, -10.0)]
+    thr = plot.b2_threshold(fits(at75 + [(0.75, 0.6, 50.0), (1.5, 0.6, 90.0)]))
+    ref = an.threshold_linear_fit([p[0] for p in at75], [p[2] for p in at75], [1.0] * 4)
+    assert thr["phi"] == 0.75 and thr["A0c"] == ref["A0c"] and thr["F"] == ref["F"]

@@ -202,6 +202,34 @@ def landscape_density(hist: np.ndarray, L: float) -> dict:
             "P_err": np.sqrt(h) / (N * bw * bw), "samples": N, "bin": bw}
 
 
+def coarsen_landscape(hist: np.ndarray, factor: int) -> np.ndarray:
+    """Sum raw landscape counts (nb, nb) over ``factor`` x ``factor`` blocks: (nb/factor, nb/factor).
+
+    Counts stay counts, so :func:`landscape_density` and :func:`fold_landscape` apply unchanged
+    with the bin ``factor`` times wider. ``factor`` must divide nb.
+    """
+    h = np.asarray(hist)
+    nb = h.shape[0]
+    if factor < 1 or nb % factor or h.shape[1] != nb:
+        raise ValueError(f"coarsen_landscape: factor {factor} does not divide the {h.shape} histogram")
+    m = nb // factor
+    return h.reshape(m, factor, m, factor).sum(axis=(1, 3))
+
+
+def display_factor(hist: np.ndarray, min_mean_counts: float, even: bool = True) -> int:
+    """The smallest block factor f dividing nb (with nb/f even if ``even``) at which the mean
+    count per coarsened cell is at least ``min_mean_counts`` (1 if the raw bins already are)."""
+    h = np.asarray(hist)
+    nb = h.shape[0]
+    total = float(h.sum())
+    for f in range(1, nb + 1):
+        if nb % f or (even and (nb // f) % 2):
+            continue
+        if total / (nb // f) ** 2 >= min_mean_counts:
+            return f
+    return nb // 2 if even and nb >= 2 else nb
+
+
 def fold_landscape(hist: np.ndarray) -> np.ndarray:
     """Fold raw counts (nb, nb) into the first quadrant (nb/2, nb/2) using r -> -r and y -> -y.
 

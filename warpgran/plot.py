@@ -18,6 +18,9 @@ from matplotlib.figure import Figure
 from . import analysis as an
 
 SIGMA_I = an.INCLUSION_DIAMETER
+#: mean counts per displayed folded landscape cell (Fig. 3): a 10 % Poisson error per cell, so its
+#: colour scale (-ln(P/P(inf)) in [-1, 1]) is not filled by shot noise
+LANDSCAPE_MIN_COUNTS = 100.0
 
 
 def _colors(n):
@@ -178,15 +181,16 @@ def fig_long_range(curves: Mapping, tail_fits: Mapping, cos2_fits: Mapping, thre
         axes[1].text(0.5, 0.5, "fewer than 3 angles:\nno cos^2 fit", ha="center", va="center",
                      transform=axes[1].transAxes, fontsize=8)
     if cos2_fits:
-        A0 = np.array([g[0] for g in groups])
-        B2 = np.array([cos2_fits[g]["B_2"] for g in groups])
-        E = np.array([cos2_fits[g]["B_2_err"] for g in groups])
-        axes[2].errorbar(A0, B2, yerr=E, fmt="s", ms=4)
+        for phi in sorted({g[1] for g in groups}):
+            gs = [g for g in groups if g[1] == phi]
+            axes[2].errorbar([g[0] for g in gs], [cos2_fits[g]["B_2"] for g in gs],
+                             yerr=[cos2_fits[g]["B_2_err"] for g in gs], fmt="s", ms=4, label=f"phi={phi:g}")
         if threshold is not None:
-            x = np.linspace(0, A0.max() * 1.05, 100)
+            x = np.linspace(0, max(g[0] for g in groups) * 1.05, 100)
+            at = f" (phi={threshold['phi']:g})" if "phi" in threshold else ""
             axes[2].plot(x, threshold["F"] * (threshold["B_0"] + np.maximum(0, x - threshold["A0c"])), "k-", lw=0.8,
-                         label=f"A0c = {threshold['A0c']:.2f} +- {threshold['A0c_err']:.2f}")
-            axes[2].legend(fontsize=7)
+                         label=f"A0c = {threshold['A0c']:.2f} +- {threshold['A0c_err']:.2f}{at}")
+        axes[2].legend(fontsize=7)
     axes[2].set_xlabel("A0 [sigma_g]")
     axes[2].set_ylabel("B_2")
     return fig
@@ -333,6 +337,24 @@ def _save(fig: Figure, outdir: Path, name: str, written: list):
         written.append(p)
 
 
+def b2_threshold(cos2_fits: Mapping) -> dict | None:
+    """Fig. 7(d)'s threshold-linear fit of B_2(A0) (:func:`analysis.threshold_linear_fit`) at one
+    phi: the paper's sweep is in A0 at phi = 0.75, and amplitudes of several packings are not one
+    curve. Fits the phi with the most amplitudes if it has at least 4 (the fit has 3 parameters),
+    else returns None; the result carries that ``phi``. ``cos2_fits`` maps (A0, phi) to
+    :func:`analysis.cos2_fit` results."""
+    by_phi: dict = {}
+    for g in cos2_fits:
+        by_phi.setdefault(g[1], []).append(g)
+    best = sorted(max(by_phi.values(), key=len, default=[]))
+    if len(best) < 4:
+        return None
+    thr = an.threshold_linear_fit([x[0] for x in best], [cos2_fits[x]["B_2"] for x in best],
+                                  [cos2_fits[x]["B_2_err"] for x in best])
+    thr["phi"] = best[0][1]
+    return thr
+
+
 def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> list[Path]:
     """Write PNG and PDF of every paper figure the data supports; return the paths written.
 
@@ -357,8 +379,14 @@ def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> lis
 
     if free:
         labels = [_label((c["A0"], c["phi"])) for _, c in free]
-        dens = [an.landscape_density(r["pair_landscape"], c["L"]) for r, c in free]
-        _save(fig_landscape(dens, labels), outdir, "fig2_landscape", written)
+        # display bins: wide enough that Fig. 3's folded cells (four mirror cells each) hold
+        # LANDSCAPE_MIN_COUNTS counts on average, and Fig. 2's cells a quarter of that (there -ln P
+        # spans several units); paper-statistics runs keep the measured bin, reduced runs are coarsened
+        hists = [an.coarsen_landscape(r["pair_landscape"],
+                                      an.display_factor(r["pair_landscape"], LANDSCAPE_MIN_COUNTS / 4)) for r, _ in free]
+        dens = [an.landscape_density(h, c["L"]) for h, (_, c) in zip(hists, free)]
+        _save(fig_landscape(dens, [f"{lab}, bin {d['bin']:.2g}" for lab, d in zip(labels, dens)]), outdir,
+              "fig2_landscape", written)
         rads = [an.radial_density(r["pair_polar"], c["L"]) for r, c in free]
         fits = []
         for rad, (_, c) in zip(rads, free):
@@ -373,10 +401,13 @@ def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> lis
                                  "minus_log_ratio_err": rad["P_err"] / rad["P"]})
         _save(fig_radial(fits, labels), outdir, "fig4_radial", written)
         k = int(np.argmax([c["phi"] * 10 + c["A0"] for _, c in free]))
-        folded = an.fold_landscape(free[k][0]["pair_landscape"])
-        bw = free[k][1]["L"] / free[k][0]["pair_landscape"].shape[0]
+        h = free[k][0]["pair_landscape"]
+        h = an.coarsen_landscape(h, an.display_factor(h, LANDSCAPE_MIN_COUNTS / 4))
+        folded = an.fold_landscape(h)
+        bw = free[k][1]["L"] / h.shape[0]
         Pf = folded / (folded.sum() * 4 * bw * bw)
-        _save(fig_anisotropy(Pf, bw, fits[k]["P_inf"], labels[k]), outdir, "fig3_anisotropy", written)
+        _save(fig_anisotropy(Pf, bw, fits[k]["P_inf"], f"{labels[k]}, bin {bw:.2g}"), outdir, "fig3_anisotropy",
+              written)
         angs = [an.conditional_angular(r["pair_polar"], c["L"], r_star=r_star) for r, c in free]
         _save(fig_angular(angs, labels), outdir, "fig5_angular", written)
 
@@ -392,10 +423,7 @@ def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> lis
             ks = [k for k in tail if k[:2] == g]
             if len(ks) >= 3:
                 cos2[g] = an.cos2_fit([k[2] for k in ks], [tail[k]["F_2"] for k in ks], [tail[k]["F_2_err"] for k in ks])
-        thr = None
-        if len(cos2) >= 4:
-            g = sorted(cos2)
-            thr = an.threshold_linear_fit([x[0] for x in g], [cos2[x]["B_2"] for x in g], [cos2[x]["B_2_err"] for x in g])
+        thr = b2_threshold(cos2)
         if tail:
             _save(fig_long_range(curves, tail, cos2, thr), outdir, "fig7_long_range", written)
         lands = {(c["A0"], c["phi"]): {"pair_polar": r["pair_polar"], "L": c["L"]} for r, c in free}
