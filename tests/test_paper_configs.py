@@ -14,6 +14,7 @@ import shlex
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from warpgran import ensemble as ens
@@ -185,3 +186,28 @@ def test_tiny_run_renders_its_figures(name, runner, tmp_path):
         for n in names:
             assert n in written, f"{name}: {n} not rendered (got {sorted(written)})"
             assert (tmp_path / n).stat().st_size > 100
+
+
+def test_pair_report_reads_the_tiny_table1_runs(runner, tmp_path, capsys):
+    # validation/pair_report.py (the numbers of docs/reproduction.md for Figs. 2-9 and Table I)
+    # on the tiny table1 run and its free companion: every section present, one Table I row per
+    # (A0, phi, alpha) and angle average
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("pair_report", ROOT / "validation" / "pair_report.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    sets, companions, tail_d_min, _ = CASES["table1_teff.toml"]
+    fixed = runner("table1_teff.toml", sets)
+    free = runner(*companions[0])
+    out = tmp_path / "report.json"
+    assert mod.main(["--free", str(free), "--fixed", str(fixed), "--tail-d-min", str(tail_d_min),
+                     "--json", str(out)]) == 0
+    j = json.loads(out.read_text())
+    curves = {k for k in j["fixed"]}
+    conds = {tuple(k.split(",")[:2]) for k in curves}
+    assert len(j["table1"]) == len(curves) + len(conds)
+    for f in j["free"]:
+        assert np.isfinite(f["contact"][0]) and len(f["P_lt_first_last"]) == 4
+    assert "Table I" in capsys.readouterr().out
