@@ -135,6 +135,7 @@ CASES = [
     Case("resume_other_config", "drive.A0", args=["--resume", "--set", "drive.A0=1.0"], setup="run_dir"),
     Case("resume_other_sweep", "sweep point", args=["--resume", "--set", "sweep.inclusions.d=[0.5]"], setup="run_dir"),
     Case("resume_damaged_manifest", "manifest.json", args=["--resume"], setup="bad_manifest"),
+    Case("resume_manifest_not_an_object", "manifest.json", args=["--resume"], setup="list_manifest"),
     Case("resume_damaged_checkpoint", "task-000000.ckpt.h5", args=["--resume"], setup="bad_checkpoint"),
     Case("rerun_without_resume", "--resume", setup="run_dir"),
 ]
@@ -169,6 +170,8 @@ def _make_run_dir(cfg: Path, out: Path, damage: str | None = None):
     wio.save_arrays(ckpt, {"sim/x": [[1.0, 2.0, 0.0]]}, {"fingerprint": "f", "cycles_done": 1, "wall_time": 1.0})
     if damage == "manifest":
         rd.manifest_path.write_text("{not json")
+    elif damage == "list":
+        rd.manifest_path.write_text("[]")  # valid JSON, not a manifest
     elif damage == "checkpoint":
         data = bytearray(ckpt.read_bytes())
         ckpt.write_bytes(bytes(data[: len(data) // 2]))  # truncated, as by a full disk or a kill mid-copy
@@ -198,6 +201,8 @@ def _setup(case: Case, tmp: Path, cfg: Path, out: Path, monkeypatch) -> dict:
         _make_run_dir(cfg, out)
     elif case.setup == "bad_manifest":
         _make_run_dir(cfg, out, damage="manifest")
+    elif case.setup == "list_manifest":
+        _make_run_dir(cfg, out, damage="list")
     elif case.setup == "bad_checkpoint":
         _make_run_dir(cfg, out, damage="checkpoint")
     return subs

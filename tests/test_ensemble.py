@@ -258,10 +258,10 @@ def test_resume_of_a_run_written_before_a_field_existed(tiny, tmp_path, monkeypa
     monkeypatch.setattr(ens, "_manifest_point_toml", current)
     monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
     capsys.readouterr()
-    # a real difference is still refused, named
+    # a real difference is still refused, and named (not the field the older run lacked)
     assert _main([cfg_path, "--out", out, "--resume", "--set", "drive.A0=1.0"], monkeypatch) == 2
     err = _error_lines(capsys.readouterr().err)
-    assert len(err) == 1 and "differs" in err[0]
+    assert len(err) == 1 and "differs" in err[0] and "drive.A0" in err[0] and "inclusions.start" not in err[0]
     assert _main([cfg_path, "--out", out, "--resume"], monkeypatch) == 0
     _assert_same_observables(ref, out)
     with h5py.File(out) as f:

@@ -300,32 +300,34 @@ def _manifest_point_toml(cfg) -> str:
     return cfg.replace({"run.device": "auto"}).to_toml()
 
 
-def _adopt_older_points(rundir, point_toml: list[str]) -> list[str]:
-    """The run directory's own point texts where they differ from ``point_toml`` only by fields
-    added to warpgran after the run was started, at their defaults (e.g. ``inclusions.start``).
+def _resolved_point_text(text: str) -> str:
+    """A stored point's TOML as this warpgran writes it: read with its defaults filling the
+    fields the text lacks (the text itself if it does not load: ``RunDirectory.check`` then
+    names the key)."""
+    try:
+        return _manifest_point_toml(load_config(tomllib.loads(text)))
+    except (ConfigError, tomllib.TOMLDecodeError, TypeError, ValueError):
+        return text
 
-    A stored text is read with this warpgran's defaults filling what it lacks; if that resolves
-    to the current point's text, the stored text is kept, so that the manifest check and the
-    task fingerprints of its checkpoints match. A field whose default would change an old run's
-    physics must come with a new run-directory format instead. Anything else is left to
-    :meth:`RunDirectory.check` to refuse.
+
+def _adopt_older_points(rundir, point_toml: list[str]) -> list[str]:
+    """The run directory's own point texts where this warpgran resolves them to ``point_toml``.
+
+    That covers fields added to warpgran after the run was started, at their defaults (e.g.
+    ``inclusions.start``), and any other spelling of the same config (number format, key order).
+    The stored text is kept so that the manifest check and the task fingerprints of its
+    checkpoints match. A field whose default would change an old run's physics must come with a
+    new run-directory format instead. Anything else is left to :meth:`RunDirectory.check` to
+    refuse.
     """
     try:
-        old = json.loads(rundir.manifest_path.read_text()).get("points", [])
+        old = json.loads(rundir.manifest_path.read_text())
     except (OSError, ValueError):
         return point_toml  # check() reports the unreadable manifest
-    if len(old) != len(point_toml):
-        return point_toml
-    out = []
-    for ta, tb in zip(old, point_toml):
-        if ta != tb:
-            try:
-                if _manifest_point_toml(load_config(tomllib.loads(ta))) == tb:
-                    tb = ta
-            except (ConfigError, tomllib.TOMLDecodeError, TypeError):
-                pass  # a field this warpgran no longer knows: check() names it
-        out.append(tb)
-    return out
+    old = old.get("points") if isinstance(old, dict) else None
+    if not isinstance(old, list) or len(old) != len(point_toml) or not all(isinstance(t, str) for t in old):
+        return point_toml  # check() reports it
+    return [ta if ta != tb and _resolved_point_text(ta) == tb else tb for ta, tb in zip(old, point_toml)]
 
 
 def _task_fingerprint(point_toml: str, task: Task) -> str:
@@ -656,7 +658,7 @@ def _run(args: argparse.Namespace, comm, locks: list) -> int:
                                       f"continue it, or delete that directory to start over")
                 point_toml = _adopt_older_points(rundir, point_toml)
                 manifest["points"] = point_toml
-                rundir.check(manifest)
+                rundir.check(manifest, resolve=_resolved_point_text)
                 for stale in rundir.remove_temporaries():
                     log.info("removed %s (half-written by an interrupted writer)", stale.name)
                 rundir.verify()

@@ -37,7 +37,7 @@ import shutil
 import socket
 import sys
 from pathlib import Path
-from typing import Any, Iterator, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import h5py
 import numpy as np
@@ -320,16 +320,21 @@ class RunDirectory:
         with atomic_path(self.manifest_path) as tmp:
             tmp.write_text(json.dumps({"format": RUNDIR_VERSION, **manifest}, indent=1))
 
-    def check(self, manifest: Mapping):
+    def check(self, manifest: Mapping, resolve: Callable[[str], str] | None = None):
         """Raise :class:`ManifestMismatch` (one line) unless the stored manifest matches ``manifest``.
 
         ``manifest`` has ``points`` (resolved TOML per point, device left out) and ``tasks``
-        (``[point, first realisation, stop]`` per task).
+        (``[point, first realisation, stop]`` per task). ``resolve`` maps a stored point's text to
+        the text this warpgran would write for it (defaults filled in); the refusal then names
+        the first key that really differs, not a field the older run did not know.
         """
         try:
             old = json.loads(self.manifest_path.read_text())
         except (OSError, ValueError) as e:
             raise ManifestMismatch(f"--resume: {self.manifest_path} cannot be read ({e})") from None
+        if not isinstance(old, dict) or not isinstance(old.get("points", []), list) \
+                or not isinstance(old.get("tasks", []), list):
+            raise ManifestMismatch(f"--resume: {self.manifest_path} is not a run-directory manifest")
         if old.get("format") != RUNDIR_VERSION:
             raise ManifestMismatch(f"--resume: {self.path} has run-directory format {old.get('format')!r}, "
                                    f"this warpgran writes {RUNDIR_VERSION}")
@@ -339,7 +344,7 @@ class RunDirectory:
                                    f"{len(pb)}; refusing to mix them")
         for p, (ta, tb) in enumerate(zip(pa, pb)):
             if ta != tb:
-                d = _first_difference(_toml_loads(ta), _toml_loads(tb))
+                d = _first_difference(_toml_loads(resolve(ta) if resolve else ta), _toml_loads(tb))
                 raise ManifestMismatch(f"--resume: the config of sweep point {p} differs from the interrupted "
                                        f"run's ({d}); refusing to mix them")
         ta, tb = [list(t) for t in old.get("tasks", [])], [list(t) for t in manifest["tasks"]]
