@@ -217,8 +217,12 @@ def coarsen_landscape(hist: np.ndarray, factor: int) -> np.ndarray:
 
 
 def display_factor(hist: np.ndarray, min_mean_counts: float, even: bool = True) -> int:
-    """The smallest block factor f dividing nb (with nb/f even if ``even``) at which the mean
-    count per coarsened cell is at least ``min_mean_counts`` (1 if the raw bins already are)."""
+    """The smallest block factor f dividing nb (with nb/f even if ``even``, as
+    :func:`fold_landscape` needs; nb itself must then be even) at which the mean count per
+    coarsened cell is at least ``min_mean_counts`` (1 if the raw bins already are). If no factor
+    reaches it, the coarsest allowed one: nb/2 (two cells a side), or nb if not ``even``."""
+    if even and np.asarray(hist).shape[0] % 2:
+        raise ValueError("display_factor: an even number of bins is needed for folding")
     h = np.asarray(hist)
     nb = h.shape[0]
     total = float(h.sum())

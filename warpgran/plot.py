@@ -18,8 +18,9 @@ from matplotlib.figure import Figure
 from . import analysis as an
 
 SIGMA_I = an.INCLUSION_DIAMETER
-#: mean counts per displayed folded landscape cell (Fig. 3): a 10 % Poisson error per cell, so its
-#: colour scale (-ln(P/P(inf)) in [-1, 1]) is not filled by shot noise
+#: mean counts per displayed folded landscape cell (Fig. 3): a 10 % error per cell if the counts
+#: were independent (they are correlated in time, so more), so that its colour scale
+#: (-ln(P/P(inf)) in [-1, 1]) is not filled by shot noise
 LANDSCAPE_MIN_COUNTS = 100.0
 
 
@@ -340,13 +341,13 @@ def _save(fig: Figure, outdir: Path, name: str, written: list):
 def b2_threshold(cos2_fits: Mapping) -> dict | None:
     """Fig. 7(d)'s threshold-linear fit of B_2(A0) (:func:`analysis.threshold_linear_fit`) at one
     phi: the paper's sweep is in A0 at phi = 0.75, and amplitudes of several packings are not one
-    curve. Fits the phi with the most amplitudes if it has at least 4 (the fit has 3 parameters),
-    else returns None; the result carries that ``phi``. ``cos2_fits`` maps (A0, phi) to
+    curve. Fits the phi with the most amplitudes (of two with as many, the larger phi) if it has
+    at least 4 (the fit has 3 parameters), else returns None; the result carries that ``phi``. ``cos2_fits`` maps (A0, phi) to
     :func:`analysis.cos2_fit` results."""
     by_phi: dict = {}
     for g in cos2_fits:
         by_phi.setdefault(g[1], []).append(g)
-    best = sorted(max(by_phi.values(), key=len, default=[]))
+    best = sorted(max(by_phi.values(), key=lambda gs: (len(gs), gs[0][1]), default=[]))
     if len(best) < 4:
         return None
     thr = an.threshold_linear_fit([x[0] for x in best], [cos2_fits[x]["B_2"] for x in best],
@@ -381,7 +382,8 @@ def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> lis
         labels = [_label((c["A0"], c["phi"])) for _, c in free]
         # display bins: wide enough that Fig. 3's folded cells (four mirror cells each) hold
         # LANDSCAPE_MIN_COUNTS counts on average, and Fig. 2's cells a quarter of that (there -ln P
-        # spans several units); paper-statistics runs keep the measured bin, reduced runs are coarsened
+        # spans several units): at L = 32 and the measured 0.05 sigma_g, fig02's full 6e6 samples
+        # are shown in 0.1 bins, a 2.6e5-sample reduced run in 0.4 bins
         hists = [an.coarsen_landscape(r["pair_landscape"],
                                       an.display_factor(r["pair_landscape"], LANDSCAPE_MIN_COUNTS / 4)) for r, _ in free]
         dens = [an.landscape_density(h, c["L"]) for h, (_, c) in zip(hists, free)]
