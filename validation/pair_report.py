@@ -3,13 +3,15 @@
     python validation/pair_report.py --free results/fig02_gpu.h5 --fixed results/tab1_gpu.h5 \
         --json docs/data/pair_gpu_h100.json
 
-prints, for every free-pair condition (Figs. 2-5): the contact value and the location of the
-minimum of -ln(P(d)/P(inf)), the contact preference of alpha = 0 over pi/2, the maxima of P(d)
-(the rings), the structure along and across the shaking axis, the Fig. 3 sector at r = 8,
-alpha = 0, the a/d tail and the conditional angular densities P_<, P_> at r* = 2; for every
-fixed-pair curve (Figs. 6-7): F_r and F_t at contact, their extrema and the inverse-square tail;
-and Table I (warpgran.analysis.effective_temperature_table). Every error is a jackknife over
-realisations (free pairs, 64 groups) or the standard error across realisations (fixed pairs).
+prints, for every free-pair condition (Figs. 2-5): where -ln(P/P(inf)) is lowest, its value at contact (gap d in [-0.1,
+0.1), as analysis.contact_density: pressed inclusions overlap) and in 0.25-wide gap bins to d = 6
+(the rings), the contact preference of alpha = 0 over pi/2, the structure along and across the
+shaking axis, the Fig. 3 sector at r = 8, alpha = 0, the a/d tail and the conditional angular
+densities P_<, P_> at r* = 2; for every fixed-pair curve (Figs. 6-7): F_r and F_t on the grid and
+the inverse-square tail; and Table I (warpgran.analysis.effective_temperature_table). Errors:
+jackknife over realisations (free pairs, 64 groups; P(inf), a fitted constant, is taken as
+exact), weighted least squares for the a/d fit, the standard error across realisations for the
+fixed pair's forces.
 """
 
 from __future__ import annotations
@@ -33,12 +35,14 @@ TAIL_D_MIN = 3.0
 R_STAR = 2.0
 #: sectors of the folded angle [rad] that stand for "along" and "across" the shaking axis
 ALONG, ACROSS = (0.0, math.radians(15)), (math.radians(75), math.pi / 2)
+#: half-width of the contact window in the gap [sigma_g], as analysis.contact_density's default
+CONTACT_W = 0.1
 
 
 def _sector_density(pol: np.ndarray, L: float, r_lo: float, r_hi: float, a_lo: float, a_hi: float):
     """Counts per realisation, samples per realisation and area of the region r in [r_lo, r_hi)
     (centre distance), folded alpha in [a_lo, a_hi): the polar bins whose lower edges lie in it
-    (so a region narrower than a bin takes the bin that starts in it, as contact_density rounds out)."""
+    (a region must hold at least one bin's lower edge, else its area is 0 and its density NaN)."""
     r_edges, a_edges = an._polar_bins(pol, L)
     ri = (r_edges[:-1] >= r_lo - 1e-9) & (r_edges[:-1] < r_hi - 1e-9)
     ai = (a_edges[:-1] >= a_lo - 1e-9) & (a_edges[:-1] < a_hi - 1e-9)
@@ -82,10 +86,17 @@ def free_pair(rec: dict, tail_d_min: float = TAIL_D_MIN) -> dict:
     out = {"phi": c["grains"]["phi"], "A0": c["drive"]["A0"], "realisations": int(pol.shape[0]),
            "samples": int(pol.sum()), "a": fit["a"], "a_err": fit["a_err"], "tail_chi2": fit["chi2"],
            "tail_dof": fit["dof"], "P_inf_over_ideal": P_inf * L * L}
-    # contact: d in [0, 0.1) against P(inf); where -ln P is lowest (0.1-wide gap bins)
-    out["contact"] = _vs_inf(pol, L, (s, s + 0.1, 0.0, math.pi / 2), P_inf)
+    # the most probable gap: the minimum of -ln(P/P(inf)) over the measured (0.05-wide) radial bins
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mlr = -np.log(rad["P"] / P_inf)
+        mlr_err = rad["P_err"] / rad["P"]
+    k = int(np.nanargmin(np.where(np.isfinite(mlr), mlr, np.nan)))
+    out["minimum"] = {"d": float(rad["d"][k]), "value": float(mlr[k]), "err": float(mlr_err[k])}
+    # contact: d in [-0.1, 0.1) against P(inf)
+    out["contact"] = _vs_inf(pol, L, (s - CONTACT_W, s + CONTACT_W, 0.0, math.pi / 2), P_inf)
     # contact along against across: -ln P(0) - (-ln P(pi/2)) < 0 when alpha = 0 is preferred
-    out["contact_along_minus_across"] = _ratio(pol, L, (s, s + 0.25, *ALONG), (s, s + 0.25, *ACROSS))
+    out["contact_along_minus_across"] = _ratio(pol, L, (s - CONTACT_W, s + 0.25, *ALONG),
+                                               (s - CONTACT_W, s + 0.25, *ACROSS))
     # rings: -ln(P/P(inf)) in 0.25-wide gap bins from d = 0 to 6 (the grain period is 1)
     grid = np.arange(0.0, 6.0 + 1e-9, 0.25)
     prof = {"d": list(grid[:-1] + 0.125)}
@@ -94,14 +105,19 @@ def free_pair(rec: dict, tail_d_min: float = TAIL_D_MIN) -> dict:
         prof[name] = [v for v, _ in vals]
         prof[name + "_err"] = [e for _, e in vals]
     out["profile"] = prof
-    # structure at 3 <= d < 8 along and across: rms of -ln(P/P(inf)) and the rms of its errors
+    # structure at 3 <= d < 6 along and across: rms of -ln(P/P(inf)), the rms of its errors, and
+    # the rms with the noise removed, sqrt(max(0, rms^2 - err^2)) (what a structureless profile
+    # gives about 0 for)
     for name in ("along", "across"):
         sel = [i for i, dd in enumerate(prof["d"]) if dd >= 3.0]
         v = np.array(prof[name])[sel]
         e = np.array(prof[name + "_err"])[sel]
         ok = np.isfinite(v) & np.isfinite(e)  # a small box's profile may not reach d = 3
-        out[f"rms_{name}_d3_6"] = ((float(np.sqrt(np.mean(v[ok] ** 2))), float(np.sqrt(np.mean(e[ok] ** 2))))
-                                   if ok.any() else (math.nan, math.nan))
+        if ok.any():
+            rms, err = float(np.sqrt(np.mean(v[ok] ** 2))), float(np.sqrt(np.mean(e[ok] ** 2)))
+            out[f"rms_{name}_d3_6"] = (rms, err, math.sqrt(max(0.0, rms**2 - err**2)))
+        else:
+            out[f"rms_{name}_d3_6"] = (math.nan, math.nan, math.nan)
     # Fig. 3: the sector r in [7, 9), alpha < 15 deg (the paper's island at r = 8, alpha = 0)
     out["island_r7_9_along"] = _vs_inf(pol, L, (7.0, 9.0, *ALONG), P_inf)
     out["r7_9_across"] = _vs_inf(pol, L, (7.0, 9.0, *ACROSS), P_inf)
@@ -127,6 +143,17 @@ def fixed_pair(records: list[dict], tail_d_min: float = TAIL_D_MIN) -> tuple[dic
     return curves, out
 
 
+def _nan_to_none(x):
+    """NaN and inf as JSON null (strict JSON has no NaN)."""
+    if isinstance(x, dict):
+        return {k: _nan_to_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_nan_to_none(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--free", nargs="+", required=True, help="free-pair result files (fig02)")
@@ -148,13 +175,15 @@ def main(argv=None) -> int:
         r["U_contact"], r["U_contact_err"] = float(row["U"][0]), float(row["U_err"][0])
         r["U_max"] = float(np.max(row["U"]))
     f2 = lambda v: f"{v[0]:+.2f} +- {v[1]:.2f}"  # noqa: E731
-    print("free pair: phi A0 | samples | -ln P/Pinf contact | along-across at contact | island r7-9 a<15 | "
+    print("free pair: phi A0 | samples | -ln P/Pinf: minimum; contact | along-across at contact | island r7-9 a<15 | "
           "r7-9 a>75 | rms along/across d>=3 | a (chi2/dof) | P_< 0 / 90 | P_> 0 / 90")
     for f in free:
-        print(f"  {f['phi']} {f['A0']} | {f['samples']} | {f2(f['contact'])} | {f2(f['contact_along_minus_across'])} | "
+        mn = f["minimum"]
+        print(f"  {f['phi']} {f['A0']} | {f['samples']} | min {mn['value']:+.2f} +- {mn['err']:.2f} at d = {mn['d']:+.3f}; "
+              f"{f2(f['contact'])} | {f2(f['contact_along_minus_across'])} | "
               f"{f2(f['island_r7_9_along'])} | {f2(f['r7_9_across'])} | "
-              f"{f['rms_along_d3_6'][0]:.2f} ({f['rms_along_d3_6'][1]:.2f}) / {f['rms_across_d3_6'][0]:.2f} "
-              f"({f['rms_across_d3_6'][1]:.2f}) | {f['a']:.2f} +- {f['a_err']:.2f} ({f['tail_chi2']:.0f}/{f['tail_dof']}) | "
+              f"{f['rms_along_d3_6'][0]:.2f} ({f['rms_along_d3_6'][1]:.2f}; {f['rms_along_d3_6'][2]:.2f}) / "
+              f"{f['rms_across_d3_6'][0]:.2f} ({f['rms_across_d3_6'][1]:.2f}; {f['rms_across_d3_6'][2]:.2f}) | {f['a']:.2f} +- {f['a_err']:.2f} ({f['tail_chi2']:.0f}/{f['tail_dof']}) | "
               f"{f['P_lt_first_last'][0]:.2f}+-{f['P_lt_first_last'][1]:.2f} / {f['P_lt_first_last'][2]:.3f}"
               f"+-{f['P_lt_first_last'][3]:.3f} | {f['P_gt_first_last'][0]:.2f}+-{f['P_gt_first_last'][1]:.2f} / "
               f"{f['P_gt_first_last'][2]:.2f}+-{f['P_gt_first_last'][3]:.2f}")
@@ -175,9 +204,10 @@ def main(argv=None) -> int:
         print(f"  {r['A0']:g} {r['phi']:g} {a_} | {r['kT']:.2f} +- {r['kT_err']:.2f} | {r['U0']:.1f} +- {r['U0_err']:.1f} | "
               f"{r['chi2']:.1f}/{r['dof']:.0f} | {r['U_contact']:.1f} +- {r['U_contact_err']:.1f} | {r['U_max']:.1f}")
     if a.json:
-        Path(a.json).write_text(json.dumps({"free": free, "fixed": fixed, "table1": teff,
+        Path(a.json).write_text(json.dumps(_nan_to_none({"free": free, "fixed": fixed, "table1": teff,
                                             "fit": {"tail_d_min": a.tail_d_min, "r_star": R_STAR},
-                                            "files": {"free": a.free, "fixed": a.fixed}}, indent=1))
+                                            "files": {"free": a.free, "fixed": a.fixed}}), indent=1,
+                                           allow_nan=False))
     return 0
 
 
