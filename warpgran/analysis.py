@@ -221,10 +221,10 @@ def display_factor(hist: np.ndarray, min_mean_counts: float, even: bool = True) 
     :func:`fold_landscape` needs; nb itself must then be even) at which the mean count per
     coarsened cell is at least ``min_mean_counts`` (1 if the raw bins already are). If no factor
     reaches it, the coarsest allowed one: nb/2 (two cells a side), or nb if not ``even``."""
-    if even and np.asarray(hist).shape[0] % 2:
-        raise ValueError("display_factor: an even number of bins is needed for folding")
     h = np.asarray(hist)
     nb = h.shape[0]
+    if even and nb % 2:
+        raise ValueError("display_factor: an even number of bins is needed for folding")
     total = float(h.sum())
     for f in range(1, nb + 1):
         if nb % f or (even and (nb // f) % 2):

@@ -403,8 +403,7 @@ def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> lis
                                  "minus_log_ratio_err": rad["P_err"] / rad["P"]})
         _save(fig_radial(fits, labels), outdir, "fig4_radial", written)
         k = int(np.argmax([c["phi"] * 10 + c["A0"] for _, c in free]))
-        h = free[k][0]["pair_landscape"]
-        h = an.coarsen_landscape(h, an.display_factor(h, LANDSCAPE_MIN_COUNTS / 4))
+        h = hists[k]  # Fig. 2's display bins
         folded = an.fold_landscape(h)
         bw = free[k][1]["L"] / h.shape[0]
         Pf = folded / (folded.sum() * 4 * bw * bw)
