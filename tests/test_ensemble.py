@@ -6,6 +6,7 @@ no tolerance to justify. Runs use a tiny scene (L = 8, dt = 5e-4, 2-3 cycles) on
 """
 
 import io
+import json
 import os
 import shutil
 import subprocess
@@ -371,3 +372,25 @@ def test_bad_config_under_mpirun_one_line(tmp_path):
     assert p.returncode != 0 and "Traceback" not in p.stderr
     assert len(_error_lines(p.stderr)) == 1
     assert not list(tmp_path.glob("bad.h5*"))
+
+
+@pytest.mark.mpi
+@needs_mpirun
+def test_scaling_script_finds_rank_counts_equal_and_a_changed_seed_different(tiny, tmp_path, monkeypatch):
+    # mpi/scaling.py (issue 8's table): 1 and 2 ranks give bitwise equal results, and its
+    # comparison is not blind: another seed's result is reported different
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("scaling", ROOT / "mpi" / "scaling.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    cfg_path, out = tiny(), tmp_path / "sc"
+    for k, v in _env().items():
+        monkeypatch.setenv(k, v)
+    js = tmp_path / "sc.json"
+    assert mod.main([str(cfg_path), "--ranks", "1,2", "--out-dir", str(out), "--device", "cpu",
+                     "--mpirun", MPIRUN, "--json", str(js)]) == 0
+    rows = json.loads(js.read_text())["rows"]
+    assert [r["ranks"] for r in rows] == [1, 2] and all(r["equal"] and r["wall_s"] > 0 for r in rows)
+    assert _main([cfg_path, "--out", tmp_path / "seed.h5", "--set", "run.seed=99"], monkeypatch) == 0
+    assert not mod.same_observables(out / "ranks_1.h5", tmp_path / "seed.h5")

@@ -211,3 +211,30 @@ def test_pair_report_reads_the_tiny_table1_runs(runner, tmp_path, capsys):
     for f in j["free"]:
         assert np.isfinite(f["contact"][0]) and len(f["P_lt_first_last"]) == 4
     assert "Table I" in capsys.readouterr().out
+
+
+def test_pool_forces_equals_force_curves_and_refuses_a_repeated_seed(runner):
+    # validation/pool_forces.py (the pooled T192 numbers of docs/reproduction.md): one file pools
+    # to analysis.force_curves' own numbers (the same stack, so equal to float64 rounding), and
+    # the same file twice is refused (the same seed is the same realisations, not new ones)
+    import importlib.util
+
+    from warpgran import analysis as an
+    from warpgran import plot
+
+    spec = importlib.util.spec_from_file_location("pool_forces", ROOT / "validation" / "pool_forces.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    sets = CASES["table1_teff.toml"][0]
+    fixed = runner("table1_teff.toml", sets)
+    rows = mod.pool([str(fixed)])
+    curves = an.force_curves(plot.read_records(str(fixed)))
+    assert len(rows) == sum(len(c["d"]) for c in curves.values())
+    for r in rows:
+        c = curves[(r["A0"], r["phi"], r["alpha"])]
+        i = int(np.flatnonzero(c["d"] == r["d"])[0])
+        assert np.isclose(r["F_r"], c["F_r"][i], rtol=1e-12) and np.isclose(r["F_r_err"], c["F_r_err"][i], rtol=1e-12)
+    for m in mod.period_means(rows):
+        assert np.isfinite(m["F_r"]) and m["F_r_err"] > 0
+    with pytest.raises(SystemExit, match="twice"):
+        mod.pool([str(fixed), str(fixed)])
