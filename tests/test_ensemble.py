@@ -108,9 +108,36 @@ def _error_lines(stderr):
 
 @pytest.mark.parametrize("size", range(1, 9))
 def test_assignment_covers_every_task_once(size):
+    rng = np.random.default_rng(size)
     for n_tasks in (0, 1, 5, 8, 17, 64):
-        got = [t for r in range(size) for t in ens.assign_tasks(n_tasks, r, size)]
-        assert sorted(got) == list(range(n_tasks))
+        for costs in ([1.0] * n_tasks, rng.integers(1, 5, n_tasks).astype(float).tolist()):
+            got = [t for r in range(size) for t in ens.assign_tasks(costs, r, size)]
+            assert sorted(got) == list(range(n_tasks))
+        # equal costs are round robin
+        assert ens.assign_tasks([1.0] * n_tasks, size - 1, size) == list(range(size - 1, n_tasks, size))
+
+
+def test_assignment_balances_unequal_batches_within_grahams_bound():
+    # a point of 4 realisations in batches of 3 makes tasks of 3 and 1: round robin put every 3 on
+    # rank 0 of 2 (3/4 of the work, measured as a 1.42 speed-up on 2 CPU ranks); balanced, each
+    # rank gets half
+    tasks = ens.make_tasks([4] * 32, [3] * 32)
+    costs = ens.task_costs(tasks, [100] * 32, [1000] * 32)
+    loads = [sum(costs[t] for t in ens.assign_tasks(costs, r, 2)) for r in range(2)]
+    assert loads[0] == loads[1] == sum(costs) / 2
+    # against the optimum by brute force on small random instances: LPT's largest load is at most
+    # (4/3 - 1/(3 m)) of the optimal one (Graham 1969), an exact bound: the 1e-12 only absorbs the
+    # rounding of the float product (the loads are sums of small integers, exact)
+    import itertools
+
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        m, n = int(rng.integers(2, 4)), int(rng.integers(2, 8))
+        c = rng.integers(1, 20, n).astype(float).tolist()
+        lpt = max(sum(c[t] for t in ens.assign_tasks(c, r, m)) for r in range(m))
+        best = min(max(sum(c[i] for i in range(n) if a[i] == r) for r in range(m))
+                   for a in itertools.product(range(m), repeat=n))
+        assert lpt <= (4 / 3 - 1 / (3 * m)) * best + 1e-12
 
 
 def test_tasks_are_batches_in_realisation_order():

@@ -15,8 +15,8 @@ What happens, in order (every rank runs the same steps; ``rank`` 0 also writes):
 2. Each rank picks its device (:func:`device_for_rank`: ``cuda:<local rank % GPUs>``).
 3. Rank 0 fixes the task list: task = (sweep point, batch of consecutive realisation indices),
    batches of ``run.batch`` realisations (0 = :func:`auto_batch` for rank 0's device); tasks are
-   numbered point by point, batches in realisation order. Task ``t`` runs on rank
-   ``t % size`` (:func:`assign_tasks`). Every realisation's trajectory depends only on
+   numbered point by point, batches in realisation order, and spread over the ranks by their
+   work (:func:`assign_tasks`, longest first to the least loaded rank). Every realisation's trajectory depends only on
    ``(config, realisation index)`` (see :mod:`warpgran.simulation`), never on its rank or batch.
 4. Rank 0 creates (or, with ``--resume``, checks) the run directory ``<out>.run/`` and loads
    every Warp module once (the ranks share one kernel cache), then all ranks start.
@@ -244,14 +244,36 @@ def make_tasks(realisations: Sequence[int], batches: Sequence[int]) -> list[Task
     return tasks
 
 
-def assign_tasks(n_tasks: int, rank: int, size: int) -> list[int]:
-    """Task ids of ``rank`` among ``size`` ranks: round robin, ``t % size == rank``.
+def task_costs(tasks: Sequence[Task], particles: Sequence[int], steps: Sequence[int]) -> list[float]:
+    """Work of each task [particle-steps]: realisations x particles x steps of its point.
 
+    ``particles[p]`` and ``steps[p]`` (transient and measured, in time steps) of sweep point p.
+    Only the ratios matter (:func:`assign_tasks`); the per-realisation fixed costs are ignored.
+    """
+    return [float(t.size) * particles[t.point] * steps[t.point] for t in tasks]
+
+
+def assign_tasks(costs: Sequence[float], rank: int, size: int) -> list[int]:
+    """Task ids of ``rank`` among ``size`` ranks, balanced by ``costs`` (one per task).
+
+    Longest processing time first: tasks in order of decreasing cost (ties by id) each go to the
+    rank with the least work so far (ties to the lowest rank). Every rank computes the same
+    partition, the largest load is at most 4/3 of the optimum (Graham's bound), and equal costs
+    reduce to round robin, ``t % size == rank``. Round robin itself can be far off: a point of 4
+    realisations in batches of 3 gives tasks of 3 and 1, and on two ranks every 3 lands on rank 0.
     Every task goes to exactly one rank; which rank runs a task cannot change its result.
+    Returns the ids in increasing order.
     """
     if not 0 <= rank < size:
         raise ValueError(f"rank {rank} outside 0..{size - 1}")
-    return list(range(rank, n_tasks, size))
+    load = [0.0] * size
+    mine = []
+    for t in sorted(range(len(costs)), key=lambda i: (-costs[i], i)):
+        r = min(range(size), key=lambda j: (load[j], j))
+        load[r] += costs[t]
+        if r == rank:
+            mine.append(t)
+    return sorted(mine)
 
 
 def combine(tasks: Sequence[Task], results: Mapping[int, Mapping[str, np.ndarray]],
@@ -639,7 +661,8 @@ def _run(args: argparse.Namespace, comm, locks: list) -> int:
     batches = comm.bcast(batches)
     tasks = make_tasks([p.cfg.run.realisations for p in pts], batches)
     point_toml = [_manifest_point_toml(p.cfg) for p in pts]
-    mine = assign_tasks(len(tasks), rank, size)
+    steps = [(p.cfg.run.transient_cycles + p.cfg.run.cycles) * p.cfg.steps_per_cycle for p in pts]
+    mine = assign_tasks(task_costs(tasks, particles, steps), rank, size)
 
     # 4. lock, run directory and module warm-up (rank 0)
     rundir = wio.RunDirectory(out)
