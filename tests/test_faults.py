@@ -88,12 +88,18 @@ def test_sigkill_of_one_rank_then_resume_is_bitwise(reference, tmp_path, monkeyp
     cmd = [MPIRUN, "-n", "2", sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out),
            "--checkpoint-every", "0", "--no-figure", "--quiet"]
     p = subprocess.Popen(cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # rank 1 runs tasks 1 and 3 (3 cycles each); kill it once task 1 has checkpointed its first cycle,
-    # so it still has at least two cycles and a whole task to go
+    # tasks of 2 and 1 realisations per point (3 cycles each); rank 1's share, as the scheduler
+    # balances it (both points have the same particles and steps, so cost ~ batch size), is tasks
+    # 2 and 3: kill it once task 2 has checkpointed its first cycle, so it still has at least two
+    # cycles and a whole task to go
+    tasks = ens.make_tasks([3, 3], [2, 2])
+    share = ens.assign_tasks([float(t.size) for t in tasks], 1, 2)
+    assert share == [2, 3]
+    first = share[0]
     deadline = time.monotonic() + 120
     victim = None
     while time.monotonic() < deadline and p.poll() is None:
-        if (run_dir / "task-000001.ckpt.h5").exists():
+        if (run_dir / f"task-{first:06d}.ckpt.h5").exists():
             victim = _rank_pid(p.pid, 1)
             if victim:
                 os.kill(victim, signal.SIGKILL)
@@ -103,14 +109,14 @@ def test_sigkill_of_one_rank_then_resume_is_bitwise(reference, tmp_path, monkeyp
     assert victim is not None, f"rank 1 never checkpointed: {stderr}"
     assert p.returncode != 0 and not out.exists()
     left = sorted(q.name for q in run_dir.iterdir())
-    assert "task-000001.ckpt.h5" in left or "task-000001.done.h5" in left, left
+    assert f"task-{first:06d}.ckpt.h5" in left or f"task-{first:06d}.done.h5" in left, left
     # resume on one rank (the rank count never changes a result): nothing done is recomputed
     _wait_for_lock(out)
     assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
     _assert_same_observables(ref, out)
     with h5py.File(out) as f:
         resumed = list(f["run/tasks/resumed"][()])
-    assert resumed[1], "rank 1's checkpointed task was recomputed from scratch"
+    assert resumed[first], "rank 1's checkpointed task was recomputed from scratch"
     assert not run_dir.exists() and not (tmp_path / "r.h5.lock").exists()
 
 
