@@ -120,6 +120,47 @@ def test_sigkill_of_one_rank_then_resume_is_bitwise(reference, tmp_path, monkeyp
     assert not run_dir.exists() and not (tmp_path / "r.h5.lock").exists()
 
 
+# ------------------------------------------------------------------ a stop signal (SLURM's time limit)
+
+def test_sigterm_checkpoints_the_running_task_exits_143_and_resumes_bitwise(reference, tmp_path, monkeypatch):
+    # the OS delivers SIGTERM after the first cycle (test hook); with --checkpoint-every 600 no
+    # timed checkpoint exists, so the one left is the signal's
+    cfg, ref = reference[2]
+    out = tmp_path / "s.h5"
+    p = subprocess.run([sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out), "--no-figure",
+                        "--quiet", "--checkpoint-every", "600"], cwd=ROOT, capture_output=True, text=True,
+                       env=_env(WARPGRAN_NO_MPI="1", WARPGRAN_TEST_SIGTERM_AFTER="1"), timeout=240)
+    assert p.returncode == 128 + signal.SIGTERM, p.stderr
+    lines = _error_lines(p.stderr)
+    assert len(lines) == 1 and "SIGTERM: task 0 checkpointed at cycle 1 of 3" in lines[0], p.stderr
+    assert "Traceback" not in p.stderr and not out.exists()
+    assert sorted(q.name for q in (tmp_path / "s.h5.run").glob("task-*")) == ["task-000000.ckpt.h5"]
+    assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
+    _assert_same_observables(ref, out)
+    with h5py.File(out) as f:
+        assert list(f["run/tasks/resumed"][()]) == [True, False, False, False]
+
+
+@pytest.mark.mpi
+@needs_mpirun
+def test_sigterm_to_both_ranks_checkpoints_both_and_resumes_bitwise(reference, tmp_path, monkeypatch):
+    # as mpirun and srun deliver it: every rank signalled (here each by its own hook after its first
+    # cycle); the first stopped waits STOP_GRACE_S for the other, so both running tasks checkpoint
+    cfg, ref = reference[2]
+    out = tmp_path / "m.h5"
+    p = subprocess.run([MPIRUN, "-n", "2", sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out),
+                        "--no-figure", "--quiet", "--checkpoint-every", "600"], cwd=ROOT, capture_output=True,
+                       text=True, env=_env(WARPGRAN_TEST_SIGTERM_AFTER="1"), timeout=240)
+    assert p.returncode != 0 and not out.exists(), p.stderr
+    assert "Traceback" not in p.stderr
+    share1 = ens.assign_tasks([2.0, 1.0, 2.0, 1.0], 1, 2)
+    assert sorted(q.name for q in (tmp_path / "m.h5.run").glob("task-*")) == \
+        ["task-000000.ckpt.h5", f"task-{share1[0]:06d}.ckpt.h5"], p.stderr
+    _wait_for_lock(out)
+    assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
+    _assert_same_observables(ref, out)
+
+
 # ------------------------------------------------------------------ damaged checkpoints
 
 def _flip_byte_of(path: Path, needle: bytes):

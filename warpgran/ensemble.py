@@ -39,6 +39,13 @@ ends every rank within seconds instead of leaving them waiting in a collective. 
 tasks stay in the run directory until the result file is written, so ``--resume`` after any
 failure (a killed rank, a full disk while writing the result) recomputes none of them.
 
+Stop signals (:data:`STOP_SIGNALS`: SIGTERM, as SLURM sends at its time limit or on pre-emption,
+and SIGUSR1): a rank finishes the cycle it is in, checkpoints its running task, and exits with
+128 + the signal number (143 for SIGTERM) and one line on stderr; no result file is written and
+``--resume`` continues to the same bits. With several ranks the first one stopped waits
+:data:`STOP_GRACE_S` for the others (``mpirun`` and ``srun`` signal every rank), then ends the job.
+So a run stopped this way loses at most one cycle per rank, not ``--checkpoint-every``.
+
 Two runs aimed at one result path: rank 0 holds ``<out>.lock`` (:class:`warpgran.io.OutputLock`)
 from step 4 to the end; the second run stops with exit code 2 and touches nothing.
 
@@ -47,6 +54,7 @@ Test hooks (environment variables, for the test suite only):
 * ``WARPGRAN_TEST_FAIL_RANK=r``: rank ``r`` raises ``RuntimeError`` before its first task.
 * ``WARPGRAN_TEST_INTERRUPT_AFTER=k``: a rank raises after writing its ``k``-th checkpoint, as
   if the job had been killed (the run directory stays for ``--resume``).
+* ``WARPGRAN_TEST_SIGTERM_AFTER=k``: a rank sends itself SIGTERM after its ``k``-th cycle.
 * ``WARPGRAN_NO_MPI=1``: do not import mpi4py; run on one rank (as without MPI installed).
 
 This is the only module that imports MPI (lazily); the physics modules never do.
@@ -101,6 +109,53 @@ CPU_PARTICLES_PER_BATCH = 2000
 
 class _TestInterrupt(RuntimeError):
     """Raised by the WARPGRAN_TEST_INTERRUPT_AFTER hook."""
+
+
+class _Stopped(RuntimeError):
+    """Raised after a stop signal once this rank's running task is checkpointed."""
+
+    def __init__(self, msg: str, signum: int):
+        super().__init__(msg)
+        self.signum = signum
+
+
+#: signals that stop a run cleanly: checkpoint the running task at the end of its cycle, exit
+#: 128 + signal number. SIGTERM is what SLURM (at the time limit or on pre-emption), mpirun and
+#: kill send; SIGUSR1 is for ``#SBATCH --signal=USR1@<seconds>``, a warning before the limit.
+STOP_SIGNALS = ("SIGTERM", "SIGUSR1")
+#: with several ranks, the first one stopped waits this long [s] before ending the job
+#: (MPI_Abort), so that ranks signalled with it finish their cycle and checkpoint too
+STOP_GRACE_S = 10.0
+
+
+class _StopSignals:
+    """Install handlers for :data:`STOP_SIGNALS` that only record the signal in ``hooks["stop"]``;
+    the old handlers come back on exit (the ensemble also runs inside other programs and tests).
+    Outside the main thread signals cannot be caught, and nothing is installed."""
+
+    def __init__(self, hooks: dict):
+        self.hooks, self.old = hooks, {}
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for name in STOP_SIGNALS:
+                sig = getattr(signal, name, None)
+                if sig is not None:
+                    self.old[sig] = signal.signal(sig, self._record)
+        return self
+
+    def _record(self, signum, frame):
+        self.hooks.setdefault("stop", signum)
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, old in self.old.items():
+            signal.signal(sig, old)
+        return False
 
 
 # ------------------------------------------------------------------ communicators
@@ -551,6 +606,14 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
         messenger.send(("cycles", task.id, m.cycles_done, False, None))
         messenger.poll()
         now = time.monotonic()
+        hooks["cycles_run"] = hooks.get("cycles_run", 0) + 1
+        if hooks.get("self_signal") and hooks["cycles_run"] == hooks["self_signal"]:
+            os.kill(os.getpid(), _signal_number("SIGTERM"))  # delivered by the OS, to the handler below
+        if "stop" in hooks and not m.finished:
+            wio.save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
+                                                   "wall_time": wall_before + now - t0})
+            raise _Stopped(f"{_signal_name(hooks['stop'])}: task {task.id} checkpointed at cycle {m.cycles_done} of "
+                           f"{m.total_cycles}; the same command with --resume continues", hooks["stop"])
         if not m.finished and now - last_ckpt >= checkpoint_every:
             wio.save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
                                                    "wall_time": wall_before + now - t0})
@@ -570,6 +633,18 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
     log.info("task %d (point %d, realisations %d-%d) done in %.1f s on %s", task.id, task.point, task.first,
              task.stop - 1, meta["wall_time"], device)
     return results, meta
+
+
+def _signal_number(name: str) -> int:
+    import signal
+
+    return int(getattr(signal, name))
+
+
+def _signal_name(signum: int) -> str:
+    import signal
+
+    return signal.Signals(signum).name
 
 
 def _load_task_file(path: Path):
@@ -714,17 +789,22 @@ def _run(args: argparse.Namespace, comm, locks: list) -> int:
                             every=args.progress_every, enabled=not args.quiet)
     messenger = _Messenger(comm, progress)
     hooks = {"rank": rank, "checkpoints": 0,
-             "interrupt_after": int(os.environ.get("WARPGRAN_TEST_INTERRUPT_AFTER", "0") or 0)}
+             "interrupt_after": int(os.environ.get("WARPGRAN_TEST_INTERRUPT_AFTER", "0") or 0),
+             "self_signal": int(os.environ.get("WARPGRAN_TEST_SIGTERM_AFTER", "0") or 0)}
     fail_rank = os.environ.get("WARPGRAN_TEST_FAIL_RANK")
     if fail_rank is not None and fail_rank.strip() != "" and int(fail_rank) == rank:
         raise RuntimeError(f"test hook WARPGRAN_TEST_FAIL_RANK={rank}: rank {rank} fails on purpose")
     t_compute = time.monotonic()
     local = []
-    for t in mine:
-        task = tasks[t]
-        res, meta = _run_task(task, pts[task.point].cfg, device, rundir, fingerprints[t], args.resume,
-                              args.checkpoint_every, messenger, hooks)
-        local.append((t, res, meta))
+    with _StopSignals(hooks):
+        for t in mine:
+            if "stop" in hooks:
+                raise _Stopped(f"{_signal_name(hooks['stop'])}: stopped before task {t}; the same command with "
+                               f"--resume continues", hooks["stop"])
+            task = tasks[t]
+            res, meta = _run_task(task, pts[task.point].cfg, device, rundir, fingerprints[t], args.resume,
+                                  args.checkpoint_every, messenger, hooks)
+            local.append((t, res, meta))
     rank_wall = time.monotonic() - t_compute
     messenger.finish()
     if progress is not None:
@@ -964,7 +1044,8 @@ def _error(msg: str):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit code (0 ok, 2 user mistake, 1 failure; Abort(1) with several ranks)."""
+    """Entry point; returns the exit code (0 ok, 2 user mistake, 1 failure, 128 + signal number after a
+    stop signal; Abort with that code with several ranks)."""
     args = parse_args(argv)
     comm = get_comm()
     rank, size = comm.Get_rank(), comm.Get_size()
@@ -978,6 +1059,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BaseException as e:  # noqa: BLE001 - every failure must end every rank
         from .simulation import SimulationError
 
+        if isinstance(e, _Stopped):
+            _error(f"rank {rank}: {e}" if size > 1 else str(e))
+            if size > 1:
+                time.sleep(STOP_GRACE_S)
+                comm.Abort(128 + e.signum)
+            return 128 + e.signum
         if isinstance(e, (SimulationError, ConfigError, _TestInterrupt, _WriteError)):
             _error(f"rank {rank}: {e}" if size > 1 else str(e))
         elif isinstance(e, OSError) and (e.errno is not None or e.filename is not None):
