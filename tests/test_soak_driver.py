@@ -44,3 +44,24 @@ def test_soak_driver_without_transient_counts_exactly(tmp_path):
     r, rec = _soak(tmp_path, cycles=30, transient=0, reference_cycles=5)
     checks = rec["checks"]
     assert checks["passed"]["no_step_or_sample_lost"], (checks, r.stderr[-2000:])
+
+
+def test_soak_budget_stop_is_a_sigterm_that_checkpoints_then_resumes(tmp_path):
+    # the driver's budget stop of a resume: SIGTERM at the first checkpoint (so the ensemble's
+    # handler is installed), exit 143 -> "stopped"; the resume then finishes from that checkpoint
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("soak", ROOT / "validation" / "soak.py")
+    soak = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(soak)
+    out, log = tmp_path / "s.h5", tmp_path / "s.log"
+    sets = ["box.L=7", "run.cycles=40", "run.transient_cycles=1", "run.realisations=2", "run.device=cpu"]
+    outcome, _ = soak.ensemble(str(ROOT / "validation" / "soak.toml"), out, sets, False, 300.0, log, 0.0,
+                               kill_at_checkpoint=True, graceful=True)
+    assert outcome == "stopped", log.read_text()[-2000:]
+    assert "checkpointed at cycle" in log.read_text() and not out.exists()
+    done = soak.cycles_done(out)
+    assert done is not None and done >= 1
+    outcome, _ = soak.ensemble(str(ROOT / "validation" / "soak.toml"), out, sets, True, 300.0, log, 600.0)
+    assert outcome == "finished" and out.exists()
+    assert f"resumed at cycle {done}" in log.read_text()

@@ -5,7 +5,9 @@
 runs ``python -m warpgran.ensemble validation/soak.toml --out soak/soak.h5`` (one rank,
 checkpoint every ``--checkpoint-every`` seconds), SIGKILLs it ``--kill-after`` seconds in, and
 resumes it with ``--resume``. A run longer than ``--budget`` seconds of wall time (all phases of
-this call) is SIGKILLed again and left to a later call of the same command, which resumes it
+this call) is stopped with SIGTERM (it checkpoints the cycle it is in and exits 143; before
+2026-12-13 06:50 UTC it was SIGKILLed, losing the work since its last timed checkpoint) and left
+to a later call of the same command, which resumes it
 (the run directory ``soak/soak.h5.run/`` is all that is needed). When the result file exists the
 final checks run and everything is recorded in ``soak/soak.json``:
 
@@ -52,10 +54,17 @@ from warpgran.io import RunDirectory, load_arrays, read_observables  # noqa: E40
 Z_MAX = 4.0
 
 
+#: how long a run may take to checkpoint and exit after SIGTERM before it is SIGKILLed [s]
+STOP_WAIT_S = 60.0
+
+
 def ensemble(config: str, out: Path, sets: list[str], resume: bool, seconds: float | None, log: Path,
-             checkpoint_every: float, kill_at_checkpoint: bool = False) -> tuple[str, float]:
-    """Run the ensemble CLI; SIGKILL its process group after ``seconds`` (or, with
-    ``kill_at_checkpoint``, as soon as its first checkpoint exists). Returns (outcome, wall)."""
+             checkpoint_every: float, kill_at_checkpoint: bool = False, graceful: bool = False) -> tuple[str, float]:
+    """Run the ensemble CLI and end it after ``seconds`` (or, with ``kill_at_checkpoint``, as soon
+    as its first checkpoint exists): by SIGKILL of its process group (a crash: the work since the
+    last checkpoint is lost) or, with ``graceful``, by SIGTERM (a stop: the ensemble checkpoints
+    at the end of its cycle and exits 143), SIGKILL only if it has not exited ``STOP_WAIT_S``
+    later. Returns (outcome: finished | killed | stopped | failed (exit N), wall)."""
     cmd = [sys.executable, "-m", "warpgran.ensemble", config, "--out", str(out), "--no-figure",
            "--checkpoint-every", str(checkpoint_every), "--progress-every", "60"]
     cmd += [a for s in sets for a in ("--set", s)]
@@ -78,6 +87,13 @@ def ensemble(config: str, out: Path, sets: list[str], resume: bool, seconds: flo
                     raise subprocess.TimeoutExpired(cmd, 0)
             rc = proc.wait(timeout=seconds)
         except subprocess.TimeoutExpired:
+            if graceful:
+                os.killpg(proc.pid, signal.SIGTERM)
+                try:
+                    rc = proc.wait(timeout=STOP_WAIT_S)
+                    return ("stopped" if rc == 128 + signal.SIGTERM else f"failed (exit {rc})"), time.monotonic() - t0
+                except subprocess.TimeoutExpired:
+                    pass
             os.killpg(proc.pid, signal.SIGKILL)  # no clean-up of any kind: a crash, not a stop
             proc.wait()
             return "killed", time.monotonic() - t0
@@ -188,8 +204,10 @@ def main(argv=None) -> int:
         return args.budget - (time.monotonic() - t_start)
 
     def phase(resume: bool, seconds: float, at_checkpoint: bool = False):
+        # the first run is SIGKILLed (the crash the soak must survive); a resume that reaches the
+        # budget is stopped with SIGTERM, so it checkpoints its last cycle (less work lost per call)
         outcome, wall = ensemble(args.config, out, args.set, resume, seconds, log, args.checkpoint_every,
-                                 at_checkpoint)
+                                 at_checkpoint, graceful=resume)
         rec["phases"].append({"resume": resume, "set": args.set, "outcome": outcome, "wall_s": round(wall, 1),
                               "cycles_done_after": cycles_done(out), "date": time.strftime("%Y-%m-%d %H:%M:%S")})
         rec_path.write_text(json.dumps(rec, indent=1))
