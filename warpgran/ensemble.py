@@ -321,11 +321,13 @@ def assign_tasks(costs: Sequence[float], rank: int, size: int) -> list[int]:
     """
     if not 0 <= rank < size:
         raise ValueError(f"rank {rank} outside 0..{size - 1}")
-    load = [0.0] * size
+    import heapq
+
+    loads = [(0.0, r) for r in range(size)]  # a heap: the least loaded rank first, ties to the lowest
     mine = []
     for t in sorted(range(len(costs)), key=lambda i: (-costs[i], i)):
-        r = min(range(size), key=lambda j: (load[j], j))
-        load[r] += costs[t]
+        load, r = heapq.heappop(loads)
+        heapq.heappush(loads, (load + costs[t], r))
         if r == rank:
             mine.append(t)
     return sorted(mine)
