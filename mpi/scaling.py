@@ -16,7 +16,6 @@ Exits 1 when a result differs, 2 when a run fails.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -30,6 +29,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from warpgran.ensemble import OneLineParser  # noqa: E402
 from warpgran.io import read_observables  # noqa: E402
 
 
@@ -40,8 +40,12 @@ def run(mpirun: str, k: int, config: str, out: Path, sets: list[str], device: st
     for s in sets:
         cmd += ["--set", s]
     t0 = time.perf_counter()
-    with open(log, "w") as f:
-        rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        with open(log, "w") as f:
+            rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    except OSError as e:  # no such mpirun, an unwritable log
+        print(f"mpi/scaling.py: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
     wall = time.perf_counter() - t0
     if rc != 0:
         tail = log.read_text().strip().splitlines()[-3:]
@@ -65,7 +69,7 @@ def same_observables(a: Path, b: Path) -> bool:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="mpi/scaling.py", description=__doc__.splitlines()[0])
     ap.add_argument("config")
     ap.add_argument("--ranks", default="1,2", help="comma list of rank counts, the first the baseline (default 1,2)")
     ap.add_argument("--out-dir", required=True, help="folder for the result files and logs")
@@ -81,7 +85,10 @@ def main(argv=None) -> int:
     if not ranks or min(ranks) < 1:
         ap.error(f"--ranks: expected a comma list of positive integers, got {a.ranks!r}")
     out = Path(a.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        ap.error(f"--out-dir: {e}")
     run(a.mpirun, 1, a.config, out / "warm.h5", a.set + ["run.realisations=2", "run.cycles=1",
                                                           "run.transient_cycles=0"], a.device, out / "warm.log")
     rows = []

@@ -421,3 +421,17 @@ def test_scaling_script_finds_rank_counts_equal_and_a_changed_seed_different(tin
     assert [r["ranks"] for r in rows] == [1, 2] and all(r["equal"] and r["wall_s"] > 0 for r in rows)
     assert _main([cfg_path, "--out", tmp_path / "seed.h5", "--set", "run.seed=99"], monkeypatch) == 0
     assert not mod.same_observables(out / "ranks_1.h5", tmp_path / "seed.h5")
+
+
+def test_work_left_at_a_resume_from_done_records_and_checkpoints(tiny, tmp_path):
+    # the resume balances the ranks on the work left: a done task 0, a task checkpointed at cycle
+    # 1 of 3 (transient 1 + 2 cycles), an unreadable checkpoint (counted whole), an unstarted task
+    e = load_ensemble(tiny())
+    tasks = ens.make_tasks([p.cfg.run.realisations for p in e.points], [2] * len(e.points))
+    rd = wio.RunDirectory(tmp_path / "w.h5")
+    rd.create({"points": [], "tasks": []})
+    rd.task_path(0, "done").write_bytes(b"")
+    with h5py.File(rd.task_path(1, "ckpt"), "w") as f:
+        f.attrs["cycles_done"] = 1
+    rd.task_path(2, "ckpt").write_bytes(b"not hdf5")
+    assert ens._work_left(rd, tasks, e.points) == [0.0, 1.0 - 1 / 3, 1.0, 1.0]  # the same float expression

@@ -145,13 +145,13 @@ def test_sigterm_checkpoints_the_running_task_exits_143_and_resumes_bitwise(refe
 @needs_mpirun
 def test_sigterm_to_both_ranks_checkpoints_both_and_resumes_bitwise(reference, tmp_path, monkeypatch):
     # as mpirun and srun deliver it: every rank signalled (here each by its own hook after its first
-    # cycle); the first stopped waits STOP_GRACE_S for the other, so both running tasks checkpoint
+    # cycle); the first stopped waits --stop-grace for the other, so both running tasks checkpoint
     cfg, ref = reference[2]
     out = tmp_path / "m.h5"
     p = subprocess.run([MPIRUN, "-n", "2", sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out),
-                        "--no-figure", "--quiet", "--checkpoint-every", "600"], cwd=ROOT, capture_output=True,
-                       text=True, env=_env(WARPGRAN_TEST_SIGTERM_AFTER="1"), timeout=240)
-    assert p.returncode != 0 and not out.exists(), p.stderr
+                        "--no-figure", "--quiet", "--checkpoint-every", "600", "--stop-grace", "2"], cwd=ROOT,
+                       capture_output=True, text=True, env=_env(WARPGRAN_TEST_SIGTERM_AFTER="1"), timeout=240)
+    assert p.returncode == 128 + signal.SIGTERM and not out.exists(), p.stderr
     assert "Traceback" not in p.stderr
     share1 = ens.assign_tasks([2.0, 1.0, 2.0, 1.0], 1, 2)
     assert sorted(q.name for q in (tmp_path / "m.h5.run").glob("task-*")) == \
@@ -159,6 +159,34 @@ def test_sigterm_to_both_ranks_checkpoints_both_and_resumes_bitwise(reference, t
     _wait_for_lock(out)
     assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
     _assert_same_observables(ref, out)
+
+
+@pytest.mark.mpi
+@needs_mpirun
+def test_sigterm_to_mpirun_with_an_idle_rank_checkpoints_the_working_one(tmp_path, monkeypatch):
+    # one task on two ranks (as on GPUs, where a task holds ~1e6 particles): rank 1 has nothing to
+    # do and waits for rank 0. SIGTERM to mpirun reaches both; the idle rank must not die of it (the
+    # launcher would then kill rank 0 before its checkpoint), and rank 0 must checkpoint and stop
+    cfg = tmp_path / "one.toml"
+    cfg.write_text(TINY.format(cycles=40).replace('"inclusions.d" = [0.5, 1.0]', '"inclusions.d" = [0.5]')
+                   .replace("realisations = 3", "realisations = 2"))
+    out, run_dir = tmp_path / "o.h5", tmp_path / "o.h5.run"
+    cmd = [MPIRUN, "-n", "2", sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out),
+           "--no-figure", "--quiet", "--checkpoint-every", "0", "--stop-grace", "2"]
+    p = subprocess.Popen(cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and p.poll() is None and not (run_dir / "task-000000.ckpt.h5").exists():
+        time.sleep(0.01)
+    assert p.poll() is None, p.communicate()[1]
+    p.send_signal(signal.SIGTERM)
+    _, stderr = p.communicate(timeout=120)
+    assert p.returncode == 128 + signal.SIGTERM, stderr
+    assert "rank 0: SIGTERM: task 0 checkpointed at cycle" in stderr and "BAD TERMINATION" not in stderr, stderr
+    assert not out.exists()
+    _wait_for_lock(out)
+    assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
+    assert _main([cfg, "--out", tmp_path / "ref.h5"], monkeypatch) == 0
+    _assert_same_observables(tmp_path / "ref.h5", out)
 
 
 # ------------------------------------------------------------------ damaged checkpoints

@@ -215,7 +215,7 @@ def test_pair_report_reads_the_tiny_table1_runs(runner, tmp_path, capsys):
 
 def test_pool_forces_equals_force_curves_and_refuses_a_repeated_seed(runner):
     # validation/pool_forces.py (the pooled T192 numbers of docs/reproduction.md): one file pools
-    # to analysis.force_curves' own numbers (the same stack, so equal to float64 rounding), and
+    # to analysis.force_curves' own numbers (the same stack through the same function: equal bits), and
     # the same file twice is refused (the same seed is the same realisations, not new ones)
     import importlib.util
 
@@ -233,7 +233,7 @@ def test_pool_forces_equals_force_curves_and_refuses_a_repeated_seed(runner):
     for r in rows:
         c = curves[(r["A0"], r["phi"], r["alpha"])]
         i = int(np.flatnonzero(c["d"] == r["d"])[0])
-        assert np.isclose(r["F_r"], c["F_r"][i], rtol=1e-12) and np.isclose(r["F_r_err"], c["F_r_err"][i], rtol=1e-12)
+        assert r["F_r"] == c["F_r"][i] and r["F_r_err"] == c["F_r_err"][i]
     for m in mod.period_means(rows):
         assert np.isfinite(m["F_r"]) and m["F_r_err"] > 0
     with pytest.raises(SystemExit, match="twice"):

@@ -5,8 +5,9 @@
 Every sweep point of every file is keyed by its condition (L, phi, A0, alpha, d); the files' rows
 of ``pair_forces`` (one per realisation) with the same key are stacked, and F_r, F_t and their
 standard errors across all the realisations are taken from the stack
-(:func:`warpgran.analysis.pair_force_stats`). A point that differs in anything else (cycles,
-transient, dt) is refused: pooling it would mix two measurements. For each (L, phi, A0, alpha)
+(:func:`warpgran.analysis.pair_force_stats`). A point whose resolved config differs in anything
+but the keys that choose realisations (:data:`MAY_DIFFER`: seed, realisation count, batch,
+device) is refused, naming the key: pooling it would mix two measurements. For each (L, phi, A0, alpha)
 the mean of F_r over its gaps is printed too, with the error of a mean of independent points
 (sqrt(sum err^2) / n): with gaps one grain period apart (d and d + 0.5 at phi = 0.75 hold a whole
 and a half-integer layer) it averages out the layering, as in docs/reproduction.md.
@@ -14,7 +15,6 @@ and a half-integer layer) it averages out the layering, as in docs/reproduction.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -27,9 +27,16 @@ sys.path.insert(0, str(ROOT))
 
 from warpgran import analysis as an  # noqa: E402
 from warpgran import plot  # noqa: E402
+from warpgran.ensemble import OneLineParser  # noqa: E402
 
-#: config values that must agree between pooled points (besides the condition and the seed)
-MUST_AGREE = (("run", "cycles"), ("run", "transient_cycles"), ("run", "dt"), ("grains", "phi"))
+#: config keys that may differ between pooled points: they choose which realisations, not the physics
+MAY_DIFFER = (("run", "seed"), ("run", "realisations"), ("run", "batch"), ("run", "device"))
+
+
+def _flat(cfg: dict) -> dict:
+    """``section.key`` -> value of a resolved config, without :data:`MAY_DIFFER`."""
+    skip = {f"{s}.{k}" for s, k in MAY_DIFFER}
+    return {f"{s}.{k}": v for s, sec in cfg.items() for k, v in sec.items() if f"{s}.{k}" not in skip}
 
 
 def pool(paths: list[str]) -> list[dict]:
@@ -39,11 +46,12 @@ def pool(paths: list[str]) -> list[dict]:
         cfg = rec["config"]
         c = an.condition(cfg)
         key = tuple(float(c[k]) for k in ("L", "phi", "A0", "alpha", "d"))
-        agree = tuple(cfg[s][k] for s, k in MUST_AGREE)
-        g = groups.setdefault(key, {"agree": agree, "rows": [], "seeds": []})
-        if g["agree"] != agree:
-            raise SystemExit(f"pool_forces: point {key} has {dict(zip(MUST_AGREE, agree))} in one file and "
-                             f"{dict(zip(MUST_AGREE, g['agree']))} in another; not pooled")
+        flat = _flat(cfg)
+        g = groups.setdefault(key, {"config": flat, "rows": [], "seeds": []})
+        if g["config"] != flat:
+            k = next(k for k in sorted(set(flat) | set(g["config"])) if flat.get(k) != g["config"].get(k))
+            raise SystemExit(f"pool_forces: point {key} has {k} = {flat.get(k)!r} in one file and "
+                             f"{g['config'].get(k)!r} in another; not pooled")
         g["rows"].append(np.asarray(rec["pair_forces"], dtype=np.float64))
         g.setdefault("blocks", []).append(rec.get("pair_force_blocks"))
         g["seeds"].append(int(cfg["run"]["seed"]))
@@ -72,11 +80,14 @@ def period_means(rows: list[dict]) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="validation/pool_forces.py", description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="+", help="fixed-pair ensemble result files")
     ap.add_argument("--json", help="write the pooled points and means here")
     a = ap.parse_args(argv)
-    rows = pool(a.files)
+    try:
+        rows = pool(a.files)
+    except (OSError, KeyError) as e:  # a missing or unreadable file, one without fixed-pair forces
+        ap.error(f"{type(e).__name__}: {e}")
     means = period_means(rows)
     print("L phi A0 alpha d | realisations | F_r | F_t")
     for r in rows:

@@ -6,7 +6,7 @@ runs ``python -m warpgran.ensemble validation/soak.toml --out soak/soak.h5`` (on
 checkpoint every ``--checkpoint-every`` seconds), SIGKILLs it ``--kill-after`` seconds in, and
 resumes it with ``--resume``. A run longer than ``--budget`` seconds of wall time (all phases of
 this call) is stopped with SIGTERM (it checkpoints the cycle it is in and exits 143; before
-2026-12-13 06:50 UTC it was SIGKILLed, losing the work since its last timed checkpoint) and left
+commit cca56aa (2026-12-13) it was SIGKILLed, losing the work since its last timed checkpoint) and left
 to a later call of the same command, which resumes it
 (the run directory ``soak/soak.h5.run/`` is all that is needed). When the result file exists the
 final checks run and everything is recorded in ``soak/soak.json``:
@@ -54,8 +54,9 @@ from warpgran.io import RunDirectory, load_arrays, read_observables  # noqa: E40
 Z_MAX = 4.0
 
 
-#: how long a run may take to checkpoint and exit after SIGTERM before it is SIGKILLed [s]
-STOP_WAIT_S = 60.0
+#: how long a run may take to checkpoint and exit after SIGTERM before it is SIGKILLed [s]; a
+#: call can end this much after its --budget in the worst case (a soak cycle takes ~25 ms on a GPU)
+STOP_WAIT_S = 30.0
 
 
 def ensemble(config: str, out: Path, sets: list[str], resume: bool, seconds: float | None, log: Path,
@@ -91,7 +92,10 @@ def ensemble(config: str, out: Path, sets: list[str], resume: bool, seconds: flo
                 os.killpg(proc.pid, signal.SIGTERM)
                 try:
                     rc = proc.wait(timeout=STOP_WAIT_S)
-                    return ("stopped" if rc == 128 + signal.SIGTERM else f"failed (exit {rc})"), time.monotonic() - t0
+                    # 143: checkpointed and stopped; 0: it was finishing anyway; -15: the signal came
+                    # before the ensemble's handlers were installed (start-up), so it died like a SIGKILL
+                    outcome = {128 + signal.SIGTERM: "stopped", 0: "finished", -signal.SIGTERM: "killed"}
+                    return outcome.get(rc, f"failed (exit {rc})"), time.monotonic() - t0
                 except subprocess.TimeoutExpired:
                     pass
             os.killpg(proc.pid, signal.SIGKILL)  # no clean-up of any kind: a crash, not a stop

@@ -43,8 +43,10 @@ Stop signals (:data:`STOP_SIGNALS`: SIGTERM, as SLURM sends at its time limit or
 and SIGUSR1): a rank finishes the cycle it is in, checkpoints its running task, and exits with
 128 + the signal number (143 for SIGTERM) and one line on stderr; no result file is written and
 ``--resume`` continues to the same bits. With several ranks the first one stopped waits
-:data:`STOP_GRACE_S` for the others (``mpirun`` and ``srun`` signal every rank), then ends the job.
-So a run stopped this way loses at most one cycle per rank, not ``--checkpoint-every``.
+``--stop-grace`` seconds (:data:`STOP_GRACE_S` by default) for the others (``mpirun`` and ``srun``
+signal every rank), then ends the job; ranks without work wait at a final barrier, where the
+handlers still hold. So a run stopped this way loses at most one cycle per rank, not
+``--checkpoint-every``, provided a cycle fits in the grace time and the launcher's own kill delay.
 
 Two runs aimed at one result path: rank 0 holds ``<out>.lock`` (:class:`warpgran.io.OutputLock`)
 from step 4 to the end; the second run stops with exit code 2 and touches nothing.
@@ -123,8 +125,9 @@ class _Stopped(RuntimeError):
 #: 128 + signal number. SIGTERM is what SLURM (at the time limit or on pre-emption), mpirun and
 #: kill send; SIGUSR1 is for ``#SBATCH --signal=USR1@<seconds>``, a warning before the limit.
 STOP_SIGNALS = ("SIGTERM", "SIGUSR1")
-#: with several ranks, the first one stopped waits this long [s] before ending the job
-#: (MPI_Abort), so that ranks signalled with it finish their cycle and checkpoint too
+#: default of ``--stop-grace``: with several ranks, the first one stopped waits this long [s]
+#: before ending the job (MPI_Abort), so that ranks signalled with it finish their cycle and
+#: checkpoint too
 STOP_GRACE_S = 10.0
 
 
@@ -154,7 +157,8 @@ class _StopSignals:
         import signal
 
         for sig, old in self.old.items():
-            signal.signal(sig, old)
+            # None: the old handler was not installed from Python (embedded use); give back the default
+            signal.signal(sig, signal.SIG_DFL if old is None else old)
         return False
 
 
@@ -649,6 +653,30 @@ def _signal_name(signum: int) -> str:
     return signal.Signals(signum).name
 
 
+def _work_left(rundir: wio.RunDirectory, tasks: Sequence[Task], pts) -> list[float]:
+    """Fraction of each task still to run at a resume: 0 done, 1 - cycles done / cycles with a
+    checkpoint, 1 otherwise (the checkpoint's ``cycles_done`` attribute; read only to balance the
+    ranks, so an unreadable one counts as 1 and is judged later by the task itself)."""
+    import h5py
+
+    out = []
+    for t in tasks:
+        total = pts[t.point].cfg.run.transient_cycles + pts[t.point].cfg.run.cycles
+        if rundir.task_path(t.id, "done").exists():
+            out.append(0.0)
+            continue
+        frac = 1.0
+        ckpt = rundir.task_path(t.id, "ckpt")
+        if ckpt.exists():
+            try:
+                with h5py.File(ckpt, "r") as f:
+                    frac = max(0.0, 1.0 - float(f.attrs["cycles_done"]) / total)
+            except (OSError, KeyError, ValueError):
+                pass
+        out.append(frac)
+    return out
+
+
 def _load_task_file(path: Path):
     try:
         return wio.load_arrays(path)
@@ -673,14 +701,27 @@ class _WriteError(OSError):
 def run(args: argparse.Namespace, comm) -> int:
     """The ensemble run on this rank (see the module docstring); returns the exit code."""
     locks: list[wio.OutputLock] = []  # rank 0's lock of the result path, released however the run ends
-    try:
-        return _run(args, comm, locks)
-    finally:
-        for lock in locks:
-            lock.release()
+    # the stop handlers cover the whole run, the wait for other ranks and the grace time: a rank
+    # killed by the signal outside its task loop would make the launcher kill the working ranks
+    hooks: dict = {}
+    with _StopSignals(hooks):
+        try:
+            try:
+                code = _run(args, comm, locks, hooks)
+                # every rank waits here for the others: one that returned early would sit in
+                # MPI_Finalize, after Python has put the default handlers back, and die of the signal
+                comm.barrier()
+                return code
+            except _Stopped:
+                if comm.Get_size() > 1:  # the other ranks, signalled too, checkpoint meanwhile
+                    time.sleep(args.stop_grace)
+                raise
+        finally:
+            for lock in locks:
+                lock.release()
 
 
-def _run(args: argparse.Namespace, comm, locks: list) -> int:
+def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     rank, size = comm.Get_rank(), comm.Get_size()
     started = datetime.now(timezone.utc)
     t_start = time.monotonic()
@@ -739,7 +780,6 @@ def _run(args: argparse.Namespace, comm, locks: list) -> int:
     tasks = make_tasks([p.cfg.run.realisations for p in pts], batches)
     point_toml = [_manifest_point_toml(p.cfg) for p in pts]
     steps = [(p.cfg.run.transient_cycles + p.cfg.run.cycles) * p.cfg.steps_per_cycle for p in pts]
-    mine = assign_tasks(task_costs(tasks, particles, steps), rank, size)
 
     # 4. lock, run directory and module warm-up (rank 0)
     rundir = wio.RunDirectory(out)
@@ -777,6 +817,12 @@ def _run(args: argparse.Namespace, comm, locks: list) -> int:
     resumed_run = comm.bcast(resumed_run)
     point_toml = comm.bcast(point_toml)  # a resume may adopt an older warpgran's texts (rank 0)
     fingerprints = {t.id: _task_fingerprint(point_toml[t.point], t) for t in tasks}
+    # the tasks' work left (rank 0 reads the run directory, every rank gets the same list), then
+    # this rank's share of it
+    left = _work_left(rundir, tasks, pts) if rank == 0 and resumed_run else None
+    left = comm.bcast(left)
+    costs = task_costs(tasks, particles, steps)
+    mine = assign_tasks([c * f for c, f in zip(costs, left)] if left else costs, rank, size)
     log.info("%d sweep point(s), %d task(s) on %d rank(s); batches %s; devices %s; result %s",
              len(pts), len(tasks), size, sorted(set(batches)), sorted({d[0] for d in devices or [(device,)]}), out)
     if rank == 0 and size > 1:
@@ -790,23 +836,22 @@ def _run(args: argparse.Namespace, comm, locks: list) -> int:
                             [p.cfg.run.transient_cycles + p.cfg.run.cycles for p in pts],
                             every=args.progress_every, enabled=not args.quiet)
     messenger = _Messenger(comm, progress)
-    hooks = {"rank": rank, "checkpoints": 0,
-             "interrupt_after": int(os.environ.get("WARPGRAN_TEST_INTERRUPT_AFTER", "0") or 0),
-             "self_signal": int(os.environ.get("WARPGRAN_TEST_SIGTERM_AFTER", "0") or 0)}
+    hooks.update({"rank": rank, "checkpoints": 0,
+                  "interrupt_after": int(os.environ.get("WARPGRAN_TEST_INTERRUPT_AFTER", "0") or 0),
+                  "self_signal": int(os.environ.get("WARPGRAN_TEST_SIGTERM_AFTER", "0") or 0)})
     fail_rank = os.environ.get("WARPGRAN_TEST_FAIL_RANK")
     if fail_rank is not None and fail_rank.strip() != "" and int(fail_rank) == rank:
         raise RuntimeError(f"test hook WARPGRAN_TEST_FAIL_RANK={rank}: rank {rank} fails on purpose")
     t_compute = time.monotonic()
     local = []
-    with _StopSignals(hooks):
-        for t in mine:
-            if "stop" in hooks:
-                raise _Stopped(f"{_signal_name(hooks['stop'])}: stopped before task {t}; the same command with "
-                               f"--resume continues", hooks["stop"])
-            task = tasks[t]
-            res, meta = _run_task(task, pts[task.point].cfg, device, rundir, fingerprints[t], args.resume,
-                                  args.checkpoint_every, messenger, hooks)
-            local.append((t, res, meta))
+    for t in mine:
+        if "stop" in hooks:
+            raise _Stopped(f"{_signal_name(hooks['stop'])}: stopped before task {t}; the same command with "
+                           f"--resume continues", hooks["stop"])
+        task = tasks[t]
+        res, meta = _run_task(task, pts[task.point].cfg, device, rundir, fingerprints[t], args.resume,
+                              args.checkpoint_every, messenger, hooks)
+        local.append((t, res, meta))
     rank_wall = time.monotonic() - t_compute
     messenger.finish()
     if progress is not None:
@@ -984,8 +1029,18 @@ def _generic_force_figure(result: Path, sweep: Mapping[str, np.ndarray]):
 
 # ------------------------------------------------------------------ command line
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error (no usage block), exit code EXIT_USAGE."""
+class OneLineParser(argparse.ArgumentParser):
+    """argparse for warpgran's command-line tools: a mistake is one line on stderr,
+    ``<prog>: error: <message> (see --help)``, with no usage block, and exit code EXIT_USAGE (2)."""
+
+    def error(self, message):
+        sys.stderr.write(f"{self.prog}: error: {message.replace(chr(10), ' ')} (see --help)\n")
+        sys.stderr.flush()
+        raise SystemExit(EXIT_USAGE)
+
+
+class _Parser(OneLineParser):
+    """The ensemble's parser: its errors start with ``warpgran.ensemble: error:`` like its others."""
 
     def error(self, message):
         _error(message.replace("\n", " ") + " (see --help)")
@@ -1021,6 +1076,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                     help="continue an interrupted run from <out>.run/ (starts anew if there is none)")
     ap.add_argument("--checkpoint-every", type=_seconds("--checkpoint-every", True), default=600.0, metavar="SECONDS",
                     help="wall time between checkpoints of a rank's running task (0 = after every cycle; default 600)")
+    ap.add_argument("--stop-grace", type=_seconds("--stop-grace", True), default=STOP_GRACE_S, metavar="SECONDS",
+                    help="after SIGTERM/SIGUSR1 with several ranks: how long the first stopped rank waits for the "
+                         "others to checkpoint before ending the job (default %(default)s)")
     ap.add_argument("--progress-every", type=_seconds("--progress-every", False), default=30.0, metavar="SECONDS",
                     help="seconds between progress lines when stderr is not a terminal (default 30)")
     ap.add_argument("--no-figure", action="store_true", help="do not draw the F(d) figure")
@@ -1064,8 +1122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if isinstance(e, _Stopped):
             _error(f"rank {rank}: {e}" if size > 1 else str(e))
             if size > 1:
-                time.sleep(STOP_GRACE_S)
-                comm.Abort(128 + e.signum)
+                comm.Abort(128 + e.signum)  # after run()'s grace time
             return 128 + e.signum
         if isinstance(e, (SimulationError, ConfigError, _TestInterrupt, _WriteError)):
             _error(f"rank {rank}: {e}" if size > 1 else str(e))
