@@ -125,6 +125,7 @@ CASES = [
     Case("checkpoint_every_negative", "--checkpoint-every", args=["--checkpoint-every", "-5"]),
     Case("checkpoint_every_nan", "--checkpoint-every", args=["--checkpoint-every", "nan"]),
     Case("progress_every_zero", "--progress-every", args=["--progress-every", "0"]),
+    Case("stop_grace_negative", "--stop-grace", args=["--stop-grace", "-1"]),
     Case("unknown_option", "--bogus", args=["--bogus"]),
     # output paths
     Case("out_is_a_directory", "--out", args=["--out", "{tmp}/outdir"], setup="out_dir"),
