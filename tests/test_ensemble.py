@@ -434,4 +434,6 @@ def test_work_left_at_a_resume_from_done_records_and_checkpoints(tiny, tmp_path)
     with h5py.File(rd.task_path(1, "ckpt"), "w") as f:
         f.attrs["cycles_done"] = 1
     rd.task_path(2, "ckpt").write_bytes(b"not hdf5")
-    assert ens._work_left(rd, tasks, e.points) == [0.0, 1.0 - 1 / 3, 1.0, 1.0]  # the same float expression
+    cycles = [p.cfg.run.transient_cycles + p.cfg.run.cycles for p in e.points]
+    assert cycles == [3, 3]
+    assert ens._work_left(rd, tasks, cycles) == [0.0, 1.0 - 1 / 3, 1.0, 1.0]  # the same float expression

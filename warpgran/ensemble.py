@@ -70,7 +70,9 @@ import logging
 import math
 import os
 import platform
+import signal
 import sys
+import threading
 import time
 import traceback
 from dataclasses import dataclass
@@ -114,10 +116,11 @@ class _TestInterrupt(RuntimeError):
 
 
 class _Stopped(RuntimeError):
-    """Raised after a stop signal once this rank's running task is checkpointed."""
+    """Raised after a stop signal once this rank's running task is checkpointed; ``what`` says
+    where it stopped."""
 
-    def __init__(self, msg: str, signum: int):
-        super().__init__(msg)
+    def __init__(self, signum: int, what: str):
+        super().__init__(f"{signal.Signals(signum).name}: {what}; the same command with --resume continues")
         self.signum = signum
 
 
@@ -140,9 +143,6 @@ class _StopSignals:
         self.hooks, self.old = hooks, {}
 
     def __enter__(self):
-        import signal
-        import threading
-
         if threading.current_thread() is threading.main_thread():
             for name in STOP_SIGNALS:
                 sig = getattr(signal, name, None)
@@ -154,8 +154,6 @@ class _StopSignals:
         self.hooks.setdefault("stop", signum)
 
     def __exit__(self, *exc):
-        import signal
-
         for sig, old in self.old.items():
             # None: the old handler was not installed from Python (embedded use); give back the default
             signal.signal(sig, signal.SIG_DFL if old is None else old)
@@ -614,15 +612,14 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
         now = time.monotonic()
         hooks["cycles_run"] = hooks.get("cycles_run", 0) + 1
         if hooks.get("self_signal") and hooks["cycles_run"] == hooks["self_signal"]:
-            os.kill(os.getpid(), _signal_number("SIGTERM"))  # delivered by the OS, to the handler below
-        if "stop" in hooks and not m.finished:
+            os.kill(os.getpid(), signal.SIGTERM)  # delivered by the OS, to the handler below
+        stop = "stop" in hooks  # a stop signal checkpoints at once, whatever checkpoint_every
+        if not m.finished and (stop or now - last_ckpt >= checkpoint_every):
             wio.save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
                                                    "wall_time": wall_before + now - t0})
-            raise _Stopped(f"{_signal_name(hooks['stop'])}: task {task.id} checkpointed at cycle {m.cycles_done} of "
-                           f"{m.total_cycles}; the same command with --resume continues", hooks["stop"])
-        if not m.finished and now - last_ckpt >= checkpoint_every:
-            wio.save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
-                                                   "wall_time": wall_before + now - t0})
+            if stop:
+                raise _Stopped(hooks["stop"], f"task {task.id} checkpointed at cycle {m.cycles_done} of "
+                                              f"{m.total_cycles}")
             last_ckpt = now
             hooks["checkpoints"] += 1
             if hooks["interrupt_after"] and hooks["checkpoints"] >= hooks["interrupt_after"]:
@@ -641,27 +638,16 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
     return results, meta
 
 
-def _signal_number(name: str) -> int:
-    import signal
-
-    return int(getattr(signal, name))
-
-
-def _signal_name(signum: int) -> str:
-    import signal
-
-    return signal.Signals(signum).name
-
-
-def _work_left(rundir: wio.RunDirectory, tasks: Sequence[Task], pts) -> list[float]:
-    """Fraction of each task still to run at a resume: 0 done, 1 - cycles done / cycles with a
-    checkpoint, 1 otherwise (the checkpoint's ``cycles_done`` attribute; read only to balance the
-    ranks, so an unreadable one counts as 1 and is judged later by the task itself)."""
+def _work_left(rundir: wio.RunDirectory, tasks: Sequence[Task], cycles: Sequence[int]) -> list[float]:
+    """Fraction of each task still to run at a resume: 0 done, 1 - cycles done / ``cycles`` of its
+    point (transient included) with a checkpoint, 1 otherwise (the checkpoint's ``cycles_done``
+    attribute; read only to balance the ranks, so an unreadable one counts as 1 and is judged
+    later by the task itself)."""
     import h5py
 
     out = []
     for t in tasks:
-        total = pts[t.point].cfg.run.transient_cycles + pts[t.point].cfg.run.cycles
+        total = cycles[t.point]
         if rundir.task_path(t.id, "done").exists():
             out.append(0.0)
             continue
@@ -779,7 +765,8 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     batches = comm.bcast(batches)
     tasks = make_tasks([p.cfg.run.realisations for p in pts], batches)
     point_toml = [_manifest_point_toml(p.cfg) for p in pts]
-    steps = [(p.cfg.run.transient_cycles + p.cfg.run.cycles) * p.cfg.steps_per_cycle for p in pts]
+    cycles = [p.cfg.run.transient_cycles + p.cfg.run.cycles for p in pts]  # per task of each point
+    costs = task_costs(tasks, particles, [c * p.cfg.steps_per_cycle for c, p in zip(cycles, pts)])
 
     # 4. lock, run directory and module warm-up (rank 0)
     rundir = wio.RunDirectory(out)
@@ -819,9 +806,8 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     fingerprints = {t.id: _task_fingerprint(point_toml[t.point], t) for t in tasks}
     # the tasks' work left (rank 0 reads the run directory, every rank gets the same list), then
     # this rank's share of it
-    left = _work_left(rundir, tasks, pts) if rank == 0 and resumed_run else None
+    left = _work_left(rundir, tasks, cycles) if rank == 0 and resumed_run else None
     left = comm.bcast(left)
-    costs = task_costs(tasks, particles, steps)
     mine = assign_tasks([c * f for c, f in zip(costs, left)] if left else costs, rank, size)
     log.info("%d sweep point(s), %d task(s) on %d rank(s); batches %s; devices %s; result %s",
              len(pts), len(tasks), size, sorted(set(batches)), sorted({d[0] for d in devices or [(device,)]}), out)
@@ -832,8 +818,7 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     # 5. this rank's tasks
     progress = None
     if rank == 0:
-        progress = Progress(tasks, particles, [p.cfg.steps_per_cycle for p in pts],
-                            [p.cfg.run.transient_cycles + p.cfg.run.cycles for p in pts],
+        progress = Progress(tasks, particles, [p.cfg.steps_per_cycle for p in pts], cycles,
                             every=args.progress_every, enabled=not args.quiet)
     messenger = _Messenger(comm, progress)
     hooks.update({"rank": rank, "checkpoints": 0,
@@ -846,8 +831,7 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     local = []
     for t in mine:
         if "stop" in hooks:
-            raise _Stopped(f"{_signal_name(hooks['stop'])}: stopped before task {t}; the same command with "
-                           f"--resume continues", hooks["stop"])
+            raise _Stopped(hooks["stop"], f"stopped before task {t}")
         task = tasks[t]
         res, meta = _run_task(task, pts[task.point].cfg, device, rundir, fingerprints[t], args.resume,
                               args.checkpoint_every, messenger, hooks)
@@ -886,9 +870,7 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
         "rank_device_name": wio._str_array([d[1] for d in devices]),
         "rank_host": wio._str_array([d[2] for d in devices]),
         "rank_wall_time": np.asarray(rank_walls, dtype=np.float64),
-        "particle_steps": float(sum(t.size * particles[t.point] * pts[t.point].cfg.steps_per_cycle
-                                    * (pts[t.point].cfg.run.transient_cycles + pts[t.point].cfg.run.cycles)
-                                    for t in tasks)),
+        "particle_steps": float(sum(costs)),
         "checkpoint_every": float(args.checkpoint_every),
     }
     try:
