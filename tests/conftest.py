@@ -1,6 +1,9 @@
-"""Shared fixtures: the Warp devices to test on (CPU always, CUDA when present)."""
+"""Shared fixtures: the Warp devices to test on (CPU always, CUDA when present), a tiny config,
+and the loader of the repository's scripts (validation/, mpi/) as modules."""
 
+import importlib.util
 import os
+from pathlib import Path
 
 import pytest
 import warp as wp
@@ -33,3 +36,12 @@ def tiny(*overrides, L=10.0, **kw):
     base = [f"box.L={L}", "run.dt=5e-4", "run.transient_cycles=0", "run.cycles=1", "run.realisations=2",
             "run.device=cpu"]
     return load_config(None, base + list(overrides))
+
+
+def load_script(relpath: str):
+    """A script of the repository (e.g. ``validation/soak.py``) imported as a module."""
+    path = Path(__file__).resolve().parent.parent / relpath
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod

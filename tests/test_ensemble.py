@@ -406,11 +406,9 @@ def test_bad_config_under_mpirun_one_line(tmp_path):
 def test_scaling_script_finds_rank_counts_equal_and_a_changed_seed_different(tiny, tmp_path, monkeypatch):
     # mpi/scaling.py (issue 8's table): 1 and 2 ranks give bitwise equal results, and its
     # comparison is not blind: another seed's result is reported different
-    import importlib.util
+    from conftest import load_script
 
-    spec = importlib.util.spec_from_file_location("scaling", ROOT / "mpi" / "scaling.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("mpi/scaling.py")
     cfg_path, out = tiny(), tmp_path / "sc"
     for k, v in _env().items():
         monkeypatch.setenv(k, v)

@@ -6,22 +6,16 @@ The full cross-check (collision at three dt, and bed statistics) is
 the ``lammps`` Python package (``pip install lammps``) is not installed.
 """
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import load_script
 
 lammps = pytest.importorskip("lammps", reason="LAMMPS not installed (pip install lammps): cross-check skipped")
-
-_PATH = Path(__file__).resolve().parent.parent / "validation" / "lammps" / "crosscheck.py"
 
 
 @pytest.fixture(scope="module")
 def cc():
-    spec = importlib.util.spec_from_file_location("warpgran_lammps_crosscheck", _PATH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("validation/lammps/crosscheck.py")
     try:
         mod.new_lammps().close()
     except OSError as e:  # the wheel is there but its libmpi is not loadable

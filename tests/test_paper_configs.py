@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_script
 
 from warpgran import ensemble as ens
 from warpgran import plot
@@ -192,12 +193,9 @@ def test_pair_report_reads_the_tiny_table1_runs(runner, tmp_path, capsys):
     # validation/pair_report.py (the numbers of docs/reproduction.md for Figs. 2-9 and Table I)
     # on the tiny table1 run and its free companion: every section present, one Table I row per
     # (A0, phi, alpha) and angle average
-    import importlib.util
     import json
 
-    spec = importlib.util.spec_from_file_location("pair_report", ROOT / "validation" / "pair_report.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("validation/pair_report.py")
     sets, companions, tail_d_min, _ = CASES["table1_teff.toml"]
     fixed = runner("table1_teff.toml", sets)
     free = runner(*companions[0])
@@ -217,14 +215,10 @@ def test_pool_forces_equals_force_curves_and_refuses_a_repeated_seed(runner):
     # validation/pool_forces.py (the pooled T192 numbers of docs/reproduction.md): one file pools
     # to analysis.force_curves' own numbers (the same stack through the same function: equal bits), and
     # the same file twice is refused (the same seed is the same realisations, not new ones)
-    import importlib.util
-
     from warpgran import analysis as an
     from warpgran import plot
 
-    spec = importlib.util.spec_from_file_location("pool_forces", ROOT / "validation" / "pool_forces.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("validation/pool_forces.py")
     sets = CASES["table1_teff.toml"][0]
     fixed = runner("table1_teff.toml", sets)
     rows = mod.pool([str(fixed)])

@@ -49,11 +49,9 @@ def test_soak_driver_without_transient_counts_exactly(tmp_path):
 def test_soak_budget_stop_is_a_sigterm_that_checkpoints_then_resumes(tmp_path):
     # the driver's budget stop of a resume: SIGTERM at the first checkpoint (so the ensemble's
     # handler is installed), exit 143 -> "stopped"; the resume then finishes from that checkpoint
-    import importlib.util
+    from conftest import load_script
 
-    spec = importlib.util.spec_from_file_location("soak", ROOT / "validation" / "soak.py")
-    soak = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(soak)
+    soak = load_script("validation/soak.py")
     out, log = tmp_path / "s.h5", tmp_path / "s.log"
     sets = ["box.L=7", "run.cycles=40", "run.transient_cycles=1", "run.realisations=2", "run.device=cpu"]
     outcome, _ = soak.ensemble(str(ROOT / "validation" / "soak.toml"), out, sets, False, 300.0, log, 0.0,
