@@ -21,7 +21,8 @@ def _soak(tmp_path, cycles: int, transient: int, reference_cycles: int):
            "--set", "box.L=7", "--set", f"run.cycles={cycles}", "--set", f"run.transient_cycles={transient}",
            "--set", "run.realisations=2", "--set", "run.device=cpu",
            "--kill-at-checkpoint", "--kill-after", "120", "--budget", "300", "--checkpoint-every", "0",
-           "--reference-cycles", str(reference_cycles), "--reference-realisations", "2"]
+           "--reference-cycles", str(reference_cycles), "--reference-realisations", "2",
+           "--reference-transient", "1"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     return r, json.loads((out / "soak.json").read_text())
 
@@ -36,6 +37,8 @@ def test_soak_driver_kills_resumes_and_checks(tmp_path):
     assert checks["passed"]["finite"]
     assert checks["passed"]["killed_after_a_checkpoint_and_resumed"]
     assert checks["bed_samples_expected"] > 0 and checks["jump_counts_expected"] > 0
+    # the reference's protocol as read back from its own result file, not from the arguments
+    assert checks["reference_config"] == {"realisations": 2, "cycles": 10, "transient_cycles": 1, "seed": 7}
     assert r.returncode in (0, 1)  # 1 only if a statistical check fired (one degree of freedom here)
 
 

@@ -18,7 +18,10 @@ final checks run and everything is recorded in ``soak/soak.json``:
 * stationary: t_k and e_k - t_k of the first and last halves of the coarse time series agree;
 * no drift: the mean one-cycle jump of the grains is zero;
 * the soak's <t_k> and <e_k - t_k> agree with an independent short reference run of the same
-  config (16 realisations, another seed);
+  config (16 realisations, another seed, 400 cycles after a transient of
+  ``--reference-transient`` cycles, 400 by default; the soak's own 20 cycles are too few for a
+  reference: t_k rises by 0.8 % between cycles 0-105 and 315-420, and two references after 20
+  cycles were 0.38 % below the soak, 4 of its combined errors, docs/reliability.md section 5);
 * every number finite;
 * and the run was really interrupted: some phase was SIGKILLed after a checkpoint and a later
   resume finished it.
@@ -49,7 +52,7 @@ sys.path.insert(0, str(ROOT))
 
 from warpgran import analysis  # noqa: E402
 from warpgran.config import load_config  # noqa: E402
-from warpgran.io import RunDirectory, load_arrays, read_observables  # noqa: E402
+from warpgran.io import RunDirectory, load_arrays, read_observables, read_point_config  # noqa: E402
 
 Z_MAX = 4.0
 
@@ -127,12 +130,12 @@ def halves(series: np.ndarray, measured: np.ndarray, column) -> tuple[float, flo
     return tuple(x for v in vals for x in (float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size))))
 
 
-def checks(out: Path, ref: Path, config: str, sets: list[str], ref_sets: list[str]) -> dict:
+def checks(out: Path, ref: Path, config: str, sets: list[str]) -> dict:
     from warpgran.neighbors import rebuild_interval
     from warpgran.observables import bed_series_every, field_every
     from warpgran.scene import build_scene
 
-    cfg, cfg_ref = load_config(config, sets), load_config(config, sets + ref_sets)
+    cfg, cfg_ref = load_config(config, sets), load_config(read_point_config(ref, 0))
     obs, obs_ref = read_observables(out, 0), read_observables(ref, 0)
     spc, T0 = cfg.steps_per_cycle, cfg.run.transient_cycles
     every = field_every(cfg, rebuild_interval(cfg))
@@ -160,7 +163,7 @@ def checks(out: Path, ref: Path, config: str, sets: list[str], ref_sets: list[st
         "last_series_step": int(stamps.max()),
         "soak": bed, "reference": bed_ref,
         "reference_config": {"realisations": cfg_ref.run.realisations, "cycles": cfg_ref.run.cycles,
-                             "seed": cfg_ref.run.seed},
+                             "transient_cycles": cfg_ref.run.transient_cycles, "seed": cfg_ref.run.seed},
         "jumps": jumps,
     }
     r["z_reference_e_k_minus_t_k"] = z(bed["e_k_minus_t_k"], bed["e_k_minus_t_k_err"],
@@ -197,6 +200,8 @@ def main(argv=None) -> int:
     ap.add_argument("--checkpoint-every", type=float, default=60.0)
     ap.add_argument("--reference-cycles", type=int, default=400)
     ap.add_argument("--reference-realisations", type=int, default=16)
+    ap.add_argument("--reference-transient", type=int, default=400,
+                    help="transient cycles of the reference run (the bed's t_k relaxes over hundreds)")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     out, log, rec_path = args.out / "soak.h5", args.out / "soak.log", args.out / "soak.json"
@@ -228,10 +233,11 @@ def main(argv=None) -> int:
             if outcome.startswith("failed"):
                 return 1
         if not out.exists():
-            print(f"soak: not finished within --budget; rerun the same command to resume", flush=True)
+            print("soak: not finished within --budget; rerun the same command to resume", flush=True)
             return 3
     ref = args.out / "reference.h5"
     ref_sets = [f"run.cycles={args.reference_cycles}", f"run.realisations={args.reference_realisations}",
+                f"run.transient_cycles={args.reference_transient}",
                 "run.seed=7"]
     if not ref.exists():
         # resumable (a call's budget may end inside it) and bounded by what is left of the budget
@@ -246,7 +252,7 @@ def main(argv=None) -> int:
         if outcome != "finished":
             print(f"soak: the reference run {outcome}; see {log}", flush=True)
             return 1
-    rec["checks"] = checks(out, ref, args.config, args.set, ref_sets)
+    rec["checks"] = checks(out, ref, args.config, args.set)
     # the point of the soak: at least one SIGKILL after a checkpoint, then a resume that finished
     killed = [i for i, p in enumerate(rec["phases"]) if p["outcome"] == "killed" and p["cycles_done_after"]]
     rec["checks"]["passed"]["killed_after_a_checkpoint_and_resumed"] = bool(

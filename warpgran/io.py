@@ -582,6 +582,14 @@ def read_sweep(path: str | os.PathLike) -> dict[str, np.ndarray]:
         return {k: f[f"parameters/sweep/{k}"][()] for k in keys}
 
 
+def read_point_config(path: str | os.PathLike, point: int) -> dict:
+    """The config table of sweep point ``point`` as the run wrote it (``/parameters/points/<p>/config``);
+    ``warpgran.config.load_config`` turns it back into a frozen config."""
+    with h5py.File(path, "r") as f:
+        text = f[f"parameters/points/{point_group_name(point)}/config"][()]
+    return _toml_loads(text.decode() if isinstance(text, bytes) else str(text))
+
+
 def read_observables(path: str | os.PathLike, point: int) -> dict[str, np.ndarray]:
     """Result name -> raw value array of sweep point ``point``."""
     with h5py.File(path, "r") as f:
