@@ -403,6 +403,26 @@ def test_bed_energy_stats():
     assert abs(st["e_k_err"] / 0.0025 - 1) < 3 * 0.18
 
 
+def test_bed_relaxation_bins_by_cycle_and_errs_across_realisations():
+    # exact: realisation r has t_k = 1 + 0.01 r + 0.001 cycle, sampled every
+    # 10 cycles of 100 steps; point 0 unwritten (step 0), as the engine leaves it
+    R, S, spc = 4, 11, 100
+    cyc = np.arange(S) * 10.0
+    tk = 1.0 + 0.01 * np.arange(R)[:, None] + 0.001 * cyc[None, :]
+    series = np.stack([np.broadcast_to(cyc * spc, (R, S)), tk + 2.0, tk], axis=-1)
+    rows = an.bed_relaxation(series, spc, [0, 50, 100])
+    assert [(r["cycles_from"], r["cycles_to"], r["realisations"]) for r in rows] == [(0, 50, R), (50, 100, R)]
+    # bin (0, 50] holds cycles 10..50 (mean 30), bin (50, 100] cycles 60..100 (mean 80)
+    per = 1.0 + 0.01 * np.arange(R)
+    for row, c in zip(rows, (30.0, 80.0)):
+        assert row["t_k"] == pytest.approx(per.mean() + 0.001 * c, rel=1e-12)
+        assert row["t_k_err"] == pytest.approx(per.std(ddof=1) / 2.0, rel=1e-9)  # sqrt(R) = 2
+    # a bin no realisation reaches is left out; bad edges are refused
+    assert len(an.bed_relaxation(series, spc, [100, 200])) == 0
+    with pytest.raises(ValueError, match="edges"):
+        an.bed_relaxation(series, spc, [50, 50])
+
+
 def test_contact_density_counts_the_contact_annulus_only():
     L, diameter = 32.0, 1.5
     geo = an.landscape_geometry(L, 0.05)

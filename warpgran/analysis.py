@@ -779,6 +779,46 @@ def bed_energy_stats(bed_energies: np.ndarray) -> dict:
     return {"e_k": ek, "e_k_err": eke, "t_k": tk, "t_k_err": tke, "e_k_minus_t_k": dk, "e_k_minus_t_k_err": dke}
 
 
+def bed_relaxation(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: int,
+                   edges: Iterable[float]) -> list[dict]:
+    """<t_k> in bins of tray cycles from the coarse bed series, transient included.
+
+    ``series`` is ``bed_energy_series`` (R, S, (step, e_k, t_k)), or several of them (runs of one
+    bed with other seeds or lengths, so other S) whose realisations are pooled; unwritten points
+    have step 0 and are skipped. Bin j holds the samples with
+    edges[j] < step / steps_per_cycle <= edges[j+1]. Per realisation the samples of a bin are
+    averaged, then the mean and standard error are taken across the realisations that have a
+    sample in it (each realisation is independent; samples of one realisation are not assumed to
+    be). A bin with fewer than two realisations is left out. This is the curve MODEL.md
+    ("Transients") asks for to choose ``run.transient_cycles``.
+
+    Only t_k: each series point is one instant, at one tray phase, and e_k - t_k (the mean flow's
+    kinetic energy) follows the tray, from near 0 to about 2 pi^2 A0^2 over a cycle, so its bin
+    means would alias with the phases a bin happens to hold. t_k did not depend on the phase
+    within 0.5 % in the soak run (docs/reliability.md section 5). Units [m0 sigma_g^2 / tau^2];
+    cycles in tray periods.
+    """
+    runs = [series] if isinstance(series, np.ndarray) else list(series)
+    reals = [np.asarray(r, dtype=np.float64) for run in runs for r in np.asarray(run)]
+    edges = np.asarray(list(edges), dtype=np.float64)
+    if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0):
+        raise ValueError("edges: need at least two strictly increasing cycle numbers")
+    rows = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        per = []
+        for r in reals:
+            cyc = r[:, 0] / steps_per_cycle
+            sel = (r[:, 0] > 0) & (cyc > lo) & (cyc <= hi)
+            if sel.any():
+                per.append(r[sel, 2].mean())
+        if len(per) < 2:
+            continue
+        per = np.array(per)
+        rows.append({"cycles_from": float(lo), "cycles_to": float(hi), "realisations": int(per.size),
+                     "t_k": float(per.mean()), "t_k_err": float(per.std(ddof=1) / math.sqrt(per.size))})
+    return rows
+
+
 def jump_statistics(jump_moments: np.ndarray, groups: int = 64) -> dict:
     """Mean, variance and excess kurtosis of the one-cycle jump components (Measurement 8).
 

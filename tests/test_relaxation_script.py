@@ -1,0 +1,47 @@
+"""validation/relaxation.py: the t_k relaxation curve pooled over result files of one bed."""
+
+import json
+from pathlib import Path
+
+import pytest
+from conftest import load_script
+
+from warpgran import analysis as an
+from warpgran import ensemble as ens
+from warpgran.io import read_observables
+
+ROOT = Path(__file__).resolve().parent.parent
+SOAK = ROOT / "validation" / "soak.toml"
+# a 7 x 7 soak bed (about 45 grains), 2 realisations, 6 cycles after 2: seconds on the CPU
+TINY = ["box.L=7", "run.cycles=6", "run.transient_cycles=2", "run.realisations=2", "run.device=cpu"]
+
+
+def _run(tmp_path, name, *sets):
+    out = tmp_path / name
+    argv = [str(SOAK), "--out", str(out), "--no-figure", "--quiet"]
+    for s in TINY + list(sets):
+        argv += ["--set", s]
+    assert ens.main(argv) == 0
+    return out
+
+
+def test_relaxation_pools_seeds_and_refuses_another_bed(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
+    a = _run(tmp_path, "a.h5", "run.seed=1")
+    b = _run(tmp_path, "b.h5", "run.seed=2", "run.transient_cycles=3")  # seed and transient may differ
+    other = _run(tmp_path, "c.h5", "run.seed=3", "grains.phi=0.7")
+    mod = load_script("validation/relaxation.py")
+    js = tmp_path / "r.json"
+    assert mod.main([str(a), str(b), "--edges", "0,4,9", "--json", str(js)]) == 0
+    rows = json.loads(js.read_text())["rows"]
+    # the pooled rows are analysis.bed_relaxation of the stacked series: equal bits
+    series = [read_observables(p, 0)["bed_energy_series"] for p in (a, b)]
+    assert series[0].shape[1] != series[1].shape[1]  # other lengths: pooled by realisation
+    assert rows == an.bed_relaxation(series, 1000, [0, 4, 9])
+    # pooling is by realisation: the same as one stack when the lengths agree
+    assert an.bed_relaxation([series[0]], 1000, [0, 4, 9]) == an.bed_relaxation(series[0], 1000, [0, 4, 9])
+    assert [r["realisations"] for r in rows] == [4, 4] and all(r["t_k_err"] > 0 for r in rows)
+    assert "t_k" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        mod.main([str(a), str(other), "--edges", "0,4"])
+    assert e.value.code == 2 and "grains.phi differs" in capsys.readouterr().err
