@@ -417,10 +417,37 @@ def test_bed_relaxation_bins_by_cycle_and_errs_across_realisations():
     for row, c in zip(rows, (30.0, 80.0)):
         assert row["t_k"] == pytest.approx(per.mean() + 0.001 * c, rel=1e-12)
         assert row["t_k_err"] == pytest.approx(per.std(ddof=1) / 2.0, rel=1e-9)  # sqrt(R) = 2
-    # a bin no realisation reaches is left out; bad edges are refused
+    # the unwritten point (step 0, cycle 0) is skipped even in a bin that reaches below cycle 0
+    assert an.bed_relaxation(series, spc, [-10, 50]) == [dict(rows[0], cycles_from=-10.0)]
+    # a bin no realisation reaches, or only one, is left out; bad edges are refused
     assert len(an.bed_relaxation(series, spc, [100, 200])) == 0
+    assert len(an.bed_relaxation([series[:1]], spc, [0, 50])) == 0
+    # two runs of other lengths pool by realisation: a 6-point run of 2 more realisations
+    # (t_k = 2 and 4, no drift) adds two per-realisation means to bin (0, 50] and none to (50, 100]
+    short = np.stack([np.broadcast_to(cyc[:6] * spc, (2, 6)), np.zeros((2, 6)), np.array([[2.0] * 6, [4.0] * 6])], -1)
+    pooled = an.bed_relaxation([series, short], spc, [0, 50, 100])
+    means = np.concatenate([per + 0.001 * 30.0, [2.0, 4.0]])
+    assert pooled[0]["realisations"] == R + 2 and pooled[1] == rows[1]
+    assert pooled[0]["t_k"] == pytest.approx(means.mean(), rel=1e-12)
+    assert pooled[0]["t_k_err"] == pytest.approx(means.std(ddof=1) / np.sqrt(R + 2), rel=1e-9)
     with pytest.raises(ValueError, match="edges"):
         an.bed_relaxation(series, spc, [50, 50])
+
+
+def test_bed_by_phase_groups_the_sampled_tray_phases():
+    # exact: samples every 250 steps of a 1000-step cycle, so phases 0, 1/4, 1/2, 3/4; realisation r
+    # has t_k = 1 + 0.1 r at every phase and e_k - t_k = phase index (the tray's share); the first
+    # cycle is excluded by after_cycles = 1
+    R, S, spc = 3, 17, 1000
+    steps = np.arange(S) * 250.0
+    phase_index = (steps % spc) / 250.0
+    tk = np.broadcast_to(1.0 + 0.1 * np.arange(R)[:, None], (R, S))
+    series = np.stack([np.broadcast_to(steps, (R, S)), tk + phase_index, tk], axis=-1)
+    rows = an.bed_by_phase(series, spc, after_cycles=1.0)
+    assert [r["phase"] for r in rows] == [0.0, 0.25, 0.5, 0.75] and all(r["realisations"] == R for r in rows)
+    for r, q in zip(rows, range(4)):
+        assert r["t_k"] == pytest.approx(1.1, rel=1e-12) and r["t_k_err"] == pytest.approx(0.1 / np.sqrt(R), rel=1e-9)
+        assert r["e_k_minus_t_k"] == pytest.approx(q, abs=1e-12) and r["e_k_minus_t_k_err"] < 1e-12
 
 
 def test_contact_density_counts_the_contact_annulus_only():

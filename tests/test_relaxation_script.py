@@ -42,6 +42,23 @@ def test_relaxation_pools_seeds_and_refuses_another_bed(tmp_path, monkeypatch, c
     assert an.bed_relaxation([series[0]], 1000, [0, 4, 9]) == an.bed_relaxation(series[0], 1000, [0, 4, 9])
     assert [r["realisations"] for r in rows] == [4, 4] and all(r["t_k_err"] > 0 for r in rows)
     assert "t_k" in capsys.readouterr().out
-    with pytest.raises(SystemExit) as e:
-        mod.main([str(a), str(other), "--edges", "0,4"])
-    assert e.value.code == 2 and "grains.phi differs" in capsys.readouterr().err
+    # user mistakes: one line naming the field, exit 2
+    junk = tmp_path / "junk.h5"
+    junk.write_text("not HDF5")
+    same_seed = _run(tmp_path, "d.h5", "run.seed=1", "run.cycles=5")
+    capsys.readouterr()  # the ensemble's log of that run
+    for argv, words in (([str(a), str(other), "--edges", "0,4"], "grains.phi differs"),
+                        ([str(junk), "--edges", "0,4"], "not a readable warpgran result"),
+                        ([str(a), "--edges", "0,4", "--point", "1"], "no sweep point 1"),
+                        ([str(a), str(same_seed), "--edges", "0,4"], "same realisations"),
+                        ([str(a), str(a), "--edges", "0,4"], "given twice"),
+                        ([str(a), "--edges", "0,nan"], "--edges"),
+                        ([str(a)], "either --edges or --by-phase-after")):
+        with pytest.raises(SystemExit) as e:
+            mod.main(argv)
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and words in err and err.count("\n") == 1, (argv, err)
+    # per phase: the tiny run's series has phases; each row is a mean over its realisations
+    assert mod.main([str(a), str(b), "--by-phase-after", "0", "--json", str(js)]) == 0
+    by = json.loads(js.read_text())["rows"]
+    assert by == an.bed_by_phase(series, 1000, 0.0) and all(r["realisations"] >= 2 for r in by)

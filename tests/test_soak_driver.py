@@ -37,8 +37,16 @@ def test_soak_driver_kills_resumes_and_checks(tmp_path):
     assert checks["passed"]["finite"]
     assert checks["passed"]["killed_after_a_checkpoint_and_resumed"]
     assert checks["bed_samples_expected"] > 0 and checks["jump_counts_expected"] > 0
-    # the reference's protocol as read back from its own result file, not from the arguments
     assert checks["reference_config"] == {"realisations": 2, "cycles": 10, "transient_cycles": 1, "seed": 7}
+    # a rerun on the finished directory only checks again; the reference's protocol comes from its
+    # own result file, not from this call's arguments
+    out = tmp_path / "soak"
+    again = subprocess.run([sys.executable, str(ROOT / "validation" / "soak.py"), "--out", str(out),
+                            "--set", "box.L=7", "--set", "run.device=cpu", "--reference-transient", "5"],
+                           capture_output=True, text=True, timeout=300)
+    rec2 = json.loads((out / "soak.json").read_text())
+    assert rec2["checks"]["reference_config"]["transient_cycles"] == 1, again.stderr[-2000:]
+    assert len(rec2["phases"]) == len(rec["phases"])  # nothing was run again
     assert r.returncode in (0, 1)  # 1 only if a statistical check fired (one degree of freedom here)
 
 
@@ -66,3 +74,10 @@ def test_soak_budget_stop_is_a_sigterm_that_checkpoints_then_resumes(tmp_path):
     outcome, _ = soak.ensemble(str(ROOT / "validation" / "soak.toml"), out, sets, True, 300.0, log, 600.0)
     assert outcome == "finished" and out.exists()
     assert f"resumed at cycle {done}" in log.read_text()
+
+
+def test_soak_refuses_a_negative_reference_transient(tmp_path):
+    r = subprocess.run([sys.executable, str(ROOT / "validation" / "soak.py"), "--out", str(tmp_path / "s"),
+                        "--reference-transient", "-1"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--reference-transient" in r.stderr
+    assert not (tmp_path / "s" / "soak.json").exists()

@@ -1,19 +1,27 @@
 """The bed's relaxation: <t_k> against tray cycles, to choose run.transient_cycles.
 
     python validation/relaxation.py run1.h5 [run2.h5 ...] --edges 0,50,100,200,300,420 [--point 0] [--json out.json]
+    python validation/relaxation.py run1.h5 [...] --by-phase-after 20        # t_k, e_k - t_k per tray phase
 
 reads the coarse bed series (``bed_energy_series``, about 64 samples per realisation over the
 whole run, transient included) of sweep point ``--point`` from each result file, pools the
 realisations of all files, and prints one row per bin of cycles (``analysis.bed_relaxation``:
 per-realisation bin means, then mean and standard error across realisations; t_k only, as
-e_k - t_k follows the tray's phase). Files may differ
-in seed, realisation count, cycles and transient; any other difference in the point's config is
-refused, naming the first key that differs, because the curves would not be of one bed.
+e_k - t_k follows the tray's phase). A bin that fewer than two realisations reach is left out
+and named. ``--by-phase-after`` prints instead t_k and e_k - t_k at each tray phase the series
+sampled after that cycle (``analysis.bed_by_phase``): the check that t_k does not depend on it.
+
+Files may differ in seed, realisation count, cycles, transient, batch and device; any other
+difference in the point's resolved config is refused, naming the first key that differs, because
+the curves would not be of one bed. Two files with one seed hold the same realisations and are
+refused too.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -21,53 +29,92 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from warpgran import analysis  # noqa: E402
-from warpgran.config import load_config  # noqa: E402
+from warpgran.config import ConfigError, load_config  # noqa: E402
 from warpgran.ensemble import OneLineParser  # noqa: E402
 from warpgran.io import atomic_path, read_observables, read_point_config  # noqa: E402
 
-#: run keys in which the pooled files may differ (they change the sample, not the bed)
-MAY_DIFFER = {("run", "seed"), ("run", "realisations"), ("run", "cycles"), ("run", "transient_cycles")}
+#: run keys in which the pooled files may differ (they choose the sample, not the bed)
+MAY_DIFFER = {("run", k) for k in ("seed", "realisations", "cycles", "transient_cycles", "batch", "device")}
 
 
 def _first_difference(a: dict, b: dict) -> str | None:
-    """First ``section.key`` outside :data:`MAY_DIFFER` in which two config tables differ."""
-    keys = {(s, k) for t in (a, b) for s, sec in t.items() for k in sec} - MAY_DIFFER
+    """First ``section.key`` outside :data:`MAY_DIFFER` in which two resolved configs differ."""
+    keys = {(s, k) for t in (a, b) for s, sec in t.items() if isinstance(sec, dict) for k in sec} - MAY_DIFFER
     return next((f"{s}.{k}" for s, k in sorted(keys) if a.get(s, {}).get(k) != b.get(s, {}).get(k)), None)
+
+
+def _edges(text: str, ap) -> list[float]:
+    try:
+        edges = [float(e) for e in text.split(",")]
+    except ValueError:
+        ap.error(f"--edges: not a comma-separated list of numbers: {text!r}")
+    if len(edges) < 2 or not all(map(math.isfinite, edges)) or any(b <= a for a, b in zip(edges, edges[1:])):
+        ap.error(f"--edges: need at least two finite, strictly increasing cycle numbers, got {text!r}")
+    return edges
+
+
+def _read(f: Path, point: int, ap):
+    """(resolved config, series) of one file's point, or a one-line error naming the file."""
+    if not f.is_file():
+        ap.error(f"files: no such result file: {f}")
+    try:
+        cfg = load_config(read_point_config(f, point))
+        return cfg, read_observables(f, point)["bed_energy_series"]
+    except KeyError as e:
+        ap.error(f"files: {f} has no sweep point {point} with a bed series ({e})")
+    except (OSError, ConfigError) as e:
+        ap.error(f"files: {f} is not a readable warpgran result file ({e})")
 
 
 def main(argv=None) -> int:
     ap = OneLineParser(prog="relaxation.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("files", nargs="+", type=Path, help="ensemble result files (.h5)")
-    ap.add_argument("--edges", required=True, help="bin edges in tray cycles, comma-separated, increasing")
+    ap.add_argument("--edges", help="bin edges in tray cycles, comma-separated, increasing")
+    ap.add_argument("--by-phase-after", type=float, metavar="CYCLES",
+                    help="instead of --edges: t_k and e_k - t_k per sampled tray phase after this cycle")
     ap.add_argument("--point", type=int, default=0, help="sweep point (default 0)")
     ap.add_argument("--json", type=Path, help="also write the rows here")
     args = ap.parse_args(argv)
-    try:
-        edges = [float(e) for e in args.edges.split(",")]
-    except ValueError:
-        ap.error(f"--edges: not a comma-separated list of numbers: {args.edges!r}")
-    if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])):
-        ap.error(f"--edges: need at least two strictly increasing cycle numbers, got {args.edges!r}")
-    for f in args.files:
-        if not f.is_file():
-            ap.error(f"files: no such result file: {f}")
-    tables = [read_point_config(f, args.point) for f in args.files]
-    for f, t in zip(args.files[1:], tables[1:]):
+    if (args.edges is None) == (args.by_phase_after is None):
+        ap.error("--edges: give either --edges or --by-phase-after")
+    if args.point < 0:
+        ap.error(f"--point: {args.point} is negative; allowed: a sweep point index >= 0")
+    edges = _edges(args.edges, ap) if args.edges is not None else None
+    if len(set(map(Path.resolve, args.files))) < len(args.files):
+        ap.error("files: a file is given twice (its realisations would count twice)")
+    read = [_read(f, args.point, ap) for f in args.files]
+    cfgs, series = [c for c, _ in read], [s for _, s in read]
+    tables = [dataclasses.asdict(c) for c in cfgs]
+    for f, c, t in zip(args.files[1:], cfgs[1:], tables[1:]):
         key = _first_difference(tables[0], t)
         if key:
             ap.error(f"files: {f} is another bed than {args.files[0]} ({key} differs)")
-    cfgs = [load_config(t) for t in tables]
-    series = [read_observables(f, args.point)["bed_energy_series"] for f in args.files]
-    rows = analysis.bed_relaxation(series, cfgs[0].steps_per_cycle, edges)
+    seeds = [c.run.seed for c in cfgs]
+    if len(set(seeds)) < len(seeds):
+        ap.error(f"files: two files with one run.seed hold the same realisations (seeds {seeds})")
+    spc = cfgs[0].steps_per_cycle
     print(f"# {' '.join(str(f) for f in args.files)}, point {args.point}; "
-          f"transients {[c.run.transient_cycles for c in cfgs]} cycles, seeds {[c.run.seed for c in cfgs]}")
-    print("# cycles        realisations  t_k")
-    for r in rows:
-        print(f"  {r['cycles_from']:6.0f}-{r['cycles_to']:<6.0f}  {r['realisations']:5d}      "
-              f"{r['t_k']:.4f} +- {r['t_k_err']:.4f}")
+          f"transients {[c.run.transient_cycles for c in cfgs]} cycles, seeds {seeds}")
+    if edges is not None:
+        rows = analysis.bed_relaxation(series, spc, edges)
+        print("# cycles        realisations  t_k")
+        for r in rows:
+            print(f"  {r['cycles_from']:6.0f}-{r['cycles_to']:<6.0f}  {r['realisations']:5d}      "
+                  f"{r['t_k']:.4f} +- {r['t_k_err']:.4f}")
+        kept = {(r["cycles_from"], r["cycles_to"]) for r in rows}
+        left = [f"{a:g}-{b:g}" for a, b in zip(edges, edges[1:]) if (a, b) not in kept]
+        if left:
+            print(f"# left out (fewer than 2 realisations sampled them): {', '.join(left)}")
+    else:
+        rows = analysis.bed_by_phase(series, spc, args.by_phase_after)
+        print(f"# after cycle {args.by_phase_after:g}: phase  realisations  t_k                 e_k - t_k")
+        for r in rows:
+            print(f"  {r['phase']:.4f}  {r['realisations']:5d}      {r['t_k']:.4f} +- {r['t_k_err']:.4f}   "
+                  f"{r['e_k_minus_t_k']:.3f} +- {r['e_k_minus_t_k_err']:.3f}")
     if args.json:
         with atomic_path(args.json) as tmp:  # never a half-written file
             tmp.write_text(json.dumps({"files": [str(f) for f in args.files], "point": args.point,
+                                       "edges": edges, "by_phase_after": args.by_phase_after,
                                        "rows": rows}, indent=1))
     return 0
 

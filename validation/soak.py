@@ -19,9 +19,11 @@ final checks run and everything is recorded in ``soak/soak.json``:
 * no drift: the mean one-cycle jump of the grains is zero;
 * the soak's <t_k> and <e_k - t_k> agree with an independent short reference run of the same
   config (16 realisations, another seed, 400 cycles after a transient of
-  ``--reference-transient`` cycles, 400 by default; the soak's own 20 cycles are too few for a
-  reference: t_k rises by 0.8 % between cycles 0-105 and 315-420, and two references after 20
-  cycles were 0.38 % below the soak, 4 of its combined errors, docs/reliability.md section 5);
+  ``--reference-transient`` cycles, 400 by default). The soak's 20-cycle transient is too short
+  for a reference: t_k is 0.6 to 0.8 % low in the first ~100 cycles, and two references after 20
+  cycles were 0.38 % below the soak (z = 3.06 and 3.10); one after 400 cycles, 0.21 % (z = 2.02),
+  docs/reliability.md section 5. The reference's protocol is recorded in soak.json when it
+  starts and reused by every later call, so a half-finished reference resumes as it began;
 * every number finite;
 * and the run was really interrupted: some phase was SIGKILLed after a checkpoint and a later
   resume finished it.
@@ -35,7 +37,6 @@ The process exits 0 when the checks pass, 1 when one fails, 3 when the run is no
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -52,6 +53,7 @@ sys.path.insert(0, str(ROOT))
 
 from warpgran import analysis  # noqa: E402
 from warpgran.config import load_config  # noqa: E402
+from warpgran.ensemble import OneLineParser  # noqa: E402
 from warpgran.io import RunDirectory, load_arrays, read_observables, read_point_config  # noqa: E402
 
 Z_MAX = 4.0
@@ -130,12 +132,14 @@ def halves(series: np.ndarray, measured: np.ndarray, column) -> tuple[float, flo
     return tuple(x for v in vals for x in (float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size))))
 
 
-def checks(out: Path, ref: Path, config: str, sets: list[str]) -> dict:
+def checks(out: Path, ref: Path) -> dict:
+    """The final checks of a finished soak ``out`` against its reference ``ref``; each run's
+    config is read back from its own result file, so the checks of an old run stay its own."""
     from warpgran.neighbors import rebuild_interval
     from warpgran.observables import bed_series_every, field_every
     from warpgran.scene import build_scene
 
-    cfg, cfg_ref = load_config(config, sets), load_config(read_point_config(ref, 0))
+    cfg, cfg_ref = load_config(read_point_config(out, 0)), load_config(read_point_config(ref, 0))
     obs, obs_ref = read_observables(out, 0), read_observables(ref, 0)
     spc, T0 = cfg.steps_per_cycle, cfg.run.transient_cycles
     every = field_every(cfg, rebuild_interval(cfg))
@@ -189,7 +193,7 @@ def checks(out: Path, ref: Path, config: str, sets: list[str]) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(prog="soak.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, type=Path, help="directory of the run, its log and soak.json")
     ap.add_argument("--config", default=str(ROOT / "validation" / "soak.toml"))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -203,6 +207,8 @@ def main(argv=None) -> int:
     ap.add_argument("--reference-transient", type=int, default=400,
                     help="transient cycles of the reference run (the bed's t_k relaxes over hundreds)")
     args = ap.parse_args(argv)
+    if args.reference_transient < 0:
+        ap.error(f"--reference-transient: {args.reference_transient} is negative; allowed: an integer >= 0")
     args.out.mkdir(parents=True, exist_ok=True)
     out, log, rec_path = args.out / "soak.h5", args.out / "soak.log", args.out / "soak.json"
     rec = json.loads(rec_path.read_text()) if rec_path.exists() else {"config": args.config, "set": args.set,
@@ -237,9 +243,13 @@ def main(argv=None) -> int:
             return 3
     ref = args.out / "reference.h5"
     ref_sets = [f"run.cycles={args.reference_cycles}", f"run.realisations={args.reference_realisations}",
-                f"run.transient_cycles={args.reference_transient}",
-                "run.seed=7"]
+                f"run.transient_cycles={args.reference_transient}", "run.seed=7"]
     if not ref.exists():
+        # a reference already begun resumes with the protocol it began with, whatever the arguments
+        if rec.get("reference_set", ref_sets) != ref_sets:
+            print(f"soak: the reference run began as {rec['reference_set']}; continuing it so "
+                  f"(not {ref_sets})", flush=True)
+        ref_sets = rec.setdefault("reference_set", ref_sets)
         # resumable (a call's budget may end inside it) and bounded by what is left of the budget
         outcome, wall = ensemble(args.config, ref, args.set + ref_sets, True, max(left(), 30.0), log,
                                  args.checkpoint_every)
@@ -252,7 +262,7 @@ def main(argv=None) -> int:
         if outcome != "finished":
             print(f"soak: the reference run {outcome}; see {log}", flush=True)
             return 1
-    rec["checks"] = checks(out, ref, args.config, args.set)
+    rec["checks"] = checks(out, ref)
     # the point of the soak: at least one SIGKILL after a checkpoint, then a resume that finished
     killed = [i for i, p in enumerate(rec["phases"]) if p["outcome"] == "killed" and p["cycles_done_after"]]
     rec["checks"]["passed"]["killed_after_a_checkpoint_and_resumed"] = bool(

@@ -779,6 +779,12 @@ def bed_energy_stats(bed_energies: np.ndarray) -> dict:
     return {"e_k": ek, "e_k_err": eke, "t_k": tk, "t_k_err": tke, "e_k_minus_t_k": dk, "e_k_minus_t_k_err": dke}
 
 
+def _series_realisations(series) -> list[np.ndarray]:
+    """One (S, 3) float64 array per realisation of one ``bed_energy_series`` or of several (other S)."""
+    runs = [series] if isinstance(series, np.ndarray) else list(series)
+    return [np.asarray(r, dtype=np.float64) for run in runs for r in np.asarray(run)]
+
+
 def bed_relaxation(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: int,
                    edges: Iterable[float]) -> list[dict]:
     """<t_k> in bins of tray cycles from the coarse bed series, transient included.
@@ -794,12 +800,11 @@ def bed_relaxation(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: i
 
     Only t_k: each series point is one instant, at one tray phase, and e_k - t_k (the mean flow's
     kinetic energy) follows the tray, from near 0 to about 2 pi^2 A0^2 over a cycle, so its bin
-    means would alias with the phases a bin happens to hold. t_k did not depend on the phase
-    within 0.5 % in the soak run (docs/reliability.md section 5). Units [m0 sigma_g^2 / tau^2];
-    cycles in tray periods.
+    means would alias with the phases a bin happens to hold; :func:`bed_by_phase` shows how much
+    each quantity depends on the phase (for the soak run of docs/reliability.md section 5, t_k
+    not beyond its errors). Units [m0 sigma_g^2 / tau^2]; cycles in tray periods.
     """
-    runs = [series] if isinstance(series, np.ndarray) else list(series)
-    reals = [np.asarray(r, dtype=np.float64) for run in runs for r in np.asarray(run)]
+    reals = _series_realisations(series)
     edges = np.asarray(list(edges), dtype=np.float64)
     if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0):
         raise ValueError("edges: need at least two strictly increasing cycle numbers")
@@ -816,6 +821,36 @@ def bed_relaxation(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: i
         per = np.array(per)
         rows.append({"cycles_from": float(lo), "cycles_to": float(hi), "realisations": int(per.size),
                      "t_k": float(per.mean()), "t_k_err": float(per.std(ddof=1) / math.sqrt(per.size))})
+    return rows
+
+
+def bed_by_phase(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: int,
+                 after_cycles: float = 0.0) -> list[dict]:
+    """<t_k> and <e_k - t_k> at each tray phase the coarse bed series sampled, after ``after_cycles``.
+
+    The phase of a sample at step n is (n mod steps_per_cycle) / steps_per_cycle, in [0, 1). Per
+    realisation the samples at one phase are averaged, then the mean and standard error are taken
+    across the realisations that sampled it (phases sampled by fewer than two are left out), as in
+    :func:`bed_relaxation`, whose pooling of several series this shares. A t_k flat in the phase
+    (within its errors) makes the series' t_k usable as a relaxation curve; e_k - t_k follows the
+    tray. Units [m0 sigma_g^2 / tau^2].
+    """
+    reals = _series_realisations(series)
+    by: dict = {}
+    for i, r in enumerate(reals):
+        sel = (r[:, 0] > 0) & (r[:, 0] / steps_per_cycle > after_cycles)
+        for n in np.unique(np.mod(r[sel, 0], steps_per_cycle)):
+            m = sel & (np.mod(r[:, 0], steps_per_cycle) == n)
+            by.setdefault(float(n), []).append((r[m, 2].mean(), (r[m, 1] - r[m, 2]).mean()))
+    rows = []
+    for n, v in sorted(by.items()):
+        if len(v) < 2:
+            continue
+        a = np.array(v)
+        row = {"phase": n / steps_per_cycle, "realisations": len(v)}
+        for j, name in enumerate(("t_k", "e_k_minus_t_k")):
+            row[name], row[name + "_err"] = float(a[:, j].mean()), float(a[:, j].std(ddof=1) / math.sqrt(len(v)))
+        rows.append(row)
     return rows
 
 
