@@ -818,9 +818,9 @@ def bed_relaxation(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: i
                 per.append(r[sel, 2].mean())
         if len(per) < 2:
             continue
-        per = np.array(per)
-        rows.append({"cycles_from": float(lo), "cycles_to": float(hi), "realisations": int(per.size),
-                     "t_k": float(per.mean()), "t_k_err": float(per.std(ddof=1) / math.sqrt(per.size))})
+        tk, tke = realisation_mean_error(per, np.ones(len(per)))  # one sample per realisation
+        rows.append({"cycles_from": float(lo), "cycles_to": float(hi), "realisations": len(per),
+                     "t_k": tk, "t_k_err": tke})
     return rows
 
 
@@ -837,7 +837,7 @@ def bed_by_phase(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: int
     """
     reals = _series_realisations(series)
     by: dict = {}
-    for i, r in enumerate(reals):
+    for r in reals:
         sel = (r[:, 0] > 0) & (r[:, 0] / steps_per_cycle > after_cycles)
         for n in np.unique(np.mod(r[sel, 0], steps_per_cycle)):
             m = sel & (np.mod(r[:, 0], steps_per_cycle) == n)
@@ -849,7 +849,7 @@ def bed_by_phase(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: int
         a = np.array(v)
         row = {"phase": n / steps_per_cycle, "realisations": len(v)}
         for j, name in enumerate(("t_k", "e_k_minus_t_k")):
-            row[name], row[name + "_err"] = float(a[:, j].mean()), float(a[:, j].std(ddof=1) / math.sqrt(len(v)))
+            row[name], row[name + "_err"] = realisation_mean_error(a[:, j], np.ones(len(v)))
         rows.append(row)
     return rows
 
