@@ -505,12 +505,8 @@ def read_records(*paths) -> list[dict]:
     for path in paths:
         with h5py.File(path, "r") as f:
             n = int(f["parameters"].attrs["n_points"])
-            for p in range(n):
-                g = f[f"observables/{wio.point_group_name(p)}"]
-                text = f[f"parameters/points/{wio.point_group_name(p)}/config"][()]
-                rec = {k: g[k]["value"][()] for k in g}
-                rec["config"] = wio._toml_loads(text.decode() if isinstance(text, bytes) else text)
-                out.append(rec)
+        for p in range(n):
+            out.append({**wio.read_observables(path, p), "config": wio.read_point_config(path, p)})
     return out
 
 
