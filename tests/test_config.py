@@ -85,3 +85,12 @@ def test_file_errors(tmp_path):
     notable.write_text("box = 3\n")
     with pytest.raises(ConfigError, match=r"\[box\] must be a table"):
         load_config(notable)
+
+
+def test_first_difference_names_the_first_differing_key_outside_ignore():
+    a = load_config(None)
+    b = a.replace(["run.seed=99", "drive.A0=0.75"])
+    assert a.first_difference(a) is None
+    assert a.first_difference(b) == "drive.A0"  # section order: drive before run
+    assert a.first_difference(b, ignore=("drive.A0",)) == "run.seed"
+    assert a.first_difference(b, ignore=("drive.A0", "run.seed")) is None

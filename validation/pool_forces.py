@@ -27,16 +27,11 @@ sys.path.insert(0, str(ROOT))
 
 from warpgran import analysis as an  # noqa: E402
 from warpgran import plot  # noqa: E402
+from warpgran.config import load_config  # noqa: E402
 from warpgran.ensemble import OneLineParser  # noqa: E402
 
 #: config keys that may differ between pooled points: they choose which realisations, not the physics
-MAY_DIFFER = (("run", "seed"), ("run", "realisations"), ("run", "batch"), ("run", "device"))
-
-
-def _flat(cfg: dict) -> dict:
-    """``section.key`` -> value of a resolved config, without :data:`MAY_DIFFER`."""
-    skip = {f"{s}.{k}" for s, k in MAY_DIFFER}
-    return {f"{s}.{k}": v for s, sec in cfg.items() for k, v in sec.items() if f"{s}.{k}" not in skip}
+MAY_DIFFER = ("run.seed", "run.realisations", "run.batch", "run.device")
 
 
 def pool(paths: list[str]) -> list[dict]:
@@ -46,12 +41,13 @@ def pool(paths: list[str]) -> list[dict]:
         cfg = rec["config"]
         c = an.condition(cfg)
         key = tuple(float(c[k]) for k in ("L", "phi", "A0", "alpha", "d"))
-        flat = _flat(cfg)
-        g = groups.setdefault(key, {"config": flat, "rows": [], "seeds": []})
-        if g["config"] != flat:
-            k = next(k for k in sorted(set(flat) | set(g["config"])) if flat.get(k) != g["config"].get(k))
-            raise SystemExit(f"pool_forces: point {key} has {k} = {flat.get(k)!r} in one file and "
-                             f"{g['config'].get(k)!r} in another; not pooled")
+        resolved = load_config(cfg)
+        g = groups.setdefault(key, {"config": resolved, "rows": [], "seeds": []})
+        k = g["config"].first_difference(resolved, MAY_DIFFER)
+        if k:
+            sec, name = k.split(".")
+            raise SystemExit(f"pool_forces: point {key} has {k} = {getattr(getattr(resolved, sec), name)!r} in "
+                             f"one file and {getattr(getattr(g['config'], sec), name)!r} in another; not pooled")
         g["rows"].append(np.asarray(rec["pair_forces"], dtype=np.float64))
         g.setdefault("blocks", []).append(rec.get("pair_force_blocks"))
         g["seeds"].append(int(cfg["run"]["seed"]))

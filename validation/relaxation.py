@@ -19,7 +19,6 @@ refused too.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import sys
@@ -34,13 +33,7 @@ from warpgran.ensemble import OneLineParser  # noqa: E402
 from warpgran.io import atomic_path, read_observables, read_point_config  # noqa: E402
 
 #: run keys in which the pooled files may differ (they choose the sample, not the bed)
-MAY_DIFFER = {("run", k) for k in ("seed", "realisations", "cycles", "transient_cycles", "batch", "device")}
-
-
-def _first_difference(a: dict, b: dict) -> str | None:
-    """First ``section.key`` outside :data:`MAY_DIFFER` in which two resolved configs differ."""
-    keys = {(s, k) for t in (a, b) for s, sec in t.items() if isinstance(sec, dict) for k in sec} - MAY_DIFFER
-    return next((f"{s}.{k}" for s, k in sorted(keys) if a.get(s, {}).get(k) != b.get(s, {}).get(k)), None)
+MAY_DIFFER = tuple(f"run.{k}" for k in ("seed", "realisations", "cycles", "transient_cycles", "batch", "device"))
 
 
 def _edges(text: str, ap) -> list[float]:
@@ -84,9 +77,8 @@ def main(argv=None) -> int:
         ap.error("files: a file is given twice (its realisations would count twice)")
     read = [_read(f, args.point, ap) for f in args.files]
     cfgs, series = [c for c, _ in read], [s for _, s in read]
-    tables = [dataclasses.asdict(c) for c in cfgs]
-    for f, c, t in zip(args.files[1:], cfgs[1:], tables[1:]):
-        key = _first_difference(tables[0], t)
+    for f, c in zip(args.files[1:], cfgs[1:]):
+        key = cfgs[0].first_difference(c, MAY_DIFFER)
         if key:
             ap.error(f"files: {f} is another bed than {args.files[0]} ({key} differs)")
     seeds = [c.run.seed for c in cfgs]

@@ -265,6 +265,13 @@ class Config:
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
 
+    def first_difference(self, other: "Config", ignore: Sequence[str] = ()) -> str | None:
+        """The first ``section.key`` (in section and field order) whose value differs from
+        ``other``'s, skipping the dotted keys in ``ignore``; None when the two agree."""
+        a, b = self.to_dict(), other.to_dict()
+        return next((f"{s}.{k}" for s in SECTIONS for k in a[s]
+                     if f"{s}.{k}" not in ignore and a[s][k] != b[s][k]), None)
+
     def to_toml(self) -> str:
         """The resolved configuration as TOML text (loadable by :func:`load_config`)."""
         lines = []
