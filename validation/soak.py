@@ -80,9 +80,10 @@ def ensemble(config: str, out: Path, sets: list[str], resume: bool, seconds: flo
         [str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
     t0 = time.monotonic()
     with open(log, "a") as f:
-        f.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(cmd)}\n")
+        shown = ["python"] + cmd[1:]  # the log names no interpreter path of this machine
+        f.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(shown)}\n")
         f.flush()
-        proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env, cwd=ROOT, start_new_session=True)
+        proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env, start_new_session=True)
         try:
             if kill_at_checkpoint:
                 while proc.poll() is None and cycles_done(out) is None:
@@ -195,7 +196,8 @@ def checks(out: Path, ref: Path) -> dict:
 def main(argv=None) -> int:
     ap = OneLineParser(prog="soak.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, type=Path, help="directory of the run, its log and soak.json")
-    ap.add_argument("--config", default=str(ROOT / "validation" / "soak.toml"))
+    # relative to the working directory, like --out (so records name no machine path)
+    ap.add_argument("--config", default=os.path.relpath(ROOT / "validation" / "soak.toml"))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--kill-after", type=float, default=120.0, help="SIGKILL the first run after this [s]")
     ap.add_argument("--budget", type=float, default=540.0, help="wall time of this call [s]")
