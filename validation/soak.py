@@ -54,7 +54,7 @@ sys.path.insert(0, str(ROOT))
 from warpgran import analysis  # noqa: E402
 from warpgran.config import load_config  # noqa: E402
 from warpgran.ensemble import OneLineParser  # noqa: E402
-from warpgran.io import RunDirectory, load_arrays, read_observables, read_point_config  # noqa: E402
+from warpgran.io import RunDirectory, read_observables, read_point_config  # noqa: E402
 
 Z_MAX = 4.0
 
@@ -111,10 +111,8 @@ def ensemble(config: str, out: Path, sets: list[str], resume: bool, seconds: flo
 
 
 def cycles_done(out: Path) -> int | None:
-    ckpts = sorted(RunDirectory(out).path.glob("task-*.ckpt.h5"))
-    if not ckpts:
-        return None
-    return int(load_arrays(ckpts[0])[1]["cycles_done"])
+    """Cycles done by the soak's one task at its last checkpoint, None before the first."""
+    return RunDirectory(out).checkpoint_cycles(0)
 
 
 def z(a, ea, b, eb) -> float:

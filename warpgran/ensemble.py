@@ -643,23 +643,16 @@ def _work_left(rundir: wio.RunDirectory, tasks: Sequence[Task], cycles: Sequence
     point (transient included) with a checkpoint, 1 otherwise (the checkpoint's ``cycles_done``
     attribute; read only to balance the ranks, so an unreadable one counts as 1 and is judged
     later by the task itself)."""
-    import h5py
-
     out = []
     for t in tasks:
-        total = cycles[t.point]
         if rundir.task_path(t.id, "done").exists():
             out.append(0.0)
             continue
-        frac = 1.0
-        ckpt = rundir.task_path(t.id, "ckpt")
-        if ckpt.exists():
-            try:
-                with h5py.File(ckpt, "r") as f:
-                    frac = max(0.0, 1.0 - float(f.attrs["cycles_done"]) / total)
-            except (OSError, KeyError, ValueError):
-                pass
-        out.append(frac)
+        try:
+            done = rundir.checkpoint_cycles(t.id)
+        except (OSError, KeyError, ValueError):
+            done = None
+        out.append(1.0 if done is None else max(0.0, 1.0 - done / cycles[t.point]))
     return out
 
 

@@ -356,6 +356,16 @@ class RunDirectory:
     def task_path(self, task: int, kind: str) -> Path:
         return self.path / f"task-{task:06d}.{kind}.h5"
 
+    def checkpoint_cycles(self, task: int) -> int | None:
+        """Cycles done by ``task``'s checkpoint (its ``cycles_done`` attribute), None without one.
+        Reads the attribute only, without the checksum check of :func:`load_arrays`: for progress
+        and balance, not for resuming (an unreadable file raises OSError or KeyError)."""
+        path = self.task_path(task, "ckpt")
+        if not path.exists():
+            return None
+        with h5py.File(path, "r") as f:
+            return int(f.attrs["cycles_done"])
+
     def verify(self):
         """Check every checkpoint and completion record (:class:`CorruptFile` names the first bad one)."""
         for p in sorted(self.path.glob("task-*.h5")):
