@@ -35,7 +35,7 @@ def test_grid_pairs_equal_brute_force_across_edges_and_realisations(device):
     p = sim._params["run"]
     # cut = 0: the list of pairs in contact, compared with brute force (the engine uses cut = skin)
     wp.launch(neighbor_list_kernel(sim.scalar), dim=sim.R * sim.n, device=sim.device,
-              inputs=[sim.grid.id, sim.x, sim.radius, p.reach_extra, sim.scalar(0.0), p.L, sim.n, sim.n_incl],
+              inputs=[sim.grid.id, sim.x, sim.radius, p.reach_extra, sim.scalar(0.0), p.L, sim.n, sim.n_incl, 0],
               outputs=[count, nbr, order, foreign, status])
     count, nbr = count.numpy(), nbr.numpy().T
     assert status.numpy()[0] == 0
@@ -65,3 +65,40 @@ def test_grid_pairs_equal_brute_force_across_edges_and_realisations(device):
         assert np.any(d > cfg.box.L / 2), "no pair across a periodic edge"
         total += len(truth)
     assert total > 3 * sim.n / 2
+
+
+
+def test_pinned_inclusions_never_touch_each_other_at_zero_gap():
+    # d = 0 at alpha = pi/8: the float32 centre distance rounds to 1.4999989 < 1.5 (at 0 and pi/4
+    # it rounds to >= 1.5), and with the intruders moving toward each other the dashpot term
+    # gamma |v_n| = 66 made an inclusion-inclusion force before the fix. Free intruders at the
+    # same geometry must still collide (the exclusion is for pinned ones only)
+    import math
+
+    for mode in ("fixed", "free"):
+        over = [f"inclusions.mode={mode}", "grains.phi=0.2", "run.realisations=1"]
+        if mode == "fixed":
+            over += ["inclusions.d=0.0", f"inclusions.alpha={math.pi / 8}"]
+        cfg = tiny(*over, L=32.0)  # the paper box: centre 16, where the rounding happens
+        sim = Simulation(cfg, device="cpu", relax=False)
+        x = sim.positions()
+        c, h = 16.0, 0.75 * np.array([math.cos(math.pi / 8), math.sin(math.pi / 8)])
+        x[0, 0], x[0, 1] = c + h, c - h  # as scene.inclusion_positions places a fixed pair
+        # the grains on a coarse lattice in the band y < 12, out of the intruders' reach
+        k = np.arange(sim.n - 2)
+        x[0, 2:] = np.stack([0.6 + 1.15 * (k % 27), 0.6 + 1.15 * (k // 27)], axis=1)
+        assert x[0, 2:, 1].max() < 12.0  # the intruders reach down to y = 16 - 0.29 - 0.75
+        r = x[0, 0].astype(np.float32) - x[0, 1].astype(np.float32)  # as the kernel subtracts
+        assert np.sqrt(r @ r) < np.float32(1.5)  # the rounding that switched the contact on
+        rhat = r / np.linalg.norm(r)
+        v = np.zeros_like(x)
+        v[0, 0], v[0, 1] = -rhat, rhat  # approaching: v_n = -2
+        sim.set_state(x=x, v=v)
+        sim.evaluate_forces()
+        incl_on_incl = sim.contact_forces()[0, :2] - sim.inclusion_grain_forces()[0]
+        assert np.all(sim.inclusion_grain_forces() == 0.0)
+        if mode == "free":
+            # 2 gamma = 66 along rhat (plus k delta ~ 0.03): they collide
+            assert abs(np.linalg.norm(incl_on_incl[0]) - 66.0) < 0.1, incl_on_incl
+        else:
+            assert np.all(incl_on_incl == 0.0), incl_on_incl

@@ -132,7 +132,8 @@ def neighbor_list_kernel(scalar):
     schedule), and ``order[tid]`` is the particle of the tid-th grid point, the step kernel's
     thread order.
     Grains come from the grid query (radius ``r_i + reach_extra``), the realisation's inclusions
-    are checked directly. Layout ``nbr[k, i]`` (k-th neighbour of i; consecutive threads read
+    are checked directly; with ``pinned != 0`` (fixed inclusions) an inclusion does not list the
+    other inclusions, so pinned inclusions never exert a contact force on each other. Layout ``nbr[k, i]`` (k-th neighbour of i; consecutive threads read
     consecutive addresses). Outputs ``count[i]`` (the true count; beyond ``nbr.shape[0]`` the
     list is truncated and ``status`` records :data:`~warpgran.contact.STATUS_NEIGHBORS`) and
     ``foreign[i]``, the candidates the query returned from other realisations (the z-layer
@@ -150,6 +151,7 @@ def neighbor_list_kernel(scalar):
         L: scalar,
         n: int,
         n_incl: int,
+        pinned: int,
         # outputs
         count: wp.array(dtype=wp.int32),
         nbr: wp.array2d(dtype=wp.int32),
@@ -173,9 +175,13 @@ def neighbor_list_kernel(scalar):
                 if _within(xi, x[j], ri + radius[j] + cut, L):
                     _insert(nbr, i, c, j)
                     c += 1
-        for kk in range(n_incl):  # inclusions are visited directly: they do not widen the grid
+        # inclusions are visited directly: they do not widen the grid. Pinned inclusions never
+        # touch each other: at d = 0 their float32 centre distance rounds to either side of the
+        # contact distance with the angle, which switched an inclusion-inclusion dashpot on
+        skip_incl = pinned != 0 and i - g * n < n_incl
+        for kk in range(n_incl):
             j = g * n + kk
-            if j != i:
+            if j != i and not skip_incl:
                 if _within(xi, x[j], ri + radius[j] + cut, L):
                     _insert(nbr, i, c, j)
                     c += 1

@@ -217,6 +217,8 @@ class Simulation:
     def _build_kernels(self):
         cfg, S = self.cfg, self.scalar
         fixed = cfg.inclusions.mode in ("fixed", "single") and self.n_incl > 0
+        # pinned inclusions are left out of each other's lists (warpgran.neighbors)
+        self._pinned_pair = int(fixed and self.n_incl > 1)
         noise = cfg.noise.Lambda_x > 0 or cfg.noise.Lambda_y > 0
         run = StepVariant(noise=noise, tray=cfg.drive.A0 > 0, n_incl=self.n_incl, pinned=fixed,
                           zero_velocity=cfg.inclusions.fixed_velocity == "zero")
@@ -267,7 +269,7 @@ class Simulation:
         p = self._params["run"]
         wp.launch(self._list_kernel, dim=self.R * self.n, device=self.device,
                   inputs=[self.grid.id, lst["x_ref"], self.radius, p.reach_extra, self._list_cut, p.L, self.n,
-                          self.n_incl],
+                          self.n_incl, self._pinned_pair],
                   outputs=[lst["count"], lst["nbr"], lst["order"], self._foreign, self.status])
 
     def _rebuild(self):
