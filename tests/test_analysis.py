@@ -492,3 +492,30 @@ def test_coarsen_landscape_keeps_counts_and_display_factor_is_smallest():
     assert an.display_factor(flat, 9.0) == 3  # 4 x 4 cells of 18
     assert an.display_factor(flat, 20.0) == 6  # 4: 3 x 3 cells, odd, skipped; 6: 2 x 2 of 72
     assert an.display_factor(flat, 20.0, even=False) == 4
+
+
+def test_density_at_angle_windows_are_centred_on_the_paper_angles():
+    # the density rows of Table I and Fig. 8 are at alpha = 0, pi/8, pi/4, 3 pi/8, pi/2: each
+    # window must be centred on its angle (pi/4 with an even bin count fell in [45, 50) degrees)
+    import math
+
+    L = 32.0
+    for n_a in (18, 16, 9):
+        pol = np.ones((2, 11, n_a), dtype=np.int64)
+        edges = np.linspace(0.0, np.pi / 2, n_a + 1)
+        for alpha in (0.0, np.pi / 8, np.pi / 4, 3 * np.pi / 8, np.pi / 2, -np.pi / 4, 3 * np.pi / 4):
+            lo, hi = an.density_at_angle(pol, L, alpha)["alpha_bin"]
+            folded = min(abs(alpha) % np.pi, np.pi - abs(alpha) % np.pi)
+            if folded in (0.0, np.pi / 2):  # an end bin stands for the sector mirrored about the axis
+                assert (lo == 0.0 and hi == edges[1]) or (hi == np.pi / 2 and lo == edges[-2])
+                continue
+            centre = 0.5 * (lo + hi)
+            w = edges[1] - edges[0]
+            # exactly centred where alpha is a bin centre or an edge; otherwise within half a bin
+            on_grid = min(abs(folded / w - round(folded / w)), abs(folded / w - 0.5 - math.floor(folded / w))) < 1e-9
+            assert abs(centre - folded) < (1e-12 if on_grid else 0.5 * w), (n_a, alpha, lo, hi)
+    # a uniform histogram gives the same density in a two-bin window as in one bin
+    pol = np.ones((2, 11, 18), dtype=np.int64)
+    one = an.density_at_angle(pol, L, np.pi / 8 + np.pi / 72)["P"]  # 25 deg: an edge, window [20, 30) deg
+    two = an.density_at_angle(pol, L, np.pi / 4)["P"]
+    assert np.allclose(one, two, rtol=1e-12)

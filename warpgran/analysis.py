@@ -379,27 +379,50 @@ def conditional_angular(polar: np.ndarray, L: float, r_star: float = 2.0, diamet
             "P_gt": P_gt, "P_gt_err": e_gt, "r_star": r_star}
 
 
+def angle_window(a_edges: np.ndarray, alpha: float) -> tuple[int, int]:
+    """Folded angle bins ``[k0, k1)`` of ``a_edges`` (on [0, pi/2]) centred on ``alpha``.
+
+    ``alpha`` is folded into [0, pi/2] first. A fold edge (0 or pi/2) is the centre of its
+    end bin (the bin stands for the sector mirrored about the axis); an angle at a bin's centre
+    takes that bin; an angle on an inner bin edge (pi/4 with an even bin count) takes the two
+    bins that meet there. Any other angle takes whichever of the two windows has its centre
+    nearest. Tolerance 1e-9 rad: far below any bin width, far above float64 rounding of pi/n.
+    """
+    a = abs(math.atan2(math.sin(alpha), math.cos(alpha)))
+    a = min(a, math.pi - a)
+    n = len(a_edges) - 1
+    w = (a_edges[-1] - a_edges[0]) / n
+    if a < 0.5 * w:
+        return 0, 1
+    if a > a_edges[-1] - 0.5 * w:
+        return n - 1, n
+    k = min(int(a / w), n - 1)  # the bin holding a
+    e = int(round(a / w))  # the nearest inner edge
+    if abs(a - 0.5 * (a_edges[k] + a_edges[k + 1])) <= abs(a - a_edges[e]) + 1e-9:
+        return k, k + 1
+    return e - 1, e + 1
+
+
 def density_at_angle(polar: np.ndarray, L: float, alpha: float, diameter: float = INCLUSION_DIAMETER,
                      groups: int = 64) -> dict:
-    """P(d, alpha) [sigma_g^-2]: the 2D density in the folded angle bin containing ``alpha``.
+    """P(d, alpha) [sigma_g^-2]: the 2D density in the folded angle bins centred on ``alpha``.
 
-    The bin [a1, a2) of [0, pi/2] stands for four mirror sectors, area 4 (a2 - a1)/2 (r2^2 - r1^2),
-    so an isotropic density gives the same value as :func:`radial_density`. Jackknife errors.
+    The window [a1, a2) of [0, pi/2] (:func:`angle_window`: one bin, or the two bins meeting at
+    ``alpha``) stands for four mirror sectors, area 4 (a2 - a1)/2 (r2^2 - r1^2), so an
+    isotropic density gives the same value as :func:`radial_density`. Jackknife errors.
     """
     pol = np.asarray(polar, dtype=np.float64)
     r_edges, a_edges = _polar_bins(pol, L)
-    a = abs(math.atan2(math.sin(alpha), math.cos(alpha)))
-    a = min(a, math.pi - a)  # fold into [0, pi/2]
-    k = min(int(a / (a_edges[1] - a_edges[0])), len(a_edges) - 2)
-    area = 2.0 * (a_edges[k + 1] - a_edges[k]) * (r_edges[1:] ** 2 - r_edges[:-1] ** 2)
+    k0, k1 = angle_window(a_edges, alpha)
+    area = 2.0 * (a_edges[k1] - a_edges[k0]) * (r_edges[1:] ** 2 - r_edges[:-1] ** 2)
     n_per = pol.sum(axis=(1, 2))
 
     def stat(c, n):
         return c / (n * area)
 
-    P, err = jackknife(stat, pol[:, :-1, k], n_per, groups=groups)
+    P, err = jackknife(stat, pol[:, :-1, k0:k1].sum(axis=2), n_per, groups=groups)
     r = 0.5 * (r_edges[1:] + r_edges[:-1])
-    return {"r": r, "d": r - diameter, "P": P, "P_err": err, "alpha_bin": (a_edges[k], a_edges[k + 1])}
+    return {"r": r, "d": r - diameter, "P": P, "P_err": err, "alpha_bin": (a_edges[k0], a_edges[k1])}
 
 
 # ------------------------------------------------------------------ fixed pair: forces
