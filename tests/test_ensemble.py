@@ -434,4 +434,58 @@ def test_work_left_at_a_resume_from_done_records_and_checkpoints(tiny, tmp_path)
     rd.task_path(2, "ckpt").write_bytes(b"not hdf5")
     cycles = [p.cfg.run.transient_cycles + p.cfg.run.cycles for p in e.points]
     assert cycles == [3, 3]
-    assert ens._work_left(rd, tasks, cycles) == [0.0, 1.0 - 1 / 3, 1.0, 1.0]  # the same float expression
+    batches = ens.make_batches(tasks, ens.conditions([p.cfg for p in e.points]))
+    assert [b.tasks for b in batches] == [(t,) for t in tasks]  # run.batch_by = "point": a task each
+    assert ens._work_left(rd, batches, cycles) == [0.0, 1.0 - 1 / 3, 1.0, 1.0]  # the same float expression
+
+
+# ------------------------------------------------------------------ batches of a condition
+
+SHARED = TINY.replace('"inclusions.d" = [0.5, 1.0]', '"inclusions.d" = [0.5, 1.0]\n"inclusions.alpha" = [0.0, 0.7853981633974483]')
+
+
+def test_points_of_a_condition_share_batches_with_the_same_results(tmp_path, monkeypatch):
+    # four points (d x alpha) of one condition: batch_by = "condition" runs the k-th task of each
+    # in one batch of 4 x 2 realisations; every realisation must run exactly as in its point's
+    # own batch (its scene and noise depend only on its point's config and index), so every
+    # observable is bitwise equal (no tolerance)
+    cfg = tmp_path / "shared.toml"
+    cfg.write_text(SHARED.format(cycles=2))
+    e = load_ensemble(cfg, ["run.batch_by=condition"])
+    groups = ens.conditions([p.cfg for p in e.points])
+    assert groups == [[0, 1, 2, 3]]
+    tasks = ens.make_tasks([3] * 4, [2] * 4)
+    batches = ens.make_batches(tasks, groups)
+    assert [[t.id for t in b.tasks] for b in batches] == [[0, 2, 4, 6], [1, 3, 5, 7]]
+    assert [b.size for b in batches] == [8, 4]
+    assert _main([cfg, "--out", tmp_path / "point.h5"], monkeypatch) == 0
+    assert _main([cfg, "--out", tmp_path / "cond.h5", "--set", "run.batch_by=condition"], monkeypatch) == 0
+    _assert_same_observables(tmp_path / "point.h5", tmp_path / "cond.h5")
+    with h5py.File(tmp_path / "cond.h5") as f:
+        assert list(f["run/tasks/batch"][()]) == [0, 1, 0, 1, 0, 1, 0, 1]
+        assert len(set(f["run/tasks/wall_time"][()])) == 2  # one wall time per batch
+
+
+def test_a_shared_batch_resumes_from_its_checkpoint_bitwise(tmp_path, monkeypatch):
+    cfg = tmp_path / "shared.toml"
+    cfg.write_text(SHARED.format(cycles=2))
+    over = ["--set", "run.batch_by=condition"]
+    assert _main([cfg, "--out", tmp_path / "ref.h5", *over], monkeypatch) == 0
+    out = tmp_path / "int.h5"
+    rc = _main([cfg, "--out", out, *over, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="1")
+    assert rc == 1 and not out.exists()
+    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
+    ckpts = sorted(p.name for p in wio.RunDirectory(out).path.glob("*.ckpt.h5"))
+    assert ckpts == ["task-000000.ckpt.h5"]  # one checkpoint for the batch of tasks 0, 2, 4, 6
+    assert _main([cfg, "--out", out, *over, "--resume"], monkeypatch) == 0
+    _assert_same_observables(tmp_path / "ref.h5", out)
+
+
+def test_batch_by_condition_is_refused_where_results_cannot_be_split(tmp_path, monkeypatch, capsys):
+    cfg = tmp_path / "shared.toml"
+    cfg.write_text(SHARED.format(cycles=2))
+    for bad, word in (("inclusions.mode=single", "inclusions.mode = 'single'"), ("measure.jumps=on", "measure.jumps")):
+        rc = _main([cfg, "--out", tmp_path / "x.h5", "--set", "run.batch_by=condition", "--set", bad], monkeypatch)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and "run.batch_by" in err[0] and word in err[0], err
+    assert not (tmp_path / "x.h5").exists()

@@ -81,7 +81,7 @@ def test_write_results_layout(tmp_path):
     points = [{"index": p, "label": f"inclusions.d={d!r}", "values": {"inclusions.d": d}, "config": f"d={d}",
                "seed": 11 + p, "realisations": np.arange(2), "task": np.array([2 * p, 2 * p])}
               for p, d in enumerate([0.0, 1.0])]
-    tasks = [{"point": p, "first": 0, "stop": 2, "rank": p, "device": "cpu", "device_name": "CPU", "host": "h",
+    tasks = [{"point": p, "first": 0, "stop": 2, "batch": p, "rank": p, "device": "cpu", "device_name": "CPU", "host": "h",
               "wall_time": 1.5, "resumed": False} for p in range(2)]
     out = wio.write_results(tmp_path / "sub" / "r.h5", ensemble_text="[sweep]\n", sweep={"inclusions.d": [0.0, 1.0]},
                             points=points, observables=obs, tasks=tasks, run={"ranks": 2}, versions={"warpgran": "9"},

@@ -202,9 +202,18 @@ class Run:
     seed: int = _f(2024, "root seed; realisation i uses SeedSequence(seed, spawn_key=(i,))", lo=0, kind=int)
     device: str = _f("auto", "warp device: auto | cpu | cuda | cuda:N")
     precision: str = _f("float32", "kernel floating point type", choices=("float32", "float64"))
-    batch: int = _f(0, "realisations advanced together on one device (one ensemble task); "
+    batch: int = _f(0, "realisations of a sweep point advanced together on one device (one ensemble task); "
                        "0 = auto (warpgran.ensemble.auto_batch)", lo=0, kind=int)
+    batch_by: str = _f("point", "what one ensemble batch holds: 'point' (one sweep point's realisations) or "
+                                "'condition' (a task of every fixed-pair point that differs only in "
+                                "inclusions.d and inclusions.alpha, in one batch; the same results bit for bit)",
+                       choices=("point", "condition"))
 
+
+#: the only keys in which the realisations of one batch may differ (``run.batch_by = "condition"``,
+#: :class:`warpgran.simulation.Simulation`'s ``slot_configs``): they set a fixed pair's scene and
+#: a point's noise keys, and nothing in the kernels or the accumulators reads them
+SLOT_KEYS = ("inclusions.d", "inclusions.alpha", "run.seed")
 
 SECTIONS = {
     "box": Box, "grains": Grains, "inclusions": Inclusions, "contact": Contact,
@@ -503,6 +512,11 @@ def _check_consistency(cfg: Config) -> None:
     if phi_eff >= 0.9:
         raise ConfigError(f"grains.phi = {cfg.grains.phi!r}: with the inclusions the grains would pack at "
                           f"{phi_eff:.3f} of the free area, expected < 0.9")
+    if cfg.run.batch_by == "condition" and (inc.mode != "fixed" or cfg.measure.jumps == "on"):
+        why = (f"inclusions.mode = {inc.mode!r}" if inc.mode != "fixed" else "measure.jumps = 'on' (its histograms "
+               "are summed over realisations and cannot be split back into points)")
+        raise ConfigError(f"run.batch_by = 'condition': needs inclusions.mode = 'fixed' and per-realisation "
+                          f"results only, got {why}; use run.batch_by = 'point'")
     dev = cfg.run.device
     if not (dev in ("auto", "cpu", "cuda") or (dev.startswith("cuda:") and dev[5:].isdigit())):
         raise ConfigError(f"run.device = {dev!r}: expected auto, cpu, cuda or cuda:N")

@@ -301,6 +301,69 @@ def make_tasks(realisations: Sequence[int], batches: Sequence[int]) -> list[Task
     return tasks
 
 
+@dataclass(frozen=True)
+class Batch:
+    """Tasks advanced together in one :class:`~warpgran.observables.Measurement`.
+
+    With ``run.batch_by = "point"`` a batch is one task. With ``"condition"`` it is the k-th task
+    of every point of one condition (points whose configs differ only in
+    :data:`~warpgran.config.SLOT_KEYS`), in point order: one large batch at the large-batch rate
+    instead of many small ones. Every realisation runs as in a batch of its own (its scene and
+    noise depend on its point's config and its index only), so the layout changes no result.
+    """
+
+    id: int
+    tasks: tuple[Task, ...]
+
+    @property
+    def size(self) -> int:
+        return sum(t.size for t in self.tasks)
+
+
+def conditions(cfgs: Sequence) -> list[list[int]]:
+    """Point indices grouped by condition, in order of their first point.
+
+    Points with ``run.batch_by = "condition"`` whose configs differ only in
+    :data:`~warpgran.config.SLOT_KEYS` form one group; every other point is a group alone.
+    """
+    from .config import SLOT_KEYS
+
+    groups: list[list[int]] = []
+    for p, cfg in enumerate(cfgs):
+        if cfg.run.batch_by == "condition":
+            for g in groups:
+                ref = cfgs[g[0]]
+                if ref.run.batch_by == "condition" and ref.first_difference(cfg, ignore=SLOT_KEYS) is None:
+                    g.append(p)
+                    break
+            else:
+                groups.append([p])
+        else:
+            groups.append([p])
+    return groups
+
+
+def make_batches(tasks: Sequence[Task], groups: Sequence[Sequence[int]]) -> list[Batch]:
+    """Batches of ``tasks``: the k-th task of every point of a group together (see :class:`Batch`).
+
+    The points of a group must have the same task layout (the same realisations and batch
+    size: guaranteed for points of one condition). Numbered in order of their first task, so
+    one-point groups give batch i = task i.
+    """
+    by_point: dict[int, list[Task]] = {}
+    for t in tasks:
+        by_point.setdefault(t.point, []).append(t)
+    out = []
+    for group in groups:
+        lists = [by_point.get(p, []) for p in group]
+        layout = [[(t.first, t.stop) for t in ts] for ts in lists]
+        if any(lay != layout[0] for lay in layout):
+            raise ValueError(f"points {list(group)} share a condition but not a task layout")
+        out.extend(tuple(ts[k] for ts in lists) for k in range(len(layout[0])))
+    out.sort(key=lambda members: members[0].id)
+    return [Batch(i, members) for i, members in enumerate(out)]
+
+
 def task_costs(tasks: Sequence[Task], particles: Sequence[int], steps: Sequence[int]) -> list[float]:
     """Work of each task [particle-steps]: realisations x particles x steps of its point.
 
@@ -417,6 +480,15 @@ def _task_fingerprint(point_toml: str, task: Task) -> str:
     return hashlib.sha256(f"{point_toml}\n{task.point}:{task.first}:{task.stop}".encode()).hexdigest()
 
 
+def _batch_fingerprint(batch: Batch, fingerprints: Mapping[int, str]) -> str:
+    """A batch's checkpoint fingerprint: its task's, or a hash of its tasks' in order."""
+    import hashlib
+
+    if len(batch.tasks) == 1:
+        return fingerprints[batch.tasks[0].id]
+    return hashlib.sha256("\n".join(fingerprints[t.id] for t in batch.tasks).encode()).hexdigest()
+
+
 # ------------------------------------------------------------------ progress
 
 def _fmt_time(s: float) -> str:
@@ -496,6 +568,20 @@ class Progress:
 
 # ------------------------------------------------------------------ running
 
+def _batch_sizes(pts, groups: Sequence[Sequence[int]], particles: Sequence[int], device: str) -> list[int]:
+    """Realisations per task of each point: ``run.batch``, or with 0 :func:`auto_batch` for the
+    device; a group of P points sharing batches (:class:`Batch`) gets 1/P of the auto batch of
+    its P x R realisations per point and task, so that the batch is near the device's optimum."""
+    sizes = [0] * len(pts)
+    for group in groups:
+        for p in group:
+            cfg = pts[p].cfg
+            R = cfg.run.realisations
+            auto = math.ceil(auto_batch(device, particles[p], R * len(group)) / len(group))
+            sizes[p] = cfg.run.batch or max(1, min(R, auto))
+    return sizes
+
+
 def _kernel_signature(cfg) -> tuple:
     """What selects compiled kernels (not box size or rates): for the one-time module warm-up."""
     return (cfg.run.precision, cfg.inclusions.mode, cfg.inclusions.fixed_velocity,
@@ -549,8 +635,9 @@ class _Messenger:
         if kind == "done":
             self.done_ranks.add(msg[1])
         elif self.progress is not None:
-            _, task, cycles, finished, resumed_from = msg
-            self.progress.update(task, cycles, finished, resumed_from)
+            _, ids, cycles, finished, resumed_from = msg  # the tasks of one batch
+            for task in ids:
+                self.progress.update(task, cycles, finished, resumed_from)
 
     def poll(self):
         if self.comm.Get_rank() != 0 or self.comm.Get_size() == 1:
@@ -574,25 +661,60 @@ class _Messenger:
             time.sleep(0.02)
 
 
-def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprint: str, resume: bool,
-              checkpoint_every: float, messenger: _Messenger, hooks: dict) -> tuple[dict, dict]:
-    """Run (or read back) one task; returns (results, meta). Writes checkpoints and a done record."""
+def _split_rows(batch: Batch, results: Mapping[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
+    """A batch's results cut into its tasks' rows ("stack" results only: a batch of several tasks
+    holds no summed histogram, which config validation ensures)."""
+    from .observables import REDUCTIONS
+
+    if len(batch.tasks) == 1:
+        return [dict(results)]
+    out, row = [], 0
+    for t in batch.tasks:
+        part = {}
+        for name, arr in results.items():
+            if REDUCTIONS.get(name) != "stack":
+                raise RuntimeError(f"result {name!r} is not per realisation: it cannot be split into points")
+            part[name] = np.ascontiguousarray(arr[row:row + t.size])
+        out.append(part)
+        row += t.size
+    return out
+
+
+def _run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: wio.RunDirectory, fingerprints: Mapping[int, str],
+               resume: bool, checkpoint_every: float, messenger: _Messenger,
+               hooks: dict) -> list[tuple[int, dict, dict]]:
+    """Run (or read back) one batch; returns (task id, results, meta) per task. Writes checkpoints
+    (one per batch, named after its first task) and a completion record per task.
+
+    ``cfgs[p]`` is the config of sweep point p.
+    """
     from .observables import Measurement
 
-    done_path = rundir.task_path(task.id, "done")
-    if resume and done_path.exists():
-        arrays, attrs = _load_task_file(done_path)
-        if attrs.get("fingerprint") != fingerprint:
-            raise ConfigError(f"--resume: {done_path} belongs to another config or task layout")
-        meta = {k: attrs[k] for k in ("rank", "device", "device_name", "host", "wall_time")}
-        meta["resumed"] = True
-        total = cfg.run.transient_cycles + cfg.run.cycles
-        messenger.send(("cycles", task.id, total, True, total), force=True)
-        log.info("task %d: read back from %s", task.id, done_path.name)
-        return arrays, meta
+    tasks = batch.tasks
+    ids = tuple(t.id for t in tasks)
+    cfg = cfgs[tasks[0].point]
+    total = cfg.run.transient_cycles + cfg.run.cycles
+    done_paths = [rundir.task_path(t.id, "done") for t in tasks]
+    if resume and all(p.exists() for p in done_paths):
+        out = []
+        for t, path in zip(tasks, done_paths):
+            arrays, attrs = _load_task_file(path)
+            if attrs.get("fingerprint") != fingerprints[t.id]:
+                raise ConfigError(f"--resume: {path} belongs to another config or task layout")
+            meta = {k: attrs[k] for k in ("rank", "device", "device_name", "host", "wall_time")}
+            meta.update(resumed=True, batch=batch.id)
+            out.append((t.id, arrays, meta))
+            log.info("task %d: read back from %s", t.id, path.name)
+        messenger.send(("cycles", ids, total, True, total), force=True)
+        return out
+    fingerprint = _batch_fingerprint(batch, fingerprints)
     t0 = time.monotonic()
-    m = Measurement(cfg, task.indices, device=device)  # builds the scenes and relaxes them
-    ckpt = rundir.task_path(task.id, "ckpt")
+    slots = None
+    if len(tasks) > 1:
+        slots = [cfgs[t.point] for t in tasks for _ in range(t.size)]
+    indices = [i for t in tasks for i in t.indices]
+    m = Measurement(cfg, indices, device=device, slot_configs=slots)  # builds the scenes and relaxes them
+    ckpt = rundir.task_path(tasks[0].id, "ckpt")
     wall_before = 0.0
     resumed = False
     if resume and ckpt.exists():
@@ -602,12 +724,12 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
         m.load_state_dict(state)
         wall_before = float(attrs["wall_time"])
         resumed = True
-        log.info("task %d: resumed at cycle %d of %d", task.id, m.cycles_done, m.total_cycles)
-        messenger.send(("cycles", task.id, m.cycles_done, False, m.cycles_done), force=True)
+        log.info("%s: resumed at cycle %d of %d", _batch_name(batch, short=True), m.cycles_done, m.total_cycles)
+        messenger.send(("cycles", ids, m.cycles_done, False, m.cycles_done), force=True)
     last_ckpt = time.monotonic()
     while not m.finished:
         m.advance(1)
-        messenger.send(("cycles", task.id, m.cycles_done, False, None))
+        messenger.send(("cycles", ids, m.cycles_done, False, None))
         messenger.poll()
         now = time.monotonic()
         hooks["cycles_run"] = hooks.get("cycles_run", 0) + 1
@@ -618,41 +740,52 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
             wio.save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
                                                    "wall_time": wall_before + now - t0})
             if stop:
-                raise _Stopped(hooks["stop"], f"task {task.id} checkpointed at cycle {m.cycles_done} of "
+                raise _Stopped(hooks["stop"], f"{_batch_name(batch, short=True)} checkpointed at cycle {m.cycles_done} of "
                                               f"{m.total_cycles}")
             last_ckpt = now
             hooks["checkpoints"] += 1
             if hooks["interrupt_after"] and hooks["checkpoints"] >= hooks["interrupt_after"]:
                 raise _TestInterrupt(f"test hook WARPGRAN_TEST_INTERRUPT_AFTER={hooks['interrupt_after']}: "
                                      f"interrupted after {hooks['checkpoints']} checkpoint(s)")
-    results = m.results()
     meta = {"rank": hooks["rank"], "device": device, "device_name": _device_name(device), "host": platform.node(),
             "wall_time": wall_before + time.monotonic() - t0, "resumed": resumed}
-    wio.save_arrays(done_path, results, {**{k: v for k, v in meta.items() if k != "resumed"},
-                                         "fingerprint": fingerprint})
+    out = []
+    for t, path, results in zip(tasks, done_paths, _split_rows(batch, m.results())):
+        wio.save_arrays(path, results, {**{k: v for k, v in meta.items() if k != "resumed"},
+                                        "fingerprint": fingerprints[t.id]})
+        out.append((t.id, results, {**meta, "batch": batch.id}))
     if ckpt.exists():
         ckpt.unlink()
-    messenger.send(("cycles", task.id, m.total_cycles, True, None), force=True)
-    log.info("task %d (point %d, realisations %d-%d) done in %.1f s on %s", task.id, task.point, task.first,
-             task.stop - 1, meta["wall_time"], device)
-    return results, meta
+    messenger.send(("cycles", ids, m.total_cycles, True, None), force=True)
+    log.info("%s done in %.1f s on %s", _batch_name(batch), meta["wall_time"], device)
+    return out
 
 
-def _work_left(rundir: wio.RunDirectory, tasks: Sequence[Task], cycles: Sequence[int]) -> list[float]:
-    """Fraction of each task still to run at a resume: 0 done, 1 - cycles done / ``cycles`` of its
-    point (transient included) with a checkpoint, 1 otherwise (the checkpoint's ``cycles_done``
-    attribute; read only to balance the ranks, so an unreadable one counts as 1 and is judged
-    later by the task itself)."""
+def _batch_name(batch: Batch, short: bool = False) -> str:
+    t = batch.tasks[0]
+    if len(batch.tasks) == 1:
+        return f"task {t.id}" if short else f"task {t.id} (point {t.point}, realisations {t.first}-{t.stop - 1})"
+    if short:
+        return f"batch {batch.id}"
+    return (f"batch {batch.id} (tasks {t.id}-{batch.tasks[-1].id}: {len(batch.tasks)} points, realisations "
+            f"{t.first}-{t.stop - 1} of each)")
+
+
+def _work_left(rundir: wio.RunDirectory, batches: Sequence[Batch], cycles: Sequence[int]) -> list[float]:
+    """Fraction of each batch still to run at a resume: 0 when all its tasks are done, 1 - cycles
+    done / ``cycles`` of its points (transient included) with a checkpoint, 1 otherwise (the
+    checkpoint's ``cycles_done`` attribute; read only to balance the ranks, so an unreadable one
+    counts as 1 and is judged later by the batch itself)."""
     out = []
-    for t in tasks:
-        if rundir.task_path(t.id, "done").exists():
+    for b in batches:
+        if all(rundir.task_path(t.id, "done").exists() for t in b.tasks):
             out.append(0.0)
             continue
         try:
-            done = rundir.checkpoint_cycles(t.id)
+            done = rundir.checkpoint_cycles(b.tasks[0].id)
         except (OSError, KeyError, ValueError):
             done = None
-        out.append(1.0 if done is None else max(0.0, 1.0 - done / cycles[t.point]))
+        out.append(1.0 if done is None else max(0.0, 1.0 - done / cycles[b.tasks[0].point]))
     return out
 
 
@@ -752,14 +885,17 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     # 3. tasks: batch sizes from rank 0's device, so every rank holds the same list
     pts = ens.points
     particles = [p.cfg.n_grains + p.cfg.n_inclusions for p in pts]
-    batches = None
+    groups = conditions([p.cfg for p in pts])
+    sizes = None
     if rank == 0:
-        batches = [p.cfg.run.batch or auto_batch(device, n, p.cfg.run.realisations) for p, n in zip(pts, particles)]
-    batches = comm.bcast(batches)
-    tasks = make_tasks([p.cfg.run.realisations for p in pts], batches)
+        sizes = _batch_sizes(pts, groups, particles, device)
+    sizes = comm.bcast(sizes)
+    tasks = make_tasks([p.cfg.run.realisations for p in pts], sizes)
+    batches = make_batches(tasks, groups)
     point_toml = [_manifest_point_toml(p.cfg) for p in pts]
     cycles = [p.cfg.run.transient_cycles + p.cfg.run.cycles for p in pts]  # per task of each point
-    costs = task_costs(tasks, particles, [c * p.cfg.steps_per_cycle for c, p in zip(cycles, pts)])
+    task_cost = task_costs(tasks, particles, [c * p.cfg.steps_per_cycle for c, p in zip(cycles, pts)])
+    costs = [sum(task_cost[t.id] for t in b.tasks) for b in batches]
 
     # 4. lock, run directory and module warm-up (rank 0)
     rundir = wio.RunDirectory(out)
@@ -799,11 +935,14 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     fingerprints = {t.id: _task_fingerprint(point_toml[t.point], t) for t in tasks}
     # the tasks' work left (rank 0 reads the run directory, every rank gets the same list), then
     # this rank's share of it
-    left = _work_left(rundir, tasks, cycles) if rank == 0 and resumed_run else None
+    left = _work_left(rundir, batches, cycles) if rank == 0 and resumed_run else None
     left = comm.bcast(left)
     mine = assign_tasks([c * f for c, f in zip(costs, left)] if left else costs, rank, size)
-    log.info("%d sweep point(s), %d task(s) on %d rank(s); batches %s; devices %s; result %s",
-             len(pts), len(tasks), size, sorted(set(batches)), sorted({d[0] for d in devices or [(device,)]}), out)
+    shared = f" in {len(batches)} batch(es) of up to {max(len(b.tasks) for b in batches)} points" \
+        if len(batches) < len(tasks) else ""
+    log.info("%d sweep point(s), %d task(s)%s on %d rank(s); batches %s; devices %s; result %s",
+             len(pts), len(tasks), shared, size, sorted(set(sizes)), sorted({d[0] for d in devices or [(device,)]}),
+             out)
     if rank == 0 and size > 1:
         _warm_up(pts, device)
     comm.barrier()
@@ -822,13 +961,11 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
         raise RuntimeError(f"test hook WARPGRAN_TEST_FAIL_RANK={rank}: rank {rank} fails on purpose")
     t_compute = time.monotonic()
     local = []
-    for t in mine:
+    for b in mine:
         if "stop" in hooks:
-            raise _Stopped(hooks["stop"], f"stopped before task {t}")
-        task = tasks[t]
-        res, meta = _run_task(task, pts[task.point].cfg, device, rundir, fingerprints[t], args.resume,
-                              args.checkpoint_every, messenger, hooks)
-        local.append((t, res, meta))
+            raise _Stopped(hooks["stop"], f"stopped before {_batch_name(batches[b], short=True)}")
+        local.extend(_run_batch(batches[b], [p.cfg for p in pts], device, rundir, fingerprints, args.resume,
+                                args.checkpoint_every, messenger, hooks))
     rank_wall = time.monotonic() - t_compute
     messenger.finish()
     if progress is not None:

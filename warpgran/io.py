@@ -487,8 +487,8 @@ def write_results(path: str | os.PathLike, *, ensemble_text: str, sweep: Mapping
         Per point: result name -> ``(array, reduction)``; "stack" arrays have R rows in
         realisation order, "sum" arrays are summed over the point's realisations.
     tasks:
-        Per task: ``point``, ``first``, ``stop``, ``rank``, ``device``, ``device_name``, ``host``,
-        ``wall_time`` [s], ``resumed`` (bool).
+        Per task: ``point``, ``first``, ``stop``, ``batch`` (the batch it ran in), ``rank``,
+        ``device``, ``device_name``, ``host``, ``wall_time`` [s] (its batch's), ``resumed`` (bool).
     run:
         Root attributes of ``/run`` (ranks, wall_time, started, finished, ...).
     """
@@ -562,7 +562,7 @@ def write_results(path: str | os.PathLike, *, ensemble_text: str, sweep: Mapping
             for k, v in versions.items():
                 vg.attrs[k] = str(v)
             tg = rg.create_group("tasks")
-            for key in ("point", "first", "stop", "rank"):
+            for key in ("point", "first", "stop", "batch", "rank"):
                 tg.create_dataset(key, data=np.asarray([t[key] for t in tasks], dtype=np.int64))
             tg.create_dataset("wall_time", data=np.asarray([t["wall_time"] for t in tasks], dtype=np.float64))
             tg.create_dataset("resumed", data=np.asarray([t["resumed"] for t in tasks], dtype=bool))

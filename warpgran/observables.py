@@ -852,16 +852,18 @@ class Measurement:
     """One batch through the protocol: relax, ``run.transient_cycles``, ``run.cycles`` measured.
 
     Parameters: ``cfg`` (validated config), ``indices`` (global realisation indices of the batch),
-    ``device`` (default ``cfg.run.device``).
+    ``device`` (default ``cfg.run.device``), ``slot_configs`` (optional config per realisation,
+    for a batch of several points of one condition: see :class:`~warpgran.simulation.Simulation`;
+    every accumulator reads only ``cfg``'s keys, which such a batch shares).
 
     Use ``advance(k)`` to run k more cycles (it stops at the end of the protocol), ``finished``,
     ``results()`` (dict of host arrays, reductions in :data:`REDUCTIONS`), and
     ``state_dict()`` / ``load_state_dict()`` to checkpoint and resume exactly.
     """
 
-    def __init__(self, cfg: Config, indices, device: str | None = None):
+    def __init__(self, cfg: Config, indices, device: str | None = None, slot_configs=None):
         self.cfg = cfg
-        self.sim = Simulation(cfg, realisations=indices, device=device)
+        self.sim = Simulation(cfg, realisations=indices, device=device, slot_configs=slot_configs)
         self.accumulators = [cls(self.sim) for cls in enabled_accumulators(cfg)]
         self.sim.observers.extend(self.accumulators)
         self.total_cycles = cfg.run.transient_cycles + cfg.run.cycles

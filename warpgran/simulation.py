@@ -27,7 +27,7 @@ import numpy as np
 import warp as wp
 
 from . import contact as _contact
-from .config import OMEGA, Config
+from .config import OMEGA, SLOT_KEYS, Config
 from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_kernel
 from .neighbors import (grid_dim, layer_z, layers_per_realisation, max_neighbors, neighbor_list_kernel,
                         rebuild_interval)
@@ -86,19 +86,34 @@ class Simulation:
         Remove initial overlaps by a soft relaxation (default True; tests may set states directly).
     scenes:
         Optional prebuilt :class:`~warpgran.scene.SceneState` per realisation (all of the same n).
+    slot_configs:
+        Optional config per realisation (batch slot), for a batch that holds several sweep points
+        of one condition (``run.batch_by = "condition"``): each may differ from ``cfg`` only in
+        :data:`SLOT_KEYS` (the fixed pair's geometry and the point's seed). A slot's scene and
+        noise then come from ``(slot_configs[g], realisations[g])``, so each realisation runs
+        bit for bit as in a batch of its own point.
     """
 
     def __init__(self, cfg: Config, realisations: Iterable[int] | None = None, device: str | None = None,
-                 relax: bool = True, scenes: Sequence[SceneState] | None = None):
+                 relax: bool = True, scenes: Sequence[SceneState] | None = None,
+                 slot_configs: Sequence[Config] | None = None):
         self.cfg = cfg
         self.indices = np.asarray(list(range(cfg.run.realisations)) if realisations is None else list(realisations),
                                   dtype=np.int64)
         if self.indices.size == 0:
             raise ValueError("a simulation needs at least one realisation")
+        self.slot_configs = list(slot_configs) if slot_configs is not None else [cfg] * len(self.indices)
+        if len(self.slot_configs) != len(self.indices):
+            raise ValueError("slot_configs and realisations differ in length")
+        for c in self.slot_configs:
+            if c is not cfg and cfg.first_difference(c, ignore=SLOT_KEYS):
+                raise ValueError(f"slot config differs from the batch's in {cfg.first_difference(c, ignore=SLOT_KEYS)}"
+                                 f" (only {', '.join(SLOT_KEYS)} may differ within a batch)")
         self.device = resolve_device(device or cfg.run.device)
         self.scalar = wp.float64 if cfg.run.precision == "float64" else wp.float32
         self._np_scalar = np.float64 if cfg.run.precision == "float64" else np.float32
-        self.scenes = list(scenes) if scenes is not None else [build_scene(cfg, int(i)) for i in self.indices]
+        self.scenes = (list(scenes) if scenes is not None
+                       else [build_scene(c, int(i)) for c, i in zip(self.slot_configs, self.indices)])
         if len(self.scenes) != len(self.indices):
             raise ValueError("scenes and realisations differ in length")
         self.n = self.scenes[0].n
@@ -158,7 +173,7 @@ class Simulation:
         self.overlap_max = wp.zeros(R, dtype=self.scalar, device=dev)
         self.frozen = wp.zeros(R, dtype=wp.int32, device=dev)
         self.status = wp.zeros(_STATUS_LEN, dtype=wp.int32, device=dev)
-        keys = np.stack([realisation_key(cfg.run.seed, int(i)) for i in self.indices])
+        keys = np.stack([realisation_key(c.run.seed, int(i)) for c, i in zip(self.slot_configs, self.indices)])
         self.keys = wp.array(keys, dtype=wp.vec2ui, device=dev)
         self.consts = wp.array(self._consts(self.gamma, self.tray, self.mass).astype(sc), dtype=vec4, device=dev)
         self.grid = wp.HashGrid(dim, dim, self._layers * R, device=dev, dtype=self.scalar)
@@ -516,7 +531,10 @@ class Simulation:
         code, slot, particle = int(st[0]), int(st[1]), int(st[2])
         step = int(st[4]) * 1_000_000_000 + int(st[3])
         cfg = self.cfg
-        where = (f"realisation {int(self.indices[slot])} (batch slot {slot}), particle {particle} "
+        sc = self.slot_configs[slot]
+        point = ("" if sc is cfg else
+                 f" of the point inclusions.d = {sc.inclusions.d}, inclusions.alpha = {sc.inclusions.alpha}")
+        where = (f"realisation {int(self.indices[slot])}{point} (batch slot {slot}), particle {particle} "
                  f"({'inclusion' if particle < self.n_incl else 'grain'}), step {step} (t = {step * cfg.run.dt:.6g})")
         dt_cause = (f"likely cause: run.dt = {cfg.run.dt} too large for contact.k = {cfg.contact.k} "
                     f"(shortest contact time {cfg.contact_time_min:.4g} = {cfg.contact_time_min / cfg.run.dt:.0f} dt; "
