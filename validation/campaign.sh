@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Advance the verdict campaign (docs/reproduction.md, "Verdict campaign") by one call of at most
+# SECONDS on the device at hand, then stop it with SIGTERM: every batch checkpoints at the end of
+# its cycle and exits 143, and the next call continues from there (--resume). When every batch
+# is done the ensemble writes campaign/long_range.h5 and removes the run directory.
+#
+#   bash validation/campaign.sh 540            # from the repository root; campaign/ is git-ignored
+#
+# The run directory campaign/long_range.h5.run/ is what travels between machines: copy it back
+# after each call (the lent-GPU recipe in docs/reproduction.md carries it both ways).
+set -u
+budget=${1:?usage: validation/campaign.sh SECONDS}
+cd "$(dirname "$0")/.."
+mkdir -p campaign
+t0=$(date +%s)
+timeout -s TERM -k 90 "$budget" python -m warpgran.ensemble configs/campaign/long_range.toml \
+    --out campaign/long_range.h5 --resume --checkpoint-every 120 --no-figure 2>&1 | tee -a campaign/log.txt
+rc=${PIPESTATUS[0]}
+echo "campaign call: exit $rc after $(( $(date +%s) - t0 )) s ($(date -u +%FT%TZ))" | tee -a campaign/log.txt
+case $rc in 0|143|124) exit 0 ;; *) exit "$rc" ;; esac
