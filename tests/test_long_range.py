@@ -1,0 +1,67 @@
+"""Long-range analysis: period averages and window-averaged fits recover planted tails."""
+
+import numpy as np
+import pytest
+
+from warpgran import long_range as lr
+
+D = np.arange(3.0, 10.0001, 0.25)  # the campaign's grid
+
+
+def _planted(F2, n=2.0, osc=3.0, rel=0.0, seed=0):
+    # a tail F2/d^n plus the grain-layering oscillation, period 1, decaying as 1/d
+    F = F2 / D**n + osc * np.sin(2 * np.pi * D + 0.3) / D
+    rng = np.random.default_rng(seed)
+    err = np.full_like(D, 0.05)
+    return F + err * rng.normal(size=D.size) * rel, err
+
+
+def test_trapezoid_average_over_whole_periods_removes_the_oscillation():
+    # sin(2 pi d + c) sampled 4 times a period averages to 0 over whole periods exactly (the
+    # trapezoid rule is exact for trigonometric polynomials of degree < samples per period)
+    d = D
+    w = lr.trapezoid_weights(d, 4.0, 8.0)
+    assert np.isclose(w.sum(), 1.0, rtol=1e-14) and np.count_nonzero(w) == 17
+    assert abs(w @ np.sin(2 * np.pi * d + 0.3)) < 1e-14
+    with pytest.raises(ValueError, match="both ends"):
+        lr.trapezoid_weights(d, 4.1, 8.0)
+
+
+def test_window_averaged_inverse_square_fit_recovers_F2_despite_the_oscillation():
+    F, e = _planted(F2=-6.0, osc=0.0)
+    fit = lr.averaged_power_fit(D, F, e, 3.5, 9.5, n=2.0)
+    assert abs(fit["A"] + 6.0) < 1e-10 and fit["chi2"] < 1e-16  # noiseless, exact model
+    # with the oscillation: the window averages damp it (a 1/d-decaying sine is not exactly
+    # periodic, so a residual of order osc/d^3 stays); planted noise 0.05 per point
+    F, e = _planted(F2=-6.0, osc=3.0, rel=1.0, seed=3)
+    fit = lr.averaged_power_fit(D, F, e, 3.5, 9.5, n=2.0)
+    assert abs(fit["A"] + 6.0) < 4 * fit["A_err"] + 0.05 * 6.0, fit
+    raw = np.polyfit(1 / D**2, F, 1)  # the unaveraged fit the issue criticises, for contrast
+    assert abs(raw[0] + 6.0) > abs(fit["A"] + 6.0)
+
+
+def test_free_power_recovers_the_planted_exponent():
+    F, e = _planted(F2=-8.0, n=1.5, osc=0.0, rel=1.0, seed=5)
+    fit = lr.averaged_power_fit(D, F, e, 3.5, 9.5, n=None)
+    # planted noise 0.05 per point: n within 4 standard errors of 1.5, chi^2 near its dof
+    assert abs(fit["n"] - 1.5) < 4 * fit["n_err"] and fit["n_err"] < 0.5
+    assert fit["chi2"] < fit["dof"] + 5 * np.sqrt(2 * fit["dof"])
+
+
+def test_condition_summary_recovers_B2_and_B0_and_states_the_sign():
+    curves = {}
+    B2, B0 = -4.0, 1.0
+    for k, a in enumerate((0.0, np.pi / 4, np.pi / 2)):
+        F, e = _planted(F2=B2 * np.cos(a) ** 2 + B0, osc=2.0, rel=1.0, seed=10 + k)
+        curves[a] = {"d": D, "F_r": F, "F_r_err": e}
+    s = lr.condition_summary(curves)
+    assert abs(s["B_2"] - B2) < 4 * s["B_2_err"] + 0.05 * abs(B2)
+    assert abs(s["B_0"] - B0) < 4 * s["B_0_err"] + 0.05 * abs(B2)
+    assert s["verdict"].startswith("B_2 < 0 at")
+    ta = s["alpha"][0.0]
+    assert ta["F_r_by_d"].shape == (D.size, 3)
+    # the tail average of (B2 + B0)/d^2 over [4, 8] is (B2 + B0)/32 (the mean of 1/d^2 is 1/32);
+    # besides the noise, 0.01 allows for the planted 2 sin(2 pi d)/d, which is not periodic: its
+    # average over [4, 8] is of order 2 (1/4 - 1/8) / (2 pi 4) = 0.01
+    assert abs(ta["F_r_tail"] - (B2 + B0) / 32) < 4 * ta["F_r_tail_err"] + 0.01
+    assert lr.sign_verdict(0.01, 0.1).startswith("B_2 consistent with 0")
