@@ -31,7 +31,7 @@ from warpgran.config import load_config  # noqa: E402
 from warpgran.ensemble import OneLineParser  # noqa: E402
 
 #: config keys that may differ between pooled points: they choose which realisations, not the physics
-MAY_DIFFER = ("run.seed", "run.realisations", "run.batch", "run.device")
+MAY_DIFFER = ("run.seed", "run.realisations", "run.batch", "run.batch_by", "run.device")
 
 
 def pool(paths: list[str]) -> list[dict]:

@@ -33,7 +33,7 @@ from warpgran.ensemble import OneLineParser  # noqa: E402
 from warpgran.io import atomic_path, read_observables, read_point_config  # noqa: E402
 
 #: run keys in which the pooled files may differ (they choose the sample, not the bed)
-MAY_DIFFER = tuple(f"run.{k}" for k in ("seed", "realisations", "cycles", "transient_cycles", "batch", "device"))
+MAY_DIFFER = tuple(f"run.{k}" for k in ("seed", "realisations", "cycles", "transient_cycles", "batch", "batch_by", "device"))
 
 
 def _edges(text: str, ap) -> list[float]:

@@ -1,0 +1,119 @@
+"""The long-range verdict of issue 17 from a campaign result file (docs/reproduction.md).
+
+    python validation/verdict.py campaign/long_range.h5 --json docs/data/verdict.json
+
+For each (phi, A0): per alpha the F_r(d) curve (errors across realisations, with the block
+errors beside them as a check that the realisation count gives honest errors), the tail
+average over d in [4, 8], F_2 from the window-averaged inverse-square fit, a free power d^-n,
+and over alpha B_2 and B_0 of F_2 = B_2 cos^2(alpha) + B_0 (:mod:`warpgran.long_range`). Prints a
+table and writes the JSON the report reads (``--json``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from warpgran import analysis as an  # noqa: E402
+from warpgran import long_range as lr  # noqa: E402
+from warpgran import plot  # noqa: E402
+from warpgran.ensemble import OneLineParser  # noqa: E402
+
+
+def curves_by_condition(paths: list[str]) -> tuple[dict, dict]:
+    """{(phi, A0): {alpha: {"d", "F_r", "F_r_err", "F_r_err_block", "F_r_err_real", "R", "samples"}}} and the protocol
+    (transient_cycles, cycles, realisations, dt) of the points, which must agree."""
+    out: dict = {}
+    protocol = None
+    for rec in plot.read_records(*paths):
+        c = rec["config"]
+        if c["inclusions"]["mode"] != "fixed":
+            continue
+        prot = {"transient_cycles": c["run"]["transient_cycles"], "cycles": c["run"]["cycles"],
+                "realisations": c["run"]["realisations"], "dt": c["run"]["dt"], "L": c["box"]["L"],
+                "precision": c["run"]["precision"], "fixed_velocity": c["inclusions"]["fixed_velocity"]}
+        if protocol is None:
+            protocol = prot
+        elif prot != protocol:
+            raise SystemExit(f"verdict.py: points with different protocols ({protocol} and {prot}): one run per call")
+        st = an.pair_force_stats(rec["pair_forces"], rec.get("pair_force_blocks"))
+        key = (float(c["grains"]["phi"]), float(c["drive"]["A0"]))
+        a = float(c["inclusions"]["alpha"])
+        row = out.setdefault(key, {}).setdefault(a, {"d": [], "F_r": [], "F_r_err": [], "F_r_err_block": [],
+                                                       "F_r_err_real": [], "R": [], "samples": []})
+        row["d"].append(float(c["inclusions"]["d"]))
+        row["F_r"].append(st["F_r"])
+        row["F_r_err"].append(st["F_r_err"])
+        row["F_r_err_block"].append(st.get("F_r_err_block", math.nan))
+        row["F_r_err_real"].append(st["F_r_err_real"])
+        row["R"].append(st["R"])
+        row["samples"].append(st["samples"])
+    for cond in out.values():
+        for a, row in cond.items():
+            o = np.argsort(row["d"])
+            cond[a] = {k: np.asarray(v)[o] for k, v in row.items()}
+    return out, protocol or {}
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def main(argv=None) -> int:
+    ap = OneLineParser(prog="validation/verdict.py", description=__doc__.splitlines()[0])
+    ap.add_argument("results", nargs="+", help="campaign result file(s) (python -m warpgran.ensemble --out)")
+    ap.add_argument("--json", help="write the verdict here (e.g. docs/data/verdict.json)")
+    ap.add_argument("--card", default="unknown", help="the GPU the campaign ran on, for the record")
+    ap.add_argument("--engine-commit", default=None, help="commit of the engine that ran it (default: HEAD)")
+    args = ap.parse_args(argv)
+    for p in args.results:
+        if not Path(p).is_file():
+            ap.error(f"{p}: no such result file")
+    curves, protocol = curves_by_condition(args.results)
+    if not curves:
+        ap.error("no fixed-pair points in the result file(s)")
+    record = {"date": date.today().isoformat(), "card": args.card, "engine_commit": args.engine_commit or _commit(),
+              "results": [str(p) for p in args.results], **protocol, "conditions": []}
+    print(f"{'phi':>5} {'A0':>5} {'alpha':>6} {'F_r[4,8]':>10} {'err':>7} {'blk/real':>11} {'F_2':>8} {'err':>6} "
+          f"{'n':>6} {'err':>5}")
+    for (phi, A0), cond in sorted(curves.items()):
+        s = lr.condition_summary({a: c for a, c in cond.items()})
+        entry = {"phi": phi, "A0": A0, **{k: s[k] for k in ("B_2", "B_2_err", "B_0", "B_0_err", "chi2", "dof",
+                                                             "n_power", "n_power_err", "verdict") if k in s},
+                 "alpha": []}
+        for a, c in sorted(cond.items()):
+            pa = s["alpha"][a]
+            # honest errors: the block error (time blocks of all realisations pooled) and the
+            # error across realisations estimate the same number; their median ratio near 1
+            ratio = float(np.nanmedian(c["F_r_err_block"] / c["F_r_err_real"]))
+            entry["alpha"].append({"alpha": a, "F_r_tail": pa["F_r_tail"], "F_r_tail_err": pa["F_r_tail_err"],
+                                   "F_2": pa["F_2"], "F_2_err": pa["F_2_err"], "n_power": pa["n_power"],
+                                   "n_power_err": pa["n_power_err"], "block_to_realisation_error": ratio,
+                                   "F_r_by_d": pa["F_r_by_d"].tolist()})
+            print(f"{phi:5.2f} {A0:5.2f} {math.degrees(a):6.1f} {pa['F_r_tail']:10.3f} {pa['F_r_tail_err']:7.3f} "
+                  f"{ratio:11.2f} {pa['F_2']:8.2f} {pa['F_2_err']:6.2f} {pa['n_power']:6.2f} {pa['n_power_err']:5.2f}")
+        if "B_2" in s:
+            print(f"      phi = {phi}, A0 = {A0}: B_2 = {s['B_2']:+.2f} +- {s['B_2_err']:.2f}, B_0 = {s['B_0']:+.2f} +- "
+                  f"{s['B_0_err']:.2f} (chi^2 {s['chi2']:.1f} for {s['dof']} dof): {s['verdict']}")
+        record["conditions"].append(entry)
+    if args.json:
+        Path(args.json).write_text(json.dumps(record, indent=1) + "\n")
+        print("wrote", args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
