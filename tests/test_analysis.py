@@ -34,7 +34,9 @@ def test_analysis_never_imports_warp():
     names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
     names += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
     assert not any("warp" == m.split(".")[0] for m in names)
-    assert not any(isinstance(n, ast.ImportFrom) and n.level > 0 for n in ast.walk(tree))
+    # relative imports only of the warp-free result side (tests/test_architecture.py imports each)
+    rel = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level > 0}
+    assert rel <= {"schema", "statistics"}, rel
 
 
 # ------------------------------------------------------------------ landscape, folding, P(d), P_<, P_>

@@ -64,9 +64,16 @@ def test_realisation_statistics():
                       [0.0, 0.0, 0.0, 0.0]])  # a realisation without samples is left out
     st = wio.realisation_statistics(table, ("count", "a", "a2", "b"))
     assert set(st) == {"a", "b"}
-    per = np.array([1.0, 3.0])
-    assert st["a"]["value"] == per.mean() and st["a"]["count"] == 2 and st["a"]["samples"] == 6
-    assert st["a"]["error"] == pytest.approx(per.std(ddof=1) / np.sqrt(2), rel=1e-15)
+    # the analysis' estimator (warpgran.statistics): all samples pooled, 14 / 6, and the ratio
+    # estimator's error over the per-realisation means 1 and 3 with weights 2 and 4
+    per, n = np.array([1.0, 3.0]), np.array([2.0, 4.0])
+    mean = 14.0 / 6.0
+    err = np.sqrt(np.sum(n**2 * (per - mean) ** 2) / 36.0 * 2)
+    assert st["a"]["value"] == pytest.approx(mean, rel=1e-15) and st["a"]["count"] == 2 and st["a"]["samples"] == 6
+    assert st["a"]["error"] == pytest.approx(err, rel=1e-15)
+    from warpgran.analysis import realisation_mean_error
+
+    assert (st["a"]["value"], st["a"]["error"]) == realisation_mean_error(table[:, 1], table[:, 0])
     one = wio.realisation_statistics(table[:1], ("count", "a", "a2", "b"))
     assert one["a"]["value"] == 1.0 and np.isnan(one["a"]["error"])
 
@@ -95,12 +102,12 @@ def test_write_results_layout(tmp_path):
         assert f["parameters/points/point_0001"].attrs["seed"] == 12
         g = f["observables/point_0001/pair_forces"]
         assert g.attrs["reduction"] == "stack" and np.array_equal(g["value"][()], pair2)
-        assert g["F_r/value"][()] == -3.0 and g["F_r/count"][()] == 2
+        assert g["F_r/value"][()] == pytest.approx(-20.0 / 6.0) and g["F_r/count"][()] == 2  # pooled: (-16 - 4) / 6
         assert "F_r2" not in g
         h = f["observables/point_0000/future_hist"]  # an unknown name flows through as raw data
         assert h.attrs["reduction"] == "sum" and h["value"].dtype == np.int64 and "columns" not in h.attrs
         assert f["run"].attrs["ranks"] == 2 and list(f["run/tasks/rank"][()]) == [0, 1]
     v, e, n = wio.read_summary(out, "pair_forces", "F_r")
-    assert v == pytest.approx([-1.5, -3.0]) and list(n) == [2, 2]
+    assert v == pytest.approx([-10.0 / 6.0, -20.0 / 6.0]) and list(n) == [2, 2]
     assert list(wio.read_sweep(out)["inclusions.d"]) == [0.0, 1.0]
     assert set(wio.read_observables(out, 0)) == {"pair_forces", "future_hist"}

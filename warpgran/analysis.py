@@ -1,11 +1,11 @@
 """From accumulated results to the paper's numbers, each with an uncertainty (numpy and scipy only).
 
 Input is a mapping of result names to arrays, laid out as :meth:`warpgran.observables.Measurement.results`
-returns them (see :data:`warpgran.observables.REDUCTIONS` and ``docs/observables.md``): "stack"
+returns them (see :data:`warpgran.schema.REDUCTIONS` and ``docs/observables.md``): "stack"
 results with one row per realisation (leading axis R, concatenated over all realisations of a
 condition), "sum" results summed over realisations. The same functions therefore serve one
-batch's ``results()`` and an ensemble read back from HDF5. This module defines the result
-layouts (columns and bins) and never imports warp.
+batch's ``results()`` and an ensemble read back from HDF5. The layouts (columns and bins) are
+:mod:`warpgran.schema`'s; this module never imports warp.
 
 Errors: a statistic of a time series is correlated in time, so its error comes from independent
 realisations (delete-one-group jackknife over realisations, :func:`jackknife`) or from block
@@ -21,57 +21,11 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-# ------------------------------------------------------------------ result layouts
+# ------------------------------------------------------------------ result layouts (warpgran.schema)
 
-#: columns of ``pair_forces`` (per-realisation sums over samples)
-PAIR_COLUMNS = ("count", "Fa_x", "Fa_y", "Fb_x", "Fb_y", "F_r", "F_t", "F_r2", "F_t2")
-#: columns of ``pair_force_blocks`` (per-realisation, per-block sums)
-PAIR_BLOCK_COLUMNS = ("count", "F_r", "F_t")
-#: columns of ``bed_energies``
-BED_COLUMNS = ("count", "e_k", "t_k", "e_k2", "t_k2")
-#: columns of the per-cell ``profile`` sums
-PROFILE_COLUMNS = ("grains", "area", "e_k", "t_k")
-#: columns of ``jump_moments`` (one-cycle displacement Delta, per grain)
-JUMP_COLUMNS = ("count", "dx", "dx2", "dx3", "dx4", "dy", "dy2", "dy3", "dy4")
-#: columns of ``msd``
-MSD_COLUMNS = ("lag", "count", "dr2")
-
-INCLUSION_DIAMETER = 1.5
-
-
-def landscape_geometry(L: float, bin_width: float) -> dict:
-    """Bins of the free-pair histograms for box side ``L`` and ``measure.landscape_bin``.
-
-    ``nb`` (even) bins per axis of width ``bin_xy = L/nb`` on [-L/2, L/2] for the 2D histogram
-    (edges symmetric about 0, so folding is exact); ``n_r`` radial bins of ``bin_r = L/(2 n_r)``
-    on [0, L/2].
-    """
-    nb = max(2, 2 * int(round(L / (2.0 * bin_width))))
-    n_r = max(1, int(round(L / (2.0 * bin_width))))
-    return {"nb": nb, "bin_xy": L / nb, "n_r": n_r, "bin_r": L / (2.0 * n_r)}
-
-
-def profile_geometry(L: float, cell: float, width: float) -> dict:
-    """Cells of the strip profile: ``ns`` cells of ``cell = L/ns`` along the axis on [-L/2, L/2],
-    ``nu`` cells of the same size across it (strip ``width = nu * cell``)."""
-    ns = max(1, int(round(L / cell)))
-    c = L / ns
-    nu = max(1, int(round(width / c)))
-    return {"ns": ns, "nu": nu, "cell": c, "width": nu * c}
-
-
-def jump_geometry(jump_range: float, jump_bin: float) -> dict:
-    """Bins of the jump histograms: ``nbin`` (even) bins of ``bin`` on [-J, J] per component and
-    ``nbin/2`` bins on [0, J] for |Delta|, with ``J = nbin * bin / 2 >= measure.jump_range``."""
-    half = max(1, int(math.ceil(jump_range / jump_bin - 1e-9)))
-    return {"nbin": 2 * half, "bin": float(jump_bin), "J": half * float(jump_bin)}
-
-
-def msd_lags(cycles: int, max_lag: int) -> np.ndarray:
-    """Log-spaced integer MSD lags [cycles], about 8 per decade, 1 .. min(max_lag, cycles - 1)."""
-    top = max(1, min(int(max_lag), int(cycles) - 1))
-    n = int(math.floor(8 * math.log10(top))) + 2
-    return np.unique(np.round(np.logspace(0.0, math.log10(top), n)).astype(np.int64))
+from .statistics import realisation_mean_error  # noqa: E402,F401
+from .schema import (BED_COLUMNS, INCLUSION_DIAMETER, JUMP_COLUMNS, MSD_COLUMNS, PAIR_BLOCK_COLUMNS,  # noqa: E402,F401
+                     PAIR_COLUMNS, PROFILE_COLUMNS, jump_geometry, landscape_geometry, msd_lags, profile_geometry)
 
 
 def config_value(cfg: Any, key: str):
@@ -148,28 +102,6 @@ def jackknife(stat: Callable[..., np.ndarray], *per_real: np.ndarray, groups: in
     th = np.stack(thetas)
     err = np.sqrt((G - 1) / G * np.sum((th - th.mean(axis=0)) ** 2, axis=0))
     return est, err
-
-
-def realisation_mean_error(sums: np.ndarray, counts: np.ndarray) -> tuple[float, float]:
-    """Mean over all samples of independent realisations and its standard error.
-
-    mean = sum_g S_g / sum_g n_g; the error treats each realisation's mean S_g / n_g as one
-    independent sample (the ratio estimator's linearised variance,
-    sum_g n_g^2 (m_g - mean)^2 / (sum n_g)^2 * R/(R-1)). Time correlation within a realisation
-    then does not bias the error. NaN error for fewer than 2 realisations.
-    """
-    S = np.asarray(sums, dtype=np.float64)
-    n = np.asarray(counts, dtype=np.float64)
-    keep = n > 0
-    S, n = S[keep], n[keep]
-    N = n.sum()
-    mean = S.sum() / N if N > 0 else np.nan
-    R = len(n)
-    if R < 2:
-        return float(mean), float("nan")
-    m = S / n
-    var = np.sum(n**2 * (m - mean) ** 2) / N**2 * R / (R - 1)
-    return float(mean), float(np.sqrt(var))
 
 
 def block_mean_error(block_sums: np.ndarray, block_counts: np.ndarray) -> tuple[float, float]:

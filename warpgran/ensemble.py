@@ -414,10 +414,10 @@ def combine(tasks: Sequence[Task], results: Mapping[int, Mapping[str, np.ndarray
         red = reductions.get(name)
         if red is None:
             if all(a.ndim >= 1 and a.shape[0] == t.size for a, t in zip(arrs, tasks)):
-                log.warning("result %r has no entry in observables.REDUCTIONS: stacked per realisation", name)
+                log.warning("result %r has no entry in schema.REDUCTIONS: stacked per realisation", name)
                 red = "stack"
             else:
-                raise RuntimeError(f"result {name!r} has no entry in observables.REDUCTIONS")
+                raise RuntimeError(f"result {name!r} has no entry in schema.REDUCTIONS")
         if red == "stack":
             for a, t in zip(arrs, tasks):
                 if a.shape[0] != t.size:
@@ -664,7 +664,7 @@ class _Messenger:
 def _split_rows(batch: Batch, results: Mapping[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
     """A batch's results cut into its tasks' rows ("stack" results only: a batch of several tasks
     holds no summed histogram, which config validation ensures)."""
-    from .observables import REDUCTIONS
+    from .schema import REDUCTIONS
 
     if len(batch.tasks) == 1:
         return [dict(results)]
@@ -975,7 +975,7 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     gathered = comm.gather((local, rank_wall))
     if rank != 0:
         return 0
-    from .observables import REDUCTIONS
+    from .schema import REDUCTIONS
 
     results, metas, rank_walls = {}, {}, []
     for items, wall in gathered:

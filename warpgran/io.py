@@ -388,21 +388,10 @@ class RunDirectory:
 # ------------------------------------------------------------------ derived statistics
 
 def result_columns(name: str) -> tuple[str, ...] | None:
-    """Column names of a per-realisation table result, or None when unknown.
+    """Column names of a per-realisation table result (:data:`warpgran.schema.COLUMNS`), or None."""
+    from .schema import COLUMNS
 
-    Looks up ``observables.COLUMNS[name]`` when the observables module defines such a mapping,
-    then the module's ``PAIR_COLUMNS`` / ``PAIR_BLOCK_COLUMNS`` / ``BED_COLUMNS``.
-    """
-    from . import observables as obs
-
-    known = dict(getattr(obs, "COLUMNS", {}) or {})
-    fallback = {"pair_forces": "PAIR_COLUMNS", "pair_force_blocks": "PAIR_BLOCK_COLUMNS",
-                "bed_energies": "BED_COLUMNS"}
-    if name in known:
-        return tuple(known[name])
-    if name in fallback and hasattr(obs, fallback[name]):
-        return tuple(getattr(obs, fallback[name]))
-    return None
+    return COLUMNS.get(name)
 
 
 def realisation_statistics(table: np.ndarray, columns: Sequence[str]) -> dict[str, dict[str, Any]]:
@@ -410,23 +399,23 @@ def realisation_statistics(table: np.ndarray, columns: Sequence[str]) -> dict[st
 
     ``table`` is (R, C) with ``columns[0] == "count"`` (samples summed in each row) and the other
     columns sums of a sampled quantity. For each column ``c`` other than the count and the sums
-    of squares (``c2`` beside ``c``): the per-realisation time average ``a_i = sum_i / count_i``,
-    then ``value = mean_i a_i``, ``error = std(a_i, ddof=1) / sqrt(n)`` (the standard error
-    across the ``n`` realisations with samples: they are independent, so this error is honest
-    about time correlation within a realisation), ``count = n`` and ``samples = sum_i count_i``.
-    ``error`` is NaN for n < 2, ``value`` NaN for n = 0. Same units as the summed quantity.
+    of squares (``c2`` beside ``c``): ``value`` and ``error`` from
+    :func:`warpgran.statistics.realisation_mean_error` (all samples pooled; each realisation's
+    mean one independent sample, so the error is honest about time correlation within a
+    realisation; the same estimator as the analysis), ``count`` = realisations with samples,
+    ``samples = sum_i count_i``. ``error`` is NaN for count < 2, ``value`` NaN for count = 0.
+    Same units as the summed quantity.
     """
+    from .statistics import realisation_mean_error
+
     table = np.asarray(table, dtype=np.float64)
     cnt = table[:, 0]
-    ok = cnt > 0
-    n = int(ok.sum())
+    n = int((cnt > 0).sum())
     out = {}
     for k, c in enumerate(columns):
         if k == 0 or (c.endswith("2") and c[:-1] in columns):
             continue
-        a = table[ok, k] / cnt[ok]
-        value = float(a.mean()) if n else float("nan")
-        error = float(a.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+        value, error = realisation_mean_error(table[:, k], cnt)
         out[c] = {"value": value, "error": error, "count": n, "samples": int(cnt.sum())}
     return out
 

@@ -22,9 +22,9 @@ import functools
 import numpy as np
 import warp as wp
 
-# result layouts (columns, bins) live with their reader, which must not import warp
-from .analysis import (BED_COLUMNS, JUMP_COLUMNS, MSD_COLUMNS, PAIR_BLOCK_COLUMNS, PAIR_COLUMNS,  # noqa: F401
-                       PROFILE_COLUMNS, jump_geometry, landscape_geometry, msd_lags, profile_geometry)
+# result layouts (columns, bins, reductions): one definition for the writer and the readers
+from .schema import (BED_COLUMNS, JUMP_COLUMNS, MSD_COLUMNS, PAIR_BLOCK_COLUMNS, PAIR_COLUMNS,  # noqa: F401
+                     PROFILE_COLUMNS, REDUCTIONS, jump_geometry, landscape_geometry, msd_lags, profile_geometry)
 from .config import Config, ConfigError
 from .simulation import Simulation
 from .space import minimum_image
@@ -810,20 +810,6 @@ class Jumps(Accumulator):
         return {"jump_prev": self.prev, "jump_origin": self.origin, "jump_meta": self.meta}
 
 
-REDUCTIONS = {
-    "pair_forces": "stack",
-    "pair_force_blocks": "stack",
-    "bed_energies": "stack",
-    "bed_energy_series": "stack",
-    "pair_landscape": "sum",
-    "pair_polar": "stack",
-    "profile": "stack",
-    "profile_samples": "stack",
-    "jump_moments": "stack",
-    "jump_hist_xy": "sum",
-    "jump_hist_abs": "sum",
-    "msd": "stack",
-}
 
 
 def enabled_accumulators(cfg: Config) -> list[type]:

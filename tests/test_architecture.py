@@ -1,0 +1,41 @@
+"""The house's import rules: reading and analysing results never needs Warp, and only the
+scheduler (warpgran.ensemble) imports MPI. Each check runs in a fresh interpreter, so modules
+imported by other tests cannot hide an import."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGE = ROOT / "warpgran"
+
+
+def _imported_after(stmt: str) -> set[str]:
+    code = f"import sys; {stmt}; print(' '.join(sorted(sys.modules)))"
+    p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    return set(p.stdout.split())
+
+
+@pytest.mark.parametrize("module", ["schema", "statistics", "io", "analysis", "long_range", "config", "sweep"])
+def test_result_side_never_imports_warp(module):
+    mods = _imported_after(f"import warpgran.{module}")
+    assert "warp" not in mods, f"warpgran.{module} imports warp"
+    assert "mpi4py" not in mods
+
+
+def test_only_the_scheduler_imports_mpi4py():
+    # the import statements of every module (the ensemble imports mpi4py lazily, inside get_comm)
+    import re
+
+    stmt = re.compile(r"^\s*(import mpi4py|from mpi4py)", re.M)
+    offenders = [p.name for p in PACKAGE.glob("*.py") if p.name != "ensemble.py" and stmt.search(p.read_text())]
+    assert not offenders, f"modules other than the scheduler import mpi4py: {offenders}"
+    assert stmt.search((PACKAGE / "ensemble.py").read_text())
+
+
+def test_the_simulation_never_imports_mpi_or_plotting():
+    mods = _imported_after("import warpgran.simulation, warpgran.observables")
+    assert "mpi4py" not in mods and "matplotlib" not in mods
