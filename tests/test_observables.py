@@ -8,6 +8,7 @@ from warpgran import analysis as an
 from warpgran.observables import (REDUCTIONS, BedEnergies, Jumps, Measurement, PairForces, PairLandscape, Profiles,
                                   cycle_window, enabled_accumulators, sample_step)
 from warpgran.scene import SceneState
+from conftest import tiny
 from warpgran.simulation import Simulation
 from warpgran.space import minimum_image_np
 
@@ -355,3 +356,43 @@ def test_inclusion_forces_after_evaluate_then_run_are_the_last_steps(device):
     sim.run(steps=2 * S)  # full chunks only: graph replays on CUDA
     ring = sim.force_grains_on_incl.numpy().astype(np.float64)
     np.testing.assert_array_equal(sim.inclusion_grain_forces(), ring[(sim.step - 1) % S].reshape(sim.R, 2, 2))
+
+
+
+def _psi6_reference(x, sigma, L, reach):
+    # brute force in float64: psi_6 per grain over the grains within reach (s_j + s_k)/2
+    d = x[None, :, :] - x[:, None, :]
+    d -= L * np.round(d / L)
+    r = np.linalg.norm(d, axis=-1)
+    nb = (r < reach * 0.5 * (sigma[:, None] + sigma[None, :])) & ~np.eye(len(x), dtype=bool)
+    z = np.where(nb, np.exp(6j * np.arctan2(d[..., 1], d[..., 0])), 0.0).sum(axis=1)
+    cnt = nb.sum(axis=1)
+    psi = np.where(cnt > 0, z / np.maximum(cnt, 1), 0.0)
+    return abs(psi.mean()), np.abs(psi).mean()
+
+
+def test_bond_order_of_a_lattice_and_of_a_gas_against_brute_force():
+    # realisation 0: a 7 x 8 triangular lattice in a box of side 8 (row spacing 1, columns 8/7
+    # apart: 1 % from an undistorted lattice, bond angles 60.3 instead of 60 degrees), so
+    # psi_6 = 0.9998 for every grain; realisation 1: a random gas. Both against a float64 brute
+    # force; 1e-5 allows for the kernel's float32 positions (bond angles to ~1e-7 rad)
+    from warpgran.observables import ORDER_REACH, BondOrder
+
+    cfg = tiny("inclusions.mode=none", "grains.phi=0.6872", "grains.polydispersity=0.0", "measure.order=on",
+               L=8.0)
+    sim = Simulation(cfg, device="cpu", relax=False)
+    assert sim.n == 56
+    acc = BondOrder(sim)
+    k = np.arange(56)
+    lattice = np.stack([(k % 7 + 0.5 * ((k // 7) % 2) + 0.25) * 8.0 / 7.0, (k // 7) + 0.5], axis=1)
+    gas = np.random.default_rng(2).uniform(0.0, 8.0, size=(56, 2))
+    sim.set_state(x=np.stack([lattice, gas]))
+    acc.launch_chunk(sim)
+    s = acc.results()["bond_order_series"]
+    assert s[0, 0, 0] == 0.0 and s[1, 0, 0] == 0.0  # step 0 is a series point
+    x = sim.positions()
+    for g in (0, 1):
+        glob, loc = _psi6_reference(x[g], np.ones(56), 8.0, ORDER_REACH)
+        assert abs(s[g, 0, 1] - glob) < 1e-5 and abs(s[g, 0, 2] - loc) < 1e-5, (g, s[g, 0], glob, loc)
+    assert s[0, 0, 1] > 0.999 and s[0, 0, 2] > 0.999
+    assert s[1, 0, 1] < 0.5  # no orientational order in a gas: |Psi_6| ~ N^-1/2 = 0.13

@@ -62,3 +62,19 @@ def test_relaxation_pools_seeds_and_refuses_another_bed(tmp_path, monkeypatch, c
     assert mod.main([str(a), str(b), "--by-phase-after", "0", "--json", str(js)]) == 0
     by = json.loads(js.read_text())["rows"]
     assert by == an.bed_by_phase(series, 1000, 0.0) and all(r["realisations"] >= 2 for r in by)
+
+
+def test_relaxation_shows_the_hexatic_order_beside_t_k(tmp_path, monkeypatch, capsys):
+    # measure.order = "on": the rows gain |Psi_6| and <|psi_6|>, each analysis.bed_relaxation of
+    # the bond_order_series column (equal bits), and values in [0, 1]
+    monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
+    a = _run(tmp_path, "a.h5", "run.seed=1", "measure.order=on")
+    mod = load_script("validation/relaxation.py")
+    js = tmp_path / "r.json"
+    assert mod.main([str(a), "--edges", "0,4,9", "--json", str(js)]) == 0
+    rows = json.loads(js.read_text())["rows"]
+    order = read_observables(a, 0)["bond_order_series"]
+    ref = an.bed_relaxation(order, 1000, [0, 4, 9], column=2, name="psi6_local")
+    assert [r["psi6_local"] for r in rows] == [r["psi6_local"] for r in ref]
+    assert all(0.0 <= r["psi6_global"] <= 1.0 and 0.0 < r["psi6_local"] <= 1.0 for r in rows)
+    assert "|Psi_6|" in capsys.readouterr().out

@@ -7,7 +7,8 @@ reads the coarse bed series (``bed_energy_series``, about 64 samples per realisa
 whole run, transient included) of sweep point ``--point`` from each result file, pools the
 realisations of all files, and prints one row per bin of cycles (``analysis.bed_relaxation``:
 per-realisation bin means, then mean and standard error across realisations; t_k only, as
-e_k - t_k follows the tray's phase). A bin that fewer than two realisations reach is left out
+e_k - t_k follows the tray's phase; with the hexatic order |Psi_6| and <|psi_6|> beside it where
+the runs measured ``bond_order_series``, ``measure.order = "on"``). A bin that fewer than two realisations reach is left out
 and named. ``--by-phase-after`` prints instead t_k and e_k - t_k at each tray phase the series
 sampled after that cycle (``analysis.bed_by_phase``): the check that t_k does not depend on it.
 
@@ -52,7 +53,8 @@ def _read(f: Path, point: int, ap):
         ap.error(f"files: no such result file: {f}")
     try:
         cfg = load_config(read_point_config(f, point))
-        return cfg, read_observables(f, point)["bed_energy_series"]
+        obs = read_observables(f, point)
+        return cfg, obs["bed_energy_series"], obs.get("bond_order_series")
     except KeyError as e:
         ap.error(f"files: {f} has no sweep point {point} with a bed series ({e})")
     except (OSError, ConfigError) as e:
@@ -76,7 +78,9 @@ def main(argv=None) -> int:
     if len(set(map(Path.resolve, args.files))) < len(args.files):
         ap.error("files: a file is given twice (its realisations would count twice)")
     read = [_read(f, args.point, ap) for f in args.files]
-    cfgs, series = [c for c, _ in read], [s for _, s in read]
+    cfgs, series = [c for c, _, _ in read], [s for _, s, _ in read]
+    # the hexatic order beside t_k where every file measured it (measure.order = "on")
+    order = [o for _, _, o in read] if all(o is not None for _, _, o in read) else None
     for f, c in zip(args.files[1:], cfgs[1:]):
         key = cfgs[0].first_difference(c, MAY_DIFFER)
         if key:
@@ -89,10 +93,20 @@ def main(argv=None) -> int:
           f"transients {[c.run.transient_cycles for c in cfgs]} cycles, seeds {seeds}")
     if edges is not None:
         rows = analysis.bed_relaxation(series, spc, edges)
-        print("# cycles        realisations  t_k")
+        if order is not None:
+            for col, name in ((1, "psi6_global"), (2, "psi6_local")):
+                by_bin = {(r["cycles_from"], r["cycles_to"]): r
+                          for r in analysis.bed_relaxation(order, spc, edges, column=col, name=name)}
+                for r in rows:
+                    o = by_bin.get((r["cycles_from"], r["cycles_to"]), {})
+                    r[name], r[name + "_err"] = o.get(name, math.nan), o.get(name + "_err", math.nan)
+        print("# cycles        realisations  t_k" + ("                 |Psi_6|             <|psi_6|>"
+                                                    if order is not None else ""))
         for r in rows:
+            extra = "".join(f"   {r[k]:.4f} +- {r[k + '_err']:.4f}" for k in ("psi6_global", "psi6_local")
+                            if order is not None)
             print(f"  {r['cycles_from']:6.0f}-{r['cycles_to']:<6.0f}  {r['realisations']:5d}      "
-                  f"{r['t_k']:.4f} +- {r['t_k_err']:.4f}")
+                  f"{r['t_k']:.4f} +- {r['t_k_err']:.4f}{extra}")
         kept = {(r["cycles_from"], r["cycles_to"]) for r in rows}
         left = [f"{a:g}-{b:g}" for a, b in zip(edges, edges[1:]) if (a, b) not in kept]
         if left:

@@ -741,7 +741,7 @@ def _series_realisations(series) -> list[np.ndarray]:
 
 
 def bed_relaxation(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: int,
-                   edges: Iterable[float]) -> list[dict]:
+                   edges: Iterable[float], column: int = 2, name: str = "t_k") -> list[dict]:
     """<t_k> in bins of tray cycles from the coarse bed series, transient included.
 
     ``series`` is ``bed_energy_series`` (R, S, (step, e_k, t_k)), or several of them (runs of one
@@ -751,9 +751,11 @@ def bed_relaxation(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: i
     averaged, then the mean and standard error are taken across the realisations that have a
     sample in it (each realisation is independent; samples of one realisation are not assumed to
     be). A bin with fewer than two realisations is left out. This is the curve MODEL.md
-    ("Transients") asks for to choose ``run.transient_cycles``.
+    ("Transients") asks for to choose ``run.transient_cycles``. ``column`` / ``name`` pick another
+    column of a series of that layout, e.g. 1 / "psi6_global" and 2 / "psi6_local" of
+    ``bond_order_series`` (the hexatic order, :class:`warpgran.observables.BondOrder`).
 
-    Only t_k: each series point is one instant, at one tray phase, and e_k - t_k (the mean flow's
+    Only t_k of the bed series: each series point is one instant, at one tray phase, and e_k - t_k (the mean flow's
     kinetic energy) follows the tray, from near 0 to about 2 pi^2 A0^2 over a cycle, so its bin
     means would alias with the phases a bin happens to hold; :func:`bed_by_phase` shows how much
     each quantity depends on the phase (for the soak run of docs/reliability.md section 5, t_k
@@ -770,12 +772,12 @@ def bed_relaxation(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: i
             cyc = r[:, 0] / steps_per_cycle
             sel = (r[:, 0] > 0) & (cyc > lo) & (cyc <= hi)
             if sel.any():
-                per.append(r[sel, 2].mean())
+                per.append(r[sel, column].mean())
         if len(per) < 2:
             continue
-        tk, tke = realisation_mean_error(per, np.ones(len(per)))  # one sample per realisation
+        m, e = realisation_mean_error(per, np.ones(len(per)))  # one sample per realisation
         rows.append({"cycles_from": float(lo), "cycles_to": float(hi), "realisations": len(per),
-                     "t_k": tk, "t_k_err": tke})
+                     name: m, name + "_err": e})
     return rows
 
 

@@ -184,6 +184,8 @@ class Measure:
                     choices=("auto", "on", "off"))
     jump_range: float = _f(4.0, "largest |Delta| histogrammed per component [sigma_g]", lo=0.0, lo_open=True)
     jump_bin: float = _f(0.02, "bin width of the jump histograms [sigma_g]", lo=0.0, lo_open=True)
+    order: str = _f("off", "hexatic order |Psi_6| and <|psi_6|> against time, transient included "
+                           "(bond_order_series): on, off", choices=("on", "off"))
     msd_max_lag: int = _f(1024, "longest MSD lag [cycles]; time origins restart every min(this, run.cycles) cycles",
                           lo=1, kind=int)
 

@@ -303,6 +303,109 @@ def bed_series_every(cfg: Config, every: int) -> int:
     return max(every, (max(total // 64, 1) // every) * every)
 
 
+# ---------------------------------------------------------------- bond-orientational order
+
+
+@functools.lru_cache(maxsize=None)
+def _bond_order_kernel(scalar, n_incl: int):
+    vec3 = wp.types.vector(3, scalar)
+
+    @wp.struct
+    class OrderParams:
+        n: int
+        L: scalar
+        reach: scalar  # neighbours: r_jk < reach (sigma_j + sigma_k)/2
+        series_every: wp.int64
+        series_len: int
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def accumulate_bond_order(
+        p: OrderParams,
+        clock: wp.array(dtype=wp.int64),
+        x: wp.array(dtype=vec3),
+        radius: wp.array(dtype=scalar),
+        # outputs
+        series: wp.array3d(dtype=wp.float64),
+    ):
+        g, lane = wp.tid()
+        step = clock[0]
+        if step % p.series_every != wp.int64(0) or int(step / p.series_every) >= p.series_len:
+            return
+        # a block per realisation; each grain's neighbours by a scan of the realisation's grains
+        # (about 1e3 per grain, a few ms per sample at R = 1000 on a GPU, and about 64 samples a
+        # run): no dependence on the simulation's lists, which are complete only for contacts
+        s = wp.vec3d()  # sum Re psi_6, sum Im psi_6, sum |psi_6| over grains with neighbours
+        for j in range(n_incl + lane, p.n, wp.block_dim()):
+            xj = x[g * p.n + j]
+            rj = radius[g * p.n + j]
+            c6 = wp.float64(0.0)
+            s6 = wp.float64(0.0)
+            nb = int(0)
+            for k in range(n_incl, p.n):
+                if k != j:
+                    xk = x[g * p.n + k]
+                    dx = minimum_image(wp.vector(xk[0] - xj[0], xk[1] - xj[1]), p.L)
+                    cut = p.reach * (rj + radius[g * p.n + k])
+                    if wp.dot(dx, dx) < cut * cut:
+                        th = wp.float64(6.0) * wp.atan2(wp.float64(dx[1]), wp.float64(dx[0]))
+                        c6 = c6 + wp.cos(th)
+                        s6 = s6 + wp.sin(th)
+                        nb += 1
+            if nb > 0:
+                c6 = c6 / wp.float64(nb)
+                s6 = s6 / wp.float64(nb)
+                s = s + wp.vec3d(c6, s6, wp.sqrt(c6 * c6 + s6 * s6))
+        tot = wp.tile_sum(wp.tile(s, preserve_type=True))[0]
+        if lane != 0:
+            return
+        N = wp.max(wp.float64(p.n - n_incl), wp.float64(1.0))
+        k = int(step / p.series_every)
+        series[g, k, 0] = wp.float64(step)
+        series[g, k, 1] = wp.sqrt(tot[0] * tot[0] + tot[1] * tot[1]) / N
+        series[g, k, 2] = tot[2] / N
+
+    return OrderParams, accumulate_bond_order
+
+
+#: neighbours of the bond-order parameter: centre distance below this times the contact distance
+#: (about the first minimum of g(r) of the dense bed, 1.3 to 1.4 sigma_g; docs/observables.md)
+ORDER_REACH = 1.3
+
+
+class BondOrder(Accumulator):
+    """Hexatic (bond-orientational) order of the grains against time, transient included.
+
+    psi_6(j) = (1/n_j) sum_k exp(6 i theta_jk) over the grains k within ``ORDER_REACH`` times
+    the contact distance (sigma_j + sigma_k)/2 of grain j (theta_jk the bond's angle to e_x).
+    The series ``bond_order_series`` (R, S, 3) holds (step, |Psi_6|, <|psi_6|>) at the points of
+    the bed-energy series (about 64 a run): the global order |(1/N) sum_j psi_6(j)| (1 on a
+    perfect triangular lattice, ~N^-1/2 without orientational order; the starting lattice's
+    memory) and the local one <|psi_6(j)|> (grains without neighbours count 0). Dimensionless.
+    Enabled by ``measure.order = "on"``; the slow observable MODEL.md asks for to choose
+    ``run.transient_cycles`` (with t_k, ``validation/relaxation.py --column``).
+    """
+
+    def __init__(self, sim: Simulation):
+        cfg = sim.cfg
+        P, self.kernel = _bond_order_kernel(sim.scalar, sim.n_incl)
+        p = P()
+        p.n = sim.n
+        p.L = sim.scalar(cfg.box.L)
+        p.reach = sim.scalar(ORDER_REACH)
+        total = (cfg.run.transient_cycles + cfg.run.cycles) * sim.spc
+        p.series_every = bed_series_every(cfg, field_every(cfg, sim.rebuild_every))
+        p.series_len = int(total // p.series_every) + 1
+        self.p = p
+        self.series = wp.zeros((sim.R, p.series_len, 3), dtype=wp.float64, device=sim.device)
+
+    def launch_chunk(self, sim: Simulation):
+        wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=REDUCE_LANES, device=sim.device,
+                        inputs=[self.p, sim.clock, sim.x, sim.radius], outputs=[self.series])
+
+    def _results(self):
+        return {"bond_order_series": self.series}
+
+
 # ---------------------------------------------------------------- once-per-cycle sampling
 
 
@@ -818,7 +921,7 @@ def enabled_accumulators(cfg: Config) -> list[type]:
     Always :class:`BedEnergies`; :class:`PairForces` for fixed pairs and single inclusions;
     :class:`PairLandscape` for free pairs; :class:`Profiles` where ``measure.profiles`` is
     ``on``, or ``auto`` with fixed/single inclusions; :class:`Jumps` where ``measure.jumps`` is
-    ``on``, or ``auto`` in a bed (no inclusions).
+    ``on``, or ``auto`` in a bed (no inclusions); :class:`BondOrder` where ``measure.order`` is ``on``.
     """
     mode = cfg.inclusions.mode
     acc: list[type] = [BedEnergies]
@@ -831,6 +934,8 @@ def enabled_accumulators(cfg: Config) -> list[type]:
         acc.append(Profiles)
     if m.jumps == "on" or (m.jumps == "auto" and mode == "none"):
         acc.append(Jumps)
+    if m.order == "on":
+        acc.append(BondOrder)
     return acc
 
 

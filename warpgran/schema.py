@@ -26,6 +26,8 @@ BED_COLUMNS = ("count", "e_k", "t_k", "e_k2", "t_k2")
 PROFILE_COLUMNS = ("grains", "area", "e_k", "t_k")
 #: columns of ``jump_moments`` (one-cycle displacement Delta, per grain)
 JUMP_COLUMNS = ("count", "dx", "dx2", "dx3", "dx4", "dy", "dy2", "dy3", "dy4")
+#: columns of ``bond_order_series`` (per realisation and series point)
+ORDER_SERIES_COLUMNS = ("step", "psi6_global", "psi6_local")
 #: columns of ``msd``
 MSD_COLUMNS = ("lag", "count", "dr2")
 
@@ -81,6 +83,7 @@ REDUCTIONS = {
     "jump_hist_xy": "sum",
     "jump_hist_abs": "sum",
     "msd": "stack",
+    "bond_order_series": "stack",
 }
 
 #: the per-realisation tables whose columns the result file summarises in ``/observables/summary``
