@@ -32,6 +32,29 @@ else:  # pragma: no cover
 OMEGA = 2.0 * math.pi
 """Tray angular frequency in the time unit of one tray period."""
 
+#: largest value of a count that feeds a Warp kernel or an array dimension: Warp stores array
+#: shapes, strides and launch indices as C ``int`` (32 bits, warp/native/array.h)
+INT32_MAX = 2**31 - 1
+#: largest root seed: it is stored as an int64 attribute of the result file (docs/output.md)
+SEED_MAX = 2**63 - 1
+#: largest number of time steps of one realisation (relaxation excluded): the time t = step dt
+#: and the step counts the tray phase and the noise are keyed by stay exact integers in a float64
+STEPS_MAX = 2**53
+#: fewest steps per tray period: the tray velocity A0 omega sin(omega t) is resolved by at least
+#: this many samples a cycle (a step of dt = 0.1 turns the sine by 36 degrees)
+MIN_STEPS_PER_CYCLE = 10
+#: longest relaxation or melt [tau]: the relaxation's growth retries double their length, so an
+#: unbounded time is a loop without end; 1e4 tau is 2500 times the default and longer than any
+#: measured run of the paper
+MAX_RELAX_TIME = 1.0e4
+#: largest box side [sigma_g]: 1e8 grains at phi = 0.9, beyond which one realisation's neighbour
+#: list alone passes Warp's 2 GiB array limit (warpgran.preflight)
+MAX_BOX = 1.0e4
+#: ulps of a coordinate of size L that a unit-speed grain (1 sigma_g / tau) must move in one step:
+#: with 8, x + v dt keeps 3 significant bits of such a displacement; below one ulp it rounds away
+#: and the grain stands still
+MIN_STEP_ULPS = 8
+
 
 class ConfigError(ValueError):
     """A configuration value is missing, of the wrong type or out of its allowed range."""
@@ -48,7 +71,7 @@ def _f(default, doc, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=
 class Box:
     """Periodic square box."""
 
-    L: float = _f(32.0, "box side [sigma_g]", lo=0.0, lo_open=True)
+    L: float = _f(32.0, "box side [sigma_g]", lo=0.0, lo_open=True, hi=MAX_BOX)
 
 
 @dataclass(frozen=True)
@@ -138,7 +161,7 @@ class Neighbors:
     skin: float = _f(0.6, "Verlet-list skin: pairs closer than r_i + r_j + skin are listed; each particle "
                      "may move skin/2 between rebuilds [sigma_g]", lo=0.0, lo_open=True)
     rebuild_every: int = _f(0, "steps between grid rebuilds; 0 = largest safe divisor of the steps per cycle",
-                            lo=0, kind=int)
+                            lo=0, hi=INT32_MAX, kind=int)
 
 
 @dataclass(frozen=True)
@@ -150,11 +173,13 @@ class Scene:
     # 0.02-0.05 in the relaxation, below what the dynamics produce within a few contact times
     overlap_tolerance: float = _f(0.05, "largest overlap delta [sigma_g] allowed in an initial state",
                                   lo=0.0, lo_open=True, hi=0.1)
-    relax_time: float = _f(4.0, "longest soft relaxation of the initial packing, after the melt [tau]", lo=0.0)
+    relax_time: float = _f(4.0, "longest soft relaxation of the initial packing, after the melt [tau]", lo=0.0,
+                           hi=MAX_RELAX_TIME)
     # every realisation starts from the same lattice orientation, which a dense bed remembers for
     # hundreds of cycles (docs/reproduction.md): melting it first removes that shared bias
     melt_time: float = _f(2.0, "anneal the starting lattice at packing melt_phi for this long before "
-                          "growing to full size; 0 = keep the lattice [tau]", lo=0.0)
+                          "growing to full size; 0 = keep the lattice [tau]", lo=0.0,
+                          hi=MAX_RELAX_TIME)
     melt_phi: float = _f(0.6, "packing fraction of the shrunken grains while the lattice melts",
                          lo=0.0, hi=0.9, lo_open=True, hi_open=True)
 
@@ -165,17 +190,20 @@ class Measure:
 
     sample_phase: float = _f(0.0, "tray phase (fraction of a cycle) of once-per-cycle samples",
                              lo=0.0, hi=1.0, hi_open=True)
-    force_every: int = _f(1, "steps between fixed-pair force samples", lo=1, kind=int)
-    blocks: int = _f(16, "time blocks per realisation for correlated error bars", lo=1, kind=int)
+    force_every: int = _f(1, "steps between fixed-pair force samples", lo=1, hi=INT32_MAX, kind=int)
+    # 2^20: a million blocks per realisation is far beyond any error analysis, and keeps the
+    # block sums (R x blocks x 3 float64) of a task inside Warp's int32 offsets
+    blocks: int = _f(16, "time blocks per realisation for correlated error bars", lo=1, hi=2**20, kind=int)
     field_every: int = _f(0, "steps between bed-energy and profile samples; 0 = auto (at most 32 per cycle, "
-                          "a multiple of the rebuild interval dividing the cycle)", lo=0, kind=int)
+                          "a multiple of the rebuild interval dividing the cycle)", lo=0, hi=INT32_MAX, kind=int)
     landscape_bin: float = _f(0.05, "free pair: bin width of the r = X_a - X_b histograms [sigma_g]",
                               lo=0.0, lo_open=True, hi=1.0)
+    # 4096: bins of 0.02 degrees, far below what a pair's sampled angles resolve
     angle_bins: int = _f(18, "free pair: bins of the folded angle alpha in [0, pi/2] (polar histogram)",
-                         lo=1, kind=int)
+                         lo=1, hi=4096, kind=int)
     landscape_every: int = _f(0, "free pair: steps between landscape samples; 0 = once per cycle at "
                               "sample_phase, else a multiple of the rebuild interval dividing the cycle",
-                              lo=0, kind=int)
+                              lo=0, hi=INT32_MAX, kind=int)
     profiles: str = _f("auto", "strip profiles along the inclusion axis: auto (fixed and single scenes), on, off",
                        choices=("auto", "on", "off"))
     profile_cell: float = _f(0.2, "profile cell size along and across the axis [sigma_g]", lo=0.0, lo_open=True, hi=1.0)
@@ -185,7 +213,7 @@ class Measure:
     jump_range: float = _f(4.0, "largest |Delta| histogrammed per component [sigma_g]", lo=0.0, lo_open=True)
     jump_bin: float = _f(0.02, "bin width of the jump histograms [sigma_g]", lo=0.0, lo_open=True)
     msd_max_lag: int = _f(1024, "longest MSD lag [cycles]; time origins restart every min(this, run.cycles) cycles",
-                          lo=1, kind=int)
+                          lo=1, hi=INT32_MAX, kind=int)
 
 
 @dataclass(frozen=True)
@@ -195,15 +223,16 @@ class Run:
     # t_c/24 for the smallest grains: with symplectic_euler t_k is within 0.3% of its dt -> 0
     # limit and the restitution within 1.5% (docs/benchmarks.md, docs/validation.md)
     dt: float = _f(5e-4, "time step [tau]; 1/dt must be an integer (steps per tray cycle)",
-                   lo=0.0, lo_open=True)
-    cycles: int = _f(10, "measured tray cycles per realisation", lo=0, kind=int)
-    transient_cycles: int = _f(5, "cycles discarded before measuring", lo=0, kind=int)
-    realisations: int = _f(4, "independent realisations", lo=1, kind=int)
-    seed: int = _f(2024, "root seed; realisation i uses SeedSequence(seed, spawn_key=(i,))", lo=0, kind=int)
+                   lo=0.0, lo_open=True, hi=1.0 / MIN_STEPS_PER_CYCLE)
+    cycles: int = _f(10, "measured tray cycles per realisation", lo=0, hi=STEPS_MAX, kind=int)
+    transient_cycles: int = _f(5, "cycles discarded before measuring", lo=0, hi=STEPS_MAX, kind=int)
+    realisations: int = _f(4, "independent realisations", lo=1, hi=INT32_MAX, kind=int)
+    seed: int = _f(2024, "root seed; realisation i uses SeedSequence(seed, spawn_key=(i,))", lo=0, hi=SEED_MAX,
+                   kind=int)
     device: str = _f("auto", "warp device: auto | cpu | cuda | cuda:N")
     precision: str = _f("float32", "kernel floating point type", choices=("float32", "float64"))
     batch: int = _f(0, "realisations advanced together on one device (one ensemble task); "
-                       "0 = auto (warpgran.ensemble.auto_batch)", lo=0, kind=int)
+                       "0 = auto (warpgran.ensemble.auto_batch)", lo=0, hi=INT32_MAX, kind=int)
 
 
 SECTIONS = {
@@ -296,6 +325,18 @@ def contact_time(k: float, gamma: float, mu: float) -> float:
     """
     w2 = k / mu - (gamma / (2.0 * mu)) ** 2
     return math.pi / math.sqrt(w2) if w2 > 0 else math.inf
+
+
+def min_dt_float32(L: float) -> float:
+    """Smallest time step [tau] in float32 for a box of side ``L`` [sigma_g]:
+    :data:`MIN_STEP_ULPS` ulps of the largest coordinate (just below L) per unit of speed.
+
+    ``ulp = 2^(e - 23)`` with ``2^e <= L < 2^(e+1)`` (float32 has a 24-bit significand), so
+    L = 32 needs dt >= 1.5e-5 and L = 10 needs dt >= 7.6e-6.
+    """
+    m, E = math.frexp(L)  # L = m 2^E, 0.5 <= m < 1; coordinates x < L have x < 2^E, or x < 2^(E-1) if m = 0.5
+    e = E - 2 if m == 0.5 else E - 1
+    return MIN_STEP_ULPS * 2.0 ** (e - 23)
 
 
 def _toml_value(v):
@@ -461,6 +502,16 @@ def _check_consistency(cfg: Config) -> None:
     if cfg.neighbors.rebuild_every and spc_int % cfg.neighbors.rebuild_every:
         raise ConfigError(f"neighbors.rebuild_every = {cfg.neighbors.rebuild_every}: must divide the "
                           f"{spc_int} steps per cycle (1/run.dt), or be 0 for the automatic interval")
+    steps = (cfg.run.transient_cycles + cfg.run.cycles) * spc_int
+    if steps > STEPS_MAX:
+        raise ConfigError(f"run.cycles = {cfg.run.cycles!r}: (run.transient_cycles + run.cycles) x {spc_int} steps "
+                          f"per cycle = {steps:.4g} time steps, expected at most 2^53 = {STEPS_MAX:.4g}")
+    if cfg.run.precision == "float32":
+        dt_min = min_dt_float32(cfg.box.L)
+        if dt < dt_min:
+            raise ConfigError(f"run.dt = {dt!r}: out of range for run.precision = 'float32' in a box of side "
+                              f"{cfg.box.L!r}: a unit-speed step moves a grain by fewer than {MIN_STEP_ULPS} ulps "
+                              f"of its coordinate; expected dt >= {dt_min:.4g}, or run.precision = 'float64'")
     tc = cfg.contact_time_min
     if not math.isfinite(tc):
         raise ConfigError(f"contact.gamma = {cfg.contact.gamma!r}: contacts are overdamped for contact.k = "

@@ -130,10 +130,14 @@ def collision_table(k_values, factors, gamma: float, polydispersity: float,
 def _point_config(k, phi, A0, factor, L, cycles, realisations, scheme):
     from .config import load_config
 
-    base = load_config(None, [f"box.L={L}", f"contact.k={k}", "run.dt=1e-7", "run.device=cpu"])
+    # the base is only read for t_c: dt = 1e-7 passes dt <= t_c/10 for any k of the map, and float64
+    # lets so small a step through validation (float32 needs dt >= 8 ulps of L); the point itself is float32
+    base = load_config(None, [f"box.L={L}", f"contact.k={k}", "run.dt=1e-7", "run.precision=float64",
+                              "run.device=cpu"])
     tc = base.contact_time_min
     spc = int(math.ceil(factor / tc / 10.0) * 10)
-    cfg = base.replace({"run.dt": 1.0 / spc, "grains.phi": phi, "drive.A0": A0, "run.transient_cycles": 1,
+    cfg = base.replace({"run.dt": 1.0 / spc, "run.precision": "float32", "grains.phi": phi, "drive.A0": A0,
+                        "run.transient_cycles": 1,
                         "integrator.scheme": scheme, "run.cycles": cycles, "run.realisations": realisations})
     # sample the bed energies at every chunk end (every rebuild), as before measure.field_every
     # existed: its auto value is one sample per cycle, at tray phase 0 where v_s = 0, when the
