@@ -521,6 +521,9 @@ def _check_consistency(cfg: Config) -> None:
                           f"(shortest contact time t_c = {tc:.4g} for contact.k = {cfg.contact.k!r})")
     if cfg.n_grains < 1:
         raise ConfigError(f"grains.phi = {cfg.grains.phi!r}: gives no grain in a box of side {cfg.box.L!r}")
+    if cfg.measure.profile_width > cfg.box.L:
+        raise ConfigError(f"measure.profile_width = {cfg.measure.profile_width!r}: out of range, expected "
+                          f"<= box.L = {cfg.box.L!r}")
     inc = cfg.inclusions
     if cfg.n_inclusions and inc.diameter >= cfg.box.L / 3.0:
         raise ConfigError(f"inclusions.diameter = {inc.diameter!r}: expected < L/3 = {cfg.box.L / 3:.4g}")

@@ -72,13 +72,20 @@ def grid_dim(L: float, sigma_max: float, skin: float) -> int:
     return dim
 
 
-def default_rebuild_every(cfg: Config) -> int:
-    """Steps between rebuilds for ``neighbors.rebuild_every = 0`` (see module docstring)."""
-    spc = cfg.steps_per_cycle
+def speed_bound(cfg: Config) -> tuple[float, float]:
+    """(tray speed A0 omega, thermal standard deviation of the smallest grain) [sigma_g / tau]:
+    the rebuild policy assumes no grain is faster than tray + 6 thermal + 1 (module docstring)."""
     m_min = (1.0 - cfg.grains.polydispersity) ** 3
     g_min = cfg.substrate.gamma_s * (1.0 - cfg.grains.polydispersity) ** 2
     thermal = math.sqrt(max(cfg.noise.Lambda_x, cfg.noise.Lambda_y) / (g_min * m_min)) if g_min > 0 else 0.0
-    v_bound = cfg.drive.A0 * OMEGA + 6.0 * thermal + 1.0
+    return cfg.drive.A0 * OMEGA, thermal
+
+
+def default_rebuild_every(cfg: Config) -> int:
+    """Steps between rebuilds for ``neighbors.rebuild_every = 0`` (see module docstring)."""
+    spc = cfg.steps_per_cycle
+    tray, thermal = speed_bound(cfg)
+    v_bound = tray + 6.0 * thermal + 1.0
     limit = max(1, min(MAX_REBUILD_EVERY, int(0.5 * cfg.neighbors.skin / (1.5 * v_bound * cfg.run.dt))))
     best = max(d for d in range(1, limit + 1) if spc % d == 0)
     if best * 4 < limit:
