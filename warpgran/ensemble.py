@@ -65,6 +65,7 @@ This is the only module that imports MPI (lazily); the physics modules never do.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
@@ -87,6 +88,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from . import __version__
 from . import io as wio
 from .config import ConfigError, load_config
 from .sweep import Ensemble, load_ensemble
@@ -126,8 +128,12 @@ class _Stopped(RuntimeError):
 
 #: signals that stop a run cleanly: checkpoint the running task at the end of its cycle, exit
 #: 128 + signal number. SIGTERM is what SLURM (at the time limit or on pre-emption), mpirun and
-#: kill send; SIGUSR1 is for ``#SBATCH --signal=USR1@<seconds>``, a warning before the limit.
-STOP_SIGNALS = ("SIGTERM", "SIGUSR1")
+#: kill send; SIGUSR1 is for ``#SBATCH --signal=USR1@<seconds>``, a warning before the limit;
+#: SIGINT is Ctrl-C (exit 130), which would otherwise lose the cycles since the last checkpoint.
+STOP_SIGNALS = ("SIGTERM", "SIGUSR1", "SIGINT")
+#: largest value of a seconds option: ``time.sleep`` raises OverflowError from about 9.2e9 s
+#: (2^63 ns, the platform's clock type) on Linux; 1e9 s (31 years) is "never" for any run
+MAX_SECONDS = 1.0e9
 #: default of ``--stop-grace``: with several ranks, the first one stopped waits this long [s]
 #: before ending the job (MPI_Abort), so that ranks signalled with it finish their cycle and
 #: checkpoint too
@@ -135,9 +141,14 @@ STOP_GRACE_S = 10.0
 
 
 class _StopSignals:
-    """Install handlers for :data:`STOP_SIGNALS` that only record the signal in ``hooks["stop"]``;
+    """Install handlers for :data:`STOP_SIGNALS` that record the signal in ``hooks["stop"]``;
     the old handlers come back on exit (the ensemble also runs inside other programs and tests).
-    Outside the main thread signals cannot be caught, and nothing is installed."""
+    Outside the main thread signals cannot be caught, and nothing is installed.
+
+    Inside an :func:`_interruptible` phase (``hooks["interruptible"]`` set: device start-up,
+    module warm-up, building and relaxing a task's scenes, its first cycle) there is no state
+    worth a checkpoint, and the handler raises :class:`_Stopped` at once instead of waiting for a
+    cycle end that may be far away; Python runs it between two Warp launches, within seconds."""
 
     def __init__(self, hooks: dict):
         self.hooks, self.old = hooks, {}
@@ -152,11 +163,57 @@ class _StopSignals:
 
     def _record(self, signum, frame):
         self.hooks.setdefault("stop", signum)
+        what = self.hooks.get("interruptible")
+        if what:
+            self.hooks["interruptible"] = None  # raise once; a second signal only records
+            raise _Stopped(self.hooks["stop"], what)
 
     def __exit__(self, *exc):
         for sig, old in self.old.items():
             # None: the old handler was not installed from Python (embedded use); give back the default
             signal.signal(sig, signal.SIG_DFL if old is None else old)
+        return False
+
+
+@contextlib.contextmanager
+def _interruptible(hooks: dict, what: str):
+    """A phase without state worth a checkpoint: a stop signal raises :class:`_Stopped` (``what``
+    says where) at once, also one that came before the phase began (see :class:`_StopSignals`)."""
+    if "stop" in hooks:
+        raise _Stopped(hooks["stop"], what)
+    hooks["interruptible"] = what
+    try:
+        yield
+    finally:
+        hooks["interruptible"] = None
+
+
+class _Heartbeat:
+    """While a long phase without cycles runs (building and relaxing a task's scenes, which
+    includes the first compilation of the kernels), log ``message`` and the seconds so far every
+    ``every`` seconds from a daemon thread (Warp's launches release the GIL)."""
+
+    def __init__(self, message: str, every: float, enabled: bool = True):
+        self.message, self.every, self.enabled = message, every, enabled
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.t0 = time.monotonic()
+
+    def _beat(self):
+        while not self._stop.wait(self.every):
+            log.info("%s: %s so far", self.message, _fmt_time(time.monotonic() - self.t0))
+
+    def __enter__(self):
+        if self.enabled:
+            log.debug("%s", self.message)
+            self._thread = threading.Thread(target=self._beat, name="warpgran-heartbeat", daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
         return False
 
 
@@ -577,8 +634,6 @@ class _Messenger:
 def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprint: str, resume: bool,
               checkpoint_every: float, messenger: _Messenger, hooks: dict) -> tuple[dict, dict]:
     """Run (or read back) one task; returns (results, meta). Writes checkpoints and a done record."""
-    from .observables import Measurement
-
     done_path = rundir.task_path(task.id, "done")
     if resume and done_path.exists():
         arrays, attrs = _load_task_file(done_path)
@@ -591,7 +646,7 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
         log.info("task %d: read back from %s", task.id, done_path.name)
         return arrays, meta
     t0 = time.monotonic()
-    m = Measurement(cfg, task.indices, device=device)  # builds the scenes and relaxes them
+    m = _build_measurement(task, cfg, device, hooks)  # builds the scenes and relaxes them
     ckpt = rundir.task_path(task.id, "ckpt")
     wall_before = 0.0
     resumed = False
@@ -606,7 +661,8 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
         messenger.send(("cycles", task.id, m.cycles_done, False, m.cycles_done), force=True)
     last_ckpt = time.monotonic()
     while not m.finished:
-        m.advance(1)
+        with _first_cycle(hooks, task, m, resumed):
+            m.advance(1)
         messenger.send(("cycles", task.id, m.cycles_done, False, None))
         messenger.poll()
         now = time.monotonic()
@@ -638,6 +694,27 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
     return results, meta
 
 
+def _build_measurement(task: Task, cfg, device: str, hooks: dict):
+    """``Measurement(cfg, task.indices, device)`` (it builds and relaxes the scenes) as a phase
+    that a stop signal ends at once (nothing to checkpoint yet) and that logs a heartbeat."""
+    from .observables import Measurement
+
+    what = f"task {task.id} stopped while building and relaxing its scenes (nothing to checkpoint yet)"
+    beat = _Heartbeat(f"task {task.id}: building and relaxing {task.size} realisation(s) (melt up to "
+                      f"{cfg.scene.melt_time:g} tau, relaxation up to {cfg.scene.relax_time:g} tau)",
+                      hooks.get("progress_every", 30.0), enabled=hooks.get("heartbeat", False))
+    with _interruptible(hooks, what), beat:
+        return Measurement(cfg, task.indices, device=device)
+
+
+def _first_cycle(hooks: dict, task: Task, m, resumed: bool):
+    """The first cycle of a task that did not resume is a phase a stop signal ends at once: its
+    state is the relaxed one, which a rerun rebuilds exactly."""
+    if resumed or m.cycles_done:
+        return contextlib.nullcontext()
+    return _interruptible(hooks, f"task {task.id} stopped in its first cycle (nothing to checkpoint yet)")
+
+
 def _work_left(rundir: wio.RunDirectory, tasks: Sequence[Task], cycles: Sequence[int]) -> list[float]:
     """Fraction of each task still to run at a resume: 0 done, 1 - cycles done / ``cycles`` of its
     point (transient included) with a checkpoint, 1 otherwise (the checkpoint's ``cycles_done``
@@ -654,6 +731,55 @@ def _work_left(rundir: wio.RunDirectory, tasks: Sequence[Task], cycles: Sequence
             done = None
         out.append(1.0 if done is None else max(0.0, 1.0 - done / cycles[t.point]))
     return out
+
+
+#: most tasks of a run: the run directory names them with six digits
+MAX_TASKS = 999_999
+
+
+def _preflight(ens: Ensemble, batches: Sequence[int], device: str, comm) -> str | None:
+    """This rank's pre-flight (:mod:`warpgran.preflight`) of every point's largest task on its
+    ``device``, with the host's memory shared by the ranks on it and a GPU's by the ranks using
+    it; also the task count against :data:`MAX_TASKS`. The first error as one line, else None.
+    Collective (every rank calls it)."""
+    from . import preflight
+
+    places = comm.allgather((platform.node(), device))
+    host_share = sum(1 for h, _ in places if h == places[comm.Get_rank()][0])
+    device_share = sum(1 for p in places if p == places[comm.Get_rank()])
+    n_tasks = sum(-(-p.cfg.run.realisations // b) for p, b in zip(ens.points, batches))
+    if n_tasks > MAX_TASKS:
+        cfg = ens.points[0].cfg
+        return (f"run.realisations = {cfg.run.realisations}: {n_tasks} tasks of run.batch = {batches[0]}"
+                f"{' (auto)' if cfg.run.batch == 0 else ''} realisations, expected at most {MAX_TASKS} (the run "
+                f"directory names tasks with six digits); raise run.batch")
+    for p, b in zip(ens.points, batches):
+        label = f"[sweep] point {p.index} ({p.label}): " if ens.sweep else ""
+        try:
+            preflight.check(p.cfg, min(b, p.cfg.run.realisations), device, host_share, device_share, label)
+        except ConfigError as e:
+            return str(e)
+    return None
+
+
+def _check_task_files(rundir: wio.RunDirectory, tasks: Sequence[Task], point_toml: Sequence[str]):
+    """Before any work at a ``--resume``: every task file is one of this task layout and belongs
+    to this config and task (its fingerprint), else :class:`ConfigError` naming the file. Names
+    (:meth:`~warpgran.io.RunDirectory.foreign`) and checksums
+    (:meth:`~warpgran.io.RunDirectory.verify`) are checked before."""
+    import h5py
+
+    for p in sorted(rundir.path.glob("task-*.h5")):
+        t = int(p.name[5:11])
+        if t >= len(tasks):
+            raise ConfigError(f"--resume: {p} names task {t}, but this run has {len(tasks)} tasks: it belongs to "
+                              f"another run; delete it or move it away")
+        with h5py.File(p, "r") as f:
+            stored = f.attrs.get("fingerprint")
+        stored = stored.decode() if isinstance(stored, bytes) else stored
+        if stored != _task_fingerprint(point_toml[tasks[t].point], tasks[t]):
+            raise ConfigError(f"--resume: {p} belongs to another config or task layout (its fingerprint differs); "
+                              f"delete it to recompute task {t}")
 
 
 def _load_task_file(path: Path):
@@ -719,10 +845,17 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     if err:
         raise _UsageError(err)
     assert ens is not None
-    out = Path(args.out) if args.out else Path("results") / (Path(source).stem + ".h5")
+    # an empty --out is refused by check_output_path, never taken for the default
+    out = Path(args.out) if args.out is not None else Path("results") / (Path(source).stem + ".h5")
+    replaces = False
     if rank == 0:  # only rank 0 writes
         try:
+            if args.out is not None and args.out.strip() == "":
+                raise wio.OutputPathError(f"--out {args.out!r}: expected a file name, not an empty one")
             wio.check_output_path(out, protect=[source] if not isinstance(source, Mapping) else [])
+            replaces = wio.is_warpgran_result(out)
+            if replaces:
+                log.info("%s is a warpgran result: this run replaces it when it finishes", out)
         except wio.OutputPathError as e:
             err = str(e)
     err = _agree(comm, err)
@@ -738,7 +871,8 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
         wp.config.log_level = wp.LOG_WARNING
     err = None
     try:
-        wp.init()
+        with _interruptible(hooks, "stopped while starting the device, before any work"):
+            wp.init()
         n_cuda = wp.get_cuda_device_count()
         requested = args.device or ens.points[0].cfg.run.device
         device = resolve_device(device_for_rank(requested, local_rank(comm), n_cuda))
@@ -756,6 +890,11 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     if rank == 0:
         batches = [p.cfg.run.batch or auto_batch(device, n, p.cfg.run.realisations) for p, n in zip(pts, particles)]
     batches = comm.bcast(batches)
+    # pre-flight on every rank, before the task list is even built (a count of 2^31 tasks would
+    # take all memory): counts, array sizes and memory of each point's largest task
+    err = _agree(comm, _preflight(ens, batches, device, comm))
+    if err:
+        raise _UsageError(err)
     tasks = make_tasks([p.cfg.run.realisations for p in pts], batches)
     point_toml = [_manifest_point_toml(p.cfg) for p in pts]
     cycles = [p.cfg.run.transient_cycles + p.cfg.run.cycles for p in pts]  # per task of each point
@@ -776,18 +915,20 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
                 if not args.resume:
                     raise ConfigError(f"{rundir.path} holds checkpoints of an unfinished run: pass --resume to "
                                       f"continue it, or delete that directory to start over")
+                rundir.check_names()
                 point_toml = _adopt_older_points(rundir, point_toml)
                 manifest["points"] = point_toml
                 rundir.check(manifest, resolve=_resolved_point_text)
                 for stale in rundir.remove_temporaries():
                     log.info("removed %s (half-written by an interrupted writer)", stale.name)
                 rundir.verify()
+                _check_task_files(rundir, tasks, point_toml)
                 resumed_run = True
             else:
                 if args.resume:
                     log.info("--resume: no run directory %s, starting a new run", rundir.path)
                 rundir.create(manifest)
-        except (ConfigError, wio.ManifestMismatch, wio.OutputBusy, wio.CorruptFile) as e:
+        except (ConfigError, wio.ManifestMismatch, wio.OutputBusy, wio.CorruptFile, wio.OutputPathError) as e:
             err = str(e)
         except OSError as e:
             err = f"--out {out}: cannot create the run directory {rundir.path} ({e.strerror or e})"
@@ -805,7 +946,8 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     log.info("%d sweep point(s), %d task(s) on %d rank(s); batches %s; devices %s; result %s",
              len(pts), len(tasks), size, sorted(set(batches)), sorted({d[0] for d in devices or [(device,)]}), out)
     if rank == 0 and size > 1:
-        _warm_up(pts, device)
+        with _interruptible(hooks, "stopped while compiling the kernels, before any task started"):
+            _warm_up(pts, device)
     comm.barrier()
 
     # 5. this rank's tasks
@@ -814,7 +956,7 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
         progress = Progress(tasks, particles, [p.cfg.steps_per_cycle for p in pts], cycles,
                             every=args.progress_every, enabled=not args.quiet)
     messenger = _Messenger(comm, progress)
-    hooks.update({"rank": rank, "checkpoints": 0,
+    hooks.update({"rank": rank, "checkpoints": 0, "progress_every": args.progress_every, "heartbeat": not args.quiet,
                   "interrupt_after": int(os.environ.get("WARPGRAN_TEST_INTERRUPT_AFTER", "0") or 0),
                   "self_signal": int(os.environ.get("WARPGRAN_TEST_SIGTERM_AFTER", "0") or 0)})
     fail_rank = os.environ.get("WARPGRAN_TEST_FAIL_RANK")
@@ -874,7 +1016,8 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
                           f"{'the previous result is untouched; ' if out.exists() else ''}every task's "
                           f"result is kept in {rundir.path}: rerun with --resume to write it") from None
     rundir.remove()
-    log.info("wrote %s (%.1f s)", out, time.monotonic() - t_start)
+    log.info("wrote %s (%.1f s)%s", out, time.monotonic() - t_start,
+             ", replacing the previous warpgran result" if replaces else "")
     if not args.no_figure:
         try:
             fig_path = figure(out)
@@ -936,13 +1079,16 @@ def figure(result: str | os.PathLike, path: str | os.PathLike | None = None) -> 
         return None
     sweep = wio.read_sweep(result)
     path = Path(path) if path else result.with_suffix(".png")
+    if (path.exists() or path.is_symlink()) and not wio.is_warpgran_png(path):
+        log.warning("no figure: %s exists and is not a warpgran figure; not overwriting it", path)
+        return None
     fig = None
     if set(sweep) <= PAPER_FORCE_KEYS:
         fig = _paper_force_figure(result, len(sweep["inclusions.d"]))
     if fig is None:
         fig = _generic_force_figure(result, sweep)
     with wio.atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
+        fig.savefig(tmp, dpi=120, format="png", metadata={"Software": f"warpgran {__version__}"})
     return path
 
 
@@ -1028,9 +1174,9 @@ def _seconds(name: str, allow_zero: bool):
             v = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} {text!r}: expected a number of seconds") from None
-        if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero) or v > MAX_SECONDS:
             raise argparse.ArgumentTypeError(f"{name} {text!r}: expected a finite number of seconds "
-                                             f"{'>= 0' if allow_zero else '> 0'}")
+                                             f"{'>= 0' if allow_zero else '> 0'} and <= {MAX_SECONDS:g}")
         return v
     return parse
 

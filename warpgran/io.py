@@ -32,9 +32,11 @@ import hashlib
 import json
 import os
 import platform
+import re
 import secrets
 import shutil
 import socket
+import stat
 import sys
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
@@ -174,16 +176,82 @@ def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[st
     return arrays, attrs
 
 
-def check_output_path(path: str | os.PathLike, protect: Sequence[str | os.PathLike] = ()) -> Path:
-    """Raise :class:`OutputPathError` (one line) unless a result can be written at ``path``.
+#: the first bytes of an HDF5 file without a user block (every file warpgran writes)
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
-    ``path`` must not be a directory nor one of ``protect`` (the input files); its nearest
-    existing ancestor must be a directory in which this process can create a file (checked by
-    creating and removing a probe, since ``os.access`` says yes to root on a read-only file
-    system). Creates nothing that stays.
+
+def is_warpgran_result(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a regular file holding a warpgran result: HDF5 whose
+    ``/h5md/creator`` attribute ``name`` is ``warpgran`` (docs/output.md). Reads 8 bytes of
+    anything else, and never opens a device, FIFO or socket."""
+    path = Path(path)
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return False
+        with open(path, "rb") as f:
+            if f.read(len(HDF5_SIGNATURE)) != HDF5_SIGNATURE:
+                return False
+        with h5py.File(path, "r", locking=False) as f:
+            name = f["h5md/creator"].attrs.get("name") if "h5md/creator" in f else None
+    except Exception:  # noqa: BLE001 - unreadable or damaged: not a result we may replace
+        return False
+    return (name.decode() if isinstance(name, bytes) else name) == "warpgran"
+
+
+def _check_not_foreign(path: Path, what: str) -> None:
+    """Refuse an existing ``path`` that is not a regular file (a device, FIFO, socket or a
+    dangling link): replacing or opening it would not be writing a file of ours."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise OutputPathError(f"--out: {what} {path} is a link to nothing; refusing to replace it") from None
+    if stat.S_ISDIR(mode):
+        raise OutputPathError(f"--out: {what} {path} is a directory, expected a file name")
+    if not stat.S_ISREG(mode):
+        raise OutputPathError(f"--out: {what} {path} is not a regular file (a device, FIFO or socket); "
+                              f"refusing to write to it")
+
+
+def is_warpgran_png(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a regular PNG file whose ``Software`` text chunk starts with
+    ``warpgran`` (the figures :func:`warpgran.ensemble.figure` draws); reads the chunks before
+    the image data only."""
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return False
+        with open(path, "rb") as f:
+            if f.read(8) != b"\x89PNG\r\n\x1a\n":
+                return False
+            while True:
+                head = f.read(8)
+                if len(head) < 8:
+                    return False
+                size, kind = int.from_bytes(head[:4], "big"), head[4:]
+                if kind in (b"IDAT", b"IEND") or size > 1 << 20:
+                    return False
+                data = f.read(size + 4)[:size]  # the chunk and its CRC
+                if kind == b"tEXt" and data.startswith(b"Software\0warpgran"):
+                    return True
+    except OSError:
+        return False
+
+
+def check_output_path(path: str | os.PathLike, protect: Sequence[str | os.PathLike] = ()) -> Path:
+    """Raise :class:`OutputPathError` (one line) unless a result can be written at ``path``
+    without destroying anything that is not warpgran's.
+
+    ``path`` must be a file name (not empty, not a directory), not one of ``protect`` (the input
+    files), and, where it exists, a warpgran result (:func:`is_warpgran_result`), which the run
+    will replace; anything else there (another file, a device, a FIFO, a socket, a dangling
+    link) is refused. The run's companions must be warpgran's too where they exist: the lock
+    ``<path>.lock`` (empty, or the ``pid ...`` line of :class:`OutputLock`) and the run directory
+    ``<path>.run/`` (a directory holding only run-directory files, :meth:`RunDirectory.foreign`).
+    The nearest existing ancestor must be a directory in which this process can create a file
+    (checked by creating and removing a probe, since ``os.access`` says yes to root on a
+    read-only file system). Creates nothing that stays.
     """
     path = Path(path)
-    if path.name in ("", ".", ".."):
+    if str(path).strip() == "" or path.name in ("", ".", ".."):
         raise OutputPathError(f"--out {str(path)!r}: expected a file name")
     if path.is_dir():
         raise OutputPathError(f"--out {path}: is a directory, expected a file name")
@@ -193,6 +261,28 @@ def check_output_path(path: str | os.PathLike, protect: Sequence[str | os.PathLi
                 raise OutputPathError(f"--out {path}: is the input file {p}; refusing to overwrite it")
         except OSError:
             pass
+    if path.exists() or path.is_symlink():
+        _check_not_foreign(path, "the result file")
+        if not is_warpgran_result(path):
+            raise OutputPathError(f"--out {path}: exists and is not a warpgran result file; refusing to overwrite "
+                                  f"it (move it away or choose another --out)")
+    lock = path.with_name(path.name + ".lock")
+    if lock.exists() or lock.is_symlink():
+        _check_not_foreign(lock, "the lock file")
+        try:
+            with open(lock, "rb") as f:
+                head = f.read(OutputLock.MAX_BYTES + 1)
+        except OSError as e:
+            raise OutputPathError(f"--out {path}: the lock file {lock} cannot be read ({e.strerror or e})") from None
+        if lock.is_symlink() or len(head) > OutputLock.MAX_BYTES or (head and not head.startswith(b"pid ")):
+            raise OutputPathError(f"--out {path}: {lock} exists and is not a warpgran lock file; refusing to "
+                                  f"overwrite it")
+    rundir = RunDirectory(path)
+    if rundir.path.exists() or rundir.path.is_symlink():
+        if rundir.path.is_symlink() or not rundir.path.is_dir():
+            raise OutputPathError(f"--out {path}: {rundir.path} exists and is not a run directory; refusing to "
+                                  f"replace it")
+        rundir.check_names()
     anc = path.parent
     while not anc.exists():
         if anc.is_symlink() or anc == anc.parent:
@@ -221,6 +311,9 @@ class OutputLock:
     reuses. ``flock`` is local to a host on some network file systems: do not aim runs on two
     hosts at one result path.
     """
+
+    #: longest content of a lock file (one ``pid <pid> on <host>`` line); a longer file is not one
+    MAX_BYTES = 512
 
     def __init__(self, result_path: str | os.PathLike):
         result_path = Path(result_path)
@@ -293,6 +386,11 @@ def _first_difference(a: Mapping, b: Mapping, prefix: str = "") -> str | None:
     return None
 
 
+#: names a run directory may hold: its manifest and task files, and temporaries of either
+#: (``<name>.tmp<pid>.<hex>``, :func:`atomic_path`)
+RUNDIR_NAME = re.compile(r"(manifest\.json|task-\d{6}\.(ckpt|done)\.h5)(\.tmp\d+\.[0-9a-f]+)?")
+
+
 class RunDirectory:
     """The checkpoints of one run: ``<result file>.run/`` (``manifest.json``, per-task files).
 
@@ -353,6 +451,22 @@ class RunDirectory:
                                    f"({len(ta)} tasks there, {len(tb)} here; batch sizes depend on run.batch "
                                    f"and the device type): pass --set run.batch=N to match")
 
+    def foreign(self) -> list[Path]:
+        """Entries of the run directory that warpgran did not write: names other than
+        :data:`RUNDIR_NAME`, or anything but a regular file."""
+        if not self.path.is_dir():
+            return []
+        return [p for p in sorted(self.path.iterdir())
+                if not RUNDIR_NAME.fullmatch(p.name) or p.is_symlink() or not p.is_file()]
+
+    def check_names(self):
+        """Raise :class:`OutputPathError` naming the first foreign entry (:meth:`foreign`): the
+        directory is removed when the run ends, and temporaries are deleted at a resume."""
+        bad = self.foreign()
+        if bad:
+            raise OutputPathError(f"--out: {bad[0]} is not a warpgran file, and {self.path} is removed when the "
+                                  f"run ends; move it out of the run directory first")
+
     def task_path(self, task: int, kind: str) -> Path:
         return self.path / f"task-{task:06d}.{kind}.h5"
 
@@ -376,7 +490,7 @@ class RunDirectory:
 
     def remove_temporaries(self) -> list[Path]:
         """Delete half-written temporaries (``*.tmp*``) that a killed writer left; returns them."""
-        stale = [p for p in self.path.glob("*.tmp*") if p.is_file()]
+        stale = [p for p in self.path.glob("*.tmp*") if RUNDIR_NAME.fullmatch(p.name) and p.is_file()]
         for p in stale:
             p.unlink()
         return stale
