@@ -7,15 +7,21 @@ real interpreter exit code and stderr are checked too. Each case must:
 * exit with code 2 (a user mistake, docs/output.md),
 * print exactly one line ``warpgran.ensemble: error: ...`` that names the offending field,
   option or file (``needle``), and no traceback,
-* leave the directory as it found it: no result file, no run directory, lock or temporary.
+* leave the directory as it found it, byte for byte: no result file, run directory, lock or
+  temporary created, and every file that was there (a foreign file at ``--out``, a run
+  directory) unchanged.
 
 The cases stop before any simulation (most before Warp is initialised), so the module takes a
-few seconds.
+few seconds. ``ISSUE_20`` below are the cases of issue 20 ("refuse what cannot run before any
+work, never overwrite what is not ours"): values validation used to let through and the run
+then could not survive, and output paths that destroyed files that were not warpgran's.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
+import socket
 import subprocess
 import sys
 from dataclasses import dataclass, field
@@ -25,6 +31,7 @@ import pytest
 
 from warpgran import ensemble as ens
 from warpgran import io as wio
+from warpgran import preflight
 from warpgran.sweep import load_ensemble
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -141,9 +148,83 @@ CASES = [
     Case("rerun_without_resume", "--resume", setup="run_dir"),
 ]
 
+#: L = 20 (a free pair's d_max + diameter must stay below L/2) with a free pair and no sweep
+FREE = '[box]\nL = 20.0\n[inclusions]\nmode = "free"\n[run]\ndt = 5e-4\nrealisations = 2\ndevice = "cpu"\n'
+#: a bed (no inclusions: jumps on) in a small box
+BED = '[box]\nL = 8.0\n[run]\ndt = 5e-4\nrealisations = 2\ndevice = "cpu"\n'
+
+ISSUE_20 = [
+    # numbers against the integer, stored type or precision they feed
+    Case("seed_above_int64", "run.seed", args=["--set", "run.seed=9223372036854775808"]),
+    Case("seed_negative", "run.seed", args=["--set", "run.seed=-1"]),
+    Case("dt_too_few_steps_per_cycle", "run.dt", args=["--set", "run.dt=0.2"]),
+    Case("dt_rounds_away_in_float32", "run.dt", args=["--set", "run.dt=1e-6"]),
+    Case("float32_in_a_huge_box", "run.dt", BASE.replace("L = 8.0", "L = 5000.0").replace("[sweep]\n", "")
+         .replace('"inclusions.d" = [0.5, 1.0]\n', "")),
+    Case("cycles_overflow_the_step_count", "run.cycles", args=["--set", "run.cycles=9007199254740000"]),
+    Case("transient_above_its_bound", "run.transient_cycles", args=["--set", "run.transient_cycles=1152921504606846976"]),
+    Case("realisations_above_int32", "run.realisations", args=["--set", "run.realisations=2147483648"]),
+    Case("batch_above_int32", "run.batch", args=["--set", "run.batch=2147483648"]),
+    Case("relax_time_for_ever", "scene.relax_time", args=["--set", "scene.relax_time=1e300"]),
+    Case("melt_time_for_ever", "scene.melt_time", args=["--set", "scene.melt_time=1e12"]),
+    Case("melt_time_rounds_to_a_chunk", "scene.melt_time", args=["--set", "scene.melt_time=1e-4", "--set",
+                                                                 "grains.phi=0.7"]),
+    Case("blocks_above_bound", "measure.blocks", args=["--set", "measure.blocks=2097152"]),
+    Case("angle_bins_above_bound", "measure.angle_bins", FREE + "[measure]\nangle_bins = 5000\n"),
+    Case("msd_max_lag_above_int32", "measure.msd_max_lag", BED + "[measure]\nmsd_max_lag = 2147483648\n"),
+    Case("force_every_above_int32", "measure.force_every", args=["--set", "measure.force_every=1099511627776"]),
+    Case("field_every_above_int32", "measure.field_every", args=["--set", "measure.field_every=1099511627776"]),
+    Case("rebuild_every_above_int32", "neighbors.rebuild_every",
+         args=["--set", "neighbors.rebuild_every=1099511627776"]),
+    Case("box_above_bound", "box.L", args=["--set", "box.L=1e5"]),
+    # bins and cells from widths: an infinite or huge count
+    Case("landscape_bin_denormal", "measure.landscape_bin", FREE + "[measure]\nlandscape_bin = 1e-320\n"),
+    Case("jump_bin_tiny", "measure.jump_bin", BED + "[measure]\njump_bin = 1e-9\n"),
+    Case("profile_cell_tiny", "measure.profile_cell", args=["--set", "measure.profile_cell=1e-6"]),
+    Case("profile_width_beyond_box", "measure.profile_width", args=["--set", "measure.profile_width=100.0"]),
+    # physical magnitudes the neighbour list cannot follow
+    Case("drive_too_fast", "drive.A0", args=["--set", "drive.A0=100.0"]),
+    Case("noise_too_hot", "noise.Lambda_x", args=["--set", "noise.Lambda_x=1e6"]),
+    # sizes and memory (pre-flight): Warp's 2 GiB arrays, the task count, the memory available
+    Case("batch_array_over_2_gib", "run.batch", args=["--set", "run.realisations=1000000", "--set",
+                                                      "run.batch=1000000"]),
+    Case("blocks_array_over_2_gib", "measure.blocks", args=["--set", "measure.blocks=1048576", "--set",
+                                                            "run.realisations=1024", "--set", "run.batch=1024"]),
+    Case("too_many_tasks", "run.realisations", args=["--set", "run.realisations=2000000", "--set", "run.batch=1"]),
+    Case("task_over_host_memory_batch", "run.batch", args=["--set", "run.realisations=6000", "--set", "run.batch=6000"],
+         setup="small_memory"),
+    Case("task_over_host_memory_box", "box.L", BASE.replace("L = 8.0", "L = 400.0"), args=["--set", "run.batch=1"],
+         setup="small_memory"),
+    # time limits against the platform's clock (time.sleep overflows near 9.2e9 s)
+    Case("checkpoint_every_huge", "--checkpoint-every", args=["--checkpoint-every", "1e300"]),
+    Case("stop_grace_huge", "--stop-grace", args=["--stop-grace", "1e12"]),
+    Case("progress_every_huge", "--progress-every", args=["--progress-every", "1e10"]),
+    # never overwrite what is not ours
+    Case("out_empty", "--out", args=["--out", ""]),
+    Case("out_blank", "--out", args=["--out", " "]),
+    Case("out_foreign_file", "--out", args=["--out", "{tmp}/precious.h5"], setup="foreign_file"),
+    Case("out_foreign_hdf5", "--out", args=["--out", "{tmp}/precious.h5"], setup="foreign_hdf5"),
+    Case("out_dev_null", "/dev/null", args=["--out", "/dev/null"]),
+    Case("out_fifo", "FIFO", args=["--out", "{tmp}/fifo"], setup="fifo"),
+    Case("out_socket", "socket", args=["--out", "{tmp}/sock"], setup="socket"),
+    Case("out_dangling_link", "link to nothing", args=["--out", "{tmp}/link.h5"], setup="dangling_link"),
+    Case("out_link_to_foreign_file", "not a warpgran result", args=["--out", "{tmp}/link.h5"], setup="foreign_link"),
+    Case("lock_file_foreign", "r.h5.lock", setup="foreign_lock"),
+    Case("lock_file_a_directory", "r.h5.lock", setup="lock_dir"),
+    Case("run_dir_a_file", "r.h5.run", setup="run_dir_file"),
+    Case("run_dir_foreign_file", "notes.txt", setup="run_dir_foreign"),
+    Case("run_dir_foreign_temporary", "mydata.tmp", args=["--resume"], setup="run_dir_foreign_tmp"),
+    Case("run_dir_link", "link", args=["--resume"], setup="run_dir_link"),
+    # task files found before any work
+    Case("resume_checkpoint_of_another_config", "task-000000.ckpt.h5", args=["--resume"], setup="run_dir"),
+    Case("resume_task_beyond_the_layout", "task-000099.done.h5", args=["--resume"], setup="run_dir_extra_task"),
+]
+CASES += ISSUE_20
+
 #: the cases that also run through a real interpreter (each costs about 2 s of imports)
 SUBPROCESS = ["int_as_string", "unknown_key", "impossible_packing", "binary_garbage", "config_missing",
-              "out_under_a_file", "unknown_option", "resume_other_config"]
+              "out_under_a_file", "unknown_option", "resume_other_config",
+              "out_fifo", "too_many_tasks"]
 
 
 # ------------------------------------------------------------------ setups
@@ -161,7 +242,8 @@ def _read_only_dir(tmp: Path) -> Path:
 
 
 def _make_run_dir(cfg: Path, out: Path, damage: str | None = None):
-    """The run directory an interrupted run of ``cfg`` would have left (one checkpoint)."""
+    """The run directory an interrupted run of ``cfg`` would have left (one checkpoint, whose
+    fingerprint ``f`` matches no task: a ``--resume`` that reaches the task files refuses it)."""
     e = load_ensemble(cfg)
     tasks = ens.make_tasks([p.cfg.run.realisations for p in e.points], [p.cfg.run.batch for p in e.points])
     rd = wio.RunDirectory(out)
@@ -176,6 +258,16 @@ def _make_run_dir(cfg: Path, out: Path, damage: str | None = None):
     elif damage == "checkpoint":
         data = bytearray(ckpt.read_bytes())
         ckpt.write_bytes(bytes(data[: len(data) // 2]))  # truncated, as by a full disk or a kill mid-copy
+    elif damage == "extra_task":
+        ckpt.unlink()
+        wio.save_arrays(rd.task_path(99, "done"), {"bed_energies": [[1.0]]}, {"fingerprint": "f"})
+    elif damage == "foreign":
+        (rd.path / "notes.txt").write_text("my notes, not warpgran's")
+        ckpt.unlink()  # a manifest alone: a new run would replace the directory, notes and all
+    elif damage == "foreign_tmp":
+        (rd.path / "mydata.tmp").write_text("a temporary --resume would have deleted")
+    elif damage == "link":
+        (rd.path / "link").symlink_to(cfg)
 
 
 def _setup(case: Case, tmp: Path, cfg: Path, out: Path, monkeypatch) -> dict:
@@ -206,11 +298,40 @@ def _setup(case: Case, tmp: Path, cfg: Path, out: Path, monkeypatch) -> dict:
         _make_run_dir(cfg, out, damage="list")
     elif case.setup == "bad_checkpoint":
         _make_run_dir(cfg, out, damage="checkpoint")
+    elif case.setup in ("run_dir_extra_task", "run_dir_foreign", "run_dir_foreign_tmp", "run_dir_link"):
+        _make_run_dir(cfg, out, damage=case.setup[len("run_dir_"):])
+    elif case.setup == "small_memory":
+        # 64 MiB of host memory: the task's estimate must not fit (needs the in-process run)
+        if monkeypatch is not None:
+            monkeypatch.setattr(preflight, "available_host_memory", lambda: 64 * 2**20)
+    elif case.setup in ("foreign_file", "foreign_link"):
+        (tmp / "precious.h5").write_bytes(b"someone's data, not a warpgran result\n" * 100)
+        if case.setup == "foreign_link":
+            (tmp / "link.h5").symlink_to(tmp / "precious.h5")
+    elif case.setup == "foreign_hdf5":
+        import h5py
+
+        with h5py.File(tmp / "precious.h5", "w") as f:
+            f["data"] = [1.0, 2.0, 3.0]
+    elif case.setup == "fifo":
+        os.mkfifo(tmp / "fifo")
+    elif case.setup == "socket":
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.bind(str(tmp / "sock"))
+        subs["_socket"] = s  # kept open (and bound) for the case
+    elif case.setup == "dangling_link":
+        (tmp / "link.h5").symlink_to(tmp / "nowhere.h5")
+    elif case.setup == "foreign_lock":
+        (tmp / "r.h5.lock").write_text("a user's file that happens to end in .lock\n")
+    elif case.setup == "lock_dir":
+        (tmp / "r.h5.lock").mkdir()
+    elif case.setup == "run_dir_file":
+        (tmp / "r.h5.run").write_text("a user's file named like a run directory\n")
     return subs
 
 
 def _argv(case: Case, tmp: Path, cfg: Path, out: Path, subs: dict) -> list[str]:
-    subs = {"cfg": str(cfg), "out": str(out), "tmp": str(tmp), **subs}
+    subs = {"cfg": str(cfg), "out": str(out), "tmp": str(tmp), **{k: v for k, v in subs.items() if k[0] != "_"}}
     argv = [case.config_arg.format(**subs)]
     args = [a.format(**subs) for a in case.args]
     if "--out" not in args:
@@ -218,13 +339,21 @@ def _argv(case: Case, tmp: Path, cfg: Path, out: Path, subs: dict) -> list[str]:
     return argv + args + ["--no-figure", "--quiet"]
 
 
-def _tree(tmp: Path) -> dict[str, int]:
+def _tree(tmp: Path) -> dict[str, str]:
+    """Every entry below ``tmp``: a regular file's SHA-256 (byte for byte), a link's target, or
+    the kind of anything else (never opened: a FIFO would block)."""
     out = {}
     for p in sorted(tmp.rglob("*")):
+        key = str(p.relative_to(tmp))
         try:
-            out[str(p.relative_to(tmp))] = p.stat().st_size if p.is_file() else -1
+            if p.is_symlink():
+                out[key] = "link -> " + os.readlink(p)
+            elif p.is_file():
+                out[key] = hashlib.sha256(p.read_bytes()).hexdigest()
+            else:
+                out[key] = "dir" if p.is_dir() else f"mode {p.stat().st_mode:o}"
         except OSError:
-            out[str(p.relative_to(tmp))] = -2
+            out[key] = "unreadable"
     return out
 
 
@@ -237,7 +366,7 @@ def _check(case: Case, rc: int, stderr: str, before: dict, tmp: Path, out: Path)
     # anything else on stderr is Warp's own start-up notice (no CUDA driver on this machine)
     assert all(ln in err or ln.startswith("Warp") for ln in lines), stderr
     assert case.needle in err[0], f"{case.needle!r} not named in: {err[0]}"
-    assert not out.exists() or out.is_dir()
+    assert not out.exists() or out.is_dir() or case.setup in ("run_dir_file",)
     assert _tree(tmp) == before, "files were created or changed"
 
 
@@ -265,6 +394,11 @@ def _prepare(case, tmp, monkeypatch):
 def test_at_least_thirty_distinct_cases():
     assert len({c.name for c in CASES}) == len(CASES) >= 30
     assert set(SUBPROCESS) <= {c.name for c in CASES}
+
+
+def test_issue_20_adds_at_least_forty_cases():
+    assert len({c.name for c in ISSUE_20}) == len(ISSUE_20) >= 40
+    assert len(CASES) - len(ISSUE_20) == 69  # the cases before issue 20
 
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: c.name)

@@ -56,7 +56,8 @@ Test hooks (environment variables, for the test suite only):
 * ``WARPGRAN_TEST_FAIL_RANK=r``: rank ``r`` raises ``RuntimeError`` before its first task.
 * ``WARPGRAN_TEST_INTERRUPT_AFTER=k``: a rank raises after writing its ``k``-th checkpoint, as
   if the job had been killed (the run directory stays for ``--resume``).
-* ``WARPGRAN_TEST_SIGTERM_AFTER=k``: a rank sends itself SIGTERM after its ``k``-th cycle.
+* ``WARPGRAN_TEST_SIGTERM_AFTER=k``: a rank sends itself SIGTERM after its ``k``-th cycle
+  (``WARPGRAN_TEST_SIGNAL=SIGINT``, say, sends that signal instead).
 * ``WARPGRAN_NO_MPI=1``: do not import mpi4py; run on one rank (as without MPI installed).
 
 This is the only module that imports MPI (lazily); the physics modules never do.
@@ -668,7 +669,7 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
         now = time.monotonic()
         hooks["cycles_run"] = hooks.get("cycles_run", 0) + 1
         if hooks.get("self_signal") and hooks["cycles_run"] == hooks["self_signal"]:
-            os.kill(os.getpid(), signal.SIGTERM)  # delivered by the OS, to the handler below
+            os.kill(os.getpid(), hooks["self_signal_number"])  # delivered by the OS, to the handler below
         stop = "stop" in hooks  # a stop signal checkpoints at once, whatever checkpoint_every
         if not m.finished and (stop or now - last_ckpt >= checkpoint_every):
             wio.save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
@@ -958,7 +959,8 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     messenger = _Messenger(comm, progress)
     hooks.update({"rank": rank, "checkpoints": 0, "progress_every": args.progress_every, "heartbeat": not args.quiet,
                   "interrupt_after": int(os.environ.get("WARPGRAN_TEST_INTERRUPT_AFTER", "0") or 0),
-                  "self_signal": int(os.environ.get("WARPGRAN_TEST_SIGTERM_AFTER", "0") or 0)})
+                  "self_signal": int(os.environ.get("WARPGRAN_TEST_SIGTERM_AFTER", "0") or 0),
+                  "self_signal_number": getattr(signal, os.environ.get("WARPGRAN_TEST_SIGNAL", "SIGTERM"))})
     fail_rank = os.environ.get("WARPGRAN_TEST_FAIL_RANK")
     if fail_rank is not None and fail_rank.strip() != "" and int(fail_rank) == rank:
         raise RuntimeError(f"test hook WARPGRAN_TEST_FAIL_RANK={rank}: rank {rank} fails on purpose")

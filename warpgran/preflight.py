@@ -230,8 +230,13 @@ def check_sizes(cfg: Config, batch: int, label: str = "") -> Estimate:
     est = estimate(cfg, batch)
     big = est.largest("device")
     if big.nbytes > MAX_ARRAY_BYTES or any(d > INT32_MAX for x in est.needs if x.where == "device" for d in x.shape):
-        raise ConfigError(f"{label}{big.driver} = {_value(cfg, big.driver, R)}: the task's array {big.name!r} "
-                          f"would be {_gib(big.nbytes)}, expected below 2 GiB (Warp's int32 offsets)")
+        lead, extra = f"{big.driver} = {_value(cfg, big.driver, R)}", ""
+        if big.driver != "run.batch" and R > 1 and big.shape[0] == R and big.nbytes // R <= MAX_ARRAY_BYTES:
+            # one realisation's share fits: the batch is what makes it too large
+            lead = f"run.batch = {_value(cfg, 'run.batch', R)}"
+            extra = f" ({R} realisations x the size {big.driver} = {_value(cfg, big.driver, R)} sets)"
+        raise ConfigError(f"{label}{lead}: the task's array {big.name!r}{extra} would be {_gib(big.nbytes)}, "
+                          f"expected below 2 GiB (Warp's int32 offsets)")
     return est
 
 
@@ -303,7 +308,7 @@ def check_memory(est: Estimate, cfg: Config, device: str, host_share: int = 1, d
             raise ConfigError(f"{label}{key} = {_value(cfg, key, est.batch)}: a task of {est.batch} realisation(s) x "
                               f"{est.particles} particles needs about {_gib(need)} of {what} memory, "
                               f"{_gib(free)} available{shared} (at most {USABLE_FRACTION:.0%} of it used); "
-                              f"lower run.batch or the size {key} sets")
+                              f"lower run.batch{'' if key == 'run.batch' else ', or the size ' + key + ' sets'}")
 
 
 def check(cfg: Config, batch: int, device: str, host_share: int = 1, device_share: int = 1,
