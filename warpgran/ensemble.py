@@ -1079,11 +1079,11 @@ def figure(result: str | os.PathLike, path: str | os.PathLike | None = None) -> 
     except ImportError:
         log.warning("matplotlib is not installed: no figure")
         return None
-    sweep = wio.read_sweep(result)
     path = Path(path) if path else result.with_suffix(".png")
     if (path.exists() or path.is_symlink()) and not wio.is_warpgran_png(path):
         log.warning("no figure: %s exists and is not a warpgran figure; not overwriting it", path)
         return None
+    sweep = wio.read_sweep(result)
     fig = None
     if set(sweep) <= PAPER_FORCE_KEYS:
         fig = _paper_force_figure(result, len(sweep["inclusions.d"]))
