@@ -13,8 +13,12 @@ What happens, in order (every rank runs the same steps; ``rank`` 0 also writes):
    every point; an error on any rank stops every rank before any work, with one line on stderr
    and exit code 2, and no file is written.
 2. Each rank picks its device (:func:`device_for_rank`: ``cuda:<local rank % GPUs>``).
-3. Rank 0 fixes the task list: task = (sweep point, batch of consecutive realisation indices),
-   batches of ``run.batch`` realisations (0 = :func:`auto_batch` for rank 0's device); tasks are
+3. Rank 0 fixes the batch sizes: ``run.batch`` realisations (0 = :func:`auto_batch` for rank
+   0's device). Every rank then runs the pre-flight (:mod:`warpgran.preflight`) of each point's
+   largest task on its own device: counts, array sizes against Warp's 2 GiB limit, and memory
+   against what its host (shared by the ranks on it) or GPU has free; the task count against
+   :data:`MAX_TASKS`. A failure anywhere is one line and exit code 2 on every rank, before any
+   file is written. Then the task list: task = (sweep point, batch of consecutive realisation indices); tasks are
    numbered point by point, batches in realisation order, and spread over the ranks by their
    work (:func:`assign_tasks`, longest first to the least loaded rank). Every realisation's trajectory depends only on
    ``(config, realisation index)`` (see :mod:`warpgran.simulation`), never on its rank or batch.
@@ -30,8 +34,9 @@ What happens, in order (every rank runs the same steps; ``rank`` 0 also writes):
    (bitwise on the same device type). Rank 0 writes the HDF5 file (:mod:`warpgran.io`)
    atomically, draws a figure where the sweep has ``inclusions.d``, and removes the run dir.
 
-Failures: a user mistake (bad config, mismatched ``--resume``, an output path that cannot be
-written, a result path that another run holds, a damaged checkpoint at ``--resume``) is one line
+Failures: a user mistake (bad config, a task that cannot fit, mismatched ``--resume``, an output
+path that cannot be written or holds something that is not warpgran's, a result path that
+another run holds, a damaged, foreign or mismatched task file at ``--resume``) is one line
 on stderr and exit code 2, before any work; an exception on any rank (:class:`~warpgran.simulation.SimulationError` as one line,
 others with a traceback) calls ``COMM_WORLD.Abort(1)`` when there is more than one rank, which
 ends every rank within seconds instead of leaving them waiting in a collective. An ``OSError``
@@ -40,9 +45,13 @@ tasks stay in the run directory until the result file is written, so ``--resume`
 failure (a killed rank, a full disk while writing the result) recomputes none of them.
 
 Stop signals (:data:`STOP_SIGNALS`: SIGTERM, as SLURM sends at its time limit or on pre-emption,
-and SIGUSR1): a rank finishes the cycle it is in, checkpoints its running task, and exits with
-128 + the signal number (143 for SIGTERM) and one line on stderr; no result file is written and
-``--resume`` continues to the same bits. With several ranks the first one stopped waits
+SIGUSR1, and SIGINT, Ctrl-C): a rank finishes the cycle it is in, checkpoints its running task, and exits with
+128 + the signal number (143 for SIGTERM, 130 for SIGINT) and one line on stderr; no result file is written and
+``--resume`` continues to the same bits. Where there is no state worth a checkpoint yet (the
+device start-up, the kernels' warm-up, building and relaxing a task's scenes, a task's first
+cycle) the rank stops at once instead, within seconds (:func:`_interruptible`): a relaxation
+can take far longer than a cycle. A long relaxation logs a heartbeat every
+``--progress-every`` seconds. With several ranks the first one stopped waits
 ``--stop-grace`` seconds (:data:`STOP_GRACE_S` by default) for the others (``mpirun`` and ``srun``
 signal every rank), then ends the job; ranks without work wait at a final barrier, where the
 handlers still hold. So a run stopped this way loses at most one cycle per rank, not
