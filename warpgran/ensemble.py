@@ -747,11 +747,11 @@ def _work_left(rundir: wio.RunDirectory, tasks: Sequence[Task], cycles: Sequence
 MAX_TASKS = 999_999
 
 
-def _preflight(ens: Ensemble, batches: Sequence[int], device: str, comm) -> str | None:
+def _preflight(ens: Ensemble, batches: Sequence[int], device: str, comm, notes: list) -> str | None:
     """This rank's pre-flight (:mod:`warpgran.preflight`) of every point's largest task on its
     ``device``, with the host's memory shared by the ranks on it and a GPU's by the ranks using
-    it; also the task count against :data:`MAX_TASKS`. The first error as one line, else None.
-    Collective (every rank calls it)."""
+    it; also the task count against :data:`MAX_TASKS`. The first error as one line, else None
+    (and the estimate appended to ``notes``, for the log). Collective (every rank calls it)."""
     from . import preflight
 
     places = comm.allgather((platform.node(), device))
@@ -763,12 +763,18 @@ def _preflight(ens: Ensemble, batches: Sequence[int], device: str, comm) -> str 
         return (f"run.realisations = {cfg.run.realisations}: {n_tasks} tasks of run.batch = {batches[0]}"
                 f"{' (auto)' if cfg.run.batch == 0 else ''} realisations, expected at most {MAX_TASKS} (the run "
                 f"directory names tasks with six digits); raise run.batch")
+    host = dev = 0
     for p, b in zip(ens.points, batches):
         label = f"[sweep] point {p.index} ({p.label}): " if ens.sweep else ""
         try:
-            preflight.check(p.cfg, min(b, p.cfg.run.realisations), device, host_share, device_share, label)
+            est = preflight.check(p.cfg, min(b, p.cfg.run.realisations), device, host_share, device_share, label)
         except ConfigError as e:
             return str(e)
+        cpu = not device.startswith("cuda")
+        host = max(host, est.host_bytes + (est.device_bytes if cpu else 0))
+        dev = max(dev, 0 if cpu else est.device_bytes)
+    notes.append(f"largest task about {host / 2**20:.3g} MiB of host memory"
+                 + (f" and {dev / 2**20:.3g} MiB on {device}" if dev else ""))
     return None
 
 
@@ -902,7 +908,8 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     batches = comm.bcast(batches)
     # pre-flight on every rank, before the task list is even built (a count of 2^31 tasks would
     # take all memory): counts, array sizes and memory of each point's largest task
-    err = _agree(comm, _preflight(ens, batches, device, comm))
+    notes: list[str] = []
+    err = _agree(comm, _preflight(ens, batches, device, comm, notes))
     if err:
         raise _UsageError(err)
     tasks = make_tasks([p.cfg.run.realisations for p in pts], batches)
@@ -953,8 +960,9 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     left = _work_left(rundir, tasks, cycles) if rank == 0 and resumed_run else None
     left = comm.bcast(left)
     mine = assign_tasks([c * f for c, f in zip(costs, left)] if left else costs, rank, size)
-    log.info("%d sweep point(s), %d task(s) on %d rank(s); batches %s; devices %s; result %s",
-             len(pts), len(tasks), size, sorted(set(batches)), sorted({d[0] for d in devices or [(device,)]}), out)
+    log.info("%d sweep point(s), %d task(s) on %d rank(s); batches %s; devices %s; result %s; %s",
+             len(pts), len(tasks), size, sorted(set(batches)), sorted({d[0] for d in devices or [(device,)]}), out,
+             "; ".join(notes))
     if rank == 0 and size > 1:
         with _interruptible(hooks, "stopped while compiling the kernels, before any task started"):
             _warm_up(pts, device)
