@@ -3,12 +3,15 @@ and the helpers behind the output-path checks. The command-line cases (one line,
 nothing written) are in tests/test_bad_input.py; these tests check the numbers under them.
 
 No simulation runs here: a Simulation is built without its relaxation and no kernel is launched,
-so the module takes about a second.
+so the module takes about a second, plus one tiny run (a few seconds) for the final write.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import sys
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -16,6 +19,7 @@ import pytest
 import warp as wp
 
 from conftest import tiny
+from test_ensemble import TINY, _main
 from warpgran import io as wio
 from warpgran import preflight
 from warpgran.config import ConfigError, MIN_STEP_ULPS, load_config, min_dt_float32
@@ -166,3 +170,18 @@ def test_figure_does_not_overwrite_a_foreign_png(tmp_path):
     before = png.read_bytes()
     assert ens.figure(result) is None
     assert png.read_bytes() == before
+
+
+def test_undecodable_names_do_not_fail_the_final_write(tmp_path, monkeypatch):
+    # a result path, an argument and an author name in another encoding than UTF-8 (Python keeps
+    # such bytes as surrogates): the result file's string attributes used to raise
+    # UnicodeEncodeError after all the work, and every --resume again; now they are escaped
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(TINY.format(cycles=1).replace('[0.5, 1.0]', '[0.5]'))
+    out = Path(os.fsdecode(bytes(tmp_path) + b"/\xffr.h5"))
+    monkeypatch.setattr(sys, "argv", ["warpgran.ensemble", str(cfg), "--out", str(out)])
+    monkeypatch.setenv("WARPGRAN_AUTHOR", os.fsdecode(b"caf\xe9"))
+    assert _main([cfg, "--out", out], monkeypatch) == 0
+    with h5py.File(out) as f:
+        assert f["run"].attrs["command"].endswith("--out " + str(tmp_path) + "/\\xffr.h5")
+        assert f["h5md/author"].attrs["name"] == "caf\\xe9"

@@ -557,6 +557,13 @@ def versions() -> dict[str, str]:
             "h5py": h5py.__version__, "hdf5": h5py.version.hdf5_version, "python": platform.python_version()}
 
 
+def utf8_text(text: str) -> str:
+    """``text`` as valid UTF-8 for an HDF5 string: bytes that the OS handed over undecodable (a
+    file name or argument in another encoding, kept by Python as surrogates) become ``\\xNN``
+    escapes, instead of failing the result file's write after all the work (issue 20)."""
+    return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+
+
 def _str_array(values) -> np.ndarray:
     return np.array([str(v) for v in values], dtype=_STR)
 
@@ -613,7 +620,7 @@ def write_results(path: str | os.PathLike, *, ensemble_text: str, sweep: Mapping
             h = f.create_group("h5md")
             h.attrs["version"] = np.asarray(H5MD_VERSION, dtype=np.int32)
             a = h.create_group("author")
-            a.attrs["name"] = author or os.environ.get("WARPGRAN_AUTHOR") or _user()
+            a.attrs["name"] = utf8_text(author or os.environ.get("WARPGRAN_AUTHOR") or _user())
             c = h.create_group("creator")
             c.attrs["name"] = "warpgran"
             c.attrs["version"] = versions.get("warpgran", "")
