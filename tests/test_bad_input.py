@@ -182,6 +182,9 @@ ISSUE_20 = [
     Case("jump_bin_tiny", "measure.jump_bin", BED + "[measure]\njump_bin = 1e-9\n"),
     Case("profile_cell_tiny", "measure.profile_cell", args=["--set", "measure.profile_cell=1e-6"]),
     Case("profile_width_beyond_box", "measure.profile_width", args=["--set", "measure.profile_width=100.0"]),
+    # sampling intervals the accumulators refused only when a task started, after its relaxation
+    Case("field_every_not_a_rebuild_multiple", "measure.field_every", args=["--set", "measure.field_every=7"]),
+    Case("landscape_every_not_a_rebuild_multiple", "measure.landscape_every", FREE + "[measure]\nlandscape_every = 7\n"),
     # physical magnitudes the neighbour list cannot follow
     Case("drive_too_fast", "drive.A0", args=["--set", "drive.A0=100.0"]),
     Case("noise_too_hot", "noise.Lambda_x", args=["--set", "noise.Lambda_x=1e6"]),

@@ -156,7 +156,7 @@ def estimate(cfg: Config, batch: int, overlap: bool = False) -> Estimate:
     from .analysis import jump_geometry, landscape_geometry, msd_lags, profile_geometry
     from .neighbors import grid_dim, layers_per_realisation, max_neighbors, rebuild_interval
     from .observables import (BedEnergies, Jumps, PairForces, PairLandscape, Profiles, bed_series_every,
-                              enabled_accumulators, field_every)
+                              enabled_accumulators, field_every, landscape_every)
 
     R, n_incl = int(batch), cfg.n_inclusions
     n = cfg.n_grains + n_incl
@@ -185,7 +185,7 @@ def estimate(cfg: Config, batch: int, overlap: bool = False) -> Estimate:
                  Need(f"list {b}: nbr", (max_neighbors(cfg), P), 4, drv), Need(f"list {b}: order", (P,), 4, drv)]
     acc = enabled_accumulators(cfg)
     m = cfg.measure
-    if BedEnergies in acc:
+    if BedEnergies in acc:  # field_every raises ConfigError where the accumulator would, after the relaxation
         total = (cfg.run.transient_cycles + cfg.run.cycles) * spc
         series = int(total // bed_series_every(cfg, field_every(cfg, S))) + 1
         need += [Need("bed: mass", (P,), 8, drv), Need("bed: acc", (R, len(BED_COLUMNS)), 8, drv),
@@ -194,6 +194,7 @@ def estimate(cfg: Config, batch: int, overlap: bool = False) -> Estimate:
         need += [Need("pair: acc", (R, len(PAIR_COLUMNS)), 8, drv),
                  Need("pair: blocks", (R, m.blocks, len(PAIR_BLOCK_COLUMNS)), 8, "measure.blocks")]
     if PairLandscape in acc:
+        landscape_every(cfg, S)  # raises ConfigError where the accumulator would, after the relaxation
         geo = landscape_geometry(cfg.box.L, m.landscape_bin)
         need += [Need("landscape: hist", (geo["nb"], geo["nb"]), 8, "measure.landscape_bin"),
                  Need("landscape: polar", (R, geo["n_r"] + 1, m.angle_bins), 8, "measure.angle_bins")]
