@@ -19,7 +19,7 @@ import pytest
 import warp as wp
 
 from conftest import tiny
-from test_ensemble import TINY, _main
+from test_ensemble import TINY, _error_lines, _main, _run, needs_mpirun
 from warpgran import io as wio
 from warpgran import preflight
 from warpgran.config import ConfigError, MIN_STEP_ULPS, load_config, min_dt_float32
@@ -185,3 +185,18 @@ def test_undecodable_names_do_not_fail_the_final_write(tmp_path, monkeypatch):
     with h5py.File(out) as f:
         assert f["run"].attrs["command"].endswith("--out " + str(tmp_path) + "/\\xffr.h5")
         assert f["h5md/author"].attrs["name"] == "caf\\xe9"
+
+
+@pytest.mark.mpi
+@needs_mpirun
+def test_preflight_refusal_under_mpirun_is_one_line_on_every_rank(tmp_path):
+    # the pre-flight is collective (allgather of every rank's host and device, then of its
+    # error): two ranks refuse together, exit 2 and one line (rank 0's), nothing written
+    cfg = tmp_path / "big.toml"
+    cfg.write_text(TINY.format(cycles=1))
+    out = tmp_path / "big.h5"
+    p, _ = _run([cfg, "--out", out, "--set", "run.realisations=1000000", "--set", "run.batch=1000000"], n=2)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    lines = _error_lines(p.stderr)
+    assert len(lines) == 1 and "run.batch = 1000000" in lines[0] and "2 GiB" in lines[0], p.stderr
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["big.toml"]
