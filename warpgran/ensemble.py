@@ -13,8 +13,12 @@ What happens, in order (every rank runs the same steps; ``rank`` 0 also writes):
    every point; an error on any rank stops every rank before any work, with one line on stderr
    and exit code 2, and no file is written.
 2. Each rank picks its device (:func:`device_for_rank`: ``cuda:<local rank % GPUs>``).
-3. Rank 0 fixes the task list: task = (sweep point, batch of consecutive realisation indices),
-   batches of ``run.batch`` realisations (0 = :func:`auto_batch` for rank 0's device); tasks are
+3. Rank 0 fixes the batch sizes: ``run.batch`` realisations (0 = :func:`auto_batch` for rank
+   0's device). Every rank then runs the pre-flight (:mod:`warpgran.preflight`) of each point's
+   largest task on its own device: counts, array sizes against Warp's 2 GiB limit, and memory
+   against what its host (shared by the ranks on it) or GPU has free; the task count against
+   :data:`MAX_TASKS`. A failure anywhere is one line and exit code 2 on every rank, before any
+   file is written. Then the task list: task = (sweep point, batch of consecutive realisation indices); tasks are
    numbered point by point, batches in realisation order, and spread over the ranks by their
    work (:func:`assign_tasks`, longest first to the least loaded rank). Every realisation's trajectory depends only on
    ``(config, realisation index)`` (see :mod:`warpgran.simulation`), never on its rank or batch.
@@ -30,8 +34,9 @@ What happens, in order (every rank runs the same steps; ``rank`` 0 also writes):
    (bitwise on the same device type). Rank 0 writes the HDF5 file (:mod:`warpgran.io`)
    atomically, draws a figure where the sweep has ``inclusions.d``, and removes the run dir.
 
-Failures: a user mistake (bad config, mismatched ``--resume``, an output path that cannot be
-written, a result path that another run holds, a damaged checkpoint at ``--resume``) is one line
+Failures: a user mistake (bad config, a task that cannot fit, mismatched ``--resume``, an output
+path that cannot be written or holds something that is not warpgran's, a result path that
+another run holds, a damaged, foreign or mismatched task file at ``--resume``) is one line
 on stderr and exit code 2, before any work; an exception on any rank (:class:`~warpgran.simulation.SimulationError` as one line,
 others with a traceback) calls ``COMM_WORLD.Abort(1)`` when there is more than one rank, which
 ends every rank within seconds instead of leaving them waiting in a collective. An ``OSError``
@@ -40,9 +45,13 @@ tasks stay in the run directory until the result file is written, so ``--resume`
 failure (a killed rank, a full disk while writing the result) recomputes none of them.
 
 Stop signals (:data:`STOP_SIGNALS`: SIGTERM, as SLURM sends at its time limit or on pre-emption,
-and SIGUSR1): a rank finishes the cycle it is in, checkpoints its running task, and exits with
-128 + the signal number (143 for SIGTERM) and one line on stderr; no result file is written and
-``--resume`` continues to the same bits. With several ranks the first one stopped waits
+SIGUSR1, and SIGINT, Ctrl-C): a rank finishes the cycle it is in, checkpoints its running task, and exits with
+128 + the signal number (143 for SIGTERM, 130 for SIGINT) and one line on stderr; no result file is written and
+``--resume`` continues to the same bits. Where there is no state worth a checkpoint yet (the
+device start-up, the kernels' warm-up, building and relaxing a task's scenes, a task's first
+cycle) the rank stops at once instead, within seconds (:func:`_interruptible`): a relaxation
+can take far longer than a cycle. A long relaxation logs a heartbeat every
+``--progress-every`` seconds. With several ranks the first one stopped waits
 ``--stop-grace`` seconds (:data:`STOP_GRACE_S` by default) for the others (``mpirun`` and ``srun``
 signal every rank), then ends the job; ranks without work wait at a final barrier, where the
 handlers still hold. So a run stopped this way loses at most one cycle per rank, not
@@ -56,7 +65,8 @@ Test hooks (environment variables, for the test suite only):
 * ``WARPGRAN_TEST_FAIL_RANK=r``: rank ``r`` raises ``RuntimeError`` before its first task.
 * ``WARPGRAN_TEST_INTERRUPT_AFTER=k``: a rank raises after writing its ``k``-th checkpoint, as
   if the job had been killed (the run directory stays for ``--resume``).
-* ``WARPGRAN_TEST_SIGTERM_AFTER=k``: a rank sends itself SIGTERM after its ``k``-th cycle.
+* ``WARPGRAN_TEST_SIGTERM_AFTER=k``: a rank sends itself SIGTERM after its ``k``-th cycle
+  (``WARPGRAN_TEST_SIGNAL=SIGINT``, say, sends that signal instead).
 * ``WARPGRAN_NO_MPI=1``: do not import mpi4py; run on one rank (as without MPI installed).
 
 This is the only module that imports MPI (lazily); the physics modules never do.
@@ -65,6 +75,7 @@ This is the only module that imports MPI (lazily); the physics modules never do.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
@@ -87,6 +98,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from . import __version__
 from . import io as wio
 from .config import ConfigError, load_config
 from .sweep import Ensemble, load_ensemble
@@ -126,8 +138,12 @@ class _Stopped(RuntimeError):
 
 #: signals that stop a run cleanly: checkpoint the running task at the end of its cycle, exit
 #: 128 + signal number. SIGTERM is what SLURM (at the time limit or on pre-emption), mpirun and
-#: kill send; SIGUSR1 is for ``#SBATCH --signal=USR1@<seconds>``, a warning before the limit.
-STOP_SIGNALS = ("SIGTERM", "SIGUSR1")
+#: kill send; SIGUSR1 is for ``#SBATCH --signal=USR1@<seconds>``, a warning before the limit;
+#: SIGINT is Ctrl-C (exit 130), which would otherwise lose the cycles since the last checkpoint.
+STOP_SIGNALS = ("SIGTERM", "SIGUSR1", "SIGINT")
+#: largest value of a seconds option: ``time.sleep`` raises OverflowError from about 9.2e9 s
+#: (2^63 ns, the platform's clock type) on Linux; 1e9 s (31 years) is "never" for any run
+MAX_SECONDS = 1.0e9
 #: default of ``--stop-grace``: with several ranks, the first one stopped waits this long [s]
 #: before ending the job (MPI_Abort), so that ranks signalled with it finish their cycle and
 #: checkpoint too
@@ -135,9 +151,14 @@ STOP_GRACE_S = 10.0
 
 
 class _StopSignals:
-    """Install handlers for :data:`STOP_SIGNALS` that only record the signal in ``hooks["stop"]``;
+    """Install handlers for :data:`STOP_SIGNALS` that record the signal in ``hooks["stop"]``;
     the old handlers come back on exit (the ensemble also runs inside other programs and tests).
-    Outside the main thread signals cannot be caught, and nothing is installed."""
+    Outside the main thread signals cannot be caught, and nothing is installed.
+
+    Inside an :func:`_interruptible` phase (``hooks["interruptible"]`` set: device start-up,
+    module warm-up, building and relaxing a task's scenes, its first cycle) there is no state
+    worth a checkpoint, and the handler raises :class:`_Stopped` at once instead of waiting for a
+    cycle end that may be far away; Python runs it between two Warp launches, within seconds."""
 
     def __init__(self, hooks: dict):
         self.hooks, self.old = hooks, {}
@@ -152,11 +173,57 @@ class _StopSignals:
 
     def _record(self, signum, frame):
         self.hooks.setdefault("stop", signum)
+        what = self.hooks.get("interruptible")
+        if what:
+            self.hooks["interruptible"] = None  # raise once; a second signal only records
+            raise _Stopped(self.hooks["stop"], what)
 
     def __exit__(self, *exc):
         for sig, old in self.old.items():
             # None: the old handler was not installed from Python (embedded use); give back the default
             signal.signal(sig, signal.SIG_DFL if old is None else old)
+        return False
+
+
+@contextlib.contextmanager
+def _interruptible(hooks: dict, what: str):
+    """A phase without state worth a checkpoint: a stop signal raises :class:`_Stopped` (``what``
+    says where) at once, also one that came before the phase began (see :class:`_StopSignals`)."""
+    if "stop" in hooks:
+        raise _Stopped(hooks["stop"], what)
+    hooks["interruptible"] = what
+    try:
+        yield
+    finally:
+        hooks["interruptible"] = None
+
+
+class _Heartbeat:
+    """While a long phase without cycles runs (building and relaxing a task's scenes, which
+    includes the first compilation of the kernels), log ``message`` and the seconds so far every
+    ``every`` seconds from a daemon thread (Warp's launches release the GIL)."""
+
+    def __init__(self, message: str, every: float, enabled: bool = True):
+        self.message, self.every, self.enabled = message, every, enabled
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.t0 = time.monotonic()
+
+    def _beat(self):
+        while not self._stop.wait(self.every):
+            log.info("%s: %s so far", self.message, _fmt_time(time.monotonic() - self.t0))
+
+    def __enter__(self):
+        if self.enabled:
+            log.debug("%s", self.message)
+            self._thread = threading.Thread(target=self._beat, name="warpgran-heartbeat", daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
         return False
 
 
@@ -688,8 +755,6 @@ def _run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: wio.RunDirecto
 
     ``cfgs[p]`` is the config of sweep point p.
     """
-    from .observables import Measurement
-
     tasks = batch.tasks
     ids = tuple(t.id for t in tasks)
     cfg = cfgs[tasks[0].point]
@@ -713,7 +778,7 @@ def _run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: wio.RunDirecto
     if len(tasks) > 1:
         slots = [cfgs[t.point] for t in tasks for _ in range(t.size)]
     indices = [i for t in tasks for i in t.indices]
-    m = Measurement(cfg, indices, device=device, slot_configs=slots)  # builds the scenes and relaxes them
+    m = _build_measurement(batch, cfg, indices, slots, device, hooks)  # builds the scenes and relaxes them
     ckpt = rundir.task_path(tasks[0].id, "ckpt")
     wall_before = 0.0
     resumed = False
@@ -728,13 +793,14 @@ def _run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: wio.RunDirecto
         messenger.send(("cycles", ids, m.cycles_done, False, m.cycles_done), force=True)
     last_ckpt = time.monotonic()
     while not m.finished:
-        m.advance(1)
+        with _first_cycle(hooks, batch, m, resumed):
+            m.advance(1)
         messenger.send(("cycles", ids, m.cycles_done, False, None))
         messenger.poll()
         now = time.monotonic()
         hooks["cycles_run"] = hooks.get("cycles_run", 0) + 1
         if hooks.get("self_signal") and hooks["cycles_run"] == hooks["self_signal"]:
-            os.kill(os.getpid(), signal.SIGTERM)  # delivered by the OS, to the handler below
+            os.kill(os.getpid(), hooks["self_signal_number"])  # delivered by the OS, to the handler below
         stop = "stop" in hooks  # a stop signal checkpoints at once, whatever checkpoint_every
         if not m.finished and (stop or now - last_ckpt >= checkpoint_every):
             wio.save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
@@ -771,6 +837,30 @@ def _batch_name(batch: Batch, short: bool = False) -> str:
             f"{t.first}-{t.stop - 1} of each)")
 
 
+def _build_measurement(batch: Batch, cfg, indices: Sequence[int], slots, device: str, hooks: dict):
+    """``Measurement(cfg, indices, device, slot_configs=slots)`` (it builds and relaxes the
+    scenes) as a phase that a stop signal ends at once (nothing to checkpoint yet) and that logs
+    a heartbeat."""
+    from .observables import Measurement
+
+    name = _batch_name(batch, short=True)
+    what = f"{name} stopped while building and relaxing its scenes (nothing to checkpoint yet)"
+    beat = _Heartbeat(f"{name}: building and relaxing {batch.size} realisation(s) (melt up to "
+                      f"{cfg.scene.melt_time:g} tau, relaxation up to {cfg.scene.relax_time:g} tau)",
+                      hooks.get("progress_every", 30.0), enabled=hooks.get("heartbeat", False))
+    with _interruptible(hooks, what), beat:
+        return Measurement(cfg, indices, device=device, slot_configs=slots)
+
+
+def _first_cycle(hooks: dict, batch: Batch, m, resumed: bool):
+    """The first cycle of a batch that did not resume is a phase a stop signal ends at once: its
+    state is the relaxed one, which a rerun rebuilds exactly."""
+    if resumed or m.cycles_done:
+        return contextlib.nullcontext()
+    return _interruptible(hooks, f"{_batch_name(batch, short=True)} stopped in its first cycle "
+                                 f"(nothing to checkpoint yet)")
+
+
 def _work_left(rundir: wio.RunDirectory, batches: Sequence[Batch], cycles: Sequence[int]) -> list[float]:
     """Fraction of each batch still to run at a resume: 0 when all its tasks are done, 1 - cycles
     done / ``cycles`` of its points (transient included) with a checkpoint, 1 otherwise (the
@@ -787,6 +877,68 @@ def _work_left(rundir: wio.RunDirectory, batches: Sequence[Batch], cycles: Seque
             done = None
         out.append(1.0 if done is None else max(0.0, 1.0 - done / cycles[b.tasks[0].point]))
     return out
+
+
+#: most tasks of a run: the run directory names them with six digits
+MAX_TASKS = 999_999
+
+
+def _preflight(ens: Ensemble, batches: Sequence[int], in_batch: Sequence[int], device: str, comm,
+               notes: list) -> str | None:
+    """This rank's pre-flight (:mod:`warpgran.preflight`) of every point's largest batch on its
+    ``device`` (``batches[p]`` realisations per task of point p, ``in_batch[p]`` points sharing
+    each of its batches), with the host's memory shared by the ranks on it and a GPU's by the
+    ranks using it; also the task count against :data:`MAX_TASKS`. The first error as one line,
+    else None (and the estimate appended to ``notes``, for the log). Collective (every rank calls it)."""
+    from . import preflight
+
+    places = comm.allgather((platform.node(), device))
+    host_share = sum(1 for h, _ in places if h == places[comm.Get_rank()][0])
+    device_share = sum(1 for p in places if p == places[comm.Get_rank()])
+    n_tasks = sum(-(-p.cfg.run.realisations // b) for p, b in zip(ens.points, batches))
+    if n_tasks > MAX_TASKS:
+        cfg = ens.points[0].cfg
+        return (f"run.realisations = {cfg.run.realisations}: {n_tasks} tasks of run.batch = {batches[0]}"
+                f"{' (auto)' if cfg.run.batch == 0 else ''} realisations, expected at most {MAX_TASKS} (the run "
+                f"directory names tasks with six digits); raise run.batch")
+    host = dev = 0
+    for p, b, k in zip(ens.points, batches, in_batch):
+        label = f"[sweep] point {p.index} ({p.label}): " if ens.sweep else ""
+        try:
+            est = preflight.check(p.cfg, k * min(b, p.cfg.run.realisations), device, host_share, device_share, label)
+        except ConfigError as e:
+            return str(e)
+        cpu = not device.startswith("cuda")
+        host = max(host, est.host_bytes + (est.device_bytes if cpu else 0))
+        dev = max(dev, 0 if cpu else est.device_bytes)
+    notes.append(f"largest task about {host / 2**20:.3g} MiB of host memory"
+                 + (f" and {dev / 2**20:.3g} MiB on {device}" if dev else ""))
+    return None
+
+
+def _check_task_files(rundir: wio.RunDirectory, tasks: Sequence[Task], batches: Sequence[Batch],
+                      point_toml: Sequence[str]):
+    """Before any work at a ``--resume``: every task file is one of this task layout and belongs
+    to this config and task (its fingerprint; a checkpoint to its batch, named after the batch's
+    first task), else :class:`ConfigError` naming the file. Names
+    (:meth:`~warpgran.io.RunDirectory.foreign`) and checksums
+    (:meth:`~warpgran.io.RunDirectory.verify`) are checked before."""
+    import h5py
+
+    fingerprints = {t.id: _task_fingerprint(point_toml[t.point], t) for t in tasks}
+    ckpt_fingerprints = {b.tasks[0].id: _batch_fingerprint(b, fingerprints) for b in batches}
+    for p in sorted(rundir.path.glob("task-*.h5")):
+        t = int(p.name[5:11])
+        if t >= len(tasks):
+            raise ConfigError(f"--resume: {p} names task {t}, but this run has {len(tasks)} tasks: it belongs to "
+                              f"another run; delete it or move it away")
+        with h5py.File(p, "r") as f:
+            stored = f.attrs.get("fingerprint")
+        stored = stored.decode() if isinstance(stored, bytes) else stored
+        expected = ckpt_fingerprints.get(t) if p.name.endswith(".ckpt.h5") else fingerprints[t]
+        if stored != expected:
+            raise ConfigError(f"--resume: {p} belongs to another config or task layout (its fingerprint differs); "
+                              f"delete it to recompute task {t}")
 
 
 def _load_task_file(path: Path):
@@ -852,10 +1004,17 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     if err:
         raise _UsageError(err)
     assert ens is not None
-    out = Path(args.out) if args.out else Path("results") / (Path(source).stem + ".h5")
+    # an empty --out is refused by check_output_path, never taken for the default
+    out = Path(args.out) if args.out is not None else Path("results") / (Path(source).stem + ".h5")
+    replaces = False
     if rank == 0:  # only rank 0 writes
         try:
+            if args.out is not None and args.out.strip() == "":
+                raise wio.OutputPathError(f"--out {args.out!r}: expected a file name, not an empty one")
             wio.check_output_path(out, protect=[source] if not isinstance(source, Mapping) else [])
+            replaces = wio.is_warpgran_result(out)
+            if replaces:
+                log.info("%s is a warpgran result: this run replaces it when it finishes", out)
         except wio.OutputPathError as e:
             err = str(e)
     err = _agree(comm, err)
@@ -871,7 +1030,8 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
         wp.config.log_level = wp.LOG_WARNING
     err = None
     try:
-        wp.init()
+        with _interruptible(hooks, "stopped while starting the device, before any work"):
+            wp.init()
         n_cuda = wp.get_cuda_device_count()
         requested = args.device or ens.points[0].cfg.run.device
         device = resolve_device(device_for_rank(requested, local_rank(comm), n_cuda))
@@ -890,6 +1050,17 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     if rank == 0:
         sizes = _batch_sizes(pts, groups, particles, device)
     sizes = comm.bcast(sizes)
+    # pre-flight on every rank, before the task list is even built (a count of 2^31 tasks would
+    # take all memory): counts, array sizes and memory of each point's largest batch (a point of
+    # a condition of P points shares its batches: P x its batch size)
+    notes: list[str] = []
+    in_batch = [0] * len(pts)
+    for g in groups:
+        for p in g:
+            in_batch[p] = len(g)
+    err = _agree(comm, _preflight(ens, sizes, in_batch, device, comm, notes))
+    if err:
+        raise _UsageError(err)
     tasks = make_tasks([p.cfg.run.realisations for p in pts], sizes)
     batches = make_batches(tasks, groups)
     point_toml = [_manifest_point_toml(p.cfg) for p in pts]
@@ -912,18 +1083,20 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
                 if not args.resume:
                     raise ConfigError(f"{rundir.path} holds checkpoints of an unfinished run: pass --resume to "
                                       f"continue it, or delete that directory to start over")
+                rundir.check_names()
                 point_toml = _adopt_older_points(rundir, point_toml)
                 manifest["points"] = point_toml
                 rundir.check(manifest, resolve=_resolved_point_text)
                 for stale in rundir.remove_temporaries():
                     log.info("removed %s (half-written by an interrupted writer)", stale.name)
                 rundir.verify()
+                _check_task_files(rundir, tasks, batches, point_toml)
                 resumed_run = True
             else:
                 if args.resume:
                     log.info("--resume: no run directory %s, starting a new run", rundir.path)
                 rundir.create(manifest)
-        except (ConfigError, wio.ManifestMismatch, wio.OutputBusy, wio.CorruptFile) as e:
+        except (ConfigError, wio.ManifestMismatch, wio.OutputBusy, wio.CorruptFile, wio.OutputPathError) as e:
             err = str(e)
         except OSError as e:
             err = f"--out {out}: cannot create the run directory {rundir.path} ({e.strerror or e})"
@@ -940,11 +1113,12 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     mine = assign_tasks([c * f for c, f in zip(costs, left)] if left else costs, rank, size)
     shared = f" in {len(batches)} batch(es) of up to {max(len(b.tasks) for b in batches)} points" \
         if len(batches) < len(tasks) else ""
-    log.info("%d sweep point(s), %d task(s)%s on %d rank(s); batches %s; devices %s; result %s",
+    log.info("%d sweep point(s), %d task(s)%s on %d rank(s); batches %s; devices %s; result %s; %s",
              len(pts), len(tasks), shared, size, sorted(set(sizes)), sorted({d[0] for d in devices or [(device,)]}),
-             out)
+             out, "; ".join(notes))
     if rank == 0 and size > 1:
-        _warm_up(pts, device)
+        with _interruptible(hooks, "stopped while compiling the kernels, before any task started"):
+            _warm_up(pts, device)
     comm.barrier()
 
     # 5. this rank's tasks
@@ -953,9 +1127,10 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
         progress = Progress(tasks, particles, [p.cfg.steps_per_cycle for p in pts], cycles,
                             every=args.progress_every, enabled=not args.quiet)
     messenger = _Messenger(comm, progress)
-    hooks.update({"rank": rank, "checkpoints": 0,
+    hooks.update({"rank": rank, "checkpoints": 0, "progress_every": args.progress_every, "heartbeat": not args.quiet,
                   "interrupt_after": int(os.environ.get("WARPGRAN_TEST_INTERRUPT_AFTER", "0") or 0),
-                  "self_signal": int(os.environ.get("WARPGRAN_TEST_SIGTERM_AFTER", "0") or 0)})
+                  "self_signal": int(os.environ.get("WARPGRAN_TEST_SIGTERM_AFTER", "0") or 0),
+                  "self_signal_number": getattr(signal, os.environ.get("WARPGRAN_TEST_SIGNAL", "SIGTERM"))})
     fail_rank = os.environ.get("WARPGRAN_TEST_FAIL_RANK")
     if fail_rank is not None and fail_rank.strip() != "" and int(fail_rank) == rank:
         raise RuntimeError(f"test hook WARPGRAN_TEST_FAIL_RANK={rank}: rank {rank} fails on purpose")
@@ -995,7 +1170,7 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     finished = datetime.now(timezone.utc)
     run_attrs = {
         "ranks": size, "wall_time": time.monotonic() - t_start, "started": started.isoformat(),
-        "finished": finished.isoformat(), "resumed": resumed_run, "command": " ".join(sys.argv),
+        "finished": finished.isoformat(), "resumed": resumed_run, "command": wio.utf8_text(" ".join(sys.argv)),
         "rank_device": wio._str_array([d[0] for d in devices]),
         "rank_device_name": wio._str_array([d[1] for d in devices]),
         "rank_host": wio._str_array([d[2] for d in devices]),
@@ -1011,7 +1186,8 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
                           f"{'the previous result is untouched; ' if out.exists() else ''}every task's "
                           f"result is kept in {rundir.path}: rerun with --resume to write it") from None
     rundir.remove()
-    log.info("wrote %s (%.1f s)", out, time.monotonic() - t_start)
+    log.info("wrote %s (%.1f s)%s", out, time.monotonic() - t_start,
+             ", replacing the previous warpgran result" if replaces else "")
     if not args.no_figure:
         try:
             fig_path = figure(out)
@@ -1071,15 +1247,18 @@ def figure(result: str | os.PathLike, path: str | os.PathLike | None = None) -> 
     except ImportError:
         log.warning("matplotlib is not installed: no figure")
         return None
-    sweep = wio.read_sweep(result)
     path = Path(path) if path else result.with_suffix(".png")
+    if (path.exists() or path.is_symlink()) and not wio.is_warpgran_png(path):
+        log.warning("no figure: %s exists and is not a warpgran figure; not overwriting it", path)
+        return None
+    sweep = wio.read_sweep(result)
     fig = None
     if set(sweep) <= PAPER_FORCE_KEYS:
         fig = _paper_force_figure(result, len(sweep["inclusions.d"]))
     if fig is None:
         fig = _generic_force_figure(result, sweep)
     with wio.atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
+        fig.savefig(tmp, dpi=120, format="png", metadata={"Software": f"warpgran {__version__}"})
     return path
 
 
@@ -1165,9 +1344,9 @@ def _seconds(name: str, allow_zero: bool):
             v = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} {text!r}: expected a number of seconds") from None
-        if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero) or v > MAX_SECONDS:
             raise argparse.ArgumentTypeError(f"{name} {text!r}: expected a finite number of seconds "
-                                             f"{'>= 0' if allow_zero else '> 0'}")
+                                             f"{'>= 0' if allow_zero else '> 0'} and <= {MAX_SECONDS:g}")
         return v
     return parse
 
