@@ -749,8 +749,8 @@ def fold_outer(excess: dict, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
 def additivity(single: dict, key: str, d: float, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Superposition of single-inclusion excesses in the gap: delta p(-h) + delta p(d + h), -d < h < 0.
 
-    -h and d + h are the distances from the two surfaces (MODEL.md writes delta p(d - h), which is
-    this with h read as |h|). ``single`` is :func:`profile_excess` of a one-inclusion run, folded
+    -h and d + h are the distances from the two surfaces (written delta p(d - h), it is this
+    with h read as |h|: docs/model.md). ``single`` is :func:`profile_excess` of a one-inclusion run, folded
     over both sides and interpolated linearly; errors add in quadrature.
     """
     hs, v, e = fold_outer(single, key)
@@ -795,7 +795,7 @@ def bed_relaxation(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: i
     edges[j] < step / steps_per_cycle <= edges[j+1]. Per realisation the samples of a bin are
     averaged, then the mean and standard error are taken across the realisations that have a
     sample in it (each realisation is independent; samples of one realisation are not assumed to
-    be). A bin with fewer than two realisations is left out. This is the curve MODEL.md
+    be). A bin with fewer than two realisations is left out. This is the curve docs/model.md
     ("Transients") asks for to choose ``run.transient_cycles``.
 
     Only t_k: each series point is one instant, at one tray phase, and e_k - t_k (the mean flow's

@@ -1,6 +1,6 @@
 """Configuration: TOML -> validated, frozen dataclasses.
 
-Units (MODEL.md): mean grain diameter ``sigma_g = 1``, grain mass ``m0 = 1``, time unit = one
+Units (docs/model.md): mean grain diameter ``sigma_g = 1``, grain mass ``m0 = 1``, time unit = one
 tray period, so the tray angular frequency is ``omega = 2*pi``.
 
 Every key has one name everywhere: the TOML key ``contact.k`` is the field ``Config.contact.k``
@@ -238,7 +238,7 @@ class Config:
 
     @property
     def n_grains(self) -> int:
-        """N = round(4 phi L^2 / (pi <sigma^2>)), <sigma^2> = 1 + p^2/3 (MODEL.md)."""
+        """N = round(4 phi L^2 / (pi <sigma^2>)), <sigma^2> = 1 + p^2/3 (docs/model.md)."""
         p = self.grains.polydispersity
         return int(round(4.0 * self.grains.phi * self.box.L**2 / (math.pi * (1.0 + p * p / 3.0))))
 
@@ -407,7 +407,7 @@ def load_config(source: str | Path | Mapping | None = None, overrides: Sequence[
     Parameters
     ----------
     source:
-        A TOML file path, a mapping ``{section: {key: value}}``, or None for MODEL.md's defaults.
+        A TOML file path, a mapping ``{section: {key: value}}``, or None for docs/model.md's defaults.
     overrides:
         Dotted overrides, either ``["drive.A0=0.75", "run.device=cpu"]`` (values parsed as TOML,
         bare words as strings) or a mapping ``{"drive.A0": 0.75}``.

@@ -44,7 +44,7 @@ symplectic_euler 0). Two parts, both written to the JSON file (which records the
    difference (standard errors added in quadrature) exceeds half the tolerance, so that the
    comparison cannot tell; else *inaccurate*.
 
-Everything but ``dt``, the scheme (and the derived rebuild and sampling intervals) is the MODEL.md default.
+Everything but ``dt``, the scheme (and the derived rebuild and sampling intervals) is the docs/model.md default.
 Noise is keyed by step, so runs at different dt see different noise: the differences are
 statistical as well as systematic, hence the error bars. Files written before ``--scheme``
 existed (``docs/stability.json``) have no ``scheme`` entry: they are of the paper's scheme.

@@ -126,7 +126,7 @@ def point_seed(root: int, values: Mapping[str, Any]) -> int:
 def load_ensemble(source: str | Path | Mapping | None, overrides: Sequence[str] = ()) -> Ensemble:
     """Read an ensemble config, apply ``--set`` overrides, expand and validate every point.
 
-    ``source`` is a TOML path, a mapping, or None (MODEL.md defaults, no sweep). ``overrides``
+    ``source`` is a TOML path, a mapping, or None (docs/model.md defaults, no sweep). ``overrides``
     are ``section.key=value`` strings; ``sweep.section.key=[v1, v2]`` replaces (or adds) a sweep
     list. Setting a swept key directly is an error. Raises :class:`ConfigError` (one line).
     """
