@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -35,6 +36,12 @@ OMEGA = 2.0 * math.pi
 
 class ConfigError(ValueError):
     """A configuration value is missing, of the wrong type or out of its allowed range."""
+
+
+#: a field's unit: the bracketed text that ends its doc, or ends the doc's first clause before
+#: a semicolon ("time step [tau]; 1/dt must be ..."); fields without one are dimensionless
+#: (packing fractions, ratios), counts (steps, bins, cycles of a protocol) or choices
+_UNIT_RE = re.compile(r"\[([^\[\]]+)\]\s*(?:;|$)")
 
 
 def _f(default, doc, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None, kind=None):
@@ -148,7 +155,7 @@ class Scene:
     # 0.05: the driven bed's own largest instantaneous overlap is 0.017 (phi = 0.75) to 0.028
     # (phi = 0.85) in a 12 x 12 box (docs/validation.md); dense packings (phi >= 0.85) jam near
     # 0.02-0.05 in the relaxation, below what the dynamics produce within a few contact times
-    overlap_tolerance: float = _f(0.05, "largest overlap delta [sigma_g] allowed in an initial state",
+    overlap_tolerance: float = _f(0.05, "largest overlap delta allowed in an initial state [sigma_g]",
                                   lo=0.0, lo_open=True, hi=0.1)
     relax_time: float = _f(4.0, "longest soft relaxation of the initial packing, after the melt [tau]", lo=0.0)
     # every realisation starts from the same lattice orientation, which a dense bed remembers for
@@ -211,6 +218,34 @@ SECTIONS = {
     "substrate": Substrate, "noise": Noise, "drive": Drive, "integrator": Integrator,
     "neighbors": Neighbors, "scene": Scene, "measure": Measure, "run": Run,
 }
+
+
+def field_info(key: str) -> dict[str, Any]:
+    """What the config field ``section.key`` is: ``default``, ``unit`` (as the docs write it,
+    ``"m0/tau"``; ``""`` for a dimensionless number, a count or a choice), ``range`` (the
+    allowed values in words, as errors state them) and ``doc`` (its meaning).
+
+    Raises :class:`ConfigError` for an unknown key.
+    """
+    sec, _, name = key.partition(".")
+    if sec not in SECTIONS:
+        raise ConfigError(f"unknown section '{sec}'{_did_you_mean(sec, SECTIONS)}")
+    known = {f.name: f for f in fields(SECTIONS[sec])}
+    if name not in known:
+        raise ConfigError(f"unknown key '{key}'{_did_you_mean(name, known)}")
+    f = known[name]
+    doc = f.metadata["doc"]
+    m = _UNIT_RE.search(doc)
+    unit = m.group(1).strip() if m else ""
+    if m and not doc[m.end():].strip():
+        doc = doc[:m.start()].rstrip()
+    text = "a string" if isinstance(f.default, str) and not f.metadata["choices"] else _range_text(f.metadata)
+    return {"default": f.default, "unit": unit, "range": text, "doc": doc}
+
+
+def field_keys() -> list[str]:
+    """Every ``section.key`` of a config, in section and field order."""
+    return [f"{sec}.{f.name}" for sec, cls in SECTIONS.items() for f in fields(cls)]
 
 
 @dataclass(frozen=True)

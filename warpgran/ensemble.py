@@ -858,7 +858,7 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     finished = datetime.now(timezone.utc)
     run_attrs = {
         "ranks": size, "wall_time": time.monotonic() - t_start, "started": started.isoformat(),
-        "finished": finished.isoformat(), "resumed": resumed_run, "command": " ".join(sys.argv),
+        "finished": finished.isoformat(), "resumed": resumed_run, "command": wio.command_line(),
         "rank_device": wio._str_array([d[0] for d in devices]),
         "rank_device_name": wio._str_array([d[1] for d in devices]),
         "rank_host": wio._str_array([d[2] for d in devices]),

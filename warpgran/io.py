@@ -433,14 +433,188 @@ def realisation_statistics(table: np.ndarray, columns: Sequence[str]) -> dict[st
 
 # ------------------------------------------------------------------ the result file
 
+def source_revision(package_dir: str | os.PathLike | None = None) -> tuple[str, str]:
+    """(git commit, dirty flag) of the checkout warpgran runs from.
+
+    The commit is the 40-digit hash of ``HEAD``; the flag is ``"true"`` when tracked files differ
+    from it (``git status --porcelain --untracked-files=no``), else ``"false"``. Both are
+    ``"none (not a git checkout)"`` for an installed copy: the package directory must lie in a
+    work tree whose top holds ``pyproject.toml`` and ``warpgran/`` (so that an unrelated
+    repository around a ``site-packages`` is not taken for warpgran's), and ``"unknown"`` when
+    git is not installed.
+    """
+    import subprocess
+
+    pkg = Path(package_dir) if package_dir is not None else Path(__file__).resolve().parent
+    none = ("none (not a git checkout)",) * 2
+
+    def git(*args):
+        return subprocess.run(["git", "-C", str(pkg), *args], capture_output=True, text=True, timeout=10)
+
+    try:
+        top = git("rev-parse", "--show-toplevel")
+        if top.returncode != 0:
+            return none
+        root = Path(top.stdout.strip())
+        if not ((root / "pyproject.toml").is_file() and (root / "warpgran").resolve() == pkg.resolve()):
+            return none
+        head = git("rev-parse", "HEAD")
+        if head.returncode != 0:
+            return none
+        status = git("status", "--porcelain", "--untracked-files=no")
+        dirty = "unknown" if status.returncode != 0 else ("true" if status.stdout.strip() else "false")
+        return head.stdout.strip(), dirty
+    except (OSError, subprocess.SubprocessError):
+        return ("unknown", "unknown")
+
+
+def cuda_versions() -> dict[str, str]:
+    """CUDA driver and toolkit versions as Warp reports them ("12.8"), or why there is none.
+
+    The toolkit is the one Warp was built with; the driver is the installed one (none on a
+    machine without a CUDA driver).
+    """
+    import warp as wp
+
+    def text(get, what):
+        try:
+            v = get()
+        except Exception as e:  # noqa: BLE001 - an old Warp without the call, or no driver at all
+            return f"unknown ({e.__class__.__name__})"
+        if v is None:
+            return f"none (no CUDA {what})"
+        return ".".join(str(x) for x in v) if isinstance(v, (tuple, list)) else str(v)
+
+    wp.init()
+    return {"cuda_driver": text(wp.get_cuda_driver_version, "driver"),
+            "cuda_toolkit": text(wp.get_cuda_toolkit_version, "toolkit")}
+
+
 def versions() -> dict[str, str]:
-    """Versions of warpgran, warp, numpy, h5py and Python (the ensemble adds mpi4py and MPI)."""
+    """Versions and provenance of the software that wrote a result: warpgran (with its git
+    commit as a local version label, ``0.1.0+g<12 hex>`` and ``.dirty``, when run from a checkout),
+    ``git_commit``, ``git_dirty`` (:func:`source_revision`), warp, ``cuda_driver``,
+    ``cuda_toolkit`` (:func:`cuda_versions`), numpy, h5py, HDF5 and Python (the ensemble adds
+    mpi4py and MPI)."""
     import warp
 
     from . import __version__
 
-    return {"warpgran": __version__, "warp": warp.config.version, "numpy": np.__version__,
-            "h5py": h5py.__version__, "hdf5": h5py.version.hdf5_version, "python": platform.python_version()}
+    commit, dirty = source_revision()
+    version = __version__
+    if len(commit) == 40:
+        version += f"+g{commit[:12]}" + (".dirty" if dirty == "true" else "")
+    return {"warpgran": version, "git_commit": commit, "git_dirty": dirty, "warp": warp.config.version,
+            **cuda_versions(), "numpy": np.__version__, "h5py": h5py.__version__,
+            "hdf5": h5py.version.hdf5_version, "python": platform.python_version()}
+
+
+def command_line(argv: Sequence[str] | None = None, orig_argv: Sequence[str] | None = None) -> str:
+    """The command as the user typed it, as one shell-quoted line.
+
+    ``python -m warpgran.ensemble configs/x.toml --set run.cycles=4`` and ``warpgran run
+    configs/x.toml``, not the path of the script Python ran: the interpreter and a console
+    script are named by their file name (``python3.11``, ``warpgran``), the rest is verbatim. A
+    launcher in front (``mpirun -n 4``) is not visible to Python and not recorded (``/run``'s
+    ``ranks`` says how many ranks ran). ``argv`` and ``orig_argv`` default to ``sys.argv`` and
+    ``sys.orig_argv``.
+    """
+    import shlex
+
+    argv = list(sys.argv if argv is None else argv)
+    orig = list(getattr(sys, "orig_argv", []) if orig_argv is None else orig_argv)
+    if len(orig) >= 3 and orig[1] == "-m":  # python -m warpgran[.ensemble] ...
+        return shlex.join([Path(orig[0]).name] + orig[1:])
+    if argv and argv[0].endswith(".py") and len(orig) >= 2:  # python path/to/script.py ...
+        return shlex.join([Path(orig[0]).name] + orig[1:])
+    return shlex.join([Path(argv[0]).name if argv else "warpgran"] + argv[1:])
+
+
+# ------------------------------------------------------------------ units
+
+#: H5MD unit strings (the H5MD "units" module: unit factors separated by a space, each symbol
+#: followed by its signed power when that is not 1) of warpgran's units (docs/model.md): length
+#: the mean grain diameter ``sigma_g``, mass ``m0``, time one tray period ``tau``
+LENGTH, MASS, TIME = "sigma_g", "m0", "tau"
+FORCE = "m0 sigma_g tau-2"
+FORCE2 = "m0+2 sigma_g+2 tau-4"
+ENERGY = "m0 sigma_g+2 tau-2"
+ENERGY2 = "m0+2 sigma_g+4 tau-4"
+AREA = "sigma_g+2"
+
+#: units of every result of ``observables.REDUCTIONS``: a string for the whole array, or a tuple
+#: with one string per column of its last axis ("" = dimensionless: counts, sample numbers,
+#: histogram counts, step numbers). Column names in :mod:`warpgran.analysis` (``*_COLUMNS``),
+#: meanings in docs/observables.md
+OBSERVABLE_UNITS: dict[str, str | tuple[str, ...]] = {
+    "pair_forces": ("", FORCE, FORCE, FORCE, FORCE, FORCE, FORCE, FORCE2, FORCE2),
+    "pair_force_blocks": ("", FORCE, FORCE),
+    "bed_energies": ("", ENERGY, ENERGY, ENERGY2, ENERGY2),
+    "bed_energy_series": ("", ENERGY, ENERGY),          # step, e_k, t_k
+    "pair_landscape": "",
+    "pair_polar": "",
+    "profile": ("", AREA, ENERGY, ENERGY),              # grain centres, area, sum m|v|^2/2, with v - V_cm
+    "profile_samples": "",
+    "jump_moments": ("", LENGTH, "sigma_g+2", "sigma_g+3", "sigma_g+4",
+                     LENGTH, "sigma_g+2", "sigma_g+3", "sigma_g+4"),
+    "jump_hist_xy": "",
+    "jump_hist_abs": "",
+    "msd": (TIME, "", "sigma_g+2"),                     # lag [cycles = tau], grain-samples, sum |du|^2
+}
+
+#: H5MD unit strings of the unit texts of config field docs (``config.field_info``)
+_DOC_SYMBOLS = {"sigma_g": LENGTH, "m0": MASS, "tau": TIME, "rad": "rad", "cycles": TIME, "s": "s"}
+
+
+def h5md_unit(text: str) -> str:
+    """The H5MD unit string of a unit as warpgran's docs write it: ``"m0^2 sigma_g^2 / tau^3"``
+    -> ``"m0+2 sigma_g+2 tau-3"``, ``"m0/tau"`` -> ``"m0 tau-1"``; ``""`` stays ``""``.
+    Raises ValueError for a symbol outside warpgran's units."""
+    powers: dict[str, int] = {}
+    num, _, den = text.partition("/")
+    for part, sign in ((num, 1), (den, -1)):
+        for tok in part.split():
+            sym, _, p = tok.partition("^")
+            if sym not in _DOC_SYMBOLS:
+                raise ValueError(f"unit {text!r}: unknown symbol {sym!r}")
+            h = _DOC_SYMBOLS[sym]
+            powers[h] = powers.get(h, 0) + sign * (int(p) if p else 1)
+    return " ".join(s if p == 1 else f"{s}{p:+d}" for s, p in powers.items() if p)
+
+
+def parameter_unit(key: str) -> str:
+    """H5MD unit string of config key ``section.key`` (``""`` when dimensionless)."""
+    from .config import field_info
+
+    return h5md_unit(field_info(key)["unit"])
+
+
+def _set_unit(ds: h5py.Dataset, unit: str):
+    """The H5MD ``unit`` attribute (scalar, fixed-length ASCII), when there is a unit."""
+    if unit:
+        ds.attrs["unit"] = np.bytes_(unit)
+
+
+def _set_observable_units(og: h5py.Group, name: str, arr: np.ndarray):
+    """``unit`` on ``value`` of a result with one unit; ``column_units`` (one string per column of
+    the last axis, "" for dimensionless) on a table of several."""
+    unit = OBSERVABLE_UNITS.get(name)
+    if isinstance(unit, str):
+        _set_unit(og["value"], unit)
+    elif unit is not None and arr.ndim >= 1 and arr.shape[-1] == len(unit):
+        if len(set(unit)) == 1:
+            _set_unit(og["value"], unit[0])
+        else:
+            og["value"].attrs["column_units"] = np.array([u.encode() for u in unit])
+
+
+def column_unit(name: str, column: str) -> str:
+    """H5MD unit of column ``column`` of table result ``name`` ("" when unknown or dimensionless)."""
+    unit = OBSERVABLE_UNITS.get(name)
+    cols = result_columns(name)
+    if isinstance(unit, tuple) and cols is not None and column in cols and len(cols) == len(unit):
+        return unit[cols.index(column)]
+    return unit if isinstance(unit, str) else ""
 
 
 def _str_array(values) -> np.ndarray:
@@ -455,9 +629,9 @@ def _value_array(values) -> np.ndarray:
     return np.asarray(values, dtype=np.float64)
 
 
-def _write_stat(g: h5py.Group, value, error, count, samples=None):
-    g.create_dataset("value", data=value)
-    g.create_dataset("error", data=error)
+def _write_stat(g: h5py.Group, value, error, count, samples=None, unit: str = ""):
+    _set_unit(g.create_dataset("value", data=value), unit)
+    _set_unit(g.create_dataset("error", data=error), unit)
     g.create_dataset("count", data=count)
     if samples is not None:
         g.attrs["samples"] = samples
@@ -503,6 +677,11 @@ def write_results(path: str | os.PathLike, *, ensemble_text: str, sweep: Mapping
             c = h.create_group("creator")
             c.attrs["name"] = "warpgran"
             c.attrs["version"] = versions.get("warpgran", "")
+            u = h.create_group("modules/units")
+            u.attrs["version"] = np.asarray((1, 0), dtype=np.int32)
+            u.attrs["system"] = np.bytes_("none")  # reduced units, not SI: docs/output.md defines the symbols
+            u.attrs["symbols"] = np.bytes_(f"{LENGTH}: mean grain diameter; {MASS}: mass of a grain of "
+                                           f"diameter {LENGTH}; {TIME}: one tray period; rad: radian; s: second")
 
             par = f.create_group("parameters")
             par.attrs["schema_version"] = SCHEMA_VERSION
@@ -512,7 +691,8 @@ def write_results(path: str | os.PathLike, *, ensemble_text: str, sweep: Mapping
             par.create_dataset("config", data=ensemble_text, dtype=_STR)
             sw = par.create_group("sweep")
             for key in sweep:
-                sw.create_dataset(key, data=_value_array([pt["values"][key] for pt in points]))
+                _set_unit(sw.create_dataset(key, data=_value_array([pt["values"][key] for pt in points])),
+                          parameter_unit(key))
             pg = par.create_group("points")
             for pt in points:
                 g = pg.create_group(point_group_name(pt["index"]))
@@ -535,6 +715,7 @@ def write_results(path: str | os.PathLike, *, ensemble_text: str, sweep: Mapping
                     og = g.create_group(name)
                     og.attrs["reduction"] = reduction
                     og.create_dataset("value", data=arr)
+                    _set_observable_units(og, name, arr)
                     og.create_dataset("count", data=np.int64(R))
                     cols = result_columns(name)
                     if cols is not None and arr.ndim >= 2 and arr.shape[-1] == len(cols):
@@ -542,7 +723,8 @@ def write_results(path: str | os.PathLike, *, ensemble_text: str, sweep: Mapping
                     if reduction == "stack" and cols is not None and arr.ndim == 2 and cols[0] == "count" \
                             and arr.shape[1] == len(cols):
                         for col, st in realisation_statistics(arr, cols).items():
-                            _write_stat(og.create_group(col), st["value"], st["error"], st["count"], st["samples"])
+                            _write_stat(og.create_group(col), st["value"], st["error"], st["count"], st["samples"],
+                                        unit=column_unit(name, col))
                             summary.setdefault(name, {}).setdefault(col, []).append(st)
             sg = obs.create_group("summary")
             sg.attrs["points"] = len(points)
@@ -553,7 +735,7 @@ def write_results(path: str | os.PathLike, *, ensemble_text: str, sweep: Mapping
                 for col, sts in cols.items():
                     _write_stat(tg.create_group(col), np.array([s["value"] for s in sts]),
                                 np.array([s["error"] for s in sts]),
-                                np.array([s["count"] for s in sts], dtype=np.int64))
+                                np.array([s["count"] for s in sts], dtype=np.int64), unit=column_unit(name, col))
 
             rg = f.create_group("run")
             for k, v in run.items():
@@ -564,7 +746,8 @@ def write_results(path: str | os.PathLike, *, ensemble_text: str, sweep: Mapping
             tg = rg.create_group("tasks")
             for key in ("point", "first", "stop", "rank"):
                 tg.create_dataset(key, data=np.asarray([t[key] for t in tasks], dtype=np.int64))
-            tg.create_dataset("wall_time", data=np.asarray([t["wall_time"] for t in tasks], dtype=np.float64))
+            _set_unit(tg.create_dataset("wall_time", data=np.asarray([t["wall_time"] for t in tasks],
+                                                                     dtype=np.float64)), "s")
             tg.create_dataset("resumed", data=np.asarray([t["resumed"] for t in tasks], dtype=bool))
             for key in ("device", "device_name", "host"):
                 tg.create_dataset(key, data=_str_array([t[key] for t in tasks]))
