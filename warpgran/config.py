@@ -213,10 +213,22 @@ class Run:
                        "0 = auto (warpgran.ensemble.auto_batch)", lo=0, kind=int)
 
 
+@dataclass(frozen=True)
+class Trajectory:
+    """Particle frames written during a run (:mod:`warpgran.trajectory`); off by default."""
+
+    every: int = _f(0, "tray cycles between frames (a frame at every cycle end that is a multiple of it, the "
+                    "relaxed initial state first); 0 = no trajectory", lo=0, kind=int)
+    realisations: tuple = _f((0,), "realisation indices whose frames are written, one file each (a TOML list, "
+                             "e.g. [0, 3])", lo=0, kind=tuple)
+    format: str = _f("gsd", "file format: gsd (HOOMD-blue's GSD, read by OVITO, MDAnalysis, freud, gsd.hoomd)",
+                     choices=("gsd",))
+
+
 SECTIONS = {
     "box": Box, "grains": Grains, "inclusions": Inclusions, "contact": Contact,
     "substrate": Substrate, "noise": Noise, "drive": Drive, "integrator": Integrator,
-    "neighbors": Neighbors, "scene": Scene, "measure": Measure, "run": Run,
+    "neighbors": Neighbors, "scene": Scene, "measure": Measure, "run": Run, "trajectory": Trajectory,
 }
 
 
@@ -264,6 +276,7 @@ class Config:
     scene: Scene = field(default_factory=Scene)
     measure: Measure = field(default_factory=Measure)
     run: Run = field(default_factory=Run)
+    trajectory: Trajectory = field(default_factory=Trajectory)
 
     # ---- derived quantities (pure functions of the fields) ----
     @property
@@ -334,6 +347,8 @@ def contact_time(k: float, gamma: float, mu: float) -> float:
 
 
 def _toml_value(v):
+    if isinstance(v, (tuple, list)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
@@ -360,6 +375,8 @@ def _range_text(m) -> str:
     if m["choices"]:
         return "one of " + ", ".join(repr(c) for c in m["choices"])
     lo, hi = m["lo"], m["hi"]
+    if m["kind"] is tuple:
+        return "a list of integers" + (f", each >= {lo}" if lo is not None else "")
     kind = "an integer" if m["kind"] is int else "a number"
     if lo is None and hi is None:
         return kind
@@ -376,6 +393,11 @@ def _check_field(key: str, f: dataclasses.Field, value):
         if m["choices"] and value not in m["choices"]:
             raise ConfigError(f"{key} = {value!r}: expected {_range_text(m)}{_did_you_mean(value, m['choices'])}")
         return value
+    if m["kind"] is tuple:
+        if not isinstance(value, (list, tuple)) or any(isinstance(x, bool) or not isinstance(x, int) for x in value) \
+                or (m["lo"] is not None and any(x < m["lo"] for x in value)):
+            raise ConfigError(f"{key} = {value!r}: expected {_range_text(m)}")
+        return tuple(int(x) for x in value)
     if m["kind"] is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():

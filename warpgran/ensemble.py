@@ -88,6 +88,7 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from . import io as wio
+from . import trajectory
 from .config import ConfigError, load_config
 from .sweep import Ensemble, load_ensemble
 
@@ -592,6 +593,7 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
         return arrays, meta
     t0 = time.monotonic()
     m = Measurement(cfg, task.indices, device=device)  # builds the scenes and relaxes them
+    trajectory.attach(m, rundir.result_path, task.point)  # particle frames per [trajectory], if any
     ckpt = rundir.task_path(task.id, "ckpt")
     wall_before = 0.0
     resumed = False

@@ -304,6 +304,7 @@ class RunDirectory:
 
     def __init__(self, result_path: str | os.PathLike):
         result_path = Path(result_path)
+        self.result_path = result_path
         self.path = result_path.with_name(result_path.name + ".run")
         self.manifest_path = self.path / "manifest.json"
 

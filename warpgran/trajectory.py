@@ -1,0 +1,179 @@
+"""Particle frames of selected realisations in GSD files, hooked onto a measurement from outside.
+
+GSD is HOOMD-blue's trajectory format; OVITO, MDAnalysis, freud and ``gsd.hoomd`` read it. One
+file per realisation (a GSD frame holds one box), frames at tray-cycle ends::
+
+    import warpgran as wg
+    from warpgran.observables import Measurement
+    from warpgran import trajectory
+
+    cfg = wg.load_config("x.toml", overrides=["trajectory.every=1", "trajectory.realisations=[0]"])
+    m = Measurement(cfg, range(cfg.run.realisations))
+    trajectory.attach(m, "results/x.h5")       # writes results/x.p0000.r000000.gsd as m advances
+    m.advance()
+
+:func:`attach` wraps the measurement's ``advance`` so that it stops at every cycle end that is a
+multiple of ``trajectory.every`` and writes a frame (the relaxed initial state first). It only
+reads the state through the public :class:`~warpgran.simulation.Simulation` API
+(``positions``, ``velocities``, ``diameter``, ``mass``, ``n_incl``, ``step``, ``time``) and
+changes nothing the kernels see, so a run with frames is bitwise the run without them (the
+ensemble advances one cycle at a time anyway).
+
+A frame, in HOOMD's conventions: ``configuration.box = [L, L, 0, 0, 0, 0]`` and
+``dimensions = 2``; ``configuration.step`` the simulation step; ``particles.position`` (N, 3)
+float32 centred on the box, ``x - L/2`` with ``x`` in [0, L) of :meth:`Simulation.positions`
+[sigma_g]; ``velocity`` [sigma_g/tau]; ``diameter`` [sigma_g]; ``mass`` [m0]; ``image`` the
+periodic image counts (unwrapped position = position + L image); ``typeid`` 0 for grains, 1 for
+intruders (``types = ["grain", "intruder"]``; intruders are the first rows). ``log`` holds
+``warpgran/time`` [tau], ``warpgran/tray_phase`` (time mod one period, in [0, 1)),
+``warpgran/realisation`` and ``warpgran/point``.
+
+Restarts: the first frame a writer appends drops the frames of its file from that step on (left
+by the interrupted run after its last checkpoint), so a resumed run leaves each frame once.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+#: GSD particle type names, by typeid
+TYPES = ("grain", "intruder")
+
+
+def trajectory_path(result_path: str | os.PathLike, point: int, realisation: int) -> Path:
+    """The GSD file of one realisation: ``results/x.h5`` -> ``results/x.p0000.r000003.gsd``."""
+    result_path = Path(result_path)
+    return result_path.with_name(f"{result_path.stem}.p{point:04d}.r{realisation:06d}.gsd")
+
+
+def _gsd():
+    try:
+        import gsd.hoomd
+    except ImportError:
+        raise ImportError("trajectory.format = 'gsd' needs the gsd package: pip install gsd "
+                          "(or pip install 'warpgran[trajectory]')") from None
+    return gsd.hoomd
+
+
+def frames(sim, slots: Sequence[int], point: int = 0) -> list:
+    """GSD frames (``gsd.hoomd.Frame``) of batch slots ``slots`` of ``sim`` now (see the module doc)."""
+    hoomd = _gsd()
+    L = sim.cfg.box.L
+    x = sim.positions()
+    xu = sim.positions(unwrapped=True)
+    v = sim.velocities()
+    diameter = np.asarray(sim.diameter, dtype=np.float64).reshape(sim.R, sim.n)
+    mass = np.asarray(sim.mass, dtype=np.float64).reshape(sim.R, sim.n)
+    typeid = np.zeros(sim.n, dtype=np.uint32)
+    typeid[:sim.n_incl] = 1
+    step, t = sim.step, sim.time
+    out = []
+    for g in slots:
+        f = hoomd.Frame()
+        f.configuration.step = step
+        f.configuration.dimensions = 2
+        f.configuration.box = [L, L, 0.0, 0.0, 0.0, 0.0]
+        f.particles.N = sim.n
+        f.particles.types = list(TYPES)
+        f.particles.typeid = typeid
+        pos = np.zeros((sim.n, 3), dtype=np.float32)
+        pos[:, :2] = x[g] - 0.5 * L
+        f.particles.position = pos
+        vel = np.zeros((sim.n, 3), dtype=np.float32)
+        vel[:, :2] = v[g]
+        f.particles.velocity = vel
+        img = np.zeros((sim.n, 3), dtype=np.int32)
+        img[:, :2] = np.rint((xu[g] - x[g]) / L).astype(np.int32)
+        f.particles.image = img
+        f.particles.diameter = diameter[g].astype(np.float32)
+        f.particles.mass = mass[g].astype(np.float32)
+        f.log["warpgran/time"] = np.array([t], dtype=np.float64)
+        f.log["warpgran/tray_phase"] = np.array([t % 1.0], dtype=np.float64)
+        f.log["warpgran/realisation"] = np.array([int(sim.indices[g])], dtype=np.int64)
+        f.log["warpgran/point"] = np.array([point], dtype=np.int64)
+        out.append(f)
+    return out
+
+
+class TrajectoryWriter:
+    """Appends frames of some realisations of a simulation to their GSD files.
+
+    ``paths`` maps a batch slot to its file. :meth:`write` appends the current frame of each;
+    its first call per file drops the frames from the current step on (a restart's leftovers).
+    """
+
+    def __init__(self, sim, paths: dict[int, Path], point: int = 0):
+        self.sim, self.paths, self.point = sim, dict(paths), point
+        self._started: set[int] = set()
+        self.frames_written = 0
+
+    def write(self):
+        hoomd = _gsd()
+        step = self.sim.step
+        for g, frame in zip(self.paths, frames(self.sim, list(self.paths), self.point)):
+            path = self.paths[g]
+            if g not in self._started:
+                self._started.add(g)
+                _truncate_from(path, step)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with hoomd.open(path, mode="a" if path.exists() else "w") as f:
+                f.append(frame)
+            self.frames_written += 1
+
+
+def _truncate_from(path: Path, step: int):
+    """Keep only the frames of ``path`` before ``step`` (rewritten atomically); none: remove it."""
+    if not path.exists():
+        return
+    from . import io as wio
+
+    hoomd = _gsd()
+    with hoomd.open(path, mode="r") as f:
+        keep = [fr for fr in f if fr.configuration.step < step]
+    if not keep:
+        path.unlink()
+        return
+    with wio.atomic_path(path) as tmp:
+        with hoomd.open(tmp, mode="w") as f:
+            for fr in keep:
+                f.append(fr)
+
+
+def attach(measurement, result_path: str | os.PathLike, point: int = 0) -> TrajectoryWriter | None:
+    """Write frames of ``measurement`` as it advances, per its config's ``[trajectory]``.
+
+    Returns the writer, or None (and changes nothing) when ``trajectory.every`` is 0 or none of
+    ``trajectory.realisations`` is in this batch. Files: :func:`trajectory_path` of
+    ``result_path``, ``point`` and each realisation index.
+    """
+    tcfg = measurement.cfg.trajectory
+    sim = measurement.sim
+    wanted = set(tcfg.realisations)
+    slots = [g for g, r in enumerate(sim.indices) if int(r) in wanted]
+    if tcfg.every <= 0 or not slots:
+        return None
+    writer = TrajectoryWriter(sim, {g: trajectory_path(result_path, point, int(sim.indices[g])) for g in slots},
+                              point)
+    advance = measurement.advance
+    every = tcfg.every
+
+    def advance_with_frames(cycles: int | None = None):
+        left = measurement.total_cycles - measurement.cycles_done
+        k = left if cycles is None else min(int(cycles), left)
+        if sim.step == 0 and not writer.frames_written:
+            writer.write()  # the relaxed initial state
+        while k > 0:
+            to_frame = every - measurement.cycles_done % every
+            n = min(k, to_frame)
+            advance(n)
+            k -= n
+            if measurement.cycles_done % every == 0:
+                writer.write()
+        return measurement
+
+    measurement.advance = advance_with_frames
+    return writer
