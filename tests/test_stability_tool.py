@@ -73,7 +73,7 @@ def test_cli_runs_each_scheme_and_records_it(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit):
         stability.main(["--help"])
-    assert f"(default {Config().integrator.scheme})" in " ".join(capsys.readouterr().out.split())
+    assert f"(default: {Config().integrator.scheme})" in " ".join(capsys.readouterr().out.split())
 
     data = {}
     for scheme, out in (("paper", ["--out", str(tmp_path / "p.json")]), ("symplectic_euler", [])):

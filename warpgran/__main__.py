@@ -1,11 +1,12 @@
-"""``python -m warpgran`` (and the ``warpgran`` script) run the ensemble command.
+"""``python -m warpgran`` (and the ``warpgran`` script): the one command, :mod:`warpgran.cli`.
 
-The same as ``python -m warpgran.ensemble``; see that module for the options.
+``warpgran run | plot | snapshot | bench | pareto | stability | info``; ``python -m
+warpgran.ensemble`` still runs the ensemble directly.
 """
 
 import sys
 
-from .ensemble import main
+from .cli import main
 
 if __name__ == "__main__":
     sys.exit(main())

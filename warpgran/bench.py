@@ -77,26 +77,29 @@ def time_batch(overrides: list[str], device: str, steps: int, accumulators: bool
     return sim.R * sim.n, time.perf_counter() - t0, steps
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m warpgran.bench", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--device", default="auto")
-    ap.add_argument("--scenes", default="bed,fixed,free")
-    ap.add_argument("--phi", default="0.6,0.75")
-    ap.add_argument("--batches", default="1,16,128")
-    ap.add_argument("--precision", default="float32")
-    ap.add_argument("--L", type=float, default=32.0)
+def main(argv=None, prog: str = "python -m warpgran.bench") -> int:
+    """Print (and with ``--json`` write) the throughput table; returns the exit code."""
+    from .cli import add_list, parser
+
+    ap = parser(prog, __doc__.split("\n\n")[0])
+    ap.add_argument("--device", default="auto", help="warp device: auto (cuda:0 if there is one, else cpu), cpu, cuda:N")
+    add_list(ap, "--scenes", str, ("bed", "fixed", "free"), "scenes: " + ", ".join(SCENES))
+    add_list(ap, "--phi", float, (0.6, 0.75), "packing fractions grains.phi")
+    add_list(ap, "--batches", int, (1, 16, 128), "realisations per batch (one row each)")
+    add_list(ap, "--precision", str, ("float32",), "kernel precisions: float32, float64")
+    ap.add_argument("--L", type=float, default=32.0, help="box side [sigma_g]")
     ap.add_argument("--steps", type=int, default=2000, help="timed steps per row")
-    ap.add_argument("--variants", default="default",
-                    help="comma list of variants, each tokens joined by '+': default, bare (no accumulators), "
-                         "nonoise, notray, rebuild=K, field_every=K, gather=1|4, overlap=0|1")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra config override")
+    add_list(ap, "--variants", str, ("default",),
+             "variants, each tokens joined by '+': default, bare (no accumulators), nonoise, notray, rebuild=K, "
+             "field_every=K, gather=1|4, overlap=0|1")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra config override (repeatable)")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     args = ap.parse_args(argv)
     # every name is checked before the first row runs: a typo must not cost the rows before it
-    for scene in args.scenes.split(","):
+    for scene in args.scenes:
         if scene not in SCENES:
             ap.error(f"--scenes: unknown scene {scene!r}, expected one of {', '.join(SCENES)}")
-    for variant in args.variants.split(","):
+    for variant in args.variants:
         for token in variant.split("+"):
             if token not in ("default", "bare", "nonoise", "notray", "gather=1", "gather=4",
                              "overlap=0", "overlap=1") and not (
@@ -108,11 +111,11 @@ def main(argv=None) -> int:
     print(f"# warpgran.bench on {device} ({name}), warp {wp.config.version}, {time.strftime('%Y-%m-%d')}")
     print(f"# {'scene':6s} {'phi':>5s} {'prec':8s} {'R':>6s} {'particles':>10s} {'variant':14s} "
           f"{'us/step':>9s} {'steps/s':>10s} {'pstep/s':>10s}")
-    for scene in args.scenes.split(","):
-        for phi in [float(p) for p in args.phi.split(",")]:
-            for prec in args.precision.split(","):
-                for R in [int(b) for b in args.batches.split(",")]:
-                    for variant in args.variants.split(","):
+    for scene in args.scenes:
+        for phi in args.phi:
+            for prec in args.precision:
+                for R in args.batches:
+                    for variant in args.variants:
                         ov = SCENES[scene] + [f"grains.phi={phi}", f"run.precision={prec}", f"box.L={args.L}",
                                               f"run.realisations={R}", "run.transient_cycles=0",
                                               "run.cycles=1000000"] + args.set

@@ -429,16 +429,28 @@ def _fmt_time(s: float) -> str:
     return f"{h}h{m:02d}m{s:02d}s" if h else (f"{m}m{s:02d}s" if m else f"{s}s")
 
 
+#: default of ``--progress-every``: seconds between progress lines when stderr is not a terminal
+#: (a log file, or mpirun, which passes rank 0's stderr on line by line)
+PROGRESS_EVERY_S = 5.0
+
+#: the Progress that owns a redrawn line on a terminal now (so that log lines clear it first)
+_ACTIVE_PROGRESS: "Progress | None" = None
+
+
 class Progress:
-    """Rank 0's view of all ranks' progress: tasks, cycles, particle-steps per second, ETA.
+    """Rank 0's view of all ranks' progress: tasks, cycles, particle-steps per second, ETA, and
+    the running mean of the bed's kinetic temperature ``t_k`` over the realisations measured so
+    far (:func:`running_tk`), the way LAMMPS' thermo output shows a running observable.
 
     ``work`` of a task = realisations x particles x steps per cycle x cycles (particle-steps).
-    On a TTY one line is redrawn (at most twice a second); otherwise a line is printed every
-    ``every`` seconds and at the end. Output goes to ``stream`` (stderr).
+    On a TTY one line is redrawn (at most twice a second) and log lines printed meanwhile clear
+    it first (:class:`_LogHandler`); otherwise a line is printed every ``every`` seconds and at
+    the end. Output goes to ``stream`` (stderr). Disabled (``--quiet``): prints nothing.
     """
 
     def __init__(self, tasks: Sequence[Task], particles: Sequence[int], steps_per_cycle: Sequence[int],
-                 total_cycles: Sequence[int], stream=None, every: float = 30.0, enabled: bool = True):
+                 total_cycles: Sequence[int], stream=None, every: float = PROGRESS_EVERY_S, enabled: bool = True):
+        global _ACTIVE_PROGRESS
         self.stream = stream or sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.every = 0.5 if self.tty else every
@@ -451,17 +463,31 @@ class Progress:
         self.skipped = 0.0  # work found done at start (resume): not counted in the rate
         self.t0 = time.monotonic()
         self.last = -math.inf
+        self.tk: dict[int, tuple[float, int]] = {}  # task -> (sum of realisations' mean t_k, realisations)
+        self.drawn = False  # a redrawn line is on the terminal now
+        if enabled and self.tty:
+            _ACTIVE_PROGRESS = self
 
-    def update(self, task: int, cycles: int, finished: bool = False, resumed_from: int | None = None):
+    def update(self, task: int, cycles: int, finished: bool = False, resumed_from: int | None = None,
+               tk: tuple[float, int] | None = None):
+        """Task ``task`` has run ``cycles`` cycles; ``tk`` its :func:`running_tk`, when known."""
         if resumed_from is not None:
             self.skipped += self.unit[task] * resumed_from
         self.done_cycles[task] = cycles
+        if tk is not None and tk[1] > 0:
+            self.tk[task] = tk
         if finished:
             self.finished.add(task)
         self.show()
 
     def work_done(self) -> float:
         return sum(self.unit[t] * c for t, c in self.done_cycles.items())
+
+    def running_tk(self) -> float:
+        """Mean over the realisations reported so far of their running mean t_k [m0 sigma_g^2/tau^2]
+        (NaN before any measured cycle)."""
+        n = sum(c for _, c in self.tk.values())
+        return sum(s for s, _ in self.tk.values()) / n if n else float("nan")
 
     def line(self) -> str:
         el = time.monotonic() - self.t0
@@ -470,9 +496,11 @@ class Progress:
         eta = (self.total - done) / rate if rate > 0 else math.inf
         cyc = sum(self.done_cycles.values())
         ctot = sum(self.cycles_total.values())
+        tk = self.running_tk()
         return (f"tasks {len(self.finished)}/{len(self.unit)}  cycles {cyc}/{ctot}  "
                 f"{100.0 * done / max(self.total, 1):5.1f}%  {rate:.3g} particle-steps/s  "
-                f"elapsed {_fmt_time(el)}  ETA {_fmt_time(eta)}")
+                f"elapsed {_fmt_time(el)}  ETA {_fmt_time(eta)}  "
+                f"t_k {'-' if math.isnan(tk) else f'{tk:.4g}'}")
 
     def show(self, force: bool = False):
         if not self.enabled:
@@ -483,16 +511,65 @@ class Progress:
         self.last = now
         if self.tty:
             self.stream.write("\r\x1b[K" + self.line())
+            self.drawn = True
         else:
             self.stream.write("progress: " + self.line() + "\n")
         self.stream.flush()
 
+    def clear(self):
+        """Erase the redrawn line (a log line is about to be printed)."""
+        if self.drawn:
+            self.stream.write("\r\x1b[K")
+            self.stream.flush()
+            self.drawn = False
+
+    def redraw(self):
+        """Draw the line again after a log line."""
+        if self.enabled and self.tty:
+            self.stream.write(self.line())
+            self.stream.flush()
+            self.drawn = True
+
     def close(self):
+        global _ACTIVE_PROGRESS
         if self.enabled:
             self.show(force=True)
             if self.tty:
                 self.stream.write("\n")
                 self.stream.flush()
+                self.drawn = False
+        if _ACTIVE_PROGRESS is self:
+            _ACTIVE_PROGRESS = None
+
+
+class _LogHandler(logging.StreamHandler):
+    """Log lines on stderr that clear a redrawn progress line first and redraw it after, so that
+    the two never run into each other on a terminal."""
+
+    def emit(self, record):
+        p = _ACTIVE_PROGRESS
+        if p is not None and p.drawn and p.stream is self.stream:
+            p.clear()
+            super().emit(record)
+            p.redraw()
+        else:
+            super().emit(record)
+
+
+def running_tk(measurement) -> tuple[float, int]:
+    """(sum over the batch's realisations of their mean t_k so far, number of realisations with a
+    sample) from the measurement's bed-energy sums (``bed_energies``, read from the device; the
+    kernels are untouched). (0, 0) before the first measured sample."""
+    from .analysis import BED_COLUMNS
+    from .observables import BedEnergies
+
+    for a in measurement.accumulators:
+        if isinstance(a, BedEnergies):
+            table = a.results()["bed_energies"]
+            cnt = table[:, BED_COLUMNS.index("count")]
+            ok = cnt > 0
+            return float(np.sum(table[ok, BED_COLUMNS.index("t_k")] / cnt[ok])), int(ok.sum())
+    return 0.0, 0
 
 
 # ------------------------------------------------------------------ running
@@ -550,8 +627,8 @@ class _Messenger:
         if kind == "done":
             self.done_ranks.add(msg[1])
         elif self.progress is not None:
-            _, task, cycles, finished, resumed_from = msg
-            self.progress.update(task, cycles, finished, resumed_from)
+            _, task, cycles, finished, resumed_from, *tk = msg  # tk: running_tk of the task, when sent
+            self.progress.update(task, cycles, finished, resumed_from, tk[0] if tk else None)
 
     def poll(self):
         if self.comm.Get_rank() != 0 or self.comm.Get_size() == 1:
@@ -609,7 +686,7 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
     last_ckpt = time.monotonic()
     while not m.finished:
         m.advance(1)
-        messenger.send(("cycles", task.id, m.cycles_done, False, None))
+        messenger.send(("cycles", task.id, m.cycles_done, False, None, running_tk(m)))
         messenger.poll()
         now = time.monotonic()
         hooks["cycles_run"] = hooks.get("cycles_run", 0) + 1
@@ -634,7 +711,7 @@ def _run_task(task: Task, cfg, device: str, rundir: wio.RunDirectory, fingerprin
                                          "fingerprint": fingerprint})
     if ckpt.exists():
         ckpt.unlink()
-    messenger.send(("cycles", task.id, m.total_cycles, True, None), force=True)
+    messenger.send(("cycles", task.id, m.total_cycles, True, None, running_tk(m)), force=True)
     log.info("task %d (point %d, realisations %d-%d) done in %.1f s on %s", task.id, task.point, task.first,
              task.stop - 1, meta["wall_time"], device)
     return results, meta
@@ -1037,36 +1114,43 @@ def _seconds(name: str, allow_zero: bool):
     return parse
 
 
-def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+def parse_args(argv: Sequence[str] | None = None, prog: str = "python -m warpgran.ensemble") -> argparse.Namespace:
+    """The ensemble's options (``warpgran run --help`` prints them with their defaults)."""
+    from .cli import HelpFormatter
+
     ap = _Parser(
-        prog="python -m warpgran.ensemble",
-        description="Run a sweep x realisations ensemble over MPI ranks (mpirun -n N python -m warpgran.ensemble) "
-                    "into one HDF5 file. Without CONFIG: the embedded default (F_r(d) of a fixed pair at two angles).")
-    ap.add_argument("config", nargs="?", help="ensemble TOML (a config with an optional [sweep] table)")
-    ap.add_argument("--out", help="result file (default results/<config name>.h5)")
+        prog=prog, formatter_class=HelpFormatter,
+        description="Run a sweep x realisations ensemble over MPI ranks (mpirun -n N python -m warpgran.ensemble, "
+                    "or mpirun -n N warpgran run) into one HDF5 file. Without CONFIG: the embedded default "
+                    "(F_r(d) of a fixed pair at two angles).")
+    ap.add_argument("config", nargs="?", help="ensemble TOML (a config with an optional [sweep] table); "
+                                              "default: the embedded warpgran/defaults/default.toml")
+    ap.add_argument("--out", help="result file; default: results/<config name>.h5")
     ap.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="override, e.g. --set run.realisations=8 or --set 'sweep.inclusions.d=[0.0, 1.0]' "
-                         "(repeatable)")
+                         "(repeatable; lists are TOML lists)")
     ap.add_argument("--device", help="warp device for every rank: auto (cuda:<local rank %% GPUs>, else cpu), "
-                                     "cpu, cuda, cuda:N (default run.device)")
+                                     "cpu, cuda, cuda:N; default: run.device")
     ap.add_argument("--resume", action="store_true",
                     help="continue an interrupted run from <out>.run/ (starts anew if there is none)")
     ap.add_argument("--checkpoint-every", type=_seconds("--checkpoint-every", True), default=600.0, metavar="SECONDS",
-                    help="wall time between checkpoints of a rank's running task (0 = after every cycle; default 600)")
+                    help="wall time between checkpoints of a rank's running task (0 = after every cycle)")
     ap.add_argument("--stop-grace", type=_seconds("--stop-grace", True), default=STOP_GRACE_S, metavar="SECONDS",
                     help="after SIGTERM/SIGUSR1 with several ranks: how long the first stopped rank waits for the "
-                         "others to checkpoint before ending the job (default %(default)s)")
-    ap.add_argument("--progress-every", type=_seconds("--progress-every", False), default=30.0, metavar="SECONDS",
-                    help="seconds between progress lines when stderr is not a terminal (default 30)")
+                         "others to checkpoint before ending the job")
+    ap.add_argument("--progress-every", type=_seconds("--progress-every", False), default=PROGRESS_EVERY_S,
+                    metavar="SECONDS",
+                    help="seconds between progress lines when stderr is not a terminal (a log file, mpirun)")
     ap.add_argument("--no-figure", action="store_true", help="do not draw the F(d) figure")
-    ap.add_argument("--quiet", action="store_true", help="no progress output")
+    ap.add_argument("--quiet", action="store_true", help="no progress and no per-task log lines: warnings and "
+                                                         "errors only")
     ap.add_argument("--verbose", action="store_true", help="debug logging and Warp's module messages")
     return ap.parse_args(argv)
 
 
-def _setup_logging(rank: int, verbose: bool):
-    level = logging.DEBUG if verbose else (logging.INFO if rank == 0 else logging.WARNING)
-    handler = logging.StreamHandler(sys.stderr)
+def _setup_logging(rank: int, verbose: bool, quiet: bool = False):
+    level = logging.DEBUG if verbose else (logging.INFO if rank == 0 and not quiet else logging.WARNING)
+    handler = _LogHandler(sys.stderr)
     handler.setFormatter(logging.Formatter(f"%(asctime)s rank {rank} %(levelname)s %(name)s: %(message)s",
                                            datefmt="%H:%M:%S"))
     root = logging.getLogger("warpgran")
@@ -1080,13 +1164,13 @@ def _error(msg: str):
     sys.stderr.flush()
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, prog: str = "python -m warpgran.ensemble") -> int:
     """Entry point; returns the exit code (0 ok, 2 user mistake, 1 failure, 128 + signal number after a
-    stop signal; Abort with that code with several ranks)."""
-    args = parse_args(argv)
+    stop signal; Abort with that code with several ranks). ``prog`` names the command in its help."""
+    args = parse_args(argv, prog)
     comm = get_comm()
     rank, size = comm.Get_rank(), comm.Get_size()
-    _setup_logging(rank, args.verbose)
+    _setup_logging(rank, args.verbose, args.quiet)
     try:
         return run(args, comm)
     except _UsageError as e:

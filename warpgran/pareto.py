@@ -107,27 +107,30 @@ def pareto_front(rows: list[dict], key: str) -> list[int]:
             if not any((b2 <= b and t2 <= t) and (b2 < b or t2 < t) for b2, t2 in pts)]
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m warpgran.pareto", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--device", default="auto")
-    ap.add_argument("--realisations", type=int, default=256)
-    ap.add_argument("--L", type=float, default=32.0)
-    ap.add_argument("--cycles", type=int, default=2)
+def main(argv=None, prog: str = "python -m warpgran.pareto") -> int:
+    """Print (and with ``--json``/``--plot`` write) the run-time-against-error table; returns the exit code."""
+    from .cli import add_list, parser
+
+    ap = parser(prog, __doc__.split("\n\n")[0])
+    ap.add_argument("--device", default="auto", help="warp device: auto (cuda:0 if there is one, else cpu), cpu, cuda:N")
+    ap.add_argument("--realisations", type=int, default=256, help="realisations per row (errors across them)")
+    ap.add_argument("--L", type=float, default=32.0, help="box side [sigma_g]")
+    ap.add_argument("--cycles", type=int, default=2, help="timed tray cycles per row")
     ap.add_argument("--transient", type=int, default=1, help="untimed cycles first (at least 1)")
-    ap.add_argument("--schemes", default="paper,trapezoid,symplectic_euler")
-    ap.add_argument("--tray-times", default="start,midpoint")
-    ap.add_argument("--dts", default=",".join(str(d) for d in DTS))
-    ap.add_argument("--precisions", default="float32,float64")
-    ap.add_argument("--json", default=None)
-    ap.add_argument("--plot", default=None)
+    add_list(ap, "--schemes", str, ("paper", "trapezoid", "symplectic_euler"), "integrator.scheme values")
+    add_list(ap, "--tray-times", str, ("start", "midpoint"), "integrator.tray_time values")
+    add_list(ap, "--dts", float, DTS, "time steps run.dt [tau]")
+    add_list(ap, "--precisions", str, ("float32", "float64"), "kernel precisions")
+    ap.add_argument("--json", default=None, help="also write the rows as JSON here")
+    ap.add_argument("--plot", default=None, help="also draw the fronts to this PNG")
     a = ap.parse_args(argv)
     if a.transient < 1:
         ap.error("--transient must be at least 1 (it compiles and captures outside the timing)")
     if a.realisations < 2:
         ap.error("--realisations must be at least 2 (the errors are standard errors across realisations)")
-    for d in a.dts.split(","):
-        spc = round(1.0 / float(d))
-        if abs(spc * float(d) - 1.0) > 1e-9 or spc % LANDSCAPE_PER_CYCLE:
+    for d in a.dts:
+        spc = round(1.0 / d)
+        if abs(spc * d - 1.0) > 1e-9 or spc % LANDSCAPE_PER_CYCLE:
             ap.error(f"--dts: dt = {d} must give a whole number of steps per cycle divisible by "
                      f"{LANDSCAPE_PER_CYCLE} (P(d = 0) is sampled {LANDSCAPE_PER_CYCLE} times a cycle)")
     device = resolve_device(a.device)
@@ -143,10 +146,10 @@ def main(argv=None) -> int:
     rows = []
     print(f"# {'scheme':16s} {'tray':8s} {'dt':>9s} {'t_c/dt':>6s} {'prec':8s} {'wall_s':>7s} "
           f"{'t_k bias':>16s} {'T1%(t_k)':>9s} {'F_r bias':>16s} {'T1%(F_r)':>9s} {'P0 bias':>16s} {'T1%(P0)':>9s}")
-    for scheme in a.schemes.split(","):
-        for tray in a.tray_times.split(","):
-            for prec in a.precisions.split(","):
-                for dt in [float(d) for d in a.dts.split(",")]:
+    for scheme in a.schemes:
+        for tray in a.tray_times:
+            for prec in a.precisions:
+                for dt in a.dts:
                     r = measure(scheme=scheme, tray_time=tray, dt=dt, precision=prec, **common)
                     for key in OBSERVABLES:
                         wall = r["wall_free_s"] if key == "P0" else r["wall_s"]
@@ -171,7 +174,7 @@ def main(argv=None) -> int:
 
         fig = Figure(figsize=(15, 4))
         for ax, key in zip(fig.subplots(1, 3), OBSERVABLES):
-            for scheme, mk in zip(a.schemes.split(","), "osd^v"):
+            for scheme, mk in zip(a.schemes, "osd^v"):
                 sel = [r for r in rows if r["scheme"] == scheme and r["precision"] == "float32"
                        and r["tray_time"] == "midpoint"] or [r for r in rows if r["scheme"] == scheme]
                 ax.errorbar([r[f"{key}_T1"] for r in sel], [abs(r[f"{key}_bias"]) / abs(ref[key]) for r in sel],

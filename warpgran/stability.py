@@ -307,25 +307,28 @@ def figure(data: dict, path: str | os.PathLike) -> Path:
     return path
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m warpgran.stability", description=__doc__.split("\n\n")[0])
+def main(argv=None, prog: str = "python -m warpgran.stability") -> int:
+    """Run the stability map, print its tables, write JSON and PNG; returns the exit code."""
+    from .cli import add_list, parser
     from .config import Config
 
+    ap = parser(prog, __doc__.split("\n\n")[0])
     d = Config()
     ap.add_argument("--scheme", choices=sorted(DRIFT_WEIGHT), default=d.integrator.scheme,
-                    help=f"integrator.scheme of every run and of the collision table (default {d.integrator.scheme})")
-    ap.add_argument("--out", help="JSON output (default docs/stability_<scheme>.json)")
-    ap.add_argument("--figure", help="PNG of the map (default: the JSON path with .png)")
-    ap.add_argument("--k", type=float, nargs="+", default=list(K_VALUES))
-    ap.add_argument("--phi", type=float, nargs="+", default=list(PHI_VALUES))
-    ap.add_argument("--A0", type=float, nargs="+", default=list(A0_VALUES))
-    ap.add_argument("--factors", type=int, nargs="+", default=list(FACTORS),
-                    help="dt = t_c / factor; the largest is the reference (>= 10: validation rejects dt > t_c/10)")
-    ap.add_argument("--L", type=float, default=10.0)
+                    help="integrator.scheme of every run and of the collision table")
+    ap.add_argument("--out", help="JSON output; default: docs/stability_<scheme>.json")
+    ap.add_argument("--figure", help="PNG of the map; default: the JSON path with .png")
+    add_list(ap, "--k", float, K_VALUES, "contact stiffnesses contact.k [m0/tau^2]")
+    add_list(ap, "--phi", float, PHI_VALUES, "packing fractions grains.phi")
+    add_list(ap, "--A0", float, A0_VALUES, "tray amplitudes drive.A0 [sigma_g]")
+    add_list(ap, "--factors", int, FACTORS,
+             "dt = t_c / factor; the largest is the reference (>= 10: validation rejects dt > t_c/10)")
+    ap.add_argument("--L", type=float, default=10.0, help="box side [sigma_g]")
     ap.add_argument("--cycles", type=int, default=3, help="measured cycles after one transient cycle")
-    ap.add_argument("--realisations", type=int, default=4)
-    ap.add_argument("--tolerance", type=float, default=0.03)
-    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--realisations", type=int, default=4, help="realisations per point")
+    ap.add_argument("--tolerance", type=float, default=0.03,
+                    help="largest relative t_k deviation from the reference dt that counts as accurate")
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes")
     args = ap.parse_args(argv)
     if args.out is None:
         args.out = f"docs/stability_{args.scheme}.json"
@@ -336,11 +339,28 @@ def main(argv=None) -> int:
     jobs = [(k, phi, A0, f, args.L, args.cycles, args.realisations, args.scheme)
             for k in args.k for phi in args.phi for A0 in args.A0 for f in factors]
     jobs.sort(key=lambda j: -j[0] * j[3])  # longest first (steps ~ sqrt(k) * factor): balances workers
+    # a line per finished point on stderr, so that a long map is not silent until it ends
+    def progress(i):
+        el = time.monotonic() - t0
+        sys.stderr.write(f"stability: {i}/{len(jobs)} points done, {el:.0f} s, "
+                         f"ETA {el * (len(jobs) - i) / i:.0f} s\n")
+        sys.stderr.flush()
+
     if args.workers > 1:
+        from concurrent.futures import as_completed
+
         with ProcessPoolExecutor(args.workers) as pool:
-            bed = list(pool.map(run_point, jobs))
+            futures = {pool.submit(run_point, j): n for n, j in enumerate(jobs)}
+            results = [None] * len(jobs)
+            for i, fut in enumerate(as_completed(futures), 1):
+                results[futures[fut]] = fut.result()
+                progress(i)
+            bed = results
     else:
-        bed = [run_point(j) for j in jobs]
+        bed = []
+        for i, j in enumerate(jobs, 1):
+            bed.append(run_point(j))
+            progress(i)
     judge(bed, args.tolerance)
     bed.sort(key=lambda r: (r["k"], r["phi"], r["A0"], r["factor"]))
     data = {"command": "python -m warpgran.stability " + " ".join(argv if argv is not None else sys.argv[1:]),

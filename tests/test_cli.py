@@ -1,0 +1,188 @@
+"""The one command (``warpgran run | plot | snapshot | bench | pareto | stability | info``), its
+shared conventions (defaults in every help, one list syntax), and the progress output (quiet,
+periodic lines off a terminal, log lines that do not run into the redrawn line, running t_k).
+
+One tiny ensemble (a fixed pair at two gaps, L = 8, one transient and one measured cycle, two
+realisations on the CPU, frames of realisation 0) is run once for the module through
+``warpgran run --quiet``; plot and snapshot work on its result.
+"""
+
+import contextlib
+import io
+import logging
+import math
+
+import pytest
+
+from warpgran import cli
+from warpgran import ensemble as ens
+
+TINY = """
+[box]
+L = 8.0
+[grains]
+phi = 0.5
+[inclusions]
+mode = "fixed"
+[run]
+dt = 5e-4
+transient_cycles = 1
+cycles = 1
+realisations = 2
+device = "cpu"
+[trajectory]
+every = 1
+[sweep]
+"inclusions.d" = [0.5, 1.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    (d / "tiny.toml").write_text(TINY)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = cli.main(["run", str(d / "tiny.toml"), "--out", str(d / "r.h5"), "--quiet"])
+    logging.getLogger("warpgran").handlers[:] = []  # the run's handler holds the captured stream
+    assert code == 0
+    return d / "r.h5", err.getvalue()
+
+
+def test_quiet_means_quiet(result):
+    _, err = result
+    assert err == ""  # no progress line, no per-task log line
+
+
+def test_usage_and_unknown_command(capsys):
+    assert cli.main([]) == 0
+    out = capsys.readouterr().out
+    assert all(name in out for name in cli.COMMANDS)
+    assert cli.main(["plott"]) == 2
+    assert "did you mean 'plot'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", sorted(cli.COMMANDS))
+def test_every_option_shows_its_default(command, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main([command, "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "(default:" in out
+    if command == "bench":
+        assert "(default: 1 16 128)" in " ".join(out.split())  # a list's default as it is typed
+
+
+def test_one_list_syntax():
+    ap = cli.parser("t", "t")
+    cli.add_list(ap, "--batches", int, (1,), "batches")
+    assert ap.parse_args(["--batches", "1", "16", "128"]).batches == [1, 16, 128]
+    assert ap.parse_args(["--batches", "1,16,128"]).batches == [1, 16, 128]  # the older form, still read
+    assert ap.parse_args([]).batches == [1]
+    with pytest.raises(SystemExit):
+        ap.parse_args(["--batches", "x"])
+
+
+def test_info_lists_units_ranges_and_meanings(capsys):
+    assert cli.main(["info", "--set", "box.L=12"]) == 0
+    out = capsys.readouterr().out
+    assert "L = 12.0  # [sigma_g] a number with 0.0 < value; box side" in out
+    assert "Lambda_x = 50.0  # [m0^2 sigma_g^2 / tau^3]" in out
+    assert "[trajectory]" in out and "realisations = [0]" in out
+    assert cli.main(["info", "--set", "box.L=-1"]) == 2
+
+
+def test_plot_renders_every_figure_of_the_result(result, tmp_path, capsys):
+    path, _ = result
+    assert cli.main(["plot", str(path), "--out", str(tmp_path)]) == 0
+    names = {p.name for p in tmp_path.iterdir()}
+    assert {"fig6_forces.png", "r_forces.png"} <= names and any(n.startswith("fig10_profiles") for n in names)
+    assert cli.main(["plot", str(tmp_path / "missing.h5")]) == 2
+
+
+def test_snapshot_and_movie_of_a_result(result, tmp_path):
+    from PIL import Image
+
+    path, _ = result
+    png = tmp_path / "s.png"
+    assert cli.main(["snapshot", str(path), "--point", "1", "--realisation", "1", "--out", str(png)]) == 0
+    assert Image.open(png).size[0] > 100
+    gif = tmp_path / "m.gif"
+    assert cli.main(["snapshot", str(path), "--movie", "--movie-cycles", "1", "--frames-per-cycle", "3",
+                     "--out", str(gif)]) == 0
+    assert Image.open(gif).n_frames == 4  # the first frame and three a cycle
+    gsd = path.with_name("r.p0000.r000000.gsd")
+    assert cli.main(["snapshot", str(gsd), "--out", str(tmp_path / "g.png")]) == 0
+
+
+def test_snapshot_recomputes_the_realisation_the_run_had():
+    import numpy as np
+
+    from warpgran import snapshot
+    from warpgran.observables import Measurement
+
+    cfg = snapshot.point_config(None, 0, ["box.L=8.0", "grains.phi=0.5", "run.dt=5e-4", "run.transient_cycles=1",
+                                         "run.cycles=1", "run.realisations=2", "run.device=cpu"])
+    m = Measurement(cfg, range(2)).advance()
+    sim = snapshot.simulate(cfg, 1, device="cpu")
+    assert np.array_equal(sim.positions()[0], m.sim.positions()[1])  # a realisation depends on its index only
+    pic = snapshot.picture_of(sim, 0)
+    assert pic.intruder.sum() == 2 and "tray phase 0.00" in pic.title()
+
+
+class _Tty(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_log_lines_do_not_run_into_the_progress_line():
+    s = _Tty()
+    tasks = ens.make_tasks([2], [1])
+    p = ens.Progress(tasks, [10], [100], [2], stream=s)
+    handler = ens._LogHandler(s)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    try:
+        p.update(0, 1, tk=(3.0, 1))
+        assert p.drawn and "t_k 3" in s.getvalue()
+        handler.emit(logging.LogRecord("warpgran", logging.INFO, "", 0, "task 0 done", None, None))
+        text = s.getvalue()
+        # the line is erased before the log line, which ends in a newline, and drawn again after it
+        assert "\r\x1b[Ktask 0 done\n" in text
+        after = text.rsplit("\n", 1)[1]
+        assert after.startswith("tasks 0/2") and after.endswith("t_k 3")
+    finally:
+        p.close()
+    assert ens._ACTIVE_PROGRESS is None
+
+
+def test_progress_off_a_terminal_every_few_seconds_with_running_tk():
+    assert ens.PROGRESS_EVERY_S <= 10  # "a line every few seconds" under mpirun by default
+    s = io.StringIO()
+    p = ens.Progress(ens.make_tasks([4], [2]), [100], [1000], [3], stream=s, every=0.0)
+    p.update(0, 1)
+    assert s.getvalue().splitlines()[-1].endswith("t_k -")  # nothing measured yet
+    p.update(0, 2, tk=(4.0, 2))
+    p.update(1, 2, tk=(1.0, 2))
+    assert math.isclose(p.running_tk(), 1.25)  # mean over the four realisations
+    assert "t_k 1.25" in s.getvalue().splitlines()[-1]
+    quiet = io.StringIO()
+    q = ens.Progress(ens.make_tasks([4], [2]), [100], [1000], [3], stream=quiet, every=0.0, enabled=False)
+    q.update(0, 1)
+    q.close()
+    assert quiet.getvalue() == ""
+
+
+def test_running_tk_reads_the_bed_energy_sums():
+    import numpy as np
+
+    from warpgran import load_config
+    from warpgran.analysis import BED_COLUMNS
+    from warpgran.observables import Measurement
+
+    cfg = load_config(None, ["box.L=8.0", "grains.phi=0.5", "run.dt=5e-4", "run.transient_cycles=0",
+                             "run.cycles=1", "run.realisations=2", "run.device=cpu"])
+    m = Measurement(cfg, range(2)).advance()
+    total, n = ens.running_tk(m)
+    table = m.results()["bed_energies"]
+    c = BED_COLUMNS.index
+    assert n == 2 and total == pytest.approx(np.sum(table[:, c("t_k")] / table[:, c("count")]), rel=1e-12)
