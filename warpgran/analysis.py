@@ -441,7 +441,9 @@ def force_curves(records: Iterable[Mapping]) -> dict:
 
     Each record maps ``pair_forces`` (and optionally ``pair_force_blocks``) to arrays and gives
     its condition either as keys ``d``, ``alpha``, ``A0``, ``phi`` or through ``config``.
-    Returns {(A0, phi, alpha): {"d", "F_r", "F_r_err", "F_t", "F_t_err"} sorted by d}.
+    Returns {(A0, phi, alpha): {"d", "F_r", "F_r_err", "F_t", "F_t_err", "R"} sorted by d}; ``R``
+    is the number of realisations behind each point (with ``R >= 4`` the errors are standard
+    errors across them, else block errors: :func:`pair_force_stats`).
     """
     rows: dict = {}
     for rec in records:
@@ -454,7 +456,8 @@ def force_curves(records: Iterable[Mapping]) -> dict:
     for key, lst in rows.items():
         lst.sort(key=lambda t: t[0])
         out[key] = {"d": np.array([t[0] for t in lst]),
-                    **{k: np.array([t[1][k] for t in lst]) for k in ("F_r", "F_r_err", "F_t", "F_t_err")}}
+                    **{k: np.array([t[1][k] for t in lst]) for k in ("F_r", "F_r_err", "F_t", "F_t_err")},
+                    "R": np.array([t[1]["R"] for t in lst], dtype=np.int64)}
     return out
 
 

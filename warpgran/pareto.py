@@ -172,7 +172,10 @@ def main(argv=None, prog: str = "python -m warpgran.pareto") -> int:
     if a.plot:
         from matplotlib.figure import Figure
 
-        fig = Figure(figsize=(15, 4))
+        from matplotlib.ticker import LogLocator, NullFormatter
+
+        fig = Figure(figsize=(15, 4.4), layout="constrained")
+        names = {"t_k": "$t_k$", "F_r": "$F_r$", "P0": "$P(d = 0)$"}
         for ax, key in zip(fig.subplots(1, 3), OBSERVABLES):
             for scheme, mk in zip(a.schemes, "osd^v"):
                 sel = [r for r in rows if r["scheme"] == scheme and r["precision"] == "float32"
@@ -182,10 +185,15 @@ def main(argv=None, prog: str = "python -m warpgran.pareto") -> int:
                             label=scheme)
             ax.set_xscale("log")
             ax.set_yscale("log")
+            for axis in (ax.xaxis, ax.yaxis):  # decades only: labelled minor ticks overlapped
+                axis.set_major_locator(LogLocator(base=10, numticks=6))
+                axis.set_minor_formatter(NullFormatter())
             ax.set_xlabel("wall time to a 1% statistical error [s]")
-            ax.set_ylabel(f"|bias| of {key} / reference")
-            ax.legend()
+            ax.set_ylabel(f"|bias| of {names.get(key, key)} / reference")
+            ax.legend(fontsize=8)
         fig.suptitle(f"run time against error on {name}")
+        fig.supxlabel(f"error bars: standard error of the bias across {a.realisations} realisations "
+                      f"(run and reference combined)", fontsize=8, color="0.3")
         fig.savefig(a.plot, dpi=120)
     return 0
 

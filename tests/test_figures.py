@@ -1,0 +1,50 @@
+"""Figure conventions: one colour scale per landscape figure, angles in degrees with their unit,
+long legends below the panels, and a caption saying what the error bars are and over how many
+realisations. Synthetic records from tests/test_plot.py (no simulation)."""
+
+import numpy as np
+
+from test_plot import fixed_record, free_record
+from warpgran import analysis as an
+from warpgran import plot
+
+
+def _texts(fig):
+    out = [t.get_text() for t in fig.texts]
+    for lg in fig.legends:
+        out += [lg.get_title().get_text()] + [t.get_text() for t in lg.get_texts()]
+    for ax in fig.axes:
+        if ax.get_legend():
+            out += [t.get_text() for t in ax.get_legend().get_texts()]
+    if fig._supxlabel is not None:
+        out.append(fig._supxlabel.get_text())
+    return out
+
+
+def test_landscape_panels_share_one_colour_bar():
+    rng = np.random.default_rng(1)
+    dens = [an.landscape_density(free_record(rng, A0)["pair_landscape"], 12.0) for A0 in (0.75, 1.5)]
+    fig = plot.fig_landscape(dens, ["a", "b"])
+    meshes = [ax.collections[0] for ax in fig.axes[:2]]
+    assert len(fig.axes) == 3  # two panels and one colour bar
+    assert meshes[0].get_clim() == meshes[1].get_clim()
+
+
+def test_force_figure_caption_and_angle_unit():
+    rng = np.random.default_rng(2)
+    recs = [fixed_record(rng, "fixed", d, a) for d in (0.0, 1.0) for a in (0.0, np.pi / 2)]
+    fig = plot.fig_forces(an.force_curves(recs))
+    texts = " ".join(_texts(fig))
+    assert "$\\alpha$ = 90$^\\circ$" in texts and "alpha=90" not in texts
+    assert "standard error across realisations, n = 4" in texts  # fixed_record has 4 realisations
+
+
+def test_long_legend_goes_below_the_panels():
+    rng = np.random.default_rng(3)
+    recs = [fixed_record(rng, "fixed", d, a, A0) for A0 in (0.5, 1.0, 1.5, 2.0) for a in (0.0, np.pi / 4, np.pi / 2)
+            for d in (0.0, 3.0, 4.0)]
+    curves = an.force_curves(recs)
+    tail = {k: an.inverse_square_fit(c["d"], c["F_r"], c["F_r_err"], 3.0) for k, c in curves.items()}
+    fig = plot.fig_long_range(curves, tail, {})
+    assert fig.axes[0].get_legend() is None and len(fig.legends) == 1  # 12 entries: not over the data
+    assert "standard error across realisations" in fig.legends[0].get_title().get_text()
