@@ -170,7 +170,8 @@ def _snapshot(argv, prog) -> int:
     a = ap.parse_args(argv)
     import warp as wp
 
-    wp.config.quiet = not a.verbose
+    if not a.verbose:
+        wp.config.log_level = wp.LOG_WARNING  # as warpgran run: no start-up and module-load lines
     src = a.source
     ext = ".gif" if a.movie else ".png"
     if a.out:
