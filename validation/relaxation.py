@@ -1,6 +1,6 @@
 """The bed's relaxation: <t_k> against tray cycles, to choose run.transient_cycles.
 
-    python validation/relaxation.py run1.h5 [run2.h5 ...] --edges 0,50,100,200,300,420 [--point 0] [--json out.json]
+    python validation/relaxation.py run1.h5 [run2.h5 ...] --edges 0 50 100 200 300 420 [--point 0] [--json out.json]
     python validation/relaxation.py run1.h5 [...] --by-phase-after 20        # t_k, e_k - t_k per tray phase
 
 reads the coarse bed series (``bed_energy_series``, about 64 samples per realisation over the
@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 
 from warpgran import analysis  # noqa: E402
 from warpgran.config import ConfigError, load_config  # noqa: E402
+from warpgran.cli import ListAction  # noqa: E402
 from warpgran.ensemble import OneLineParser  # noqa: E402
 from warpgran.io import atomic_path, read_observables, read_point_config  # noqa: E402
 
@@ -36,13 +37,10 @@ from warpgran.io import atomic_path, read_observables, read_point_config  # noqa
 MAY_DIFFER = tuple(f"run.{k}" for k in ("seed", "realisations", "cycles", "transient_cycles", "batch", "device"))
 
 
-def _edges(text: str, ap) -> list[float]:
-    try:
-        edges = [float(e) for e in text.split(",")]
-    except ValueError:
-        ap.error(f"--edges: not a comma-separated list of numbers: {text!r}")
+def _edges(edges: list[float], ap) -> list[float]:
     if len(edges) < 2 or not all(map(math.isfinite, edges)) or any(b <= a for a, b in zip(edges, edges[1:])):
-        ap.error(f"--edges: need at least two finite, strictly increasing cycle numbers, got {text!r}")
+        ap.error(f"--edges: need at least two finite, strictly increasing cycle numbers, got "
+                 f"{' '.join(map(str, edges))}")
     return edges
 
 
@@ -62,7 +60,9 @@ def _read(f: Path, point: int, ap):
 def main(argv=None) -> int:
     ap = OneLineParser(prog="relaxation.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("files", nargs="+", type=Path, help="ensemble result files (.h5)")
-    ap.add_argument("--edges", help="bin edges in tray cycles, comma-separated, increasing")
+    ap.add_argument("--edges", action=ListAction, item_type=float,
+                    help="bin edges in tray cycles, increasing, space-separated (0 100 200; the older 0,100,200 "
+                         "is still read)")
     ap.add_argument("--by-phase-after", type=float, metavar="CYCLES",
                     help="instead of --edges: t_k and e_k - t_k per sampled tray phase after this cycle")
     ap.add_argument("--point", type=int, default=0, help="sweep point (default 0)")
