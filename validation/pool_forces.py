@@ -31,7 +31,9 @@ from warpgran.config import load_config  # noqa: E402
 from warpgran.ensemble import OneLineParser  # noqa: E402
 
 #: config keys that may differ between pooled points: they choose which realisations, not the physics
-MAY_DIFFER = ("run.seed", "run.realisations", "run.batch", "run.device")
+MAY_DIFFER = ("run.seed", "run.realisations", "run.batch", "run.device",
+              # particle frames are read between cycles and change no result
+              "trajectory.every", "trajectory.realisations", "trajectory.format")
 
 
 def pool(paths: list[str]) -> list[dict]:

@@ -34,7 +34,8 @@ from warpgran.ensemble import OneLineParser  # noqa: E402
 from warpgran.io import atomic_path, read_observables, read_point_config  # noqa: E402
 
 #: run keys in which the pooled files may differ (they choose the sample, not the bed)
-MAY_DIFFER = tuple(f"run.{k}" for k in ("seed", "realisations", "cycles", "transient_cycles", "batch", "device"))
+MAY_DIFFER = tuple(f"run.{k}" for k in ("seed", "realisations", "cycles", "transient_cycles", "batch", "device")) + \
+    ("trajectory.every", "trajectory.realisations", "trajectory.format")  # frames change no result
 
 
 def _edges(edges: list[float], ap) -> list[float]:
