@@ -1,4 +1,4 @@
-"""configs/paper/: every paper config loads, keeps MODEL.md's parameters, documents valid
+"""configs/paper/: every paper config loads, keeps docs/model.md's parameters, documents valid
 commands, and runs tiny through the ensemble CLI into the figure it is meant for.
 
 The full-size configs are only expanded and validated here (sweep expansion + validation, the
@@ -84,7 +84,7 @@ SHARED = [
     ("table1_teff.toml", "==", "fig06_forces.toml"),
 ]
 
-#: MODEL.md's parameters, which every paper config keeps
+#: docs/model.md's parameters, which every paper config keeps
 MODEL = {"box.L": 32.0, "contact.k": 2.5e4, "contact.gamma": 33.0, "substrate.gamma_s": 20.0, "noise.Lambda_x": 50.0,
          "noise.Lambda_y": 25.0, "inclusions.diameter": 1.5, "inclusions.mass": 50.0, "grains.polydispersity": 0.1}
 

@@ -1,6 +1,6 @@
 """Long-run soundness: tray phase after 6e6 cycles, Philox counter words, wrapping, float64 sums.
 
-The paper's longest conditions run 6e6 tray cycles (MODEL.md), i.e. 1.2e10 steps at dt = 5e-4
+The paper's longest conditions run 6e6 tray cycles (docs/model.md), i.e. 1.2e10 steps at dt = 5e-4
 and more at smaller dt: far beyond 2^32. What must hold there, checked here without running
 that long (the device clock is set to a huge step through ``load_state_dict``):
 

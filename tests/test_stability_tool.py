@@ -33,7 +33,7 @@ def exact_restitution(k, gamma, mu, drag=0.0, v0=1.0):
     return -(u1 + drag * x1) / v0
 
 
-# Per-grain substrate drag rate gamma_s sigma^2 / m = gamma_s / sigma of the smallest grain (MODEL.md).
+# Per-grain substrate drag rate gamma_s sigma^2 / m = gamma_s / sigma of the smallest grain (docs/model.md).
 DRAG = Config().substrate.gamma_s / (1.0 - Config().grains.polydispersity)
 
 

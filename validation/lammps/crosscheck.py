@@ -1,6 +1,6 @@
 """Independent-code cross-check of warpgran against LAMMPS (GRANULAR package).
 
-The same model (MODEL.md) is built in LAMMPS through its Python module:
+The same model (docs/model.md) is built in LAMMPS through its Python module:
 
 * 2D periodic square box of side L, ``atom_style sphere``, per-atom diameter sigma_i and mass
   sigma_i^3, set atom by atom and read back (LAMMPS would otherwise derive the mass from a
@@ -19,7 +19,7 @@ trajectories differ; the script compares statistics both resolve at small dt:
 
 (a) a deterministic head-on collision of two unequal grains (no drag, no noise): restitution
     coefficient and contact time from both codes against the ODE truth, at several dt;
-(b) a bed (phi = 0.75, L = 12, A0 = 1.5, MODEL.md defaults) started in both codes from the
+(b) a bed (phi = 0.75, L = 12, A0 = 1.5, docs/model.md defaults) started in both codes from the
     same relaxed warpgran packings: time-averaged e_k, t_k and e_k - t_k over the measured
     cycles, with standard errors across independent realisations.
 
@@ -73,7 +73,7 @@ def new_lammps():
 
 
 class LammpsModel:
-    """The MODEL.md grain model in one LAMMPS instance (grains only, no inclusions).
+    """The docs/model.md grain model in one LAMMPS instance (grains only, no inclusions).
 
     Parameters: ``x`` (n, 2) positions, ``diameter`` (n,), ``mass`` (n,), ``L`` box side,
     ``k``/``gamma`` contact law, ``dt`` time step; ``gamma_s`` (drag of a unit grain to the tray,
@@ -159,7 +159,7 @@ class LammpsModel:
         return x, v, self.mass_read_back
 
     def energies(self):
-        """(e_k, t_k) of the grains now (MODEL.md 8)."""
+        """(e_k, t_k) of the grains now (docs/model.md M8)."""
         v = np.array(self.lmp.numpy.extract_atom("v")[: self.n, :2])
         m = np.array(self.lmp.numpy.extract_atom("rmass")[: self.n])
         return kinetic_energies(v, m)

@@ -1,6 +1,6 @@
 """CPU speed, per core: warpgran's CPU backend against LAMMPS on the identical model.
 
-Both codes run the same bed (MODEL.md defaults: phi = 0.75, L = 32, about 975 grains, A0 = 1.5,
+Both codes run the same bed (docs/model.md defaults: phi = 0.75, L = 32, about 975 grains, A0 = 1.5,
 dt = 2e-4, contact k = 2.5e4, gamma = 33, tray drag gamma_s sigma^2, anisotropic noise), one
 core each, side by side in this one process, the rows interleaved over ``--repeats`` rounds so
 that drifts of the machine hit both alike:
