@@ -489,3 +489,23 @@ def test_batch_by_condition_is_refused_where_results_cannot_be_split(tmp_path, m
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and len(err) == 1 and "run.batch_by" in err[0] and word in err[0], err
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_a_shared_batch_writes_each_points_particle_frames(tmp_path, monkeypatch):
+    # realisation 0 of each of the 4 points of one shared batch: one GSD file per point, each
+    # frame labelled with its own point, and the frames of one point equal to those of the same
+    # run with one batch per point (the same trajectory bit for bit)
+    gsd_hoomd = pytest.importorskip("gsd.hoomd")
+    cfg = tmp_path / "shared.toml"
+    cfg.write_text(SHARED.format(cycles=1))
+    frames = ["--set", "trajectory.every=1", "--set", "trajectory.realisations=[0]"]
+    assert _main([cfg, "--out", tmp_path / "cond.h5", "--set", "run.batch_by=condition", *frames], monkeypatch) == 0
+    assert _main([cfg, "--out", tmp_path / "point.h5", *frames], monkeypatch) == 0
+    for p in range(4):
+        a = tmp_path / f"cond.p{p:04d}.r000000.gsd"
+        b = tmp_path / f"point.p{p:04d}.r000000.gsd"
+        with gsd_hoomd.open(a) as fa, gsd_hoomd.open(b) as fb:
+            assert len(fa) == len(fb) == 3  # the relaxed state, then 2 cycle ends (transient 1 + 1)
+            for x, y in zip(fa, fb):
+                assert int(x.log["warpgran/point"][0]) == p
+                assert np.array_equal(x.particles.position, y.particles.position)

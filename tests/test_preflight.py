@@ -180,10 +180,12 @@ def test_undecodable_names_do_not_fail_the_final_write(tmp_path, monkeypatch):
     cfg.write_text(TINY.format(cycles=1).replace('[0.5, 1.0]', '[0.5]'))
     out = Path(os.fsdecode(bytes(tmp_path) + b"/\xffr.h5"))
     monkeypatch.setattr(sys, "argv", ["warpgran.ensemble", str(cfg), "--out", str(out)])
+    # the command as typed (io.command_line reads the interpreter's own argv)
+    monkeypatch.setattr(sys, "orig_argv", ["python", "-m", "warpgran.ensemble", str(cfg), "--out", str(out)])
     monkeypatch.setenv("WARPGRAN_AUTHOR", os.fsdecode(b"caf\xe9"))
     assert _main([cfg, "--out", out], monkeypatch) == 0
     with h5py.File(out) as f:
-        assert f["run"].attrs["command"].endswith("--out " + str(tmp_path) + "/\\xffr.h5")
+        assert "--out " in f["run"].attrs["command"] and "\\xffr.h5" in f["run"].attrs["command"]
         assert f["h5md/author"].attrs["name"] == "caf\\xe9"
 
 

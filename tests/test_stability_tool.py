@@ -33,7 +33,7 @@ def exact_restitution(k, gamma, mu, drag=0.0, v0=1.0):
     return -(u1 + drag * x1) / v0
 
 
-# Per-grain substrate drag rate gamma_s sigma^2 / m = gamma_s / sigma of the smallest grain (MODEL.md).
+# Per-grain substrate drag rate gamma_s sigma^2 / m = gamma_s / sigma of the smallest grain (docs/model.md).
 DRAG = Config().substrate.gamma_s / (1.0 - Config().grains.polydispersity)
 
 
@@ -73,7 +73,7 @@ def test_cli_runs_each_scheme_and_records_it(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit):
         stability.main(["--help"])
-    assert f"(default {Config().integrator.scheme})" in " ".join(capsys.readouterr().out.split())
+    assert f"(default: {Config().integrator.scheme})" in " ".join(capsys.readouterr().out.split())
 
     data = {}
     for scheme, out in (("paper", ["--out", str(tmp_path / "p.json")]), ("symplectic_euler", [])):

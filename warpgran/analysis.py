@@ -396,7 +396,9 @@ def force_curves(records: Iterable[Mapping]) -> dict:
 
     Each record maps ``pair_forces`` (and optionally ``pair_force_blocks``) to arrays and gives
     its condition either as keys ``d``, ``alpha``, ``A0``, ``phi`` or through ``config``.
-    Returns {(A0, phi, alpha): {"d", "F_r", "F_r_err", "F_t", "F_t_err"} sorted by d}.
+    Returns {(A0, phi, alpha): {"d", "F_r", "F_r_err", "F_t", "F_t_err", "R"} sorted by d}; ``R``
+    is the number of realisations behind each point (with ``R >= 4`` the errors are standard
+    errors across them, else block errors: :func:`pair_force_stats`).
     """
     rows: dict = {}
     for rec in records:
@@ -409,7 +411,8 @@ def force_curves(records: Iterable[Mapping]) -> dict:
     for key, lst in rows.items():
         lst.sort(key=lambda t: t[0])
         out[key] = {"d": np.array([t[0] for t in lst]),
-                    **{k: np.array([t[1][k] for t in lst]) for k in ("F_r", "F_r_err", "F_t", "F_t_err")}}
+                    **{k: np.array([t[1][k] for t in lst]) for k in ("F_r", "F_r_err", "F_t", "F_t_err")},
+                    "R": np.array([t[1]["R"] for t in lst], dtype=np.int64)}
     return out
 
 
@@ -704,8 +707,8 @@ def fold_outer(excess: dict, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
 def additivity(single: dict, key: str, d: float, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Superposition of single-inclusion excesses in the gap: delta p(-h) + delta p(d + h), -d < h < 0.
 
-    -h and d + h are the distances from the two surfaces (MODEL.md writes delta p(d - h), which is
-    this with h read as |h|). ``single`` is :func:`profile_excess` of a one-inclusion run, folded
+    -h and d + h are the distances from the two surfaces (written delta p(d - h), it is this
+    with h read as |h|: docs/model.md). ``single`` is :func:`profile_excess` of a one-inclusion run, folded
     over both sides and interpolated linearly; errors add in quadrature.
     """
     hs, v, e = fold_outer(single, key)
@@ -750,7 +753,7 @@ def bed_relaxation(series: np.ndarray | Iterable[np.ndarray], steps_per_cycle: i
     edges[j] < step / steps_per_cycle <= edges[j+1]. Per realisation the samples of a bin are
     averaged, then the mean and standard error are taken across the realisations that have a
     sample in it (each realisation is independent; samples of one realisation are not assumed to
-    be). A bin with fewer than two realisations is left out. This is the curve MODEL.md
+    be). A bin with fewer than two realisations is left out. This is the curve docs/model.md
     ("Transients") asks for to choose ``run.transient_cycles``. ``column`` / ``name`` pick another
     column of a series of that layout, e.g. 1 / "psi6_global" and 2 / "psi6_local" of
     ``bond_order_series`` (the hexatic order, :class:`warpgran.observables.BondOrder`).

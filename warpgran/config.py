@@ -1,6 +1,6 @@
 """Configuration: TOML -> validated, frozen dataclasses.
 
-Units (MODEL.md): mean grain diameter ``sigma_g = 1``, grain mass ``m0 = 1``, time unit = one
+Units (docs/model.md): mean grain diameter ``sigma_g = 1``, grain mass ``m0 = 1``, time unit = one
 tray period, so the tray angular frequency is ``omega = 2*pi``.
 
 Every key has one name everywhere: the TOML key ``contact.k`` is the field ``Config.contact.k``
@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -58,6 +59,12 @@ MIN_STEP_ULPS = 8
 
 class ConfigError(ValueError):
     """A configuration value is missing, of the wrong type or out of its allowed range."""
+
+
+#: a field's unit: the bracketed text that ends its doc, or ends the doc's first clause before
+#: a semicolon ("time step [tau]; 1/dt must be ..."); fields without one are dimensionless
+#: (packing fractions, ratios), counts (steps, bins, cycles of a protocol) or choices
+_UNIT_RE = re.compile(r"\[([^\[\]]+)\]\s*(?:;|$)")
 
 
 def _f(default, doc, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None, kind=None):
@@ -171,7 +178,7 @@ class Scene:
     # 0.05: the driven bed's own largest instantaneous overlap is 0.017 (phi = 0.75) to 0.028
     # (phi = 0.85) in a 12 x 12 box (docs/validation.md); dense packings (phi >= 0.85) jam near
     # 0.02-0.05 in the relaxation, below what the dynamics produce within a few contact times
-    overlap_tolerance: float = _f(0.05, "largest overlap delta [sigma_g] allowed in an initial state",
+    overlap_tolerance: float = _f(0.05, "largest overlap delta allowed in an initial state [sigma_g]",
                                   lo=0.0, lo_open=True, hi=0.1)
     relax_time: float = _f(4.0, "longest soft relaxation of the initial packing, after the melt [tau]", lo=0.0,
                            hi=MAX_RELAX_TIME)
@@ -229,7 +236,7 @@ class Run:
     cycles: int = _f(10, "measured tray cycles per realisation", lo=0, hi=STEPS_MAX, kind=int)
     transient_cycles: int = _f(5, "cycles discarded before measuring", lo=0, hi=STEPS_MAX, kind=int)
     realisations: int = _f(4, "independent realisations", lo=1, hi=INT32_MAX, kind=int)
-    seed: int = _f(2024, "root seed; realisation i uses SeedSequence(seed, spawn_key=(i,))", lo=0, hi=SEED_MAX,
+    seed: int = _f(2024, "root seed (the seed policy: docs/output.md, \"Seeds\")", lo=0, hi=SEED_MAX,
                    kind=int)
     device: str = _f("auto", "warp device: auto | cpu | cuda | cuda:N")
     precision: str = _f("float32", "kernel floating point type", choices=("float32", "float64"))
@@ -241,6 +248,18 @@ class Run:
                        choices=("point", "condition"))
 
 
+@dataclass(frozen=True)
+class Trajectory:
+    """Particle frames written during a run (:mod:`warpgran.trajectory`); off by default."""
+
+    every: int = _f(0, "tray cycles between frames (a frame at every cycle end that is a multiple of it, the "
+                    "relaxed initial state first); 0 = no trajectory", lo=0, kind=int)
+    realisations: tuple = _f((0,), "realisation indices whose frames are written, one file each (a TOML list, "
+                             "e.g. [0, 3])", lo=0, kind=tuple)
+    format: str = _f("gsd", "file format: gsd (HOOMD-blue's GSD, read by OVITO, MDAnalysis, freud, gsd.hoomd)",
+                     choices=("gsd",))
+
+
 #: the only keys in which the realisations of one batch may differ (``run.batch_by = "condition"``,
 #: :class:`warpgran.simulation.Simulation`'s ``slot_configs``): they set a fixed pair's scene and
 #: a point's noise keys, and nothing in the kernels or the accumulators reads them
@@ -249,8 +268,36 @@ SLOT_KEYS = ("inclusions.d", "inclusions.alpha", "run.seed")
 SECTIONS = {
     "box": Box, "grains": Grains, "inclusions": Inclusions, "contact": Contact,
     "substrate": Substrate, "noise": Noise, "drive": Drive, "integrator": Integrator,
-    "neighbors": Neighbors, "scene": Scene, "measure": Measure, "run": Run,
+    "neighbors": Neighbors, "scene": Scene, "measure": Measure, "run": Run, "trajectory": Trajectory,
 }
+
+
+def field_info(key: str) -> dict[str, Any]:
+    """What the config field ``section.key`` is: ``default``, ``unit`` (as the docs write it,
+    ``"m0/tau"``; ``""`` for a dimensionless number, a count or a choice), ``range`` (the
+    allowed values in words, as errors state them) and ``doc`` (its meaning).
+
+    Raises :class:`ConfigError` for an unknown key.
+    """
+    sec, _, name = key.partition(".")
+    if sec not in SECTIONS:
+        raise ConfigError(f"unknown section '{sec}'{_did_you_mean(sec, SECTIONS)}")
+    known = {f.name: f for f in fields(SECTIONS[sec])}
+    if name not in known:
+        raise ConfigError(f"unknown key '{key}'{_did_you_mean(name, known)}")
+    f = known[name]
+    doc = f.metadata["doc"]
+    m = _UNIT_RE.search(doc)
+    unit = m.group(1).strip() if m else ""
+    if m and not doc[m.end():].strip():
+        doc = doc[:m.start()].rstrip()
+    text = "a string" if isinstance(f.default, str) and not f.metadata["choices"] else _range_text(f.metadata)
+    return {"default": f.default, "unit": unit, "range": text, "doc": doc}
+
+
+def field_keys() -> list[str]:
+    """Every ``section.key`` of a config, in section and field order."""
+    return [f"{sec}.{f.name}" for sec, cls in SECTIONS.items() for f in fields(cls)]
 
 
 @dataclass(frozen=True)
@@ -269,6 +316,7 @@ class Config:
     scene: Scene = field(default_factory=Scene)
     measure: Measure = field(default_factory=Measure)
     run: Run = field(default_factory=Run)
+    trajectory: Trajectory = field(default_factory=Trajectory)
 
     # ---- derived quantities (pure functions of the fields) ----
     @property
@@ -278,7 +326,7 @@ class Config:
 
     @property
     def n_grains(self) -> int:
-        """N = round(4 phi L^2 / (pi <sigma^2>)), <sigma^2> = 1 + p^2/3 (MODEL.md)."""
+        """N = round(4 phi L^2 / (pi <sigma^2>)), <sigma^2> = 1 + p^2/3 (docs/model.md)."""
         p = self.grains.polydispersity
         return int(round(4.0 * self.grains.phi * self.box.L**2 / (math.pi * (1.0 + p * p / 3.0))))
 
@@ -351,6 +399,8 @@ def min_dt_float32(L: float) -> float:
 
 
 def _toml_value(v):
+    if isinstance(v, (tuple, list)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
@@ -377,6 +427,8 @@ def _range_text(m) -> str:
     if m["choices"]:
         return "one of " + ", ".join(repr(c) for c in m["choices"])
     lo, hi = m["lo"], m["hi"]
+    if m["kind"] is tuple:
+        return "a list of integers" + (f", each >= {lo}" if lo is not None else "")
     kind = "an integer" if m["kind"] is int else "a number"
     if lo is None and hi is None:
         return kind
@@ -393,6 +445,11 @@ def _check_field(key: str, f: dataclasses.Field, value):
         if m["choices"] and value not in m["choices"]:
             raise ConfigError(f"{key} = {value!r}: expected {_range_text(m)}{_did_you_mean(value, m['choices'])}")
         return value
+    if m["kind"] is tuple:
+        if not isinstance(value, (list, tuple)) or any(isinstance(x, bool) or not isinstance(x, int) for x in value) \
+                or (m["lo"] is not None and any(x < m["lo"] for x in value)):
+            raise ConfigError(f"{key} = {value!r}: expected {_range_text(m)}")
+        return tuple(int(x) for x in value)
     if m["kind"] is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
@@ -459,7 +516,7 @@ def load_config(source: str | Path | Mapping | None = None, overrides: Sequence[
     Parameters
     ----------
     source:
-        A TOML file path, a mapping ``{section: {key: value}}``, or None for MODEL.md's defaults.
+        A TOML file path, a mapping ``{section: {key: value}}``, or None for docs/model.md's defaults.
     overrides:
         Dotted overrides, either ``["drive.A0=0.75", "run.device=cpu"]`` (values parsed as TOML,
         bare words as strings) or a mapping ``{"drive.A0": 0.75}``.
