@@ -38,6 +38,17 @@ def tiny(*overrides, L=10.0, **kw):
     return load_config(None, base + list(overrides))
 
 
+def tiny_toml(cycles=2, realisations=3, batch: int | None = 2, extra: str = "",
+              sweep: str = '"inclusions.d" = [0.5, 1.0]') -> str:
+    """A tiny fixed-pair ensemble config as TOML text: an 8 x 8 box at phi = 0.5, dt = 5e-4, one
+    transient cycle, on the CPU; ``extra`` adds sections (before the sweep). ``cycles`` may be a
+    ``"{cycles}"`` placeholder for ``str.format``."""
+    run = f"dt = 5e-4\ntransient_cycles = 1\ncycles = {cycles}\nrealisations = {realisations}\n"
+    run += (f"batch = {batch}\n" if batch is not None else "") + 'device = "cpu"\n'
+    return (f'\n[box]\nL = 8.0\n[grains]\nphi = 0.5\n[inclusions]\nmode = "fixed"\n[run]\n{run}{extra}'
+            f"[sweep]\n{sweep}\n")
+
+
 def load_script(relpath: str):
     """A script of the repository (e.g. ``validation/soak.py``) imported as a module."""
     path = Path(__file__).resolve().parent.parent / relpath

@@ -33,27 +33,12 @@ from warpgran import ensemble as ens
 from warpgran import io as wio
 from warpgran import preflight
 from warpgran.sweep import load_ensemble
+from conftest import tiny_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 
 #: a valid tiny ensemble config; the command-line cases break it with options
-BASE = """
-[box]
-L = 8.0
-[grains]
-phi = 0.5
-[inclusions]
-mode = "fixed"
-[run]
-dt = 5e-4
-transient_cycles = 1
-cycles = 2
-realisations = 3
-batch = 2
-device = "cpu"
-[sweep]
-"inclusions.d" = [0.5, 1.0]
-"""
+BASE = tiny_toml()
 
 
 @dataclass

@@ -16,25 +16,9 @@ import pytest
 
 from warpgran import cli
 from warpgran import ensemble as ens
+from conftest import tiny_toml
 
-TINY = """
-[box]
-L = 8.0
-[grains]
-phi = 0.5
-[inclusions]
-mode = "fixed"
-[run]
-dt = 5e-4
-transient_cycles = 1
-cycles = 1
-realisations = 2
-device = "cpu"
-[trajectory]
-every = 1
-[sweep]
-"inclusions.d" = [0.5, 1.0]
-"""
+TINY = tiny_toml(cycles=1, realisations=2, batch=None, extra="[trajectory]\nevery = 1\n")
 
 
 @pytest.fixture(scope="module")

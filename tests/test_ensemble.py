@@ -22,29 +22,14 @@ from warpgran import ensemble as ens
 from warpgran import io as wio
 from warpgran.observables import REDUCTIONS, Measurement
 from warpgran.sweep import load_ensemble
+from conftest import tiny_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 MPIRUN = shutil.which("mpirun") or (str(Path(sys.executable).with_name("mpirun"))
                                     if Path(sys.executable).with_name("mpirun").exists() else None)
 needs_mpirun = pytest.mark.skipif(MPIRUN is None, reason="mpirun not found (pip install mpich mpi4py)")
 
-TINY = """
-[box]
-L = 8.0
-[grains]
-phi = 0.5
-[inclusions]
-mode = "fixed"
-[run]
-dt = 5e-4
-transient_cycles = 1
-cycles = {cycles}
-realisations = 3
-batch = 2
-device = "cpu"
-[sweep]
-"inclusions.d" = [0.5, 1.0]
-"""
+TINY = tiny_toml(cycles="{cycles}")
 
 
 @pytest.fixture

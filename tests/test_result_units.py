@@ -14,23 +14,9 @@ from warpgran import ensemble as ens
 from warpgran import io as wio
 from warpgran.config import field_info, field_keys
 from warpgran.schema import REDUCTIONS
+from conftest import tiny_toml
 
-TINY = """
-[box]
-L = 8.0
-[grains]
-phi = 0.5
-[inclusions]
-mode = "fixed"
-[run]
-dt = 5e-4
-transient_cycles = 1
-cycles = 1
-realisations = 2
-device = "cpu"
-[sweep]
-"inclusions.d" = [0.5, 1.0]
-"""
+TINY = tiny_toml(cycles=1, realisations=2, batch=None)
 
 #: datasets that are pure numbers: counts, indices, labels, flags, text
 DIMENSIONLESS = {"count", "realisation", "task", "point", "first", "stop", "batch", "rank", "resumed", "device",
