@@ -27,13 +27,13 @@ def test_result_side_never_imports_warp(module):
 
 
 def test_only_the_scheduler_imports_mpi4py():
-    # the import statements of every module (the ensemble imports mpi4py lazily, inside get_comm)
+    # the import statements of every module (the scheduler imports mpi4py lazily, in get_comm)
     import re
 
     stmt = re.compile(r"^\s*(import mpi4py|from mpi4py)", re.M)
-    offenders = [p.name for p in PACKAGE.glob("*.py") if p.name != "ensemble.py" and stmt.search(p.read_text())]
+    offenders = [p.name for p in PACKAGE.glob("*.py") if p.name != "scheduler.py" and stmt.search(p.read_text())]
     assert not offenders, f"modules other than the scheduler import mpi4py: {offenders}"
-    assert stmt.search((PACKAGE / "ensemble.py").read_text())
+    assert stmt.search((PACKAGE / "scheduler.py").read_text())
 
 
 def test_the_simulation_never_imports_mpi_or_plotting():

@@ -235,7 +235,7 @@ def _make_run_dir(cfg: Path, out: Path, damage: str | None = None):
     e = load_ensemble(cfg)
     tasks = ens.make_tasks([p.cfg.run.realisations for p in e.points], [p.cfg.run.batch for p in e.points])
     rd = wio.RunDirectory(out)
-    rd.create({"points": [ens._manifest_point_toml(p.cfg) for p in e.points],
+    rd.create({"points": [ens.manifest_point_toml(p.cfg) for p in e.points],
                "tasks": [[t.point, t.first, t.stop] for t in tasks]})
     ckpt = rd.task_path(0, "ckpt")
     wio.save_arrays(ckpt, {"sim/x": [[1.0, 2.0, 0.0]]}, {"fingerprint": "f", "cycles_done": 1, "wall_time": 1.0})

@@ -14,7 +14,7 @@ import math
 
 import pytest
 
-from warpgran import cli
+from warpgran import cli, scheduler
 from warpgran import ensemble as ens
 from conftest import tiny_toml
 
@@ -123,7 +123,7 @@ def test_log_lines_do_not_run_into_the_progress_line():
     s = _Tty()
     tasks = ens.make_tasks([2], [1])
     p = ens.Progress(tasks, [10], [100], [2], stream=s)
-    handler = ens._LogHandler(s)
+    handler = ens.ProgressLogHandler(s)
     handler.setFormatter(logging.Formatter("%(message)s"))
     try:
         p.update(0, 1, tk=(3.0, 1))
@@ -136,7 +136,7 @@ def test_log_lines_do_not_run_into_the_progress_line():
         assert after.startswith("tasks 0/2") and after.endswith("t_k 3")
     finally:
         p.close()
-    assert ens._ACTIVE_PROGRESS is None
+    assert scheduler._ACTIVE_PROGRESS is None
 
 
 def test_progress_off_a_terminal_every_few_seconds_with_running_tk():

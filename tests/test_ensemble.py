@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from warpgran import ensemble as ens
+from warpgran import plot
 from warpgran import io as wio
 from warpgran.observables import REDUCTIONS, Measurement
 from warpgran.sweep import load_ensemble
@@ -216,9 +217,9 @@ def test_serial_run_equals_direct_measurement(tiny, tmp_path, monkeypatch):
         assert list(f["run/tasks/point"][()]) == [0, 0, 1, 1]
         assert f["run/versions"].attrs["mpi4py"] == "not used"
     # the figure: warpgran.plot's paper layout, and the generic fallback for other sweeps
-    png = ens.figure(out)
+    png = plot.figure(out)
     assert png == out.with_suffix(".png") and png.stat().st_size > 0
-    ens._generic_force_figure(out, wio.read_sweep(out)).savefig(tmp_path / "generic.png")
+    plot._generic_force_figure(out, wio.read_sweep(out)).savefig(tmp_path / "generic.png")
 
 
 def test_resume_after_interruption_equals_uninterrupted(tiny, tmp_path, monkeypatch, capsys):
@@ -258,17 +259,17 @@ def test_resume_of_a_run_written_before_a_field_existed(tiny, tmp_path, monkeypa
     cfg_path = tiny()
     ref, out = tmp_path / "ref.h5", tmp_path / "r.h5"
     assert _main([cfg_path, "--out", ref], monkeypatch) == 0
-    current = ens._manifest_point_toml
+    current = ens.manifest_point_toml
 
     def older(cfg):
         text = current(cfg)
         assert 'start = "gap"\n' in text
         return text.replace('start = "gap"\n', "")
 
-    monkeypatch.setattr(ens, "_manifest_point_toml", older)
+    monkeypatch.setattr(ens, "manifest_point_toml", older)
     rc = _main([cfg_path, "--out", out, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="3")
     assert rc == 1 and (tmp_path / "r.h5.run" / "task-000001.ckpt.h5").exists()
-    monkeypatch.setattr(ens, "_manifest_point_toml", current)
+    monkeypatch.setattr(ens, "manifest_point_toml", current)
     monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
     capsys.readouterr()
     # a real difference is still refused, and named (not the field the older run lacked)
@@ -421,7 +422,7 @@ def test_work_left_at_a_resume_from_done_records_and_checkpoints(tiny, tmp_path)
     assert cycles == [3, 3]
     batches = ens.make_batches(tasks, ens.conditions([p.cfg for p in e.points]))
     assert [b.tasks for b in batches] == [(t,) for t in tasks]  # run.batch_by = "point": a task each
-    assert ens._work_left(rd, batches, cycles) == [0.0, 1.0 - 1 / 3, 1.0, 1.0]  # the same float expression
+    assert ens.work_left(rd, batches, cycles) == [0.0, 1.0 - 1 / 3, 1.0, 1.0]  # the same float expression
 
 
 # ------------------------------------------------------------------ batches of a condition

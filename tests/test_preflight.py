@@ -160,6 +160,7 @@ def test_warpgran_result_and_figure_recognised(tmp_path):
 
 def test_figure_does_not_overwrite_a_foreign_png(tmp_path):
     from warpgran import ensemble as ens
+    from warpgran import plot
 
     result = tmp_path / "r.h5"
     with h5py.File(result, "w") as f:
@@ -168,7 +169,7 @@ def test_figure_does_not_overwrite_a_foreign_png(tmp_path):
     png = tmp_path / "r.png"
     png.write_bytes(b"\x89PNG\r\n\x1a\n someone's picture")
     before = png.read_bytes()
-    assert ens.figure(result) is None
+    assert plot.figure(result) is None
     assert png.read_bytes() == before
 
 

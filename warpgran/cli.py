@@ -111,15 +111,15 @@ def _info(argv, prog) -> int:
 def plot_files(results: Sequence[str | Path], outdir: str | Path | None = None) -> list[Path]:
     """Every figure the result files support: :func:`warpgran.plot.render` of their points (PNG
     and PDF, ``table_teff.csv`` where free and fixed pairs meet) and each file's F(d) figure
-    (:func:`warpgran.ensemble.figure`) where its sweep has ``inclusions.d``. ``outdir`` defaults
+    (:func:`warpgran.plot.figure`) where its sweep has ``inclusions.d``. ``outdir`` defaults
     to ``<first result without .h5>_figures/``. Returns the paths written."""
-    from . import ensemble, plot
+    from . import plot
 
     results = [Path(r) for r in results]
     outdir = Path(outdir) if outdir else results[0].with_name(results[0].stem + "_figures")
     written = list(plot.render(plot.read_records(*results), outdir))
     for r in results:
-        p = ensemble.figure(r, outdir / f"{r.stem}_forces.png")
+        p = plot.figure(r, outdir / f"{r.stem}_forces.png")
         if p:
             written.append(p)
     return written

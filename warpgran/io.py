@@ -214,7 +214,7 @@ def _check_not_foreign(path: Path, what: str) -> None:
 
 def is_warpgran_png(path: str | os.PathLike) -> bool:
     """Whether ``path`` is a regular PNG file whose ``Software`` text chunk starts with
-    ``warpgran`` (the figures :func:`warpgran.ensemble.figure` draws); reads the chunks before
+    ``warpgran`` (the figures :func:`warpgran.plot.figure` draws); reads the chunks before
     the image data only."""
     try:
         if not stat.S_ISREG(os.stat(path).st_mode):

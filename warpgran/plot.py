@@ -8,14 +8,20 @@ results (one record per condition) to PNG and PDF files of every figure the data
 
 from __future__ import annotations
 
+import logging
 import math
+import os
 from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from . import __version__
 from . import analysis as an
+from . import io as wio
+
+log = logging.getLogger("warpgran.ensemble")  # the ensemble's figure logs as the ensemble
 
 SIGMA_I = an.INCLUSION_DIAMETER
 #: mean counts per displayed folded landscape cell (Fig. 3): a 10 % error per cell if the counts
@@ -573,3 +579,108 @@ def _lambda_x(rec) -> float:
         return float(an.config_value(rec["config"], "noise.Lambda_x"))
     except (KeyError, AttributeError, TypeError):
         return 1.0
+
+
+# ------------------------------------------------------------------ the ensemble's figure
+
+
+def _sweep_label(key: str, value) -> str:
+    if isinstance(value, bytes):
+        value = value.decode()
+    if key == "inclusions.alpha":
+        return rf"$\alpha$ = {math.degrees(float(value)):.0f}$^\circ$"
+    if isinstance(value, str):
+        return f"{key.split('.')[-1]} = {value}"
+    return f"{key.split('.')[-1]} = {float(value):.4g}"
+
+
+def figure(result: str | os.PathLike, path: str | os.PathLike | None = None) -> Path | None:
+    """F_r and F_t against the gap d, one curve per value of the other swept keys (PNG).
+
+    Sweeps over d, alpha, A0 and phi only are drawn by :func:`warpgran.plot.fig_forces` (the
+    paper's layout, errors from :func:`warpgran.analysis.force_curves`); other sweeps, or if
+    that is unavailable, by a small figure here (errors: standard errors across realisations
+    from ``/observables/summary``). Drawn only when the sweep has ``inclusions.d`` and the points measured fixed-pair forces;
+    returns the figure's path (default: the result file with ``.png``) or None. Uses
+    matplotlib's object API (no pyplot state); the file is written atomically.
+    """
+    import h5py
+
+    result = Path(result)
+    with h5py.File(result, "r") as f:
+        if "inclusions.d" not in f["parameters/sweep"] or "pair_forces" not in f["observables/summary"]:
+            return None
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        log.warning("matplotlib is not installed: no figure")
+        return None
+    path = Path(path) if path else result.with_suffix(".png")
+    if (path.exists() or path.is_symlink()) and not wio.is_warpgran_png(path):
+        log.warning("no figure: %s exists and is not a warpgran figure; not overwriting it", path)
+        return None
+    sweep = wio.read_sweep(result)
+    fig = None
+    if set(sweep) <= PAPER_FORCE_KEYS:
+        fig = _paper_force_figure(result, len(sweep["inclusions.d"]))
+    if fig is None:
+        fig = _generic_force_figure(result, sweep)
+    with wio.atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png", metadata={"Software": f"warpgran {__version__}"})
+    return path
+
+
+#: sweeps over only these keys are drawn with warpgran.plot.fig_forces (the paper's Fig. 6 layout)
+PAPER_FORCE_KEYS = {"inclusions.d", "inclusions.alpha", "drive.A0", "grains.phi"}
+
+
+def _paper_force_figure(result: Path, n_points: int):
+    """warpgran.plot.fig_forces of the points' pair forces, or None if plot/analysis lack it."""
+    import h5py
+
+    try:
+        from . import analysis, plot
+        records = []
+        with h5py.File(result, "r") as f:
+            for p in range(n_points):
+                g = f[f"observables/{wio.point_group_name(p)}"]
+                text = f[f"parameters/points/{wio.point_group_name(p)}/config"][()]
+                rec = {"config": wio._toml_loads(text.decode() if isinstance(text, bytes) else text),
+                       "pair_forces": g["pair_forces/value"][()]}
+                if "pair_force_blocks" in g:
+                    rec["pair_force_blocks"] = g["pair_force_blocks/value"][()]
+                records.append(rec)
+        return plot.fig_forces(analysis.force_curves(records))
+    except Exception as e:  # noqa: BLE001 - fall back to the generic figure
+        log.debug("warpgran.plot.fig_forces not usable (%s: %s): generic figure", e.__class__.__name__, e)
+        return None
+
+
+def _generic_force_figure(result: Path, sweep: Mapping[str, np.ndarray]):
+    import h5py
+    from matplotlib.figure import Figure
+
+    d = np.asarray(sweep["inclusions.d"], dtype=float)
+    others = [k for k in sweep if k != "inclusions.d"]
+    labels = [", ".join(_sweep_label(k, sweep[k][i]) for k in others) for i in range(len(d))]
+    with h5py.File(result, "r") as f:
+        text = f["parameters/points/point_0000/config"][()]
+    cfg0 = wio._toml_loads(text.decode() if isinstance(text, bytes) else text)
+    fig = Figure(figsize=(9.0, 3.8), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for ax, col, name in zip(axes, ("F_r", "F_t"), ("radial force $F_r$", "tangential force $F_t$")):
+        v, e, _ = wio.read_summary(result, "pair_forces", col)
+        for lab in dict.fromkeys(labels):
+            sel = np.array([lb == lab for lb in labels])
+            order = np.argsort(d[sel])
+            ax.errorbar(d[sel][order], v[sel][order], yerr=e[sel][order], marker="o", ms=4, capsize=2,
+                        label=lab or None)
+        ax.axhline(0.0, color="0.6", lw=0.8)
+        ax.set_xlabel(r"surface gap $d$ [$\sigma_g$]")
+        ax.set_ylabel(name + r" [$m_0 \sigma_g / \tau^2$]")
+        if others:
+            ax.legend(fontsize=8)
+    fig.suptitle(f"fixed pair: $\\phi$ = {cfg0['grains']['phi']}, $A_0$ = {cfg0['drive']['A0']}, "
+                 f"L = {cfg0['box']['L']}  (mean $\\pm$ s.e. over {cfg0['run']['realisations']} realisations)",
+                 fontsize=10)
+    return fig
