@@ -25,9 +25,9 @@ log = logging.getLogger("warpgran.ensemble")
 PROGRESS_TAG = 17
 
 
-#: particles per batch at which a CUDA device is near its throughput plateau. PROVISIONAL:
-#: from WARP.md's H100 measurement of this model (2.2e9 particle-steps/s at 1024 x 975 grains,
-#: 2.3e9 at 4096 x 975); the performance work will measure the optimum per GPU.
+#: particles per batch at which a CUDA device is near its throughput plateau: on an H100 the
+#: paper's bed runs at 5.5e9 particle-steps/s at 1024 x 975 particles and 5.8e9 at 4096 x 975
+#: (docs/benchmarks.md, 2026-12-12), so 4x more particles gain 5 % only
 CUDA_PARTICLES_PER_BATCH = 1_000_000
 #: largest auto batch on CUDA (realisations)
 CUDA_MAX_BATCH = 4096
@@ -125,8 +125,8 @@ def auto_batch(device: str, n_particles: int, realisations: int) -> int:
 
     * CUDA: enough realisations that a batch holds about :data:`CUDA_PARTICLES_PER_BATCH`
       particles (one grouped grid, one launch per kernel and step for all of them), at most
-      :data:`CUDA_MAX_BATCH`. A 975-particle realisation gives 1026. PROVISIONAL: the constant
-      comes from one H100 measurement (WARP.md) and will be replaced by the performance work.
+      :data:`CUDA_MAX_BATCH`. A 975-particle realisation gives 1026 (the plateau measured on an
+      H100, docs/benchmarks.md).
     * CPU: Warp runs kernels serially on one core, so a batch does not run faster per particle;
       it only amortises launch overhead. The smallest batch with about
       :data:`CPU_PARTICLES_PER_BATCH` particles does that and keeps tasks small, which balances
