@@ -13,9 +13,10 @@ if os.environ.get("WARPGRAN_TEST_CPU_LANES"):
     # CPU kernels run blocks of this many lanes, as CUDA's do: the chunk reductions'
     # multi-lane path (strided shares, a tree over lanes) is then tested without a GPU
     wp.config.enable_cpu_blocks = True
-    import warpgran.observables
+    import warpgran.simulation
 
-    warpgran.observables.REDUCE_LANES = int(os.environ["WARPGRAN_TEST_CPU_LANES"])
+    warpgran.simulation.DEFAULT_OPTIONS = warpgran.simulation.EngineOptions(
+        reduce_lanes=int(os.environ["WARPGRAN_TEST_CPU_LANES"]))
 wp.init()
 
 DEVICES = ["cpu"] + (["cuda:0"] if wp.get_cuda_device_count() > 0 else [])

@@ -1,7 +1,7 @@
 """The chunk reductions (bed energies, jumps, profiles) with many lanes per realisation, as on CUDA.
 
 On the CPU a tiled launch has one lane per block unless ``wp.config.enable_cpu_blocks`` is set;
-the conftest sets it (and ``observables.REDUCE_LANES``) from ``WARPGRAN_TEST_CPU_LANES``. Kernel
+the conftest sets it (and ``simulation.DEFAULT_OPTIONS.reduce_lanes``) from ``WARPGRAN_TEST_CPU_LANES``. Kernel
 modules are compiled per option, so the numpy-reference tests run again in a process of their own.
 """
 

@@ -43,7 +43,7 @@ def test_grouped_neighbour_gathering_is_bitwise_the_same(device, mode, monkeypat
     cfg = tiny(f"inclusions.mode={mode}", *extra, "grains.phi=0.75", L=9.0)
     runs = []
     for gather in (1, 4):
-        monkeypatch.setattr(simulation, "GATHER", gather)
+        monkeypatch.setattr(simulation, "DEFAULT_OPTIONS", simulation.EngineOptions(gather=gather))
         runs.append(_run(cfg, [0, 1], device, steps=300))
     a, b = runs
     np.testing.assert_array_equal(a.positions(), b.positions())
@@ -66,7 +66,7 @@ def test_trajectory_does_not_depend_on_the_rebuild_schedule(device, mode, monkey
     state = Simulation(cfg, realisations=[0, 1], device=device).state_dict()
     runs = []
     for overlap, every in ((False, 0), (True, 0), (False, 4)):
-        monkeypatch.setattr(simulation, "OVERLAP", overlap)
+        monkeypatch.setattr(simulation, "DEFAULT_OPTIONS", simulation.EngineOptions(overlap=overlap))
         c = cfg.replace([f"neighbors.rebuild_every={every}"]) if every else cfg
         sim = Simulation(c, realisations=[0, 1], device=device, relax=False)
         assert sim._overlap == overlap and (every or sim.rebuild_every == 16)
@@ -90,7 +90,7 @@ def test_first_step_of_an_overlapped_half_checks_its_own_list(monkeypatch):
     from warpgran import simulation
     from warpgran.contact import STATUS_SKIN
 
-    monkeypatch.setattr(simulation, "OVERLAP", True)
+    monkeypatch.setattr(simulation, "DEFAULT_OPTIONS", simulation.EngineOptions(overlap=True))
     cfg = tiny("inclusions.mode=none", "grains.phi=0.3", "noise.Lambda_x=0", "noise.Lambda_y=0", "drive.A0=0",
                L=9.0)
     for snap, flagged in ((0, True), (-1, False)):

@@ -24,8 +24,6 @@ from .observables import Measurement
 from . import simulation
 from .simulation import Simulation, resolve_device
 
-DEFAULT_GATHER = simulation.GATHER
-DEFAULT_OVERLAP = simulation.OVERLAP
 
 SCENES = {
     "bed": ["inclusions.mode=none"],
@@ -55,18 +53,19 @@ class Row:
 
 
 def time_batch(overrides: list[str], device: str, steps: int, accumulators: bool = True,
-               warmup_steps: int | None = None) -> tuple[int, float, int]:
+               warmup_steps: int | None = None, options: simulation.EngineOptions | None = None) -> tuple[int, float, int]:
     """Wall time of ``steps`` steps of one batch (after a warm-up that compiles and captures).
 
     Returns (particles in the batch, seconds, steps actually timed). The initial relaxation and
-    the warm-up are not timed. ``accumulators`` attaches the config's accumulators.
+    the warm-up are not timed. ``accumulators`` attaches the config's accumulators; ``options``
+    the engine's :class:`~warpgran.simulation.EngineOptions` (the variants gather=, overlap=).
     """
     cfg = load_config(None, overrides)
     if accumulators:
-        m = Measurement(cfg, range(cfg.run.realisations), device=device)
+        m = Measurement(cfg, range(cfg.run.realisations), device=device, options=options)
         sim = m.sim
     else:
-        sim = Simulation(cfg, device=device)
+        sim = Simulation(cfg, device=device, options=options)
     S = sim.rebuild_every
     steps = max(S, (steps // S) * S)
     sim.run(steps=warmup_steps or 2 * S)
@@ -120,8 +119,7 @@ def main(argv=None, prog: str = "python -m warpgran.bench") -> int:
                                               f"run.realisations={R}", "run.transient_cycles=0",
                                               "run.cycles=1000000"] + args.set
                         acc = True
-                        simulation.GATHER = DEFAULT_GATHER
-                        simulation.OVERLAP = DEFAULT_OVERLAP
+                        opts = {}
                         for token in variant.split("+"):  # e.g. "pair+bare"
                             if token == "bare":
                                 acc = False
@@ -130,14 +128,15 @@ def main(argv=None, prog: str = "python -m warpgran.bench") -> int:
                             elif token == "notray":  # A0 = 0: no tray velocity (phase, sine) in the step
                                 ov += ["drive.A0=0"]
                             elif token.startswith("gather="):  # the step kernel's neighbour gathering
-                                simulation.GATHER = int(token.split("=")[1])
+                                opts["gather"] = int(token.split("=")[1])
                             elif token.startswith("overlap="):  # list rebuilds beside the steps, or not
-                                simulation.OVERLAP = token == "overlap=1"
+                                opts["overlap"] = token == "overlap=1"
                             elif token.startswith(("rebuild=", "field_every=")):
                                 key = "neighbors.rebuild_every" if token[0] == "r" else "measure.field_every"
                                 ov += [f"{key}={int(token.split('=')[1])}"]
                         try:
-                            particles, sec, steps = time_batch(ov, device, args.steps, accumulators=acc)
+                            particles, sec, steps = time_batch(ov, device, args.steps, accumulators=acc,
+                                                               options=simulation.EngineOptions(**opts))
                         except ConfigError as e:
                             raise SystemExit(f"error: {e}")
                         row = Row(scene, phi, prec, R, particles, variant, steps, sec)

@@ -29,11 +29,6 @@ from .config import Config, ConfigError
 from .simulation import Simulation
 from .space import minimum_image
 
-#: threads of a realisation's block in the chunk kernels that sum over its grains (bed energies,
-#: jumps): one thread per realisation looping over ~1000 grains was a chain of dependent loads
-#: of ~100 us on an H100, most of a step's cost at small batches (docs/benchmarks.md). The sums
-#: are fixed-order for a given value, so results do not depend on the batch
-REDUCE_LANES = 256  # a power of two (the profile's cells are dealt to lanes by c & (lanes - 1))
 
 
 class Accumulator:
@@ -289,7 +284,7 @@ class BedEnergies(Accumulator):
         self.series = wp.zeros((sim.R, p.series_len, 3), dtype=wp.float64, device=sim.device)
 
     def launch_chunk(self, sim: Simulation):
-        wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=REDUCE_LANES, device=sim.device,
+        wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=sim.options.reduce_lanes, device=sim.device,
                         inputs=[self.p, sim.clock, sim.v, self.mass], outputs=[self.acc, self.series])
 
     def _results(self):
@@ -399,7 +394,7 @@ class BondOrder(Accumulator):
         self.series = wp.zeros((sim.R, p.series_len, 3), dtype=wp.float64, device=sim.device)
 
     def launch_chunk(self, sim: Simulation):
-        wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=REDUCE_LANES, device=sim.device,
+        wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=sim.options.reduce_lanes, device=sim.device,
                         inputs=[self.p, sim.clock, sim.x, sim.radius], outputs=[self.series])
 
     def _results(self):
@@ -417,7 +412,7 @@ def field_every(cfg: Config, rebuild_every: int) -> int:
     leaves fewer than 8 samples per cycle (no divisor of the chunks per cycle between 8 and 32,
     e.g. a prime above 32), every chunk. Sampling at every chunk cost 3.5x at one realisation on
     an H100 when these kernels summed a realisation's grains in one thread (docs/benchmarks.md;
-    they now use a block of :data:`REDUCE_LANES` lanes), and samples 0.04 tau apart are already
+    they now use a block of :attr:`~warpgran.simulation.EngineOptions.reduce_lanes` lanes), and samples 0.04 tau apart are already
     correlated.
     """
     S, spc = rebuild_every, cfg.steps_per_cycle
@@ -742,7 +737,7 @@ class Profiles(Accumulator):
         self.cell_of = wp.zeros(sim.R * sim.n, dtype=wp.int32, device=sim.device)  # scratch: a grain's cell
 
     def launch_chunk(self, sim: Simulation):
-        wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=REDUCE_LANES, device=sim.device,
+        wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=sim.options.reduce_lanes, device=sim.device,
                         inputs=[self.p, sim.clock, sim.x, sim.v, self.mass, self.area, self.cell_of],
                         outputs=[self.acc, self.samples])
 
@@ -900,7 +895,7 @@ class Jumps(Accumulator):
         self.msd = wp.array(m, dtype=wp.float64, device=dev)
 
     def launch_chunk(self, sim: Simulation):
-        wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=REDUCE_LANES, device=sim.device,
+        wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=sim.options.reduce_lanes, device=sim.device,
                         inputs=[self.p, sim.clock, sim.x, sim.image, self.lag_index, self.prev, self.origin,
                                 self.meta],
                         outputs=[self.mom, self.hist_xy, self.hist_abs, self.msd])
@@ -945,16 +940,17 @@ class Measurement:
     Parameters: ``cfg`` (validated config), ``indices`` (global realisation indices of the batch),
     ``device`` (default ``cfg.run.device``), ``slot_configs`` (optional config per realisation,
     for a batch of several points of one condition: see :class:`~warpgran.simulation.Simulation`;
-    every accumulator reads only ``cfg``'s keys, which such a batch shares).
+    every accumulator reads only ``cfg``'s keys, which such a batch shares), ``options``
+    (:class:`~warpgran.simulation.EngineOptions`).
 
     Use ``advance(k)`` to run k more cycles (it stops at the end of the protocol), ``finished``,
     ``results()`` (dict of host arrays, reductions in :data:`REDUCTIONS`), and
     ``state_dict()`` / ``load_state_dict()`` to checkpoint and resume exactly.
     """
 
-    def __init__(self, cfg: Config, indices, device: str | None = None, slot_configs=None):
+    def __init__(self, cfg: Config, indices, device: str | None = None, slot_configs=None, options=None):
         self.cfg = cfg
-        self.sim = Simulation(cfg, realisations=indices, device=device, slot_configs=slot_configs)
+        self.sim = Simulation(cfg, realisations=indices, device=device, slot_configs=slot_configs, options=options)
         self.accumulators = [cls(self.sim) for cls in enabled_accumulators(cfg)]
         self.sim.observers.extend(self.accumulators)
         self.total_cycles = cfg.run.transient_cycles + cfg.run.cycles

@@ -38,15 +38,34 @@ log = logging.getLogger(__name__)
 
 #: status-array layout written by the kernels: code, slot, particle, step mod 1e9, step div 1e9
 _STATUS_LEN = 8
-#: neighbours the step kernel gathers at a time (StepVariant.gather): 4, faster on an H100 at
-#: every batch size measured and the same results bit for bit as 1 (docs/benchmarks.md); the
-#: benchmark's ``gather=1`` variant sets 1
-GATHER = 4
-#: overlapped neighbour-list rebuilds (see :meth:`Simulation.run`): None chooses them on CUDA for
-#: batches of at most OVERLAP_MAX_PARTICLES particles, where a step leaves most of the GPU idle;
-#: True or False forces them (the benchmark's ``overlap=1|0``; True on the CPU runs the same
-#: schedule in order, for the tests). Results are the same bit for bit either way
-OVERLAP: bool | None = None
+@dataclasses.dataclass(frozen=True)
+class EngineOptions:
+    """How the engine runs a batch, never what it computes: every choice gives the same results
+    bit for bit (tested), so none is a config key.
+
+    ``gather``: neighbours the step kernel gathers at a time (:class:`StepVariant`): 4, faster on
+    an H100 at every batch size measured (docs/benchmarks.md), or 1. ``overlap``: overlapped
+    neighbour-list rebuilds (see :meth:`Simulation.run`): None chooses them on CUDA for batches
+    of at most :data:`OVERLAP_MAX_PARTICLES` particles, where a step leaves most of the GPU
+    idle; True or False forces them (True on the CPU runs the same schedule in order, for the
+    tests). ``reduce_lanes``: threads of a realisation's block in the chunk kernels that sum
+    over its grains (:mod:`warpgran.observables`; a power of two); on the CPU a block runs one
+    lane unless Warp's CPU blocks are enabled (the tests' ``WARPGRAN_TEST_CPU_LANES``).
+    """
+
+    gather: int = 4
+    overlap: bool | None = None
+    reduce_lanes: int = 256
+
+    def __post_init__(self):
+        if self.gather not in (1, 4):
+            raise ValueError(f"EngineOptions.gather = {self.gather}: expected 1 or 4")
+        if self.reduce_lanes < 1 or self.reduce_lanes & (self.reduce_lanes - 1):
+            raise ValueError(f"EngineOptions.reduce_lanes = {self.reduce_lanes}: expected a power of two")
+
+
+#: the options of a Simulation built without any (the benchmark and the tests pass their own)
+DEFAULT_OPTIONS = EngineOptions()
 #: measured on an H100 (docs/benchmarks.md): faster at every batch up to R = 64 (62400 particles)
 OVERLAP_MAX_PARTICLES = 65536
 #: status checks (a host synchronisation) at least this often, in steps
@@ -92,12 +111,15 @@ class Simulation:
         :data:`SLOT_KEYS` (the fixed pair's geometry and the point's seed). A slot's scene and
         noise then come from ``(slot_configs[g], realisations[g])``, so each realisation runs
         bit for bit as in a batch of its own point.
+    options:
+        :class:`EngineOptions` (how to run, not what; default :data:`DEFAULT_OPTIONS`).
     """
 
     def __init__(self, cfg: Config, realisations: Iterable[int] | None = None, device: str | None = None,
                  relax: bool = True, scenes: Sequence[SceneState] | None = None,
-                 slot_configs: Sequence[Config] | None = None):
+                 slot_configs: Sequence[Config] | None = None, options: EngineOptions | None = None):
         self.cfg = cfg
+        self.options = options or DEFAULT_OPTIONS
         self.indices = np.asarray(list(range(cfg.run.realisations)) if realisations is None else list(realisations),
                                   dtype=np.int64)
         if self.indices.size == 0:
@@ -197,12 +219,12 @@ class Simulation:
     def _choose_overlap(self) -> bool:
         half = self.rebuild_every // 2
         possible = self.rebuild_every % 2 == 0 and half >= 2
-        if OVERLAP is None:
+        if self.options.overlap is None:
             # halves of fewer than 8 steps are shorter than a side rebuild (on an H100 at R = 8,
             # dt = 1e-3, halves of 4 steps: 29.2 against 22.2 us/step without, docs/benchmarks.md)
             return (possible and half >= 8 and wp.get_device(self.device).is_cuda
                     and self.R * self.n <= OVERLAP_MAX_PARTICLES)
-        return bool(OVERLAP) and possible
+        return bool(self.options.overlap) and possible
 
     def _with_layers(self, xy: np.ndarray) -> np.ndarray:
         x = np.empty((self.R * self.n, 3))
@@ -240,8 +262,8 @@ class Simulation:
         # the initial relaxation holds every inclusion, tracks overlaps and freezes done realisations
         relax = dict(tray=False, n_incl=self.n_incl, pinned=self.n_incl > 0, zero_velocity=True,
                      track_images=False, track_overlap=True, freezable=True)
-        run = dataclasses.replace(run, gather=GATHER)
-        relax["gather"] = GATHER
+        run = dataclasses.replace(run, gather=self.options.gather)
+        relax["gather"] = self.options.gather
         variants = {
             "run": run,
             "forces": dataclasses.replace(run, integrate=False),
@@ -403,7 +425,7 @@ class Simulation:
             observers' per-chunk kernels (they see the state after the chunk; gated on the clock)
 
         Overlapped rebuild (on CUDA for batches of at most ``OVERLAP_MAX_PARTICLES`` particles,
-        where a step leaves most of the GPU idle; see :data:`OVERLAP`): the chunk is two halves
+        where a step leaves most of the GPU idle; see :class:`EngineOptions`): the chunk is two halves
         of ``rebuild_every / 2`` steps; the first step of a half also copies x into the other
         list buffer, whose grid and lists are then built on a side stream while the half's
         remaining steps run with the list built at the start of the previous half (valid for
