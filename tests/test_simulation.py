@@ -279,3 +279,17 @@ def test_dense_bed_ek_minus_tk_near_pi2_A0_squared():
     # integrator (w dt / 2 = 1.6e-3 rad changes |V|^2 by less than 1e-5) and collisional
     # momentum exchange with the noise, which the rigid-body estimate leaves out
     assert per_real.mean() == pytest.approx(expected, abs=4 * se + 0.01 * expected)
+
+
+def test_a_blow_up_from_soft_contacts_names_the_stiffness():
+    # contact.k = 10 (t_c = 0.6 tau, so dt = 5e-4 is t_c/1200: not the time step's fault) in a
+    # dense shaken bed: grains overlap by several diameters; the error must name contact.k,
+    # while the default stiffness keeps blaming run.dt (the soft-contact estimate stays below
+    # the bound there: 0.13 against 0.18)
+    cfg = tiny("inclusions.mode=none", "grains.phi=0.75", "contact.k=10.0", "contact.gamma=1.0", L=9.0)
+    sim = Simulation(cfg, realisations=[0], device="cpu", relax=False)
+    with pytest.raises(SimulationError) as e:
+        sim.run(cycles=1)
+    assert "likely cause: contact.k = 10.0 too soft" in str(e.value), str(e.value)
+    assert Simulation(tiny("inclusions.mode=none"), realisations=[0], device="cpu",
+                      relax=False)._soft_contact_cause() is None

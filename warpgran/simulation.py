@@ -30,7 +30,7 @@ from . import contact as _contact
 from .config import OMEGA, SLOT_KEYS, Config
 from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_kernel
 from .neighbors import (grid_dim, layer_z, layers_per_realisation, max_neighbors, neighbor_list_kernel,
-                        rebuild_interval)
+                        rebuild_interval, speed_bound)
 from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
 from .scene import SceneState, build_scene
 
@@ -558,7 +558,8 @@ class Simulation:
                  f" of the point inclusions.d = {sc.inclusions.d}, inclusions.alpha = {sc.inclusions.alpha}")
         where = (f"realisation {int(self.indices[slot])}{point} (batch slot {slot}), particle {particle} "
                  f"({'inclusion' if particle < self.n_incl else 'grain'}), step {step} (t = {step * cfg.run.dt:.6g})")
-        dt_cause = (f"likely cause: run.dt = {cfg.run.dt} too large for contact.k = {cfg.contact.k} "
+        dt_cause = self._soft_contact_cause() or (
+                    f"likely cause: run.dt = {cfg.run.dt} too large for contact.k = {cfg.contact.k} "
                     f"(shortest contact time {cfg.contact_time_min:.4g} = {cfg.contact_time_min / cfg.run.dt:.0f} dt; "
                     f"dense or stiff beds need dt <= t_c/40 or less, docs/reliability.md)")
         if code == _contact.STATUS_OVERLAP:
@@ -579,6 +580,25 @@ class Simulation:
             msg = f"unknown kernel status {code} at {where}"
         self._failed = msg
         raise SimulationError(msg)
+
+    def _soft_contact_cause(self) -> str | None:
+        # an overlap is the stiffness's fault, not the time step's, where two of the smallest
+        # grains meeting head-on at a relative speed the bed reaches (the tray speed, against a
+        # grain held back, plus two opposite 6-sigma thermal speeds, plus 1: the rebuild policy's
+        # bound, warpgran.neighbors) overlap beyond contact.max_overlap even when integrated
+        # exactly: delta = v_rel sqrt(mu / k) for the undamped spring, mu = m_min / 2. At the
+        # defaults delta = 0.13 against the bound 0.18
+        cfg = self.cfg
+        p = cfg.grains.polydispersity
+        tray, thermal = speed_bound(cfg)
+        v_rel = tray + 12.0 * thermal + 1.0
+        delta = v_rel * math.sqrt(0.5 * (1.0 - p) ** 3 / cfg.contact.k)
+        if delta <= cfg.contact.max_overlap * (1.0 - p):
+            return None
+        return (f"likely cause: contact.k = {cfg.contact.k} too soft for the grains' speeds (drive.A0 = "
+                f"{cfg.drive.A0}, noise.Lambda_x = {cfg.noise.Lambda_x}): two of the smallest grains meeting at "
+                f"{v_rel:.3g} sigma_g/tau overlap by {delta:.3g}, beyond contact.max_overlap = "
+                f"{cfg.contact.max_overlap} of their contact distance; raise contact.k or lower the drive")
 
     def _require_ok(self):
         if self._failed:
