@@ -1,6 +1,6 @@
 """Time integration: the paper's exponential (Ornstein-Uhlenbeck) integrator and its relatives.
 
-Scheme ``paper`` (Appendix A with MODEL.md's corrections). Per step dt, for particle i of mass
+Scheme ``paper`` (Appendix A with docs/model.md's corrections). Per step dt, for particle i of mass
 m_i and drag gamma_i, with ``Gamma_i = exp(-gamma_i dt / m_i)`` and the deterministic force
 ``Phi_i = F_contact_i(x(t), v(t)) + s_i gamma_i v_s(t*)`` (``s_i = 1`` for grains, 0 for
 inclusions, which drag against the lab frame):

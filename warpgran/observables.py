@@ -118,7 +118,7 @@ def _pair_force_kernel(scalar, n_incl: int):
                 fby = wp.float64(fb[1])
                 xa = x[g * p.n]
                 xb = x[g * p.n + 1]
-                # rhat = (X_b - X_a)/|X_b - X_a|, that = rhat rotated by +pi/2 (MODEL.md)
+                # rhat = (X_b - X_a)/|X_b - X_a|, that = rhat rotated by +pi/2 (docs/model.md)
                 r = minimum_image(vec2(xb[0] - xa[0], xb[1] - xa[1]), p.L)
                 rx = wp.float64(r[0])
                 ry = wp.float64(r[1])
@@ -147,7 +147,7 @@ def _pair_force_kernel(scalar, n_incl: int):
 
 
 class PairForces(Accumulator):
-    """Grain contact forces on fixed inclusions: F_a, F_b, F_r, F_t (MODEL.md, Measurements 4).
+    """Grain contact forces on fixed inclusions: F_a, F_b, F_r, F_t (docs/model.md, Measurements 4).
 
     ``F_r = (F_b - F_a)/2 . rhat`` (negative = attraction), ``F_t = (F_b - F_a) . that``
     (negative = clockwise), ``rhat = (X_b - X_a)/|X_b - X_a|``. Per realisation: sums of every
@@ -376,7 +376,7 @@ class BondOrder(Accumulator):
     the bed-energy series (about 64 a run): the global order |(1/N) sum_j psi_6(j)| (1 on a
     perfect triangular lattice, ~N^-1/2 without orientational order; the starting lattice's
     memory) and the local one <|psi_6(j)|> (grains without neighbours count 0). Dimensionless.
-    Enabled by ``measure.order = "on"``; the slow observable MODEL.md asks for to choose
+    Enabled by ``measure.order = "on"``; the slow observable docs/model.md asks for to choose
     ``run.transient_cycles`` (with t_k, ``validation/relaxation.py --column``).
     """
 
@@ -520,7 +520,7 @@ def _landscape_kernel(scalar):
                 return
         xa = x[g * p.n]
         xb = x[g * p.n + 1]
-        # r = X_a - X_b, minimum image (MODEL.md, dimer geometry)
+        # r = X_a - X_b, minimum image (docs/model.md, dimer geometry)
         r = minimum_image(vec2(xa[0] - xb[0], xa[1] - xb[1]), p.L)
         rx = wp.float64(r[0])
         ry = wp.float64(r[1])
@@ -542,7 +542,7 @@ def _landscape_kernel(scalar):
 
 
 class PairLandscape(Accumulator):
-    """Free-pair histograms of r = X_a - X_b (MODEL.md, Measurements 1-3).
+    """Free-pair histograms of r = X_a - X_b (docs/model.md, Measurements 1-3).
 
     Sampled once per tray cycle at step ``s`` of the cycle (see :func:`sample_step`) for the
     ``run.cycles`` measured cycles, or every ``measure.landscape_every`` steps of them
@@ -700,7 +700,7 @@ def _profile_kernel(scalar, n_incl: int):
 
 
 class Profiles(Accumulator):
-    """Grain profiles in a strip along the inclusion axis (MODEL.md, Measurements 7).
+    """Grain profiles in a strip along the inclusion axis (docs/model.md, Measurements 7).
 
     Strip of length L and width ``measure.profile_width`` centred on the axis: for a pair the
     midpoint of X_a, X_b and the direction rhat = (X_b - X_a)/|X_b - X_a|; for one inclusion

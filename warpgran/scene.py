@@ -2,7 +2,7 @@
 
 A scene is the particles of one realisation: inclusions first (indices 0 and 1, or 0), then the
 N grains. Grain diameters are i.i.d. uniform on [1 - p, 1 + p], masses sigma^3, drags
-gamma_s sigma^2 (MODEL.md). Grains start on a jittered triangular lattice with more sites than
+gamma_s sigma^2 (docs/model.md). Grains start on a jittered triangular lattice with more sites than
 grains (vacancies chosen at random) and no site inside an inclusion; the simulation then removes
 the remaining overlaps by a short soft relaxation on the device (:meth:`Simulation.relax`), with
 the inclusions held in place. Velocities start at zero.
