@@ -327,8 +327,9 @@ def _bond_order_kernel(scalar, n_incl: int):
         if step % p.series_every != wp.int64(0) or int(step / p.series_every) >= p.series_len:
             return
         # a block per realisation; each grain's neighbours by a scan of the realisation's grains
-        # (about 1e3 per grain, a few ms per sample at R = 1000 on a GPU, and about 64 samples a
-        # run): no dependence on the simulation's lists, which are complete only for contacts
+        # (about 1e3 per grain: 1e9 distance checks per sample at R = 1000, about 64 samples a
+        # run; not yet timed on a GPU): no dependence on the simulation's lists, which are
+        # complete only for contacts
         s = wp.vec3d()  # sum Re psi_6, sum Im psi_6, sum |psi_6| over grains with neighbours
         for j in range(n_incl + lane, p.n, wp.block_dim()):
             xj = x[g * p.n + j]
