@@ -30,13 +30,18 @@ def hist2d(r, L, nb):
 
 
 def test_analysis_never_imports_warp():
-    tree = ast.parse(pathlib.Path(an.__file__).read_text())
-    names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
-    names += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
-    assert not any("warp" == m.split(".")[0] for m in names)
-    # relative imports only of the warp-free result side (tests/test_architecture.py imports each)
-    rel = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level > 0}
-    assert rel <= {"schema", "statistics"}, rel
+    # every module of the package: no warp, and relative imports only of its own modules or of
+    # the warp-free result side (tests/test_architecture.py imports the package itself)
+    pkg = pathlib.Path(an.__file__).parent
+    own = {p.stem for p in pkg.glob("*.py")}
+    for path in pkg.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        names += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+        assert not any("warp" == m.split(".")[0] for m in names), path.name
+        rel = {(n.level, n.module) for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level > 0}
+        assert all((lvl == 1 and m in own) or (lvl == 2 and m in ("schema", "statistics")) for lvl, m in rel), \
+            (path.name, rel)
 
 
 # ------------------------------------------------------------------ landscape, folding, P(d), P_<, P_>

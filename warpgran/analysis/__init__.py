@@ -1,0 +1,34 @@
+"""From accumulated results to the paper's numbers, each with an uncertainty (numpy and scipy only).
+
+One module per family: ``landscape`` (free pairs), ``forces`` (fixed pairs), ``formation``
+(U(d), T_eff), ``profiles``, ``bed``, ``jumps``, with ``common`` (statistics, config lookups);
+every name is importable from ``warpgran.analysis`` itself.
+
+Input is a mapping of result names to arrays, laid out as :meth:`warpgran.observables.Measurement.results`
+returns them (see :data:`warpgran.schema.REDUCTIONS` and ``docs/observables.md``): "stack"
+results with one row per realisation (leading axis R, concatenated over all realisations of a
+condition), "sum" results summed over realisations. The same functions therefore serve one
+batch's ``results()`` and an ensemble read back from HDF5. The layouts (columns and bins) are
+:mod:`warpgran.schema`'s; this module never imports warp.
+
+Errors: a statistic of a time series is correlated in time, so its error comes from independent
+realisations (delete-one-group jackknife over realisations, :func:`jackknife`) or from block
+averages (:func:`block_mean_error`); fits are weighted least squares with absolute sigma
+(:func:`weighted_lstsq`), so a parameter's error is the square root of the diagonal of
+``(X^T C^-1 X)^-1``. Units: sigma_g, m0, tau (one tray period).
+"""
+
+from ..schema import (BED_COLUMNS, INCLUSION_DIAMETER, JUMP_COLUMNS, MSD_COLUMNS, PAIR_BLOCK_COLUMNS,  # noqa: F401
+                      PAIR_COLUMNS, PROFILE_COLUMNS, jump_geometry, landscape_geometry, msd_lags, profile_geometry)
+from ..statistics import realisation_mean_error  # noqa: F401
+from .bed import bed_by_phase, bed_energy_stats, bed_relaxation  # noqa: F401
+from .common import block_mean_error, condition, config_value, jackknife, weighted_lstsq  # noqa: F401
+from .forces import (cos2_fit, force_curves, inverse_square_fit, pair_force_stats, ratio_error,  # noqa: F401
+                     threshold_linear_fit)
+from .formation import (angle_average, effective_temperature, effective_temperature_table,  # noqa: F401
+                        formation_energy, log_density_at)
+from .jumps import jump_distribution, jump_statistics, msd_curve, msd_exponent  # noqa: F401
+from .landscape import (_polar_bins, angle_window, coarsen_landscape, conditional_angular,  # noqa: F401
+                        contact_density, density_at_angle, display_factor, fold_landscape, inverse_distance_fit,
+                        landscape_density, minus_log, radial_density, radial_density_from_landscape)
+from .profiles import additivity, fold_outer, profile_excess, profile_strip, surface_distance  # noqa: F401
