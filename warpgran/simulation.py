@@ -127,10 +127,11 @@ class Simulation:
         self.slot_configs = list(slot_configs) if slot_configs is not None else [cfg] * len(self.indices)
         if len(self.slot_configs) != len(self.indices):
             raise ValueError("slot_configs and realisations differ in length")
-        for c in self.slot_configs:
-            if c is not cfg and cfg.first_difference(c, ignore=SLOT_KEYS):
-                raise ValueError(f"slot config differs from the batch's in {cfg.first_difference(c, ignore=SLOT_KEYS)}"
-                                 f" (only {', '.join(SLOT_KEYS)} may differ within a batch)")
+        for c in {id(c): c for c in self.slot_configs if c is not cfg}.values():  # each point's config once
+            key = cfg.first_difference(c, ignore=SLOT_KEYS)
+            if key:
+                raise ValueError(f"slot config differs from the batch's in {key} (only {', '.join(SLOT_KEYS)} "
+                                 f"may differ within a batch)")
         self.device = resolve_device(device or cfg.run.device)
         self.scalar = wp.float64 if cfg.run.precision == "float64" else wp.float32
         self._np_scalar = np.float64 if cfg.run.precision == "float64" else np.float32
