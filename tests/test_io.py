@@ -91,7 +91,8 @@ def test_write_results_layout(tmp_path):
     tasks = [{"point": p, "first": 0, "stop": 2, "batch": p, "rank": p, "device": "cpu", "device_name": "CPU", "host": "h",
               "wall_time": 1.5, "resumed": False} for p in range(2)]
     out = wio.write_results(tmp_path / "sub" / "r.h5", ensemble_text="[sweep]\n", sweep={"inclusions.d": [0.0, 1.0]},
-                            points=points, observables=obs, tasks=tasks, run={"ranks": 2}, versions={"warpgran": "9"},
+                            points=points, observables=obs, tasks=tasks, run={"ranks": 2},
+                            versions={"warpgran": "9", "mpi_library": "MPI 4.2\x00\x00"},  # C-string padding
                             author="tester", seed_policy="p")
     assert sorted(p.name for p in out.parent.iterdir()) == ["r.h5"]
     with h5py.File(out) as f:
@@ -107,6 +108,7 @@ def test_write_results_layout(tmp_path):
         h = f["observables/point_0000/future_hist"]  # an unknown name flows through as raw data
         assert h.attrs["reduction"] == "sum" and h["value"].dtype == np.int64 and "columns" not in h.attrs
         assert f["run"].attrs["ranks"] == 2 and list(f["run/tasks/rank"][()]) == [0, 1]
+        assert f["run/versions"].attrs["mpi_library"] == "MPI 4.2"
     v, e, n = wio.read_summary(out, "pair_forces", "F_r")
     assert v == pytest.approx([-10.0 / 6.0, -20.0 / 6.0]) and list(n) == [2, 2]
     assert list(wio.read_sweep(out)["inclusions.d"]) == [0.0, 1.0]
