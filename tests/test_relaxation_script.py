@@ -78,3 +78,37 @@ def test_relaxation_shows_the_hexatic_order_beside_t_k(tmp_path, monkeypatch, ca
     assert [r["psi6_local"] for r in rows] == [r["psi6_local"] for r in ref]
     assert all(0.0 <= r["psi6_global"] <= 1.0 and 0.0 < r["psi6_local"] <= 1.0 for r in rows)
     assert "|Psi_6|" in capsys.readouterr().out
+
+
+def test_relaxation_pools_the_points_of_a_condition(tmp_path, monkeypatch, capsys):
+    # --point 0 1: the two points of a d sweep (one bed, the pinned pair placed differently) pool
+    # their realisations, bitwise analysis.bed_relaxation of both series; a point that differs in
+    # the bed itself (grains.phi) is refused even so
+    from conftest import tiny_toml
+
+    monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(tiny_toml(cycles=3, realisations=2))
+    out = tmp_path / "d.h5"
+    assert ens.main([str(cfg), "--out", str(out), "--no-figure", "--quiet"]) == 0
+    mod = load_script("validation/relaxation.py")
+    js = tmp_path / "r.json"
+    assert mod.main([str(out), "--point", "0", "1", "--edges", "0", "2", "4", "--json", str(js)]) == 0
+    rows = json.loads(js.read_text())["rows"]
+    series = [read_observables(out, p)["bed_energy_series"] for p in (0, 1)]
+    spc = round(1.0 / 5e-4)  # tiny_toml: dt = 5e-4 and a unit tray period
+    assert rows == an.bed_relaxation(series, spc, [0, 2, 4])
+    assert all(r["realisations"] == 4 for r in rows)
+    assert "point(s) 0 1" in capsys.readouterr().out
+    cfg2 = tmp_path / "c2.toml"
+    cfg2.write_text(tiny_toml(cycles=3, realisations=2, sweep='"grains.phi" = [0.5, 0.45]'))
+    out2 = tmp_path / "phi.h5"
+    assert ens.main([str(cfg2), "--out", str(out2), "--no-figure", "--quiet"]) == 0
+    capsys.readouterr()
+    for argv, words in (([str(out2), "--point", "0", "1", "--edges", "0", "4"], "grains.phi differs"),
+                        ([str(out), "--point", "0", "0", "--edges", "0", "4"], "given twice"),
+                        ([str(out), "--point", "0", "-1", "--edges", "0", "4"], "-1 is negative")):
+        with pytest.raises(SystemExit) as e:
+            mod.main(argv)
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and words in err and err.count("\n") == 1, (argv, err)

@@ -1,6 +1,7 @@
 """The bed's relaxation: <t_k> against tray cycles, to choose run.transient_cycles.
 
     python validation/relaxation.py run1.h5 [run2.h5 ...] --edges 0 50 100 200 300 420 [--point 0] [--json out.json]
+    python validation/relaxation.py campaign.h5 --point $(seq 0 86) --edges 0 100 400 1000   # a condition's points
     python validation/relaxation.py run1.h5 [...] --by-phase-after 20        # t_k, e_k - t_k per tray phase
 
 reads the coarse bed series (``bed_energy_series``, about 64 samples per realisation over the
@@ -15,7 +16,10 @@ sampled after that cycle (``analysis.bed_by_phase``): the check that t_k does no
 Files may differ in seed, realisation count, cycles, transient, batch and device; any other
 difference in the point's resolved config is refused, naming the first key that differs, because
 the curves would not be of one bed. Two files with one seed hold the same realisations and are
-refused too.
+refused too. Several ``--point`` values pool those points of every file; they may differ in the
+pinned intruders' ``inclusions.d`` and ``inclusions.alpha`` besides (the points of one condition
+that ``run.batch_by = "condition"`` runs as one batch: one bed with its intruders placed
+differently, which changes the bed only within a few grains of them).
 """
 
 from __future__ import annotations
@@ -38,6 +42,8 @@ from warpgran.io import atomic_path, read_observables, read_point_config  # noqa
 MAY_DIFFER = tuple(f"run.{k}" for k in ("seed", "realisations", "cycles", "transient_cycles", "batch", "batch_by",
                                         "device")) + \
     ("trajectory.every", "trajectory.realisations", "trajectory.format")  # frames change no result
+#: and, where several points are pooled, the placement of the pinned intruders
+MAY_DIFFER_POINTS = MAY_DIFFER + ("inclusions.d", "inclusions.alpha")
 
 
 def _edges(edges: list[float], ap) -> list[float]:
@@ -45,6 +51,13 @@ def _edges(edges: list[float], ap) -> list[float]:
         ap.error(f"--edges: need at least two finite, strictly increasing cycle numbers, got "
                  f"{' '.join(map(str, edges))}")
     return edges
+
+
+def _span(points: list[int]) -> str:
+    """0-86 for a run of consecutive points, else the list."""
+    if len(points) > 2 and points == list(range(points[0], points[-1] + 1)):
+        return f"{points[0]}-{points[-1]}"
+    return " ".join(map(str, points))
 
 
 def _read(f: Path, point: int, ap):
@@ -69,30 +82,39 @@ def main(argv=None) -> int:
                          "is still read)")
     ap.add_argument("--by-phase-after", type=float, metavar="CYCLES",
                     help="instead of --edges: t_k and e_k - t_k per sampled tray phase after this cycle")
-    ap.add_argument("--point", type=int, default=0, help="sweep point (default 0)")
+    ap.add_argument("--point", action=ListAction, item_type=int, default=[0],
+                    help="sweep point(s), space-separated; several are pooled when they differ only in the "
+                         "intruders' inclusions.d and inclusions.alpha (default 0)")
     ap.add_argument("--json", type=Path, help="also write the rows here")
     args = ap.parse_args(argv)
     if (args.edges is None) == (args.by_phase_after is None):
         ap.error("--edges: give either --edges or --by-phase-after")
-    if args.point < 0:
-        ap.error(f"--point: {args.point} is negative; allowed: a sweep point index >= 0")
+    neg = [p for p in args.point if p < 0]
+    if neg:
+        ap.error(f"--point: {neg[0]} is negative; allowed: a sweep point index >= 0")
+    if len(set(args.point)) < len(args.point):
+        ap.error("--point: a point is given twice (its realisations would count twice)")
     edges = _edges(args.edges, ap) if args.edges is not None else None
     if len(set(map(Path.resolve, args.files))) < len(args.files):
         ap.error("files: a file is given twice (its realisations would count twice)")
-    read = [_read(f, args.point, ap) for f in args.files]
+    sources = [(f, p) for f in args.files for p in args.point]
+    read = [_read(f, p, ap) for f, p in sources]
     cfgs, series = [c for c, _, _ in read], [s for _, s, _ in read]
     # the hexatic order beside t_k where every file measured it (measure.order = "on")
     order = [o for _, _, o in read] if all(o is not None for _, _, o in read) else None
-    for f, c in zip(args.files[1:], cfgs[1:]):
-        key = cfgs[0].first_difference(c, MAY_DIFFER)
+    may_differ = MAY_DIFFER_POINTS if len(args.point) > 1 else MAY_DIFFER
+    for (f, p), c in zip(sources[1:], cfgs[1:]):
+        key = cfgs[0].first_difference(c, may_differ)
         if key:
-            ap.error(f"files: {f} is another bed than {args.files[0]} ({key} differs)")
+            ap.error(f"files: {f} point {p} is another bed than {sources[0][0]} point {sources[0][1]} "
+                     f"({key} differs)")
     seeds = [c.run.seed for c in cfgs]
     if len(set(seeds)) < len(seeds):
         ap.error(f"files: two files with one run.seed hold the same realisations (seeds {seeds})")
     spc = cfgs[0].steps_per_cycle
-    print(f"# {' '.join(str(f) for f in args.files)}, point {args.point}; "
-          f"transients {[c.run.transient_cycles for c in cfgs]} cycles, seeds {seeds}")
+    shown = seeds if len(seeds) <= 4 else f"{len(seeds)} distinct"
+    print(f"# {' '.join(str(f) for f in args.files)}, point(s) {_span(args.point)}; "
+          f"transients {sorted({c.run.transient_cycles for c in cfgs})} cycles, seeds {shown}")
     if edges is not None:
         rows = analysis.bed_relaxation(series, spc, edges)
         if order is not None:
@@ -121,7 +143,7 @@ def main(argv=None) -> int:
                   f"{r['e_k_minus_t_k']:.3f} +- {r['e_k_minus_t_k_err']:.3f}")
     if args.json:
         with atomic_path(args.json) as tmp:  # never a half-written file
-            tmp.write_text(json.dumps({"files": [str(f) for f in args.files], "point": args.point,
+            tmp.write_text(json.dumps({"files": [str(f) for f in args.files], "points": args.point,
                                        "edges": edges, "by_phase_after": args.by_phase_after,
                                        "rows": rows}, indent=1))
     return 0
