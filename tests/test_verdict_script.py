@@ -4,6 +4,7 @@ report reads, and the sign verdict per condition."""
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import load_script
 
@@ -12,17 +13,30 @@ from warpgran import ensemble as ens
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_verdict_of_a_tiny_campaign(tmp_path, monkeypatch, capsys):
-    # the campaign config itself, shrunk: one (phi, A0), 2 realisations, one cycle; the 87 points
-    # of the condition run as one shared batch (run.batch_by = "condition")
-    monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
-    out = tmp_path / "c.h5"
-    over = ["box.L=24", "sweep.grains.phi=[0.3]", "sweep.drive.A0=[1.5]", "run.realisations=2", "run.batch=2",
-            "run.cycles=1", "run.transient_cycles=0", "run.dt=1e-3", "run.device=cpu"]
+#: the campaign config itself, shrunk: one (phi, A0), 2 realisations, one cycle; the 87 points
+#: of the condition run as one shared batch (run.batch_by = "condition")
+TINY = ["box.L=24", "sweep.grains.phi=[0.3]", "sweep.drive.A0=[1.5]", "run.realisations=2", "run.batch=2",
+        "run.cycles=1", "run.transient_cycles=0", "run.dt=1e-3", "run.device=cpu"]
+
+
+def _campaign(out, *extra):
     argv = [str(ROOT / "configs/campaign/long_range.toml"), "--out", str(out), "--no-figure", "--quiet"]
-    for o in over:
+    for o in TINY + list(extra):
         argv += ["--set", o]
     assert ens.main(argv) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny_campaign(tmp_path_factory):
+    """One tiny campaign result, shared by the tests of this module (it takes tens of seconds)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("WARPGRAN_NO_MPI", "1")
+        return _campaign(tmp_path_factory.mktemp("campaign") / "c.h5")
+
+
+def test_verdict_of_a_tiny_campaign(tiny_campaign, tmp_path, capsys):
+    out = tiny_campaign
     verdict = load_script("validation/verdict.py")
     js = tmp_path / "v.json"
     assert verdict.main([str(out), "--json", str(js), "--card", "cpu"]) == 0
@@ -40,3 +54,37 @@ def test_verdict_of_a_tiny_campaign(tmp_path, monkeypatch, capsys):
     with pytest.raises(SystemExit) as e:  # one line on stderr, exit 2
         verdict.main([str(tmp_path / "missing.h5")])
     assert e.value.code == 2 and "missing.h5: no such result file" in capsys.readouterr().err
+
+
+def test_verdict_pools_an_extension_run_by_realisation(tiny_campaign, tmp_path, monkeypatch, capsys):
+    # a second run of the same points with another run.seed (the campaign's extension): each
+    # point's realisations are stacked, so F_r(d) is analysis.pair_force_stats of both files'
+    # rows (equal bits) over 2 + 3 realisations; the same file twice, or a run of other physics,
+    # is refused with one line
+    from warpgran import analysis as an
+    from warpgran import plot
+
+    monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
+    a = tiny_campaign
+    b = _campaign(tmp_path / "b.h5", "run.seed=7", "run.realisations=3", "run.batch=3")
+    verdict = load_script("validation/verdict.py")
+    js = tmp_path / "v.json"
+    assert verdict.main([str(a), str(b), "--json", str(js)]) == 0
+    rec = json.loads(js.read_text())
+    assert rec["realisations"] == 5 and rec["conditions"][0]["realisations"] == 5
+    recs = {}
+    for r in plot.read_records(str(a), str(b)):
+        c = r["config"]["inclusions"]
+        recs.setdefault((c["alpha"], c["d"]), []).append(r)
+    pooled = an.pair_force_stats(np.concatenate([r["pair_forces"] for r in recs[(0.0, 3.0)]]),
+                                 np.concatenate([r["pair_force_blocks"] for r in recs[(0.0, 3.0)]]))
+    row = rec["conditions"][0]["alpha"][0]["F_r_by_d"][0]
+    assert row[0] == 3.0 and row[1] == pooled["F_r"] and row[2] == pooled["F_r_err"]
+    # one point suffices for the refusals, which come before any fit
+    other = _campaign(tmp_path / "o.h5", "run.seed=9", "run.dt=5e-4", "sweep.inclusions.d=[3.0]",
+                      "sweep.inclusions.alpha=[0.0]")
+    capsys.readouterr()
+    for files, words in (([a, a], "the same realisations"), ([a, other], "different protocols")):
+        with pytest.raises(SystemExit) as e:
+            verdict.main([str(f) for f in files])
+        assert words in str(e.value), (files, e.value)

@@ -5,16 +5,21 @@
 # is done the ensemble writes campaign/long_range.h5 and removes the run directory.
 #
 #   bash validation/campaign.sh 540            # from the repository root; campaign/ is git-ignored
+#   bash validation/campaign.sh 540 configs/campaign/long_range_phi075.toml   # another part
 #
-# The run directory campaign/long_range.h5.run/ is what travels between machines: copy it back
-# after each call (the lent-GPU recipe in docs/reproduction.md carries it both ways).
+# CONFIG (default configs/campaign/long_range.toml) writes campaign/<its name>.h5. The run
+# directory campaign/<name>.h5.run/ is what travels between machines: copy it back after each
+# call (the lent-GPU recipe in docs/reproduction.md carries it both ways).
 set -u
-budget=${1:?usage: validation/campaign.sh SECONDS}
+budget=${1:?usage: validation/campaign.sh SECONDS [CONFIG]}
+config=${2:-configs/campaign/long_range.toml}
 cd "$(dirname "$0")/.."
+[ -f "$config" ] || { echo "campaign.sh: CONFIG: no such file: $config" >&2; exit 2; }
+name=$(basename "$config" .toml)
 mkdir -p campaign
 t0=$(date +%s)
-timeout -s TERM -k 90 "$budget" python -m warpgran.ensemble configs/campaign/long_range.toml \
-    --out campaign/long_range.h5 --resume --checkpoint-every 120 --no-figure 2>&1 | tee -a campaign/log.txt
+timeout -s TERM -k 90 "$budget" python -m warpgran.ensemble "$config" \
+    --out "campaign/$name.h5" --resume --checkpoint-every 120 --no-figure 2>&1 | tee -a campaign/log.txt
 rc=${PIPESTATUS[0]}
-echo "campaign call: exit $rc after $(( $(date +%s) - t0 )) s ($(date -u +%FT%TZ))" | tee -a campaign/log.txt
+echo "campaign call ($name): exit $rc after $(( $(date +%s) - t0 )) s ($(date -u +%FT%TZ))" | tee -a campaign/log.txt
 case $rc in 0|143|124) exit 0 ;; *) exit "$rc" ;; esac

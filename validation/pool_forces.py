@@ -6,8 +6,8 @@ Every sweep point of every file is keyed by its condition (L, phi, A0, alpha, d)
 of ``pair_forces`` (one per realisation) with the same key are stacked, and F_r, F_t and their
 standard errors across all the realisations are taken from the stack
 (:func:`warpgran.analysis.pair_force_stats`). A point whose resolved config differs in anything
-but the keys that choose realisations (:data:`MAY_DIFFER`: seed, realisation count, batch,
-device) is refused, naming the key: pooling it would mix two measurements. For each (L, phi, A0, alpha)
+but the keys that choose realisations (``warpgran.config.SAMPLE_KEYS``: seed, realisation count,
+batch, device) is refused, naming the key: pooling it would mix two measurements. For each (L, phi, A0, alpha)
 the mean of F_r over its gaps is printed too, with the error of a mean of independent points
 (sqrt(sum err^2) / n): with gaps one grain period apart (d and d + 0.5 at phi = 0.75 hold a whole
 and a half-integer layer) it averages out the layering, as in docs/reproduction.md.
@@ -27,13 +27,11 @@ sys.path.insert(0, str(ROOT))
 
 from warpgran import analysis as an  # noqa: E402
 from warpgran import plot  # noqa: E402
-from warpgran.config import load_config  # noqa: E402
+from warpgran.config import SAMPLE_KEYS, load_config  # noqa: E402
 from warpgran.ensemble import OneLineParser  # noqa: E402
 
 #: config keys that may differ between pooled points: they choose which realisations, not the physics
-MAY_DIFFER = ("run.seed", "run.realisations", "run.batch", "run.batch_by", "run.device",
-              # particle frames are read between cycles and change no result
-              "trajectory.every", "trajectory.realisations", "trajectory.format")
+MAY_DIFFER = SAMPLE_KEYS
 
 
 def pool(paths: list[str]) -> list[dict]:

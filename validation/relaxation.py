@@ -33,15 +33,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from warpgran import analysis  # noqa: E402
-from warpgran.config import ConfigError, load_config  # noqa: E402
+from warpgran.config import SAMPLE_KEYS, ConfigError, load_config  # noqa: E402
 from warpgran.cli import ListAction  # noqa: E402
 from warpgran.ensemble import OneLineParser  # noqa: E402
 from warpgran.io import atomic_path, read_observables, read_point_config  # noqa: E402
 
 #: run keys in which the pooled files may differ (they choose the sample, not the bed)
-MAY_DIFFER = tuple(f"run.{k}" for k in ("seed", "realisations", "cycles", "transient_cycles", "batch", "batch_by",
-                                        "device")) + \
-    ("trajectory.every", "trajectory.realisations", "trajectory.format")  # frames change no result
+MAY_DIFFER = SAMPLE_KEYS + ("run.cycles", "run.transient_cycles")
 #: and, where several points are pooled, the placement of the pinned intruders
 MAY_DIFFER_POINTS = MAY_DIFFER + ("inclusions.d", "inclusions.alpha")
 

@@ -1,12 +1,14 @@
 """The long-range verdict of issue 17 from a campaign result file (docs/reproduction.md).
 
     python validation/verdict.py campaign/long_range.h5 --json docs/data/verdict.json
+    python validation/verdict.py campaign/long_range.h5 campaign/long_range_phi075.h5 --json ...   # pooled
 
 For each (phi, A0): per alpha the F_r(d) curve (errors across realisations, with the block
 errors beside them as a check that the realisation count gives honest errors), the tail
 average over d in [4, 8], F_2 from the window-averaged inverse-square fit, a free power d^-n,
 and over alpha B_2 and B_0 of F_2 = B_2 cos^2(alpha) + B_0 (:mod:`warpgran.long_range`). Prints a
-table and writes the JSON the report reads (``--json``).
+table and writes the JSON the report reads (``--json``). Several files pool the realisations of
+the points they share (a campaign extended with another ``run.seed``).
 """
 
 from __future__ import annotations
@@ -26,31 +28,54 @@ sys.path.insert(0, str(ROOT))
 from warpgran import analysis as an  # noqa: E402
 from warpgran import long_range as lr  # noqa: E402
 from warpgran import plot  # noqa: E402
+from warpgran.config import SAMPLE_KEYS, load_config  # noqa: E402
 from warpgran.ensemble import OneLineParser  # noqa: E402
 
 
 def curves_by_condition(paths: list[str]) -> tuple[dict, dict]:
     """{(phi, A0): {alpha: {"d", "F_r", "F_r_err", "F_r_err_block", "F_r_err_real", "R", "samples"}}} and the protocol
-    (transient_cycles, cycles, realisations, dt) of the points, which must agree."""
-    out: dict = {}
+    (transient_cycles, cycles, dt, L, precision, fixed_velocity) of the points, which must agree.
+
+    A point (phi, A0, alpha, d) that several files hold (a campaign extended by a run with another
+    ``run.seed``) has its realisations pooled: the files' ``pair_forces`` rows, one per
+    realisation, are stacked before :func:`warpgran.analysis.pair_force_stats`. Its resolved
+    configs may differ only in ``warpgran.config.SAMPLE_KEYS``, and no seed may repeat (the same
+    realisations twice); else a one-line error names the point and the key.
+    """
+    groups: dict = {}
     protocol = None
     for rec in plot.read_records(*paths):
         c = rec["config"]
         if c["inclusions"]["mode"] != "fixed":
             continue
         prot = {"transient_cycles": c["run"]["transient_cycles"], "cycles": c["run"]["cycles"],
-                "realisations": c["run"]["realisations"], "dt": c["run"]["dt"], "L": c["box"]["L"],
-                "precision": c["run"]["precision"], "fixed_velocity": c["inclusions"]["fixed_velocity"]}
+                "dt": c["run"]["dt"], "L": c["box"]["L"], "precision": c["run"]["precision"],
+                "fixed_velocity": c["inclusions"]["fixed_velocity"]}
         if protocol is None:
             protocol = prot
         elif prot != protocol:
             raise SystemExit(f"verdict.py: points with different protocols ({protocol} and {prot}): one run per call")
-        st = an.pair_force_stats(rec["pair_forces"], rec.get("pair_force_blocks"))
-        key = (float(c["grains"]["phi"]), float(c["drive"]["A0"]))
-        a = float(c["inclusions"]["alpha"])
-        row = out.setdefault(key, {}).setdefault(a, {"d": [], "F_r": [], "F_r_err": [], "F_r_err_block": [],
-                                                       "F_r_err_real": [], "R": [], "samples": []})
-        row["d"].append(float(c["inclusions"]["d"]))
+        key = tuple(float(x) for x in (c["grains"]["phi"], c["drive"]["A0"], c["inclusions"]["alpha"],
+                                       c["inclusions"]["d"]))
+        resolved = load_config(c)
+        g = groups.setdefault(key, {"config": resolved, "rows": [], "blocks": [], "seeds": []})
+        diff = g["config"].first_difference(resolved, SAMPLE_KEYS)
+        if diff:
+            raise SystemExit(f"verdict.py: point (phi, A0, alpha, d) = {key} differs in {diff} between files; "
+                             "not pooled")
+        g["rows"].append(np.asarray(rec["pair_forces"], dtype=np.float64))
+        g["blocks"].append(rec.get("pair_force_blocks"))
+        g["seeds"].append(int(c["run"]["seed"]))
+    out: dict = {}
+    for (phi, A0, a, d), g in groups.items():
+        if len(set(g["seeds"])) < len(g["seeds"]):
+            raise SystemExit(f"verdict.py: point (phi, A0, alpha, d) = {(phi, A0, a, d)} appears twice with seed "
+                             f"{g['seeds']}: the same realisations")
+        blocks = None if any(b is None for b in g["blocks"]) else np.concatenate(g["blocks"])
+        st = an.pair_force_stats(np.concatenate(g["rows"]), blocks)
+        row = out.setdefault((phi, A0), {}).setdefault(a, {"d": [], "F_r": [], "F_r_err": [], "F_r_err_block": [],
+                                                            "F_r_err_real": [], "R": [], "samples": []})
+        row["d"].append(d)
         row["F_r"].append(st["F_r"])
         row["F_r_err"].append(st["F_r_err"])
         row["F_r_err_block"].append(st.get("F_r_err_block", math.nan))
@@ -91,7 +116,8 @@ def main(argv=None) -> int:
           f"{'n':>6} {'err':>5}")
     for (phi, A0), cond in sorted(curves.items()):
         s = lr.condition_summary({a: c for a, c in cond.items()})
-        entry = {"phi": phi, "A0": A0, **{k: s[k] for k in ("B_2", "B_2_err", "B_0", "B_0_err", "chi2", "dof",
+        reals = sorted({int(r) for c in cond.values() for r in c["R"]})
+        entry = {"phi": phi, "A0": A0, "realisations": reals[0] if len(reals) == 1 else reals, **{k: s[k] for k in ("B_2", "B_2_err", "B_0", "B_0_err", "chi2", "dof",
                                                              "n_power", "n_power_err", "verdict") if k in s},
                  "alpha": []}
         for a, c in sorted(cond.items()):
@@ -109,6 +135,9 @@ def main(argv=None) -> int:
             print(f"      phi = {phi}, A0 = {A0}: B_2 = {s['B_2']:+.2f} +- {s['B_2_err']:.2f}, B_0 = {s['B_0']:+.2f} +- "
                   f"{s['B_0_err']:.2f} (chi^2 {s['chi2']:.1f} for {s['dof']} dof): {s['verdict']}")
         record["conditions"].append(entry)
+    counts = sorted({c["realisations"] if isinstance(c["realisations"], int) else -1 for c in record["conditions"]})
+    # realisations per point: one number where every point has the same, else per condition
+    record["realisations"] = counts[0] if len(counts) == 1 and counts[0] > 0 else "per condition"
     if args.json:
         Path(args.json).write_text(json.dumps(record, indent=1) + "\n")
         print("wrote", args.json)

@@ -265,6 +265,12 @@ class Trajectory:
 #: a point's noise keys, and nothing in the kernels or the accumulators reads them
 SLOT_KEYS = ("inclusions.d", "inclusions.alpha", "run.seed")
 
+#: the keys in which two runs of one measurement may differ when their realisations are pooled
+#: (validation/pool_forces.py, validation/verdict.py): they choose which realisations are drawn
+#: and how they are scheduled, never the physics; particle frames change no result either
+SAMPLE_KEYS = ("run.seed", "run.realisations", "run.batch", "run.batch_by", "run.device",
+               "trajectory.every", "trajectory.realisations", "trajectory.format")
+
 SECTIONS = {
     "box": Box, "grains": Grains, "inclusions": Inclusions, "contact": Contact,
     "substrate": Substrate, "noise": Noise, "drive": Drive, "integrator": Integrator,

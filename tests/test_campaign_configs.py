@@ -1,0 +1,56 @@
+"""configs/campaign/: the verdict campaign's parts pool, and each sensitivity row changes one thing.
+
+validation/verdict.py pools the realisations of a point that several result files hold, and
+refuses one whose resolved configs differ in more than warpgran.config.SAMPLE_KEYS. These
+checks run before any device time is spent: the extension's points are the first part's phi = 0.75
+points key for key, and each sensitivity config is the first part's phi = 0.6, A0 = 1.5 points
+with exactly its one variant key changed.
+"""
+
+from pathlib import Path
+
+import pytest
+
+from warpgran.config import SAMPLE_KEYS
+from warpgran.sweep import load_ensemble
+
+CAMPAIGN = Path(__file__).resolve().parent.parent / "configs" / "campaign"
+
+
+def _by_geometry(path, **where):
+    """{(A0, alpha, d): resolved config} of the points of a campaign config matching ``where``."""
+    out = {}
+    for p in load_ensemble(CAMPAIGN / path).points:
+        c = p.cfg
+        if all(getattr(getattr(c, s), k) == v for (s, k), v in
+               ((tuple(key.split("__")), v) for key, v in where.items())):
+            out[(c.drive.A0, c.inclusions.alpha, c.inclusions.d)] = c
+    return out
+
+
+def test_the_extension_repeats_the_phi_075_points_with_other_realisations():
+    base = _by_geometry("long_range.toml", grains__phi=0.75)
+    ext = _by_geometry("long_range_phi075.toml")
+    assert len(base) == 2 * 3 * 29 and set(ext) == set(base)
+    for key, c in ext.items():
+        assert base[key].first_difference(c, SAMPLE_KEYS) is None, key
+        assert c.run.seed != base[key].run.seed  # other noise keys: independent realisations
+    # 8 + 72 realisations: the largest first-part tail error, 0.284 (docs/reproduction.md),
+    # scales as 1/sqrt(R) to 0.284 * sqrt(8/80) = 0.090, under the issue's 0.1
+    assert next(iter(ext.values())).run.realisations + next(iter(base.values())).run.realisations == 80
+
+
+@pytest.mark.parametrize("name,key,value", [("fixed_velocity_zero", "inclusions.fixed_velocity", "zero"),
+                                            ("dt_half", "run.dt", 2.5e-4),
+                                            ("float64", "run.precision", "float64"),
+                                            ("L64", "box.L", 64.0)])
+def test_a_sensitivity_row_changes_one_key(name, key, value):
+    base = _by_geometry("long_range.toml", grains__phi=0.6, drive__A0=1.5)
+    row = _by_geometry(f"sensitivity_{name}.toml")
+    assert len(row) == 2 * 17 and set(row) <= set(base)  # alpha 0 and pi/2, d in [4, 8]
+    assert {a for _, a, _ in row} == {0.0, 1.5707963267948966}
+    assert sorted({d for _, _, d in row}) == [4.0 + 0.25 * i for i in range(17)]
+    for k, c in row.items():
+        sec, field = key.split(".")
+        assert getattr(getattr(c, sec), field) == value
+        assert base[k].first_difference(c, SAMPLE_KEYS + (key,)) is None, (k, base[k].first_difference(c, SAMPLE_KEYS + (key,)))
