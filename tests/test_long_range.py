@@ -65,3 +65,22 @@ def test_condition_summary_recovers_B2_and_B0_and_states_the_sign():
     # average over [4, 8] is of order 2 (1/4 - 1/8) / (2 pi 4) = 0.01
     assert abs(ta["F_r_tail"] - (B2 + B0) / 32) < 4 * ta["F_r_tail_err"] + 0.01
     assert lr.sign_verdict(0.01, 0.1).startswith("B_2 consistent with 0")
+    # the Birge scaling only widens: by sqrt(chi^2/dof) of the window fits where that exceeds 1
+    widest = max(np.sqrt(max(1.0, p["F_2_chi2"] / p["F_2_dof"])) for p in s["alpha"].values())
+    assert s["B_2_err"] <= s["B_2_err_scaled"] <= widest * s["B_2_err"] * (1 + 1e-12)
+    assert s["cos2_dof"] == 1 and s["cos2_chi2"] >= 0
+    # along minus across: the planted B2 / 32 (the tail averages' difference, as above)
+    d0 = s["alpha"][0.0]["F_r_tail"] - s["alpha"][np.pi / 2]["F_r_tail"]
+    assert s["along_minus_across"] == d0 and abs(d0 - B2 / 32) < 4 * s["along_minus_across_err"] + 0.02
+
+
+def test_a_window_fit_that_misses_scales_the_B_errors():
+    # a tail of d^-1 fitted as F_2 / d^2, with errors far below the miss: chi^2 / dof >> 1, so the
+    # scaled errors exceed the unscaled ones by about sqrt(chi^2 / dof)
+    curves = {}
+    for k, a in enumerate((0.0, np.pi / 4, np.pi / 2)):
+        F, e = _planted(F2=-4.0 * np.cos(a) ** 2 - 3.0, n=1.0, osc=0.0, rel=1.0, seed=20 + k)
+        curves[a] = {"d": D, "F_r": F, "F_r_err": e}
+    s = lr.condition_summary(curves)
+    birge = [np.sqrt(p["F_2_chi2"] / p["F_2_dof"]) for p in s["alpha"].values()]
+    assert min(birge) > 3 and s["B_2_err_scaled"] > 3 * s["B_2_err"]

@@ -47,6 +47,8 @@ def test_verdict_of_a_tiny_campaign(tiny_campaign, tmp_path, capsys):
     for k in ("B_2", "B_2_err", "B_0", "B_0_err", "chi2", "dof", "n_power", "n_power_err"):
         assert isinstance(c[k], float) or isinstance(c[k], int), k
     assert c["B_2_err"] > 0 and c["verdict"].startswith("B_2")
+    assert c["B_2_err_scaled"] >= c["B_2_err"] and c["cos2_dof"] == 1  # Birge scaling only widens
+    assert c["along_minus_across_err"] > 0 and 0 < c["t_k"] and 0 < c["t_k_err"] < c["t_k"]
     assert [a["alpha"] for a in c["alpha"]] == [0.0, 0.7853981633974483, 1.5707963267948966]
     rows = c["alpha"][0]["F_r_by_d"]
     assert len(rows) == 29 and rows[0][0] == 3.0 and rows[-1][0] == 10.0 and all(r[2] > 0 for r in rows)

@@ -29,7 +29,28 @@ from warpgran import analysis as an  # noqa: E402
 from warpgran import long_range as lr  # noqa: E402
 from warpgran import plot  # noqa: E402
 from warpgran.config import SAMPLE_KEYS, load_config  # noqa: E402
+from warpgran.schema import COLUMNS  # noqa: E402
 from warpgran.ensemble import OneLineParser  # noqa: E402
+
+
+def bed_t_k(paths: list[str]) -> dict:
+    """{(phi, A0): (<t_k>, error)}: the bed's granular temperature over the measured cycles,
+    pooled over every realisation of every fixed-pair point of the condition (the bed is the same
+    at each d and alpha but for the few grains beside the intruders), error across realisations
+    (:func:`warpgran.analysis.realisation_mean_error`). The paper's prefactor is F = -67 <t_k>.
+    Units [m0 sigma_g^2 / tau^2]."""
+    rows: dict = {}
+    for rec in plot.read_records(*paths):
+        c = rec["config"]
+        if c["inclusions"]["mode"] != "fixed" or "bed_energies" not in rec:
+            continue
+        rows.setdefault((float(c["grains"]["phi"]), float(c["drive"]["A0"])), []).append(rec["bed_energies"])
+    cols = {k: i for i, k in enumerate(COLUMNS["bed_energies"])}
+    out = {}
+    for key, blocks in rows.items():
+        b = np.concatenate(blocks)
+        out[key] = an.realisation_mean_error(b[:, cols["t_k"]], b[:, cols["count"]])
+    return out
 
 
 def curves_by_condition(paths: list[str]) -> tuple[dict, dict]:
@@ -114,11 +135,16 @@ def main(argv=None) -> int:
               "results": [str(p) for p in args.results], **protocol, "conditions": []}
     print(f"{'phi':>5} {'A0':>5} {'alpha':>6} {'F_r[4,8]':>10} {'err':>7} {'blk/real':>11} {'F_2':>8} {'err':>6} "
           f"{'n':>6} {'err':>5}")
+    t_k = bed_t_k(args.results)
     for (phi, A0), cond in sorted(curves.items()):
         s = lr.condition_summary({a: c for a, c in cond.items()})
         reals = sorted({int(r) for c in cond.values() for r in c["R"]})
-        entry = {"phi": phi, "A0": A0, "realisations": reals[0] if len(reals) == 1 else reals, **{k: s[k] for k in ("B_2", "B_2_err", "B_0", "B_0_err", "chi2", "dof",
-                                                             "n_power", "n_power_err", "verdict") if k in s},
+        tk, tk_err = t_k.get((phi, A0), (math.nan, math.nan))
+        entry = {"phi": phi, "A0": A0, "realisations": reals[0] if len(reals) == 1 else reals,
+                 "t_k": tk, "t_k_err": tk_err, **{k: s[k] for k in ("B_2", "B_2_err", "B_0", "B_0_err", "chi2", "dof",
+                                                             "n_power", "n_power_err", "B_2_err_scaled", "B_0_err_scaled",
+                                                             "cos2_chi2", "cos2_dof", "along_minus_across",
+                                                             "along_minus_across_err", "verdict") if k in s},
                  "alpha": []}
         for a, c in sorted(cond.items()):
             pa = s["alpha"][a]
@@ -133,7 +159,14 @@ def main(argv=None) -> int:
                   f"{ratio:11.2f} {pa['F_2']:8.2f} {pa['F_2_err']:6.2f} {pa['n_power']:6.2f} {pa['n_power_err']:5.2f}")
         if "B_2" in s:
             print(f"      phi = {phi}, A0 = {A0}: B_2 = {s['B_2']:+.2f} +- {s['B_2_err']:.2f}, B_0 = {s['B_0']:+.2f} +- "
-                  f"{s['B_0_err']:.2f} (chi^2 {s['chi2']:.1f} for {s['dof']} dof): {s['verdict']}")
+                  f"{s['B_0_err']:.2f} (chi^2 {s['chi2']:.1f} for {s['dof']} dof): {s['verdict']}; "
+                  f"<t_k> = {tk:.4f} +- {tk_err:.4f}, B_2 / <t_k> = {s['B_2'] / tk:+.2f} +- {s['B_2_err'] / tk:.2f}")
+            print(f"      errors scaled by the window fits' Birge ratios: B_2 +- {s['B_2_err_scaled']:.2f}, B_0 +- "
+                  f"{s['B_0_err_scaled']:.2f}; the cos^2 fit alone: chi^2 {s['cos2_chi2']:.1f} for {s['cos2_dof']} dof")
+        if "along_minus_across" in s:
+            z = s["along_minus_across"] / s["along_minus_across_err"]
+            print(f"      model-free: F_r_tail(0) - F_r_tail(pi/2) = {s['along_minus_across']:+.3f} +- "
+                  f"{s['along_minus_across_err']:.3f} ({z:+.1f} standard errors)")
         record["conditions"].append(entry)
     counts = sorted({c["realisations"] if isinstance(c["realisations"], int) else -1 for c in record["conditions"]})
     # realisations per point: one number where every point has the same, else per condition

@@ -119,9 +119,18 @@ def condition_summary(curves: Mapping[float, Mapping[str, np.ndarray]], lo: floa
     Per alpha: the tail average over [lo, hi] and F_2 from :func:`averaged_power_fit` (n = 2) and
     the free power n; over alpha: B_2, B_0 from :func:`anisotropy_fit` of the F_2's, with the
     combined chi^2 (window fits plus the cos^2 fit) and dof, and the pooled free power.
+
+    Where a window fit misses its data (chi^2 / dof > 1: F_r's tail is not exactly F_2 / d^2),
+    its F_2 error is scaled by the Birge ratio sqrt(chi^2 / dof) in a second cos^2 fit, which gives
+    ``B_2_err_scaled``, ``B_0_err_scaled`` and the ``verdict`` on B_2 (the conservative one; ``B_2_err``
+    is the unscaled error). ``cos2_chi2`` / ``cos2_dof`` is that cos^2 fit's own chi^2 (three
+    angles, one dof): large means F_2(alpha) is not B_2 cos^2 alpha + B_0 at all. With alpha = 0
+    and pi/2 both present, ``along_minus_across`` is the model-free F_r_tail(0) - F_r_tail(pi/2),
+    with its error from the two independent tail averages (> 0: the aligned pair is the more
+    repulsed, or the less attracted). Units [m0 sigma_g / tau^2]; B's [m0 sigma_g^3 / tau^2].
     """
     alphas = sorted(curves)
-    per_alpha, F2, F2e, chi2, dof = {}, [], [], 0.0, 0
+    per_alpha, F2, F2e, F2s, chi2, dof = {}, [], [], [], 0.0, 0
     for a in alphas:
         c = curves[a]
         ta = tail_average(c["d"], c["F_r"], c["F_r_err"], lo, hi)
@@ -132,13 +141,23 @@ def condition_summary(curves: Mapping[float, Mapping[str, np.ndarray]], lo: floa
                         "F_r_by_d": np.stack([c["d"], c["F_r"], c["F_r_err"]], axis=1)}
         F2.append(f2["A"])
         F2e.append(f2["A_err"])
+        F2s.append(f2["A_err"] * math.sqrt(max(1.0, f2["chi2"] / f2["dof"])) if f2["dof"] > 0 else f2["A_err"])
         chi2 += f2["chi2"]
         dof += f2["dof"]
     out = {"alpha": per_alpha}
     if len(alphas) >= 2:
         an = anisotropy_fit(alphas, F2, F2e)
+        sc = anisotropy_fit(alphas, F2, F2s)
         out.update(B_2=an["B_2"], B_2_err=an["B_2_err"], B_0=an["B_0"], B_0_err=an["B_0_err"],
-                   chi2=chi2 + an["chi2"], dof=dof + an["dof"], verdict=sign_verdict(an["B_2"], an["B_2_err"]))
+                   chi2=chi2 + an["chi2"], dof=dof + an["dof"], B_2_err_scaled=sc["B_2_err"],
+                   B_0_err_scaled=sc["B_0_err"], cos2_chi2=an["chi2"], cos2_dof=an["dof"],
+                   verdict=sign_verdict(an["B_2"], sc["B_2_err"]))
+    along = [a for a in alphas if abs(a) < 1e-9]
+    across = [a for a in alphas if abs(a - math.pi / 2) < 1e-9]
+    if along and across:
+        p0, p1 = per_alpha[along[0]], per_alpha[across[0]]
+        out.update(along_minus_across=p0["F_r_tail"] - p1["F_r_tail"],
+                   along_minus_across_err=math.hypot(p0["F_r_tail_err"], p1["F_r_tail_err"]))
     # one free power for the condition: the inverse-variance mean of the per-angle n
     ns = np.array([per_alpha[a]["n_power"] for a in alphas])
     ne = np.array([per_alpha[a]["n_power_err"] for a in alphas])
