@@ -48,6 +48,7 @@ def test_verdict_of_a_tiny_campaign(tiny_campaign, tmp_path, capsys):
         assert isinstance(c[k], float) or isinstance(c[k], int), k
     assert c["B_2_err"] > 0 and c["verdict"].startswith("B_2")
     assert c["B_2_err_scaled"] >= c["B_2_err"] and c["cos2_dof"] == 1  # Birge scaling only widens
+    assert all(len(a["F_r_tail_late_minus_early"]) == 2 for a in c["alpha"])  # (value, error) or NaNs
     assert c["along_minus_across_err"] > 0 and 0 < c["t_k"] and 0 < c["t_k_err"] < c["t_k"]
     assert [a["alpha"] for a in c["alpha"]] == [0.0, 0.7853981633974483, 1.5707963267948966]
     rows = c["alpha"][0]["F_r_by_d"]

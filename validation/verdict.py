@@ -53,6 +53,37 @@ def bed_t_k(paths: list[str]) -> dict:
     return out
 
 
+def late_minus_early(paths: list[str], lo: float = 4.0, hi: float = 8.0) -> dict:
+    """{(phi, A0, alpha): (value, error)}: the tail average over d in [lo, hi] from the second half
+    of the measured cycles minus that from the first half, from the time blocks of
+    ``pair_force_blocks`` (each realisation's half-means; error across realisations, the points
+    independent). Zero within its error when the force does not drift after the transient."""
+    by: dict = {}
+    for rec in plot.read_records(*paths):
+        c = rec["config"]
+        if c["inclusions"]["mode"] != "fixed" or rec.get("pair_force_blocks") is None:
+            continue
+        b = np.asarray(rec["pair_force_blocks"], dtype=np.float64)  # (R, blocks, (count, F_r, F_t))
+        h = b.shape[1] // 2
+        if h == 0:
+            continue
+        early = b[:, :h, 1].sum(1) / b[:, :h, 0].sum(1)
+        late = b[:, h:2 * h, 1].sum(1) / b[:, h:2 * h, 0].sum(1)
+        key = (float(c["grains"]["phi"]), float(c["drive"]["A0"]), float(c["inclusions"]["alpha"]))
+        by.setdefault(key, {}).setdefault(float(c["inclusions"]["d"]), []).append(late - early)
+    out = {}
+    for key, per_d in by.items():
+        d = np.array(sorted(per_d))
+        diffs = [np.concatenate(per_d[x]) for x in d]
+        if min(len(x) for x in diffs) < 2 or d[0] > lo or d[-1] < hi:
+            continue
+        w = lr.trapezoid_weights(d, lo, hi)
+        m = np.array([x.mean() for x in diffs])
+        e = np.array([x.std(ddof=1) / math.sqrt(len(x)) for x in diffs])
+        out[key] = (float(w @ m), float(math.sqrt((w**2) @ (e**2))))
+    return out
+
+
 def curves_by_condition(paths: list[str]) -> tuple[dict, dict]:
     """{(phi, A0): {alpha: {"d", "F_r", "F_r_err", "F_r_err_block", "F_r_err_real", "R", "samples"}}} and the protocol
     (transient_cycles, cycles, dt, L, precision, fixed_velocity) of the points, which must agree.
@@ -134,8 +165,9 @@ def main(argv=None) -> int:
     record = {"date": date.today().isoformat(), "card": args.card, "engine_commit": args.engine_commit or _commit(),
               "results": [str(p) for p in args.results], **protocol, "conditions": []}
     print(f"{'phi':>5} {'A0':>5} {'alpha':>6} {'F_r[4,8]':>10} {'err':>7} {'blk/real':>11} {'F_2':>8} {'err':>6} "
-          f"{'n':>6} {'err':>5}")
+          f"{'n':>6} {'err':>5} {'late-early':>11} {'err':>6}")
     t_k = bed_t_k(args.results)
+    drift = late_minus_early(args.results)
     for (phi, A0), cond in sorted(curves.items()):
         s = lr.condition_summary({a: c for a, c in cond.items()})
         reals = sorted({int(r) for c in cond.values() for r in c["R"]})
@@ -154,9 +186,11 @@ def main(argv=None) -> int:
             entry["alpha"].append({"alpha": a, "F_r_tail": pa["F_r_tail"], "F_r_tail_err": pa["F_r_tail_err"],
                                    "F_2": pa["F_2"], "F_2_err": pa["F_2_err"], "n_power": pa["n_power"],
                                    "n_power_err": pa["n_power_err"], "block_to_realisation_error": ratio,
+                                   "F_r_tail_late_minus_early": drift.get((phi, A0, a), (math.nan, math.nan)),
                                    "F_r_by_d": pa["F_r_by_d"].tolist()})
             print(f"{phi:5.2f} {A0:5.2f} {math.degrees(a):6.1f} {pa['F_r_tail']:10.3f} {pa['F_r_tail_err']:7.3f} "
-                  f"{ratio:11.2f} {pa['F_2']:8.2f} {pa['F_2_err']:6.2f} {pa['n_power']:6.2f} {pa['n_power_err']:5.2f}")
+                  f"{ratio:11.2f} {pa['F_2']:8.2f} {pa['F_2_err']:6.2f} {pa['n_power']:6.2f} {pa['n_power_err']:5.2f} "
+                  f"{drift.get((phi, A0, a), (math.nan,))[0]:11.3f} {drift.get((phi, A0, a), (0, math.nan))[1]:6.3f}")
         if "B_2" in s:
             print(f"      phi = {phi}, A0 = {A0}: B_2 = {s['B_2']:+.2f} +- {s['B_2_err']:.2f}, B_0 = {s['B_0']:+.2f} +- "
                   f"{s['B_0_err']:.2f} (chi^2 {s['chi2']:.1f} for {s['dof']} dof): {s['verdict']}; "
