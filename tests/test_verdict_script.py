@@ -54,6 +54,12 @@ def test_verdict_of_a_tiny_campaign(tiny_campaign, tmp_path, capsys):
     rows = c["alpha"][0]["F_r_by_d"]
     assert len(rows) == 29 and rows[0][0] == 3.0 and rows[-1][0] == 10.0 and all(r[2] > 0 for r in rows)
     assert "B_2 = " in capsys.readouterr().out
+    # the archive keeps what the verdict reads: the verdict from it is the same, number for number
+    arc, js2 = tmp_path / "a.h5", tmp_path / "v2.json"
+    assert verdict.main([str(out), "--archive", str(arc)]) == 0
+    assert verdict.main([str(arc), "--json", str(js2), "--card", "cpu"]) == 0
+    again = json.loads(js2.read_text())
+    assert {k: v for k, v in again.items() if k != "results"} == {k: v for k, v in rec.items() if k != "results"}
     with pytest.raises(SystemExit) as e:  # one line on stderr, exit 2
         verdict.main([str(tmp_path / "missing.h5")])
     assert e.value.code == 2 and "missing.h5: no such result file" in capsys.readouterr().err

@@ -2,6 +2,7 @@
 
     python validation/verdict.py campaign/long_range.h5 --json docs/data/verdict.json
     python validation/verdict.py campaign/long_range.h5 campaign/long_range_phi075.h5 --json ...   # pooled
+    python validation/verdict.py campaign/long_range.h5 --archive docs/data/campaign_part1.h5   # keep it small
 
 For each (phi, A0): per alpha the F_r(d) curve (errors across realisations, with the block
 errors beside them as a check that the realisation count gives honest errors), the tail
@@ -33,6 +34,66 @@ from warpgran.schema import COLUMNS  # noqa: E402
 from warpgran.ensemble import OneLineParser  # noqa: E402
 
 
+#: the kind attribute of a verdict archive (:func:`write_archive`)
+ARCHIVE_KIND = "warpgran verdict archive 1"
+#: the observables a verdict reads, and so the ones an archive keeps
+ARCHIVED = ("pair_forces", "pair_force_blocks", "bed_energies")
+
+
+def write_archive(paths: list[str], out: str) -> None:
+    """Keep what the verdict reads from campaign result files in one small HDF5 file.
+
+    A campaign's result file is mostly per-point groups and time series (21 MB for part 1); the
+    verdict needs per point only the resolved config and the ``ARCHIVED`` tables, one row per
+    realisation. The archive stacks those over the points: ``config`` (JSON text per point) and
+    one (points, realisations, ...) dataset per table, gzip-compressed, with the sources' run
+    provenance (versions, devices) as attributes, so that the numbers of docs/data/verdict.json
+    can be recomputed, and later parts pooled with them, from the repository alone.
+    """
+    import h5py
+
+    from warpgran.io import atomic_path
+
+    recs = [r for r in plot.read_records(*paths) if r["config"]["inclusions"]["mode"] == "fixed"]
+    if not recs:
+        raise SystemExit("verdict.py: --archive: no fixed-pair points to keep")
+    shapes = {k: {np.shape(r[k]) for r in recs} for k in ARCHIVED}
+    uneven = [k for k, v in shapes.items() if len(v) != 1]
+    if uneven:
+        raise SystemExit(f"verdict.py: --archive: {uneven[0]} has other shapes at other points ({shapes[uneven[0]]}); "
+                         "archive one campaign part per file")
+    provenance = {}
+    for pth in paths:
+        with h5py.File(pth, "r") as f:
+            provenance[str(pth)] = {"versions": {k: str(v) for k, v in f["run/versions"].attrs.items()},
+                                    "devices": sorted({x.decode() if isinstance(x, bytes) else str(x)
+                                                       for x in f["run/tasks/device_name"][()]})}
+    with atomic_path(Path(out)) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs["kind"] = ARCHIVE_KIND
+        f.attrs["sources"] = json.dumps(provenance)
+        f.create_dataset("config", data=np.array([json.dumps(r["config"]) for r in recs], dtype=h5py.string_dtype()))
+        for k in ARCHIVED:
+            f.create_dataset(k, data=np.stack([np.asarray(r[k]) for r in recs]), compression="gzip",
+                             compression_opts=9, shuffle=True)
+
+
+def read_records(paths: list[str]) -> list[dict]:
+    """The records of result files (:func:`warpgran.plot.read_records`) and of verdict archives
+    (:func:`write_archive`), in the order given."""
+    import h5py
+
+    out = []
+    for pth in paths:
+        with h5py.File(pth, "r") as f:
+            if f.attrs.get("kind") == ARCHIVE_KIND:
+                cfgs = [json.loads(x.decode() if isinstance(x, bytes) else x) for x in f["config"][()]]
+                tables = {k: f[k][()] for k in ARCHIVED}
+                out += [{"config": c, **{k: tables[k][i] for k in ARCHIVED}} for i, c in enumerate(cfgs)]
+                continue
+        out += plot.read_records(pth)
+    return out
+
+
 def bed_t_k(paths: list[str]) -> dict:
     """{(phi, A0): (<t_k>, error)}: the bed's granular temperature over the measured cycles,
     pooled over every realisation of every fixed-pair point of the condition (the bed is the same
@@ -40,7 +101,7 @@ def bed_t_k(paths: list[str]) -> dict:
     (:func:`warpgran.analysis.realisation_mean_error`). The paper's prefactor is F = -67 <t_k>.
     Units [m0 sigma_g^2 / tau^2]."""
     rows: dict = {}
-    for rec in plot.read_records(*paths):
+    for rec in read_records(paths):
         c = rec["config"]
         if c["inclusions"]["mode"] != "fixed" or "bed_energies" not in rec:
             continue
@@ -59,7 +120,7 @@ def late_minus_early(paths: list[str], lo: float = 4.0, hi: float = 8.0) -> dict
     ``pair_force_blocks`` (each realisation's half-means; error across realisations, the points
     independent). Zero within its error when the force does not drift after the transient."""
     by: dict = {}
-    for rec in plot.read_records(*paths):
+    for rec in read_records(paths):
         c = rec["config"]
         if c["inclusions"]["mode"] != "fixed" or rec.get("pair_force_blocks") is None:
             continue
@@ -96,7 +157,7 @@ def curves_by_condition(paths: list[str]) -> tuple[dict, dict]:
     """
     groups: dict = {}
     protocol = None
-    for rec in plot.read_records(*paths):
+    for rec in read_records(paths):
         c = rec["config"]
         if c["inclusions"]["mode"] != "fixed":
             continue
@@ -155,6 +216,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="write the verdict here (e.g. docs/data/verdict.json)")
     ap.add_argument("--card", default="unknown", help="the GPU the campaign ran on, for the record")
     ap.add_argument("--engine-commit", default=None, help="commit of the engine that ran it (default: HEAD)")
+    ap.add_argument("--archive", help="also keep what the verdict reads in this small HDF5 file (e.g. "
+                                      "docs/data/campaign_part1.h5); such archives are read as results too")
     args = ap.parse_args(argv)
     for p in args.results:
         if not Path(p).is_file():
@@ -205,6 +268,9 @@ def main(argv=None) -> int:
     counts = sorted({c["realisations"] if isinstance(c["realisations"], int) else -1 for c in record["conditions"]})
     # realisations per point: one number where every point has the same, else per condition
     record["realisations"] = counts[0] if len(counts) == 1 and counts[0] > 0 else "per condition"
+    if args.archive:
+        write_archive(args.results, args.archive)
+        print("wrote", args.archive)
     if args.json:
         Path(args.json).write_text(json.dumps(record, indent=1) + "\n")
         print("wrote", args.json)
