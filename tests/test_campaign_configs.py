@@ -30,14 +30,21 @@ def _by_geometry(path, **where):
 
 def test_the_extension_repeats_the_phi_075_points_with_other_realisations():
     base = _by_geometry("long_range.toml", grains__phi=0.75)
-    ext = _by_geometry("long_range_phi075.toml")
-    assert len(base) == 2 * 3 * 29 and set(ext) == set(base)
-    for key, c in ext.items():
-        assert base[key].first_difference(c, SAMPLE_KEYS) is None, key
-        assert c.run.seed != base[key].run.seed  # other noise keys: independent realisations
-    # 8 + 72 realisations: the largest first-part tail error, 0.284 (docs/reproduction.md),
+    assert len(base) == 2 * 3 * 29
+    seeds = {c.run.seed for c in base.values()}
+    total = next(iter(base.values())).run.realisations
+    for part in (1, 2, 3, 4):
+        ext = _by_geometry(f"long_range_phi075_{part}.toml")
+        assert set(ext) == set(base), part
+        for key, c in ext.items():
+            assert base[key].first_difference(c, SAMPLE_KEYS) is None, (part, key)
+        new = {c.run.seed for c in ext.values()}
+        assert len(new) == len(ext) and not new & seeds  # other noise keys: independent realisations
+        seeds |= new
+        total += next(iter(ext.values())).run.realisations
+    # 8 + 4 x 18 realisations: the largest first-part tail error, 0.284 (docs/reproduction.md),
     # scales as 1/sqrt(R) to 0.284 * sqrt(8/80) = 0.090, under the 0.1
-    assert next(iter(ext.values())).run.realisations + next(iter(base.values())).run.realisations == 80
+    assert total == 80
 
 
 @pytest.mark.parametrize("name,key,value", [("fixed_velocity_zero", "inclusions.fixed_velocity", "zero"),

@@ -5,7 +5,7 @@
 # is done the ensemble writes campaign/long_range.h5 and removes the run directory.
 #
 #   bash validation/campaign.sh 540            # from the repository root; campaign/ is git-ignored
-#   bash validation/campaign.sh 540 configs/campaign/long_range_phi075.toml   # another part
+#   bash validation/campaign.sh 540 configs/campaign/long_range_phi075_1.toml   # a piece of part 2
 #
 # CONFIG (default configs/campaign/long_range.toml) writes campaign/<its name>.h5. The run
 # directory campaign/<name>.h5.run/ is what travels between machines: copy it back after each

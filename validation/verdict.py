@@ -1,7 +1,7 @@
 """The long-range verdict of issue 17 from a campaign result file (docs/reproduction.md).
 
     python validation/verdict.py campaign/long_range.h5 --json docs/data/verdict.json
-    python validation/verdict.py campaign/long_range.h5 campaign/long_range_phi075.h5 --json ...   # pooled
+    python validation/verdict.py docs/data/campaign_part1.h5 campaign/long_range_phi075_1.h5 --json ...   # pooled
     python validation/verdict.py campaign/long_range.h5 --archive docs/data/campaign_part1.h5   # keep it small
 
 For each (phi, A0): per alpha the F_r(d) curve (errors across realisations, with the block
