@@ -1,0 +1,356 @@
+"""Table I on the paper's own protocol, then the normalisations it may have used (issue 17 item 4).
+
+    python validation/table1_protocols.py docs/data/pair_gpu_h100.json --json docs/data/table1_protocols.json
+
+Data: ``docs/data/pair_gpu_h100.json`` (validation/pair_report.py on the H100 run of 2026-12-13,
+docs/reproduction.md "Free and fixed pairs at reduced statistics": free pairs 512 realisations x
+512 cycles after 64; fixed pairs 64 realisations x 32 cycles after 16, d = 0..8 step 0.5, alpha =
+0, pi/4, pi/2). Its "table1" rows are warpgran's weighted fit (column "weighted"), kept as they are.
+
+Choices, each one a reading of the paper (Sec. III.C and Table I):
+
+* U(d) = :func:`warpgran.analysis.formation_energy` on the fixed-pair grid d = 0..8, the tail
+  F_2 / d^2 fitted on d >= 3 (the JSON's ``fit.tail_d_min``); U < 0 is a bound pair. That is the
+  paper's right-hand expression, int_d^inf F_r dr. Its left-hand one, int_{inf -> d} F . dl, is
+  minus that (the work done by the interaction force). The angle average ("-") integrates
+  <F_r>_alpha over the three measured angles (:func:`warpgran.analysis.angle_average`).
+* ln P from the free-pair profiles -ln(P/P_inf) in the JSON (0.25-wide gap bins, centres
+  0.125..5.875): alpha = 0 is "along" (folded angle in [0, 15 deg)), pi/2 is "across" ([75, 90
+  deg]), "-" is "all" (the angle average). ln P = -profile up to ln P_inf, and that constant goes
+  into U_0. Rows at pi/4 cannot be redone: the JSON has no pi/4 profile (and the pi/4 window of
+  the run that wrote it had a defect, fixed since). They show the paper and the weighted fit only.
+* d_i: the fixed-pair grid points where ln P exists, ln P linearly interpolated between the two
+  neighbouring bin centres: d_i = 0.5, 1.0, ..., 5.5 (11 points; d = 0 lies below the first
+  centre, d >= 6 above the last). A d_i whose neighbouring bin is empty (P = 0, stored as null)
+  is dropped; this happens once, at d = 0.5 for (phi, A0) = (0.75, 1.5) across.
+* The fit is the paper's chi^2 as printed, unweighted:
+  chi^2 = sum_i [U_paper(d_i) - (kT ln P(d_i) + U_0)]^2, by ordinary least squares.
+  Sign: with U_paper = int_{inf -> d} F . dl = -U (the paper's left-hand expression), the printed
+  chi^2 is the equilibrium relation U = -kT ln P + U_0' of the paper's Sec. III.C and the sign of
+  kT is the conventional one (kT > 0 when the bound state is the likely one). With the
+  right-hand expression, U_paper = U, the same fit gives exactly -kT (column "rhs_sign"). The
+  paper's Table I is mostly positive and its Fig. 9 plots -kT ln P against U, so the left-hand
+  reading is the paper's sign, and it is the "protocol" column. Errors: linear propagation of the
+  covariance of U (from the F_r errors) and of the profile's bin errors through the fit.
+* Normalisations of kT (a rescaling of U or of F by a scalar c rescales the fitted kT by 1/c,
+  since U is linear in F and the fit is linear in U): Lambda_x = 50 (docs/model.md);
+  m sigma_g^2 omega^2 = 4 pi^2 with m = sigma_g = 1 and omega = 2 pi (the tray period is the time
+  unit, docs/model.md "Units"); <t_k> per (phi, A0), measured on 2026-12-17 on an H200 in the
+  verdict campaign (fixed pairs, L = 32, 696 realisations x 600 cycles after 400; a longer
+  transient than the pair run's 16 cycles); the bed pressure is not measured by warpgran (no
+  pressure or virial observable), so that column is not available: it would need the bed's
+  virial, sum over contacts of r_ij . F_ij / (2 L^2) plus the kinetic term, per condition.
+* Magnitude reproduced: every redone row of the variant within a factor 2 of the paper's value
+  and of the same sign. Trends: the sign of kT(A0 = 1.5) - kT(0.75) at fixed (phi, alpha), and of
+  kT(phi = 0.75) - kT(0.6) at fixed (A0, alpha), for the six redone pairs of rows each; a paper
+  change of exactly 0 counts as matched by a change within 2 errors of 0. A variant reproduces
+  the paper if both hold.
+
+numpy and warpgran.analysis only (no warp).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from warpgran.analysis import angle_average, formation_energy  # noqa: E402
+
+#: the paper's Table I (tex label "tau:compararison"), (A0, phi, alpha) -> k_B T_eff; alpha None = "-"
+PAPER = {
+    (0.75, 0.6, 0.0): 0.35, (0.75, 0.6, math.pi / 4): 0.64, (0.75, 0.6, math.pi / 2): 7.4, (0.75, 0.6, None): 0.61,
+    (0.75, 0.75, 0.0): 0.24, (0.75, 0.75, math.pi / 4): 0.42, (0.75, 0.75, math.pi / 2): 1.21,
+    (0.75, 0.75, None): 0.46,
+    (1.5, 0.6, 0.0): 0.35, (1.5, 0.6, math.pi / 4): 0.46, (1.5, 0.6, math.pi / 2): -0.47, (1.5, 0.6, None): 0.39,
+    (1.5, 0.75, 0.0): 0.16, (1.5, 0.75, math.pi / 4): 0.26, (1.5, 0.75, math.pi / 2): 0.95, (1.5, 0.75, None): 0.21,
+}
+
+LAMBDA_X = 50.0                         # noise.Lambda_x, docs/model.md
+M_SIGMA2_OMEGA2 = (2.0 * math.pi) ** 2  # m0 = sigma_g = 1, omega = 2 pi / tau with tau = 1
+#: <t_k> per (phi, A0) [m0 sigma_g^2 / tau^2]: verdict campaign, H200, 2026-12-17 (see the docstring)
+T_K = {(0.6, 0.75): (1.6977, 0.0003), (0.6, 1.5): (1.7091, 0.0003),
+       (0.75, 0.75): (1.5041, 0.0002), (0.75, 1.5): (1.5228, 0.0002)}
+PROFILE = {0.0: "along", math.pi / 2: "across", None: "all"}
+FACTOR = 2.0   # "magnitude reproduced": within this factor of the paper, same sign
+Z_TIE = 2.0    # a paper change of 0 is matched by a change within this many errors of 0
+
+
+def paper_chi2_fit(U_paper: np.ndarray, lnP: np.ndarray) -> dict:
+    """kT and U_0 minimising sum_i [U_paper_i - (kT lnP_i + U_0)]^2 (the paper's chi^2, unweighted),
+    and the gradients of kT with respect to U_paper and lnP (for error propagation)."""
+    x = np.asarray(lnP, dtype=np.float64)
+    y = np.asarray(U_paper, dtype=np.float64)
+    dx, dy = x - x.mean(), y - y.mean()
+    sxx = float(dx @ dx)
+    kT = float(dx @ dy) / sxx
+    U0 = float(y.mean() - kT * x.mean())
+    r = y - (kT * x + U0)
+    return {"kT": kT, "U0": U0, "chi2": float(r @ r), "n": int(len(x)),
+            "dkT_dU": dx / sxx, "dkT_dlnP": (dy - 2.0 * kT * dx) / sxx}
+
+
+def interp_matrix(d_query: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """W with W @ f = f linearly interpolated from the bin centres to d_query (NaN rows outside)."""
+    W = np.full((len(d_query), len(centres)), np.nan)
+    for i, q in enumerate(d_query):
+        k = np.searchsorted(centres, q)
+        if k == 0 or k == len(centres):
+            continue
+        t = (q - centres[k - 1]) / (centres[k] - centres[k - 1])
+        W[i] = 0.0
+        W[i, k - 1], W[i, k] = 1.0 - t, t
+    return W
+
+
+def protocol_row(d: np.ndarray, F: np.ndarray, E: np.ndarray, centres: np.ndarray, prof: np.ndarray,
+                 prof_err: np.ndarray, tail_d_min: float) -> dict:
+    """The paper's protocol for one row: U on the grid, ln P interpolated, the unweighted fit."""
+    U = formation_energy(d, F, E, tail_d_min)
+    W = interp_matrix(U["d"], centres)
+    lnP_bins = -prof                    # ln(P / P_inf); the constant ln P_inf goes into U_0
+    good_bin = np.isfinite(lnP_bins) & np.isfinite(prof_err)
+    ok = np.all(np.isfinite(W), axis=1)
+    ok[ok] = np.all((W[ok] == 0) | good_bin[None, :], axis=1)
+    idx = np.flatnonzero(ok)
+    Wk = W[idx][:, good_bin]
+    lnP = Wk @ lnP_bins[good_bin]
+    U_paper = -U["U"][idx]              # int_{inf -> d} F . dl, the paper's left-hand expression
+    fit = paper_chi2_fit(U_paper, lnP)
+    # U_paper = -U: its covariance is U's; lnP = Wk @ bins, independent bins
+    gU = -fit["dkT_dU"]
+    gb = Wk.T @ fit["dkT_dlnP"]
+    var = gU @ U["cov"][np.ix_(idx, idx)] @ gU + gb @ (prof_err[good_bin] ** 2 * gb)
+    return {"kT": fit["kT"], "kT_err": float(math.sqrt(var)), "U0": fit["U0"], "chi2": fit["chi2"], "n": fit["n"],
+            "kT_rhs_sign": -fit["kT"], "d_fit": U["d"][idx].tolist(), "U": U["U"][idx].tolist(),
+            "lnP": lnP.tolist(), "F_2": U["F_2"], "F_2_err": U["F_2_err"]}
+
+
+def _arr(v) -> np.ndarray:
+    return np.array([np.nan if x is None else x for x in v], dtype=np.float64)
+
+
+def _key_alpha(a):
+    return None if a is None else round(float(a), 4)
+
+
+def compute(data: dict) -> dict:
+    """Every row, variant, ratio, spread, trend and the verdict, from the pair_gpu JSON's dict."""
+    tail_d_min = float(data["fit"]["tail_d_min"])
+    fixed = {}
+    for k, v in data["fixed"].items():
+        A0, phi, alpha = (float(s) for s in k.split(","))
+        fixed[(A0, phi, round(alpha, 4))] = v
+    free = {(float(f["A0"]), float(f["phi"])): f for f in data["free"]}
+    weighted = {(r["A0"], r["phi"], _key_alpha(r["alpha"])): r for r in data["table1"]}
+    refit_F2 = []
+    rows = []
+    for (A0, phi, alpha), paper in PAPER.items():
+        ka = _key_alpha(alpha)
+        w = weighted.get((A0, phi, ka))
+        row = {"A0": A0, "phi": phi, "alpha": alpha, "paper": paper,
+               "weighted": None if w is None else w["kT"], "weighted_err": None if w is None else w["kT_err"]}
+        tk, tk_err = T_K[(phi, A0)]
+        row["t_k"], row["t_k_err"] = tk, tk_err
+        if alpha is not None and ka not in (0.0, round(math.pi / 2, 4)):
+            row["protocol"] = None
+            row["note"] = "no pi/4 profile in the JSON (and the old pi/4 window had a defect): not redone"
+            rows.append(row)
+            continue
+        prof = free[(A0, phi)]["profile"]
+        name = PROFILE[0.0 if ka == 0.0 else (math.pi / 2 if ka is not None else None)]
+        if alpha is None:
+            angles = sorted(a for (a0, p, a) in fixed if a0 == A0 and p == phi)
+            cs = [fixed[(A0, phi, a)] for a in angles]
+            d = np.array(cs[0]["d"])
+            assert all(np.allclose(c["d"], d) for c in cs)
+            F, E = angle_average(np.array(angles), np.array([c["F_r"] for c in cs]),
+                                 np.array([c["F_r_err"] for c in cs]))
+        else:
+            c = fixed[(A0, phi, ka)]
+            d, F, E = np.array(c["d"]), np.array(c["F_r"]), np.array(c["F_r_err"])
+        p = protocol_row(d, F, E, np.array(prof["d"]), _arr(prof[name]), _arr(prof[name + "_err"]), tail_d_min)
+        if alpha is not None:
+            refit_F2.append(abs(p["F_2"] - fixed[(A0, phi, ka)]["F_2"]))
+        kT, e = p["kT"], p["kT_err"]
+        row.update({"profile": name, "protocol": kT, "protocol_err": e, "U0": p["U0"], "chi2": p["chi2"],
+                    "n_d": p["n"], "d_fit": p["d_fit"], "rhs_sign": p["kT_rhs_sign"],
+                    "U": p["U"], "lnP": p["lnP"], "F_2": p["F_2"], "F_2_err": p["F_2_err"],
+                    "over_Lambda_x": kT / LAMBDA_X, "over_Lambda_x_err": e / LAMBDA_X,
+                    "over_m_sigma2_omega2": kT / M_SIGMA2_OMEGA2, "over_m_sigma2_omega2_err": e / M_SIGMA2_OMEGA2,
+                    "over_t_k": kT / tk, "over_t_k_err": abs(kT / tk) * math.hypot(e / kT, tk_err / tk),
+                    "over_pressure": None})
+        rows.append(row)
+    variants = ["weighted", "protocol", "over_Lambda_x", "over_m_sigma2_omega2", "over_t_k"]
+    redone = [r for r in rows if r.get("protocol") is not None]
+    summary = {v: _summary(redone, v) for v in variants}
+    summary["over_pressure"] = {"available": False,
+                                "why": "warpgran measures no bed pressure (no pressure/virial/stress observable)"}
+    trends = {v: _trends(redone, v) for v in ["paper"] + variants}
+    for v in variants:
+        t = trends[v]
+        t["matched"] = sum(c["match"] for c in t["changes"])
+        t["of"] = len(t["changes"])
+        t["significant_mismatches"] = sum(c["significant_mismatch"] for c in t["changes"])
+        summary[v]["trends_matched"] = f"{t['matched']}/{t['of']}"
+        summary[v]["reproduces"] = bool(summary[v]["magnitudes_reproduced"] and t["matched"] == t["of"])
+    winners = [v for v in variants[1:] if summary[v]["reproduces"]]
+    if winners:
+        verdict = "reproduces magnitudes and trends: " + ", ".join(winners)
+    else:
+        verdict = ("none of the normalisations (Lambda_x, m sigma_g^2 omega^2, <t_k>) reproduces both the paper's "
+                   "magnitudes and its trends; the bed pressure is not measured")
+    return {"rows": rows, "summary": summary, "trends": trends, "verdict": verdict,
+            "choices": {"tail_d_min": tail_d_min, "d_i": "fixed-pair grid points with ln P interpolated "
+                        "linearly between bin centres (0.5..5.5)", "sign": "U_paper = int_{inf->d} F.dl = -U",
+                        "Lambda_x": LAMBDA_X, "m_sigma2_omega2": M_SIGMA2_OMEGA2, "t_k": {f"{k[0]},{k[1]}": v
+                                                                                          for k, v in T_K.items()},
+                        "factor": FACTOR, "z_tie": Z_TIE},
+            "max_abs_F2_refit_minus_stored": float(max(refit_F2))}
+
+
+def _summary(rows: list[dict], v: str) -> dict:
+    """Ratios variant / paper per redone row and their spread."""
+    rat = np.array([r[v] / r["paper"] for r in rows])
+    pos = rat[rat > 0]
+    out = {"ratios": rat.tolist(), "opposite_sign": int(np.sum(rat <= 0)),
+           "min": float(rat.min()), "max": float(rat.max())}
+    if len(pos):
+        out.update({"positive_max_over_min": float(pos.max() / pos.min()),
+                    "sd_ln_ratio": float(np.std(np.log(pos))),
+                    "geometric_mean_ratio": float(np.exp(np.mean(np.log(pos))))})
+    per_alpha = {}
+    for name, a in (("0", 0.0), ("pi/2", math.pi / 2), ("-", None)):
+        ra = np.array([r[v] / r["paper"] for r in rows if r["alpha"] == a])
+        pa = ra[ra > 0]
+        per_alpha[name] = {"ratios": ra.tolist(), "opposite_sign": int(np.sum(ra <= 0)),
+                           "positive_max_over_min": float(pa.max() / pa.min()) if len(pa) else None}
+    out["per_alpha"] = per_alpha
+    out["within_factor"] = int(np.sum((rat > 0) & (np.abs(np.log(np.where(rat > 0, rat, 1.0))) <= math.log(FACTOR))))
+    out["magnitudes_reproduced"] = bool(out["within_factor"] == len(rows))
+    return out
+
+
+def _trends(rows: list[dict], v: str) -> dict:
+    """Signs of the change with A0 (fixed phi, alpha) and with phi (fixed A0, alpha)."""
+    by = {(r["A0"], r["phi"], r["alpha"]): r for r in rows}
+    changes = []
+    for (what, lo, hi) in (("A0", 0.75, 1.5), ("phi", 0.6, 0.75)):
+        for fixed_val in ((0.6, 0.75) if what == "A0" else (0.75, 1.5)):
+            for alpha in (0.0, math.pi / 2, None):
+                if what == "A0":
+                    a, b = by[(lo, fixed_val, alpha)], by[(hi, fixed_val, alpha)]
+                else:
+                    a, b = by[(fixed_val, lo, alpha)], by[(fixed_val, hi, alpha)]
+                dp = b["paper"] - a["paper"]
+                dv = b[v] - a[v]
+                ev = (math.hypot(a[v + "_err"], b[v + "_err"]) if v != "paper" and a.get(v + "_err") is not None
+                      else 0.0)
+                if v == "paper":
+                    match = True
+                elif dp == 0.0:
+                    match = bool(abs(dv) <= Z_TIE * ev)
+                else:
+                    match = bool(np.sign(dv) == np.sign(dp))
+                significant = bool(v != "paper" and not match and abs(dv) > Z_TIE * ev)
+                changes.append({"with": what, "at": fixed_val, "alpha": alpha, "paper_change": dp,
+                                "change": dv, "change_err": ev, "match": match, "significant_mismatch": significant})
+    return {"changes": changes}
+
+
+def _alpha_name(a) -> str:
+    if a is None:
+        return "-"
+    return {0.0: "0", round(math.pi / 4, 4): "pi/4", round(math.pi / 2, 4): "pi/2"}[round(a, 4)]
+
+
+def _fmt(x, e=None, w=7) -> str:
+    if x is None:
+        return "n/a".rjust(w)
+    s = f"{x:.3g}" if e is None else f"{x:.3g}+-{e:.2g}"
+    return s.rjust(w)
+
+
+def report(res: dict) -> str:
+    """The printed table, ratios, spreads, trends and verdict."""
+    cols = [("paper", "paper"), ("weighted", "weighted"), ("protocol", "protocol"), ("rhs_sign", "rhs sign"),
+            ("over_Lambda_x", "/Lambda_x"), ("over_m_sigma2_omega2", "/(m s^2 w^2)"), ("over_t_k", "/<t_k>"),
+            ("over_pressure", "/pressure")]
+    lines = ["Table I, k_B T_eff: the paper, warpgran's weighted fit, the paper's protocol (unweighted chi^2 as "
+             "printed, U_paper = int_{inf->d} F.dl, d_i = 0.5..5.5 with ln P interpolated), its right-hand-sign "
+             "twin, and the normalisations of the protocol's kT",
+             f"{'A0':>5} {'phi':>5} {'alpha':>5} " + " ".join(f"{h:>15}" for _, h in cols) + "  n_d"]
+    for r in res["rows"]:
+        cells = []
+        for k, _ in cols:
+            e = r.get(k + "_err")
+            cells.append(_fmt(r.get(k), e, 15))
+        lines.append(f"{r['A0']:>5} {r['phi']:>5} {_alpha_name(r['alpha']):>5} " + " ".join(cells)
+                     + f"  {r.get('n_d', '-')}")
+    lines.append("")
+    lines.append("ratio variant / paper over the 12 redone rows (alpha = 0, pi/2, -):")
+    for v, s in res["summary"].items():
+        if v == "over_pressure":
+            lines.append(f"  {v}: not available ({s['why']})")
+            continue
+        lines.append(f"  {v:>21}: " + " ".join(f"{x:.3g}" for x in s["ratios"]))
+        lines.append(f"  {'':>21}  opposite sign {s['opposite_sign']}/12; positive ratios max/min "
+                     f"{s.get('positive_max_over_min', float('nan')):.3g}, sd(ln) {s.get('sd_ln_ratio', float('nan')):.3g}, "
+                     f"geometric mean {s.get('geometric_mean_ratio', float('nan')):.3g}; within x{FACTOR:g} "
+                     f"and same sign: {s['within_factor']}/12; trends matched {s['trends_matched']} "
+                     f"({res['trends'][v]['significant_mismatches']} mismatches beyond {Z_TIE:g} errors)")
+        lines.append(f"  {'':>21}  max/min of the positive ratios per alpha: " + ", ".join(
+            f"{k} {_fmt(x['positive_max_over_min'], w=1)} ({x['opposite_sign']} opposite)"
+            for k, x in s["per_alpha"].items()))
+    lines.append("")
+    lines.append("trends (change high - low; paper, then protocol, /<t_k>):")
+    tp, tr, tt = (res["trends"][v]["changes"] for v in ("paper", "protocol", "over_t_k"))
+    for a, b, c in zip(tp, tr, tt):
+        lines.append(f"  with {a['with']:>3} at {a['at']:<4} alpha {_alpha_name(a['alpha']):>4}: paper "
+                     f"{a['paper_change']:+.2f}; protocol {b['change']:+.3g}+-{b['change_err']:.2g} "
+                     f"({_m(b)}); /<t_k> {c['change']:+.3g}+-{c['change_err']:.2g} "
+                     f"({_m(c)})")
+    lines.append(f"  (stored F_2 vs refitted: max |diff| {res['max_abs_F2_refit_minus_stored']:.2g})")
+    lines.append("")
+    lines.append("verdict: " + res["verdict"])
+    return "\n".join(lines)
+
+
+def _m(c: dict) -> str:
+    return "match" if c["match"] else ("MISMATCH" if c["significant_mismatch"] else "mismatch, < 2 errors")
+
+
+def _clean(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.generic):
+        return _clean(x.item())
+    return x
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("pairs", help="docs/data/pair_gpu_h100.json (validation/pair_report.py's output)")
+    ap.add_argument("--json", help="write every number here")
+    a = ap.parse_args(argv)
+    res = compute(json.loads(Path(a.pairs).read_text()))
+    print(report(res))
+    if a.json:
+        res["source"] = str(a.pairs)
+        Path(a.json).write_text(json.dumps(_clean(res), indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
