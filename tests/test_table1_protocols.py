@@ -133,3 +133,27 @@ def test_script_runs_on_the_stored_pairs_and_matches_the_committed_json(t1, tmp_
             assert (a["protocol"] is None) == (b["protocol"] is None)
             if a["protocol"] is not None:
                 assert a["protocol"] == pytest.approx(b["protocol"], rel=1e-12)
+
+
+def test_a_bin_without_error_is_dropped_or_kept_on_request(t1):
+    d = np.arange(0.0, 8.01, 0.5)
+    F, E = -np.exp(-d), np.full_like(d, 0.1)
+    centres = np.arange(0.125, 6.0, 0.25)
+    prof = np.linspace(-2.0, 1.0, len(centres)) ** 2
+    err = np.full(len(centres), 0.1)
+    err[1] = np.nan                      # a value without an error at 0.375
+    assert t1.protocol_row(d, F, E, centres, prof, err, 3.0)["n"] == 10
+    assert t1.protocol_row(d, F, E, centres, prof, err, 3.0, keep_errorless=True)["n"] == 11
+
+
+def test_a_per_condition_scalar_is_found_when_it_exists(t1):
+    """kT = paper x c(phi, A0) with c on the scan's grid: no sign left over, ratios equal within a
+    condition (to rounding: 1e-12), every trend matched."""
+    c = {(0.75, 0.6): 1.0, (1.5, 0.6): 10.0, (0.75, 0.75): 0.1, (1.5, 0.75): 100.0}
+    rows = [{"A0": A0, "phi": phi, "alpha": a, "paper": kT, "protocol": kT * c[(A0, phi)],
+             "protocol_err": 0.01 * c[(A0, phi)]}
+            for (A0, phi, a), kT in t1.PAPER.items() if a is None or a in (0.0, math.pi / 2)]
+    s = t1.any_condition_scalar(rows)
+    assert s["opposite_sign_rows"] == 0
+    assert all(x == pytest.approx(1.0, rel=1e-12) for x in s["within_condition_max_over_min"].values())
+    assert s["most_trends_matched"] == "12/12"

@@ -22,7 +22,10 @@ Choices, each one a reading of the paper (Sec. III.C and Table I):
 * d_i: the fixed-pair grid points where ln P exists, ln P linearly interpolated between the two
   neighbouring bin centres: d_i = 0.5, 1.0, ..., 5.5 (11 points; d = 0 lies below the first
   centre, d >= 6 above the last). A d_i whose neighbouring bin is empty (P = 0, stored as null)
-  is dropped; this happens once, at d = 0.5 for (phi, A0) = (0.75, 1.5) across.
+  is dropped, and so is one whose neighbouring bin has a value but no error (its jackknife over
+  realisations had a group with no counts). Both happen at d = 0.5 across only: at (phi, A0) =
+  (0.75, 1.5) the bins at 0.375 and 0.625 are empty, at (0.75, 0.75) the 0.375 bin has no error.
+  The JSON gives that row's kT with the errorless bin kept ("protocol_keep_errorless_bins").
 * The fit is the paper's chi^2 as printed, unweighted:
   chi^2 = sum_i [U_paper(d_i) - (kT ln P(d_i) + U_0)]^2, by ordinary least squares.
   Sign: with U_paper = int_{inf -> d} F . dl = -U (the paper's left-hand expression), the printed
@@ -40,6 +43,9 @@ Choices, each one a reading of the paper (Sec. III.C and Table I):
   transient than the pair run's 16 cycles); the bed pressure is not measured by warpgran (no
   pressure or virial observable), so that column is not available: it would need the bed's
   virial, sum over contacts of r_ij . F_ij / (2 L^2) plus the kinetic term, per condition.
+* Any positive scalar c(phi, A0) dividing kT (the bed pressure would be one, as <t_k> is) keeps
+  each kT's sign and the ratios between the alphas of one condition; the script reports those and
+  the most trends such a c can match (a grid over c, section "any_condition_scalar").
 * Magnitude reproduced: every redone row of the variant within a factor 2 of the paper's value
   and of the same sign. Trends: the sign of kT(A0 = 1.5) - kT(0.75) at fixed (phi, alpha), and of
   kT(phi = 0.75) - kT(0.6) at fixed (A0, alpha), for the six redone pairs of rows each; a paper
@@ -111,11 +117,16 @@ def interp_matrix(d_query: np.ndarray, centres: np.ndarray) -> np.ndarray:
 
 
 def protocol_row(d: np.ndarray, F: np.ndarray, E: np.ndarray, centres: np.ndarray, prof: np.ndarray,
-                 prof_err: np.ndarray, tail_d_min: float) -> dict:
-    """The paper's protocol for one row: U on the grid, ln P interpolated, the unweighted fit."""
+                 prof_err: np.ndarray, tail_d_min: float, keep_errorless: bool = False) -> dict:
+    """The paper's protocol for one row: U on the grid, ln P interpolated, the unweighted fit.
+
+    A bin with a value but no error (its jackknife had a group with no counts) is dropped, or with
+    ``keep_errorless`` used in the fit and counted with zero error in the propagation."""
     U = formation_energy(d, F, E, tail_d_min)
     W = interp_matrix(U["d"], centres)
     lnP_bins = -prof                    # ln(P / P_inf); the constant ln P_inf goes into U_0
+    if keep_errorless:
+        prof_err = np.where(np.isfinite(lnP_bins) & ~np.isfinite(prof_err), 0.0, prof_err)
     good_bin = np.isfinite(lnP_bins) & np.isfinite(prof_err)
     ok = np.all(np.isfinite(W), axis=1)
     ok[ok] = np.all((W[ok] == 0) | good_bin[None, :], axis=1)
@@ -176,7 +187,11 @@ def compute(data: dict) -> dict:
         else:
             c = fixed[(A0, phi, ka)]
             d, F, E = np.array(c["d"]), np.array(c["F_r"]), np.array(c["F_r_err"])
-        p = protocol_row(d, F, E, np.array(prof["d"]), _arr(prof[name]), _arr(prof[name + "_err"]), tail_d_min)
+        args = (d, F, E, np.array(prof["d"]), _arr(prof[name]), _arr(prof[name + "_err"]), tail_d_min)
+        p = protocol_row(*args)
+        keep = protocol_row(*args, keep_errorless=True)
+        if keep["n"] != p["n"]:
+            row["protocol_keep_errorless_bins"] = keep["kT"]
         if alpha is not None:
             refit_F2.append(abs(p["F_2"] - fixed[(A0, phi, ka)]["F_2"]))
         kT, e = p["kT"], p["kT_err"]
@@ -201,12 +216,16 @@ def compute(data: dict) -> dict:
         t["significant_mismatches"] = sum(c["significant_mismatch"] for c in t["changes"])
         summary[v]["trends_matched"] = f"{t['matched']}/{t['of']}"
         summary[v]["reproduces"] = bool(summary[v]["magnitudes_reproduced"] and t["matched"] == t["of"])
+    summary["any_condition_scalar"] = any_condition_scalar(redone)
     winners = [v for v in variants[1:] if summary[v]["reproduces"]]
     if winners:
         verdict = "reproduces magnitudes and trends: " + ", ".join(winners)
     else:
+        sc = summary["any_condition_scalar"]
         verdict = ("none of the normalisations (Lambda_x, m sigma_g^2 omega^2, <t_k>) reproduces both the paper's "
-                   "magnitudes and its trends; the bed pressure is not measured")
+                   "magnitudes and its trends; the bed pressure is not measured, and no positive per-condition "
+                   f"scalar could (it leaves {sc['opposite_sign_rows']} rows of the opposite sign and matches at "
+                   f"most {sc['most_trends_matched']} trends)")
     return {"rows": rows, "summary": summary, "trends": trends, "verdict": verdict,
             "choices": {"tail_d_min": tail_d_min, "d_i": "fixed-pair grid points with ln P interpolated "
                         "linearly between bin centres (0.5..5.5)", "sign": "U_paper = int_{inf->d} F.dl = -U",
@@ -265,6 +284,40 @@ def _trends(rows: list[dict], v: str) -> dict:
     return {"changes": changes}
 
 
+def any_condition_scalar(rows: list[dict], v: str = "protocol", step_dex: float = 0.05, span_dex: float = 3.0) -> dict:
+    """What no positive scalar c(phi, A0) dividing kT (the bed pressure, <t_k>, any bed property)
+    can change, and the most trends one can match. Signs and the ratios between the alphas of one
+    condition are unchanged by it. The trends: c(0.6, 0.75) = 1 and the other three on a grid of
+    10^(-span..span) in steps of ``step_dex``, each of the 12 changes matched as in :func:`_trends`."""
+    by = {(r["A0"], r["phi"], r["alpha"]): r for r in rows}
+    conds = [(0.75, 0.6), (1.5, 0.6), (0.75, 0.75), (1.5, 0.75)]   # (A0, phi)
+    within = {}
+    for A0, phi in conds:
+        rat = np.array([by[(A0, phi, a)][v] / by[(A0, phi, a)]["paper"] for a in (0.0, math.pi / 2, None)])
+        pos = rat[rat > 0]
+        within[f"{A0},{phi}"] = float(pos.max() / pos.min()) if len(pos) > 1 else None
+    g = 10.0 ** np.arange(-span_dex, span_dex + step_dex / 2, step_dex)
+    c = [np.ones(1)[:, None, None], g[:, None, None], g[None, :, None], g[None, None, :]]
+    cidx = {k: i for i, k in enumerate(conds)}
+    count = np.zeros((len(g),) * 3, dtype=np.int16)
+    pairs = [((0.75, phi), (1.5, phi)) for phi in (0.6, 0.75)] + [((A0, 0.6), (A0, 0.75)) for A0 in (0.75, 1.5)]
+    for lo, hi in pairs:
+        for alpha in (0.0, math.pi / 2, None):
+            a, b = by[(*lo, alpha)], by[(*hi, alpha)]
+            cl, ch = c[cidx[lo]], c[cidx[hi]]
+            dv = b[v] / ch - a[v] / cl
+            dp = b["paper"] - a["paper"]
+            if dp == 0.0:
+                ev = np.sqrt((b[v + "_err"] / ch) ** 2 + (a[v + "_err"] / cl) ** 2)
+                count += np.abs(dv) <= Z_TIE * ev
+            else:
+                count += np.sign(dv) == np.sign(dp)
+    best = int(count.max())
+    return {"opposite_sign_rows": int(sum(by[k][v] * by[k]["paper"] <= 0 for k in by)),
+            "within_condition_max_over_min": within, "most_trends_matched": f"{best}/12",
+            "grid": f"c(0.6, 0.75) = 1, others 10^[-{span_dex:g}, {span_dex:g}] in {step_dex:g} dex"}
+
+
 def _alpha_name(a) -> str:
     if a is None:
         return "-"
@@ -297,6 +350,12 @@ def report(res: dict) -> str:
     lines.append("")
     lines.append("ratio variant / paper over the 12 redone rows (alpha = 0, pi/2, -):")
     for v, s in res["summary"].items():
+        if v == "any_condition_scalar":
+            lines.append(f"  any positive c(phi, A0) (the bed pressure included): {s['opposite_sign_rows']} rows keep "
+                         f"the opposite sign; max/min of the positive ratios within a condition "
+                         + ", ".join(f"({k}) {_fmt(x, w=1)}" for k, x in s["within_condition_max_over_min"].items())
+                         + f"; at most {s['most_trends_matched']} trends matched ({s['grid']})")
+            continue
         if v == "over_pressure":
             lines.append(f"  {v}: not available ({s['why']})")
             continue
@@ -318,6 +377,11 @@ def report(res: dict) -> str:
                      f"({_m(b)}); /<t_k> {c['change']:+.3g}+-{c['change_err']:.2g} "
                      f"({_m(c)})")
     lines.append(f"  (stored F_2 vs refitted: max |diff| {res['max_abs_F2_refit_minus_stored']:.2g})")
+    for r in res["rows"]:
+        if "protocol_keep_errorless_bins" in r:
+            lines.append(f"  ({r['A0']}, {r['phi']}, {_alpha_name(r['alpha'])}): protocol kT "
+                         f"{r['protocol_keep_errorless_bins']:.3g} with the bin that has no error kept "
+                         f"(d = 0.5 back in the fit), {r['protocol']:.3g} without")
     lines.append("")
     lines.append("verdict: " + res["verdict"])
     return "\n".join(lines)
