@@ -159,7 +159,6 @@ def test_warpgran_result_and_figure_recognised(tmp_path):
 
 
 def test_figure_does_not_overwrite_a_foreign_png(tmp_path):
-    from warpgran import ensemble as ens
     from warpgran import plot
 
     result = tmp_path / "r.h5"

@@ -1,7 +1,6 @@
 """The periodic box's device functions against their numpy references, edge cases included."""
 
 import numpy as np
-import pytest
 import warp as wp
 
 from warpgran.space import minimum_image, minimum_image_np, wrap, wrap_np

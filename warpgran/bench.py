@@ -10,7 +10,6 @@ side by side. Speed is only ever measured here, never in unit tests.
 
 from __future__ import annotations
 
-import argparse
 import json
 import platform
 import sys

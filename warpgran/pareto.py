@@ -22,7 +22,6 @@ Speed numbers are only meaningful on the device they were measured on: report th
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys

@@ -25,7 +25,6 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 from .config import INT32_MAX, Config, ConfigError
 

@@ -52,7 +52,6 @@ existed (``docs/stability.json``) have no ``scheme`` entry: they are of the pape
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
