@@ -31,12 +31,11 @@ def device(request):
 
 
 def tiny(*overrides, L=10.0, **kw):
-    """A small validated config for fast tests (box 10 x 10, dt = 5e-4, no transient)."""
-    from warpgran import load_config
+    """A small validated config for fast tests (box 10 x 10, dt = 5e-4, no transient):
+    :func:`warpgran.reference.small_config`, which validation/ uses too."""
+    from warpgran.reference import small_config
 
-    base = [f"box.L={L}", "run.dt=5e-4", "run.transient_cycles=0", "run.cycles=1", "run.realisations=2",
-            "run.device=cpu"]
-    return load_config(None, base + list(overrides))
+    return small_config(*overrides, L=L)
 
 
 def tiny_toml(cycles=2, realisations=3, batch: int | None = 2, extra: str = "",

@@ -7,8 +7,7 @@ import warp as wp
 import pytest
 
 from conftest import tiny
-from warpgran import Simulation, SimulationError
-from warpgran.config import OMEGA
+from warpgran import Simulation, SimulationError, reference
 from warpgran.scene import build_scene, max_overlap_np
 
 
@@ -245,35 +244,9 @@ def test_state_dict_roundtrip_continues_exactly(device):
     assert a.step == b.step == 500
 
 
-def dense_bed_ek_minus_tk(A0=1.0, p=0.1, gs=20.0):
-    """Measured <e_k - t_k> per realisation of a dense bed, and its rigid-body prediction.
-
-    e_k - t_k = (M/2N) |V_cm|^2. A dense bed moves with the tray as one body of mass
-    sum sigma^3 and drag gamma_s sum sigma^2, whose steady response has <|V_cm|^2> =
-    (A0 w)^2 / (2 (1 + (w/kappa)^2)), kappa = gamma_s <sigma^2>/<sigma^3>; with
-    M/N = <sigma^3> = 1 + p^2 this is (1 + p^2) pi^2 A0^2 / (1 + (w/kappa)^2) = 0.919 pi^2 A0^2
-    at p = 0.1 (so "near pi^2 A0^2" means 8% below), plus the centre-of-mass noise
-    (Lambda_x + Lambda_y)/(2 gamma_s <sigma^2> N) = 1.4e-2 for N = 130.
-    Also used by validation/engine_checks.py.
-    """
-    cfg = tiny(f"drive.A0={A0}", "grains.phi=0.75", "run.realisations=4", "run.dt=5e-4", L=12.0)
-    sim = Simulation(cfg)
-    sim.run(cycles=2)
-    N = sim.n
-    kappa = gs * (1 + p * p / 3) / (1 + p * p)
-    expected = (1 + p * p) * math.pi**2 * A0**2 / (1 + (OMEGA / kappa) ** 2)
-    expected += (cfg.noise.Lambda_x + cfg.noise.Lambda_y) / (2 * gs * (1 + p * p / 3) * N)
-    samples = []
-    for _ in range(4 * 40):  # 4 cycles, 40 phases each
-        sim.run(steps=cfg.steps_per_cycle // 40)
-        ek, tk = sim.grain_kinetic_energies()
-        samples.append(ek - tk)
-    return np.array(samples).mean(axis=0), expected  # (R,), scalar
-
-
 @pytest.mark.slow
 def test_dense_bed_ek_minus_tk_near_pi2_A0_squared():
-    per_real, expected = dense_bed_ek_minus_tk()
+    per_real, expected = reference.dense_bed_ek_minus_tk()
     se = per_real.std(ddof=1) / math.sqrt(len(per_real))
     # 4 standard errors across realisations, plus 1% for the first-order phase lag of the
     # integrator (w dt / 2 = 1.6e-3 rad changes |V|^2 by less than 1e-5) and collisional
