@@ -1,9 +1,12 @@
 """The accumulators' common base and their sampling schedule (which steps each one samples).
 
 An accumulator sums into device arrays (float64) from ``launch_step`` / ``launch_chunk`` and
-returns host copies from ``results()``; all gate themselves on the device clock.
+returns host copies from ``results()``; all gate themselves on the device clock through a
+:class:`Schedule` in their parameter struct (:func:`due`), and the kernels that run a block of
+lanes per realisation reduce the lanes' partial sums with :func:`block_sum`.
 """
 
+from typing import Any
 
 import numpy as np
 import warp as wp
@@ -44,11 +47,69 @@ class Accumulator:
             a.assign(state[k])
 
 
+# ---------------------------------------------------------------- device-side gate and block sum
+
+#: end of a schedule that samples until the simulation stops
+FOREVER = 2**63 - 1
+
+
+@wp.struct
+class Schedule:
+    """The steps an accumulator samples: start, start + every, start + 2 every, ... below end.
+
+    A field of every accumulator's parameter struct, read against the device clock by
+    :func:`due`; made on the host by :func:`schedule`. ``every`` > 0.
+    """
+
+    start: wp.int64
+    end: wp.int64
+    every: wp.int64
+
+
+def schedule(start: int, every: int, end: int = FOREVER) -> Schedule:
+    """A :class:`Schedule` of the steps start, start + every, ... below ``end``."""
+    if every <= 0:
+        raise ValueError(f"schedule every {every} steps: must be positive")
+    s = Schedule()
+    s.start, s.end, s.every = int(start), int(end), int(every)
+    return s
+
+
+@wp.func
+def due(s: Schedule, step: wp.int64):
+    # the gate: whether clock step `step` is a sample of s (in a block kernel the clock is the
+    # block's, so the whole block returns or reduces together)
+    return step >= s.start and step < s.end and (step - s.start) % s.every == wp.int64(0)
+
+
+@wp.func
+def sample_index(s: Schedule, step: wp.int64):
+    # which sample of s the step `step` is (0 at s.start), for a step that is due
+    return int((step - s.start) / s.every)
+
+
+@wp.func
+def block_sum(s: Any):
+    # a realisation's total of its lanes' partial sums s (a vector): a tree over the block's
+    # lanes, fixed for a given block size (deterministic, no atomics; on the CPU one lane, the
+    # sum itself); every lane gets the total, and the tree is the block's barrier
+    return wp.tile_sum(wp.tile(s, preserve_type=True))[0]
+
+
 def bed_series_every(cfg: Config, every: int) -> int:
     """Steps between points of the bed-energy time series: about 64 over the whole run
     (transient included), a multiple of the sampling interval ``every``."""
     total = (cfg.run.transient_cycles + cfg.run.cycles) * cfg.steps_per_cycle
     return max(every, (max(total // 64, 1) // every) * every)
+
+
+def bed_series(cfg: Config, every: int) -> tuple[Schedule, int]:
+    """(schedule, points) of the bed's time series: every :func:`bed_series_every` steps from
+    step 0, transient included, to the end of the run."""
+    k = bed_series_every(cfg, every)
+    total = (cfg.run.transient_cycles + cfg.run.cycles) * cfg.steps_per_cycle
+    points = int(total // k) + 1
+    return schedule(0, k, points * k), points
 
 
 # ---------------------------------------------------------------- once-per-cycle sampling
@@ -118,3 +179,10 @@ def cycle_window(cfg: Config, rebuild_every: int) -> tuple[int, int, int]:
     s = sample_step(cfg, rebuild_every)
     first = cfg.run.transient_cycles * spc + (s if s > 0 else spc)
     return first, first + cfg.run.cycles * spc, s
+
+
+def cycle_schedule(cfg: Config, rebuild_every: int) -> Schedule:
+    """The once-per-cycle samples of :func:`cycle_window` as a :class:`Schedule`: ``first``
+    is s (mod spc), so every spc steps from it are the steps = s (mod spc) of the window."""
+    first, end, _ = cycle_window(cfg, rebuild_every)
+    return schedule(first, cfg.steps_per_cycle, end)

@@ -10,7 +10,7 @@ import warp as wp
 from ..schema import (BED_COLUMNS)
 from ..simulation import Simulation
 from ..space import minimum_image
-from .base import Accumulator, bed_series_every, field_every
+from .base import Accumulator, Schedule, bed_series, block_sum, due, field_every, sample_index, schedule
 
 
 # ---------------------------------------------------------------- bed kinetic energies
@@ -21,11 +21,9 @@ def _bed_energy_kernel(scalar, n_incl: int):
 
     @wp.struct
     class BedParams:
-        start: wp.int64
-        every: wp.int64  # steps between samples (a multiple of the rebuild interval)
+        when: Schedule  # the measured samples (every a multiple of the rebuild interval)
+        series: Schedule  # the time-series points
         n: int
-        series_every: wp.int64  # steps between time-series points
-        series_len: int
 
     @wp.kernel(enable_backward=False, module="unique")
     def accumulate_bed_energies(
@@ -41,13 +39,12 @@ def _bed_energy_kernel(scalar, n_incl: int):
         step = clock[0]
         # skip the sums below unless this step is a time-series point or a measured sample (the
         # clock is the same for the whole block, so the block returns or reduces together)
-        in_series = step % p.series_every == wp.int64(0) and int(step / p.series_every) < p.series_len
-        sampled = step >= p.start and (step - p.start) % p.every == wp.int64(0)
+        in_series = due(p.series, step)
+        sampled = due(p.when, step)
         if not (in_series or sampled):
             return
         # a block per realisation: each lane sums a strided share of the grains in a fixed order,
-        # then a tree over the lanes (fixed for a given block size: deterministic, no atomics; on
-        # the CPU one lane, the plain sum in grain order)
+        # then block_sum over the lanes (on the CPU one lane, the plain sum in grain order)
         s = wp.vec4d()  # sum m, sum m v^2, P_x, P_y
         for j in range(n_incl + lane, p.n, wp.block_dim()):
             i = g * p.n + j
@@ -56,7 +53,7 @@ def _bed_energy_kernel(scalar, n_incl: int):
             vx = wp.float64(vj[0])
             vy = wp.float64(vj[1])
             s = s + wp.vec4d(mj, mj * (vx * vx + vy * vy), mj * vx, mj * vy)
-        tot = wp.tile_sum(wp.tile(s, preserve_type=True))[0]
+        tot = block_sum(s)
         if lane != 0:
             return
         sm = tot[0]
@@ -70,15 +67,12 @@ def _bed_energy_kernel(scalar, n_incl: int):
         # sum m |v - V_cm|^2 = sum m v^2 - |P|^2 / M
         tk = wp.float64(0.5) * (smv2 - (px * px + py * py) / sm) / N
         # coarse time series over the whole run (transient included) for transient checks
-        if step % p.series_every == wp.int64(0):
-            k = int(step / p.series_every)
-            if k < p.series_len:
-                series[g, k, 0] = wp.float64(step)
-                series[g, k, 1] = ek
-                series[g, k, 2] = tk
-        if step < p.start:
-            return
-        if (step - p.start) % p.every != wp.int64(0):
+        if in_series:
+            k = sample_index(p.series, step)
+            series[g, k, 0] = wp.float64(step)
+            series[g, k, 1] = ek
+            series[g, k, 2] = tk
+        if not sampled:
             return
         acc[g, 0] = acc[g, 0] + wp.float64(1.0)
         acc[g, 1] = acc[g, 1] + ek
@@ -102,16 +96,14 @@ class BedEnergies(Accumulator):
         cfg = sim.cfg
         P, self.kernel = _bed_energy_kernel(sim.scalar, sim.n_incl)
         p = P()
-        p.start = cfg.run.transient_cycles * sim.spc
-        p.every = field_every(cfg, sim.rebuild_every)
+        every = field_every(cfg, sim.rebuild_every)
+        p.when = schedule(cfg.run.transient_cycles * sim.spc, every)
+        p.series, points = bed_series(cfg, every)
         p.n = sim.n
-        total = (cfg.run.transient_cycles + cfg.run.cycles) * sim.spc
-        p.series_every = bed_series_every(cfg, p.every)
-        p.series_len = int(total // p.series_every) + 1
         self.p = p
         self.mass = wp.array(sim.mass, dtype=wp.float64, device=sim.device)
         self.acc = wp.zeros((sim.R, len(BED_COLUMNS)), dtype=wp.float64, device=sim.device)
-        self.series = wp.zeros((sim.R, p.series_len, 3), dtype=wp.float64, device=sim.device)
+        self.series = wp.zeros((sim.R, points, 3), dtype=wp.float64, device=sim.device)
 
     def launch_chunk(self, sim: Simulation):
         wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=sim.options.reduce_lanes, device=sim.device,
@@ -133,8 +125,7 @@ def _bond_order_kernel(scalar, n_incl: int):
         n: int
         L: scalar
         reach: scalar  # neighbours: r_jk < reach (sigma_j + sigma_k)/2
-        series_every: wp.int64
-        series_len: int
+        series: Schedule  # the points of the bed-energy series
 
     @wp.kernel(enable_backward=False, module="unique")
     def accumulate_bond_order(
@@ -147,7 +138,7 @@ def _bond_order_kernel(scalar, n_incl: int):
     ):
         g, lane = wp.tid()
         step = clock[0]
-        if step % p.series_every != wp.int64(0) or int(step / p.series_every) >= p.series_len:
+        if not due(p.series, step):
             return
         # a block per realisation; each grain's neighbours by a scan of the realisation's grains
         # (about 1e3 per grain: 1e9 distance checks per sample at R = 1000, about 64 samples a
@@ -174,11 +165,11 @@ def _bond_order_kernel(scalar, n_incl: int):
                 c6 = c6 / wp.float64(nb)
                 s6 = s6 / wp.float64(nb)
                 s = s + wp.vec3d(c6, s6, wp.sqrt(c6 * c6 + s6 * s6))
-        tot = wp.tile_sum(wp.tile(s, preserve_type=True))[0]
+        tot = block_sum(s)
         if lane != 0:
             return
         N = wp.max(wp.float64(p.n - n_incl), wp.float64(1.0))
-        k = int(step / p.series_every)
+        k = sample_index(p.series, step)
         series[g, k, 0] = wp.float64(step)
         series[g, k, 1] = wp.sqrt(tot[0] * tot[0] + tot[1] * tot[1]) / N
         series[g, k, 2] = tot[2] / N
@@ -211,11 +202,9 @@ class BondOrder(Accumulator):
         p.n = sim.n
         p.L = sim.scalar(cfg.box.L)
         p.reach = sim.scalar(ORDER_REACH)
-        total = (cfg.run.transient_cycles + cfg.run.cycles) * sim.spc
-        p.series_every = bed_series_every(cfg, field_every(cfg, sim.rebuild_every))
-        p.series_len = int(total // p.series_every) + 1
+        p.series, points = bed_series(cfg, field_every(cfg, sim.rebuild_every))
         self.p = p
-        self.series = wp.zeros((sim.R, p.series_len, 3), dtype=wp.float64, device=sim.device)
+        self.series = wp.zeros((sim.R, points, 3), dtype=wp.float64, device=sim.device)
 
     def launch_chunk(self, sim: Simulation):
         wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=sim.options.reduce_lanes, device=sim.device,

@@ -10,7 +10,7 @@ import warp as wp
 
 from ..schema import (JUMP_COLUMNS, MSD_COLUMNS, jump_geometry, msd_lags)
 from ..simulation import Simulation
-from .base import Accumulator, cycle_window
+from .base import Accumulator, Schedule, block_sum, cycle_schedule, due
 
 
 # ---------------------------------------------------------------- one-cycle jumps and MSD
@@ -22,10 +22,7 @@ def _jump_kernel(scalar, n_incl: int):
 
     @wp.struct
     class JumpParams:
-        start: wp.int64
-        end: wp.int64
-        spc: wp.int64
-        phase_step: wp.int64
+        when: Schedule  # once per measured cycle, at the sample step
         n: int
         L: wp.float64
         nbin: int
@@ -50,10 +47,7 @@ def _jump_kernel(scalar, n_incl: int):
         msd: wp.array3d(dtype=wp.float64),
     ):
         g, lane = wp.tid()
-        step = clock[0]
-        if step < p.start or step >= p.end:
-            return
-        if step % p.spc != p.phase_step:
+        if not due(p.when, clock[0]):
             return
         k = meta[g, 0]  # samples taken so far: this one is cycle k of the measurement
         lag = k - meta[g, 1]
@@ -102,7 +96,7 @@ def _jump_kernel(scalar, n_incl: int):
             if restart:
                 origin[i] = u
         # the tree over lanes is also the barrier: every lane has read meta before lane 0 writes it
-        tot = wp.tile_sum(wp.tile(s, preserve_type=True))[0]
+        tot = block_sum(s)
         if lane != 0:
             return
         if k > wp.int64(0):
@@ -139,10 +133,9 @@ class Jumps(Accumulator):
         cfg = sim.cfg
         P, self.kernel = _jump_kernel(sim.scalar, sim.n_incl)
         geo = jump_geometry(cfg.measure.jump_range, cfg.measure.jump_bin)
-        start, end, s = cycle_window(cfg, sim.rebuild_every)
         lags = msd_lags(cfg.run.cycles, cfg.measure.msd_max_lag)
         p = P()
-        p.start, p.end, p.spc, p.phase_step = start, end, sim.spc, s
+        p.when = cycle_schedule(cfg, sim.rebuild_every)
         p.n = sim.n
         p.L = float(cfg.box.L)
         p.nbin, p.bin, p.J = geo["nbin"], geo["bin"], geo["J"]

@@ -10,7 +10,7 @@ import warp as wp
 from ..schema import (landscape_geometry)
 from ..simulation import Simulation
 from ..space import minimum_image
-from .base import Accumulator, cycle_window, landscape_every
+from .base import Accumulator, Schedule, cycle_schedule, due, landscape_every, schedule
 
 
 # ---------------------------------------------------------------- free-pair landscape
@@ -23,10 +23,7 @@ def _landscape_kernel(scalar):
 
     @wp.struct
     class LandscapeParams:
-        start: wp.int64
-        end: wp.int64
-        spc: wp.int64
-        phase_step: wp.int64
+        when: Schedule  # once per measured cycle, or every measure.landscape_every steps of them
         n: int
         L: scalar
         nb: int
@@ -34,9 +31,6 @@ def _landscape_kernel(scalar):
         n_r: int
         bin_r: wp.float64
         n_alpha: int
-        every: wp.int64  # measure.landscape_every (0: once per cycle)
-        first: wp.int64  # end of the transient
-        last: wp.int64  # end of the measured cycles
 
     @wp.kernel(enable_backward=False, module="unique")
     def accumulate_landscape(
@@ -48,19 +42,8 @@ def _landscape_kernel(scalar):
         polar: wp.array3d(dtype=wp.int64),
     ):
         g = wp.tid()
-        step = clock[0]
-        if p.every > wp.int64(0):
-            # every `every` steps of the measured cycles (transient_end, transient_end + cycles spc]
-            if step <= p.first or step > p.last:
-                return
-            if (step - p.first) % p.every != wp.int64(0):
-                return
-        else:
-            # once per cycle, at the chunk end nearest the sample phase, inside the measured window
-            if step < p.start or step >= p.end:
-                return
-            if step % p.spc != p.phase_step:
-                return
+        if not due(p.when, clock[0]):
+            return
         xa = x[g * p.n]
         xb = x[g * p.n + 1]
         # r = X_a - X_b, minimum image (docs/model.md, dimer geometry)
@@ -105,9 +88,7 @@ class PairLandscape(Accumulator):
             raise ValueError("PairLandscape needs a pair of inclusions (inclusions.mode = free)")
         P, self.kernel = _landscape_kernel(sim.scalar)
         geo = landscape_geometry(cfg.box.L, cfg.measure.landscape_bin)
-        start, end, s = cycle_window(cfg, sim.rebuild_every)
         p = P()
-        p.start, p.end, p.spc, p.phase_step = start, end, sim.spc, s
         p.n = sim.n
         p.L = sim.scalar(cfg.box.L)
         p.nb = geo["nb"]
@@ -115,9 +96,14 @@ class PairLandscape(Accumulator):
         p.n_r = geo["n_r"]
         p.bin_r = geo["bin_r"]
         p.n_alpha = cfg.measure.angle_bins
-        p.every = landscape_every(cfg, sim.rebuild_every)
-        p.first = cfg.run.transient_cycles * sim.spc
-        p.last = p.first + cfg.run.cycles * sim.spc
+        every = landscape_every(cfg, sim.rebuild_every)
+        if every:
+            # every `every` steps of the measured cycles (transient_end, transient_end + cycles spc]
+            first = cfg.run.transient_cycles * sim.spc
+            p.when = schedule(first + every, every, first + cfg.run.cycles * sim.spc + 1)
+        else:
+            # once per cycle, at the chunk end nearest the sample phase, inside the measured window
+            p.when = cycle_schedule(cfg, sim.rebuild_every)
         self.p = p
         self.hist = wp.zeros((geo["nb"], geo["nb"]), dtype=wp.int64, device=sim.device)
         self.polar = wp.zeros((sim.R, geo["n_r"] + 1, cfg.measure.angle_bins), dtype=wp.int64, device=sim.device)

@@ -10,7 +10,7 @@ import warp as wp
 from ..schema import (PAIR_BLOCK_COLUMNS, PAIR_COLUMNS)
 from ..simulation import Simulation
 from ..space import minimum_image
-from .base import Accumulator
+from .base import Accumulator, Schedule, due, schedule
 
 
 # ---------------------------------------------------------------- fixed-pair forces
@@ -24,8 +24,7 @@ def _pair_force_kernel(scalar, n_incl: int):
 
     @wp.struct
     class PairParams:
-        start: wp.int64  # first measured step
-        every: wp.int64  # sample every this many steps
+        when: Schedule  # every measure.force_every steps from the first measured step
         steps_per_block: wp.int64
         blocks: int
         n: int
@@ -49,11 +48,9 @@ def _pair_force_kernel(scalar, n_incl: int):
         rows = wp.int64(f_incl.shape[0])
         for s in range(chunk_steps):
             step = end - wp.int64(chunk_steps - s)
-            if step < p.start:
+            if not due(p.when, step):
                 continue
-            m = step - p.start
-            if m % p.every != wp.int64(0):
-                continue
+            m = step - p.when.start
             row = int(step % rows)
             fa = f_incl[row, g * n_incl]
             fax = wp.float64(fa[0])
@@ -113,8 +110,7 @@ class PairForces(Accumulator):
         sim.keep_inclusion_force_history()  # every step's forces, read at each chunk's end
         P, self.kernel = _pair_force_kernel(sim.scalar, sim.n_incl)
         p = P()
-        p.start = cfg.run.transient_cycles * sim.spc
-        p.every = cfg.measure.force_every
+        p.when = schedule(cfg.run.transient_cycles * sim.spc, cfg.measure.force_every)
         measured = max(cfg.run.cycles * sim.spc, 1)
         p.steps_per_block = max(1, -(-measured // cfg.measure.blocks))
         p.blocks = cfg.measure.blocks

@@ -11,7 +11,7 @@ import warp as wp
 from ..schema import (PROFILE_COLUMNS,
                       profile_geometry)
 from ..simulation import Simulation
-from .base import Accumulator, field_every
+from .base import Accumulator, Schedule, block_sum, due, field_every, schedule
 
 
 # ---------------------------------------------------------------- strip profiles
@@ -23,8 +23,7 @@ def _profile_kernel(scalar, n_incl: int):
 
     @wp.struct
     class ProfileParams:
-        start: wp.int64
-        every: wp.int64
+        when: Schedule
         n: int
         L: wp.float64
         ns: int
@@ -47,11 +46,7 @@ def _profile_kernel(scalar, n_incl: int):
         samples: wp.array(dtype=wp.float64),
     ):
         g, lane = wp.tid()
-        step = clock[0]
-        # the gate is the same for the whole block (one clock): it returns or bins together
-        if step < p.start:
-            return
-        if (step - p.start) % p.every != wp.int64(0):
+        if not due(p.when, clock[0]):
             return
         base = g * p.n
         L = p.L
@@ -76,8 +71,8 @@ def _profile_kernel(scalar, n_incl: int):
             ey = ry / rn
             ox = ox + wp.float64(0.5) * rx
             oy = oy + wp.float64(0.5) * ry
-        # a block per realisation: each lane sums its strided share of the grains for V_cm (a
-        # tree over lanes, see bed energies) and finds their cells (-1: outside the strip)
+        # a block per realisation: each lane sums its strided share of the grains for V_cm
+        # (block_sum) and finds their cells (-1: outside the strip)
         s = wp.vec3d()
         half_s = wp.float64(0.5) * wp.float64(p.ns) * p.cell
         half_u = wp.float64(0.5) * wp.float64(p.nu) * p.cell
@@ -100,7 +95,7 @@ def _profile_kernel(scalar, n_incl: int):
                 c = a * p.nu + b
             cell_of[i] = c
         # the tree is also the block's barrier: every cell_of of the realisation is written
-        tot = wp.tile_sum(wp.tile(s, preserve_type=True))[0]
+        tot = block_sum(s)
         sm = wp.max(tot[0], wp.float64(1.0e-300))  # no grains: nothing is binned below
         vcx = tot[1] / sm
         vcy = tot[2] / sm
@@ -149,8 +144,7 @@ class Profiles(Accumulator):
         P, self.kernel = _profile_kernel(sim.scalar, sim.n_incl)
         geo = profile_geometry(cfg.box.L, cfg.measure.profile_cell, cfg.measure.profile_width)
         p = P()
-        p.start = cfg.run.transient_cycles * sim.spc
-        p.every = field_every(cfg, sim.rebuild_every)
+        p.when = schedule(cfg.run.transient_cycles * sim.spc, field_every(cfg, sim.rebuild_every))
         p.n = sim.n
         p.L = float(cfg.box.L)
         p.ns, p.nu, p.cell = geo["ns"], geo["nu"], geo["cell"]
