@@ -1,10 +1,9 @@
 """The periodic box's device functions against their numpy references, edge cases included."""
 
 import numpy as np
-import pytest
 import warp as wp
 
-from warpgran.space import minimum_image, minimum_image_np, wrap, wrap_np
+from warpgran.space import minimum_image, minimum_image_np, nearest_image, wrap, wrap_np
 
 
 @wp.kernel
@@ -49,3 +48,25 @@ def _wrap_reference(x, L):
     # float32 reference of one fold: x + L or x - L once, then L itself folded to 0
     y = np.where(x < 0, x + L, np.where(x >= L, x - L, x)).astype(np.float32)
     return np.where(y >= L, y - L, y).astype(np.float32)
+
+
+@wp.kernel
+def _nearest(d: wp.array(dtype=wp.float64), L: wp.float64, out: wp.array(dtype=wp.float64)):
+    t = wp.tid()
+    out[t] = nearest_image(d[t], L)
+
+
+def test_nearest_image_folds_any_displacement_as_numpy(device):
+    # displacements of any size (a grain from a pair's midpoint, which may lie outside the box)
+    L = 12.2
+    rng = np.random.default_rng(5)
+    d = np.concatenate([rng.uniform(-3 * L, 3 * L, 4000), [0.0, -0.0, L, -L, 0.49 * L, -0.51 * L, 2.6 * L]])
+    out = wp.zeros(len(d), dtype=wp.float64, device=device)
+    wp.launch(_nearest, dim=len(d), inputs=[wp.array(d, dtype=wp.float64, device=device), L], outputs=[out],
+              device=device)
+    got = out.numpy()
+    # bitwise d - L round(d / L), except at exact ties of d / L (numpy rounds half to even)
+    q = d / L
+    untied = np.abs(q - np.floor(q)) != 0.5
+    np.testing.assert_array_equal(got[untied], minimum_image_np(d, L)[untied])
+    assert np.all(np.abs(got) <= L / 2)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import Config
-from .space import wrap_np
+from .space import minimum_image_np, wrap_np
 
 SCENE_STREAM = 0
 
@@ -121,7 +121,7 @@ def build_scene(cfg: Config, index: int) -> SceneState:
         ok = np.ones(len(sites), dtype=bool)
         for Xc in X:
             dd = sites - Xc
-            dd -= L * np.round(dd / L)
+            dd = minimum_image_np(dd, L)
             ok &= np.linalg.norm(dd, axis=1) > 0.5 * (inc.diameter + 1.0 - p)
         if ok.sum() >= N:
             break
@@ -153,6 +153,6 @@ def max_overlap_np(x: np.ndarray, diameter: np.ndarray, L: float) -> float:
     if len(pairs) == 0:
         return 0.0
     d = xx[pairs[:, 0]] - xx[pairs[:, 1]]
-    d -= L * np.round(d / L)
+    d = minimum_image_np(d, L)
     r = np.linalg.norm(d, axis=1)
     return float(np.max(0.5 * (diameter[pairs[:, 0]] + diameter[pairs[:, 1]]) - r))

@@ -33,6 +33,7 @@ from .neighbors import (grid_dim, layer_z, layers_per_realisation, max_neighbors
                         rebuild_interval, speed_bound)
 from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
 from .scene import SceneState, build_scene
+from .space import wrap_np
 
 log = logging.getLogger(__name__)
 
@@ -666,8 +667,7 @@ class Simulation:
             # round to the kernel precision first, then wrap: wrapping in float64 and casting can
             # turn a position just below L into exactly L
             x = np.asarray(x, dtype=np.float64).reshape(self.R * self.n, 2).astype(self._np_scalar)
-            x = x - self._np_scalar(L) * np.floor(x / self._np_scalar(L))
-            x = np.where(x >= L, x - self._np_scalar(L), x)
+            x = wrap_np(x, self._np_scalar(L))
             x3 = self._with_layers(x)
             self.x.assign(x3)
             self.x_build.assign(x3)

@@ -2,8 +2,9 @@
 
 Positions live in [0, L) along x and y. The displacement between two particles is the minimum
 image ``d - L round(d / L)``, valid while every pair distance of interest is below L/2. On the
-device both functions assume their inputs come from wrapped positions (a difference of two, or
-one plus a step's displacement) and fold by one box length instead of dividing by L.
+device ``minimum_image`` and ``wrap`` assume their inputs come from wrapped positions (a
+difference of two, or one plus a step's displacement) and fold by one box length instead of
+dividing by L; ``nearest_image`` divides, for a displacement of any size.
 """
 
 
@@ -30,6 +31,14 @@ def minimum_image(d: Any, L: Any):
     # which keeps F_ij = -F_ji exact
     half = L * type(L)(0.5)
     return type(d)(_fold(d[0], L, half), _fold(d[1], L, half))
+
+
+@wp.func
+def nearest_image(d: Any, L: Any):
+    # a scalar displacement of any size folded to its nearest image, d - L round(d / L) (a
+    # division; minimum_image is the cheaper fold of a difference of two wrapped positions, and
+    # this one also folds a displacement from a point outside the box, such as a pair's midpoint)
+    return d - L * wp.round(d / L)
 
 
 @wp.func

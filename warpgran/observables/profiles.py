@@ -11,6 +11,7 @@ import warp as wp
 from ..schema import (PROFILE_COLUMNS,
                       profile_geometry)
 from ..simulation import Simulation
+from ..space import nearest_image
 from .base import Accumulator, Schedule, block_sum, due, field_every, schedule
 
 
@@ -64,8 +65,8 @@ def _profile_kernel(scalar, n_incl: int):
             xb = x[base + 1]
             rx = wp.float64(xb[0]) - ox
             ry = wp.float64(xb[1]) - oy
-            rx = rx - L * wp.round(rx / L)
-            ry = ry - L * wp.round(ry / L)
+            rx = nearest_image(rx, L)
+            ry = nearest_image(ry, L)
             rn = wp.sqrt(rx * rx + ry * ry)
             ex = rx / rn
             ey = ry / rn
@@ -84,8 +85,8 @@ def _profile_kernel(scalar, n_incl: int):
             xi = x[i]
             dx = wp.float64(xi[0]) - ox
             dy = wp.float64(xi[1]) - oy
-            dx = dx - L * wp.round(dx / L)
-            dy = dy - L * wp.round(dy / L)
+            dx = nearest_image(dx, L)
+            dy = nearest_image(dy, L)
             sa = dx * ex + dy * ey
             u = -dx * ey + dy * ex  # along that = rhat rotated by +pi/2
             a = int(wp.floor((sa + half_s) / p.cell))
