@@ -26,13 +26,14 @@ from typing import Iterable, Sequence
 import numpy as np
 import warp as wp
 
-from . import contact as _contact
+from . import faults, relaxation
 from .config import OMEGA, SLOT_KEYS, Config
 from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_kernel
 from .neighbors import (grid_dim, layer_z, layers_per_realisation, max_neighbors, neighbor_list_kernel,
-                        rebuild_interval, speed_bound)
+                        rebuild_interval)
 from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
 from .scene import SceneState, build_scene
+from .faults import SimulationError  # noqa: F401 - warpgran.simulation.SimulationError, as ever
 from .space import wrap_np
 
 log = logging.getLogger(__name__)
@@ -71,10 +72,6 @@ DEFAULT_OPTIONS = EngineOptions()
 OVERLAP_MAX_PARTICLES = 65536
 #: status checks (a host synchronisation) at least this often, in steps
 CHECK_EVERY_STEPS = 5000
-
-
-class SimulationError(RuntimeError):
-    """The dynamics became unstable or an initial state could not be built; no result is valid."""
 
 
 def resolve_device(name: str) -> str:
@@ -483,124 +480,14 @@ class Simulation:
         in place throughout and keep their size. The clock restarts at 0 and velocities at zero
         afterwards; the anneal's noise uses its own counter stream.
         """
-        cfg = self.cfg
-        g_relax = 2.0 * np.sqrt(cfg.contact.k * self.mass)
-        self._relax_consts = wp.array(self._consts(g_relax, np.zeros_like(self.tray), self.mass).astype(self._np_scalar),
-                                      dtype=self._vec4, device=self.device)
-        tol = cfg.scene.overlap_tolerance
-        S = self.rebuild_every
-        quench = max(1, int(round(0.5 / cfg.run.dt / S)))
-        max_steps = int(cfg.scene.relax_time / cfg.run.dt)
-        radius_full = (0.5 * self.diameter).astype(self._np_scalar)
-        is_grain = (self.tray > 0).reshape(self.R, self.n)
-        frozen = np.zeros(self.R, dtype=np.int32)
-        self.frozen.zero_()
-        done = 0
-        grow_chunks = max(1, int(round(1.0 / cfg.run.dt / S)))
-        lam0 = min(1.0, math.sqrt(0.75 / cfg.grains.phi))
-        rounds = 0
-        if cfg.scene.melt_time > 0 and cfg.scene.melt_phi < cfg.grains.phi:
-            # melt the lattice at a fluid packing, then grow back: the orientation is forgotten
-            lam_m = math.sqrt(cfg.scene.melt_phi / cfg.grains.phi)
-            melt_chunks = max(1, int(round(cfg.scene.melt_time / cfg.run.dt / S)))
-            self.radius.assign((radius_full * np.where(is_grain, lam_m, 1.0).ravel()).astype(self._np_scalar))
-            for _ in range(melt_chunks):
-                self._chunk(S, "anneal")
-            for c in range(grow_chunks):
-                lam = lam_m + (1.0 - lam_m) * (c + 1) / grow_chunks
-                self.radius.assign((radius_full * np.where(is_grain, lam, 1.0).ravel()).astype(self._np_scalar))
-                self._chunk(S, "anneal")
-            self.v.zero_()
-            # the melt does not count against scene.relax_time: it took 3 of its 4 default tau,
-            # which left a jammed dense packing (phi = 0.85) no time for a retry
-        while True:
-            if rounds:  # growth from lam0 to 1 for the realisations still jammed
-                for c in range(grow_chunks):
-                    lam = lam0 + (1.0 - lam0) * (c + 1) / grow_chunks
-                    scale = np.where(is_grain & (frozen[:, None] == 0), lam, 1.0).ravel()
-                    self.radius.assign((radius_full * scale).astype(self._np_scalar))
-                    self._chunk(S, "anneal")
-                done += grow_chunks * S
-                grow_chunks *= 2
-                self.v.zero_()
-            for _ in range(quench - 1):
-                self._chunk(S, "quench")
-            self.overlap_max.zero_()
-            self._chunk(S, "quench")
-            worst_slots = self.overlap_max.numpy().astype(np.float64)
-            self._check_status()
-            frozen[worst_slots < tol] = 1
-            self.frozen.assign(frozen)
-            done += quench * S
-            rounds += 1
-            if frozen.all():
-                break
-            if done + grow_chunks * S > max_steps:
-                g = int(np.argmax(np.where(frozen, -np.inf, worst_slots)))
-                raise SimulationError(
-                    f"realisation {int(self.indices[g])}: initial packing still overlaps by "
-                    f"delta = {worst_slots[g]:.3g} after scene.relax_time = {cfg.scene.relax_time} "
-                    f"(scene.overlap_tolerance = {tol}); lower grains.phi or raise scene.relax_time")
-        self.v.zero_()
-        self.clock.zero_()
-        self.image.zero_()
-        self.frozen.zero_()
-        log.debug("relaxed in %d steps (%d rounds), largest overlap %.3g", done, rounds, float(worst_slots.max()))
+        relaxation.relax(self)
 
     # ------------------------------------------------------------------ safety
     def _check_status(self):
-        st = self.status.numpy()
-        if st[0] == 0:
-            return
-        code, slot, particle = int(st[0]), int(st[1]), int(st[2])
-        step = int(st[4]) * 1_000_000_000 + int(st[3])
-        cfg = self.cfg
-        sc = self.slot_configs[slot]
-        point = ("" if sc is cfg else
-                 f" of the point inclusions.d = {sc.inclusions.d}, inclusions.alpha = {sc.inclusions.alpha}")
-        where = (f"realisation {int(self.indices[slot])}{point} (batch slot {slot}), particle {particle} "
-                 f"({'inclusion' if particle < self.n_incl else 'grain'}), step {step} (t = {step * cfg.run.dt:.6g})")
-        dt_cause = self._soft_contact_cause() or (
-                    f"likely cause: run.dt = {cfg.run.dt} too large for contact.k = {cfg.contact.k} "
-                    f"(shortest contact time {cfg.contact_time_min:.4g} = {cfg.contact_time_min / cfg.run.dt:.0f} dt; "
-                    f"dense or stiff beds need dt <= t_c/40 or less, docs/reliability.md)")
-        if code == _contact.STATUS_OVERLAP:
-            msg = (f"overlap above contact.max_overlap = {cfg.contact.max_overlap} of the contact distance at "
-                   f"{where}; {dt_cause}")
-        elif code == _contact.STATUS_NONFINITE:
-            msg = f"non-finite velocity at {where}; {dt_cause}, or a non-finite state was set"
-        elif code == _contact.STATUS_NEIGHBORS:
-            msg = (f"neighbour list overflow: {int(st[3])} neighbours of {where.split(', step')[0]} exceed its "
-                   f"{self.nbr.shape[0]} rows; likely cause: a collapsed, overlapping state (an unstable "
-                   f"run.dt = {cfg.run.dt}) or a very large neighbors.skin = {cfg.neighbors.skin}")
-        elif code == _contact.STATUS_SKIN:
-            msg = (f"moved farther than neighbors.skin/2 = {0.5 * cfg.neighbors.skin} between neighbour-list "
-                   f"rebuilds at {where}; "
-                   f"likely cause: neighbors.rebuild_every = {self.rebuild_every} too large for the speeds "
-                   f"reached (raise neighbors.skin or lower rebuild_every), or an unstable run.dt = {cfg.run.dt}")
-        else:  # pragma: no cover
-            msg = f"unknown kernel status {code} at {where}"
-        self._failed = msg
-        raise SimulationError(msg)
+        faults.check_status(self)
 
     def _soft_contact_cause(self) -> str | None:
-        # an overlap is the stiffness's fault, not the time step's, where two of the smallest
-        # grains meeting head-on at a relative speed the bed reaches (the tray speed, against a
-        # grain held back, plus two opposite 6-sigma thermal speeds, plus 1: the rebuild policy's
-        # bound, warpgran.neighbors) overlap beyond contact.max_overlap even when integrated
-        # exactly: delta = v_rel sqrt(mu / k) for the undamped spring, mu = m_min / 2. At the
-        # defaults delta = 0.13 against the bound 0.18
-        cfg = self.cfg
-        p = cfg.grains.polydispersity
-        tray, thermal = speed_bound(cfg)
-        v_rel = tray + 12.0 * thermal + 1.0
-        delta = v_rel * math.sqrt(0.5 * (1.0 - p) ** 3 / cfg.contact.k)
-        if delta <= cfg.contact.max_overlap * (1.0 - p):
-            return None
-        return (f"likely cause: contact.k = {cfg.contact.k} too soft for the grains' speeds (drive.A0 = "
-                f"{cfg.drive.A0}, noise.Lambda_x = {cfg.noise.Lambda_x}): two of the smallest grains meeting at "
-                f"{v_rel:.3g} sigma_g/tau overlap by {delta:.3g}, beyond contact.max_overlap = "
-                f"{cfg.contact.max_overlap} of their contact distance; raise contact.k or lower the drive")
+        return faults.soft_contact_cause(self)
 
     def _require_ok(self):
         if self._failed:
