@@ -19,7 +19,8 @@ def _imported_after(stmt: str) -> set[str]:
     return set(p.stdout.split())
 
 
-@pytest.mark.parametrize("module", ["schema", "statistics", "io", "analysis", "long_range", "config", "sweep"])
+@pytest.mark.parametrize("module", ["schema", "statistics", "io", "checkpoint", "output_files", "provenance", "units",
+                                    "analysis", "long_range", "config", "sweep"])
 def test_result_side_never_imports_warp(module):
     mods = _imported_after(f"import warpgran.{module}")
     assert "warp" not in mods, f"warpgran.{module} imports warp"
