@@ -62,7 +62,7 @@ signal every rank), then ends the job; ranks without work wait at a final barrie
 handlers still hold. So a run stopped this way loses at most one cycle per rank, not
 ``--checkpoint-every``, provided a cycle fits in the grace time and the launcher's own kill delay.
 
-Two runs aimed at one result path: rank 0 holds ``<out>.lock`` (:class:`warpgran.io.OutputLock`)
+Two runs aimed at one result path: rank 0 holds ``<out>.lock`` (:class:`warpgran.output_files.OutputLock`)
 from step 4 to the end; the second run stops with exit code 2 and touches nothing.
 
 Test hooks (environment variables, for the test suite only):
@@ -95,10 +95,13 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from . import io as wio
+from .checkpoint import CorruptFile, ManifestMismatch, RunDirectory
 from .config import ConfigError
+from .output_files import OutputBusy, OutputLock, OutputPathError, check_output_path, is_warpgran_result
 from .protocol import (MAX_SECONDS, STOP_GRACE_S, STOP_SIGNALS, StopSignals, Stopped, TestInterrupt,  # noqa: F401
                        adopt_older_points, batch_name, check_task_files, device_name, interruptible, manifest_point_toml,
                        resolved_point_text, run_batch, task_fingerprint, warm_up, work_left)
+from .provenance import command_line, versions
 from .scheduler import (CUDA_MAX_BATCH, CUDA_PARTICLES_PER_BATCH, PROGRESS_EVERY_S, Batch, Messenger,  # noqa: F401
                         Progress, ProgressLogHandler, SerialComm, Task, agree, assign_tasks, auto_batch,
                         batch_sizes, combine, conditions, device_for_rank, get_comm, local_rank,
@@ -161,7 +164,7 @@ class _WriteError(OSError):
 
 def run(args: argparse.Namespace, comm) -> int:
     """The ensemble run on this rank (see the module docstring); returns the exit code."""
-    locks: list[wio.OutputLock] = []  # rank 0's lock of the result path, released however the run ends
+    locks: list[OutputLock] = []  # rank 0's lock of the result path, released however the run ends
     # the stop handlers cover the whole run, the wait for other ranks and the grace time: a rank
     # killed by the signal outside its task loop would make the launcher kill the working ranks
     hooks: dict = {}
@@ -207,12 +210,12 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     if rank == 0:  # only rank 0 writes
         try:
             if args.out is not None and args.out.strip() == "":
-                raise wio.OutputPathError(f"--out {args.out!r}: expected a file name, not an empty one")
-            wio.check_output_path(out, protect=[source] if not isinstance(source, Mapping) else [])
-            replaces = wio.is_warpgran_result(out)
+                raise OutputPathError(f"--out {args.out!r}: expected a file name, not an empty one")
+            check_output_path(out, protect=[source] if not isinstance(source, Mapping) else [])
+            replaces = is_warpgran_result(out)
             if replaces:
                 log.info("%s is a warpgran result: this run replaces it when it finishes", out)
-        except wio.OutputPathError as e:
+        except OutputPathError as e:
             err = str(e)
     err = agree(comm, err)
     if err:
@@ -266,13 +269,13 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
     costs = [sum(task_cost[t.id] for t in b.tasks) for b in batches]
 
     # 4. lock, run directory and module warm-up (rank 0)
-    rundir = wio.RunDirectory(out)
+    rundir = RunDirectory(out)
     manifest = {"points": point_toml, "tasks": [[t.point, t.first, t.stop] for t in tasks]}
     err = None
     resumed_run = False
     if rank == 0:
         try:
-            locks.append(wio.OutputLock(out).acquire())
+            locks.append(OutputLock(out).acquire())
             if rundir.exists() and not rundir.has_tasks():
                 log.info("%s holds no task yet: starting anew", rundir.path)
                 rundir.remove()
@@ -293,7 +296,7 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
                 if args.resume:
                     log.info("--resume: no run directory %s, starting a new run", rundir.path)
                 rundir.create(manifest)
-        except (ConfigError, wio.ManifestMismatch, wio.OutputBusy, wio.CorruptFile, wio.OutputPathError) as e:
+        except (ConfigError, ManifestMismatch, OutputBusy, CorruptFile, OutputPathError) as e:
             err = str(e)
         except OSError as e:
             err = f"--out {out}: cannot create the run directory {rundir.path} ({e.strerror or e})"
@@ -362,12 +365,12 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
                             "seed": pt.cfg.run.seed, "realisations": np.arange(pt.cfg.run.realisations),
                             "task": np.concatenate([[t.id] * t.size for t in ptasks])})
     task_rows = [{"point": t.point, "first": t.first, "stop": t.stop, **metas[t.id]} for t in tasks]
-    vers = wio.versions()
+    vers = versions()
     vers.update(mpi_versions(comm))
     finished = datetime.now(timezone.utc)
     run_attrs = {
         "ranks": size, "wall_time": time.monotonic() - t_start, "started": started.isoformat(),
-        "finished": finished.isoformat(), "resumed": resumed_run, "command": wio.utf8_text(wio.command_line()),
+        "finished": finished.isoformat(), "resumed": resumed_run, "command": wio.utf8_text(command_line()),
         "rank_device": wio._str_array([d[0] for d in devices]),
         "rank_device_name": wio._str_array([d[1] for d in devices]),
         "rank_host": wio._str_array([d[2] for d in devices]),

@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 from . import __version__
 from . import analysis as an
 from . import io as wio
+from .output_files import atomic_path, is_warpgran_png
 
 log = logging.getLogger("warpgran.ensemble")  # the ensemble's figure logs as the ensemble
 
@@ -616,7 +617,7 @@ def figure(result: str | os.PathLike, path: str | os.PathLike | None = None) -> 
         log.warning("matplotlib is not installed: no figure")
         return None
     path = Path(path) if path else result.with_suffix(".png")
-    if (path.exists() or path.is_symlink()) and not wio.is_warpgran_png(path):
+    if (path.exists() or path.is_symlink()) and not is_warpgran_png(path):
         log.warning("no figure: %s exists and is not a warpgran figure; not overwriting it", path)
         return None
     sweep = wio.read_sweep(result)
@@ -625,7 +626,7 @@ def figure(result: str | os.PathLike, path: str | os.PathLike | None = None) -> 
         fig = _paper_force_figure(result, len(sweep["inclusions.d"]))
     if fig is None:
         fig = _generic_force_figure(result, sweep)
-    with wio.atomic_path(path) as tmp:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, format="png", metadata={"Software": f"warpgran {__version__}"})
     return path
 

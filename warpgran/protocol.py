@@ -27,8 +27,8 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from . import io as wio
 from . import trajectory
+from .checkpoint import CorruptFile, RunDirectory, load_arrays, save_arrays
 from .config import ConfigError, load_config
 from .scheduler import Batch, Messenger, Task, format_duration, running_tk
 
@@ -243,7 +243,7 @@ def split_rows(batch: Batch, results: Mapping[str, np.ndarray]) -> list[dict[str
     return out
 
 
-def run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: wio.RunDirectory, fingerprints: Mapping[int, str],
+def run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: RunDirectory, fingerprints: Mapping[int, str],
                resume: bool, checkpoint_every: float, messenger: Messenger,
                hooks: dict) -> list[tuple[int, dict, dict]]:
     """Run (or read back) one batch; returns (task id, results, meta) per task. Writes checkpoints
@@ -301,7 +301,7 @@ def run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: wio.RunDirector
             os.kill(os.getpid(), hooks["self_signal_number"])  # delivered by the OS, to the handler below
         stop = "stop" in hooks  # a stop signal checkpoints at once, whatever checkpoint_every
         if not m.finished and (stop or now - last_ckpt >= checkpoint_every):
-            wio.save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
+            save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
                                                    "wall_time": wall_before + now - t0})
             if stop:
                 raise Stopped(hooks["stop"], f"{batch_name(batch, short=True)} checkpointed at cycle {m.cycles_done} of "
@@ -315,7 +315,7 @@ def run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: wio.RunDirector
             "wall_time": wall_before + time.monotonic() - t0, "resumed": resumed}
     out = []
     for t, path, results in zip(tasks, done_paths, split_rows(batch, m.results())):
-        wio.save_arrays(path, results, {**{k: v for k, v in meta.items() if k != "resumed"},
+        save_arrays(path, results, {**{k: v for k, v in meta.items() if k != "resumed"},
                                         "fingerprint": fingerprints[t.id]})
         out.append((t.id, results, {**meta, "batch": batch.id}))
     if ckpt.exists():
@@ -359,7 +359,7 @@ def first_cycle(hooks: dict, batch: Batch, m, resumed: bool):
                                  f"(nothing to checkpoint yet)")
 
 
-def work_left(rundir: wio.RunDirectory, batches: Sequence[Batch], cycles: Sequence[int]) -> list[float]:
+def work_left(rundir: RunDirectory, batches: Sequence[Batch], cycles: Sequence[int]) -> list[float]:
     """Fraction of each batch still to run at a resume: 0 when all its tasks are done, 1 - cycles
     done / ``cycles`` of its points (transient included) with a checkpoint, 1 otherwise (the
     checkpoint's ``cycles_done`` attribute; read only to balance the ranks, so an unreadable one
@@ -377,13 +377,13 @@ def work_left(rundir: wio.RunDirectory, batches: Sequence[Batch], cycles: Sequen
     return out
 
 
-def check_task_files(rundir: wio.RunDirectory, tasks: Sequence[Task], batches: Sequence[Batch],
+def check_task_files(rundir: RunDirectory, tasks: Sequence[Task], batches: Sequence[Batch],
                       point_toml: Sequence[str]):
     """Before any work at a ``--resume``: every task file is one of this task layout and belongs
     to this config and task (its fingerprint; a checkpoint to its batch, named after the batch's
     first task), else :class:`ConfigError` naming the file. Names
-    (:meth:`~warpgran.io.RunDirectory.foreign`) and checksums
-    (:meth:`~warpgran.io.RunDirectory.verify`) are checked before."""
+    (:meth:`~warpgran.checkpoint.RunDirectory.foreign`) and checksums
+    (:meth:`~warpgran.checkpoint.RunDirectory.verify`) are checked before."""
     import h5py
 
     fingerprints = {t.id: task_fingerprint(point_toml[t.point], t) for t in tasks}
@@ -404,6 +404,6 @@ def check_task_files(rundir: wio.RunDirectory, tasks: Sequence[Task], batches: S
 
 def load_task_file(path: Path):
     try:
-        return wio.load_arrays(path)
-    except wio.CorruptFile as e:
+        return load_arrays(path)
+    except CorruptFile as e:
         raise ConfigError(f"--resume: {e}; delete that file to recompute its task from the start") from None

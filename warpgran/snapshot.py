@@ -151,11 +151,11 @@ def figure(pic: Picture, size: float = 6.0):
 
 def save_png(pic: Picture, path: str | os.PathLike, dpi: int = 150) -> Path:
     """Write ``pic`` as a PNG (atomically); returns the path."""
-    from . import io as wio
+    from .output_files import atomic_path
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with wio.atomic_path(path) as tmp:
+    with atomic_path(path) as tmp:
         figure(pic).savefig(tmp, dpi=dpi, format="png")
     return path
 

@@ -263,7 +263,7 @@ def figure(data: dict, path: str | os.PathLike) -> Path:
     """Two panels: restitution against dt/t_c per k; the bed's worst deviation against dt/t_c."""
     from matplotlib.figure import Figure
 
-    from . import io as wio
+    from .output_files import atomic_path
 
     fig = Figure(figsize=(10.0, 4.0), layout="constrained")
     ax1, ax2 = fig.subplots(1, 2)
@@ -306,7 +306,7 @@ def figure(data: dict, path: str | os.PathLike) -> Path:
                  f"realisations x {data['parameters']['cycles']} cycles, reference dt = t_c/"
                  f"{max(data['parameters']['factors'])}", fontsize=10)
     path = Path(path)
-    with wio.atomic_path(path) as tmp:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     return path
 

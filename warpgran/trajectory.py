@@ -135,7 +135,7 @@ def _truncate_from(path: Path, step: int):
     """Keep only the frames of ``path`` before ``step`` (rewritten atomically); none: remove it."""
     if not path.exists():
         return
-    from . import io as wio
+    from .output_files import atomic_path
 
     hoomd = _gsd()
     with hoomd.open(path, mode="r") as f:
@@ -143,7 +143,7 @@ def _truncate_from(path: Path, step: int):
     if not keep:
         path.unlink()
         return
-    with wio.atomic_path(path) as tmp:
+    with atomic_path(path) as tmp:
         with hoomd.open(tmp, mode="w") as f:
             for fr in keep:
                 f.append(fr)
