@@ -20,7 +20,7 @@ def _imported_after(stmt: str) -> set[str]:
 
 
 @pytest.mark.parametrize("module", ["schema", "statistics", "io", "checkpoint", "output_files", "provenance", "units",
-                                    "analysis", "long_range", "config", "sweep"])
+                                    "analysis", "long_range", "config", "limits", "sweep"])
 def test_result_side_never_imports_warp(module):
     mods = _imported_after(f"import warpgran.{module}")
     assert "warp" not in mods, f"warpgran.{module} imports warp"

@@ -30,31 +30,11 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+from .limits import (INT32_MAX, MAX_BOX, MAX_RELAX_TIME, MIN_STEP_ULPS, MIN_STEPS_PER_CYCLE, SEED_MAX,
+                     STEPS_MAX, contact_time, min_dt_float32)
+
 OMEGA = 2.0 * math.pi
 """Tray angular frequency in the time unit of one tray period."""
-
-#: largest value of a count that feeds a Warp kernel or an array dimension: Warp stores array
-#: shapes, strides and launch indices as C ``int`` (32 bits, warp/native/array.h)
-INT32_MAX = 2**31 - 1
-#: largest root seed: it is stored as an int64 attribute of the result file (docs/output.md)
-SEED_MAX = 2**63 - 1
-#: largest number of time steps of one realisation (relaxation excluded): the time t = step dt
-#: and the step counts the tray phase and the noise are keyed by stay exact integers in a float64
-STEPS_MAX = 2**53
-#: fewest steps per tray period: the tray velocity A0 omega sin(omega t) is resolved by at least
-#: this many samples a cycle (a step of dt = 0.1 turns the sine by 36 degrees)
-MIN_STEPS_PER_CYCLE = 10
-#: longest relaxation or melt [tau]: the relaxation's growth retries double their length, so an
-#: unbounded time is a loop without end; 1e4 tau is 2500 times the default and longer than any
-#: measured run of the paper
-MAX_RELAX_TIME = 1.0e4
-#: largest box side [sigma_g]: 1e8 grains at phi = 0.9, beyond which one realisation's neighbour
-#: list alone passes Warp's 2 GiB array limit (warpgran.preflight)
-MAX_BOX = 1.0e4
-#: ulps of a coordinate of size L that a unit-speed grain (1 sigma_g / tau) must move in one step:
-#: with 8, x + v dt keeps 3 significant bits of such a displacement; below one ulp it rounds away
-#: and the grain stands still
-MIN_STEP_ULPS = 8
 
 
 class ConfigError(ValueError):
@@ -348,7 +328,7 @@ class Config:
 
     @property
     def contact_time_min(self) -> float:
-        """Shortest binary contact time among present species [tau] (see :func:`contact_time`)."""
+        """Shortest binary contact time among present species [tau] (see :func:`warpgran.limits.contact_time`)."""
         m_small = (1.0 - self.grains.polydispersity) ** 3
         mu = m_small / 2.0  # two smallest grains: the lightest reduced mass, hence the fastest contact
         if self.n_inclusions:
@@ -380,28 +360,6 @@ class Config:
         """A new validated Config with dotted overrides applied (``["drive.A0=0.75"]`` or a dict)."""
         return load_config(self.to_dict(), overrides=overrides)
 
-
-def contact_time(k: float, gamma: float, mu: float) -> float:
-    """Duration of a binary contact of the unclamped linear spring-dashpot [tau].
-
-    t_c = pi / sqrt(k/mu - (gamma / (2 mu))^2) for reduced mass mu. The clamp max(0, .) ends the
-    contact slightly earlier; this is the bound used to validate dt. Overdamped contacts (no
-    oscillation) have no such time and are rejected by validation.
-    """
-    w2 = k / mu - (gamma / (2.0 * mu)) ** 2
-    return math.pi / math.sqrt(w2) if w2 > 0 else math.inf
-
-
-def min_dt_float32(L: float) -> float:
-    """Smallest time step [tau] in float32 for a box of side ``L`` [sigma_g]:
-    :data:`MIN_STEP_ULPS` ulps of the largest coordinate (just below L) per unit of speed.
-
-    ``ulp = 2^(e - 23)`` with ``2^e <= L < 2^(e+1)`` (float32 has a 24-bit significand), so
-    L = 32 needs dt >= 1.5e-5 and L = 10 needs dt >= 7.6e-6.
-    """
-    m, E = math.frexp(L)  # L = m 2^E, 0.5 <= m < 1; coordinates x < L have x < 2^E, or x < 2^(E-1) if m = 0.5
-    e = E - 2 if m == 0.5 else E - 1
-    return MIN_STEP_ULPS * 2.0 ** (e - 23)
 
 
 def _toml_value(v):

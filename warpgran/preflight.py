@@ -27,7 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
-from .config import INT32_MAX, Config, ConfigError
+from .config import Config, ConfigError
+from .limits import INT32_MAX
 
 #: most histogram bins or profile cells per axis: a 2D histogram of int64 counts of 16384^2 bins
 #: is 2 GiB, Warp's array limit; 1D histograms and profiles get the same bound
