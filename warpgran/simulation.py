@@ -463,23 +463,9 @@ class Simulation:
         return self
 
     def relax(self):
-        """Melt the starting lattice, then remove overlaps: an overdamped quench and, where that jams, growth.
-
-        Melt (``scene.melt_time > 0`` and ``grains.phi > scene.melt_phi``): the grains shrink to the
-        packing fraction ``melt_phi``, are annealed (the model's drag and noise, no tray) for
-        ``melt_time``, and grow back to full size over 1 tau while annealing, so that no
-        realisation keeps the lattice's orientation.
-        Quench: each particle gets the drag 2 sqrt(k m_i) (a critically damped contact) to the lab
-        frame, no noise, no tray, for 0.5 tau; then the largest overlap of each realisation is
-        measured over one chunk, and a realisation below ``scene.overlap_tolerance`` is frozen
-        there (so its initial state does not depend on the rest of the batch). Dense packings
-        (phi >~ 0.8) jam in the quench: their grains shrink to the packing fraction 0.75, are
-        annealed (the model's own drag and noise, no tray) while they grow back to full size
-        over a growth time (1 tau, doubled at every retry), and are quenched and measured again,
-        until ``scene.relax_time`` has passed after the melt (then :class:`SimulationError`). Inclusions are held
-        in place throughout and keep their size. The clock restarts at 0 and velocities at zero
-        afterwards; the anneal's noise uses its own counter stream.
-        """
+        """Relax the initial state in place: the lattice melted, overlaps quenched, jammed packings
+        grown back, until each realisation's largest overlap is below ``scene.overlap_tolerance``;
+        the clock restarts at 0 (:func:`warpgran.relaxation.relax`, where the steps are described)."""
         relaxation.relax(self)
 
     # ------------------------------------------------------------------ safety
