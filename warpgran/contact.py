@@ -1,4 +1,5 @@
-"""Contacts: the clamped linear spring-dashpot law and the pair-force kernel.
+"""Contacts: the clamped linear spring-dashpot law of one pair, and the sum over a particle's
+Verlet-list neighbours that the fused step kernel calls.
 
 For overlapping disks i, j with overlap ``delta = (sigma_i + sigma_j)/2 - r_ij > 0``, unit vector
 ``n = (x_i - x_j)/r_ij`` and normal relative velocity ``v_n = (v_i - v_j).n``, the force on i is
@@ -6,14 +7,17 @@ For overlapping disks i, j with overlap ``delta = (sigma_i + sigma_j)/2 - r_ij >
     F_ij = max(0, k delta - gamma v_n) n,      F_ji = -F_ij
 
 (repulsive or zero: the clamp of Poschel & Schwager that the paper adopts). No tangential force.
-The same law acts between grains, grains and inclusions, and inclusions. The neighbour loop
-that applies it lives in the step kernel (:func:`warpgran.integrate.step_kernel`).
+The same law acts between grains, grains and inclusions, and inclusions. :func:`neighbour_sum_func`
+builds the loop that applies it to one particle's listed neighbours; the step kernel
+(:func:`warpgran.integrate.step_kernel`) calls it inline, so a step stays one fused launch.
 """
 
 
 from typing import Any
 
 import warp as wp
+
+from .space import minimum_image
 
 
 #: status codes written by kernels into the simulation's status array
@@ -32,6 +36,90 @@ def normal_force(dx: Any, dv: Any, dist: Any, reach: Any, k: Any, gamma: Any):
     vn = wp.dot(dv, n)
     f = wp.max(k * delta - gamma * vn, type(k)(0.0))
     return f * n
+
+
+def neighbour_sum_func(scalar, Params, n_incl: int, track_overlap: bool, gather: int):
+    """The ``@wp.func`` summing :func:`normal_force` over particle i's Verlet-list neighbours.
+
+    ``neighbour_sum(p, count, nbr, x, v, radius, i, g, xi, vi, ri)`` returns ``(f, fg, worst,
+    worst_abs)``: the total contact force on i [m0 sigma_g / tau^2]; its grains' part (only where
+    the scene has inclusions, ``n_incl > 0``, and the neighbour j is a grain of slot g); the largest
+    ``delta - max_overlap reach`` (> 0: an overlap beyond the contact model's bound); and, with
+    ``track_overlap``, the largest overlap delta [sigma_g]. ``Params`` is the step's parameter
+    struct (``L``, ``k``, ``gamma``, ``max_overlap``, ``n``). ``gather = 4`` loads four list slots
+    at a time (their loads independent of each other), adding the terms in list order, so the sum
+    is the same bit for bit as ``gather = 1``.
+    """
+    vec2 = wp.types.vector(2, scalar)
+    vec3 = wp.types.vector(3, scalar)
+
+    @wp.func
+    def pair_term(p: Params, f: vec2, fg: vec2, worst: scalar, worst_abs: scalar, valid: bool, g: int, j: int,
+                  xi: vec3, vi: vec2, ri: scalar, xj: vec3, vj: vec2, rj: scalar):
+        # one listed neighbour j of i: its contact force added to f (and to fg, the grains' part,
+        # when i may be an inclusion), and the overlap bounds updated
+        if valid:
+            dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
+            reach = ri + rj
+            r2 = wp.dot(dx, dx)
+            if r2 < reach * reach:
+                dist = wp.sqrt(r2)
+                fij = normal_force(dx, vi - vj, dist, reach, p.k, p.gamma)
+                f = f + fij
+                if wp.static(n_incl > 0):
+                    if j - g * p.n >= n_incl:
+                        fg = fg + fij
+                worst = wp.max(worst, (reach - dist) - p.max_overlap * reach)  # no division
+                if wp.static(track_overlap):
+                    worst_abs = wp.max(worst_abs, reach - dist)
+        return f, fg, worst, worst_abs
+
+    @wp.func
+    def neighbour_sum(p: Params, count: wp.array(dtype=wp.int32), nbr: wp.array2d(dtype=wp.int32),
+                      x: wp.array(dtype=vec3), v: wp.array(dtype=vec2), radius: wp.array(dtype=scalar),
+                      i: int, g: int, xi: vec3, vi: vec2, ri: scalar):
+        f = vec2(scalar(0.0), scalar(0.0))
+        fg = vec2(scalar(0.0), scalar(0.0))
+        worst = scalar(0.0)  # largest delta - max_overlap reach (> 0: an overlap beyond the bound)
+        worst_abs = scalar(0.0)  # largest delta [sigma_g]
+        nc = wp.min(count[i], nbr.shape[0])
+        if wp.static(gather == 4):
+            # four list slots at a time: their loads do not depend on each other, so a thread
+            # waits for two memory round trips per group instead of three per neighbour; slots
+            # past the end repeat the last one and are masked. The terms are added in list
+            # order, as below: the same sum bit for bit
+            for kk in range(0, nc, 4):
+                k1 = wp.min(kk + 1, nc - 1)
+                k2 = wp.min(kk + 2, nc - 1)
+                k3 = wp.min(kk + 3, nc - 1)
+                j0 = nbr[kk, i]
+                j1 = nbr[k1, i]
+                j2 = nbr[k2, i]
+                j3 = nbr[k3, i]
+                x0 = x[j0]
+                x1 = x[j1]
+                x2 = x[j2]
+                x3 = x[j3]
+                w0 = v[j0]
+                w1 = v[j1]
+                w2 = v[j2]
+                w3 = v[j3]
+                r0 = radius[j0]
+                r1 = radius[j1]
+                r2 = radius[j2]
+                r3 = radius[j3]
+                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, True, g, j0, xi, vi, ri, x0, w0, r0)
+                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, kk + 1 < nc, g, j1, xi, vi, ri, x1, w1, r1)
+                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, kk + 2 < nc, g, j2, xi, vi, ri, x2, w2, r2)
+                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, kk + 3 < nc, g, j3, xi, vi, ri, x3, w3, r3)
+        else:
+            for kk in range(nc):
+                j = nbr[kk, i]
+                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, True, g, j, xi, vi, ri, x[j],
+                                                    v[j], radius[j])
+        return f, fg, worst, worst_abs
+
+    return neighbour_sum
 
 
 def contact_force_np(dx, dv, reach, k, gamma):

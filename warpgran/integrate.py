@@ -37,7 +37,7 @@ import warp as wp
 
 from dataclasses import dataclass
 
-from .contact import STATUS_NONFINITE, STATUS_OVERLAP, STATUS_SKIN, normal_force
+from .contact import STATUS_NONFINITE, STATUS_OVERLAP, STATUS_SKIN, neighbour_sum_func
 from .noise import gaussian_pair_func, philox4x32_10
 from .space import minimum_image, wrap
 
@@ -143,27 +143,7 @@ def step_kernel(scalar, variant: StepVariant):
     vec4 = wp.types.vector(4, scalar)
     gaussian_pair = gaussian_pair_func(scalar)
     StepParams = step_params(scalar)
-
-    @wp.func
-    def pair_term(p: StepParams, f: vec2, fg: vec2, worst: scalar, worst_abs: scalar, valid: bool, g: int, j: int,
-                  xi: vec3, vi: vec2, ri: scalar, xj: vec3, vj: vec2, rj: scalar):
-        # one listed neighbour j of i: its contact force added to f (and to fg, the grains' part,
-        # when i may be an inclusion), and the overlap bounds updated
-        if valid:
-            dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
-            reach = ri + rj
-            r2 = wp.dot(dx, dx)
-            if r2 < reach * reach:
-                dist = wp.sqrt(r2)
-                fij = normal_force(dx, vi - vj, dist, reach, p.k, p.gamma)
-                f = f + fij
-                if wp.static(n_incl > 0):
-                    if j - g * p.n >= n_incl:
-                        fg = fg + fij
-                worst = wp.max(worst, (reach - dist) - p.max_overlap * reach)  # no division
-                if wp.static(V.track_overlap):
-                    worst_abs = wp.max(worst_abs, reach - dist)
-        return f, fg, worst, worst_abs
+    neighbour_sum = neighbour_sum_func(scalar, StepParams, n_incl, V.track_overlap, V.gather)
 
     @wp.func
     def check_skin(p: StepParams, status: wp.array(dtype=wp.int32), x: scalar, y: scalar, xb: vec3, g: int,
@@ -223,47 +203,9 @@ def step_kernel(scalar, variant: StepVariant):
                 return
         ri = radius[i]
 
-        # ---- contacts: gather over this realisation's cells (its own z layer of the grid)
-        f = vec2(scalar(0.0), scalar(0.0))
-        fg = vec2(scalar(0.0), scalar(0.0))
-        worst = scalar(0.0)  # largest delta - max_overlap reach (> 0: an overlap beyond the bound)
-        worst_abs = scalar(0.0)  # largest delta [sigma_g]
-        # the Verlet list of the last rebuild (warpgran.neighbors): grains and inclusions alike
-        nc = wp.min(count[i], nbr.shape[0])
-        if wp.static(V.gather == 4):
-            # four list slots at a time: their loads do not depend on each other, so a thread
-            # waits for two memory round trips per group instead of three per neighbour; slots
-            # past the end repeat the last one and are masked. The terms are added in list
-            # order, as below: the same sum bit for bit
-            for kk in range(0, nc, 4):
-                k1 = wp.min(kk + 1, nc - 1)
-                k2 = wp.min(kk + 2, nc - 1)
-                k3 = wp.min(kk + 3, nc - 1)
-                j0 = nbr[kk, i]
-                j1 = nbr[k1, i]
-                j2 = nbr[k2, i]
-                j3 = nbr[k3, i]
-                x0 = x_in[j0]
-                x1 = x_in[j1]
-                x2 = x_in[j2]
-                x3 = x_in[j3]
-                w0 = v_in[j0]
-                w1 = v_in[j1]
-                w2 = v_in[j2]
-                w3 = v_in[j3]
-                r0 = radius[j0]
-                r1 = radius[j1]
-                r2 = radius[j2]
-                r3 = radius[j3]
-                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, True, g, j0, xi, vi, ri, x0, w0, r0)
-                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, kk + 1 < nc, g, j1, xi, vi, ri, x1, w1, r1)
-                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, kk + 2 < nc, g, j2, xi, vi, ri, x2, w2, r2)
-                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, kk + 3 < nc, g, j3, xi, vi, ri, x3, w3, r3)
-        else:
-            for kk in range(nc):
-                j = nbr[kk, i]
-                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, True, g, j, xi, vi, ri, x_in[j],
-                                                    v_in[j], radius[j])
+        # ---- contacts: the Verlet list of the last rebuild (warpgran.neighbors), grains and
+        # inclusions alike, summed by the contact module's loop (inlined: one fused launch)
+        f, fg, worst, worst_abs = neighbour_sum(p, count, nbr, x_in, v_in, radius, i, g, xi, vi, ri)
         force[i] = f
         if wp.static(n_incl > 0):
             if li < n_incl:
