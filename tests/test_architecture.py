@@ -39,3 +39,9 @@ def test_only_the_scheduler_imports_mpi4py():
 def test_the_simulation_never_imports_mpi_or_plotting():
     mods = _imported_after("import warpgran.simulation, warpgran.observables")
     assert "mpi4py" not in mods and "matplotlib" not in mods
+
+
+def test_analysis_never_imports_plotting():
+    # analysis.paper_numbers computes what plot.render draws: the numbers need no matplotlib
+    mods = _imported_after("import warpgran.analysis")
+    assert "matplotlib" not in mods and "warp" not in mods

@@ -88,16 +88,20 @@ def bed_record(rng, phi):
             "jump_hist_xy": hxy, "jump_hist_abs": ha, "msd": msd}
 
 
-def test_render_writes_every_supported_figure(tmp_path):
-    rng = np.random.default_rng(30)
+def every_family(rng) -> list[dict]:
+    """Records of every figure: free pairs at two A0, fixed pairs at four A0 x three angles x
+    five gaps, a fixed pair and a single inclusion with profiles, bed and jumps at two phi."""
     recs = [free_record(rng, A0) for A0 in (0.75, 1.5)]
     for A0 in (0.25, 0.5, 1.0, 1.5):
         for alpha in (0.0, np.pi / 4, np.pi / 2):
             recs += [fixed_record(rng, "fixed", d, alpha, A0) for d in (0.0, 1.0, 3.0, 3.5, 4.0)]
     recs.append(fixed_record(rng, "fixed", 2.0, 0.0, 1.5, profile=True))
     recs.append(fixed_record(rng, "single", 0.0, 0.0, profile=True))
-    recs += [bed_record(rng, phi) for phi in (0.6, 0.75)]
-    paths = plot.render(recs, tmp_path)
+    return recs + [bed_record(rng, phi) for phi in (0.6, 0.75)]
+
+
+def test_render_writes_every_supported_figure(tmp_path):
+    paths = plot.render(every_family(np.random.default_rng(30)), tmp_path)
     names = {p.name for p in paths}
     for stem in ("fig2_landscape", "fig3_anisotropy", "fig4_radial", "fig5_angular", "fig6_forces",
                  "fig7_long_range", "fig8_9_formation_energy", "fig10_profiles_0", "fig11_kinetic_energies",

@@ -1,8 +1,10 @@
 """From accumulated results to the paper's numbers, each with an uncertainty (numpy and scipy only).
 
 One module per family: ``landscape`` (free pairs), ``forces`` (fixed pairs), ``formation``
-(U(d), T_eff), ``profiles``, ``bed``, ``jumps``, with ``common`` (statistics, config lookups);
-every name is importable from ``warpgran.analysis`` itself.
+(U(d), T_eff), ``profiles``, ``bed``, ``jumps``, with ``common`` (statistics, config lookups), and
+``paper``, whose :func:`paper_numbers` computes every number of the paper's figures and Table I
+from records (what :func:`warpgran.plot.render` draws); every name is importable from
+``warpgran.analysis`` itself.
 
 Input is a mapping of result names to arrays, laid out as :meth:`warpgran.observables.Measurement.results`
 returns them (see :data:`warpgran.schema.REDUCTIONS` and ``docs/observables.md``): "stack"
@@ -31,4 +33,5 @@ from .jumps import jump_distribution, jump_statistics, msd_curve, msd_exponent  
 from .landscape import (_polar_bins, angle_window, coarsen_landscape, conditional_angular,  # noqa: F401
                         contact_density, density_at_angle, display_factor, fold_landscape, inverse_distance_fit,
                         landscape_density, minus_log, radial_density, radial_density_from_landscape)
+from .paper import LANDSCAPE_MIN_COUNTS, b2_threshold, lambda_x, paper_numbers, record_condition, records_of  # noqa: F401
 from .profiles import additivity, fold_outer, profile_excess, profile_strip, surface_distance  # noqa: F401
