@@ -3,7 +3,8 @@
 Every function takes the outputs of analysis functions and returns a
 :class:`matplotlib.figure.Figure` built with matplotlib's object API (no pyplot, no global
 backend switch). Error bars are the analysis' standard errors. :func:`render` goes from raw
-results (one record per condition) to PNG and PDF files of every figure the data supports.
+results (one record per condition) to PNG and PDF files of every figure the data supports:
+:func:`warpgran.analysis.paper_numbers` computes the numbers, render only draws them.
 """
 
 from __future__ import annotations
@@ -24,10 +25,10 @@ from . import io as wio
 log = logging.getLogger("warpgran.ensemble")  # the ensemble's figure logs as the ensemble
 
 SIGMA_I = an.INCLUSION_DIAMETER
-#: mean counts per displayed folded landscape cell (Fig. 3): a 10 % error per cell if the counts
-#: were independent (they are correlated in time, so more), so that its colour scale
-#: (-ln(P/P(inf)) in [-1, 1]) is not filled by shot noise
-LANDSCAPE_MIN_COUNTS = 100.0
+#: Figs. 2-3's display bins: mean counts per folded Fig. 3 cell (:data:`analysis.LANDSCAPE_MIN_COUNTS`)
+LANDSCAPE_MIN_COUNTS = an.LANDSCAPE_MIN_COUNTS
+#: Fig. 7(c)'s B_2(A0) threshold fit, computed in analysis (the name stays here for older scripts)
+b2_threshold = an.b2_threshold
 
 
 def _colors(n):
@@ -383,18 +384,6 @@ def fig_jumps(dists: Sequence[dict], stats: Sequence[dict], labels: Sequence[str
 # ------------------------------------------------------------------ render
 
 
-def _records(results) -> list[dict]:
-    if isinstance(results, Mapping):
-        return [dict(results)]
-    return [dict(r) for r in results]
-
-
-def _cond(rec) -> dict:
-    c = an.condition(rec["config"]) if "config" in rec else {}
-    c.update({k: rec[k] for k in ("L", "phi", "A0", "mode", "d", "alpha") if k in rec})
-    return c
-
-
 def _save(fig: Figure, outdir: Path, name: str, written: list):
     for ext in ("png", "pdf"):
         p = outdir / f"{name}.{ext}"
@@ -402,150 +391,62 @@ def _save(fig: Figure, outdir: Path, name: str, written: list):
         written.append(p)
 
 
-def b2_threshold(cos2_fits: Mapping) -> dict | None:
-    """Fig. 7(d)'s threshold-linear fit of B_2(A0) (:func:`analysis.threshold_linear_fit`) at one
-    phi: the paper's sweep is in A0 at phi = 0.75, and amplitudes of several packings are not one
-    curve. Fits the phi with the most amplitudes (of two with as many, the larger phi) if it has
-    at least 4 (the fit has 3 parameters), else returns None; the result carries that ``phi``. ``cos2_fits`` maps (A0, phi) to
-    :func:`analysis.cos2_fit` results."""
-    by_phi: dict = {}
-    for g in cos2_fits:
-        by_phi.setdefault(g[1], []).append(g)
-    best = sorted(max(by_phi.values(), key=lambda gs: (len(gs), gs[0][1]), default=[]))
-    if len(best) < 4:
-        return None
-    thr = an.threshold_linear_fit([x[0] for x in best], [cos2_fits[x]["B_2"] for x in best],
-                                  [cos2_fits[x]["B_2_err"] for x in best])
-    thr["phi"] = best[0][1]
-    return thr
+def write_teff_table(rows: Sequence[dict], path: Path) -> Path:
+    """Table I as CSV: one line per :func:`analysis.effective_temperature_table` row (alpha empty:
+    the angle average)."""
+    with open(path, "w") as f:
+        f.write("A0,phi,alpha,kT_eff,kT_eff_err,U0,U0_err,chi2,dof\n")
+        for r in rows:
+            a = "" if r["alpha"] is None else f"{r['alpha']:.6g}"
+            f.write(f"{r['A0']:g},{r['phi']:g},{a},{r['kT']:.6g},{r['kT_err']:.3g},{r['U0']:.6g},"
+                    f"{r['U0_err']:.3g},{r['chi2']:.4g},{r['dof']}\n")
+    return path
 
 
 def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> list[Path]:
     """Write PNG and PDF of every paper figure the data supports; return the paths written.
 
-    ``results`` is one record or a list of records, one per condition. A record is a mapping
-    of result names (as :meth:`warpgran.observables.Measurement.results`, "stack" results
-    concatenated over realisations, "sum" results summed) plus ``config``: the run's
-    :class:`~warpgran.config.Config` or its ``to_dict()`` (or the keys ``L``, ``phi``, ``A0``,
-    ``mode``, ``d``, ``alpha`` directly). Figures: free pairs give the landscapes, anisotropy,
-    radial and angular figures; fixed pairs the forces, the long-range fits (several angles),
-    and with free pairs at the same (A0, phi) the formation energies and ``table_teff.csv``
-    (the paper's Table I); profiles give one profile figure per fixed-pair record (with the
-    additivity points when a single-inclusion record of the same A0, phi exists); bed energies
-    the kinetic-energy figure (several phi); jumps the jump figure.
+    ``results`` is one record or a list of records, one per condition (as
+    :func:`warpgran.analysis.paper_numbers` takes them, with ``tail_d_min`` and ``r_star``),
+    whose numbers this draws without computing any. Figures: free pairs give the landscapes,
+    anisotropy, radial and angular figures; fixed pairs the forces, the long-range fits (several
+    angles), and with free pairs at the same (A0, phi) the formation energies and
+    ``table_teff.csv`` (the paper's Table I); profiles give one profile figure per fixed-pair
+    record (with the additivity points when a single-inclusion record of the same A0, phi
+    exists); bed energies the kinetic-energy figure (several phi); jumps the jump figure.
     """
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    recs = [(r, _cond(r)) for r in _records(results)]
+    nums = an.paper_numbers(results, tail_d_min=tail_d_min, r_star=r_star, landscape_min_counts=LANDSCAPE_MIN_COUNTS)
     written: list[Path] = []
-    free = [(r, c) for r, c in recs if "pair_polar" in r]
-    fixed = [(r, c) for r, c in recs if "pair_forces" in r and c.get("mode") == "fixed"]
-    singles = [(r, c) for r, c in recs if "profile" in r and c.get("mode") == "single"]
-
-    if free:
-        labels = [_label((c["A0"], c["phi"])) for _, c in free]
-        # display bins: wide enough that Fig. 3's folded cells (four mirror cells each) hold
-        # LANDSCAPE_MIN_COUNTS counts on average, and Fig. 2's cells a quarter of that (there -ln P
-        # spans several units): at L = 32 and the measured 0.05 sigma_g, fig02's full 6e6 samples
-        # are shown in 0.1 bins, a 2.6e5-sample reduced run in 0.4 bins
-        hists = [an.coarsen_landscape(r["pair_landscape"],
-                                      an.display_factor(r["pair_landscape"], LANDSCAPE_MIN_COUNTS / 4)) for r, _ in free]
-        dens = [an.landscape_density(h, c["L"]) for h, (_, c) in zip(hists, free)]
-        _save(fig_landscape(dens, [f"{lab}, bin {d['bin']:.2g}" for lab, d in zip(labels, dens)]), outdir,
-              "fig2_landscape", written)
-        rads = [an.radial_density(r["pair_polar"], c["L"]) for r, c in free]
-        fits = []
-        for rad, (_, c) in zip(rads, free):
-            dmax = c["L"] / 2 - SIGMA_I - 0.5
-            try:
-                fits.append(an.inverse_distance_fit(rad, d_min=min(tail_d_min, 0.5 * dmax), d_max=dmax))
-            except (ValueError, np.linalg.LinAlgError):  # too few samples for a tail: ideal-gas reference
-                P0 = 1.0 / c["L"] ** 2
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    fits.append({"d": rad["d"], "a": np.nan, "a_err": np.nan, "P_inf": P0, "range": (np.inf, None),
-                                 "minus_log_ratio": an.minus_log(rad["P"]) + np.log(P0),
-                                 "minus_log_ratio_err": rad["P_err"] / rad["P"]})
-        _save(fig_radial(fits, labels), outdir, "fig4_radial", written)
-        k = int(np.argmax([c["phi"] * 10 + c["A0"] for _, c in free]))
-        h = hists[k]  # Fig. 2's display bins
-        folded = an.fold_landscape(h)
-        bw = free[k][1]["L"] / h.shape[0]
-        Pf = folded / (folded.sum() * 4 * bw * bw)
-        _save(fig_anisotropy(Pf, bw, fits[k]["P_inf"], f"{labels[k]}, bin {bw:.2g}"), outdir, "fig3_anisotropy",
-              written)
-        angs = [an.conditional_angular(r["pair_polar"], c["L"], r_star=r_star) for r, c in free]
-        _save(fig_angular(angs, labels), outdir, "fig5_angular", written)
-
-    if fixed:
-        curves = an.force_curves([{**r, **{k: c[k] for k in ("d", "alpha", "A0", "phi")}} for r, c in fixed])
-        _save(fig_forces(curves), outdir, "fig6_forces", written)
-        tail = {}
-        for key, cur in curves.items():
-            if np.sum(cur["d"] >= tail_d_min) >= 2:
-                tail[key] = an.inverse_square_fit(cur["d"], cur["F_r"], cur["F_r_err"], tail_d_min)
-        cos2 = {}
-        for g in sorted({k[:2] for k in tail}):
-            ks = [k for k in tail if k[:2] == g]
-            if len(ks) >= 3:
-                cos2[g] = an.cos2_fit([k[2] for k in ks], [tail[k]["F_2"] for k in ks], [tail[k]["F_2_err"] for k in ks])
-        thr = b2_threshold(cos2)
-        if tail:
-            _save(fig_long_range(curves, tail, cos2, thr), outdir, "fig7_long_range", written)
-        lands = {(c["A0"], c["phi"]): {"pair_polar": r["pair_polar"], "L": c["L"]} for r, c in free}
-        if lands and any(k[:2] in lands for k in curves):
-            try:
-                rows = an.effective_temperature_table({k: v for k, v in curves.items() if k[:2] in lands and k in tail},
-                                                      lands, tail_d_min)
-            except (ValueError, np.linalg.LinAlgError) as e:  # a landscape too sparse at the fixed-pair gaps
-                import warnings
-
-                warnings.warn(f"no formation-energy figure or T_eff table: {e.__class__.__name__}: {e} "
-                              f"(too few free-pair samples at the fixed-pair gaps?)", stacklevel=2)
-                rows = []
-            if rows:
-                _save(fig_formation_energy(rows), outdir, "fig8_9_formation_energy", written)
-                p = outdir / "table_teff.csv"
-                with open(p, "w") as f:
-                    f.write("A0,phi,alpha,kT_eff,kT_eff_err,U0,U0_err,chi2,dof\n")
-                    for r in rows:
-                        a = "" if r["alpha"] is None else f"{r['alpha']:.6g}"
-                        f.write(f"{r['A0']:g},{r['phi']:g},{a},{r['kT']:.6g},{r['kT_err']:.3g},{r['U0']:.6g},"
-                                f"{r['U0_err']:.3g},{r['chi2']:.4g},{r['dof']}\n")
-                written.append(p)
-
-    bulk_of = {}
-    for r, c in recs:
-        if "bed_energies" in r:
-            bulk_of[id(r)] = an.bed_energy_stats(r["bed_energies"])
-    for i, (r, c) in enumerate([x for x in fixed if "profile" in x[0]]):
-        b = bulk_of[id(r)]
-        strip = an.profile_strip(r["profile"], r["profile_samples"], c["L"])
-        ex = an.profile_excess(strip, {"e_k": b["e_k"], "t_k": b["t_k"], "phi": c.get("phi")}, c["d"])
-        add = None
-        # the single-inclusion profile along the same axis (same alpha) when there is one
-        same = [x for x in singles if (x[1]["A0"], x[1]["phi"]) == (c["A0"], c["phi"])]
-        same.sort(key=lambda x: x[1].get("alpha") != c.get("alpha"))
-        for rs, cs in same[:1]:
-            bs = bulk_of[id(rs)]
-            st1 = an.profile_strip(rs["profile"], rs["profile_samples"], cs["L"])
-            ex1 = an.profile_excess(st1, {"e_k": bs["e_k"], "t_k": bs["t_k"], "phi": cs.get("phi")}, None)
-            hh = ex["h"][np.isfinite(ex["h"]) & (ex["h"] < 0)]
-            add = {k: (hh, *an.additivity(ex1, k, c["d"], hh)) for k in ("delta_e_k", "delta_t_k", "delta_phi")}
-        title = _label((c["A0"], c["phi"], c["alpha"])) + f", $d$ = {c['d']:g}"
-        _save(fig_profiles(ex, add, title), outdir, f"fig10_profiles_{i}", written)
-
-    pts = [{"phi": c["phi"], "A0": c["A0"], "Lambda_x": _lambda_x(r), **bulk_of[id(r)]}
-           for r, c in recs if id(r) in bulk_of and c.get("mode", "none") == "none"]
-    if len({p["phi"] for p in pts}) >= 2:
-        _save(fig_kinetic_energies(pts), outdir, "fig11_kinetic_energies", written)
-
-    jumps = [(r, c) for r, c in recs if "jump_moments" in r]
-    if jumps:
-        bins = [an.config_value(r["config"], "measure.jump_bin") if "config" in r else r["jump_bin"] for r, _ in jumps]
-        dists = [an.jump_distribution(r["jump_hist_xy"], r["jump_hist_abs"], b) for (r, _), b in zip(jumps, bins)]
-        stats = [an.jump_statistics(r["jump_moments"]) for r, _ in jumps]
-        msds = [an.msd_curve(r["msd"]) for r, _ in jumps]
-        _save(fig_jumps(dists, stats, [_label((c["A0"], c["phi"])) for _, c in jumps], msds), outdir,
+    if "free" in nums:
+        fr = nums["free"]
+        labels = [_label(k) for k in fr["keys"]]
+        bins = [f"{lab}, bin {d['bin']:.2g}" for lab, d in zip(labels, fr["landscapes"])]
+        _save(fig_landscape(fr["landscapes"], bins), outdir, "fig2_landscape", written)
+        _save(fig_radial(fr["radial_fits"], labels), outdir, "fig4_radial", written)
+        a = fr["anisotropy"]
+        _save(fig_anisotropy(a["P"], a["bin"], a["P_inf"], f"{labels[a['index']]}, bin {a['bin']:.2g}"), outdir,
+              "fig3_anisotropy", written)
+        _save(fig_angular(fr["angular"], labels), outdir, "fig5_angular", written)
+    if "fixed" in nums:
+        fx = nums["fixed"]
+        _save(fig_forces(fx["curves"]), outdir, "fig6_forces", written)
+        if fx["tail_fits"]:
+            _save(fig_long_range(fx["curves"], fx["tail_fits"], fx["cos2_fits"], fx["threshold"]), outdir,
+                  "fig7_long_range", written)
+        if fx["teff_rows"]:
+            _save(fig_formation_energy(fx["teff_rows"]), outdir, "fig8_9_formation_energy", written)
+            written.append(write_teff_table(fx["teff_rows"], outdir / "table_teff.csv"))
+    for i, p in enumerate(nums.get("profiles", [])):
+        A0, phi, alpha, d = p["key"]
+        _save(fig_profiles(p["excess"], p["additivity"], _label((A0, phi, alpha)) + f", $d$ = {d:g}"), outdir,
+              f"fig10_profiles_{i}", written)
+    if "bed" in nums:
+        _save(fig_kinetic_energies(nums["bed"]), outdir, "fig11_kinetic_energies", written)
+    if "jumps" in nums:
+        j = nums["jumps"]
+        _save(fig_jumps(j["distributions"], j["statistics"], [_label(k) for k in j["keys"]], j["msd"]), outdir,
               "fig12_jumps", written)
     return written
 
@@ -572,13 +473,6 @@ def read_records(*paths) -> list[dict]:
         for p in range(n):
             out.append({**wio.read_observables(path, p), "config": wio.read_point_config(path, p)})
     return out
-
-
-def _lambda_x(rec) -> float:
-    try:
-        return float(an.config_value(rec["config"], "noise.Lambda_x"))
-    except (KeyError, AttributeError, TypeError):
-        return 1.0
 
 
 # ------------------------------------------------------------------ the ensemble's figure
