@@ -123,16 +123,56 @@ def step_params(scalar):
 
 
 @functools.lru_cache(maxsize=None)
+def step_buffers(scalar):
+    """The ``@wp.struct``s of arrays the step kernel reads and writes, for floating type ``scalar``.
+
+    ``StepState``: one of the two alternating state buffers (the step index ``clock[0]``,
+    positions ``x`` [sigma_g] with the realisation's grid layer in z, velocities ``v``
+    [sigma_g/tau]). ``VerletList``: one neighbour-list buffer (the particles in the grid's cell
+    order of its rebuild, the neighbour counts and indices, and the positions it was built from,
+    the skin check's reference). ``StepRecord``: what a step writes besides the state (contact
+    forces, the grains' forces on the inclusions, periodic image counts, the relaxation's largest
+    overlap per realisation, the fault word). One class per ``scalar``, shared by the kernels
+    and :class:`warpgran.simulation.Simulation`.
+    """
+    vec2 = wp.types.vector(2, scalar)
+    vec3 = wp.types.vector(3, scalar)
+
+    @wp.struct
+    class StepState:
+        clock: wp.array(dtype=wp.int64)
+        x: wp.array(dtype=vec3)
+        v: wp.array(dtype=vec2)
+
+    @wp.struct
+    class VerletList:
+        order: wp.array(dtype=wp.int32)
+        count: wp.array(dtype=wp.int32)
+        nbr: wp.array2d(dtype=wp.int32)
+        x_ref: wp.array(dtype=vec3)
+
+    @wp.struct
+    class StepRecord:
+        force: wp.array(dtype=vec2)
+        force_grains_on_incl: wp.array2d(dtype=vec2)
+        image: wp.array(dtype=wp.vec2i)
+        overlap_max: wp.array(dtype=scalar)
+        status: wp.array(dtype=wp.int32)
+
+    return StepState, VerletList, StepRecord
+
+
+@functools.lru_cache(maxsize=None)
 def step_kernel(scalar, variant: StepVariant):
     """Build the fused step kernel for floating type ``scalar``: contacts, then the integrator.
 
-    One thread per particle, in the grid's cell order of the last rebuild (``order``, written by
-    the list builder): it gathers the contact forces of its
-    Verlet-list neighbours (``count``, ``nbr``: :func:`warpgran.neighbors.neighbor_list_kernel`)
-    from the state buffers ``(x_in, v_in)`` at step n and writes particle i's state at
-    step n + 1 into ``(x_out, v_out)``. Reading one buffer and writing the other makes the fusion
-    race-free, so a whole step is one launch. The step index is read from ``clock_in`` and
-    ``clock_in + 1`` written to ``clock_out`` (the simulation alternates both pairs). With
+    One thread per particle, in the grid's cell order of the last rebuild (``lst.order``, written
+    by the list builder): it gathers the contact forces of its Verlet-list neighbours
+    (``lst.count``, ``lst.nbr``: :func:`warpgran.neighbors.neighbor_list_kernel`) from the state
+    buffer ``s_in`` at step n and writes particle i's state at step n + 1 into ``s_out``
+    (:func:`step_buffers`). Reading one buffer and writing the other makes the fusion race-free,
+    so a whole step is one launch. The step index is read from ``s_in.clock`` and
+    ``s_in.clock + 1`` written to ``s_out.clock`` (the simulation alternates both). With
     ``snap != 0`` it also copies x(n) into ``x_snap``, for a list built beside the next steps.
     Returns ``(StepParams, kernel)``.
     """
@@ -144,6 +184,7 @@ def step_kernel(scalar, variant: StepVariant):
     gaussian_pair = gaussian_pair_func(scalar)
     StepParams = step_params(scalar)
     neighbour_sum = neighbour_sum_func(scalar, StepParams, n_incl, V.track_overlap, V.gather)
+    StepState, VerletList, StepRecord = step_buffers(scalar)
 
     @wp.func
     def check_skin(p: StepParams, status: wp.array(dtype=wp.int32), x: scalar, y: scalar, xb: vec3, g: int,
@@ -156,67 +197,56 @@ def step_kernel(scalar, variant: StepVariant):
     @wp.kernel(enable_backward=False, module="unique")
     def step(
         p: StepParams,
-        order: wp.array(dtype=wp.int32),
-        count: wp.array(dtype=wp.int32),
-        nbr: wp.array2d(dtype=wp.int32),
-        clock_in: wp.array(dtype=wp.int64),
+        lst: VerletList,
+        s_in: StepState,
         keys: wp.array(dtype=wp.vec2ui),
         consts: wp.array(dtype=vec4),
         radius: wp.array(dtype=scalar),
-        x_in: wp.array(dtype=vec3),
-        v_in: wp.array(dtype=vec2),
-        x_build: wp.array(dtype=vec3),
         frozen: wp.array(dtype=wp.int32),
         snap: int,
         # outputs
-        clock_out: wp.array(dtype=wp.int64),
-        x_out: wp.array(dtype=vec3),
-        v_out: wp.array(dtype=vec2),
-        force: wp.array(dtype=vec2),
-        force_grains_on_incl: wp.array2d(dtype=vec2),
-        image: wp.array(dtype=wp.vec2i),
-        overlap_max: wp.array(dtype=scalar),
-        status: wp.array(dtype=wp.int32),
+        s_out: StepState,
+        rec: StepRecord,
         x_snap: wp.array(dtype=vec3),
     ):
         tid = wp.tid()
-        step_n = clock_in[0]
+        step_n = s_in.clock[0]
         if wp.static(V.integrate):
             if tid == 0:
-                clock_out[0] = step_n + wp.int64(1)
-        i = order[tid]
+                s_out.clock[0] = step_n + wp.int64(1)
+        i = lst.order[tid]
         g = i // p.n
         li = i - g * p.n
-        xi = x_in[i]
-        vi = v_in[i]
+        xi = s_in.x[i]
+        vi = s_in.v[i]
         if snap != 0:
             # the positions of step n for a neighbour list built beside the next steps (the
             # simulation's overlapped rebuild): this step's input buffer is overwritten at n + 1
             x_snap[i] = xi
             # the first step of a half also checks its input against its own list's reference:
             # the previous step checked x(n) only against the previous list's
-            check_skin(p, status, xi[0], xi[1], x_build[i], g, li, step_n)
+            check_skin(p, rec.status, xi[0], xi[1], lst.x_ref[i], g, li, step_n)
         if wp.static(V.freezable):
             if frozen[g] != 0:
-                x_out[i] = xi
-                v_out[i] = vi
+                s_out.x[i] = xi
+                s_out.v[i] = vi
                 return
         ri = radius[i]
 
         # ---- contacts: the Verlet list of the last rebuild (warpgran.neighbors), grains and
         # inclusions alike, summed by the contact module's loop (inlined: one fused launch)
-        f, fg, worst, worst_abs = neighbour_sum(p, count, nbr, x_in, v_in, radius, i, g, xi, vi, ri)
-        force[i] = f
+        f, fg, worst, worst_abs = neighbour_sum(p, lst.count, lst.nbr, s_in.x, s_in.v, radius, i, g, xi, vi, ri)
+        rec.force[i] = f
         if wp.static(n_incl > 0):
             if li < n_incl:
                 # row step % rows: a ring of the last rows steps, read once per chunk by the
                 # pair-force accumulator instead of a launch of its own every step
-                force_grains_on_incl[int(step_n % wp.int64(force_grains_on_incl.shape[0])), g * n_incl + li] = fg
+                rec.force_grains_on_incl[int(step_n % wp.int64(rec.force_grains_on_incl.shape[0])), g * n_incl + li] = fg
         if wp.static(V.track_overlap):
-            wp.atomic_max(overlap_max, g, worst_abs)
+            wp.atomic_max(rec.overlap_max, g, worst_abs)
         if wp.static(not V.track_overlap):
             if worst > scalar(0.0):
-                _flag(status, STATUS_OVERLAP, g, li, step_n)
+                _flag(rec.status, STATUS_OVERLAP, g, li, step_n)
         if wp.static(not V.integrate):
             return
 
@@ -247,10 +277,10 @@ def step_kernel(scalar, variant: StepVariant):
                 if is_pinned:
                     vn = vec2(scalar(0.0), scalar(0.0))
         if not (wp.isfinite(vn[0]) and wp.isfinite(vn[1])):
-            _flag(status, STATUS_NONFINITE, g, li, step_n)
-        v_out[i] = vn
+            _flag(rec.status, STATUS_NONFINITE, g, li, step_n)
+        s_out.v[i] = vn
         if is_pinned:
-            x_out[i] = xi
+            s_out.x[i] = xi
         else:
             dxy = p.drift_old * vi + p.drift_new * vn
             ux = xi[0] + dxy[0]
@@ -259,10 +289,10 @@ def step_kernel(scalar, variant: StepVariant):
             ny = wrap(uy, p.L)
             if wp.static(V.track_images):
                 if ux != nx or uy != ny:  # a crossing (rare): read and write the counter only then
-                    im = image[i]
-                    image[i] = wp.vec2i(im[0] + int(wp.round((ux - nx) / p.L)), im[1] + int(wp.round((uy - ny) / p.L)))
-            x_out[i] = vec3(nx, ny, xi[2])  # z carries the realisation's grid layer
-            check_skin(p, status, nx, ny, x_build[i], g, li, step_n)
+                    im = rec.image[i]
+                    rec.image[i] = wp.vec2i(im[0] + int(wp.round((ux - nx) / p.L)), im[1] + int(wp.round((uy - ny) / p.L)))
+            s_out.x[i] = vec3(nx, ny, xi[2])  # z carries the realisation's grid layer
+            check_skin(p, rec.status, nx, ny, lst.x_ref[i], g, li, step_n)
 
     return StepParams, step
 

@@ -28,7 +28,7 @@ import warp as wp
 
 from . import faults, relaxation
 from .config import OMEGA, SLOT_KEYS, Config
-from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_kernel
+from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_buffers, step_kernel
 from .neighbors import (grid_dim, layer_z, layers_per_realisation, max_neighbors, neighbor_list_kernel,
                         rebuild_interval)
 from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
@@ -211,6 +211,20 @@ class Simulation:
                 nbr=wp.zeros((max_neighbors(cfg), R * n), dtype=wp.int32, device=dev),
                 order=wp.array(np.arange(R * n, dtype=np.int32), dtype=wp.int32, device=dev)))
         self.x_build, self.nbr_count, self.nbr = (self._lists[0][k] for k in ("x_ref", "count", "nbr"))
+        # the step kernel's records of these arrays (warpgran.integrate.step_buffers): the two
+        # state buffers and the list buffers are fixed for the simulation's life
+        StepState, VerletList, _ = step_buffers(self.scalar)
+        self._states = []
+        for k in range(2):
+            st = StepState()
+            st.clock, st.x, st.v = self._clocks[k], self._xbuf[k], self._vbuf[k]
+            self._states.append(st)
+        self._list_records = []
+        for lst in self._lists:
+            vl = VerletList()
+            vl.order, vl.count, vl.nbr, vl.x_ref = lst["order"], lst["count"], lst["nbr"], lst["x_ref"]
+            self._list_records.append(vl)
+        self._record = None  # StepRecord, made at the first step (keep_inclusion_force_history resizes)
         self._foreign = wp.zeros(R * n, dtype=wp.int32, device=dev)
         self._list_kernel = neighbor_list_kernel(self.scalar)
         self._side = wp.Stream(dev) if self._overlap and wp.get_device(dev).is_cuda else None
@@ -312,18 +326,22 @@ class Simulation:
         wp.copy(self.x_build, self.x)
         self._build_lists(0)
 
+    def _step_record(self):
+        if self._record is None:
+            rec = step_buffers(self.scalar)[2]()
+            rec.force, rec.force_grains_on_incl, rec.image = self.force, self.force_grains_on_incl, self.image
+            rec.overlap_max, rec.status = self.overlap_max, self.status
+            self._record = rec
+        return self._record
+
     def _launch_dynamics(self, mode: str, cur: int, nxt: int, b: int = 0, snap: int = -1):
         # one step kernel: state cur -> nxt with list buffer b; snap >= 0: x(n) into buffer snap
         consts = self._relax_consts if mode == "quench" else self.consts
-        p = self._params[mode]
-        lst = self._lists[b]
         wp.launch(self._kernels[mode], dim=self.R * self.n, device=self.device,
-                  inputs=[p, lst["order"], lst["count"], lst["nbr"], self._clocks[cur], self.keys,
-                          consts, self.radius,
-                          self._xbuf[cur], self._vbuf[cur], lst["x_ref"], self.frozen, int(snap >= 0)],
-                  outputs=[self._clocks[nxt], self._xbuf[nxt], self._vbuf[nxt], self.force,
-                           self.force_grains_on_incl, self.image, self.overlap_max, self.status,
-                           self._lists[snap]["x_ref"] if snap >= 0 else lst["x_ref"]])
+                  inputs=[self._params[mode], self._list_records[b], self._states[cur], self.keys, consts,
+                          self.radius, self.frozen, int(snap >= 0)],
+                  outputs=[self._states[nxt], self._step_record(),
+                           self._lists[snap]["x_ref"] if snap >= 0 else self._lists[b]["x_ref"]])
 
     def _launch_step(self, mode: str = "run", b: int = 0, snap: int = -1):
         cur, nxt = self._cur, 1 - self._cur
@@ -531,6 +549,7 @@ class Simulation:
         if self.force_grains_on_incl.shape[0] != rows:
             self.force_grains_on_incl = wp.zeros((rows, self.force_grains_on_incl.shape[1]), dtype=self._vec2,
                                                  device=self.device)
+            self._record = None  # the step kernel's record names the old array
             self.invalidate_graph()
 
     def set_state(self, x: np.ndarray | None = None, v: np.ndarray | None = None):
