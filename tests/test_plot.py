@@ -1,6 +1,9 @@
 """Figures from synthetic results and from a tiny real measurement: every figure renders to PNG and PDF."""
 
+import csv
+
 import numpy as np
+import pytest
 from matplotlib.figure import Figure
 
 import warpgran as wg
@@ -109,6 +112,25 @@ def test_render_writes_every_supported_figure(tmp_path):
     assert table[0].startswith("A0,phi,alpha,kT_eff")
     # one row per alpha at the one A0 (1.5) that has both fixed and free pairs, plus the angle average
     assert len(table) - 1 == 3 + 1
+    # the numbers are analysis.effective_temperature_table's on the same records (render's default
+    # tail_d_min = 3; every curve here reaches d = 3, 3.5, 4), printed to the CSV's digits: a value
+    # written with .Ng is off by at most half a unit in its N-th significant digit, 5 x 10^-N relative
+    fixed = [r for r in recs if an.condition(r["config"])["mode"] == "fixed"]
+    lands = {(c["A0"], c["phi"]): {"pair_polar": r["pair_polar"], "L": c["L"]}
+             for r in recs if "pair_polar" in r for c in [an.condition(r["config"])]}
+    curves = {k: v for k, v in an.force_curves(fixed).items() if k[:2] in lands}
+    rows = an.effective_temperature_table(curves, lands, 3.0)
+    assert len(rows) == 4 and [r["alpha"] for r in rows].count(None) == 1
+    for r, line in zip(rows, csv.DictReader(table)):
+        assert float(line["A0"]) == r["A0"] == 1.5 and float(line["phi"]) == r["phi"] == 0.75
+        if r["alpha"] is None:
+            assert line["alpha"] == ""
+        else:
+            assert float(line["alpha"]) == pytest.approx(r["alpha"], rel=5e-6)
+        for col, key, rel in (("kT_eff", "kT", 5e-6), ("kT_eff_err", "kT_err", 5e-3), ("U0", "U0", 5e-6),
+                              ("U0_err", "U0_err", 5e-3), ("chi2", "chi2", 5e-4)):
+            assert np.isfinite(r[key]) and float(line[col]) == pytest.approx(r[key], rel=rel), (col, r[key], line)
+        assert int(line["dof"]) == r["dof"]
 
 
 def test_each_figure_function_returns_a_figure():
@@ -124,8 +146,19 @@ def test_each_figure_function_returns_a_figure():
     assert isinstance(plot.fig_anisotropy(f / f.sum(), L / rec["pair_landscape"].shape[0], fit["P_inf"]), Figure)
 
 
-def test_render_from_a_real_measurement(tmp_path):
-    """Results straight from Measurement.results() (plus config) render without reshaping."""
+def _errorbars(ax):
+    """(x, y, half-height of each bar) of every errorbar call on ``ax``, in drawing order."""
+    out = []
+    for cont in ax.containers:
+        line, _, bars = cont.lines
+        seg = np.array(bars[0].get_segments())  # one vertical segment [(x, y - e), (x, y + e)] per point
+        out.append((np.asarray(line.get_xdata()), np.asarray(line.get_ydata()), (seg[:, 1, 1] - seg[:, 0, 1]) / 2))
+    return out
+
+
+def test_render_from_a_real_measurement(tmp_path, monkeypatch):
+    """Results straight from Measurement.results() (plus config) render without reshaping, and the
+    figures draw the analysis functions' numbers of those results."""
     base = {"box.L": 8.0, "grains.phi": 0.3, "run.dt": 5e-4, "run.cycles": 3, "run.transient_cycles": 1,
             "run.device": "cpu", "inclusions.d_min": 1.0, "inclusions.d_max": 2.0, "measure.landscape_bin": 0.25}
     recs = []
@@ -133,9 +166,32 @@ def test_render_from_a_real_measurement(tmp_path):
         cfg = wg.load_config(None, overrides={**base, "inclusions.mode": mode})
         m = Measurement(cfg, [0, 1], device="cpu").advance()
         recs.append({**m.results(), "config": cfg})
+    figs, save = {}, plot._save
+    monkeypatch.setattr(plot, "_save", lambda fig, outdir, name, written: (figs.setdefault(name, fig),
+                                                                           save(fig, outdir, name, written)))
     paths = plot.render(recs, tmp_path)
     names = {p.name for p in paths}
     assert {"fig2_landscape.png", "fig6_forces.png", "fig10_profiles_0.png", "fig12_jumps.png"} <= names
+    # Fig. 6 draws analysis.force_curves of the fixed pair: F_r (top), F_t (bottom) and their errors.
+    # The points are the curve's own floats (equal bits); a bar's half-height is (y + e - (y - e)) / 2,
+    # off by a rounding of y (|F| <~ 1e3 here) per end: 1e-9 absolute is far above it
+    ((key, cur),) = an.force_curves([recs[1]]).items()
+    assert key == (1.5, 0.3, 0.0)
+    axes = figs["fig6_forces"].axes
+    for ax, q in ((axes[0], "F_r"), (axes[1], "F_t")):
+        ((x, y, e),) = _errorbars(ax)
+        assert np.array_equal(x, cur["d"]) and np.array_equal(y, cur[q]) and np.all(np.isfinite(y))
+        np.testing.assert_allclose(e, cur[q + "_err"], rtol=0, atol=1e-9)
+    # Fig. 12 draws analysis.jump_distribution of each record with jumps, one condition per colour
+    jumps = [r for r in recs if "jump_moments" in r]
+    axes = figs["fig12_jumps"].axes
+    assert jumps and len(_errorbars(axes[0])) == len(jumps)
+    for k, r in enumerate(jumps):
+        dist = an.jump_distribution(r["jump_hist_xy"], r["jump_hist_abs"], r["config"].measure.jump_bin)
+        for a in range(2):
+            x, y, _ = _errorbars(axes[a])[k]
+            seen = dist["P_xy"][a] > 0
+            assert seen.any() and np.array_equal(x, dist["centres"][seen]) and np.array_equal(y, dist["P_xy"][a][seen])
 
 
 def test_jump_figure_of_a_whole_sweep_saves():
