@@ -76,11 +76,28 @@ def test_info_lists_units_ranges_and_meanings(capsys):
     assert cli.main(["info", "--set", "box.L=-1"]) == 2
 
 
-def test_plot_renders_every_figure_of_the_result(result, tmp_path, capsys):
+def test_plot_renders_every_figure_of_the_result(result, tmp_path, capsys, monkeypatch):
+    import numpy as np
+
+    from test_plot import _errorbars
+    from warpgran import analysis as an
+    from warpgran import plot
+
     path, _ = result
+    figs, save = {}, plot._save
+    monkeypatch.setattr(plot, "_save", lambda fig, outdir, name, written: (figs.setdefault(name, fig),
+                                                                           save(fig, outdir, name, written)))
     assert cli.main(["plot", str(path), "--out", str(tmp_path)]) == 0
     names = {p.name for p in tmp_path.iterdir()}
     assert {"fig6_forces.png", "r_forces.png"} <= names and any(n.startswith("fig10_profiles") for n in names)
+    # Fig. 6 is the file's fixed-pair curve through analysis.force_curves (the points equal bits;
+    # the bars' half-heights within a rounding of |F| <~ 1e3 per end, far below 1e-9)
+    ((key, cur),) = an.force_curves(plot.read_records(path)).items()
+    assert key[2] == 0.0 and cur["d"].tolist() == [0.5, 1.0]  # tiny_toml's sweep of inclusions.d
+    for ax, q in zip(figs["fig6_forces"].axes[:2], ("F_r", "F_t")):
+        ((x, y, e),) = _errorbars(ax)
+        assert np.array_equal(x, cur["d"]) and np.array_equal(y, cur[q]) and np.all(np.isfinite(y))
+        np.testing.assert_allclose(e, cur[q + "_err"], rtol=0, atol=1e-9)
     assert cli.main(["plot", str(tmp_path / "missing.h5")]) == 2
 
 
