@@ -28,6 +28,15 @@ def test_landscape_panels_share_one_colour_bar():
     meshes = [ax.collections[0] for ax in fig.axes[:2]]
     assert len(fig.axes) == 3  # two panels and one colour bar
     assert meshes[0].get_clim() == meshes[1].get_clim()
+    # each panel draws -ln P of its own density within |r_x|, |r_y| <= 5 (rows r_y), and the one
+    # scale spans the finite values of both panels: the same floats, compared bitwise
+    shown = []
+    for mesh, d in zip(meshes, dens):
+        m = np.abs(d["centres"]) <= 5.0
+        F = an.minus_log(d["P"][np.ix_(m, m)]).T
+        assert np.array_equal(np.ma.filled(mesh.get_array(), np.nan).reshape(F.shape), F, equal_nan=True)
+        shown.append(F[np.isfinite(F)])
+    assert meshes[0].get_clim() == (min(f.min() for f in shown), max(f.max() for f in shown))
 
 
 def test_force_figure_caption_and_angle_unit():
