@@ -54,6 +54,32 @@ def test_verdict_of_a_tiny_campaign(tiny_campaign, tmp_path, capsys):
     rows = c["alpha"][0]["F_r_by_d"]
     assert len(rows) == 29 and rows[0][0] == 3.0 and rows[-1][0] == 10.0 and all(r[2] > 0 for r in rows)
     assert "B_2 = " in capsys.readouterr().out
+    # the numbers: every angle's (d, F_r, F_r_err) rows are analysis.pair_force_stats of each point's
+    # realisations, and B_2, B_0 and the angles' F_2 are long_range.condition_summary of those curves:
+    # the same rows through the same functions, and JSON writes doubles with repr, so equal bits
+    from warpgran import analysis as an
+    from warpgran import long_range as lr
+    from warpgran import plot
+
+    curves: dict = {}
+    for r in plot.read_records(str(out)):
+        inc = r["config"]["inclusions"]
+        st = an.pair_force_stats(r["pair_forces"], r["pair_force_blocks"])
+        cur = curves.setdefault(float(inc["alpha"]), {"d": [], "F_r": [], "F_r_err": []})
+        for k, v in (("d", float(inc["d"])), ("F_r", st["F_r"]), ("F_r_err", st["F_r_err"])):
+            cur[k].append(v)
+    for cur in curves.values():
+        o = np.argsort(cur["d"])
+        cur.update({k: np.asarray(v)[o] for k, v in cur.items()})
+    for a in c["alpha"]:
+        cur = curves[a["alpha"]]
+        assert a["F_r_by_d"] == np.stack([cur["d"], cur["F_r"], cur["F_r_err"]], axis=1).tolist()
+    s = lr.condition_summary(curves)
+    for k in ("B_2", "B_2_err", "B_0", "B_0_err", "chi2", "B_2_err_scaled", "along_minus_across"):
+        assert c[k] == s[k], k
+    for a in c["alpha"]:
+        assert (a["F_2"], a["F_2_err"], a["F_r_tail"]) == tuple(s["alpha"][a["alpha"]][k]
+                                                                for k in ("F_2", "F_2_err", "F_r_tail"))
     # the archive keeps what the verdict reads: the verdict from it is the same, number for number
     arc, js2 = tmp_path / "a.h5", tmp_path / "v2.json"
     assert verdict.main([str(out), "--archive", str(arc)]) == 0
