@@ -209,6 +209,34 @@ def test_pair_report_reads_the_tiny_table1_runs(runner, tmp_path, capsys):
     for f in j["free"]:
         assert np.isfinite(f["contact"][0]) and len(f["P_lt_first_last"]) == 4
     assert "Table I" in capsys.readouterr().out
+    # the numbers are the analysis functions' on the same records: JSON writes doubles with repr,
+    # so they read back as the same bits (NaN is written as null)
+    from warpgran import analysis as an
+
+    def same(a, b):
+        return (a is None and not np.isfinite(b)) or a == b
+
+    free_recs = plot.read_records(str(free))
+    for f, r in zip(j["free"], free_recs, strict=True):
+        pol, L = r["pair_polar"], float(r["config"]["box"]["L"])
+        ang = an.conditional_angular(pol, L, r_star=mod.R_STAR)
+        assert f["samples"] == int(pol.sum()) and f["realisations"] == pol.shape[0]
+        assert all(same(a, b) for a, b in zip(f["P_lt_first_last"], (ang["P_lt"][0], ang["P_lt_err"][0],
+                                                                      ang["P_lt"][-1], ang["P_lt_err"][-1])))
+    fc = an.force_curves(plot.read_records(str(fixed)))
+    assert len(fc) == len(j["fixed"])
+    for (A0, phi, alpha), c in fc.items():
+        row = j["fixed"][f"{A0:g},{phi:g},{alpha:.4f}"]
+        for q in ("d", "F_r", "F_r_err", "F_t", "F_t_err"):
+            assert all(same(a, b) for a, b in zip(row[q], c[q], strict=True)), q
+    lands = {(float(r["config"]["drive"]["A0"]), float(r["config"]["grains"]["phi"])):
+             {"pair_polar": r["pair_polar"], "L": float(r["config"]["box"]["L"])} for r in free_recs}
+    table = an.effective_temperature_table({k: v for k, v in fc.items() if k[:2] in lands}, lands, tail_d_min)
+    assert len(table) == len(j["table1"])
+    for got, ref in zip(j["table1"], table):
+        for q in ("A0", "phi", "alpha", "kT", "kT_err", "U0", "U0_err", "chi2", "dof"):
+            assert (got[q] is None and ref[q] is None) or same(got[q], float(ref[q])), (q, got[q], ref[q])
+        assert same(got["U_contact"], float(ref["U"][0])) and same(got["U_max"], float(np.max(ref["U"])))
 
 
 def test_pool_forces_equals_force_curves_and_refuses_a_repeated_seed(runner):
