@@ -40,7 +40,7 @@ def main(argv=None) -> dict:
     print(f"fixed pair, d = {a.d:g} sigma_g, alpha = {a.alpha:g} deg, phi = {cfg.grains.phi}, A0 = {cfg.drive.A0}, "
           f"L = {a.L:g}: {s['R']} realisations x {a.cycles} cycles ({s['samples']:.0f} samples)")
     print(f"  F_r = {s['F_r']:+.3f} +- {s['F_r_err']:.3f}   F_t = {s['F_t']:+.3f} +- {s['F_t_err']:.3f}   "
-          f"[m0 sigma_g / tau^2, standard error across realisations]")
+          f"[m0 sigma_g / tau^2, standard error {'across realisations' if s['R'] >= 4 else 'of time blocks'}]")
     return s
 
 

@@ -104,7 +104,8 @@ def every_family(rng) -> list[dict]:
 
 
 def test_render_writes_every_supported_figure(tmp_path):
-    paths = plot.render(every_family(np.random.default_rng(30)), tmp_path)
+    recs = every_family(np.random.default_rng(30))
+    paths = plot.render(recs, tmp_path)
     names = {p.name for p in paths}
     for stem in ("fig2_landscape", "fig3_anisotropy", "fig4_radial", "fig5_angular", "fig6_forces",
                  "fig7_long_range", "fig8_9_formation_energy", "fig10_profiles_0", "fig11_kinetic_energies",
