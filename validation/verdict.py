@@ -222,6 +222,9 @@ def main(argv=None) -> int:
     for p in args.results:
         if not Path(p).is_file():
             ap.error(f"{p}: no such result file")
+    if args.archive:  # first, so that a fit that fails below cannot lose the data
+        write_archive(args.results, args.archive)
+        print("wrote", args.archive)
     curves, protocol = curves_by_condition(args.results)
     if not curves:
         ap.error("no fixed-pair points in the result file(s)")
@@ -268,9 +271,6 @@ def main(argv=None) -> int:
     counts = sorted({c["realisations"] if isinstance(c["realisations"], int) else -1 for c in record["conditions"]})
     # realisations per point: one number where every point has the same, else per condition
     record["realisations"] = counts[0] if len(counts) == 1 and counts[0] > 0 else "per condition"
-    if args.archive:
-        write_archive(args.results, args.archive)
-        print("wrote", args.archive)
     if args.json:
         Path(args.json).write_text(json.dumps(record, indent=1) + "\n")
         print("wrote", args.json)
