@@ -155,7 +155,7 @@ def estimate(cfg: Config, batch: int, overlap: bool = False) -> Estimate:
     from .analysis import BED_COLUMNS, JUMP_COLUMNS, MSD_COLUMNS, PAIR_BLOCK_COLUMNS, PAIR_COLUMNS, PROFILE_COLUMNS
     from .analysis import jump_geometry, landscape_geometry, msd_lags, profile_geometry
     from .neighbors import grid_dim, layers_per_realisation, max_neighbors, rebuild_interval
-    from .observables import (BedEnergies, Jumps, PairForces, PairLandscape, Profiles, bed_series_every,
+    from .observables import (BedEnergies, Jumps, PairForces, PairLandscape, Profiles, bed_series_points,
                               enabled_accumulators, field_every, landscape_every)
 
     R, n_incl = int(batch), cfg.n_inclusions
@@ -164,7 +164,6 @@ def estimate(cfg: Config, batch: int, overlap: bool = False) -> Estimate:
     s = 8 if cfg.run.precision == "float64" else 4
     drv = "run.batch" if R > 1 else "box.L"  # what multiplies every per-particle array
     S = rebuild_interval(cfg)
-    spc = cfg.steps_per_cycle
     dim = grid_dim(cfg.box.L, 1.0 + cfg.grains.polydispersity, cfg.neighbors.skin)
     query_max = 0.5 * cfg.sigma_max + 0.5 * (1.0 + cfg.grains.polydispersity) + cfg.neighbors.skin
     layers = layers_per_realisation(query_max, cfg.box.L / dim)
@@ -186,8 +185,7 @@ def estimate(cfg: Config, batch: int, overlap: bool = False) -> Estimate:
     acc = enabled_accumulators(cfg)
     m = cfg.measure
     if BedEnergies in acc:  # field_every raises ConfigError where the accumulator would, after the relaxation
-        total = (cfg.run.transient_cycles + cfg.run.cycles) * spc
-        series = int(total // bed_series_every(cfg, field_every(cfg, S))) + 1
+        series = bed_series_points(cfg, field_every(cfg, S))
         need += [Need("bed: mass", (P,), 8, drv), Need("bed: acc", (R, len(BED_COLUMNS)), 8, drv),
                  Need("bed: series", (R, series, 3), 8, drv)]
     if PairForces in acc:

@@ -21,7 +21,8 @@ Accumulators gate themselves on the device clock: nothing is summed during the t
 
 from ..schema import (BED_COLUMNS, JUMP_COLUMNS, MSD_COLUMNS, PAIR_BLOCK_COLUMNS, PAIR_COLUMNS,  # noqa: F401
                       PROFILE_COLUMNS, REDUCTIONS, jump_geometry, landscape_geometry, msd_lags, profile_geometry)
-from .base import Accumulator, bed_series_every, cycle_window, field_every, landscape_every, sample_step  # noqa: F401
+from .base import (Accumulator, bed_series_every, bed_series_points, cycle_window, field_every,  # noqa: F401
+                   landscape_every, sample_step)
 from .bed import ORDER_REACH, BedEnergies, BondOrder  # noqa: F401
 from .jumps import Jumps  # noqa: F401
 from .landscape import PairLandscape  # noqa: F401

@@ -103,12 +103,17 @@ def bed_series_every(cfg: Config, every: int) -> int:
     return max(every, (max(total // 64, 1) // every) * every)
 
 
-def bed_series(cfg: Config, every: int) -> tuple[Schedule, int]:
-    """(schedule, points) of the bed's time series: every :func:`bed_series_every` steps from
-    step 0, transient included, to the end of the run."""
-    k = bed_series_every(cfg, every)
+def bed_series_points(cfg: Config, every: int) -> int:
+    """Points of the bed's time series: step 0 and every :func:`bed_series_every` steps after it
+    to the end of the run, transient included."""
     total = (cfg.run.transient_cycles + cfg.run.cycles) * cfg.steps_per_cycle
-    points = int(total // k) + 1
+    return int(total // bed_series_every(cfg, every)) + 1
+
+
+def bed_series(cfg: Config, every: int) -> tuple[Schedule, int]:
+    """(schedule, points) of the bed's time series (:func:`bed_series_points`)."""
+    k = bed_series_every(cfg, every)
+    points = bed_series_points(cfg, every)
     return schedule(0, k, points * k), points
 
 
