@@ -40,7 +40,7 @@ ARCHIVE_KIND = "warpgran verdict archive 1"
 ARCHIVED = ("pair_forces", "pair_force_blocks", "bed_energies")
 
 
-def write_archive(paths: list[str], out: str) -> None:
+def write_archive(paths: list[str], records: list[dict], out: str) -> None:
     """Keep what the verdict reads from campaign result files in one small HDF5 file.
 
     A campaign's result file is mostly per-point groups and time series (21 MB for part 1); the
@@ -48,13 +48,14 @@ def write_archive(paths: list[str], out: str) -> None:
     realisation. The archive stacks those over the points: ``config`` (JSON text per point) and
     one (points, realisations, ...) dataset per table, gzip-compressed, with the sources' run
     provenance (versions, devices) as attributes, so that the numbers of docs/data/verdict.json
-    can be recomputed, and later parts pooled with them, from the repository alone.
+    can be recomputed, and later parts pooled with them, from the repository alone. ``records``
+    are those of ``paths`` (:func:`read_records`), which give the provenance.
     """
     import h5py
 
     from warpgran.io import atomic_path
 
-    recs = [r for r in plot.read_records(*paths) if r["config"]["inclusions"]["mode"] == "fixed"]
+    recs = [r for r in records if r["config"]["inclusions"]["mode"] == "fixed"]
     if not recs:
         raise SystemExit("verdict.py: --archive: no fixed-pair points to keep")
     shapes = {k: {np.shape(r[k]) for r in recs} for k in ARCHIVED}
@@ -94,14 +95,14 @@ def read_records(paths: list[str]) -> list[dict]:
     return out
 
 
-def bed_t_k(paths: list[str]) -> dict:
+def bed_t_k(records: list[dict]) -> dict:
     """{(phi, A0): (<t_k>, error)}: the bed's granular temperature over the measured cycles,
     pooled over every realisation of every fixed-pair point of the condition (the bed is the same
     at each d and alpha but for the few grains beside the intruders), error across realisations
     (:func:`warpgran.analysis.realisation_mean_error`). The paper's prefactor is F = -67 <t_k>.
     Units [m0 sigma_g^2 / tau^2]."""
     rows: dict = {}
-    for rec in read_records(paths):
+    for rec in records:
         c = rec["config"]
         if c["inclusions"]["mode"] != "fixed" or "bed_energies" not in rec:
             continue
@@ -114,13 +115,13 @@ def bed_t_k(paths: list[str]) -> dict:
     return out
 
 
-def late_minus_early(paths: list[str], lo: float = 4.0, hi: float = 8.0) -> dict:
+def late_minus_early(records: list[dict], lo: float = 4.0, hi: float = 8.0) -> dict:
     """{(phi, A0, alpha): (value, error)}: the tail average over d in [lo, hi] from the second half
     of the measured cycles minus that from the first half, from the time blocks of
     ``pair_force_blocks`` (each realisation's half-means; error across realisations, the points
     independent). Zero within its error when the force does not drift after the transient."""
     by: dict = {}
-    for rec in read_records(paths):
+    for rec in records:
         c = rec["config"]
         if c["inclusions"]["mode"] != "fixed" or rec.get("pair_force_blocks") is None:
             continue
@@ -138,14 +139,14 @@ def late_minus_early(paths: list[str], lo: float = 4.0, hi: float = 8.0) -> dict
         diffs = [np.concatenate(per_d[x]) for x in d]
         if min(len(x) for x in diffs) < 2 or d[0] > lo or d[-1] < hi:
             continue
-        w = lr.trapezoid_weights(d, lo, hi)
         m = np.array([x.mean() for x in diffs])
         e = np.array([x.std(ddof=1) / math.sqrt(len(x)) for x in diffs])
-        out[key] = (float(w @ m), float(math.sqrt((w**2) @ (e**2))))
+        ta = lr.tail_average(d, m, e, lo, hi)
+        out[key] = (ta["F"], ta["F_err"])
     return out
 
 
-def curves_by_condition(paths: list[str]) -> tuple[dict, dict]:
+def curves_by_condition(records: list[dict]) -> tuple[dict, dict]:
     """{(phi, A0): {alpha: {"d", "F_r", "F_r_err", "F_r_err_block", "F_r_err_real", "R", "samples"}}} and the protocol
     (transient_cycles, cycles, dt, L, precision, fixed_velocity) of the points, which must agree.
 
@@ -157,7 +158,7 @@ def curves_by_condition(paths: list[str]) -> tuple[dict, dict]:
     """
     groups: dict = {}
     protocol = None
-    for rec in read_records(paths):
+    for rec in records:
         c = rec["config"]
         if c["inclusions"]["mode"] != "fixed":
             continue
@@ -222,18 +223,19 @@ def main(argv=None) -> int:
     for p in args.results:
         if not Path(p).is_file():
             ap.error(f"{p}: no such result file")
+    records = read_records(args.results)
     if args.archive:  # first, so that a fit that fails below cannot lose the data
-        write_archive(args.results, args.archive)
+        write_archive(args.results, records, args.archive)
         print("wrote", args.archive)
-    curves, protocol = curves_by_condition(args.results)
+    curves, protocol = curves_by_condition(records)
     if not curves:
         ap.error("no fixed-pair points in the result file(s)")
     record = {"date": date.today().isoformat(), "card": args.card, "engine_commit": args.engine_commit or _commit(),
               "results": [str(p) for p in args.results], **protocol, "conditions": []}
     print(f"{'phi':>5} {'A0':>5} {'alpha':>6} {'F_r[4,8]':>10} {'err':>7} {'blk/real':>11} {'F_2':>8} {'err':>6} "
           f"{'n':>6} {'err':>5} {'late-early':>11} {'err':>6}")
-    t_k = bed_t_k(args.results)
-    drift = late_minus_early(args.results)
+    t_k = bed_t_k(records)
+    drift = late_minus_early(records)
     for (phi, A0), cond in sorted(curves.items()):
         s = lr.condition_summary({a: c for a, c in cond.items()})
         reals = sorted({int(r) for c in cond.values() for r in c["R"]})
@@ -246,17 +248,18 @@ def main(argv=None) -> int:
                  "alpha": []}
         for a, c in sorted(cond.items()):
             pa = s["alpha"][a]
+            late, late_err = drift.get((phi, A0, a), (math.nan, math.nan))
             # honest errors: the block error (time blocks of all realisations pooled) and the
             # error across realisations estimate the same number; their median ratio near 1
             ratio = float(np.nanmedian(c["F_r_err_block"] / c["F_r_err_real"]))
             entry["alpha"].append({"alpha": a, "F_r_tail": pa["F_r_tail"], "F_r_tail_err": pa["F_r_tail_err"],
                                    "F_2": pa["F_2"], "F_2_err": pa["F_2_err"], "n_power": pa["n_power"],
                                    "n_power_err": pa["n_power_err"], "block_to_realisation_error": ratio,
-                                   "F_r_tail_late_minus_early": drift.get((phi, A0, a), (math.nan, math.nan)),
+                                   "F_r_tail_late_minus_early": (late, late_err),
                                    "F_r_by_d": pa["F_r_by_d"].tolist()})
             print(f"{phi:5.2f} {A0:5.2f} {math.degrees(a):6.1f} {pa['F_r_tail']:10.3f} {pa['F_r_tail_err']:7.3f} "
                   f"{ratio:11.2f} {pa['F_2']:8.2f} {pa['F_2_err']:6.2f} {pa['n_power']:6.2f} {pa['n_power_err']:5.2f} "
-                  f"{drift.get((phi, A0, a), (math.nan,))[0]:11.3f} {drift.get((phi, A0, a), (0, math.nan))[1]:6.3f}")
+                  f"{late:11.3f} {late_err:6.3f}")
         if "B_2" in s:
             print(f"      phi = {phi}, A0 = {A0}: B_2 = {s['B_2']:+.2f} +- {s['B_2_err']:.2f}, B_0 = {s['B_0']:+.2f} +- "
                   f"{s['B_0_err']:.2f} (chi^2 {s['chi2']:.1f} for {s['dof']} dof): {s['verdict']}; "
