@@ -224,7 +224,7 @@ class Simulation:
             vl = VerletList()
             vl.order, vl.count, vl.nbr, vl.x_ref = lst["order"], lst["count"], lst["nbr"], lst["x_ref"]
             self._list_records.append(vl)
-        self._record = None  # StepRecord, made at the first step (keep_inclusion_force_history resizes)
+        self._record = self._step_record()
         self._foreign = wp.zeros(R * n, dtype=wp.int32, device=dev)
         self._list_kernel = neighbor_list_kernel(self.scalar)
         self._side = wp.Stream(dev) if self._overlap and wp.get_device(dev).is_cuda else None
@@ -327,12 +327,11 @@ class Simulation:
         self._build_lists(0)
 
     def _step_record(self):
-        if self._record is None:
-            rec = step_buffers(self.scalar)[2]()
-            rec.force, rec.force_grains_on_incl, rec.image = self.force, self.force_grains_on_incl, self.image
-            rec.overlap_max, rec.status = self.overlap_max, self.status
-            self._record = rec
-        return self._record
+        # the step kernel's record of its output arrays; made again when one is replaced
+        rec = step_buffers(self.scalar)[2]()
+        rec.force, rec.force_grains_on_incl, rec.image = self.force, self.force_grains_on_incl, self.image
+        rec.overlap_max, rec.status = self.overlap_max, self.status
+        return rec
 
     def _launch_dynamics(self, mode: str, cur: int, nxt: int, b: int = 0, snap: int = -1):
         # one step kernel: state cur -> nxt with list buffer b; snap >= 0: x(n) into buffer snap
@@ -340,7 +339,7 @@ class Simulation:
         wp.launch(self._kernels[mode], dim=self.R * self.n, device=self.device,
                   inputs=[self._params[mode], self._list_records[b], self._states[cur], self.keys, consts,
                           self.radius, self.frozen, int(snap >= 0)],
-                  outputs=[self._states[nxt], self._step_record(),
+                  outputs=[self._states[nxt], self._record,
                            self._lists[snap]["x_ref"] if snap >= 0 else self._lists[b]["x_ref"]])
 
     def _launch_step(self, mode: str = "run", b: int = 0, snap: int = -1):
@@ -549,7 +548,7 @@ class Simulation:
         if self.force_grains_on_incl.shape[0] != rows:
             self.force_grains_on_incl = wp.zeros((rows, self.force_grains_on_incl.shape[1]), dtype=self._vec2,
                                                  device=self.device)
-            self._record = None  # the step kernel's record names the old array
+            self._record = self._step_record()  # the old record names the old array
             self.invalidate_graph()
 
     def set_state(self, x: np.ndarray | None = None, v: np.ndarray | None = None):
