@@ -4,18 +4,24 @@
 #   mkdir -p /tmp/wp && cp .gpu/p1/part00 /tmp/wp/ && cp .gpu/camp/c.tgz /tmp/wp/ 2>/dev/null; true
 # and the next, at once (the machine keeps /tmp only while warm), carries .gpu/p2 (and .gpu/base
 # for --check) and runs
-#   bash validation/gpu_call.sh SECONDS CONFIG [--check]
+#   bash validation/gpu_call.sh SECONDS CONFIG[,CONFIG...] [--check]
+#
+# Several configs, comma-separated, are advanced in order: one that finishes leaves the rest of
+# the call to the next (the sensitivity rows take a few minutes each).
 #
 # It unpacks warp-lang into /tmp/site (once per machine) and the carried run directories into
 # /tmp/camp (once per machine: while the machine stays warm, later calls find them there), then
 # with --check first runs the engine's device tests and the bench of this tree beside .gpu/base's
 # in the same call, then advances CONFIG by what is left of SECONDS (validation/campaign.sh), and
 # last writes to $OUT: the run directories packed in 15 MB parts (camp.tgz.aa, ...; unpack here
-# with cat camp.tgz.* | tar -xz -C campaign), and, when the piece finished, its verdict archive
-# (NAME.archive.h5, for docs/data/) and the log.
+# with cat camp.tgz.* | tar -xz -C campaign; finished results come back inside them, and their
+# verdict archives are made here with validation/verdict.py --archive), the card and the device
+# tests' tail (check.txt) and the bench tables: at most 8 files, as the device tool returns (the
+# log is campaign/log.txt, inside the parts).
 set -u
-budget=${1:?usage: validation/gpu_call.sh SECONDS CONFIG [--check]}
-config=${2:?usage: validation/gpu_call.sh SECONDS CONFIG [--check]}
+usage="usage: validation/gpu_call.sh SECONDS CONFIG[,CONFIG...] [--check]"
+budget=${1:?$usage}
+config=${2:?$usage}
 check=${3:-}
 out=${OUT:?gpu_call.sh: OUT is not set (run it through the device tool)}
 t0=$(date +%s)
@@ -30,27 +36,40 @@ if [ ! -d /tmp/camp ]; then
     [ -f /tmp/wp/c.tgz ] && tar -xzf /tmp/wp/c.tgz -C /tmp/camp --strip-components=1
 fi
 rm -rf campaign && ln -sfn /tmp/camp campaign
-nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$out/card.txt"
+nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$out/check.txt"
 if [ "$check" = "--check" ]; then
     # the refactored engine on this card: the device tests, then the bench beside the base engine
-    WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q -x tests/test_block_reductions.py tests/test_simulation.py \
-        2>&1 | tail -5 | tee "$out/check.txt"
+    WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q -x tests/test_block_reductions.py tests/test_simulation.py tests/test_onchip.py \
+        2>&1 | tail -25 | tee -a "$out/check.txt"
     bench=(--device cuda:0 --scenes bed fixed --phi 0.75 --batches 1 1024 --set measure.profiles=off)
     python -m warpgran.bench "${bench[@]}" --json "$out/bench_head.json" | grep -v "^Module"
     if [ -d .gpu/base/warpgran ]; then
         (cd .gpu/base && PYTHONPATH=/tmp/site python -m warpgran.bench "${bench[@]}" --json "$out/bench_base.json" \
             | grep -v "^Module")
         python -m warpgran.bench "${bench[@]}" --json "$out/bench_head2.json" | grep -v "^Module"  # drift check
+        # the same trajectory on this card? (issue 17: pooling across engines needs it)
+        python validation/engine_equivalence.py run /tmp/eq_head.npz --device cuda:0 | tail -1
+        PYTHONPATH=/tmp/site:$PWD/.gpu/base python validation/engine_equivalence.py run /tmp/eq_base.npz \
+            --device cuda:0 | tail -1
+        python validation/engine_equivalence.py compare /tmp/eq_head.npz /tmp/eq_base.npz | tee -a "$out/check.txt"
     fi
+    # the on-chip path (issue 19) beside the HashGrid path: trajectory, then speed
+    python validation/engine_equivalence.py run /tmp/eq_onchip.npz --device cuda:0 --path onchip | tail -1
+    python validation/engine_equivalence.py compare /tmp/eq_head.npz /tmp/eq_onchip.npz | tee -a "$out/check.txt"
+    python -m warpgran.bench --device cuda:0 --scenes bed fixed --phi 0.75 --batches 1 1024 \
+        --variants path=hashgrid path=onchip --set measure.profiles=off --json "$out/bench_onchip.json" \
+        | grep -v "^Module"
+    python -m warpgran.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1024 --precision float64 \
+        --variants path=hashgrid path=onchip --json "$out/bench_onchip64.json" | grep -v "^Module"
 fi
-left=$(( budget - ($(date +%s) - t0) ))
-if [ "$left" -gt 60 ]; then
-    bash validation/campaign.sh "$left" "$config" 2>&1 | grep -v -e "^progress" -e "read back from"
-fi
-name=$(basename "$config" .toml)
-if [ -f "campaign/$name.h5" ]; then
-    python validation/verdict.py "campaign/$name.h5" --archive "$out/$name.archive.h5" | tail -3
-fi
-cp campaign/log.txt "$out/log.txt" 2>/dev/null
+IFS=, read -r -a configs <<< "$config"
+for one in "${configs[@]}"; do
+    name=$(basename "$one" .toml)
+    if [ ! -f "campaign/$name.h5" ]; then
+        left=$(( budget - ($(date +%s) - t0) ))
+        [ "$left" -gt 60 ] || break
+        bash validation/campaign.sh "$left" "$one" 2>&1 | grep -v -e "^progress" -e "read back from"
+    fi
+done
 (cd /tmp/camp && tar -cf - . | gzip -1 | split -b 15M - "$out/camp.tgz.")
 ls -la "$out"

@@ -17,7 +17,8 @@ mkdir -p .gpu/camp
 rm -f .gpu/camp/c.tgz
 runs=$(ls -d campaign/*.h5.run 2>/dev/null || true)
 if [ -n "$runs" ]; then
-    tar -czf .gpu/camp/c.tgz campaign
+    # only what is in progress: finished results stay here
+    tar -czf .gpu/camp/c.tgz $runs
     echo "gpu_pack: campaign run directories packed: $runs ($(du -h .gpu/camp/c.tgz | cut -f1))"
 else
     echo "gpu_pack: no campaign run directory in progress"

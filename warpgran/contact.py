@@ -41,14 +41,16 @@ def normal_force(dx: Any, dv: Any, dist: Any, reach: Any, k: Any, gamma: Any):
 def neighbour_sum_func(scalar, Params, n_incl: int, track_overlap: bool, gather: int):
     """The ``@wp.func`` summing :func:`normal_force` over particle i's Verlet-list neighbours.
 
-    ``neighbour_sum(p, count, nbr, x, v, radius, i, g, xi, vi, ri)`` returns ``(f, fg, worst,
+    ``neighbour_sum(p, count, nbr, x, v, radius, base, i, g, xi, vi, ri)`` returns ``(f, fg, worst,
     worst_abs)``: the total contact force on i [m0 sigma_g / tau^2]; its grains' part (only where
     the scene has inclusions, ``n_incl > 0``, and the neighbour j is a grain of slot g); the largest
     ``delta - max_overlap reach`` (> 0: an overlap beyond the contact model's bound); and, with
     ``track_overlap``, the largest overlap delta [sigma_g]. ``Params`` is the step's parameter
     struct (``L``, ``k``, ``gamma``, ``max_overlap``, ``n``). ``gather = 4`` loads four list slots
     at a time (their loads independent of each other), adding the terms in list order, so the sum
-    is the same bit for bit as ``gather = 1``.
+    is the same bit for bit as ``gather = 1``. The state ``x``, ``v``, ``radius`` is read at
+    ``j - base`` for the listed global index j: the batch's arrays with ``base = 0``, or one
+    realisation's shared-memory tiles with ``base = g n`` (:mod:`warpgran.onchip`).
     """
     vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
@@ -76,8 +78,7 @@ def neighbour_sum_func(scalar, Params, n_incl: int, track_overlap: bool, gather:
 
     @wp.func
     def neighbour_sum(p: Params, count: wp.array(dtype=wp.int32), nbr: wp.array2d(dtype=wp.int32),
-                      x: wp.array(dtype=vec3), v: wp.array(dtype=vec2), radius: wp.array(dtype=scalar),
-                      i: int, g: int, xi: vec3, vi: vec2, ri: scalar):
+                      x: Any, v: Any, radius: Any, base: int, i: int, g: int, xi: vec3, vi: vec2, ri: scalar):
         f = vec2(scalar(0.0), scalar(0.0))
         fg = vec2(scalar(0.0), scalar(0.0))
         worst = scalar(0.0)  # largest delta - max_overlap reach (> 0: an overlap beyond the bound)
@@ -96,18 +97,18 @@ def neighbour_sum_func(scalar, Params, n_incl: int, track_overlap: bool, gather:
                 j1 = nbr[k1, i]
                 j2 = nbr[k2, i]
                 j3 = nbr[k3, i]
-                x0 = x[j0]
-                x1 = x[j1]
-                x2 = x[j2]
-                x3 = x[j3]
-                w0 = v[j0]
-                w1 = v[j1]
-                w2 = v[j2]
-                w3 = v[j3]
-                r0 = radius[j0]
-                r1 = radius[j1]
-                r2 = radius[j2]
-                r3 = radius[j3]
+                x0 = x[j0 - base]
+                x1 = x[j1 - base]
+                x2 = x[j2 - base]
+                x3 = x[j3 - base]
+                w0 = v[j0 - base]
+                w1 = v[j1 - base]
+                w2 = v[j2 - base]
+                w3 = v[j3 - base]
+                r0 = radius[j0 - base]
+                r1 = radius[j1 - base]
+                r2 = radius[j2 - base]
+                r3 = radius[j3 - base]
                 f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, True, g, j0, xi, vi, ri, x0, w0, r0)
                 f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, kk + 1 < nc, g, j1, xi, vi, ri, x1, w1, r1)
                 f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, kk + 2 < nc, g, j2, xi, vi, ri, x2, w2, r2)
@@ -115,8 +116,8 @@ def neighbour_sum_func(scalar, Params, n_incl: int, track_overlap: bool, gather:
         else:
             for kk in range(nc):
                 j = nbr[kk, i]
-                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, True, g, j, xi, vi, ri, x[j],
-                                                    v[j], radius[j])
+                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, True, g, j, xi, vi, ri, x[j - base],
+                                                    v[j - base], radius[j - base])
         return f, fg, worst, worst_abs
 
     return neighbour_sum

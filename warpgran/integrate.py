@@ -31,6 +31,7 @@ Fixed inclusions keep their positions; their velocity evolves under the same upd
 
 import functools
 import math
+from typing import Any
 
 import numpy as np
 import warp as wp
@@ -163,6 +164,74 @@ def step_buffers(scalar):
 
 
 @functools.lru_cache(maxsize=None)
+def advance_func(scalar, variant: StepVariant):
+    """The ``@wp.func`` of one particle's integrator step, shared by every step kernel.
+
+    ``advance(p, rec, keys, consts, x_ref, step_n, i, g, li, xi, vi, f)`` returns particle i's
+    ``(x(n+1), v(n+1))`` from its state ``(xi, vi)`` at step n and its contact force ``f``, by the
+    module docstring's update (tray phase, Philox noise, pinning, drift, periodic wrap). It counts
+    periodic crossings in ``rec.image`` and flags a non-finite velocity or a move beyond the
+    list's skin (reference ``x_ref``) in ``rec.status``. Returns ``x(n+1)`` with the grid layer
+    of ``xi`` in z.
+    """
+    V = variant
+    n_incl = V.n_incl
+    vec2 = wp.types.vector(2, scalar)
+    vec3 = wp.types.vector(3, scalar)
+    vec4 = wp.types.vector(4, scalar)
+    gaussian_pair = gaussian_pair_func(scalar)
+    StepParams = step_params(scalar)
+    StepRecord = step_buffers(scalar)[2]
+
+    @wp.func
+    def advance(p: StepParams, rec: StepRecord, keys: wp.array(dtype=wp.vec2ui), consts: wp.array(dtype=vec4),
+                x_ref: vec3, step_n: wp.int64, i: int, g: int, li: int, xi: vec3, vi: vec2, f: vec2):
+        c = consts[i]  # (a, a/gamma, noise amplitude, tray coupling s)
+        target = vec2(scalar(0.0), scalar(0.0))
+        if wp.static(V.tray):
+            # the phase is an exact integer count of steps: no drift over millions of cycles
+            # (a 32-bit remainder while the step fits in 31 bits: int64 division is emulated and
+            # was a large share of the per-particle work; the same integer either way)
+            if step_n < wp.int64(2147483647):
+                kc = int(step_n) % int(p.steps_per_cycle)
+            else:
+                kc = int(step_n % p.steps_per_cycle)
+            ph = (scalar(kc) + p.tray_offset) / scalar(p.steps_per_cycle)
+            target = vec2(c[3] * p.A0_omega * wp.sin(scalar(6.283185307179586) * ph), scalar(0.0))
+        vn = vi + c[0] * (target - vi) + c[1] * f
+        if wp.static(V.noise):
+            k = keys[g]
+            w = philox4x32_10(wp.uint32(step_n), wp.uint32(step_n >> wp.int64(32)), wp.uint32(li),
+                              p.stream, k[0], k[1])
+            z = gaussian_pair(w[0], w[1])
+            vn = vn + c[2] * vec2(p.sqrt_Lambda_x * scalar(z[0]), p.sqrt_Lambda_y * scalar(z[1]))
+        is_pinned = False
+        if wp.static(V.pinned):
+            is_pinned = li < n_incl
+            if wp.static(V.zero_velocity):
+                if is_pinned:
+                    vn = vec2(scalar(0.0), scalar(0.0))
+        if not (wp.isfinite(vn[0]) and wp.isfinite(vn[1])):
+            _flag(rec.status, STATUS_NONFINITE, g, li, step_n)
+        xn = xi
+        if not is_pinned:
+            dxy = p.drift_old * vi + p.drift_new * vn
+            ux = xi[0] + dxy[0]
+            uy = xi[1] + dxy[1]
+            nx = wrap(ux, p.L)
+            ny = wrap(uy, p.L)
+            if wp.static(V.track_images):
+                if ux != nx or uy != ny:  # a crossing (rare): read and write the counter only then
+                    im = rec.image[i]
+                    rec.image[i] = wp.vec2i(im[0] + int(wp.round((ux - nx) / p.L)), im[1] + int(wp.round((uy - ny) / p.L)))
+            xn = vec3(nx, ny, xi[2])  # z carries the realisation's grid layer
+            check_skin(p, rec.status, nx, ny, x_ref, g, li, step_n)
+        return xn, vn
+
+    return advance
+
+
+@functools.lru_cache(maxsize=None)
 def step_kernel(scalar, variant: StepVariant):
     """Build the fused step kernel for floating type ``scalar``: contacts, then the integrator.
 
@@ -181,18 +250,10 @@ def step_kernel(scalar, variant: StepVariant):
     vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
     vec4 = wp.types.vector(4, scalar)
-    gaussian_pair = gaussian_pair_func(scalar)
     StepParams = step_params(scalar)
     neighbour_sum = neighbour_sum_func(scalar, StepParams, n_incl, V.track_overlap, V.gather)
+    advance = advance_func(scalar, V)
     StepState, VerletList, StepRecord = step_buffers(scalar)
-
-    @wp.func
-    def check_skin(p: StepParams, status: wp.array(dtype=wp.int32), x: scalar, y: scalar, xb: vec3, g: int,
-                   li: int, step_n: wp.int64):
-        # a listed pair stays valid while each particle is within skin/2 of its list's reference
-        moved = minimum_image(vec2(x - xb[0], y - xb[1]), p.L)
-        if wp.dot(moved, moved) > p.half_skin * p.half_skin:
-            _flag(status, STATUS_SKIN, g, li, step_n)
 
     @wp.kernel(enable_backward=False, module="unique")
     def step(
@@ -235,7 +296,7 @@ def step_kernel(scalar, variant: StepVariant):
 
         # ---- contacts: the Verlet list of the last rebuild (warpgran.neighbors), grains and
         # inclusions alike, summed by the contact module's loop (inlined: one fused launch)
-        f, fg, worst, worst_abs = neighbour_sum(p, lst.count, lst.nbr, s_in.x, s_in.v, radius, i, g, xi, vi, ri)
+        f, fg, worst, worst_abs = neighbour_sum(p, lst.count, lst.nbr, s_in.x, s_in.v, radius, 0, i, g, xi, vi, ri)
         rec.force[i] = f
         if wp.static(n_incl > 0):
             if li < n_incl:
@@ -251,50 +312,20 @@ def step_kernel(scalar, variant: StepVariant):
             return
 
         # ---- the paper's exponential integrator (module docstring)
-        c = consts[i]  # (a, a/gamma, noise amplitude, tray coupling s)
-        target = vec2(scalar(0.0), scalar(0.0))
-        if wp.static(V.tray):
-            # the phase is an exact integer count of steps: no drift over millions of cycles
-            # (a 32-bit remainder while the step fits in 31 bits: int64 division is emulated and
-            # was a large share of the per-particle work; the same integer either way)
-            if step_n < wp.int64(2147483647):
-                kc = int(step_n) % int(p.steps_per_cycle)
-            else:
-                kc = int(step_n % p.steps_per_cycle)
-            ph = (scalar(kc) + p.tray_offset) / scalar(p.steps_per_cycle)
-            target = vec2(c[3] * p.A0_omega * wp.sin(scalar(6.283185307179586) * ph), scalar(0.0))
-        vn = vi + c[0] * (target - vi) + c[1] * f
-        if wp.static(V.noise):
-            k = keys[g]
-            w = philox4x32_10(wp.uint32(step_n), wp.uint32(step_n >> wp.int64(32)), wp.uint32(li),
-                              p.stream, k[0], k[1])
-            z = gaussian_pair(w[0], w[1])
-            vn = vn + c[2] * vec2(p.sqrt_Lambda_x * scalar(z[0]), p.sqrt_Lambda_y * scalar(z[1]))
-        is_pinned = False
-        if wp.static(V.pinned):
-            is_pinned = li < n_incl
-            if wp.static(V.zero_velocity):
-                if is_pinned:
-                    vn = vec2(scalar(0.0), scalar(0.0))
-        if not (wp.isfinite(vn[0]) and wp.isfinite(vn[1])):
-            _flag(rec.status, STATUS_NONFINITE, g, li, step_n)
+        xn, vn = advance(p, rec, keys, consts, lst.x_ref[i], step_n, i, g, li, xi, vi, f)
         s_out.v[i] = vn
-        if is_pinned:
-            s_out.x[i] = xi
-        else:
-            dxy = p.drift_old * vi + p.drift_new * vn
-            ux = xi[0] + dxy[0]
-            uy = xi[1] + dxy[1]
-            nx = wrap(ux, p.L)
-            ny = wrap(uy, p.L)
-            if wp.static(V.track_images):
-                if ux != nx or uy != ny:  # a crossing (rare): read and write the counter only then
-                    im = rec.image[i]
-                    rec.image[i] = wp.vec2i(im[0] + int(wp.round((ux - nx) / p.L)), im[1] + int(wp.round((uy - ny) / p.L)))
-            s_out.x[i] = vec3(nx, ny, xi[2])  # z carries the realisation's grid layer
-            check_skin(p, rec.status, nx, ny, lst.x_ref[i], g, li, step_n)
+        s_out.x[i] = xn
 
     return StepParams, step
+
+
+@wp.func
+def check_skin(p: Any, status: wp.array(dtype=wp.int32), x: Any, y: Any, xb: Any, g: int, li: int,
+               step_n: wp.int64):
+    # a listed pair stays valid while each particle is within skin/2 of its list's reference
+    moved = minimum_image(wp.vector(x - xb[0], y - xb[1]), p.L)
+    if wp.dot(moved, moved) > p.half_skin * p.half_skin:
+        _flag(status, STATUS_SKIN, g, li, step_n)
 
 
 @wp.func

@@ -26,7 +26,9 @@ from typing import Iterable, Sequence
 import numpy as np
 import warp as wp
 
-from . import faults, relaxation
+from . import faults, onchip, relaxation
+from .engine import (DEFAULT_OPTIONS, OVERLAP_MAX_PARTICLES, PATHS, EngineOptions,  # noqa: F401 - as ever
+                     resolve_device)
 from .config import OMEGA, SLOT_KEYS, Config
 from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_buffers, step_kernel
 from .neighbors import (grid_dim, layer_z, layers_per_realisation, max_neighbors, neighbor_list_kernel,
@@ -40,52 +42,8 @@ log = logging.getLogger(__name__)
 
 #: status-array layout written by the kernels: code, slot, particle, step mod 1e9, step div 1e9
 _STATUS_LEN = 8
-@dataclasses.dataclass(frozen=True)
-class EngineOptions:
-    """How the engine runs a batch, never what it computes: every choice gives the same results
-    bit for bit (tested), so none is a config key.
-
-    ``gather``: neighbours the step kernel gathers at a time (:class:`StepVariant`): 4, faster on
-    an H100 at every batch size measured (docs/benchmarks.md), or 1. ``overlap``: overlapped
-    neighbour-list rebuilds (see :meth:`Simulation.run`): None chooses them on CUDA for batches
-    of at most :data:`OVERLAP_MAX_PARTICLES` particles, where a step leaves most of the GPU
-    idle; True or False forces them (True on the CPU runs the same schedule in order, for the
-    tests). ``reduce_lanes``: threads of a realisation's block in the chunk kernels that sum
-    over its grains (:mod:`warpgran.observables`; a power of two); on the CPU a block runs one
-    lane unless Warp's CPU blocks are enabled (the tests' ``WARPGRAN_TEST_CPU_LANES``).
-    """
-
-    gather: int = 4
-    overlap: bool | None = None
-    reduce_lanes: int = 256
-
-    def __post_init__(self):
-        if self.gather not in (1, 4):
-            raise ValueError(f"EngineOptions.gather = {self.gather}: expected 1 or 4")
-        if self.reduce_lanes < 1 or self.reduce_lanes & (self.reduce_lanes - 1):
-            raise ValueError(f"EngineOptions.reduce_lanes = {self.reduce_lanes}: expected a power of two")
-
-
-#: the options of a Simulation built without any (the benchmark and the tests pass their own)
-DEFAULT_OPTIONS = EngineOptions()
-#: measured on an H100 (docs/benchmarks.md): faster at every batch up to R = 64 (62400 particles)
-OVERLAP_MAX_PARTICLES = 65536
 #: status checks (a host synchronisation) at least this often, in steps
 CHECK_EVERY_STEPS = 5000
-
-
-def resolve_device(name: str) -> str:
-    """Map ``auto`` to ``cuda:0`` when a CUDA device exists, else ``cpu``; check other names."""
-    wp.init()
-    if name == "auto":
-        return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
-    if name.startswith("cuda"):
-        count = wp.get_cuda_device_count()
-        idx = int(name.split(":")[1]) if ":" in name else 0
-        if idx >= count:
-            raise SimulationError(f"run.device = {name!r}: this machine has {count} CUDA device(s)")
-        return f"cuda:{idx}"
-    return name
 
 
 class Simulation:
@@ -230,6 +188,8 @@ class Simulation:
         self._side = wp.Stream(dev) if self._overlap and wp.get_device(dev).is_cuda else None
 
     def _choose_overlap(self) -> bool:
+        if self.options.path == "onchip":
+            return False  # the list is built before each on-chip launch, which runs its whole interval
         half = self.rebuild_every // 2
         possible = self.rebuild_every % 2 == 0 and half >= 2
         if self.options.overlap is None:
@@ -285,6 +245,14 @@ class Simulation:
         }
         self._SP = step_kernel(S, variants["run"])[0]
         self._kernels = {mode: step_kernel(S, v)[1] for mode, v in variants.items()}
+        self._onchip = None
+        if self.options.path == "onchip":
+            if not onchip.fits(self.n, S):
+                raise SimulationError(f"EngineOptions.path = 'onchip': a realisation of {self.n} particles needs "
+                                      f"{onchip.shared_bytes(self.n, S)} bytes of shared memory, more than the "
+                                      f"{onchip.SHARED_BUDGET} a block may use; use path 'hashgrid'")
+            self._onchip = onchip.onchip_kernel(S, run, self.n)
+            self._onchip_lanes = onchip.block_dim(self.n, self.device, self.options.onchip_lanes)
         sp = self._SP()
         sp.k = S(cfg.contact.k)
         sp.gamma = S(cfg.contact.gamma)
@@ -371,8 +339,29 @@ class Simulation:
             if main is not None:
                 main.wait_stream(self._side)
 
+    def _launch_onchip(self, steps: int):
+        # the whole interval in one launch, a block per realisation (warpgran.onchip), then the
+        # two clocks as `steps` step launches leave them
+        start = self._cur
+        final = start ^ (steps % 2)
+        last = 1 - final
+        wp.launch_tiled(self._onchip, dim=[self.R], block_dim=self._onchip_lanes, device=self.device,
+                        inputs=[self._params["run"], self._list_records[0], self._states[start], self.keys,
+                                self.consts, self.radius, steps],
+                        outputs=[self._states[last], self._states[final], self._record])
+        wp.launch(onchip.set_clocks, dim=1, device=self.device,
+                  inputs=[self._clockbuf, start, last, final, steps])
+        self._cur = final
+
     def _chunk(self, steps: int, mode: str = "run"):
-        if self._overlap and mode == "run" and steps == self.rebuild_every:
+        if self._onchip is not None and mode == "run":
+            for ob in self.observers:
+                if not getattr(ob, "chunk_only", False):
+                    raise SimulationError(f"EngineOptions.path = 'onchip' runs a chunk per launch: observer "
+                                          f"{type(ob).__name__} must sample at chunk ends (chunk_only = True)")
+            self._rebuild()
+            self._launch_onchip(steps)
+        elif self._overlap and mode == "run" and steps == self.rebuild_every:
             self._overlapped_steps(steps)
         else:
             self._rebuild()

@@ -21,7 +21,11 @@ class Accumulator:
     Subclasses launch their kernels from ``launch_step`` / ``launch_chunk`` (no-ops here) and
     name their result arrays in ``_results`` (and any further checkpoint state in
     ``_extra_state``); ``results``, ``state_dict`` and ``load_state_dict`` follow from those.
+    ``chunk_only``: the accumulator launches nothing per step, so the on-chip path, which runs
+    a chunk per launch, may carry it (a subclass that samples in ``launch_step`` sets it False).
     """
+
+    chunk_only = True
 
     def launch_step(self, sim: Simulation):
         pass

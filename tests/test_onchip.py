@@ -1,0 +1,109 @@
+"""The on-chip path (warpgran.onchip): the same trajectory and the same measurements as the fused
+step kernel's launch per step, bit for bit where the arithmetic is the same."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from conftest import tiny
+from warpgran import Simulation, SimulationError, onchip
+from warpgran.observables import Measurement
+from warpgran.simulation import EngineOptions
+
+
+def _state(sim):
+    return dict(x=sim.positions(unwrapped=True), v=sim.velocities(), f=sim.contact_forces(),
+                fg=sim.inclusion_grain_forces(), clocks=sim._clockbuf.numpy(), status=sim.status.numpy())
+
+
+def _run(cfg, options, device, steps):
+    sim = Simulation(cfg, realisations=[0, 3], device=device, options=options)
+    sim.run(steps=steps)
+    return _state(sim), sim
+
+
+def _assert_same(a, b):
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+MODES = {"none": [], "fixed": ["inclusions.d=0.25"], "free": ["inclusions.d_min=0.5", "inclusions.d_max=2.0"]}
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("mode", list(MODES))
+def test_onchip_trajectory_is_the_fused_kernels_bit_for_bit(device, mode, precision):
+    # the same neighbour_sum in list order and the same advance(), so the same arithmetic: 5
+    # list intervals and a remainder of 3 steps (an odd chunk, which ends in the other buffer)
+    # of a chaotic bed would amplify any difference in the last bit
+    cfg = tiny(f"inclusions.mode={mode}", *MODES[mode], "grains.phi=0.75", f"run.precision={precision}", L=9.0)
+    ref, sim = _run(cfg, EngineOptions(), device, steps=5 * 20 + 3)
+    assert sim.rebuild_every < 5 * 20 + 3  # several launches of the on-chip kernel below
+    got, _ = _run(cfg, EngineOptions(path="onchip"), device, steps=5 * 20 + 3)
+    _assert_same(ref, got)
+    assert not np.array_equal(ref["x"][0], ref["x"][1])  # and the two realisations do differ
+
+
+def test_onchip_blocks_of_several_lanes_give_the_same_trajectory():
+    # Warp's CPU blocks run real lanes (fibers) with real barriers: 7 lanes for 60-odd particles
+    # (several particles per lane, idle lanes in the last round) and one lane per particle must
+    # both give the one-lane trajectory bit for bit; a missing barrier would let a lane read a
+    # position another has already advanced
+    cfg = tiny("inclusions.mode=fixed", "inclusions.d=1.0", "grains.phi=0.7", L=8.0)
+    ref, sim = _run(cfg, EngineOptions(path="onchip"), "cpu", steps=43)
+    assert sim.n > 7 * 8
+    enabled = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = True
+    try:
+        for lanes in (7, None):
+            got, other = _run(cfg, EngineOptions(path="onchip", onchip_lanes=lanes), "cpu", steps=43)
+            assert other._onchip_lanes == (lanes or sim.n)
+            _assert_same(ref, got)
+    finally:
+        wp.config.enable_cpu_blocks = enabled
+
+
+def test_onchip_measurements_are_the_fused_kernels(device):
+    # every accumulator of a fixed pair (pair forces from the force ring, bed energies, profiles,
+    # landscape) sees the same states at its chunk ends, so its sums are the same bit for bit
+    cfg = tiny("inclusions.mode=fixed", "inclusions.d=2.0", "grains.phi=0.6", "run.realisations=2", L=9.0)
+    results = []
+    for path in ("hashgrid", "onchip"):
+        m = Measurement(cfg, [0, 1], device=device, options=EngineOptions(path=path))
+        m.sim.run(steps=400)
+        results.append(m.results())
+    a, b = results
+    assert a.keys() == b.keys() and len(a) >= 4
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_a_realisation_too_large_for_one_block_is_refused_with_its_size():
+    # 3.9e3 particles in float64 need 8 x 8 bytes each, 250 KB: over the 200 KB budget
+    assert onchip.fits(975, wp.float32) and onchip.fits(3900, wp.float32) and not onchip.fits(3900, wp.float64)
+    cfg = tiny("grains.phi=0.75", "run.precision=float64", L=64.0)
+    with pytest.raises(SimulationError, match="onchip.*shared memory.*hashgrid"):
+        Simulation(cfg, realisations=[0], device="cpu", relax=False, options=EngineOptions(path="onchip"))
+
+
+def test_an_observer_that_samples_every_step_is_refused_on_chip():
+    class EveryStep:
+        chunk_only = False
+
+        def launch_step(self, sim):
+            pass
+
+        def launch_chunk(self, sim):
+            pass
+
+    sim = Simulation(tiny(L=8.0), realisations=[0], device="cpu", options=EngineOptions(path="onchip"))
+    sim.observers.append(EveryStep())
+    with pytest.raises(SimulationError, match="EveryStep must sample at chunk ends"):
+        sim.run(steps=40)
+
+
+def test_engine_options_name_the_bad_field():
+    with pytest.raises(ValueError, match="EngineOptions.path = 'gpu'"):
+        EngineOptions(path="gpu")
+    with pytest.raises(ValueError, match="EngineOptions.onchip_lanes = 2048"):
+        EngineOptions(onchip_lanes=2048)

@@ -1,0 +1,73 @@
+"""How the engine runs a batch, never what it computes: its options and the device it runs on.
+
+:class:`EngineOptions` are choices that give the same results bit for bit (tested), so none of
+them is a config key; :func:`resolve_device` turns ``run.device`` into a Warp device name.
+"""
+
+import dataclasses
+
+import warp as wp
+
+from . import onchip
+from .faults import SimulationError
+
+
+#: the engine's step paths (:attr:`EngineOptions.path`)
+PATHS = ("hashgrid", "onchip")
+
+
+@dataclasses.dataclass(frozen=True)
+class EngineOptions:
+    """How the engine runs a batch, never what it computes: every choice gives the same results
+    bit for bit (tested), so none is a config key.
+
+    ``gather``: neighbours the step kernel gathers at a time (:class:`StepVariant`): 4, faster on
+    an H100 at every batch size measured (docs/benchmarks.md), or 1. ``overlap``: overlapped
+    neighbour-list rebuilds (see :meth:`Simulation.run`): None chooses them on CUDA for batches
+    of at most :data:`OVERLAP_MAX_PARTICLES` particles, where a step leaves most of the GPU
+    idle; True or False forces them (True on the CPU runs the same schedule in order, for the
+    tests). ``reduce_lanes``: threads of a realisation's block in the chunk kernels that sum
+    over its grains (:mod:`warpgran.observables`; a power of two); on the CPU a block runs one
+    lane unless Warp's CPU blocks are enabled (the tests' ``WARPGRAN_TEST_CPU_LANES``).
+    ``path``: ``"hashgrid"``, a launch per step (:func:`warpgran.integrate.step_kernel`), or
+    ``"onchip"``, a launch per neighbour-list interval with each realisation's state in one
+    block's shared memory (:mod:`warpgran.onchip`; the same trajectory bit for bit on the CPU).
+    ``onchip_lanes``: lanes per block of the on-chip path (None: one per particle up to 1024 on
+    CUDA; on the CPU one, or with Warp's CPU blocks one per particle).
+    """
+
+    gather: int = 4
+    overlap: bool | None = None
+    reduce_lanes: int = 256
+    path: str = "hashgrid"
+    onchip_lanes: int | None = None
+
+    def __post_init__(self):
+        if self.gather not in (1, 4):
+            raise ValueError(f"EngineOptions.gather = {self.gather}: expected 1 or 4")
+        if self.path not in PATHS:
+            raise ValueError(f"EngineOptions.path = {self.path!r}: expected one of {', '.join(PATHS)}")
+        if self.onchip_lanes is not None and not 1 <= self.onchip_lanes <= onchip.MAX_BLOCK:
+            raise ValueError(f"EngineOptions.onchip_lanes = {self.onchip_lanes}: expected 1 to {onchip.MAX_BLOCK}")
+        if self.reduce_lanes < 1 or self.reduce_lanes & (self.reduce_lanes - 1):
+            raise ValueError(f"EngineOptions.reduce_lanes = {self.reduce_lanes}: expected a power of two")
+
+
+#: the options of a Simulation built without any (the benchmark and the tests pass their own)
+DEFAULT_OPTIONS = EngineOptions()
+#: measured on an H100 (docs/benchmarks.md): faster at every batch up to R = 64 (62400 particles)
+OVERLAP_MAX_PARTICLES = 65536
+def resolve_device(name: str) -> str:
+    """Map ``auto`` to ``cuda:0`` when a CUDA device exists, else ``cpu``; check other names."""
+    wp.init()
+    if name == "auto":
+        return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
+    if name.startswith("cuda"):
+        count = wp.get_cuda_device_count()
+        idx = int(name.split(":")[1]) if ":" in name else 0
+        if idx >= count:
+            raise SimulationError(f"run.device = {name!r}: this machine has {count} CUDA device(s)")
+        return f"cuda:{idx}"
+    return name
+
+

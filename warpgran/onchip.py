@@ -1,0 +1,161 @@
+"""The on-chip step: one GPU block owns a realisation and runs a whole chunk of steps in one launch.
+
+The block loads its realisation's positions, velocities and radii into shared memory once, then
+runs ``steps`` steps (a neighbour-list interval) without touching the state in global memory,
+and stores the state at the end. Each step is the fused step kernel's
+(:func:`warpgran.integrate.step_kernel`) in two phases separated by block barriers:
+
+1. forces: each lane sums :func:`warpgran.contact.normal_force` over its particles' Verlet-list
+   neighbours (the same ``neighbour_sum``, in list order, so the same sum bit for bit) into a
+   shared force tile;
+2. integration: each lane advances its own particles by the same
+   :func:`warpgran.integrate.advance_func`, in place in the shared tiles.
+
+The Verlet list is the HashGrid path's (:mod:`warpgran.neighbors`), built before the launch and
+read from global memory. What a chunk of step launches leaves behind is left behind here too:
+the last step's input state in the other state buffer, the step's contact forces, the grains'
+forces on the inclusions in the force ring every step, the image counters and the fault word.
+So the accumulators, which all run at chunk ends, see no difference. On the CPU a block is one
+lane (unless ``warp.config.enable_cpu_blocks``) that does every particle in index order: the
+arithmetic is the fused kernel's, and the trajectory is the same bit for bit (tested).
+"""
+
+import functools
+
+import warp as wp
+
+from .contact import STATUS_OVERLAP, neighbour_sum_func
+from .integrate import StepVariant, _flag, advance_func, step_buffers, step_params
+
+#: CUDA's largest block; a realisation of up to this many particles gets one lane per particle
+MAX_BLOCK = 1024
+#: shared memory a realisation's tiles may take [bytes]: an H100 or H200 block may have 227 KB
+#: (CUDA's Hopper tuning guide, 1.4.1) and Warp's CPU backend 256 KB (``WP_MAX_CPU_SHARED``);
+#: the rest is kept for Warp's own per-block scratch
+SHARED_BUDGET = 200 * 1024
+
+
+def shared_bytes(n: int, scalar) -> int:
+    """Shared memory [bytes] of one realisation's tiles: x (vec3), v and F (vec2), radius."""
+    size = 8 if scalar == wp.float64 else 4
+    return n * size * (3 + 2 + 2 + 1)
+
+
+def fits(n: int, scalar) -> bool:
+    """Whether a realisation of ``n`` particles fits on one block (:data:`SHARED_BUDGET`)."""
+    return shared_bytes(n, scalar) <= SHARED_BUDGET
+
+
+def block_dim(n: int, device, lanes: int | None = None) -> int:
+    """Lanes per block on ``device``: ``lanes`` if given, else one per particle up to
+    :data:`MAX_BLOCK` (whole warps); on the CPU one unless Warp's CPU blocks are enabled."""
+    if lanes is not None:
+        return lanes
+    if not wp.get_device(device).is_cuda:
+        return 1 if not wp.config.enable_cpu_blocks else min(MAX_BLOCK, n)
+    return min(MAX_BLOCK, 32 * ((n + 31) // 32))
+
+
+@functools.lru_cache(maxsize=None)
+def onchip_kernel(scalar, variant: StepVariant, n: int):
+    """Build the on-chip chunk kernel for floating type ``scalar`` and ``n`` particles per realisation.
+
+    Launched with ``wp.launch_tiled(dim=[R], block_dim=B)``: block g advances realisation g by
+    ``steps`` steps from ``s_in`` (clock n0), using the list ``lst`` throughout; it writes the
+    state of step n0 + steps - 1 to ``s_last`` and that of n0 + steps to ``s_final`` (their clocks
+    are the simulation's to set, after the launch: blocks run in any order, and one block's
+    clock write could reach another before it reads). ``variant`` is the run's
+    :class:`~warpgran.integrate.StepVariant` (integrating, no overlap tracking, not freezable).
+    """
+    V = variant
+    if not V.integrate or V.track_overlap or V.freezable:
+        raise ValueError("the on-chip kernel runs the dynamics only (not the relaxation or a force evaluation)")
+    n_incl = V.n_incl
+    vec2 = wp.types.vector(2, scalar)
+    vec3 = wp.types.vector(3, scalar)
+    vec4 = wp.types.vector(4, scalar)
+    StepParams = step_params(scalar)
+    StepState, VerletList, StepRecord = step_buffers(scalar)
+    neighbour_sum = neighbour_sum_func(scalar, StepParams, n_incl, False, V.gather)
+    advance = advance_func(scalar, V)
+
+    # at most 64 registers a lane, so that a block of 1024 lanes can launch (65536 per SM)
+    @wp.kernel(enable_backward=False, module="unique", launch_bounds=MAX_BLOCK)
+    def onchip(
+        p: StepParams,
+        lst: VerletList,
+        s_in: StepState,
+        keys: wp.array(dtype=wp.vec2ui),
+        consts: wp.array(dtype=vec4),
+        radius: wp.array(dtype=scalar),
+        steps: int,
+        # outputs
+        s_last: StepState,
+        s_final: StepState,
+        rec: StepRecord,
+    ):
+        g, lane = wp.tid()
+        lanes = wp.block_dim()
+        base = g * n
+        x_in = s_in.x
+        v_in = s_in.v
+        x_last = s_last.x
+        v_last = s_last.v
+        x_final = s_final.x
+        v_final = s_final.v
+        X = wp.tile_load(x_in, shape=n, offset=base, storage="shared")
+        Vel = wp.tile_load(v_in, shape=n, offset=base, storage="shared")
+        Rad = wp.tile_load(radius, shape=n, offset=base, storage="shared")
+        F = wp.tile_zeros(shape=n, dtype=vec2, storage="shared")
+        per_lane = (n + lanes - 1) // lanes  # the same for every lane: the barriers below are uniform
+        step_n = s_in.clock[0]
+        for s in range(steps):
+            last = s == steps - 1
+            if last:
+                # the last step's input is what the other state buffer holds after step launches
+                wp.tile_store(x_last, X, offset=base)
+                wp.tile_store(v_last, Vel, offset=base)
+            # ---- phase 1, forces from the step's state; each scatter ends in a barrier, so no
+            # lane writes the state below before every lane has read it here
+            for k in range(per_lane):
+                li = lane + k * lanes
+                valid = li < n
+                f = vec2(scalar(0.0), scalar(0.0))
+                if valid:
+                    i = base + li
+                    f, fg, worst, worst_abs = neighbour_sum(p, lst.count, lst.nbr, X, Vel, Rad, base, i, g, X[li],
+                                                            Vel[li], Rad[li])
+                    if last:
+                        rec.force[i] = f
+                    if wp.static(n_incl > 0):
+                        if li < n_incl:
+                            rec.force_grains_on_incl[int(step_n % wp.int64(rec.force_grains_on_incl.shape[0])),
+                                                     g * n_incl + li] = fg
+                    if worst > scalar(0.0):
+                        _flag(rec.status, STATUS_OVERLAP, g, li, step_n)
+                wp.tile_scatter_masked(F, li, f, valid)
+            # ---- phase 2, each lane advances its own particles in place
+            for k in range(per_lane):
+                li = lane + k * lanes
+                valid = li < n
+                xn = vec3(scalar(0.0), scalar(0.0), scalar(0.0))
+                vn = vec2(scalar(0.0), scalar(0.0))
+                if valid:
+                    i = base + li
+                    xn, vn = advance(p, rec, keys, consts, lst.x_ref[i], step_n, i, g, li, X[li], Vel[li], F[li])
+                wp.tile_scatter_masked(X, li, xn, valid)
+                wp.tile_scatter_masked(Vel, li, vn, valid)
+            step_n = step_n + wp.int64(1)
+        wp.tile_store(x_final, X, offset=base)
+        wp.tile_store(v_final, Vel, offset=base)
+
+    return onchip
+
+
+@wp.kernel(enable_backward=False)
+def set_clocks(clock: wp.array(dtype=wp.int64), start: int, last: int, final: int, steps: int):
+    # after an on-chip launch of `steps` steps from clock[start]: the clocks of the two buffers
+    # as step launches leave them (start is one of last, final: read it before either write)
+    n0 = clock[start]
+    clock[last] = n0 + wp.int64(steps - 1)
+    clock[final] = n0 + wp.int64(steps)
