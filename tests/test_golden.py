@@ -44,13 +44,14 @@ CASES = {
 }
 
 
-def run_case(name: str) -> dict[str, np.ndarray]:
-    """Every result array of every point of case ``name``, keyed ``p<point>/<result>``."""
+def run_case(name: str, engine: str = "hashgrid") -> dict[str, np.ndarray]:
+    """Every result array of every point of case ``name``, keyed ``p<point>/<result>``, with the
+    step path ``run.engine = engine``."""
     from warpgran.observables import Measurement
     from warpgran.sweep import load_ensemble
 
     path, extra = CASES[name]
-    ens = load_ensemble(ROOT / path, TINY + extra)
+    ens = load_ensemble(ROOT / path, TINY + extra + [f"run.engine={engine}"])
     out = {}
     for pt in ens.points:
         m = Measurement(pt.cfg, range(pt.cfg.run.realisations), device="cpu").advance()
@@ -58,10 +59,13 @@ def run_case(name: str) -> dict[str, np.ndarray]:
     return out
 
 
+@pytest.mark.parametrize("engine", ["hashgrid", "onchip"])
 @pytest.mark.parametrize("name", list(CASES))
-def test_results_bitwise_equal_to_golden_file(name):
+def test_results_bitwise_equal_to_golden_file(name, engine):
+    # the on-chip path (warpgran.onchip) runs the same arithmetic in the same order on the CPU,
+    # so it must reproduce the files written by the HashGrid path, every accumulator included
     ref = np.load(GOLDEN / f"{name}.npz")
-    got = run_case(name)
+    got = run_case(name, engine)
     assert sorted(got) == sorted(ref.files), "the set of results changed"
     for k in ref.files:
         a, b = got[k], ref[k]

@@ -220,6 +220,10 @@ class Run:
                    kind=int)
     device: str = _f("auto", "warp device: auto | cpu | cuda | cuda:N")
     precision: str = _f("float32", "kernel floating point type", choices=("float32", "float64"))
+    engine: str = _f("auto", "step path: 'hashgrid' (a launch per step), 'onchip' (a realisation per GPU block, "
+                             "its state in shared memory, a neighbour-list interval per launch) or 'auto' "
+                             "(warpgran.engine.choose_path, the rule measured in docs/benchmarks.md)",
+                     choices=("auto", "hashgrid", "onchip"))
     batch: int = _f(0, "realisations of a sweep point advanced together on one device (one ensemble task); "
                        "0 = auto (warpgran.ensemble.auto_batch)", lo=0, hi=INT32_MAX, kind=int)
     batch_by: str = _f("point", "what one ensemble batch holds: 'point' (one sweep point's realisations) or "

@@ -29,7 +29,7 @@ class EngineOptions:
     tests). ``reduce_lanes``: threads of a realisation's block in the chunk kernels that sum
     over its grains (:mod:`warpgran.observables`; a power of two); on the CPU a block runs one
     lane unless Warp's CPU blocks are enabled (the tests' ``WARPGRAN_TEST_CPU_LANES``).
-    ``path``: ``"hashgrid"``, a launch per step (:func:`warpgran.integrate.step_kernel`), or
+    ``path``: None (``run.engine`` of the config decides), ``"hashgrid"``, a launch per step (:func:`warpgran.integrate.step_kernel`), or
     ``"onchip"``, a launch per neighbour-list interval with each realisation's state in one
     block's shared memory (:mod:`warpgran.onchip`; the same trajectory bit for bit on the CPU).
     ``onchip_lanes``: lanes per block of the on-chip path (None: one per particle up to 1024 on
@@ -39,13 +39,13 @@ class EngineOptions:
     gather: int = 4
     overlap: bool | None = None
     reduce_lanes: int = 256
-    path: str = "hashgrid"
+    path: str | None = None
     onchip_lanes: int | None = None
 
     def __post_init__(self):
         if self.gather not in (1, 4):
             raise ValueError(f"EngineOptions.gather = {self.gather}: expected 1 or 4")
-        if self.path not in PATHS:
+        if self.path is not None and self.path not in PATHS:
             raise ValueError(f"EngineOptions.path = {self.path!r}: expected one of {', '.join(PATHS)}")
         if self.onchip_lanes is not None and not 1 <= self.onchip_lanes <= onchip.MAX_BLOCK:
             raise ValueError(f"EngineOptions.onchip_lanes = {self.onchip_lanes}: expected 1 to {onchip.MAX_BLOCK}")
@@ -71,3 +71,12 @@ def resolve_device(name: str) -> str:
     return name
 
 
+
+
+def choose_path(cfg, n: int, device: str) -> str:
+    """The step path of a batch of realisations of ``n`` particles: ``run.engine``, or for
+    ``auto`` the rule of docs/benchmarks.md ("Choosing the step path")."""
+    if cfg.run.engine != "auto":
+        return cfg.run.engine
+    # until the on-chip path is timed on a GPU, auto keeps the reference path
+    return "hashgrid"

@@ -28,7 +28,7 @@ import warp as wp
 
 from . import faults, onchip, relaxation
 from .engine import (DEFAULT_OPTIONS, OVERLAP_MAX_PARTICLES, PATHS, EngineOptions,  # noqa: F401 - as ever
-                     resolve_device)
+                     choose_path, resolve_device)
 from .config import OMEGA, SLOT_KEYS, Config
 from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_buffers, step_kernel
 from .neighbors import (grid_dim, layer_z, layers_per_realisation, max_neighbors, neighbor_list_kernel,
@@ -100,6 +100,8 @@ class Simulation:
         if any(s.n != self.n or s.n_incl != self.n_incl for s in self.scenes):
             raise ValueError("all scenes of a batch must have the same particle and inclusion counts")
         self.R = len(self.indices)
+        #: the step path, "hashgrid" or "onchip" (:attr:`EngineOptions.path`, else ``run.engine``)
+        self.path = self.options.path or choose_path(cfg, self.n, self.device)
         self.spc = cfg.steps_per_cycle
         self.rebuild_every = rebuild_interval(cfg)
         if self.spc % self.rebuild_every:
@@ -188,7 +190,7 @@ class Simulation:
         self._side = wp.Stream(dev) if self._overlap and wp.get_device(dev).is_cuda else None
 
     def _choose_overlap(self) -> bool:
-        if self.options.path == "onchip":
+        if self.path == "onchip":
             return False  # the list is built before each on-chip launch, which runs its whole interval
         half = self.rebuild_every // 2
         possible = self.rebuild_every % 2 == 0 and half >= 2
@@ -246,11 +248,11 @@ class Simulation:
         self._SP = step_kernel(S, variants["run"])[0]
         self._kernels = {mode: step_kernel(S, v)[1] for mode, v in variants.items()}
         self._onchip = None
-        if self.options.path == "onchip":
+        if self.path == "onchip":
             if not onchip.fits(self.n, S):
-                raise SimulationError(f"EngineOptions.path = 'onchip': a realisation of {self.n} particles needs "
+                raise SimulationError(f"run.engine = 'onchip': a realisation of {self.n} particles needs "
                                       f"{onchip.shared_bytes(self.n, S)} bytes of shared memory, more than the "
-                                      f"{onchip.SHARED_BUDGET} a block may use; use path 'hashgrid'")
+                                      f"{onchip.SHARED_BUDGET} a block may use; use run.engine = 'hashgrid'")
             self._onchip = onchip.onchip_kernel(S, run, self.n)
             self._onchip_lanes = onchip.block_dim(self.n, self.device, self.options.onchip_lanes)
         sp = self._SP()
@@ -357,7 +359,7 @@ class Simulation:
         if self._onchip is not None and mode == "run":
             for ob in self.observers:
                 if not getattr(ob, "chunk_only", False):
-                    raise SimulationError(f"EngineOptions.path = 'onchip' runs a chunk per launch: observer "
+                    raise SimulationError(f"run.engine = 'onchip' runs a chunk per launch: observer "
                                           f"{type(ob).__name__} must sample at chunk ends (chunk_only = True)")
             self._rebuild()
             self._launch_onchip(steps)
