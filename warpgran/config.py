@@ -251,8 +251,9 @@ SLOT_KEYS = ("inclusions.d", "inclusions.alpha", "run.seed")
 
 #: the keys in which two runs of one measurement may differ when their realisations are pooled
 #: (validation/pool_forces.py, validation/verdict.py): they choose which realisations are drawn
-#: and how they are scheduled, never the physics; particle frames change no result either
-SAMPLE_KEYS = ("run.seed", "run.realisations", "run.batch", "run.batch_by", "run.device",
+#: and how they are scheduled, never the physics; particle frames change no result either, and
+#: the step path (run.engine) runs the same arithmetic (bit for bit on the CPU: tests/test_golden.py)
+SAMPLE_KEYS = ("run.seed", "run.realisations", "run.batch", "run.batch_by", "run.device", "run.engine",
                "trajectory.every", "trajectory.realisations", "trajectory.format")
 
 SECTIONS = {

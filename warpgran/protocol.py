@@ -139,14 +139,15 @@ class Heartbeat:
 
 
 def manifest_point_toml(cfg) -> str:
-    """A point's resolved TOML as the run directory records it (the device is a run-time choice).
+    """A point's resolved TOML as the run directory records it (the device and the step path are
+    run-time choices: a piece started on one may be resumed on another).
 
     The neighbour-list skin and rebuild interval stay in it, although a trajectory from a given
     state does not depend on them (index-ordered lists, tests/test_simulation.py): the scene's
     relaxation counts its phases in rebuild intervals, so a task that starts after a ``--resume``
     with other values would start from another state.
     """
-    return cfg.replace({"run.device": "auto"}).to_toml()
+    return cfg.replace({"run.device": "auto", "run.engine": "auto"}).to_toml()
 
 
 def resolved_point_text(text: str) -> str:
