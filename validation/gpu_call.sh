@@ -6,6 +6,7 @@
 # for --check) and runs
 #   bash validation/gpu_call.sh SECONDS CONFIG[,CONFIG...] [--check]
 #
+# CAMPAIGN_SET=KEY=VALUE (e.g. run.engine=onchip) is passed to the ensemble as --set.
 # Several configs, comma-separated, are advanced in order: one that finishes leaves the rest of
 # the call to the next (the sensitivity rows take a few minutes each).
 #
@@ -68,7 +69,7 @@ for one in "${configs[@]}"; do
     if [ ! -f "campaign/$name.h5" ]; then
         left=$(( budget - ($(date +%s) - t0) ))
         [ "$left" -gt 60 ] || break
-        bash validation/campaign.sh "$left" "$one" 2>&1 | grep -v -e "^progress" -e "read back from"
+        bash validation/campaign.sh "$left" "$one" ${CAMPAIGN_SET:+--set "$CAMPAIGN_SET"} 2>&1 | grep -v -e "^progress" -e "read back from"
     fi
 done
 (cd /tmp/camp && tar -cf - . | gzip -1 | split -b 15M - "$out/camp.tgz.")
