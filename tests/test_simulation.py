@@ -201,8 +201,10 @@ def test_fixed_inclusions_never_move_free_ones_do(device, fixed_velocity):
     assert np.all(free.positions()[:, 2:] != 0)
 
 
-def test_unstable_runs_stop_with_a_clear_error(device):
-    cfg = tiny("inclusions.mode=fixed", "inclusions.d=1.0")
+@pytest.mark.parametrize("engine", ["hashgrid", "onchip"])
+def test_unstable_runs_stop_with_a_clear_error(device, engine):
+    # the on-chip path flags faults from inside its launch with the same code: the same messages
+    cfg = tiny("inclusions.mode=fixed", "inclusions.d=1.0", f"run.engine={engine}")
     sim = Simulation(cfg, device=device)
     v = sim.velocities()
     v[1, 17] = [np.nan, 0.0]
@@ -230,8 +232,9 @@ def test_unstable_runs_stop_with_a_clear_error(device):
         sim.run(steps=1)
 
 
-def test_state_dict_roundtrip_continues_exactly(device):
-    cfg = tiny("inclusions.mode=free", "inclusions.d_min=0.5", "inclusions.d_max=2.0")
+@pytest.mark.parametrize("engine", ["hashgrid", "onchip"])
+def test_state_dict_roundtrip_continues_exactly(device, engine):
+    cfg = tiny("inclusions.mode=free", "inclusions.d_min=0.5", "inclusions.d_max=2.0", f"run.engine={engine}")
     a = Simulation(cfg, device=device)
     a.run(steps=200)
     s = a.state_dict()
