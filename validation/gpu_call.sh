@@ -62,6 +62,15 @@ if [ "$check" = "--check" ]; then
     fi
     python -m warpgran.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1024 --precision float64 \
         --variants path=hashgrid path=onchip --json "$out/bench_onchip64.json" | grep -v "^Module"
+    if command -v ncu > /dev/null; then  # the on-chip kernel's profile (issue 19, item 4)
+        timeout 150 ncu --profile-from-start off --graph-profiling node --print-summary per-kernel --metrics \
+gpu__time_duration.sum,dram__bytes_read.sum,dram__bytes_write.sum,lts__t_bytes.sum,sm__inst_executed.sum,\
+launch__registers_per_thread,launch__shared_mem_per_block_dynamic,sm__warps_active.avg.pct_of_peak_sustained_active,\
+sm__throughput.avg.pct_of_peak_sustained_elapsed,l1tex__data_bank_conflicts_pipe_lsu_mem_shared.sum,\
+smsp__issue_active.avg.pct_of_peak_sustained_active,l1tex__data_pipe_lsu_wavefronts_mem_shared.sum \
+            python validation/profile_step.py 1024 onchip > "$out/ncu_onchip.txt" 2>&1
+        tail -40 "$out/ncu_onchip.txt"
+    fi
     WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q -x tests/test_onchip.py tests/test_simulation.py \
         tests/test_block_reductions.py 2>&1 | tail -25 | tee -a "$out/check.txt"
 fi

@@ -1,5 +1,7 @@
 """A bed for Nsight Compute: warm up, then 32 steps (two rebuilds) between cuProfilerStart/Stop.
 
+    python validation/profile_step.py [R] [ENGINE]      # ENGINE: run.engine, default hashgrid
+
     ncu --profile-from-start off --graph-profiling node --print-summary per-kernel \\
         --metrics gpu__time_duration.sum,dram__bytes_read.sum,dram__bytes_write.sum,... \\
         python validation/profile_step.py R
@@ -18,7 +20,9 @@ from warpgran.simulation import Simulation
 
 wp.config.quiet = True
 R = int(sys.argv[1]) if len(sys.argv) > 1 else 1024
-sim = Simulation(load_config(None, {"grains.phi": 0.75, "run.realisations": R, "run.device": "cuda:0", "box.L": 32.0}))
+engine = sys.argv[2] if len(sys.argv) > 2 else "hashgrid"
+sim = Simulation(load_config(None, {"grains.phi": 0.75, "run.realisations": R, "run.device": "cuda:0", "box.L": 32.0,
+                                    "run.engine": engine}))
 sim.run(steps=64)  # compiles, captures the chunk graph and warms the caches
 wp.synchronize()
 cuda = ctypes.CDLL("libcuda.so.1")
@@ -26,4 +30,4 @@ cuda.cuProfilerStart()
 sim.run(steps=32)
 wp.synchronize()
 cuda.cuProfilerStop()
-print("profiled R =", R, "rebuild_every", sim.rebuild_every)
+print("profiled R =", R, "rebuild_every", sim.rebuild_every, "engine", sim.path)
