@@ -71,8 +71,8 @@ smsp__issue_active.avg.pct_of_peak_sustained_active,l1tex__data_pipe_lsu_wavefro
             python validation/profile_step.py 1024 onchip > "$out/ncu_onchip.txt" 2>&1
         tail -40 "$out/ncu_onchip.txt"
     fi
-    WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q -x tests/test_onchip.py tests/test_simulation.py \
-        tests/test_block_reductions.py 2>&1 | tail -25 | tee -a "$out/check.txt"
+    WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q --maxfail=6 tests/test_simulation.py \
+        tests/test_block_reductions.py tests/test_onchip.py 2>&1 | tail -25 | tee -a "$out/check.txt"
 fi
 IFS=, read -r -a configs <<< "$config"
 for one in "${configs[@]}"; do
