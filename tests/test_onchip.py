@@ -107,3 +107,16 @@ def test_engine_options_name_the_bad_field():
         EngineOptions(path="gpu")
     with pytest.raises(ValueError, match="EngineOptions.onchip_lanes = 2048"):
         EngineOptions(onchip_lanes=2048)
+
+
+def test_a_box_of_side_64_runs_on_chip_in_float32():
+    # L = 64 (about 3900 grains at phi = 0.75, 125 KB of tiles) fits one block in float32: on a
+    # GPU four particles a lane; here one lane, bit for bit the HashGrid path's over two chunks
+    cfg = tiny("grains.phi=0.75", L=64.0)
+    runs = []
+    for path in ("hashgrid", "onchip"):
+        sim = Simulation(cfg, realisations=[0], device="cpu", options=EngineOptions(path=path))
+        sim.run(steps=2 * sim.rebuild_every)
+        runs.append(_state(sim))
+    assert runs[0]["x"].shape[1] > 3800 and onchip.fits(runs[0]["x"].shape[1], wp.float32)
+    _assert_same(*runs)
