@@ -120,3 +120,39 @@ def test_a_box_of_side_64_runs_on_chip_in_float32():
         runs.append(_state(sim))
     assert runs[0]["x"].shape[1] > 3800 and onchip.fits(runs[0]["x"].shape[1], wp.float32)
     _assert_same(*runs)
+
+
+def _cycle_means(cfg, engine, device, cycles, transient):
+    # per realisation, the time average over cycle ends of the grains' (e_k, t_k) and of the
+    # radial grain force on inclusion a (along a -> b, positive apart; 0 without inclusions)
+    sim = Simulation(cfg.replace({"run.engine": engine}), device=device)
+    sim.run(cycles=transient)
+    rows = []
+    for _ in range(cycles):
+        sim.run(cycles=1)
+        ek, tk = sim.grain_kinetic_energies()
+        fr = np.zeros(sim.R)
+        if sim.n_incl == 2:
+            x = sim.positions()
+            u = x[:, 0] - x[:, 1]
+            u /= np.linalg.norm(u, axis=1)[:, None]
+            fr = np.sum(sim.inclusion_grain_forces()[:, 0] * u, axis=1)
+        rows.append(np.stack([ek, tk, fr], axis=1))
+    return np.mean(rows, axis=0)  # (R, 3)
+
+
+@pytest.mark.parametrize("mode", ["none", "fixed"])
+def test_onchip_statistics_agree_where_bits_may_not(device, mode):
+    # on CUDA the compiler may contract a*b + c differently in the two kernels, so the check is
+    # statistical: independent seeds (run.seed 1 and 2), 24 realisations x 12 cycles after 4,
+    # and each mean's difference within 4 combined standard errors (across realisations; a
+    # false alarm 6e-5 per observable if the paths agree)
+    if device == "cpu":
+        pytest.skip("bit for bit on the CPU (test_onchip_trajectory_is_the_fused_kernels_bit_for_bit)")
+    extra = ["inclusions.d=0.0"] if mode == "fixed" else []
+    cfg = tiny(f"inclusions.mode={mode}", *extra, "grains.phi=0.6", "run.realisations=24", L=12.0)
+    a = _cycle_means(cfg.replace({"run.seed": 1}), "hashgrid", device, cycles=12, transient=4)
+    b = _cycle_means(cfg.replace({"run.seed": 2}), "onchip", device, cycles=12, transient=4)
+    se = np.sqrt(a.var(axis=0, ddof=1) / len(a) + b.var(axis=0, ddof=1) / len(b))
+    for k, name in enumerate(["e_k", "t_k", "F_r(contact)"][: 3 if mode == "fixed" else 2]):
+        assert abs(a[:, k].mean() - b[:, k].mean()) < 4 * se[k], name
