@@ -215,6 +215,7 @@ def test_serial_run_equals_direct_measurement(tiny, tmp_path, monkeypatch):
             assert f[f"parameters/points/point_{p.index:04d}/config"][()].decode() == p.cfg.to_toml()
         assert f["run"].attrs["ranks"] == 1
         assert list(f["run/tasks/point"][()]) == [0, 0, 1, 1]
+        assert [e.decode() for e in f["run/tasks/engine"][()]] == ["hashgrid"] * 4  # run.engine = auto on the CPU
         assert f["run/versions"].attrs["mpi4py"] == "not used"
     # the figure: warpgran.plot's paper layout, and the generic fallback for other sweeps
     png = plot.figure(out)

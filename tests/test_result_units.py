@@ -19,7 +19,7 @@ from conftest import tiny_toml
 TINY = tiny_toml(cycles=1, realisations=2, batch=None)
 
 #: datasets that are pure numbers: counts, indices, labels, flags, text
-DIMENSIONLESS = {"count", "realisation", "task", "point", "first", "stop", "batch", "rank", "resumed", "device",
+DIMENSIONLESS = {"count", "realisation", "task", "point", "first", "stop", "batch", "rank", "resumed", "device", "engine",
                  "device_name", "host", "config"}
 
 

@@ -277,6 +277,9 @@ def write_results(path: str | os.PathLike, *, ensemble_text: str, sweep: Mapping
             tg.create_dataset("resumed", data=np.asarray([t["resumed"] for t in tasks], dtype=bool))
             for key in ("device", "device_name", "host"):
                 tg.create_dataset(key, data=_str_array([t[key] for t in tasks]))
+            # the step path that ran each task (run.engine resolved); tasks adopted from results
+            # written before it existed ran on the only path there was
+            tg.create_dataset("engine", data=_str_array([t.get("engine", "hashgrid") for t in tasks]))
     return path
 
 

@@ -264,7 +264,8 @@ def run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: RunDirectory, f
             if attrs.get("fingerprint") != fingerprints[t.id]:
                 raise ConfigError(f"--resume: {path} belongs to another config or task layout")
             meta = {k: attrs[k] for k in ("rank", "device", "device_name", "host", "wall_time")}
-            meta.update(resumed=True, batch=batch.id)
+            # task files before run.engine existed were all run on the HashGrid path
+            meta.update(resumed=True, batch=batch.id, engine=attrs.get("engine", "hashgrid"))
             out.append((t.id, arrays, meta))
             log.info("task %d: read back from %s", t.id, path.name)
         messenger.send(("cycles", ids, total, True, total), force=True)
@@ -313,7 +314,7 @@ def run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: RunDirectory, f
                 raise TestInterrupt(f"test hook WARPGRAN_TEST_INTERRUPT_AFTER={hooks['interrupt_after']}: "
                                      f"interrupted after {hooks['checkpoints']} checkpoint(s)")
     meta = {"rank": hooks["rank"], "device": device, "device_name": device_name(device), "host": platform.node(),
-            "wall_time": wall_before + time.monotonic() - t0, "resumed": resumed}
+            "engine": m.sim.path, "wall_time": wall_before + time.monotonic() - t0, "resumed": resumed}
     out = []
     for t, path, results in zip(tasks, done_paths, split_rows(batch, m.results())):
         save_arrays(path, results, {**{k: v for k, v in meta.items() if k != "resumed"},
@@ -322,7 +323,7 @@ def run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: RunDirectory, f
     if ckpt.exists():
         ckpt.unlink()
     messenger.send(("cycles", ids, m.total_cycles, True, None, running_tk(m)), force=True)
-    log.info("%s done in %.1f s on %s", batch_name(batch), meta["wall_time"], device)
+    log.info("%s done in %.1f s on %s (%s path)", batch_name(batch), meta["wall_time"], device, m.sim.path)
     return out
 
 
