@@ -46,3 +46,15 @@ def test_analysis_never_imports_plotting():
     # analysis.paper_numbers computes what plot.render draws: the numbers need no matplotlib
     mods = _imported_after("import warpgran.analysis")
     assert "matplotlib" not in mods and "warp" not in mods
+
+
+def test_no_module_is_over_600_lines_and_each_says_what_it_is():
+    # issue 18's bound: a module longer than this has usually taken on a second job; and each
+    # module opens with a docstring whose first line says what it is
+    import ast
+
+    for path in sorted((ROOT / "warpgran").rglob("*.py")):
+        text = path.read_text()
+        assert text.count("\n") <= 600, f"{path.relative_to(ROOT)}: {text.count(chr(10))} lines"
+        doc = ast.get_docstring(ast.parse(text))
+        assert doc and doc.splitlines()[0].strip(), f"{path.relative_to(ROOT)}: no module docstring"

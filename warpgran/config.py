@@ -220,10 +220,8 @@ class Run:
                    kind=int)
     device: str = _f("auto", "warp device: auto | cpu | cuda | cuda:N")
     precision: str = _f("float32", "kernel floating point type", choices=("float32", "float64"))
-    engine: str = _f("auto", "step path: 'hashgrid' (a launch per step), 'onchip' (a realisation per GPU block, "
-                             "its state in shared memory, a neighbour-list interval per launch) or 'auto' "
-                             "(warpgran.engine.choose_path, the rule measured in docs/benchmarks.md)",
-                     choices=("auto", "hashgrid", "onchip"))
+    engine: str = _f("auto", "step path: hashgrid (a launch per step), onchip (a block per realisation, a list "
+                     "interval per launch) or auto (warpgran.engine.choose_path)", choices=("auto", "hashgrid", "onchip"))
     batch: int = _f(0, "realisations of a sweep point advanced together on one device (one ensemble task); "
                        "0 = auto (warpgran.ensemble.auto_batch)", lo=0, hi=INT32_MAX, kind=int)
     batch_by: str = _f("point", "what one ensemble batch holds: 'point' (one sweep point's realisations) or "
@@ -245,14 +243,12 @@ class Trajectory:
 
 
 #: the only keys in which the realisations of one batch may differ (``run.batch_by = "condition"``,
-#: :class:`warpgran.simulation.Simulation`'s ``slot_configs``): they set a fixed pair's scene and
-#: a point's noise keys, and nothing in the kernels or the accumulators reads them
+#: Simulation's ``slot_configs``): a fixed pair's scene and a point's noise keys, read by no kernel
 SLOT_KEYS = ("inclusions.d", "inclusions.alpha", "run.seed")
 
 #: the keys in which two runs of one measurement may differ when their realisations are pooled
-#: (validation/pool_forces.py, validation/verdict.py): they choose which realisations are drawn
-#: and how they are scheduled, never the physics; particle frames change no result either, and
-#: the step path (run.engine) runs the same arithmetic (bit for bit on the CPU: tests/test_golden.py)
+#: (validation/pool_forces.py, verdict.py): which realisations are drawn and how they are run, never
+#: the physics (the step paths run the same arithmetic, bit for bit on the CPU: tests/test_golden.py)
 SAMPLE_KEYS = ("run.seed", "run.realisations", "run.batch", "run.batch_by", "run.device", "run.engine",
                "trajectory.every", "trajectory.realisations", "trajectory.format")
 
