@@ -81,6 +81,7 @@ def test_onchip_measurements_are_the_fused_kernels(device):
 def test_a_realisation_too_large_for_one_block_is_refused_with_its_size():
     # 3.9e3 particles in float64 need 8 x 8 bytes each, 250 KB: over the 200 KB budget
     assert onchip.fits(975, wp.float32) and onchip.fits(3900, wp.float32) and not onchip.fits(3900, wp.float64)
+    assert onchip.shared_limit("cpu") == onchip.SHARED_BUDGET  # on CUDA also the card's own limit
     cfg = tiny("grains.phi=0.75", "run.precision=float64", L=64.0)
     with pytest.raises(SimulationError, match="run.engine = .onchip.: a realisation of .* shared memory.*hashgrid"):
         Simulation(cfg, realisations=[0], device="cpu", relax=False, options=EngineOptions(path="onchip"))

@@ -51,7 +51,8 @@ if [ "$check" = "--check" ]; then
     python validation/engine_equivalence.py run /tmp/eq_onchip.npz --device cuda:0 --path onchip | tail -1
     python validation/engine_equivalence.py compare /tmp/eq_head.npz /tmp/eq_onchip.npz | tee -a "$out/check.txt"
     bench=(--device cuda:0 --scenes bed fixed --phi 0.75 --batches 1 1024 --set measure.profiles=off)
-    python -m warpgran.bench "${bench[@]}" --variants path=hashgrid path=onchip --json "$out/bench_head.json" \
+    python -m warpgran.bench "${bench[@]}" --variants path=hashgrid path=onchip path=onchip+lanes=512 \
+        --json "$out/bench_head.json" \
         | grep -v "^Module"
     if [ -d .gpu/base/warpgran ]; then
         PYTHONPATH=/tmp/site:$PWD/.gpu/base python validation/engine_equivalence.py run /tmp/eq_base.npz \

@@ -15,7 +15,9 @@ The Verlet list is the HashGrid path's (:mod:`warpgran.neighbors`), built before
 read from global memory. What a chunk of step launches leaves behind is left behind here too:
 the last step's input state in the other state buffer, the step's contact forces, the grains'
 forces on the inclusions in the force ring every step, the image counters and the fault word.
-So the accumulators, which all run at chunk ends, see no difference. On the CPU a block is one
+So the accumulators, which all run at chunk ends, see no difference. One
+thing differs: with several faults in one chunk, the fault word names the first one a block
+records, which need not be the earliest step (blocks run their steps at their own pace). On the CPU a block is one
 lane (unless ``warp.config.enable_cpu_blocks``) that does every particle in index order: the
 arithmetic is the fused kernel's, and the trajectory is the same bit for bit (tested).
 """
@@ -29,10 +31,12 @@ from .integrate import StepVariant, _flag, advance_func, step_buffers, step_para
 
 #: CUDA's largest block; a realisation of up to this many particles gets one lane per particle
 MAX_BLOCK = 1024
-#: shared memory a realisation's tiles may take [bytes]: an H100 or H200 block may have 227 KB
-#: (CUDA's Hopper tuning guide, 1.4.1) and Warp's CPU backend 256 KB (``WP_MAX_CPU_SHARED``);
+#: shared memory a realisation's tiles may take [bytes] at most: an H100 or H200 block may have
+#: 227 KB (CUDA's Hopper tuning guide, 1.4.1) and Warp's CPU backend 256 KB (``WP_MAX_CPU_SHARED``);
 #: the rest is kept for Warp's own per-block scratch
 SHARED_BUDGET = 200 * 1024
+#: Warp's per-block bookkeeping besides the tiles: ``smem_base``, 4 bytes a lane, and padding
+_WARP_SCRATCH_PER_LANE, _WARP_PADDING = 4, 64
 
 
 def shared_bytes(n: int, scalar) -> int:
@@ -41,9 +45,20 @@ def shared_bytes(n: int, scalar) -> int:
     return n * size * (3 + 2 + 2 + 1)
 
 
-def fits(n: int, scalar) -> bool:
-    """Whether a realisation of ``n`` particles fits on one block (:data:`SHARED_BUDGET`)."""
-    return shared_bytes(n, scalar) <= SHARED_BUDGET
+def shared_limit(device=None, lanes: int = MAX_BLOCK) -> int:
+    """Bytes of tiles a block of ``lanes`` may hold on ``device``: :data:`SHARED_BUDGET`, and on
+    CUDA at most the card's opt-in maximum per block (``Device.max_shared_memory_per_block``;
+    163 KB on sm_80, 99 KB on sm_86 and sm_89 by the CUDA C Programming Guide's table of compute
+    capabilities) less Warp's own scratch."""
+    if device is None or not wp.get_device(device).is_cuda:
+        return SHARED_BUDGET
+    card = wp.get_device(device).max_shared_memory_per_block
+    return min(SHARED_BUDGET, card - _WARP_SCRATCH_PER_LANE * lanes - _WARP_PADDING)
+
+
+def fits(n: int, scalar, device=None, lanes: int = MAX_BLOCK) -> bool:
+    """Whether a realisation of ``n`` particles fits on one block (:func:`shared_limit`)."""
+    return shared_bytes(n, scalar) <= shared_limit(device, lanes)
 
 
 def block_dim(n: int, device, lanes: int | None = None) -> int:
@@ -57,8 +72,9 @@ def block_dim(n: int, device, lanes: int | None = None) -> int:
 
 
 @functools.lru_cache(maxsize=None)
-def onchip_kernel(scalar, variant: StepVariant, n: int):
-    """Build the on-chip chunk kernel for floating type ``scalar`` and ``n`` particles per realisation.
+def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK):
+    """Build the on-chip chunk kernel for floating type ``scalar``, ``n`` particles per realisation
+    and blocks of at most ``lanes`` lanes (CUDA's register bound, ``launch_bounds``).
 
     Launched with ``wp.launch_tiled(dim=[R], block_dim=B)``: block g advances realisation g by
     ``steps`` steps from ``s_in`` (clock n0), using the list ``lst`` throughout; it writes the
@@ -76,11 +92,15 @@ def onchip_kernel(scalar, variant: StepVariant, n: int):
     vec4 = wp.types.vector(4, scalar)
     StepParams = step_params(scalar)
     StepState, VerletList, StepRecord = step_buffers(scalar)
-    neighbour_sum = neighbour_sum_func(scalar, StepParams, n_incl, False, V.gather)
+    # neighbours one at a time: gathering four (StepVariant.gather) shortens chains of global
+    # loads, which shared memory does not have, and costs registers the block cannot spare (ptxas
+    # for sm_90 at 64 registers: 140 B of spill stores in float32 with 4, 32 B with 1); the sum
+    # is the same bit for bit either way
+    neighbour_sum = neighbour_sum_func(scalar, StepParams, n_incl, False, 1)
     advance = advance_func(scalar, V)
 
-    # at most 64 registers a lane, so that a block of 1024 lanes can launch (65536 per SM)
-    @wp.kernel(enable_backward=False, module="unique", launch_bounds=MAX_BLOCK)
+    # at most 65536 / lanes registers a lane (64 at 1024), so that the block can launch
+    @wp.kernel(enable_backward=False, module="unique", launch_bounds=lanes)
     def onchip(
         p: StepParams,
         lst: VerletList,

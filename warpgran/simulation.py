@@ -249,12 +249,14 @@ class Simulation:
         self._kernels = {mode: step_kernel(S, v)[1] for mode, v in variants.items()}
         self._onchip = None
         if self.path == "onchip":
-            if not onchip.fits(self.n, S):
+            lanes = onchip.block_dim(self.n, self.device, self.options.onchip_lanes)
+            if not onchip.fits(self.n, S, self.device, lanes):
                 raise SimulationError(f"run.engine = 'onchip': a realisation of {self.n} particles needs "
                                       f"{onchip.shared_bytes(self.n, S)} bytes of shared memory, more than the "
-                                      f"{onchip.SHARED_BUDGET} a block may use; use run.engine = 'hashgrid'")
-            self._onchip = onchip.onchip_kernel(S, run, self.n)
-            self._onchip_lanes = onchip.block_dim(self.n, self.device, self.options.onchip_lanes)
+                                      f"{onchip.shared_limit(self.device, lanes)} a block may use on {self.device}; "
+                                      f"use run.engine = 'hashgrid'")
+            self._onchip = onchip.onchip_kernel(S, run, self.n, max(lanes, 32))
+            self._onchip_lanes = lanes
         sp = self._SP()
         sp.k = S(cfg.contact.k)
         sp.gamma = S(cfg.contact.gamma)
