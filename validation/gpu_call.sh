@@ -74,6 +74,12 @@ smsp__issue_active.avg.pct_of_peak_sustained_active,l1tex__data_pipe_lsu_wavefro
     fi
     WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q --maxfail=6 tests/test_simulation.py \
         tests/test_block_reductions.py tests/test_onchip.py 2>&1 | tail -25 | tee -a "$out/check.txt"
+    if command -v compute-sanitizer > /dev/null; then  # the on-chip kernel's barriers, checked by the tool
+        for tool in racecheck synccheck; do
+            WARPGRAN_TEST_DEVICES=cuda:0 timeout 120 compute-sanitizer --tool "$tool" python -m pytest -q \
+                tests/test_onchip.py -k "bit_for_bit and none-float32" 2>&1 | tail -4 | tee -a "$out/check.txt"
+        done
+    fi
 fi
 IFS=, read -r -a configs <<< "$config"
 for one in "${configs[@]}"; do
