@@ -247,7 +247,6 @@ def step_kernel(scalar, variant: StepVariant):
     """
     V = variant
     n_incl = V.n_incl
-    vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
     vec4 = wp.types.vector(4, scalar)
     StepParams = step_params(scalar)
