@@ -359,10 +359,6 @@ class Simulation:
 
     def _chunk(self, steps: int, mode: str = "run"):
         if self._onchip is not None and mode == "run":
-            for ob in self.observers:
-                if not getattr(ob, "chunk_only", False):
-                    raise SimulationError(f"run.engine = 'onchip' runs a chunk per launch: observer "
-                                          f"{type(ob).__name__} must sample at chunk ends (chunk_only = True)")
             self._rebuild()
             self._launch_onchip(steps)
         elif self._overlap and mode == "run" and steps == self.rebuild_every:
@@ -450,6 +446,11 @@ class Simulation:
         the state may no longer be read.
         """
         self._require_ok()
+        if self._onchip is not None:
+            for ob in self.observers:
+                if not getattr(ob, "chunk_only", False):
+                    raise SimulationError(f"run.engine = 'onchip' runs a chunk per launch: observer "
+                                          f"{type(ob).__name__} must sample at chunk ends (chunk_only = True)")
         if (cycles is None) == (steps is None):
             raise ValueError("give exactly one of cycles or steps")
         self._forces_evaluated = False  # graph replays run no Python: reset it here, not per chunk
