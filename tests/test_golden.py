@@ -44,9 +44,9 @@ CASES = {
 }
 
 
-def run_case(name: str, engine: str = "hashgrid") -> dict[str, np.ndarray]:
+def run_case(name: str, engine: str = "hashgrid", options=None) -> dict[str, np.ndarray]:
     """Every result array of every point of case ``name``, keyed ``p<point>/<result>``, with the
-    step path ``run.engine = engine``."""
+    step path ``run.engine = engine`` and the engine's ``options`` (an EngineOptions or None)."""
     from warpgran.observables import Measurement
     from warpgran.sweep import load_ensemble
 
@@ -54,18 +54,22 @@ def run_case(name: str, engine: str = "hashgrid") -> dict[str, np.ndarray]:
     ens = load_ensemble(ROOT / path, TINY + extra + [f"run.engine={engine}"])
     out = {}
     for pt in ens.points:
-        m = Measurement(pt.cfg, range(pt.cfg.run.realisations), device="cpu").advance()
+        m = Measurement(pt.cfg, range(pt.cfg.run.realisations), device="cpu", options=options).advance()
         out.update({f"p{pt.index}/{k}": v for k, v in m.results().items()})
     return out
 
 
-@pytest.mark.parametrize("engine", ["hashgrid", "onchip"])
+@pytest.mark.parametrize("engine", ["hashgrid", "onchip", "onchip-block"])
 @pytest.mark.parametrize("name", list(CASES))
 def test_results_bitwise_equal_to_golden_file(name, engine):
     # the on-chip path (warpgran.onchip) runs the same arithmetic in the same order on the CPU,
-    # so it must reproduce the files written by the HashGrid path, every accumulator included
+    # with the HashGrid path's list or with the same list built in the block, so it must
+    # reproduce the files written by the HashGrid path, every accumulator included
+    from warpgran.simulation import EngineOptions
+
     ref = np.load(GOLDEN / f"{name}.npz")
-    got = run_case(name, engine)
+    options = EngineOptions(onchip_list="block") if engine == "onchip-block" else None
+    got = run_case(name, engine.split("-")[0], options)
     assert sorted(got) == sorted(ref.files), "the set of results changed"
     for k in ref.files:
         a, b = got[k], ref[k]

@@ -30,18 +30,29 @@ def _assert_same(a, b):
 MODES = {"none": [], "fixed": ["inclusions.d=0.25"], "free": ["inclusions.d_min=0.5", "inclusions.d_max=2.0"]}
 
 
+def _lists(sim):
+    # each particle's Verlet list, as (count, the listed indices in order)
+    count, nbr = sim.nbr_count.numpy(), sim.nbr.numpy()
+    return [(int(c), tuple(nbr[: min(c, nbr.shape[0]), i])) for i, c in enumerate(count)]
+
+
+@pytest.mark.parametrize("where", ["grid", "block"])
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 @pytest.mark.parametrize("mode", list(MODES))
-def test_onchip_trajectory_is_the_fused_kernels_bit_for_bit(device, mode, precision):
+def test_onchip_trajectory_is_the_fused_kernels_bit_for_bit(device, mode, precision, where):
     # the same neighbour_sum in list order and the same advance(), so the same arithmetic: 5
     # list intervals and a remainder of 3 steps (an odd chunk, which ends in the other buffer)
-    # of a chaotic bed would amplify any difference in the last bit
+    # of a chaotic bed would amplify any difference in the last bit. With the list built in the
+    # block, the last interval's lists must also be the HashGrid path's entry for entry
     cfg = tiny(f"inclusions.mode={mode}", *MODES[mode], "grains.phi=0.75", f"run.precision={precision}", L=9.0)
     ref, sim = _run(cfg, EngineOptions(), device, steps=5 * 20 + 3)
     assert sim.rebuild_every < 5 * 20 + 3  # several launches of the on-chip kernel below
-    got, _ = _run(cfg, EngineOptions(path="onchip"), device, steps=5 * 20 + 3)
+    got, other = _run(cfg, EngineOptions(path="onchip", onchip_list=where), device, steps=5 * 20 + 3)
     _assert_same(ref, got)
     assert not np.array_equal(ref["x"][0], ref["x"][1])  # and the two realisations do differ
+    if where == "block":
+        assert _lists(other) == _lists(sim)
+        np.testing.assert_array_equal(other.x_build.numpy(), sim.x_build.numpy())
 
 
 def test_onchip_blocks_of_several_lanes_give_the_same_trajectory():
@@ -56,9 +67,11 @@ def test_onchip_blocks_of_several_lanes_give_the_same_trajectory():
     wp.config.enable_cpu_blocks = True
     try:
         for lanes in (7, None):
-            got, other = _run(cfg, EngineOptions(path="onchip", onchip_lanes=lanes), "cpu", steps=43)
-            assert other._onchip_lanes == (lanes or sim.n)
-            _assert_same(ref, got)
+            for where in ("grid", "block"):  # the block's list: a cooperative sort, then the cells
+                got, other = _run(cfg, EngineOptions(path="onchip", onchip_lanes=lanes, onchip_list=where), "cpu",
+                                  steps=43)
+                assert other._onchip_lanes == (lanes or sim.n)
+                _assert_same(ref, got)
     finally:
         wp.config.enable_cpu_blocks = enabled
 
@@ -108,6 +121,8 @@ def test_engine_options_name_the_bad_field():
         EngineOptions(path="gpu")
     with pytest.raises(ValueError, match="EngineOptions.onchip_lanes = 2048"):
         EngineOptions(onchip_lanes=2048)
+    with pytest.raises(ValueError, match="EngineOptions.onchip_list = 'cells': expected one of grid, block"):
+        EngineOptions(onchip_list="cells")
 
 
 def test_a_box_of_side_64_runs_on_chip_in_float32():

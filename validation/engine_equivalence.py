@@ -2,7 +2,7 @@
 its state, or compare two such files bit for bit (issue 17: "a change of engine needs its
 equivalence check first"; the CPU's golden files cover the CPU, this covers a GPU).
 
-    python validation/engine_equivalence.py run OUT.npz [--device cuda:0] [--cycles 4] [--path onchip]
+    python validation/engine_equivalence.py run OUT.npz [--device cuda:0] [--cycles 4] [--path onchip [--list block]]
     python validation/engine_equivalence.py compare A.npz B.npz
 
 ``run`` uses only the library API that every engine version has (``load_config``,
@@ -22,17 +22,17 @@ OVERRIDES = {"grains.phi": 0.75, "inclusions.mode": "fixed", "drive.A0": 1.5, "i
              "inclusions.d": 4.5, "run.realisations": 4, "run.seed": 2025}
 
 
-def run(out: str, device: str, cycles: int, path: str | None):
+def run(out: str, device: str, cycles: int, path: str | None, where: str | None = None):
     import warpgran as wg
     from warpgran.simulation import Simulation
 
     cfg = wg.load_config(None, overrides=OVERRIDES)
     if path is None:
         sim = Simulation(cfg, device=device)
-    else:  # an engine path of this checkout (EngineOptions.path), not of older ones
+    else:  # an engine path of this checkout (EngineOptions.path, .onchip_list), not of older ones
         from warpgran.simulation import EngineOptions
 
-        sim = Simulation(cfg, device=device, options=EngineOptions(path=path))
+        sim = Simulation(cfg, device=device, options=EngineOptions(path=path, onchip_list=where or "grid"))
     sim.run(cycles=cycles)
     np.savez(out, x=sim.positions(unwrapped=True), v=sim.velocities(), f=sim.inclusion_grain_forces(),
              version=np.array(getattr(wg, "__file__", "")))
@@ -58,12 +58,13 @@ def main(argv=None):
     r.add_argument("--device", default="cpu")
     r.add_argument("--cycles", type=int, default=4)
     r.add_argument("--path", default=None, help="EngineOptions.path (default: the engine's default)")
+    r.add_argument("--list", default=None, help="EngineOptions.onchip_list with --path onchip: grid or block")
     c = sub.add_parser("compare")
     c.add_argument("a")
     c.add_argument("b")
     args = ap.parse_args(argv)
     if args.cmd == "run":
-        run(args.out, args.device, args.cycles, args.path)
+        run(args.out, args.device, args.cycles, args.path, args.list)
         return 0
     return compare(args.a, args.b)
 

@@ -50,8 +50,10 @@ if [ "$check" = "--check" ]; then
     python validation/engine_equivalence.py run /tmp/eq_head.npz --device cuda:0 | tail -1
     python validation/engine_equivalence.py run /tmp/eq_onchip.npz --device cuda:0 --path onchip | tail -1
     python validation/engine_equivalence.py compare /tmp/eq_head.npz /tmp/eq_onchip.npz | tee -a "$out/check.txt"
+    python validation/engine_equivalence.py run /tmp/eq_block.npz --device cuda:0 --path onchip --list block | tail -1
+    python validation/engine_equivalence.py compare /tmp/eq_head.npz /tmp/eq_block.npz | tee -a "$out/check.txt"
     bench=(--device cuda:0 --scenes bed fixed --phi 0.75 --batches 1 1024 --set measure.profiles=off)
-    python -m warpgran.bench "${bench[@]}" --variants path=hashgrid path=onchip path=onchip+lanes=512 \
+    python -m warpgran.bench "${bench[@]}" --variants path=hashgrid path=onchip path=onchip+list=block path=onchip+lanes=512 \
         --json "$out/bench_head.json" \
         | grep -v "^Module"
     if [ -d .gpu/base/warpgran ]; then
@@ -62,7 +64,7 @@ if [ "$check" = "--check" ]; then
             | grep -v "^Module")
     fi
     python -m warpgran.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1024 --precision float64 \
-        --variants path=hashgrid path=onchip --json "$out/bench_onchip64.json" | grep -v "^Module"
+        --variants path=hashgrid path=onchip path=onchip+list=block --json "$out/bench_onchip64.json" | grep -v "^Module"
     if command -v ncu > /dev/null; then  # the on-chip kernel's profile (issue 19, item 4)
         timeout 150 ncu --profile-from-start off --graph-profiling node --print-summary per-kernel --metrics \
 gpu__time_duration.sum,dram__bytes_read.sum,dram__bytes_write.sum,lts__t_bytes.sum,sm__inst_executed.sum,\

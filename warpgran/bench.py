@@ -89,7 +89,8 @@ def main(argv=None, prog: str = "python -m warpgran.bench") -> int:
     ap.add_argument("--steps", type=int, default=2000, help="timed steps per row")
     add_list(ap, "--variants", str, ("default",),
              "variants, each tokens joined by '+': default, bare (no accumulators), nonoise, notray, rebuild=K, "
-             "field_every=K, gather=1|4, overlap=0|1, path=hashgrid|onchip, lanes=K (on-chip lanes per block)")
+             "field_every=K, gather=1|4, overlap=0|1, path=hashgrid|onchip, lanes=K (on-chip lanes per block), "
+             "list=grid|block (where the on-chip path builds its Verlet list)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra config override (repeatable)")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     args = ap.parse_args(argv)
@@ -100,7 +101,8 @@ def main(argv=None, prog: str = "python -m warpgran.bench") -> int:
     for variant in args.variants:
         for token in variant.split("+"):
             if token not in ("default", "bare", "nonoise", "notray", "gather=1", "gather=4",
-                             "overlap=0", "overlap=1", "path=hashgrid", "path=onchip") and not (
+                             "overlap=0", "overlap=1", "path=hashgrid", "path=onchip", "list=grid",
+                             "list=block") and not (
                     token.startswith(("rebuild=", "field_every=", "lanes=")) and token.split("=", 1)[1].isdigit()):
                 ap.error(f"--variants: unknown variant {token!r}")
     device = resolve_device(args.device)
@@ -132,6 +134,8 @@ def main(argv=None, prog: str = "python -m warpgran.bench") -> int:
                                 opts["path"] = token.split("=")[1]
                             elif token.startswith("lanes="):  # on-chip lanes per block (several particles a lane)
                                 opts["onchip_lanes"] = int(token.split("=")[1])
+                            elif token.startswith("list="):  # the on-chip list: the HashGrid's, or the block's own
+                                opts["onchip_list"] = token.split("=")[1]
                             elif token.startswith("overlap="):  # list rebuilds beside the steps, or not
                                 opts["overlap"] = token == "overlap=1"
                             elif token.startswith(("rebuild=", "field_every=")):

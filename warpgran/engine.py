@@ -14,6 +14,8 @@ from .faults import SimulationError
 
 #: the engine's step paths (:attr:`EngineOptions.path`)
 PATHS = ("hashgrid", "onchip")
+#: where the on-chip path builds its Verlet list (:attr:`EngineOptions.onchip_list`)
+ONCHIP_LISTS = ("grid", "block")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,7 +35,10 @@ class EngineOptions:
     ``"onchip"``, a launch per neighbour-list interval with each realisation's state in one
     block's shared memory (:mod:`warpgran.onchip`; the same trajectory bit for bit on the CPU).
     ``onchip_lanes``: lanes per block of the on-chip path (None: one per particle up to 1024 on
-    CUDA; on the CPU one, or with Warp's CPU blocks one per particle).
+    CUDA; on the CPU one, or with Warp's CPU blocks one per particle). ``onchip_list``: where
+    the on-chip path's Verlet list is built, ``"grid"`` (the HashGrid path's rebuild before each
+    launch) or ``"block"`` (in the block at the launch's start, from its shared tiles; the same
+    list entry for entry).
     """
 
     gather: int = 4
@@ -41,12 +46,16 @@ class EngineOptions:
     reduce_lanes: int = 256
     path: str | None = None
     onchip_lanes: int | None = None
+    onchip_list: str = "grid"
 
     def __post_init__(self):
         if self.gather not in (1, 4):
             raise ValueError(f"EngineOptions.gather = {self.gather}: expected 1 or 4")
         if self.path is not None and self.path not in PATHS:
             raise ValueError(f"EngineOptions.path = {self.path!r}: expected one of {', '.join(PATHS)}")
+        if self.onchip_list not in ONCHIP_LISTS:
+            raise ValueError(f"EngineOptions.onchip_list = {self.onchip_list!r}: expected one of "
+                             f"{', '.join(ONCHIP_LISTS)}")
         if self.onchip_lanes is not None and not 1 <= self.onchip_lanes <= onchip.MAX_BLOCK:
             raise ValueError(f"EngineOptions.onchip_lanes = {self.onchip_lanes}: expected 1 to {onchip.MAX_BLOCK}")
         if self.reduce_lanes < 1 or self.reduce_lanes & (self.reduce_lanes - 1):

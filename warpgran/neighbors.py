@@ -130,6 +130,63 @@ def _insert(nbr: wp.array2d(dtype=wp.int32), i: int, c: int, j: int):
         nbr[k, i] = j
 
 
+@wp.func
+def list_inclusions(nbr: wp.array2d(dtype=wp.int32), i: int, c: int, xi: Any, ri: Any, x: Any, radius: Any,
+                    first: int, off: int, n_incl: int, cut: Any, L: Any, pinned: int):
+    # add the realisation's inclusions (global indices first, first + 1, ...) within reach of i to
+    # its list of c entries, return the new count; x and radius are arrays (off = 0) or a block's
+    # tiles (off = the block's first global index). Pinned inclusions never touch each other: at
+    # d = 0 their float32 centre distance rounds to either side of the contact distance with the
+    # angle, which switched an inclusion-inclusion dashpot on
+    skip = pinned != 0 and i - first < n_incl
+    for kk in range(n_incl):
+        j = first + kk
+        if j != i and not skip:
+            if _within(xi, x[j - off], ri + radius[j - off] + cut, L):
+                _insert(nbr, i, c, j)
+                c += 1
+    return c
+
+
+@wp.func
+def close_list(count: wp.array(dtype=wp.int32), nbr: wp.array2d(dtype=wp.int32), status: wp.array(dtype=wp.int32),
+               i: int, c: int, g: int, li: int):
+    # the true count; beyond the list's rows it was truncated, and the run stops naming its size
+    count[i] = c
+    if c > nbr.shape[0]:
+        if wp.atomic_cas(status, 0, 0, STATUS_NEIGHBORS) == 0:
+            status[1] = g
+            status[2] = li
+            status[3] = c
+            status[4] = 0
+
+
+@wp.func
+def cell_coord(v: Any, inv: Any):
+    # the grid cell coordinate of v as wp.HashGrid computes it (floor of v / w, as v * (1 / w))
+    return int(wp.floor(v * inv))
+
+
+@wp.func
+def wrap_cell(c: int, dim: int):
+    # a cell coordinate folded into [0, dim), as wp.HashGrid folds it
+    w = c % dim
+    if w < 0:
+        w += dim
+    return w
+
+
+@wp.func
+def query_span(v: Any, r: Any, inv: Any, dim: int):
+    # the first and last cell coordinates a wp.HashGrid query of radius r at v visits along one
+    # axis, at most dim of them (no cell twice)
+    lo = cell_coord(v - r, inv)
+    hi = cell_coord(v + r, inv)
+    if hi - lo >= dim:
+        hi = lo + dim - 1
+    return lo, hi
+
+
 @functools.lru_cache(maxsize=None)
 def neighbor_list_kernel(scalar):
     """The Verlet-list builder: for each particle, the particles j with r_ij < r_i + r_j + cut.
@@ -174,7 +231,6 @@ def neighbor_list_kernel(scalar):
         c = int(0)
         alien = int(0)
         g = i // n
-        m = nbr.shape[0]
         for j in wp.hash_grid_query(grid, xi, ri + reach_extra):
             if j // n != g:
                 alien += 1
@@ -182,24 +238,10 @@ def neighbor_list_kernel(scalar):
                 if _within(xi, x[j], ri + radius[j] + cut, L):
                     _insert(nbr, i, c, j)
                     c += 1
-        # inclusions are visited directly: they do not widen the grid. Pinned inclusions never
-        # touch each other: at d = 0 their float32 centre distance rounds to either side of the
-        # contact distance with the angle, which switched an inclusion-inclusion dashpot on
-        skip_incl = pinned != 0 and i - g * n < n_incl
-        for kk in range(n_incl):
-            j = g * n + kk
-            if j != i and not skip_incl:
-                if _within(xi, x[j], ri + radius[j] + cut, L):
-                    _insert(nbr, i, c, j)
-                    c += 1
-        count[i] = c
+        # inclusions are visited directly: they do not widen the grid
+        c = list_inclusions(nbr, i, c, xi, ri, x, radius, g * n, 0, n_incl, cut, L, pinned)
         foreign[i] = alien
-        if c > m:
-            if wp.atomic_cas(status, 0, 0, STATUS_NEIGHBORS) == 0:
-                status[1] = g
-                status[2] = i - g * n
-                status[3] = c
-                status[4] = 0
+        close_list(count, nbr, status, i, c, g, i - g * n)
 
     return list_neighbors
 

@@ -28,6 +28,7 @@ import warp as wp
 
 from .contact import STATUS_OVERLAP, neighbour_sum_func
 from .integrate import StepVariant, _flag, advance_func, step_buffers, step_params
+from .neighbors import _insert, _within, cell_coord, close_list, list_inclusions, query_span, wrap_cell
 
 #: CUDA's largest block; a realisation of up to this many particles gets one lane per particle
 MAX_BLOCK = 1024
@@ -39,10 +40,13 @@ SHARED_BUDGET = 200 * 1024
 _WARP_SCRATCH_PER_LANE, _WARP_PADDING = 4, 64
 
 
-def shared_bytes(n: int, scalar) -> int:
-    """Shared memory [bytes] of one realisation's tiles: x (vec3), v and F (vec2), radius."""
+def shared_bytes(n: int, scalar, cells: int = 0) -> int:
+    """Shared memory [bytes] of one realisation's tiles: x (vec3), v and F (vec2), radius; with
+    a list built in the block (``cells`` > 0 per axis), its sort keys and particle indices
+    (int32 each) and the cells' first and last entries."""
     size = 8 if scalar == wp.float64 else 4
-    return n * size * (3 + 2 + 2 + 1)
+    block_list = 4 * (2 * n + 2 * cells * cells) if cells else 0
+    return n * size * (3 + 2 + 2 + 1) + block_list
 
 
 def shared_limit(device=None, lanes: int = MAX_BLOCK) -> int:
@@ -56,9 +60,9 @@ def shared_limit(device=None, lanes: int = MAX_BLOCK) -> int:
     return min(SHARED_BUDGET, card - _WARP_SCRATCH_PER_LANE * lanes - _WARP_PADDING)
 
 
-def fits(n: int, scalar, device=None, lanes: int = MAX_BLOCK) -> bool:
+def fits(n: int, scalar, device=None, lanes: int = MAX_BLOCK, cells: int = 0) -> bool:
     """Whether a realisation of ``n`` particles fits on one block (:func:`shared_limit`)."""
-    return shared_bytes(n, scalar) <= shared_limit(device, lanes)
+    return shared_bytes(n, scalar, cells) <= shared_limit(device, lanes)
 
 
 def block_dim(n: int, device, lanes: int | None = None) -> int:
@@ -72,9 +76,18 @@ def block_dim(n: int, device, lanes: int | None = None) -> int:
 
 
 @functools.lru_cache(maxsize=None)
-def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK):
+def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, cells: int = 0):
     """Build the on-chip chunk kernel for floating type ``scalar``, ``n`` particles per realisation
     and blocks of at most ``lanes`` lanes (CUDA's register bound, ``launch_bounds``).
+
+    ``cells = 0``: the Verlet list ``lst`` is the HashGrid path's, built before the launch.
+    ``cells`` > 0: the block builds it at the launch's start, from its shared tiles, on the
+    batch's grid of ``cells`` x ``cells`` cells of ``1 / cell_inv``: each grain's key is its cell
+    (as ``wp.HashGrid`` computes it) times n plus its index, ``wp.tile_sort`` orders the keys, and
+    each lane visits the cells the HashGrid query of radius ``r_i + reach_extra`` visits, with the
+    same distance test (:func:`warpgran.neighbors.neighbor_list_kernel`). The candidates are the
+    query's and each list is kept in ascending index, so the list is the HashGrid path's entry
+    for entry (tested), and so is the trajectory.
 
     Launched with ``wp.launch_tiled(dim=[R], block_dim=B)``: block g advances realisation g by
     ``steps`` steps from ``s_in`` (clock n0), using the list ``lst`` throughout; it writes the
@@ -98,6 +111,7 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK):
     # is the same bit for bit either way
     neighbour_sum = neighbour_sum_func(scalar, StepParams, n_incl, False, 1)
     advance = advance_func(scalar, V)
+    n_cells = cells * cells  # a compile-time constant, as tile shapes must be
 
     # at most 65536 / lanes registers a lane (64 at 1024), so that the block can launch
     @wp.kernel(enable_backward=False, module="unique", launch_bounds=lanes)
@@ -109,6 +123,9 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK):
         consts: wp.array(dtype=vec4),
         radius: wp.array(dtype=scalar),
         steps: int,
+        cell_inv: scalar,
+        cut: scalar,
+        pinned: int,
         # outputs
         s_last: StepState,
         s_final: StepState,
@@ -128,6 +145,70 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK):
         Rad = wp.tile_load(radius, shape=n, offset=base, storage="shared")
         F = wp.tile_zeros(shape=n, dtype=vec2, storage="shared")
         per_lane = (n + lanes - 1) // lanes  # the same for every lane: the barriers below are uniform
+        if wp.static(cells > 0):
+            # ---- the Verlet list from this block's positions: grains sorted by (cell, index);
+            # inclusions get the key past the last cell (the grid does not hold them)
+            Key = wp.tile_zeros(shape=n, dtype=wp.int32, storage="shared")
+            Idx = wp.tile_zeros(shape=n, dtype=wp.int32, storage="shared")
+            for k in range(per_lane):
+                li = lane + k * lanes
+                valid = li < n
+                key = int(0)
+                if valid:
+                    cell = n_cells
+                    if li >= n_incl:
+                        xl = X[li]
+                        cell = wrap_cell(cell_coord(xl[0], cell_inv), cells) + cells * wrap_cell(
+                            cell_coord(xl[1], cell_inv), cells)
+                    key = cell * n + li
+                wp.tile_scatter_masked(Key, li, key, valid)
+                wp.tile_scatter_masked(Idx, li, li, valid)
+            wp.tile_sort(Key, Idx)
+            # each cell's entries [First, Last) in the sorted order (both 0 for an empty cell)
+            First = wp.tile_zeros(shape=n_cells, dtype=wp.int32, storage="shared")
+            Last = wp.tile_zeros(shape=n_cells, dtype=wp.int32, storage="shared")
+            for k in range(per_lane):
+                li = lane + k * lanes
+                cell = int(0)
+                opens = False
+                closes = False
+                if li < n:
+                    cell = Key[li] // n
+                    if cell < n_cells:
+                        opens = True
+                        closes = True
+                        if li > 0:
+                            opens = Key[li - 1] // n != cell
+                        if li < n - 1:
+                            closes = Key[li + 1] // n != cell
+                    else:
+                        cell = 0
+                wp.tile_scatter_masked(First, cell, li, opens)
+                wp.tile_scatter_masked(Last, cell, li + 1, closes)
+            # each lane lists its own particles (and later reads only those lists)
+            for k in range(per_lane):
+                li = lane + k * lanes
+                if li < n:
+                    i = base + li
+                    xi = X[li]
+                    ri = Rad[li]
+                    lst.x_ref[i] = xi
+                    r = ri + p.reach_extra
+                    x0, x1 = query_span(xi[0], r, cell_inv, cells)
+                    y0, y1 = query_span(xi[1], r, cell_inv, cells)
+                    c = int(0)
+                    for cy in range(y0, y1 + 1):
+                        row = cells * wrap_cell(cy, cells)
+                        for cx in range(x0, x1 + 1):
+                            cell = row + wrap_cell(cx, cells)
+                            for e in range(First[cell], Last[cell]):
+                                jl = Idx[e]
+                                if jl != li:
+                                    if _within(xi, X[jl], ri + Rad[jl] + cut, p.L):
+                                        _insert(lst.nbr, i, c, base + jl)
+                                        c += 1
+                    c = list_inclusions(lst.nbr, i, c, xi, ri, X, Rad, base, base, n_incl, cut, p.L, pinned)
+                    close_list(lst.count, lst.nbr, rec.status, i, c, g, li)
         step_n = s_in.clock[0]
         for s in range(steps):
             last = s == steps - 1

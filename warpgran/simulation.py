@@ -135,6 +135,7 @@ class Simulation:
         # lives in z layer m g + 1
         dim = grid_dim(cfg.box.L, 1.0 + cfg.grains.polydispersity, cfg.neighbors.skin)
         self.cell_width = cfg.box.L / dim
+        self._cells = dim
         query_max = 0.5 * cfg.sigma_max + 0.5 * (1.0 + cfg.grains.polydispersity) + cfg.neighbors.skin
         self._layers = layers_per_realisation(query_max, self.cell_width)
         self._z = np.repeat(layer_z(np.arange(R), self._layers, self.cell_width), n)
@@ -250,13 +251,16 @@ class Simulation:
         self._onchip = None
         if self.path == "onchip":
             lanes = onchip.block_dim(self.n, self.device, self.options.onchip_lanes)
-            if not onchip.fits(self.n, S, self.device, lanes):
+            cells = self._cells if self.options.onchip_list == "block" else 0
+            if not onchip.fits(self.n, S, self.device, lanes, cells):
                 raise SimulationError(f"run.engine = 'onchip': a realisation of {self.n} particles needs "
-                                      f"{onchip.shared_bytes(self.n, S)} bytes of shared memory, more than the "
-                                      f"{onchip.shared_limit(self.device, lanes)} a block may use on {self.device}; "
-                                      f"use run.engine = 'hashgrid'")
-            self._onchip = onchip.onchip_kernel(S, run, self.n, max(lanes, 32))
+                                      f"{onchip.shared_bytes(self.n, S, cells)} bytes of shared memory, more than "
+                                      f"the {onchip.shared_limit(self.device, lanes)} a block may use on "
+                                      f"{self.device}; use run.engine = 'hashgrid'")
+            self._onchip = onchip.onchip_kernel(S, run, self.n, max(lanes, 32), cells)
             self._onchip_lanes = lanes
+            self._onchip_block_list = cells > 0
+            self._cell_inv = S(1.0) / S(self.cell_width)
         sp = self._SP()
         sp.k = S(cfg.contact.k)
         sp.gamma = S(cfg.contact.gamma)
@@ -351,7 +355,7 @@ class Simulation:
         last = 1 - final
         wp.launch_tiled(self._onchip, dim=[self.R], block_dim=self._onchip_lanes, device=self.device,
                         inputs=[self._params["run"], self._list_records[0], self._states[start], self.keys,
-                                self.consts, self.radius, steps],
+                                self.consts, self.radius, steps, self._cell_inv, self._list_cut, self._pinned_pair],
                         outputs=[self._states[last], self._states[final], self._record])
         wp.launch(onchip.set_clocks, dim=1, device=self.device,
                   inputs=[self._clockbuf, start, last, final, steps])
@@ -359,7 +363,8 @@ class Simulation:
 
     def _chunk(self, steps: int, mode: str = "run"):
         if self._onchip is not None and mode == "run":
-            self._rebuild()
+            if not self._onchip_block_list:
+                self._rebuild()  # else the block builds the same list at the launch's start
             self._launch_onchip(steps)
         elif self._overlap and mode == "run" and steps == self.rebuild_every:
             self._overlapped_steps(steps)
