@@ -13,7 +13,8 @@
 # It unpacks warp-lang into /tmp/site (once per machine) and the carried run directories into
 # /tmp/camp (once per machine: while the machine stays warm, later calls find them there), then
 # with --check first compares this tree's paths and .gpu/base's engine on the card (trajectories,
-# then the bench side by side, then the device tests), then advances CONFIG by what is left of SECONDS (validation/campaign.sh), and
+# then the bench side by side, then the device tests; in stages that fit the call, resumed by the
+# next --check call), then advances CONFIG by what is left of SECONDS (validation/campaign.sh), and
 # last writes to $OUT: the run directories packed in 15 MB parts (camp.tgz.aa, ...; unpack here
 # with cat camp.tgz.* | tar -xz -C campaign; finished results come back inside them, and their
 # verdict archives are made here with validation/verdict.py --archive), the card and the device
@@ -43,28 +44,63 @@ if [ -d campaign ] && [ ! -L campaign ]; then
 fi
 ln -sfn /tmp/camp campaign
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$out/check.txt"
-if [ "$check" = "--check" ]; then
-    # most valuable first (a machine may be taken back mid-call): the on-chip path (issue 19)
-    # and the refactored engine against .gpu/base (issue 18), trajectory bit for bit, then speed
-    # side by side in this call; then the device tests
+# --check: the card's checks in stages, most valuable first (a machine may be taken back
+# mid-call): the on-chip path (issue 19) and the refactored engine against .gpu/base (issue 18),
+# trajectory bit for bit, then speed side by side in this call, then the device tests and the
+# tools' views. A stage starts only if its estimated seconds fit in what is left of SECONDS; a
+# finished stage is marked in /tmp/check, so the next --check call on the warm machine goes on
+# with the rest
+mkdir -p /tmp/check
+stage() {  # stage NAME ESTIMATED_SECONDS: whether to run it now
+    [ "$check" = "--check" ] || return 1
+    [ -f "/tmp/check/$1" ] && return 1
+    if [ $(( $(date +%s) - t0 + $2 )) -gt "$budget" ]; then
+        echo "gpu_call: stage $1 (about $2 s) left for the next --check call" | tee -a "$out/check.txt"
+        return 1
+    fi
+    echo "gpu_call: stage $1 at $(( $(date +%s) - t0 )) s" | tee -a "$out/check.txt"
+}
+done_stage() { touch "/tmp/check/$1"; }
+bench=(--device cuda:0 --scenes bed fixed --phi 0.75 --batches 1 1024 --set measure.profiles=off)
+if stage equivalence 150; then
     python validation/engine_equivalence.py run /tmp/eq_head.npz --device cuda:0 | tail -1
-    python validation/engine_equivalence.py run /tmp/eq_onchip.npz --device cuda:0 --path onchip | tail -1
-    python validation/engine_equivalence.py compare /tmp/eq_head.npz /tmp/eq_onchip.npz | tee -a "$out/check.txt"
-    python validation/engine_equivalence.py run /tmp/eq_block.npz --device cuda:0 --path onchip --list block | tail -1
-    python validation/engine_equivalence.py compare /tmp/eq_head.npz /tmp/eq_block.npz | tee -a "$out/check.txt"
-    bench=(--device cuda:0 --scenes bed fixed --phi 0.75 --batches 1 1024 --set measure.profiles=off)
-    python -m warpgran.bench "${bench[@]}" --variants path=hashgrid path=onchip path=onchip+list=block path=onchip+lanes=512 \
-        --json "$out/bench_head.json" \
-        | grep -v "^Module"
+    for where in grid block; do
+        python validation/engine_equivalence.py run /tmp/eq_$where.npz --device cuda:0 --path onchip --list $where \
+            | tail -1
+        echo "on-chip, list $where, against the HashGrid path:" | tee -a "$out/check.txt"
+        python validation/engine_equivalence.py compare /tmp/eq_head.npz /tmp/eq_$where.npz | tee -a "$out/check.txt"
+    done
     if [ -d .gpu/base/warpgran ]; then
         PYTHONPATH=/tmp/site:$PWD/.gpu/base python validation/engine_equivalence.py run /tmp/eq_base.npz \
             --device cuda:0 | tail -1
+        echo "this tree's HashGrid path against .gpu/base:" | tee -a "$out/check.txt"
         python validation/engine_equivalence.py compare /tmp/eq_head.npz /tmp/eq_base.npz | tee -a "$out/check.txt"
-        (cd .gpu/base && PYTHONPATH=/tmp/site python -m warpgran.bench "${bench[@]}" --json "$out/bench_base.json" \
-            | grep -v "^Module")
     fi
+    done_stage equivalence
+fi
+if stage bench 200; then
+    python -m warpgran.bench "${bench[@]}" \
+        --variants path=hashgrid path=onchip path=onchip+list=block path=onchip+list=block+lanes=512 \
+        --json "$out/bench_head.json" | grep -v "^Module"
+    done_stage bench
+fi
+if stage bench_base 100 && [ -d .gpu/base/warpgran ]; then
+    (cd .gpu/base && PYTHONPATH=/tmp/site python -m warpgran.bench "${bench[@]}" --json "$out/bench_base.json" \
+        | grep -v "^Module")
+    done_stage bench_base
+fi
+if stage device_tests 200; then
+    WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q --maxfail=6 tests/test_onchip.py 2>&1 | tail -25 \
+        | tee -a "$out/check.txt"
+    done_stage device_tests
+fi
+if stage bench64 90; then
     python -m warpgran.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1024 --precision float64 \
-        --variants path=hashgrid path=onchip path=onchip+list=block --json "$out/bench_onchip64.json" | grep -v "^Module"
+        --variants path=hashgrid path=onchip path=onchip+list=block --json "$out/bench_onchip64.json" \
+        | grep -v "^Module"
+    done_stage bench64
+fi
+if stage ncu 160; then
     if command -v ncu > /dev/null; then  # the on-chip kernel's profile (issue 19, item 4)
         timeout 150 ncu --profile-from-start off --graph-profiling node --print-summary per-kernel --metrics \
 gpu__time_duration.sum,dram__bytes_read.sum,dram__bytes_write.sum,lts__t_bytes.sum,sm__inst_executed.sum,\
@@ -73,15 +109,26 @@ sm__throughput.avg.pct_of_peak_sustained_elapsed,l1tex__data_bank_conflicts_pipe
 smsp__issue_active.avg.pct_of_peak_sustained_active,l1tex__data_pipe_lsu_wavefronts_mem_shared.sum \
             python validation/profile_step.py 1024 onchip > "$out/ncu_onchip.txt" 2>&1
         tail -40 "$out/ncu_onchip.txt"
+    else
+        echo "gpu_call: no ncu on this machine" | tee -a "$out/check.txt"
     fi
+    done_stage ncu
+fi
+if stage more_device_tests 240; then
     WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q --maxfail=6 tests/test_simulation.py \
-        tests/test_block_reductions.py tests/test_onchip.py 2>&1 | tail -25 | tee -a "$out/check.txt"
+        tests/test_block_reductions.py 2>&1 | tail -15 | tee -a "$out/check.txt"
+    done_stage more_device_tests
+fi
+if stage sanitizer 250; then
     if command -v compute-sanitizer > /dev/null; then  # the on-chip kernel's barriers, checked by the tool
         for tool in racecheck synccheck; do
             WARPGRAN_TEST_DEVICES=cuda:0 timeout 120 compute-sanitizer --tool "$tool" python -m pytest -q \
                 tests/test_onchip.py -k "bit_for_bit and none-float32" 2>&1 | tail -4 | tee -a "$out/check.txt"
         done
+    else
+        echo "gpu_call: no compute-sanitizer on this machine" | tee -a "$out/check.txt"
     fi
+    done_stage sanitizer
 fi
 IFS=, read -r -a configs <<< "$config"
 for one in "${configs[@]}"; do
