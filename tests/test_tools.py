@@ -246,3 +246,25 @@ def test_lammps_speed_tiny(tmp_path):
     bd = d["lammps_breakdown_percent"]
     assert {"Pair", "Neigh", "Modify"} <= set(bd)
     assert sum(bd.values()) == pytest.approx(100.0, abs=0.1)
+
+
+def test_bench_table_marks_each_target_from_the_best_variant(tmp_path):
+    # validation/bench_table.py turns bench JSON into issue 19's table: rates in the target's
+    # unit (steps/s at R = 1, particle-steps/s for a batch) and reached / not reached
+    from conftest import load_script
+
+    bt = load_script("validation/bench_table.py")
+    rows = [dict(scene="bed", precision="float32", realisations=1024, variant=v, steps_per_s=s,
+                 particle_steps_per_s=s * 998400.0) for v, s in (("path=hashgrid", 5e3), ("path=onchip", 2.5e4))]
+    rows += [dict(scene="bed", precision="float32", realisations=1, variant="path=onchip", steps_per_s=2e5,
+                  particle_steps_per_s=2e5 * 975)]
+    text = bt.table({"rows": rows}, {"rows": [dict(rows[0], variant="default", steps_per_s=4e3,
+                                                   particle_steps_per_s=4e3 * 998400.0)]}, "a9f3713")
+    lines = text.splitlines()
+    assert lines[0].startswith("| scene | precision | R | unit | path=hashgrid | path=onchip | a9f3713 |")
+    r1 = next(line for line in lines if "| 1 |" in line)
+    big = next(line for line in lines if "| 1024 |" in line)
+    assert "steps/s" in r1 and "3e+05: not reached (path=onchip, 2e+05)" in r1
+    # 2.5e4 steps/s x 998400 particles = 2.5e10 >= the 2e10 target, below the 4e10 stretch
+    assert "4.99e+09 | 2.5e+10 | 3.99e+09" in big and "2e+10: reached (path=onchip, 2.5e+10)" in big
+    assert "stretch" not in big
