@@ -100,6 +100,12 @@ if stage bench64 90; then
         | grep -v "^Module"
     done_stage bench64
 fi
+if stage bench_L64 120; then  # issue 19 item 5: the larger box on chip (four particles a lane), beside the HashGrid path
+    python -m warpgran.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 256 --set box.L=64 \
+        --set measure.profiles=off --variants path=hashgrid path=onchip path=onchip+list=block \
+        --json "$out/bench_L64.json" | grep -v "^Module"
+    done_stage bench_L64
+fi
 if stage ncu 160; then
     if command -v ncu > /dev/null; then  # the on-chip kernel's profile (issue 19, item 4)
         timeout 150 ncu --profile-from-start off --graph-profiling node --print-summary per-kernel --metrics \
@@ -130,6 +136,11 @@ if stage sanitizer 250; then
     fi
     done_stage sanitizer
 fi
+if stage pareto 300; then  # issue 19 item 4: run time against error on the on-chip path
+    python -m warpgran.pareto --device cuda:0 --engine onchip --realisations 256 --cycles 2 --transient 1 \
+        --precisions float32 --json "$out/pareto_onchip.json" 2>&1 | grep -v "^Module" | tail -30
+    done_stage pareto
+fi
 IFS=, read -r -a configs <<< "$config"
 for one in "${configs[@]}"; do
     name=$(basename "$one" .toml)
@@ -139,5 +150,8 @@ for one in "${configs[@]}"; do
         bash validation/campaign.sh "$left" "$one" ${CAMPAIGN_SET:+--set "$CAMPAIGN_SET"} 2>&1 | grep -v -e "^progress" -e "read back from"
     fi
 done
-(cd /tmp/camp && tar -cf - . | gzip -1 | split -b 15M - "$out/camp.tgz.")
+# the run directories back (only where there are some: at most 8 files come back from a call)
+if [ -n "$(ls -A /tmp/camp)" ]; then
+    (cd /tmp/camp && tar -cf - . | gzip -1 | split -b 15M - "$out/camp.tgz.")
+fi
 ls -la "$out"

@@ -59,14 +59,14 @@ def _mean_se(values: np.ndarray) -> tuple[float, float]:
 
 
 def measure(device: str, scheme: str, tray_time: str, dt: float, precision: str, realisations: int,
-            L: float, cycles: int, transient: int) -> dict:
+            L: float, cycles: int, transient: int, engine: str = "auto") -> dict:
     """One row: mean and standard error across realisations of t_k, F_r and P(d = 0), and wall times.
 
     ``wall_s`` is the fixed pair's (t_k, F_r), ``wall_free_s`` the free pair's (P0).
     """
     common = [f"box.L={L}", f"integrator.scheme={scheme}", f"integrator.tray_time={tray_time}", f"run.dt={dt}",
               f"run.precision={precision}", f"run.realisations={realisations}", f"run.cycles={cycles}",
-              f"run.transient_cycles={transient}", "measure.profiles=off", "measure.jumps=off"]
+              f"run.transient_cycles={transient}", f"run.engine={engine}", "measure.profiles=off", "measure.jumps=off"]
     cfg = load_config(None, ["inclusions.mode=fixed", "inclusions.d=0.0", "inclusions.alpha=0.0"] + common)
     m, wall = _timed_run(cfg, realisations, device, transient)
     r = m.results()
@@ -116,6 +116,8 @@ def main(argv=None, prog: str = "python -m warpgran.pareto") -> int:
     ap.add_argument("--L", type=float, default=32.0, help="box side [sigma_g]")
     ap.add_argument("--cycles", type=int, default=2, help="timed tray cycles per row")
     ap.add_argument("--transient", type=int, default=1, help="untimed cycles first (at least 1)")
+    ap.add_argument("--engine", default="auto", choices=("auto", "hashgrid", "onchip"),
+                    help="run.engine, the step path of every row")
     add_list(ap, "--schemes", str, ("paper", "trapezoid", "symplectic_euler"), "integrator.scheme values")
     add_list(ap, "--tray-times", str, ("start", "midpoint"), "integrator.tray_time values")
     add_list(ap, "--dts", float, DTS, "time steps run.dt [tau]")
@@ -134,9 +136,10 @@ def main(argv=None, prog: str = "python -m warpgran.pareto") -> int:
                      f"{LANDSCAPE_PER_CYCLE} (P(d = 0) is sampled {LANDSCAPE_PER_CYCLE} times a cycle)")
     device = resolve_device(a.device)
     name = wp.get_device(device).name
-    common = dict(device=device, realisations=a.realisations, L=a.L, cycles=a.cycles, transient=a.transient)
+    common = dict(device=device, realisations=a.realisations, L=a.L, cycles=a.cycles, transient=a.transient,
+                  engine=a.engine)
     print(f"# warpgran.pareto on {device} ({name}), {time.strftime('%Y-%m-%d')}, R = {a.realisations}, "
-          f"L = {a.L}, {a.transient} + {a.cycles} cycles, fixed pair d = 0, alpha = 0, phi = 0.75, A0 = 1.5",
+          f"L = {a.L}, {a.transient} + {a.cycles} cycles, engine {a.engine}, fixed pair d = 0, alpha = 0, phi = 0.75, A0 = 1.5",
           flush=True)
     ref = measure(scheme=REFERENCE[0], tray_time=REFERENCE[1], dt=REFERENCE[2], precision=REFERENCE[3], **common)
     print(f"# reference {REFERENCE}: t_k = {ref['t_k']:.4f} +- {ref['t_k_se']:.4f}, "
