@@ -98,6 +98,14 @@ def test_a_realisation_too_large_for_one_block_is_refused_with_its_size():
     cfg = tiny("grains.phi=0.75", "run.precision=float64", L=64.0)
     with pytest.raises(SimulationError, match="run.engine = .onchip.: a realisation of .* shared memory.*hashgrid"):
         Simulation(cfg, realisations=[0], device="cpu", relax=False, options=EngineOptions(path="onchip"))
+    # L = 128 (about 15600 grains, 500 KB of tiles in float32) fits in neither precision: auto
+    # takes the HashGrid path, and the block's own list (more tiles still) is refused alike
+    big = tiny("grains.phi=0.75", L=128.0)
+    assert Simulation(big, realisations=[0], device="cpu", relax=False).path == "hashgrid"
+    for where in ("grid", "block"):
+        with pytest.raises(SimulationError, match=r"a realisation of 1[56]\d{3} particles needs"):
+            Simulation(big, realisations=[0], device="cpu", relax=False,
+                       options=EngineOptions(path="onchip", onchip_list=where))
 
 
 def test_an_observer_that_samples_every_step_is_refused_on_chip():
