@@ -90,7 +90,8 @@ if stage bench_base 100 && [ -d .gpu/base/warpgran ]; then
     done_stage bench_base
 fi
 if stage device_tests 200; then
-    WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q --maxfail=6 tests/test_onchip.py 2>&1 | tail -25 \
+    # -k cuda: the tests that take the device fixture (the packed warp-lang has no CPU compiler)
+    WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q --maxfail=6 tests/test_onchip.py -k cuda 2>&1 | tail -25 \
         | tee -a "$out/check.txt"
     done_stage device_tests
 fi
@@ -122,7 +123,7 @@ smsp__issue_active.avg.pct_of_peak_sustained_active,l1tex__data_pipe_lsu_wavefro
 fi
 if stage more_device_tests 240; then
     WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q --maxfail=6 tests/test_simulation.py \
-        tests/test_block_reductions.py 2>&1 | tail -15 | tee -a "$out/check.txt"
+        tests/test_block_reductions.py -k cuda 2>&1 | tail -15 | tee -a "$out/check.txt"
     done_stage more_device_tests
 fi
 if stage sanitizer 250; then
