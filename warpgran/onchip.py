@@ -12,7 +12,9 @@ and stores the state at the end. Each step is the fused step kernel's
    :func:`warpgran.integrate.advance_func`, in place in the shared tiles.
 
 The Verlet list is the HashGrid path's (:mod:`warpgran.neighbors`), built before the launch and
-read from global memory. What a chunk of step launches leaves behind is left behind here too:
+read from global memory, or (``cells`` > 0, :attr:`EngineOptions.onchip_list` = "block") built by
+the block at the launch's start from its shared tiles, the same list entry for entry (see
+:func:`onchip_kernel`). What a chunk of step launches leaves behind is left behind here too:
 the last step's input state in the other state buffer, the step's contact forces, the grains'
 forces on the inclusions in the force ring every step, the image counters and the fault word.
 So the accumulators, which all run at chunk ends, see no difference. One
