@@ -109,14 +109,14 @@ def brute_force_pairs(x: np.ndarray, cutoff: np.ndarray | float, L: float) -> se
 
 
 @wp.func
-def _within(xi: Any, xj: Any, reach: Any, L: Any):
+def within_reach(xi: Any, xj: Any, reach: Any, L: Any):
     # minimum-image distance of two points (vec3; z is the grid layer, not a coordinate) below reach
     dx = minimum_image(wp.vector(xi[0] - xj[0], xi[1] - xj[1]), L)
     return wp.dot(dx, dx) < reach * reach
 
 
 @wp.func
-def _insert(nbr: wp.array2d(dtype=wp.int32), i: int, c: int, j: int):
+def insert_sorted(nbr: wp.array2d(dtype=wp.int32), i: int, c: int, j: int):
     # put j into i's list of c entries, kept in ascending order: the step kernel then adds the
     # contact forces in index order whatever the grid's cell order was at the rebuild, so a
     # trajectory does not depend on when (or on which stream) its lists were built
@@ -131,6 +131,16 @@ def _insert(nbr: wp.array2d(dtype=wp.int32), i: int, c: int, j: int):
 
 
 @wp.func
+def list_if_within(nbr: wp.array2d(dtype=wp.int32), i: int, c: int, j: int, xi: Any, xj: Any, ri: Any, rj: Any,
+                   cut: Any, L: Any):
+    # j joins i's list of c entries if r_ij < r_i + r_j + cut; returns the new count
+    if within_reach(xi, xj, ri + rj + cut, L):
+        insert_sorted(nbr, i, c, j)
+        return c + 1
+    return c
+
+
+@wp.func
 def list_inclusions(nbr: wp.array2d(dtype=wp.int32), i: int, c: int, xi: Any, ri: Any, x: Any, radius: Any,
                     first: int, off: int, n_incl: int, cut: Any, L: Any, pinned: int):
     # add the realisation's inclusions (global indices first, first + 1, ...) within reach of i to
@@ -142,9 +152,7 @@ def list_inclusions(nbr: wp.array2d(dtype=wp.int32), i: int, c: int, xi: Any, ri
     for kk in range(n_incl):
         j = first + kk
         if j != i and not skip:
-            if _within(xi, x[j - off], ri + radius[j - off] + cut, L):
-                _insert(nbr, i, c, j)
-                c += 1
+            c = list_if_within(nbr, i, c, j, xi, x[j - off], ri, radius[j - off], cut, L)
     return c
 
 
@@ -197,8 +205,8 @@ def neighbor_list_kernel(scalar):
     thread order.
     Grains come from the grid query (radius ``r_i + reach_extra``), the realisation's inclusions
     are checked directly; with ``pinned != 0`` (fixed inclusions) an inclusion does not list the
-    other inclusions, so pinned inclusions never exert a contact force on each other. Layout ``nbr[k, i]`` (k-th neighbour of i; consecutive threads read
-    consecutive addresses). Outputs ``count[i]`` (the true count; beyond ``nbr.shape[0]`` the
+    other inclusions, so pinned inclusions never exert a contact force on each other. Layout
+    ``nbr[k, i]`` (k-th neighbour of i; consecutive threads read consecutive addresses). Outputs ``count[i]`` (the true count; beyond ``nbr.shape[0]`` the
     list is truncated and ``status`` records :data:`~warpgran.contact.STATUS_NEIGHBORS`) and
     ``foreign[i]``, the candidates the query returned from other realisations (the z-layer
     layout makes it zero; the tests check it).
@@ -235,9 +243,7 @@ def neighbor_list_kernel(scalar):
             if j // n != g:
                 alien += 1
             elif j != i and j - g * n >= n_incl:
-                if _within(xi, x[j], ri + radius[j] + cut, L):
-                    _insert(nbr, i, c, j)
-                    c += 1
+                c = list_if_within(nbr, i, c, j, xi, x[j], ri, radius[j], cut, L)
         # inclusions are visited directly: they do not widen the grid
         c = list_inclusions(nbr, i, c, xi, ri, x, radius, g * n, 0, n_incl, cut, L, pinned)
         foreign[i] = alien

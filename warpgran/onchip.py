@@ -30,7 +30,7 @@ import warp as wp
 
 from .contact import STATUS_OVERLAP, neighbour_sum_func
 from .integrate import StepVariant, _flag, advance_func, step_buffers, step_params
-from .neighbors import _insert, _within, cell_coord, close_list, list_inclusions, query_span, wrap_cell
+from .neighbors import cell_coord, close_list, list_if_within, list_inclusions, query_span, wrap_cell
 
 #: CUDA's largest block; a realisation of up to this many particles gets one lane per particle
 MAX_BLOCK = 1024
@@ -206,9 +206,7 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, 
                             for e in range(First[cell], Last[cell]):
                                 jl = Idx[e]
                                 if jl != li:
-                                    if _within(xi, X[jl], ri + Rad[jl] + cut, p.L):
-                                        _insert(lst.nbr, i, c, base + jl)
-                                        c += 1
+                                    c = list_if_within(lst.nbr, i, c, base + jl, xi, X[jl], ri, Rad[jl], cut, p.L)
                     c = list_inclusions(lst.nbr, i, c, xi, ri, X, Rad, base, base, n_incl, cut, p.L, pinned)
                     close_list(lst.count, lst.nbr, rec.status, i, c, g, li)
         step_n = s_in.clock[0]
