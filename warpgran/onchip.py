@@ -42,13 +42,26 @@ SHARED_BUDGET = 200 * 1024
 _WARP_SCRATCH_PER_LANE, _WARP_PADDING = 4, 64
 
 
+def _sort_scratch(n: int, lanes: int = MAX_BLOCK) -> int:
+    # wp.tile_sort's own static shared buffers for n int32 keys and values (warp-lang 1.20.1,
+    # native/tile.h and tile_radix_sort.h): up to 2048 entries a bitonic network over two
+    # buffers of the next power of two; beyond, a radix sort with 8 n bytes of buffers and
+    # 16 buckets of 4 bytes for each of 3 + lanes/32 rows
+    if n <= 2048:
+        return 2 * 4 * (1 << max(0, (n - 1).bit_length()))
+    return 8 * n + 4 * 16 * (3 + lanes // 32)
+
+
 def shared_bytes(n: int, scalar, cells: int = 0) -> int:
     """Shared memory [bytes] of one realisation's tiles: x (vec3), v and F (vec2), radius; with
     a list built in the block (``cells`` > 0 per axis), its sort keys and particle indices
-    (int32 each) and the cells' first and last entries."""
+    (int32 each), the cells' first and last entries, and ``wp.tile_sort``'s scratch."""
     size = 8 if scalar == wp.float64 else 4
-    block_list = 4 * (2 * n + 2 * cells * cells) if cells else 0
-    return n * size * (3 + 2 + 2 + 1) + block_list
+    tiles = [3 * size * n, 2 * size * n, size * n, 2 * size * n]  # x, v, radius, F
+    if cells:
+        tiles += [4 * n, 4 * n, 4 * cells * cells, 4 * cells * cells]  # keys, indices, first, last
+    # Warp places each tile at a 16-byte boundary
+    return sum(-(-b // 16) * 16 for b in tiles) + (_sort_scratch(n) if cells else 0)
 
 
 def shared_limit(device=None, lanes: int = MAX_BLOCK) -> int:
