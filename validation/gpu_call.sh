@@ -84,7 +84,7 @@ if stage bench 200; then
         --json "$out/bench_head.json" | grep -v "^Module"
     done_stage bench
 fi
-if stage bench_base 100 && [ -d .gpu/base/warpgran ]; then
+if [ -d .gpu/base/warpgran ] && stage bench_base 100; then
     (cd .gpu/base && PYTHONPATH=/tmp/site python -m warpgran.bench "${bench[@]}" --json "$out/bench_base.json" \
         | grep -v "^Module")
     done_stage bench_base
