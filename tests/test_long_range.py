@@ -84,3 +84,42 @@ def test_a_window_fit_that_misses_scales_the_B_errors():
     s = lr.condition_summary(curves)
     birge = [np.sqrt(p["F_2_chi2"] / p["F_2_dof"]) for p in s["alpha"].values()]
     assert min(birge) > 3 and s["B_2_err_scaled"] > 3 * s["B_2_err"]
+
+
+def _two_angle_curves(sign, err, seed):
+    # constant tails +sign (alpha = 0) and -sign (pi/2) on the sensitivity grid d in [4, 8]
+    d = np.arange(4.0, 8.0001, 0.25)
+    rng = np.random.default_rng(seed)
+    out = {}
+    for a, F in ((0.0, sign), (np.pi / 2, -sign)):
+        e = np.full_like(d, err)
+        out[a] = {"d": d, "F_r": F + e * rng.normal(size=d.size), "F_r_err": e}
+    return out
+
+
+def test_sensitivity_row_against_its_reference_at_the_same_points():
+    # the reference on the campaign's wider grid (d 3..10, three angles); the row at its own points
+    ref = {}
+    for k, a in enumerate((0.0, np.pi / 4, np.pi / 2)):
+        F = np.full_like(D, np.cos(2 * a))  # +1, 0, -1: along minus across = 2
+        ref[a] = {"d": D, "F_r": F, "F_r_err": np.full_like(D, 0.01)}
+    same = lr.sensitivity_row(_two_angle_curves(1.0, 0.01, 1), ref)
+    # 17 points of noise 0.01 in each tail average (the trapezoid weights' root sum of squares is
+    # 0.25, so an error of 0.0025): along minus across near 2 at hundreds of standard errors,
+    # within 4 of the reference
+    assert same["sign"] == "holds" and same["sign_z"] > 100
+    assert abs(same["along_minus_across_size_z"]) < 4 and [r["alpha"] for r in same["alpha"]] == [0.0, np.pi / 2]
+    r0 = same["alpha"][0]
+    assert r0["reference_F_r_tail"] == lr.tail_average(D[4:21], ref[0.0]["F_r"][4:21], ref[0.0]["F_r_err"][4:21])["F"]
+    assert r0["difference"] == r0["F_r_tail"] - r0["reference_F_r_tail"]
+    assert "B_2" in same and abs(same["B_2"] - same["reference_B_2"]) < 4 * np.hypot(same["B_2_err"],
+                                                                                   same["reference_B_2_err"])
+    assert lr.sensitivity_row(_two_angle_curves(-1.0, 0.01, 2), ref)["sign"] == "flips"
+    # errors of 3 per point: along minus across 2 +- about 1, not decided at 3 standard errors
+    assert lr.sensitivity_row(_two_angle_curves(1.0, 3.0, 3), ref)["sign"] == "undecided"
+    short = {a: {k: v[:-4] for k, v in c.items()} for a, c in ref.items()}  # reference ends at d = 9
+    assert lr.restrict(short, [0.0], [4.0, 9.0])[0.0]["d"].tolist() == [4.0, 9.0]
+    with pytest.raises(ValueError, match="no point at d = 9.5"):
+        lr.restrict(short, [0.0], [4.0, 9.5])
+    with pytest.raises(ValueError, match="no curve at alpha"):
+        lr.restrict(ref, [0.3], [4.0])

@@ -85,7 +85,8 @@ def test_verdict_of_a_tiny_campaign(tiny_campaign, tmp_path, capsys):
     assert verdict.main([str(out), "--archive", str(arc)]) == 0
     assert verdict.main([str(arc), "--json", str(js2), "--card", "cpu"]) == 0
     again = json.loads(js2.read_text())
-    assert {k: v for k, v in again.items() if k != "results"} == {k: v for k, v in rec.items() if k != "results"}
+    assert ({k: v for k, v in again.items() if k not in ("results", "command")}
+            == {k: v for k, v in rec.items() if k not in ("results", "command")})
     with pytest.raises(SystemExit) as e:  # one line on stderr, exit 2
         verdict.main([str(tmp_path / "missing.h5")])
     assert e.value.code == 2 and "missing.h5: no such result file" in capsys.readouterr().err
@@ -123,3 +124,47 @@ def test_verdict_pools_an_extension_run_by_realisation(tiny_campaign, tmp_path, 
         with pytest.raises(SystemExit) as e:
             verdict.main([str(f) for f in files])
         assert words in str(e.value), (files, e.value)
+
+
+def test_a_sensitivity_row_and_table1_go_into_the_verdict(tiny_campaign, tmp_path, monkeypatch, capsys):
+    # issue 17 items 2 and 4: a run with inclusions.fixed_velocity changed, at alpha 0 and pi/2 on
+    # d in [4, 8] (step 0.5), compared with the tiny campaign at the same points; Table I carried over
+    from warpgran import long_range as lr
+
+    monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
+    sens = _campaign(tmp_path / "s.h5", "run.seed=11", "inclusions.fixed_velocity=zero",
+                     "sweep.inclusions.alpha=[0.0, 1.5707963267948966]",
+                     "sweep.inclusions.d=[4.0, 4.5, 5.0, 5.5, 6.0, 6.5, 7.0, 7.5, 8.0]")
+    verdict = load_script("validation/verdict.py")
+    js = tmp_path / "v.json"
+    table1 = ROOT / "docs/data/table1_protocols.json"
+    assert verdict.main([str(tiny_campaign), "--sensitivity", str(sens), "--table1", str(table1),
+                         "--json", str(js)]) == 0
+    assert "along - across" in capsys.readouterr().out
+    rec = json.loads(js.read_text())
+    (row,) = rec["sensitivity"]
+    # the one physics key changed; seed, cycles and the like are the protocol's, not physics
+    import warp as wp
+
+    assert row["changed"] == {"inclusions.fixed_velocity": ["evolve", "zero"]}
+    assert row["devices"] == [wp.get_device("cpu").name]  # the name the ensemble records
+    assert row["fixed_velocity"] == "zero" and row["realisations"] == 2 and (row["phi"], row["A0"]) == (0.3, 1.5)
+    # the numbers are long_range.sensitivity_row of the two files' curves (JSON keeps doubles exactly)
+    ref_curves, _ = verdict.curves_by_condition(verdict.read_records([str(tiny_campaign)]))
+    curves, _ = verdict.curves_by_condition(verdict.read_records([str(sens)]))
+    want = lr.sensitivity_row(curves[(0.3, 1.5)], ref_curves[(0.3, 1.5)])
+    for k in ("along_minus_across", "along_minus_across_err", "reference_along_minus_across", "B_2", "sign"):
+        assert row[k] == want[k], k
+    assert [r["F_r_tail"] for r in row["alpha"]] == [r["F_r_tail"] for r in want["alpha"]]
+    src = json.loads(table1.read_text())
+    # Table I's 16 rows: 4 (phi, A0) x (alpha 0, pi/4, pi/2 and the angle-averaged profile)
+    assert rec["table1"]["verdict"] == src["verdict"] and len(rec["table1"]["rows"]) == len(src["rows"]) == 16
+    assert [r["protocol"] for r in rec["table1"]["rows"]] == [r["protocol"] for r in src["rows"]]
+    assert all("note" in r for r in rec["table1"]["rows"] if r["protocol"] is None)  # not fitted: says why
+    assert rec["command"].startswith("python validation/verdict.py ") and "--sensitivity" in rec["command"]
+    # a sensitivity run at a condition the reference lacks: one line, no traceback
+    other = _campaign(tmp_path / "o.h5", "run.seed=12", "sweep.drive.A0=[0.75]", "sweep.inclusions.alpha=[0.0]",
+                      "sweep.inclusions.d=[4.0, 8.0]")
+    with pytest.raises(SystemExit) as e:
+        verdict.main([str(tiny_campaign), "--sensitivity", str(other)])
+    assert "the reference has no point" in str(e.value)

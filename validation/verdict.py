@@ -203,6 +203,82 @@ def curves_by_condition(records: list[dict]) -> tuple[dict, dict]:
     return out, protocol or {}
 
 
+def devices_of(path: str) -> list[str]:
+    """The devices that ran a result file (its ``run/tasks/device_name``), or those its verdict
+    archive recorded from its sources."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("kind") == ARCHIVE_KIND:
+            return sorted({d for src in json.loads(f.attrs["sources"]).values() for d in src["devices"]})
+        return sorted({x.decode() if isinstance(x, bytes) else str(x) for x in f["run/tasks/device_name"][()]})
+
+
+def changed_keys(records: list[dict], reference: list[dict]) -> dict:
+    """{"section.key": [reference value, value]}: the physics a sensitivity run changed, read from
+    its first fixed-pair point against the reference's point at the same (phi, A0, alpha, d),
+    skipping ``SAMPLE_KEYS`` (seed, realisations, device, engine...) and the run's length
+    (``run.cycles``, ``run.transient_cycles``), which the row's protocol states instead."""
+    def key(c):
+        return tuple(float(x) for x in (c["grains"]["phi"], c["drive"]["A0"], c["inclusions"]["alpha"],
+                                        c["inclusions"]["d"]))
+
+    ref = {key(r["config"]): r["config"] for r in reference if r["config"]["inclusions"]["mode"] == "fixed"}
+    mine = next(r["config"] for r in records if r["config"]["inclusions"]["mode"] == "fixed")
+    if key(mine) not in ref:
+        raise SystemExit(f"verdict.py: --sensitivity: the reference has no point (phi, A0, alpha, d) = {key(mine)}")
+    a, b = load_config(ref[key(mine)]).to_dict(), load_config(mine).to_dict()
+    skip = set(SAMPLE_KEYS) | {"run.cycles", "run.transient_cycles"}
+    return {f"{s}.{k}": [a[s][k], b[s][k]] for s in a if s != "sweep" for k in a[s]
+            if f"{s}.{k}" not in skip and a[s][k] != b[s][k]}
+
+
+def sensitivity_entries(paths: list[str], reference: list[dict], ref_curves: dict) -> list[dict]:
+    """One entry per (file, phi, A0) of the sensitivity runs (issue 17 item 2), each
+    :func:`warpgran.long_range.sensitivity_row` against the reference curves at the same points,
+    with the keys it changed, its protocol and the devices that ran it; a table is printed."""
+    out = []
+    print("sensitivity rows: F_r over d in [4, 8] against the reference at the same points")
+    for pth in paths:
+        recs = read_records([pth])
+        curves, protocol = curves_by_condition(recs)
+        changed = changed_keys(recs, reference)
+        for (phi, A0), cond in sorted(curves.items()):
+            if (phi, A0) not in ref_curves:
+                raise SystemExit(f"verdict.py: --sensitivity {pth}: the reference has no (phi, A0) = ({phi}, {A0})")
+            try:
+                row = lr.sensitivity_row(cond, ref_curves[(phi, A0)])
+            except ValueError as e:
+                raise SystemExit(f"verdict.py: --sensitivity {pth}: {e} in the reference") from None
+            reals = sorted({int(r) for c in cond.values() for r in c["R"]})
+            out.append({"file": str(pth), "devices": devices_of(pth), "changed": changed, **protocol,
+                        "phi": phi, "A0": A0, "realisations": reals[0] if len(reals) == 1 else reals, **row})
+            what = ", ".join(f"{k} {v[0]} -> {v[1]}" for k, v in changed.items()) or "nothing"
+            print(f"  {pth}: {what}; phi = {phi}, A0 = {A0}")
+            for r in row["alpha"]:
+                print(f"    alpha {math.degrees(r['alpha']):5.1f}: {r['F_r_tail']:+.3f} +- {r['F_r_tail_err']:.3f} "
+                      f"(reference {r['reference_F_r_tail']:+.3f} +- {r['reference_F_r_tail_err']:.3f}; "
+                      f"difference {r['difference']:+.3f} +- {r['difference_err']:.3f})")
+            if "along_minus_across" in row:
+                print(f"    along - across: {row['along_minus_across']:+.3f} +- {row['along_minus_across_err']:.3f} "
+                      f"(reference {row['reference_along_minus_across']:+.3f} +- "
+                      f"{row['reference_along_minus_across_err']:.3f}): sign {row['sign']} "
+                      f"({row['sign_z']:+.1f} s.e.), size {row['along_minus_across_size_z']:+.1f} s.e. from the reference")
+    return out
+
+
+def table1_entry(path: str) -> dict:
+    """Table I (issue 17 item 4) from ``validation/table1_protocols.py --json``: per (phi, A0,
+    alpha) the paper's k_B T_eff, ours on the paper's own protocol (``protocol``, unweighted fit),
+    by the weighted fit and divided by each candidate normalisation, with errors where the source
+    has them (a row it could not fit keeps its ``note``), then the summary and the verdict."""
+    t = json.loads(Path(path).read_text())
+    keep = ("phi", "A0", "alpha", "profile", "paper", "protocol", "protocol_err", "weighted", "weighted_err", "over_Lambda_x",
+            "over_Lambda_x_err", "over_m_sigma2_omega2", "over_m_sigma2_omega2_err", "over_t_k", "over_t_k_err", "note")
+    return {"source": str(path), "rows": [{k: r[k] for k in keep if k in r} for r in t["rows"]],
+            "summary": t["summary"], "trends": t["trends"], "verdict": t["verdict"]}
+
+
 def _commit() -> str:
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
@@ -219,10 +295,17 @@ def main(argv=None) -> int:
     ap.add_argument("--engine-commit", default=None, help="commit of the engine that ran it (default: HEAD)")
     ap.add_argument("--archive", help="also keep what the verdict reads in this small HDF5 file (e.g. "
                                       "docs/data/campaign_part1.h5); such archives are read as results too")
+    ap.add_argument("--sensitivity", action="append", default=[], metavar="FILE",
+                    help="a run with one physics key changed (issue 17 item 2), compared with the results at "
+                         "its own points; repeatable")
+    ap.add_argument("--table1", metavar="JSON", help="Table I from validation/table1_protocols.py --json, "
+                                                     "to carry into --json")
     args = ap.parse_args(argv)
-    for p in args.results:
+    for p in args.results + args.sensitivity:
         if not Path(p).is_file():
             ap.error(f"{p}: no such result file")
+    if args.table1 and not Path(args.table1).is_file():
+        ap.error(f"--table1 {args.table1}: no such file")
     records = read_records(args.results)
     if args.archive:  # first, so that a fit that fails below cannot lose the data
         write_archive(args.results, records, args.archive)
@@ -231,6 +314,7 @@ def main(argv=None) -> int:
     if not curves:
         ap.error("no fixed-pair points in the result file(s)")
     record = {"date": date.today().isoformat(), "card": args.card, "engine_commit": args.engine_commit or _commit(),
+              "command": " ".join(["python validation/verdict.py", *(argv if argv is not None else sys.argv[1:])]),
               "results": [str(p) for p in args.results], **protocol, "conditions": []}
     print(f"{'phi':>5} {'A0':>5} {'alpha':>6} {'F_r[4,8]':>10} {'err':>7} {'blk/real':>11} {'F_2':>8} {'err':>6} "
           f"{'n':>6} {'err':>5} {'late-early':>11} {'err':>6}")
@@ -274,6 +358,10 @@ def main(argv=None) -> int:
     counts = sorted({c["realisations"] if isinstance(c["realisations"], int) else -1 for c in record["conditions"]})
     # realisations per point: one number where every point has the same, else per condition
     record["realisations"] = counts[0] if len(counts) == 1 and counts[0] > 0 else "per condition"
+    if args.sensitivity:
+        record["sensitivity"] = sensitivity_entries(args.sensitivity, records, curves)
+    if args.table1:
+        record["table1"] = table1_entry(args.table1)
     if args.json:
         Path(args.json).write_text(json.dumps(record, indent=1) + "\n")
         print("wrote", args.json)

@@ -166,6 +166,70 @@ def condition_summary(curves: Mapping[float, Mapping[str, np.ndarray]], lo: floa
     return out
 
 
+def restrict(curves: Mapping[float, Mapping[str, np.ndarray]], alphas: Sequence[float],
+             d: Sequence[float]) -> dict:
+    """The curves {alpha: {"d", "F_r", "F_r_err", ...}} at the given angles and gaps only (1e-9
+    tolerance on both; grid values are sums of 0.25 steps, exact in float64). A gap or angle the
+    curves lack is an error naming it: a comparison must use the same points on both sides."""
+    out = {}
+    for a in alphas:
+        ka = next((k for k in curves if abs(k - a) < 1e-9), None)
+        if ka is None:
+            raise ValueError(f"no curve at alpha = {a}")
+        c = curves[ka]
+        idx = []
+        for x in d:
+            i = np.flatnonzero(np.abs(np.asarray(c["d"]) - x) < 1e-9)
+            if not len(i):
+                raise ValueError(f"no point at d = {x} for alpha = {a}")
+            idx.append(int(i[0]))
+        out[ka] = {k: np.asarray(v)[idx] for k, v in c.items()}
+    return out
+
+
+def sensitivity_row(curves: Mapping[float, Mapping[str, np.ndarray]],
+                    reference: Mapping[float, Mapping[str, np.ndarray]], lo: float = 4.0, hi: float = 8.0,
+                    z_decisive: float = 3.0) -> dict:
+    """One sensitivity row of issue 17 item 2: a run with one physics key changed against the
+    reference run, at the same (alpha, d) points (the reference is :func:`restrict`-ed to them).
+
+    Both sides go through :func:`condition_summary` with the same range. Per alpha: the tail
+    averages over [lo, hi], their difference (row - reference) and its error (the two runs
+    independent). Over alpha: ``B_2`` (from the F_2 fits of the angles present; with alpha = 0
+    and pi/2 alone, F_2(0) - F_2(pi/2)) and the model-free ``along_minus_across``, each beside
+    the reference's. ``sign`` is "holds" when the row's along-minus-across has the reference's
+    sign at ``z_decisive`` standard errors or more, "flips" when it has the opposite sign at as
+    many, else "undecided"; ``size_z`` is (row - reference) / error of that difference. Units
+    [m0 sigma_g / tau^2]; B's [m0 sigma_g^3 / tau^2].
+    """
+    alphas = sorted(curves)
+    d = sorted({float(x) for c in curves.values() for x in c["d"]})
+    fit_range = (d[0], d[-1])
+    mine = condition_summary(curves, lo, hi, fit_range=fit_range)
+    ref = condition_summary(restrict(reference, alphas, d), lo, hi, fit_range=fit_range)
+    rows = []
+    for a in alphas:
+        p, q = mine["alpha"][a], ref["alpha"][min(ref["alpha"], key=lambda k: abs(k - a))]
+        diff, err = p["F_r_tail"] - q["F_r_tail"], math.hypot(p["F_r_tail_err"], q["F_r_tail_err"])
+        rows.append({"alpha": a, "F_r_tail": p["F_r_tail"], "F_r_tail_err": p["F_r_tail_err"],
+                     "reference_F_r_tail": q["F_r_tail"], "reference_F_r_tail_err": q["F_r_tail_err"],
+                     "difference": diff, "difference_err": err, "F_2": p["F_2"], "F_2_err": p["F_2_err"],
+                     "reference_F_2": q["F_2"], "reference_F_2_err": q["F_2_err"]})
+    out = {"alpha": rows, "range": (lo, hi), "d": d}
+    for k in ("B_2", "along_minus_across"):
+        if k in mine:
+            v, e, rv, re_ = mine[k], mine[f"{k}_err"], ref[k], ref[f"{k}_err"]
+            out.update({k: v, f"{k}_err": e, f"reference_{k}": rv, f"reference_{k}_err": re_,
+                        f"{k}_size_z": (v - rv) / math.hypot(e, re_)})
+    if "along_minus_across" in out:
+        v, e, rv = out["along_minus_across"], out["along_minus_across_err"], out["reference_along_minus_across"]
+        z = v / e if e > 0 else math.inf
+        out["sign"] = ("holds" if abs(z) >= z_decisive and v * rv > 0 else
+                       "flips" if abs(z) >= z_decisive else "undecided")
+        out["sign_z"] = z
+    return out
+
+
 def _sorted(d, F, e):
     d, F, e = (np.asarray(a, dtype=np.float64) for a in (d, F, _checked_errors(e)))
     o = np.argsort(d)
