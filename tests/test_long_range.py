@@ -114,7 +114,11 @@ def test_sensitivity_row_against_its_reference_at_the_same_points():
     assert r0["difference"] == r0["F_r_tail"] - r0["reference_F_r_tail"]
     assert "B_2" in same and abs(same["B_2"] - same["reference_B_2"]) < 4 * np.hypot(same["B_2_err"],
                                                                                    same["reference_B_2_err"])
-    assert lr.sensitivity_row(_two_angle_curves(-1.0, 0.01, 2), ref)["sign"] == "flips"
+    # point by point: the row's noise 0.01 against the reference's exact curve, errors 0.01 each,
+    # so each term is (0.01 Z)^2 / 2e-4 = Z^2 / 2: about 17 for 34 points
+    assert same["points"] == 34 and 3 < same["chi2_points"] < 40
+    flipped = lr.sensitivity_row(_two_angle_curves(-1.0, 0.01, 2), ref)
+    assert flipped["sign"] == "flips" and flipped["chi2_points"] > 1e4  # (2 / 0.014)^2 a point
     # errors of 3 per point: along minus across 2 +- about 1, not decided at 3 standard errors
     assert lr.sensitivity_row(_two_angle_curves(1.0, 3.0, 3), ref)["sign"] == "undecided"
     short = {a: {k: v[:-4] for k, v in c.items()} for a, c in ref.items()}  # reference ends at d = 9

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 import subprocess
 import sys
 from datetime import date
@@ -264,6 +265,8 @@ def sensitivity_entries(paths: list[str], reference: list[dict], ref_curves: dic
                       f"(reference {row['reference_along_minus_across']:+.3f} +- "
                       f"{row['reference_along_minus_across_err']:.3f}): sign {row['sign']} "
                       f"({row['sign_z']:+.1f} s.e.), size {row['along_minus_across_size_z']:+.1f} s.e. from the reference")
+            print(f"    F_r(d) against the reference point by point: chi^2 {row['chi2_points']:.1f} for "
+                  f"{row['points']} points")
     return out
 
 
@@ -314,7 +317,7 @@ def main(argv=None) -> int:
     if not curves:
         ap.error("no fixed-pair points in the result file(s)")
     record = {"date": date.today().isoformat(), "card": args.card, "engine_commit": args.engine_commit or _commit(),
-              "command": " ".join(["python validation/verdict.py", *(argv if argv is not None else sys.argv[1:])]),
+              "command": shlex.join(["python", "validation/verdict.py", *(argv if argv is not None else sys.argv[1:])]),
               "results": [str(p) for p in args.results], **protocol, "conditions": []}
     print(f"{'phi':>5} {'A0':>5} {'alpha':>6} {'F_r[4,8]':>10} {'err':>7} {'blk/real':>11} {'F_2':>8} {'err':>6} "
           f"{'n':>6} {'err':>5} {'late-early':>11} {'err':>6}")

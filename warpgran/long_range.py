@@ -199,14 +199,22 @@ def sensitivity_row(curves: Mapping[float, Mapping[str, np.ndarray]],
     and pi/2 alone, F_2(0) - F_2(pi/2)) and the model-free ``along_minus_across``, each beside
     the reference's. ``sign`` is "holds" when the row's along-minus-across has the reference's
     sign at ``z_decisive`` standard errors or more, "flips" when it has the opposite sign at as
-    many, else "undecided"; ``size_z`` is (row - reference) / error of that difference. Units
+    many, else "undecided"; ``size_z`` is (row - reference) / error of that difference;
+    ``chi2_points`` over ``points`` compares the two F_r(d) point by point. Units
     [m0 sigma_g / tau^2]; B's [m0 sigma_g^3 / tau^2].
     """
     alphas = sorted(curves)
     d = sorted({float(x) for c in curves.values() for x in c["d"]})
     fit_range = (d[0], d[-1])
+    same_points = restrict(reference, alphas, d)
     mine = condition_summary(curves, lo, hi, fit_range=fit_range)
-    ref = condition_summary(restrict(reference, alphas, d), lo, hi, fit_range=fit_range)
+    ref = condition_summary(same_points, lo, hi, fit_range=fit_range)
+    # point by point: sum over (alpha, d) of (F_r - F_r,ref)^2 / (err^2 + err_ref^2), chi^2 with
+    # one dof per point when the change leaves F_r(d) as it was and both errors are honest
+    chi2 = 0.0
+    for a in alphas:
+        c, r = restrict(curves, [a], d)[a], same_points[a]
+        chi2 += float(np.sum((c["F_r"] - r["F_r"]) ** 2 / (c["F_r_err"] ** 2 + r["F_r_err"] ** 2)))
     rows = []
     for a in alphas:
         p, q = mine["alpha"][a], ref["alpha"][min(ref["alpha"], key=lambda k: abs(k - a))]
@@ -215,7 +223,7 @@ def sensitivity_row(curves: Mapping[float, Mapping[str, np.ndarray]],
                      "reference_F_r_tail": q["F_r_tail"], "reference_F_r_tail_err": q["F_r_tail_err"],
                      "difference": diff, "difference_err": err, "F_2": p["F_2"], "F_2_err": p["F_2_err"],
                      "reference_F_2": q["F_2"], "reference_F_2_err": q["F_2_err"]})
-    out = {"alpha": rows, "range": (lo, hi), "d": d}
+    out = {"alpha": rows, "range": (lo, hi), "d": d, "chi2_points": chi2, "points": len(alphas) * len(d)}
     for k in ("B_2", "along_minus_across"):
         if k in mine:
             v, e, rv, re_ = mine[k], mine[f"{k}_err"], ref[k], ref[f"{k}_err"]
