@@ -199,7 +199,8 @@ def sensitivity_row(curves: Mapping[float, Mapping[str, np.ndarray]],
     and pi/2 alone, F_2(0) - F_2(pi/2)) and the model-free ``along_minus_across``, each beside
     the reference's. ``sign`` is "holds" when the row's along-minus-across has the reference's
     sign at ``z_decisive`` standard errors or more, "flips" when it has the opposite sign at as
-    many, else "undecided"; ``size_z`` is (row - reference) / error of that difference;
+    many, else "undecided"; ``B_2_size_z`` and ``along_minus_across_size_z`` are (row - reference)
+    / the error of that difference;
     ``chi2_points`` over ``points`` compares the two F_r(d) point by point. Units
     [m0 sigma_g / tau^2]; B's [m0 sigma_g^3 / tau^2].
     """
