@@ -67,9 +67,8 @@ def write_archive(paths: list[str], records: list[dict], out: str) -> None:
     provenance = {}
     for pth in paths:
         with h5py.File(pth, "r") as f:
-            provenance[str(pth)] = {"versions": {k: str(v) for k, v in f["run/versions"].attrs.items()},
-                                    "devices": sorted({x.decode() if isinstance(x, bytes) else str(x)
-                                                       for x in f["run/tasks/device_name"][()]})}
+            versions = {k: str(v) for k, v in f["run/versions"].attrs.items()}
+        provenance[str(pth)] = {"versions": versions, "devices": devices_of(pth)}
     with atomic_path(Path(out)) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["kind"] = ARCHIVE_KIND
         f.attrs["sources"] = json.dumps(provenance)

@@ -212,10 +212,9 @@ def sensitivity_row(curves: Mapping[float, Mapping[str, np.ndarray]],
     ref = condition_summary(same_points, lo, hi, fit_range=fit_range)
     # point by point: sum over (alpha, d) of (F_r - F_r,ref)^2 / (err^2 + err_ref^2), chi^2 with
     # one dof per point when the change leaves F_r(d) as it was and both errors are honest
-    chi2 = 0.0
-    for a in alphas:
-        c, r = restrict(curves, [a], d)[a], same_points[a]
-        chi2 += float(np.sum((c["F_r"] - r["F_r"]) ** 2 / (c["F_r_err"] ** 2 + r["F_r_err"] ** 2)))
+    mine_points = restrict(curves, alphas, d)  # both sorted by d, the same gaps
+    chi2 = sum(float(np.sum((c["F_r"] - r["F_r"]) ** 2 / (c["F_r_err"] ** 2 + r["F_r_err"] ** 2)))
+               for c, r in zip(mine_points.values(), same_points.values()))
     rows = []
     for a in alphas:
         p, q = mine["alpha"][a], ref["alpha"][min(ref["alpha"], key=lambda k: abs(k - a))]
