@@ -14,9 +14,9 @@ F_r < 0 is attraction [m0 sigma_g / tau^2].
 import argparse
 import math
 
-import warpgran as wg
-from warpgran.analysis import pair_force_stats
-from warpgran.observables import Measurement
+from warpgran.config import loading
+from warpgran.measure.analysis.forces import pair_force_stats
+from warpgran.measure.observables.measurement import Measurement
 
 
 def main(argv=None) -> dict:
@@ -32,7 +32,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--device", default="auto", help="warp device")
     a = ap.parse_args(argv)
 
-    cfg = wg.load_config({"inclusions": {"mode": "fixed", "d": a.d, "alpha": math.radians(a.alpha)}},
+    cfg = loading.load_config({"inclusions": {"mode": "fixed", "d": a.d, "alpha": math.radians(a.alpha)}},
                          overrides=[f"box.L={a.L}", f"run.realisations={a.realisations}", f"run.cycles={a.cycles}",
                                     f"run.transient_cycles={a.transient}", f"run.dt={a.dt}", f"run.device={a.device}"])
     results = Measurement(cfg, range(cfg.run.realisations)).advance().results()

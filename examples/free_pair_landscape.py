@@ -12,11 +12,10 @@ jackknife errors over the realisations. Short runs give a noisy picture: the pap
 
 import argparse
 
-import numpy as np
 
-import warpgran as wg
-from warpgran import analysis as an
-from warpgran.observables import Measurement
+from warpgran.config import loading
+from warpgran.measure import analysis as an
+from warpgran.measure.observables.measurement import Measurement
 
 
 def main(argv=None) -> dict:
@@ -33,7 +32,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", default=None, help="also draw the landscape (PNG)")
     a = ap.parse_args(argv)
 
-    cfg = wg.load_config({"inclusions": {"mode": "free", "d_min": a.d_min, "d_max": a.d_max}},
+    cfg = loading.load_config({"inclusions": {"mode": "free", "d_min": a.d_min, "d_max": a.d_max}},
                          overrides=[f"box.L={a.L}", f"run.realisations={a.realisations}", f"run.cycles={a.cycles}",
                                     f"run.transient_cycles={a.transient}", f"run.dt={a.dt}", f"run.device={a.device}"])
     res = Measurement(cfg, range(cfg.run.realisations)).advance().results()
@@ -44,7 +43,7 @@ def main(argv=None) -> dict:
     for d, P, e in list(zip(rad["d"][seen], rad["P"][seen], rad["P_err"][seen]))[:12]:
         print(f"  {d:9.2f}   {P:.4f} +- {e:.4f}")
     if a.out:
-        from warpgran import plot
+        from warpgran.tools import plot
 
         h = an.coarsen_landscape(res["pair_landscape"], an.display_factor(res["pair_landscape"], 5.0))
         dens = an.landscape_density(h, cfg.box.L)

@@ -11,8 +11,8 @@ then records two tray cycles as a GIF (matplotlib's PillowWriter). The same as
 import argparse
 from pathlib import Path
 
-import warpgran as wg
-from warpgran import snapshot
+from warpgran.config import loading
+from warpgran.tools import snapshot
 
 
 def main(argv=None) -> list:
@@ -28,7 +28,7 @@ def main(argv=None) -> list:
     ap.add_argument("--out-dir", default=".", help="where snapshot.png and movie.gif go")
     a = ap.parse_args(argv)
 
-    cfg = wg.load_config({"inclusions": {"mode": "fixed", "d": a.d}},
+    cfg = loading.load_config({"inclusions": {"mode": "fixed", "d": a.d}},
                          overrides=[f"box.L={a.L}", f"run.dt={a.dt}", f"run.device={a.device}"])
     sim = snapshot.simulate(cfg, realisation=0, cycles=a.transient)
     out = Path(a.out_dir)

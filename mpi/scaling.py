@@ -29,8 +29,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from warpgran.ensemble import OneLineParser  # noqa: E402
-from warpgran.io import read_observables  # noqa: E402
+from warpgran.ensemble.run import OneLineParser  # noqa: E402
+from warpgran.ensemble.io import read_observables  # noqa: E402
 
 
 def run(mpirun: str, k: int, config: str, out: Path, sets: list[str], device: str, log: Path) -> float:

@@ -13,7 +13,7 @@ if os.environ.get("WARPGRAN_TEST_CPU_LANES"):
     # CPU kernels run blocks of this many lanes, as CUDA's do: the chunk reductions'
     # multi-lane path (strided shares, a tree over lanes) is then tested without a GPU
     wp.config.enable_cpu_blocks = True
-    import warpgran.simulation
+    import warpgran.engine.simulation
 
     warpgran.simulation.DEFAULT_OPTIONS = warpgran.simulation.EngineOptions(
         reduce_lanes=int(os.environ["WARPGRAN_TEST_CPU_LANES"]))
@@ -33,7 +33,7 @@ def device(request):
 def tiny(*overrides, L=10.0, **kw):
     """A small validated config for fast tests (box 10 x 10, dt = 5e-4, no transient):
     :func:`warpgran.reference.small_config`, which validation/ uses too."""
-    from warpgran.reference import small_config
+    from warpgran.engine.reference import small_config
 
     return small_config(*overrides, L=L)
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from warpgran import analysis as an
+from warpgran.measure import analysis as an
+from warpgran.measure import schema
 
 L = 10.0
 
@@ -135,8 +136,8 @@ def ar1(rng, shape, rho):
 
 def synthetic_pair_forces(series_r, series_t, blocks):
     R, T = series_r.shape
-    pf = np.zeros((R, len(an.PAIR_COLUMNS)))
-    c = {k: i for i, k in enumerate(an.PAIR_COLUMNS)}
+    pf = np.zeros((R, len(schema.PAIR_COLUMNS)))
+    c = {k: i for i, k in enumerate(schema.PAIR_COLUMNS)}
     pf[:, c["count"]] = T
     pf[:, c["F_r"]] = series_r.sum(1)
     pf[:, c["F_t"]] = series_t.sum(1)
@@ -370,7 +371,7 @@ def test_jump_kurtosis_gaussian_and_laplace():
 def test_jump_distribution_normalised():
     rng = np.random.default_rng(23)
     D = rng.normal(scale=0.3, size=(20000, 2))
-    geo = an.jump_geometry(2.0, 0.05)
+    geo = schema.jump_geometry(2.0, 0.05)
     e = np.linspace(-geo["J"], geo["J"], geo["nbin"] + 1)
     hxy = np.stack([np.histogram(D[:, k], bins=e)[0] for k in range(2)])
     ha = np.histogram(np.linalg.norm(D, axis=1), bins=geo["nbin"] // 2, range=(0, geo["J"]))[0]
@@ -384,7 +385,7 @@ def test_jump_distribution_normalised():
 
 def test_msd_exponent_recovers_planted_power():
     rng = np.random.default_rng(24)
-    lags = an.msd_lags(1000, 512).astype(float)
+    lags = schema.msd_lags(1000, 512).astype(float)
     D0, beta = 0.3, 0.7
     R = 16
     msd = np.zeros((R, lags.size, 3))
@@ -459,7 +460,7 @@ def test_bed_by_phase_groups_the_sampled_tray_phases():
 
 def test_contact_density_counts_the_contact_annulus_only():
     L, diameter = 32.0, 1.5
-    geo = an.landscape_geometry(L, 0.05)
+    geo = schema.landscape_geometry(L, 0.05)
     pol = np.zeros((2, geo["n_r"] + 1, 6), dtype=np.int64)
     edges = 0.05 * np.arange(geo["n_r"] + 1)
     k = int(round(1.45 / 0.05))  # the bin [1.45, 1.5): inside d in [-0.1, 0.1)
@@ -475,7 +476,7 @@ def test_contact_density_counts_the_contact_annulus_only():
 
 def test_contact_density_refuses_an_empty_annulus_and_marks_empty_realisations():
     L = 32.0
-    geo = an.landscape_geometry(L, 0.05)
+    geo = schema.landscape_geometry(L, 0.05)
     pol = np.zeros((2, geo["n_r"] + 1, 6), dtype=np.int64)
     pol[0, 29, 0] = 3
     with pytest.raises(ValueError, match="half_width"):

@@ -29,10 +29,12 @@ from pathlib import Path
 
 import pytest
 
-from warpgran import ensemble as ens
-from warpgran import io as wio
-from warpgran import preflight
-from warpgran.sweep import load_ensemble
+from warpgran.ensemble import run as ens
+from warpgran.ensemble import protocol
+from warpgran.ensemble import scheduler
+from warpgran.ensemble import checkpoint
+from warpgran.ensemble import preflight
+from warpgran.ensemble.sweep import load_ensemble
 from conftest import tiny_toml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -233,12 +235,12 @@ def _make_run_dir(cfg: Path, out: Path, damage: str | None = None):
     """The run directory an interrupted run of ``cfg`` would have left (one checkpoint, whose
     fingerprint ``f`` matches no task: a ``--resume`` that reaches the task files refuses it)."""
     e = load_ensemble(cfg)
-    tasks = ens.make_tasks([p.cfg.run.realisations for p in e.points], [p.cfg.run.batch for p in e.points])
-    rd = wio.RunDirectory(out)
-    rd.create({"points": [ens.manifest_point_toml(p.cfg) for p in e.points],
+    tasks = scheduler.make_tasks([p.cfg.run.realisations for p in e.points], [p.cfg.run.batch for p in e.points])
+    rd = checkpoint.RunDirectory(out)
+    rd.create({"points": [protocol.manifest_point_toml(p.cfg) for p in e.points],
                "tasks": [[t.point, t.first, t.stop] for t in tasks]})
     ckpt = rd.task_path(0, "ckpt")
-    wio.save_arrays(ckpt, {"sim/x": [[1.0, 2.0, 0.0]]}, {"fingerprint": "f", "cycles_done": 1, "wall_time": 1.0})
+    checkpoint.save_arrays(ckpt, {"sim/x": [[1.0, 2.0, 0.0]]}, {"fingerprint": "f", "cycles_done": 1, "wall_time": 1.0})
     if damage == "manifest":
         rd.manifest_path.write_text("{not json")
     elif damage == "list":
@@ -248,7 +250,7 @@ def _make_run_dir(cfg: Path, out: Path, damage: str | None = None):
         ckpt.write_bytes(bytes(data[: len(data) // 2]))  # truncated, as by a full disk or a kill mid-copy
     elif damage == "extra_task":
         ckpt.unlink()
-        wio.save_arrays(rd.task_path(99, "done"), {"bed_energies": [[1.0]]}, {"fingerprint": "f"})
+        checkpoint.save_arrays(rd.task_path(99, "done"), {"bed_energies": [[1.0]]}, {"fingerprint": "f"})
     elif damage == "foreign":
         (rd.path / "notes.txt").write_text("my notes, not warpgran's")
         ckpt.unlink()  # a manifest alone: a new run would replace the directory, notes and all

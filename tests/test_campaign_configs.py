@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from warpgran.config import SAMPLE_KEYS
-from warpgran.sweep import load_ensemble
+from warpgran.config.sections import SAMPLE_KEYS
+from warpgran.ensemble.sweep import load_ensemble
 
 CAMPAIGN = Path(__file__).resolve().parent.parent / "configs" / "campaign"
 

@@ -14,8 +14,9 @@ import math
 
 import pytest
 
-from warpgran import cli, scheduler
-from warpgran import ensemble as ens
+from warpgran.tools import cli
+from warpgran.ensemble import scheduler
+from warpgran.ensemble import scheduler as scheduler_mod
 from conftest import tiny_toml
 
 TINY = tiny_toml(cycles=1, realisations=2, batch=None, extra="[trajectory]\nevery = 1\n")
@@ -80,8 +81,8 @@ def test_plot_renders_every_figure_of_the_result(result, tmp_path, capsys, monke
     import numpy as np
 
     from test_plot import _errorbars
-    from warpgran import analysis as an
-    from warpgran import plot
+    from warpgran.measure import analysis as an
+    from warpgran.tools import plot
 
     path, _ = result
     figs, save = {}, plot._save
@@ -119,8 +120,8 @@ def test_snapshot_and_movie_of_a_result(result, tmp_path):
 def test_snapshot_recomputes_the_realisation_the_run_had():
     import numpy as np
 
-    from warpgran import snapshot
-    from warpgran.observables import Measurement
+    from warpgran.tools import snapshot
+    from warpgran.measure.observables.measurement import Measurement
 
     cfg = snapshot.point_config(None, 0, ["box.L=8.0", "grains.phi=0.5", "run.dt=5e-4", "run.transient_cycles=1",
                                          "run.cycles=1", "run.realisations=2", "run.device=cpu"])
@@ -138,9 +139,9 @@ class _Tty(io.StringIO):
 
 def test_log_lines_do_not_run_into_the_progress_line():
     s = _Tty()
-    tasks = ens.make_tasks([2], [1])
-    p = ens.Progress(tasks, [10], [100], [2], stream=s)
-    handler = ens.ProgressLogHandler(s)
+    tasks = scheduler_mod.make_tasks([2], [1])
+    p = scheduler_mod.Progress(tasks, [10], [100], [2], stream=s)
+    handler = scheduler_mod.ProgressLogHandler(s)
     handler.setFormatter(logging.Formatter("%(message)s"))
     try:
         p.update(0, 1, tk=(3.0, 1))
@@ -157,9 +158,9 @@ def test_log_lines_do_not_run_into_the_progress_line():
 
 
 def test_progress_off_a_terminal_every_few_seconds_with_running_tk():
-    assert ens.PROGRESS_EVERY_S <= 10  # "a line every few seconds" under mpirun by default
+    assert scheduler_mod.PROGRESS_EVERY_S <= 10  # "a line every few seconds" under mpirun by default
     s = io.StringIO()
-    p = ens.Progress(ens.make_tasks([4], [2]), [100], [1000], [3], stream=s, every=0.0)
+    p = scheduler_mod.Progress(scheduler_mod.make_tasks([4], [2]), [100], [1000], [3], stream=s, every=0.0)
     p.update(0, 1)
     assert s.getvalue().splitlines()[-1].endswith("t_k -")  # nothing measured yet
     p.update(0, 2, tk=(4.0, 2))
@@ -167,7 +168,7 @@ def test_progress_off_a_terminal_every_few_seconds_with_running_tk():
     assert math.isclose(p.running_tk(), 1.25)  # mean over the four realisations
     assert "t_k 1.25" in s.getvalue().splitlines()[-1]
     quiet = io.StringIO()
-    q = ens.Progress(ens.make_tasks([4], [2]), [100], [1000], [3], stream=quiet, every=0.0, enabled=False)
+    q = scheduler_mod.Progress(scheduler_mod.make_tasks([4], [2]), [100], [1000], [3], stream=quiet, every=0.0, enabled=False)
     q.update(0, 1)
     q.close()
     assert quiet.getvalue() == ""
@@ -176,14 +177,14 @@ def test_progress_off_a_terminal_every_few_seconds_with_running_tk():
 def test_running_tk_reads_the_bed_energy_sums():
     import numpy as np
 
-    from warpgran import load_config
-    from warpgran.analysis import BED_COLUMNS
-    from warpgran.observables import Measurement
+    from warpgran.config.loading import load_config
+    from warpgran.measure.schema import BED_COLUMNS
+    from warpgran.measure.observables.measurement import Measurement
 
     cfg = load_config(None, ["box.L=8.0", "grains.phi=0.5", "run.dt=5e-4", "run.transient_cycles=0",
                              "run.cycles=1", "run.realisations=2", "run.device=cpu"])
     m = Measurement(cfg, range(2)).advance()
-    total, n = ens.running_tk(m)
+    total, n = scheduler_mod.running_tk(m)
     table = m.results()["bed_energies"]
     c = BED_COLUMNS.index
     assert n == 2 and total == pytest.approx(np.sum(table[:, c("t_k")] / table[:, c("count")]), rel=1e-12)

@@ -4,7 +4,8 @@ import math
 
 import pytest
 
-from warpgran.config import ConfigError, load_config
+from warpgran.config.sections import ConfigError
+from warpgran.config.loading import load_config
 
 
 def test_defaults_follow_model_md():

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from conftest import tiny
-from warpgran import Simulation
-from warpgran.contact import contact_force_np
-from warpgran.space import minimum_image_np
+from warpgran.engine.simulation import Simulation
+from warpgran.engine.contact import contact_force_np
+from warpgran.engine.space import minimum_image_np
 
 
 def test_law_is_clamped_and_repulsive():

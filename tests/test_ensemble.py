@@ -18,11 +18,15 @@ import h5py
 import numpy as np
 import pytest
 
-from warpgran import ensemble as ens
-from warpgran import plot
-from warpgran import io as wio
-from warpgran.observables import REDUCTIONS, Measurement
-from warpgran.sweep import load_ensemble
+from warpgran.ensemble import run as ens
+from warpgran.ensemble import protocol
+from warpgran.ensemble import scheduler
+from warpgran.tools import plot
+from warpgran.ensemble import io as wio
+from warpgran.ensemble import checkpoint
+from warpgran.measure.schema import REDUCTIONS
+from warpgran.measure.observables.measurement import Measurement
+from warpgran.ensemble.sweep import load_ensemble
 from conftest import tiny_toml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -97,19 +101,19 @@ def test_assignment_covers_every_task_once(size):
     rng = np.random.default_rng(size)
     for n_tasks in (0, 1, 5, 8, 17, 64):
         for costs in ([1.0] * n_tasks, rng.integers(1, 5, n_tasks).astype(float).tolist()):
-            got = [t for r in range(size) for t in ens.assign_tasks(costs, r, size)]
+            got = [t for r in range(size) for t in scheduler.assign_tasks(costs, r, size)]
             assert sorted(got) == list(range(n_tasks))
         # equal costs are round robin
-        assert ens.assign_tasks([1.0] * n_tasks, size - 1, size) == list(range(size - 1, n_tasks, size))
+        assert scheduler.assign_tasks([1.0] * n_tasks, size - 1, size) == list(range(size - 1, n_tasks, size))
 
 
 def test_assignment_balances_unequal_batches_within_grahams_bound():
     # a point of 4 realisations in batches of 3 makes tasks of 3 and 1: round robin put every 3 on
     # rank 0 of 2 (3/4 of the work, measured as a 1.42 speed-up on 2 CPU ranks); balanced, each
     # rank gets half
-    tasks = ens.make_tasks([4] * 32, [3] * 32)
-    costs = ens.task_costs(tasks, [100] * 32, [1000] * 32)
-    loads = [sum(costs[t] for t in ens.assign_tasks(costs, r, 2)) for r in range(2)]
+    tasks = scheduler.make_tasks([4] * 32, [3] * 32)
+    costs = scheduler.task_costs(tasks, [100] * 32, [1000] * 32)
+    loads = [sum(costs[t] for t in scheduler.assign_tasks(costs, r, 2)) for r in range(2)]
     assert loads[0] == loads[1] == sum(costs) / 2
     # against the optimum by brute force on small random instances: LPT's largest load is at most
     # (4/3 - 1/(3 m)) of the optimal one (Graham 1969), an exact bound: the 1e-12 only absorbs the
@@ -120,14 +124,14 @@ def test_assignment_balances_unequal_batches_within_grahams_bound():
     for _ in range(30):
         m, n = int(rng.integers(2, 4)), int(rng.integers(2, 8))
         c = rng.integers(1, 20, n).astype(float).tolist()
-        lpt = max(sum(c[t] for t in ens.assign_tasks(c, r, m)) for r in range(m))
+        lpt = max(sum(c[t] for t in scheduler.assign_tasks(c, r, m)) for r in range(m))
         best = min(max(sum(c[i] for i in range(n) if a[i] == r) for r in range(m))
                    for a in itertools.product(range(m), repeat=n))
         assert lpt <= (4 / 3 - 1 / (3 * m)) * best + 1e-12
 
 
 def test_tasks_are_batches_in_realisation_order():
-    tasks = ens.make_tasks([5, 2], [2, 4])
+    tasks = scheduler.make_tasks([5, 2], [2, 4])
     assert [(t.id, t.point, t.first, t.stop) for t in tasks] == [(0, 0, 0, 2), (1, 0, 2, 4), (2, 0, 4, 5), (3, 1, 0, 2)]
 
 
@@ -147,29 +151,29 @@ class FakeComm:
 
 def test_device_per_rank_with_fake_communicator():
     hosts = ["a", "a", "a", "b", "b", "b", "b", "b"]
-    local = [ens.local_rank(FakeComm(r, hosts), split_type="shared") for r in range(8)]
+    local = [scheduler.local_rank(FakeComm(r, hosts), split_type="shared") for r in range(8)]
     assert local == [0, 1, 2, 0, 1, 2, 3, 4]
-    assert [ens.device_for_rank("auto", lr, 2) for lr in local] == [f"cuda:{i}" for i in (0, 1, 0, 0, 1, 0, 1, 0)]
-    assert ens.device_for_rank("auto", 3, 0) == "cpu"
-    assert ens.device_for_rank("cpu", 3, 4) == "cpu"
-    assert ens.device_for_rank("cuda:1", 0, 4) == "cuda:1"
-    assert ens.local_rank(ens.SerialComm()) == 0
+    assert [scheduler.device_for_rank("auto", lr, 2) for lr in local] == [f"cuda:{i}" for i in (0, 1, 0, 0, 1, 0, 1, 0)]
+    assert scheduler.device_for_rank("auto", 3, 0) == "cpu"
+    assert scheduler.device_for_rank("cpu", 3, 4) == "cpu"
+    assert scheduler.device_for_rank("cuda:1", 0, 4) == "cuda:1"
+    assert scheduler.local_rank(scheduler.SerialComm()) == 0
 
 
 def test_auto_batch_rule():
-    assert ens.auto_batch("cpu", 248, 100) == 9          # ceil(2000 / 248)
-    assert ens.auto_batch("cpu", 5000, 100) == 1
-    assert ens.auto_batch("cuda:0", 975, 10_000) == 1026  # ceil(1e6 / 975)
-    assert ens.auto_batch("cuda:0", 10, 10_000) == ens.CUDA_MAX_BATCH
-    assert ens.auto_batch("cuda:0", 975, 16) == 16
+    assert scheduler.auto_batch("cpu", 248, 100) == 9          # ceil(2000 / 248)
+    assert scheduler.auto_batch("cpu", 5000, 100) == 1
+    assert scheduler.auto_batch("cuda:0", 975, 10_000) == 1026  # ceil(1e6 / 975)
+    assert scheduler.auto_batch("cuda:0", 10, 10_000) == scheduler.CUDA_MAX_BATCH
+    assert scheduler.auto_batch("cuda:0", 975, 16) == 16
 
 
 def test_combine_stacks_in_realisation_order_and_sums():
-    tasks = ens.make_tasks([5], [2])
+    tasks = scheduler.make_tasks([5], [2])
     results = {t.id: {"rows": np.arange(t.first, t.stop)[:, None] * 1.0,
                       "hist": np.full(3, t.size, dtype=np.int64),
                       "unlisted": np.zeros((t.size, 2))} for t in tasks}
-    out = ens.combine(tasks, results, {"rows": "stack", "hist": "sum"})
+    out = scheduler.combine(tasks, results, {"rows": "stack", "hist": "sum"})
     assert np.array_equal(out["rows"][0][:, 0], np.arange(5.0)) and out["rows"][1] == "stack"
     assert out["hist"][0].dtype == np.int64 and list(out["hist"][0]) == [5, 5, 5]
     assert out["unlisted"][0].shape == (5, 2)
@@ -177,8 +181,8 @@ def test_combine_stacks_in_realisation_order_and_sums():
 
 def test_progress_lines_when_not_a_tty():
     s = io.StringIO()
-    tasks = ens.make_tasks([4], [2])
-    p = ens.Progress(tasks, [100], [1000], [3], stream=s, every=0.0)
+    tasks = scheduler.make_tasks([4], [2])
+    p = scheduler.Progress(tasks, [100], [1000], [3], stream=s, every=0.0)
     p.update(0, 1)
     p.update(1, 3, finished=True)
     p.close()
@@ -260,7 +264,7 @@ def test_resume_of_a_run_written_before_a_field_existed(tiny, tmp_path, monkeypa
     cfg_path = tiny()
     ref, out = tmp_path / "ref.h5", tmp_path / "r.h5"
     assert _main([cfg_path, "--out", ref], monkeypatch) == 0
-    current = ens.manifest_point_toml
+    current = protocol.manifest_point_toml
 
     def older(cfg):
         text = current(cfg)
@@ -351,7 +355,7 @@ def _wait_for_lock(out, timeout=20.0):
     # lock open (the kernel drops it at exit): wait for that, as a user told "wait for it" would
     import time
 
-    from warpgran.io import OutputBusy, OutputLock
+    from warpgran.ensemble.output_files import OutputBusy, OutputLock
 
     t0 = time.monotonic()
     while True:
@@ -412,8 +416,8 @@ def test_work_left_at_a_resume_from_done_records_and_checkpoints(tiny, tmp_path)
     # the resume balances the ranks on the work left: a done task 0, a task checkpointed at cycle
     # 1 of 3 (transient 1 + 2 cycles), an unreadable checkpoint (counted whole), an unstarted task
     e = load_ensemble(tiny())
-    tasks = ens.make_tasks([p.cfg.run.realisations for p in e.points], [2] * len(e.points))
-    rd = wio.RunDirectory(tmp_path / "w.h5")
+    tasks = scheduler.make_tasks([p.cfg.run.realisations for p in e.points], [2] * len(e.points))
+    rd = checkpoint.RunDirectory(tmp_path / "w.h5")
     rd.create({"points": [], "tasks": []})
     rd.task_path(0, "done").write_bytes(b"")
     with h5py.File(rd.task_path(1, "ckpt"), "w") as f:
@@ -421,9 +425,9 @@ def test_work_left_at_a_resume_from_done_records_and_checkpoints(tiny, tmp_path)
     rd.task_path(2, "ckpt").write_bytes(b"not hdf5")
     cycles = [p.cfg.run.transient_cycles + p.cfg.run.cycles for p in e.points]
     assert cycles == [3, 3]
-    batches = ens.make_batches(tasks, ens.conditions([p.cfg for p in e.points]))
+    batches = scheduler.make_batches(tasks, scheduler.conditions([p.cfg for p in e.points]))
     assert [b.tasks for b in batches] == [(t,) for t in tasks]  # run.batch_by = "point": a task each
-    assert ens.work_left(rd, batches, cycles) == [0.0, 1.0 - 1 / 3, 1.0, 1.0]  # the same float expression
+    assert protocol.work_left(rd, batches, cycles) == [0.0, 1.0 - 1 / 3, 1.0, 1.0]  # the same float expression
 
 
 # ------------------------------------------------------------------ batches of a condition
@@ -439,10 +443,10 @@ def test_points_of_a_condition_share_batches_with_the_same_results(tmp_path, mon
     cfg = tmp_path / "shared.toml"
     cfg.write_text(SHARED.format(cycles=2))
     e = load_ensemble(cfg, ["run.batch_by=condition"])
-    groups = ens.conditions([p.cfg for p in e.points])
+    groups = scheduler.conditions([p.cfg for p in e.points])
     assert groups == [[0, 1, 2, 3]]
-    tasks = ens.make_tasks([3] * 4, [2] * 4)
-    batches = ens.make_batches(tasks, groups)
+    tasks = scheduler.make_tasks([3] * 4, [2] * 4)
+    batches = scheduler.make_batches(tasks, groups)
     assert [[t.id for t in b.tasks] for b in batches] == [[0, 2, 4, 6], [1, 3, 5, 7]]
     assert [b.size for b in batches] == [8, 4]
     assert _main([cfg, "--out", tmp_path / "point.h5"], monkeypatch) == 0
@@ -462,7 +466,7 @@ def test_a_shared_batch_resumes_from_its_checkpoint_bitwise(tmp_path, monkeypatc
     rc = _main([cfg, "--out", out, *over, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="1")
     assert rc == 1 and not out.exists()
     monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
-    ckpts = sorted(p.name for p in wio.RunDirectory(out).path.glob("*.ckpt.h5"))
+    ckpts = sorted(p.name for p in checkpoint.RunDirectory(out).path.glob("*.ckpt.h5"))
     assert ckpts == ["task-000000.ckpt.h5"]  # one checkpoint for the batch of tasks 0, 2, 4, 6
     assert _main([cfg, "--out", out, *over, "--resume"], monkeypatch) == 0
     _assert_same_observables(tmp_path / "ref.h5", out)

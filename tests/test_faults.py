@@ -20,8 +20,10 @@ import h5py
 import numpy as np
 import pytest
 
-from warpgran import ensemble as ens
-from warpgran import io as wio
+from warpgran.ensemble import run as ens
+from warpgran.ensemble import scheduler
+from warpgran.ensemble import checkpoint
+from warpgran.ensemble import output_files
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_ensemble import (MPIRUN, TINY, _assert_same_observables, _env, _error_lines, _main,  # noqa: E402
@@ -92,8 +94,8 @@ def test_sigkill_of_one_rank_then_resume_is_bitwise(reference, tmp_path, monkeyp
     # balances it (both points have the same particles and steps, so cost ~ batch size), is tasks
     # 2 and 3: kill it once task 2 has checkpointed its first cycle, so it still has at least two
     # cycles and a whole task to go
-    tasks = ens.make_tasks([3, 3], [2, 2])
-    share = ens.assign_tasks([float(t.size) for t in tasks], 1, 2)
+    tasks = scheduler.make_tasks([3, 3], [2, 2])
+    share = scheduler.assign_tasks([float(t.size) for t in tasks], 1, 2)
     assert share == [2, 3]
     first = share[0]
     deadline = time.monotonic() + 120
@@ -153,7 +155,7 @@ def test_sigterm_to_both_ranks_checkpoints_both_and_resumes_bitwise(reference, t
                        capture_output=True, text=True, env=_env(WARPGRAN_TEST_SIGTERM_AFTER="1"), timeout=240)
     assert p.returncode == 128 + signal.SIGTERM and not out.exists(), p.stderr
     assert "Traceback" not in p.stderr
-    share1 = ens.assign_tasks([2.0, 1.0, 2.0, 1.0], 1, 2)
+    share1 = scheduler.assign_tasks([2.0, 1.0, 2.0, 1.0], 1, 2)
     assert sorted(q.name for q in (tmp_path / "m.h5.run").glob("task-*")) == \
         ["task-000000.ckpt.h5", f"task-{share1[0]:06d}.ckpt.h5"], p.stderr
     _wait_for_lock(out)
@@ -202,8 +204,8 @@ def _flip_byte_of(path: Path, needle: bytes):
 def test_checksum_detects_truncation_bit_flips_and_edits(tmp_path):
     x = np.arange(64, dtype=np.float64) * 0.5 + 1.0
     good = tmp_path / "c.h5"
-    wio.save_arrays(good, {"sim/x": x, "acc/n": np.arange(5)}, {"fingerprint": "abc", "cycles_done": 3})
-    arrays, attrs = wio.load_arrays(good)
+    checkpoint.save_arrays(good, {"sim/x": x, "acc/n": np.arange(5)}, {"fingerprint": "abc", "cycles_done": 3})
+    arrays, attrs = checkpoint.load_arrays(good)
     assert np.array_equal(arrays["sim/x"], x) and attrs == {"fingerprint": "abc", "cycles_done": 3}
     raw = good.read_bytes()
 
@@ -228,8 +230,8 @@ def test_checksum_detects_truncation_bit_flips_and_edits(tmp_path):
         f.create_group("arrays").create_dataset("x", data=x)
     cases[old] = "no checksum"
     for path, needle in cases.items():
-        with pytest.raises(wio.CorruptFile, match=needle) as e:
-            wio.load_arrays(path)
+        with pytest.raises(checkpoint.CorruptFile, match=needle) as e:
+            checkpoint.load_arrays(path)
         assert str(path) in str(e.value) and "\n" not in str(e.value)
 
 
@@ -241,7 +243,7 @@ def test_corrupt_checkpoint_is_refused_then_recomputed(reference, tmp_path, monk
     monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
     run_dir = tmp_path / "r.h5.run"
     ckpt = run_dir / "task-000001.ckpt.h5"
-    state, _ = wio.load_arrays(ckpt)
+    state, _ = checkpoint.load_arrays(ckpt)
     _flip_byte_of(ckpt, np.ascontiguousarray(state["sim/v"]).tobytes()[:16])  # a velocity bit flipped on disk
     before = {q.name: q.read_bytes() for q in run_dir.iterdir()}
     capsys.readouterr()
@@ -331,21 +333,21 @@ def test_real_full_disk_keeps_the_previous_result(reference, tiny_tmpfs):
         except OSError as e:
             assert e.errno == errno.ENOSPC
     with pytest.raises(OSError):
-        with wio.atomic_path(target) as tmp:
+        with output_files.atomic_path(target) as tmp:
             tmp.write_bytes(previous)  # a new result as large as the old one cannot fit
     assert _file_bytes(target) == previous
     assert sorted(q.name for q in tiny_tmpfs.iterdir()) == ["filler", "r.h5"]
     with pytest.raises(OSError):  # a checkpoint on a full disk: refused, nothing left behind
-        wio.save_arrays(tiny_tmpfs / "c.h5", {"x": np.zeros(20000)})
+        checkpoint.save_arrays(tiny_tmpfs / "c.h5", {"x": np.zeros(20000)})
     assert sorted(q.name for q in tiny_tmpfs.iterdir()) == ["filler", "r.h5"]
 
 
 # ------------------------------------------------------------------ two runs, one result path
 
 def test_output_lock_is_exclusive_and_survives_a_killed_holder(tmp_path):
-    a = wio.OutputLock(tmp_path / "r.h5").acquire()
-    with pytest.raises(wio.OutputBusy, match=f"pid {os.getpid()}"):
-        wio.OutputLock(tmp_path / "r.h5").acquire()  # flock: a second open file description conflicts
+    a = output_files.OutputLock(tmp_path / "r.h5").acquire()
+    with pytest.raises(output_files.OutputBusy, match=f"pid {os.getpid()}"):
+        output_files.OutputLock(tmp_path / "r.h5").acquire()  # flock: a second open file description conflicts
     a.release()
     assert not (tmp_path / "r.h5.lock").exists()
     # a holder killed by SIGKILL: the kernel drops its flock, the stale file is reused
@@ -353,10 +355,10 @@ def test_output_lock_is_exclusive_and_survives_a_killed_holder(tmp_path):
             "io.OutputLock(%r).acquire(); os.kill(os.getpid(), 9)") % (str(ROOT), str(tmp_path / "r.h5"))
     subprocess.run([sys.executable, "-c", code], timeout=60)
     assert (tmp_path / "r.h5.lock").exists()
-    b = wio.OutputLock(tmp_path / "r.h5").acquire()
+    b = output_files.OutputLock(tmp_path / "r.h5").acquire()
     b.release()
     # temporaries are unique per call, not only per process
-    with wio.atomic_path(tmp_path / "x") as t1, wio.atomic_path(tmp_path / "x") as t2:
+    with output_files.atomic_path(tmp_path / "x") as t1, output_files.atomic_path(tmp_path / "x") as t2:
         assert t1 != t2
         t1.write_text("1")
         t2.write_text("2")

@@ -5,8 +5,8 @@ realisations. Synthetic records from tests/test_plot.py (no simulation)."""
 import numpy as np
 
 from test_plot import fixed_record, free_record
-from warpgran import analysis as an
-from warpgran import plot
+from warpgran.measure import analysis as an
+from warpgran.tools import plot
 
 
 def _texts(fig):

@@ -47,8 +47,8 @@ CASES = {
 def run_case(name: str, engine: str = "hashgrid", options=None) -> dict[str, np.ndarray]:
     """Every result array of every point of case ``name``, keyed ``p<point>/<result>``, with the
     step path ``run.engine = engine`` and the engine's ``options`` (an EngineOptions or None)."""
-    from warpgran.observables import Measurement
-    from warpgran.sweep import load_ensemble
+    from warpgran.measure.observables.measurement import Measurement
+    from warpgran.ensemble.sweep import load_ensemble
 
     path, extra = CASES[name]
     ens = load_ensemble(ROOT / path, TINY + extra + [f"run.engine={engine}"])
@@ -65,7 +65,7 @@ def test_results_bitwise_equal_to_golden_file(name, engine):
     # the on-chip path (warpgran.onchip) runs the same arithmetic in the same order on the CPU,
     # with the HashGrid path's list or with the same list built in the block, so it must
     # reproduce the files written by the HashGrid path, every accumulator included
-    from warpgran.simulation import EngineOptions
+    from warpgran.engine.options import EngineOptions
 
     ref = np.load(GOLDEN / f"{name}.npz")
     options = EngineOptions(onchip_list="block") if engine == "onchip-block" else None

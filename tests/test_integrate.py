@@ -5,9 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from warpgran import reference
-from warpgran.config import OMEGA, contact_time
-from warpgran.integrate import ou_constants, phi1
+from warpgran.engine import reference
+from warpgran.config.sections import OMEGA
+from warpgran.config.limits import contact_time
+from warpgran.engine.integrate import ou_constants, phi1
 
 
 def test_ou_constants_and_their_limits():

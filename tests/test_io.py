@@ -6,19 +6,21 @@ import h5py
 import numpy as np
 import pytest
 
-from warpgran import io as wio
+from warpgran.ensemble import io as wio
+from warpgran.ensemble import checkpoint
+from warpgran.ensemble import output_files
 
 
 def test_atomic_path_replaces_only_on_success(tmp_path):
     target = tmp_path / "r.h5"
     target.write_text("old")
     with pytest.raises(RuntimeError):
-        with wio.atomic_path(target) as tmp:
+        with output_files.atomic_path(target) as tmp:
             tmp.write_text("half")
             raise RuntimeError("killed")
     assert target.read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.h5"]  # no temporary left
-    with wio.atomic_path(target) as tmp:
+    with output_files.atomic_path(target) as tmp:
         assert tmp.parent == target.parent and tmp.name.startswith("r.h5.tmp")
         tmp.write_text("new")
     assert target.read_text() == "new"
@@ -28,8 +30,8 @@ def test_save_load_arrays_round_trip_bitwise(tmp_path):
     rng = np.random.default_rng(1)
     arrays = {"sim/x": rng.random((6, 3)).astype(np.float32), "sim/clock": np.array([12345678901], dtype=np.int64),
               "acc/hist": rng.integers(0, 9, (4, 5)), "flat": rng.random(3)}
-    wio.save_arrays(tmp_path / "c.h5", arrays, {"fingerprint": "abc", "cycles_done": 3})
-    back, attrs = wio.load_arrays(tmp_path / "c.h5")
+    checkpoint.save_arrays(tmp_path / "c.h5", arrays, {"fingerprint": "abc", "cycles_done": 3})
+    back, attrs = checkpoint.load_arrays(tmp_path / "c.h5")
     assert back.keys() == arrays.keys()
     for k in arrays:
         assert back[k].dtype == arrays[k].dtype and np.array_equal(back[k], arrays[k])
@@ -41,16 +43,16 @@ def _manifest(d=1.0, tasks=((0, 0, 2), (0, 2, 3))):
 
 
 def test_run_directory_manifest_check(tmp_path):
-    rd = wio.RunDirectory(tmp_path / "x.h5")
+    rd = checkpoint.RunDirectory(tmp_path / "x.h5")
     assert rd.path == tmp_path / "x.h5.run" and not rd.exists()
     rd.create(_manifest())
-    assert rd.exists() and json.loads(rd.manifest_path.read_text())["format"] == wio.RUNDIR_VERSION
+    assert rd.exists() and json.loads(rd.manifest_path.read_text())["format"] == checkpoint.RUNDIR_VERSION
     rd.check(_manifest())  # same: no error
-    with pytest.raises(wio.ManifestMismatch, match=r"sweep point 0 differs .*inclusions.d: 1.0 there, 2.0 here"):
+    with pytest.raises(checkpoint.ManifestMismatch, match=r"sweep point 0 differs .*inclusions.d: 1.0 there, 2.0 here"):
         rd.check(_manifest(d=2.0))
-    with pytest.raises(wio.ManifestMismatch, match="task layout differs"):
+    with pytest.raises(checkpoint.ManifestMismatch, match="task layout differs"):
         rd.check(_manifest(tasks=((0, 0, 3),)))
-    with pytest.raises(wio.ManifestMismatch, match="1 sweep point"):
+    with pytest.raises(checkpoint.ManifestMismatch, match="1 sweep point"):
         rd.check({"points": _manifest()["points"] * 2, "tasks": []})
     assert rd.task_path(12, "done").name == "task-000012.done.h5"
     rd.remove()
@@ -71,7 +73,7 @@ def test_realisation_statistics():
     err = np.sqrt(np.sum(n**2 * (per - mean) ** 2) / 36.0 * 2)
     assert st["a"]["value"] == pytest.approx(mean, rel=1e-15) and st["a"]["count"] == 2 and st["a"]["samples"] == 6
     assert st["a"]["error"] == pytest.approx(err, rel=1e-15)
-    from warpgran.analysis import realisation_mean_error
+    from warpgran.measure.statistics import realisation_mean_error
 
     assert (st["a"]["value"], st["a"]["error"]) == realisation_mean_error(table[:, 1], table[:, 0])
     one = wio.realisation_statistics(table[:1], ("count", "a", "a2", "b"))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from warpgran import long_range as lr
+from warpgran.measure.analysis import long_range as lr
 
 D = np.arange(3.0, 10.0001, 0.25)  # the campaign's grid
 

@@ -4,8 +4,8 @@ import numpy as np
 import warp as wp
 
 from conftest import tiny
-from warpgran import Simulation
-from warpgran.neighbors import brute_force_pairs, neighbor_list_kernel
+from warpgran.engine.simulation import Simulation
+from warpgran.engine.neighbors import brute_force_pairs, neighbor_list_kernel
 
 
 def _edge_heavy_positions(rng, n, L):

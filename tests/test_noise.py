@@ -3,7 +3,8 @@
 import numpy as np
 import warp as wp
 
-from warpgran.noise import gaussian_pair_f32, gaussian_pair_f64, gaussian_pair_np, philox4x32_10, philox4x32_10_np
+from warpgran.engine.noise import (gaussian_pair_f32, gaussian_pair_f64, gaussian_pair_np, philox4x32_10,
+    philox4x32_10_np)
 
 # Random123 known-answer vectors for philox4x32_10 (kat_vectors, Salmon et al. SC'11)
 KAT = [

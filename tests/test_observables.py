@@ -3,14 +3,22 @@
 import numpy as np
 import pytest
 
-import warpgran as wg
-from warpgran import analysis as an
-from warpgran.observables import (REDUCTIONS, BedEnergies, Jumps, Measurement, PairForces, PairLandscape, Profiles,
-                                  cycle_window, enabled_accumulators, sample_step)
-from warpgran.scene import SceneState
+from warpgran.config import loading
+from warpgran.config import sections
+from warpgran.measure import analysis as an
+from warpgran.measure import schema
+from warpgran.measure.schema import REDUCTIONS
+from warpgran.measure.observables.bed import BedEnergies
+from warpgran.measure.observables.jumps import Jumps
+from warpgran.measure.observables.measurement import Measurement, enabled_accumulators
+from warpgran.measure.observables.pair_forces import PairForces
+from warpgran.measure.observables.landscape import PairLandscape
+from warpgran.measure.observables.profiles import Profiles
+from warpgran.measure.observables.base import cycle_window, sample_step
+from warpgran.engine.scene import SceneState
 from conftest import tiny
-from warpgran.simulation import Simulation
-from warpgran.space import minimum_image_np
+from warpgran.engine.simulation import Simulation
+from warpgran.engine.space import minimum_image_np
 
 BASE = {"box.L": 10.0, "grains.phi": 0.2, "run.dt": 5e-4, "run.cycles": 4, "run.transient_cycles": 1,
         "run.realisations": 2, "run.device": "cpu", "run.precision": "float64",
@@ -20,7 +28,7 @@ BASE = {"box.L": 10.0, "grains.phi": 0.2, "run.dt": 5e-4, "run.cycles": 4, "run.
 def make_cfg(**over):
     o = dict(BASE)
     o.update({k.replace("__", "."): v for k, v in over.items()})
-    return wg.load_config(None, overrides=o)
+    return loading.load_config(None, overrides=o)
 
 
 def set_clock(sim, step):
@@ -70,7 +78,7 @@ def test_landscape_matches_numpy_and_is_gated():
     assert acc.results()["pair_landscape"].sum() == 0
     set_clock(sim, first)
     acc.launch_chunk(sim)
-    geo = an.landscape_geometry(L, 0.25)
+    geo = schema.landscape_geometry(L, 0.25)
     h_ref, p_ref = landscape_np(sim.positions(), L, geo["nb"], geo["n_r"], 6)
     res = acc.results()
     assert res["pair_landscape"].dtype == np.int64
@@ -95,7 +103,7 @@ def test_landscape_every_samples_each_chunk_multiple_of_the_measured_cycles():
         acc.launch_chunk(sim)
     assert len(sampled) == cfg.run.cycles * sim.spc // every
     assert acc.results()["pair_polar"].sum() == len(sampled) * sim.R
-    with pytest.raises(wg.ConfigError, match="measure.landscape_every"):
+    with pytest.raises(sections.ConfigError, match="measure.landscape_every"):
         PairLandscape(Simulation(cfg.replace([f"measure.landscape_every={S + 1}"]), relax=False))
 
 
@@ -148,7 +156,7 @@ def test_profiles_match_numpy(mode):
     acc.launch_chunk(sim)
     set_clock(sim, start)
     acc.launch_chunk(sim)
-    geo = an.profile_geometry(cfg.box.L, 0.5, 1.0)
+    geo = schema.profile_geometry(cfg.box.L, 0.5, 1.0)
     ref = profile_np(sim, geo["ns"], geo["nu"], geo["cell"], 0.6)
     res = acc.results()
     np.testing.assert_allclose(res["profile"], ref, rtol=1e-12, atol=1e-12)
@@ -165,7 +173,7 @@ def test_jumps_and_msd_match_numpy():
     sim = Simulation(cfg, relax=False)
     L, R, k = cfg.box.L, sim.R, sim.n_incl
     acc = Jumps(sim)
-    lags = an.msd_lags(6, 3)
+    lags = schema.msd_lags(6, 3)
     np.testing.assert_array_equal(lags, [1, 2, 3])
     rng = np.random.default_rng(3)
     u = rng.uniform(0, L, size=(R, sim.n, 2)) + L * rng.integers(-3, 4, size=(R, sim.n, 2))
@@ -190,7 +198,7 @@ def test_jumps_and_msd_match_numpy():
     for j in range(4):
         mom[:, 1 + j] = (D[..., 0] ** (j + 1)).sum(axis=(0, 2))
         mom[:, 5 + j] = (D[..., 1] ** (j + 1)).sum(axis=(0, 2))
-    geo = an.jump_geometry(1.0, 0.1)
+    geo = schema.jump_geometry(1.0, 0.1)
     J, nb = geo["J"], geo["nbin"]
     hxy = np.stack([np.histogram(D[..., a].ravel(), bins=nb, range=(-J, J))[0] for a in range(2)])
     habs = np.histogram(np.linalg.norm(D, axis=-1).ravel(), bins=nb // 2, range=(0, J))[0]
@@ -334,7 +342,7 @@ def test_pair_forces_read_once_per_chunk_equal_per_step_sums():
 
 
 def test_field_every_samples_every_phase_alike_even_for_a_prime_chunk_count():
-    from warpgran.observables import field_every
+    from warpgran.measure.observables.base import field_every
 
     cfg = make_cfg()
     assert field_every(cfg, 16) == 80  # spc 2000 = 125 chunks of 16: 25 samples a cycle
@@ -376,7 +384,7 @@ def test_bond_order_of_a_lattice_and_of_a_gas_against_brute_force():
     # apart: 1 % from an undistorted lattice, bond angles 60.3 instead of 60 degrees), so
     # psi_6 = 0.9998 for every grain; realisation 1: a random gas. Both against a float64 brute
     # force; 1e-5 allows for the kernel's float32 positions (bond angles to ~1e-7 rad)
-    from warpgran.observables import ORDER_REACH, BondOrder
+    from warpgran.measure.observables.bed import ORDER_REACH, BondOrder
 
     cfg = tiny("inclusions.mode=none", "grains.phi=0.6872", "grains.polydispersity=0.0", "measure.order=on",
                L=8.0)

@@ -6,9 +6,11 @@ import pytest
 import warp as wp
 
 from conftest import tiny
-from warpgran import Simulation, SimulationError, onchip
-from warpgran.observables import Measurement
-from warpgran.simulation import EngineOptions
+from warpgran.engine.simulation import Simulation
+from warpgran.engine.faults import SimulationError
+from warpgran.engine import onchip
+from warpgran.measure.observables.measurement import Measurement
+from warpgran.engine.options import EngineOptions
 
 
 def _state(sim):

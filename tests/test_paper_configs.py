@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 from conftest import load_script
 
-from warpgran import ensemble as ens
-from warpgran import plot
-from warpgran.sweep import load_ensemble
+from warpgran.ensemble import run as ens
+from warpgran.tools import plot
+from warpgran.ensemble.sweep import load_ensemble
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -211,7 +211,7 @@ def test_pair_report_reads_the_tiny_table1_runs(runner, tmp_path, capsys):
     assert "Table I" in capsys.readouterr().out
     # the numbers are the analysis functions' on the same records: JSON writes doubles with repr,
     # so they read back as the same bits (NaN is written as null)
-    from warpgran import analysis as an
+    from warpgran.measure import analysis as an
 
     def same(a, b):
         return (a is None and not np.isfinite(b)) or a == b
@@ -243,8 +243,8 @@ def test_pool_forces_equals_force_curves_and_refuses_a_repeated_seed(runner):
     # validation/pool_forces.py (the pooled T192 numbers of docs/reproduction.md): one file pools
     # to analysis.force_curves' own numbers (the same stack through the same function: equal bits), and
     # the same file twice is refused (the same seed is the same realisations, not new ones)
-    from warpgran import analysis as an
-    from warpgran import plot
+    from warpgran.measure import analysis as an
+    from warpgran.tools import plot
 
     mod = load_script("validation/pool_forces.py")
     sets = CASES["table1_teff.toml"][0]

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from test_plot import L, every_family
-from warpgran import analysis as an
-from warpgran import plot
+from warpgran.measure import analysis as an
+from warpgran.measure import schema
+from warpgran.tools import plot
 
 
 def same(a, b, path=""):
@@ -76,7 +77,7 @@ def test_free_pair_bed_and_jump_numbers_are_the_wrapped_functions(records):
     nums = an.paper_numbers(records, tail_d_min=3.0, r_star=1.5)
     free = [r for r in records if "pair_polar" in r]
     assert nums["free"]["keys"] == [(0.75, 0.75), (1.5, 0.75)]
-    dmax = L / 2 - an.INCLUSION_DIAMETER - 0.5
+    dmax = L / 2 - schema.INCLUSION_DIAMETER - 0.5
     for r, fit, ang in zip(free, nums["free"]["radial_fits"], nums["free"]["angular"]):
         same(fit, an.inverse_distance_fit(an.radial_density(r["pair_polar"], L), d_min=min(3.0, 0.5 * dmax),
                                           d_max=dmax))

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-import warpgran as wg
-from warpgran import analysis as an
-from warpgran import plot
-from warpgran.observables import Measurement
+from warpgran.config import loading
+from warpgran.measure import analysis as an
+from warpgran.measure import schema
+from warpgran.tools import plot
+from warpgran.measure.observables.measurement import Measurement
 
 L = 10.0
 
@@ -20,7 +21,7 @@ def cfgdict(mode, phi=0.75, A0=1.5, d=2.0, alpha=0.0):
 
 
 def free_record(rng, A0):
-    geo = an.landscape_geometry(L, 0.25)
+    geo = schema.landscape_geometry(L, 0.25)
     R, n = 8, 4000
     polar = np.zeros((R, geo["n_r"] + 1, 6), dtype=np.int64)
     hist = np.zeros((geo["nb"], geo["nb"]), dtype=np.int64)
@@ -55,7 +56,7 @@ def fixed_record(rng, mode, d, alpha, A0=1.5, profile=False):
     blk[..., 0] = 25
     blk[..., 1] = pf[:, 5, None] / B + 0.01 * rng.normal(size=(R, B))
     blk[..., 2] = pf[:, 6, None] / B
-    geo = an.profile_geometry(L, 0.2, 1.0)
+    geo = schema.profile_geometry(L, 0.2, 1.0)
     prof = np.zeros((R, geo["ns"], geo["nu"], 4))
     prof[..., 0] = 5
     prof[..., 1] = 50 * 0.04 * 0.75  # 50 samples of cells 0.2 x 0.2 at phi = 0.75
@@ -77,12 +78,12 @@ def bed_record(rng, phi):
         for j in range(4):
             mom[g, 1 + j] = np.sum(x[:, 0] ** (j + 1))
             mom[g, 5 + j] = np.sum(x[:, 1] ** (j + 1))
-    geo = an.jump_geometry(2.0, 0.1)
+    geo = schema.jump_geometry(2.0, 0.1)
     allD = np.concatenate(D)
     e = np.linspace(-geo["J"], geo["J"], geo["nbin"] + 1)
     hxy = np.stack([np.histogram(allD[:, k], bins=e)[0] for k in range(2)])
     ha = np.histogram(np.linalg.norm(allD, axis=1), bins=geo["nbin"] // 2, range=(0, geo["J"]))[0]
-    lags = an.msd_lags(100, 64)
+    lags = schema.msd_lags(100, 64)
     msd = np.zeros((R, lags.size, 3))
     msd[:, :, 0] = lags
     msd[:, :, 1] = 10
@@ -168,7 +169,7 @@ def test_render_from_a_real_measurement(tmp_path, monkeypatch):
             "run.device": "cpu", "inclusions.d_min": 1.0, "inclusions.d_max": 2.0, "measure.landscape_bin": 0.25}
     recs = []
     for mode in ("free", "fixed", "none"):
-        cfg = wg.load_config(None, overrides={**base, "inclusions.mode": mode})
+        cfg = loading.load_config(None, overrides={**base, "inclusions.mode": mode})
         m = Measurement(cfg, [0, 1], device="cpu").advance()
         recs.append({**m.results(), "config": cfg})
     figs, save = {}, plot._save

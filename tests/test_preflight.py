@@ -20,11 +20,13 @@ import warp as wp
 
 from conftest import tiny
 from test_ensemble import TINY, _error_lines, _main, _run, needs_mpirun
-from warpgran import io as wio
-from warpgran import preflight
-from warpgran.config import ConfigError, MIN_STEP_ULPS, load_config, min_dt_float32
-from warpgran.observables import enabled_accumulators
-from warpgran.simulation import Simulation
+from warpgran.ensemble import output_files
+from warpgran.ensemble import preflight
+from warpgran.config.sections import ConfigError
+from warpgran.config.limits import MIN_STEP_ULPS, min_dt_float32
+from warpgran.config.loading import load_config
+from warpgran.measure.observables.measurement import enabled_accumulators
+from warpgran.engine.simulation import Simulation
 
 
 def _allocated_bytes(*objects) -> tuple[int, list[str]]:
@@ -109,7 +111,7 @@ def test_sizes_refuse_an_array_of_two_gib():
     cfg = tiny()
     n = cfg.n_grains
     # the Verlet list is max_neighbors x particles int32: the smallest batch passing 2^31 bytes
-    from warpgran.neighbors import max_neighbors
+    from warpgran.engine.neighbors import max_neighbors
 
     batch = (2**31) // (4 * max_neighbors(cfg) * n) + 1
     preflight.check_sizes(cfg, batch - 2)
@@ -146,20 +148,20 @@ def test_warpgran_result_and_figure_recognised(tmp_path):
         f.create_group("h5md/creator").attrs["name"] = "lammps"
     text = tmp_path / "text.h5"
     text.write_text("not HDF5")
-    assert wio.is_warpgran_result(ours)
-    assert not any(wio.is_warpgran_result(p) for p in (theirs, text, tmp_path / "missing.h5", tmp_path, "/dev/null"))
+    assert output_files.is_warpgran_result(ours)
+    assert not any(output_files.is_warpgran_result(p) for p in (theirs, text, tmp_path / "missing.h5", tmp_path, "/dev/null"))
 
     from matplotlib.figure import Figure
 
     fig = Figure()
     fig.savefig(tmp_path / "plain.png", format="png")
     fig.savefig(tmp_path / "tagged.png", format="png", metadata={"Software": "warpgran 0.1.0"})
-    assert wio.is_warpgran_png(tmp_path / "tagged.png")
-    assert not wio.is_warpgran_png(tmp_path / "plain.png") and not wio.is_warpgran_png(text)
+    assert output_files.is_warpgran_png(tmp_path / "tagged.png")
+    assert not output_files.is_warpgran_png(tmp_path / "plain.png") and not output_files.is_warpgran_png(text)
 
 
 def test_figure_does_not_overwrite_a_foreign_png(tmp_path):
-    from warpgran import plot
+    from warpgran.tools import plot
 
     result = tmp_path / "r.h5"
     with h5py.File(result, "w") as f:

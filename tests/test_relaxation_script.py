@@ -6,9 +6,9 @@ from pathlib import Path
 import pytest
 from conftest import load_script
 
-from warpgran import analysis as an
-from warpgran import ensemble as ens
-from warpgran.io import read_observables
+from warpgran.measure import analysis as an
+from warpgran.ensemble import run as ens
+from warpgran.ensemble.io import read_observables
 
 ROOT = Path(__file__).resolve().parent.parent
 SOAK = ROOT / "validation" / "soak.toml"

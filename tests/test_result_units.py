@@ -10,10 +10,12 @@ import h5py
 import numpy as np
 import pytest
 
-from warpgran import ensemble as ens
-from warpgran import io as wio
-from warpgran.config import field_info, field_keys
-from warpgran.schema import REDUCTIONS
+from warpgran.ensemble import run as ens
+from warpgran.ensemble import io as wio
+from warpgran.ensemble import provenance
+from warpgran.measure import units
+from warpgran.config.sections import field_info, field_keys
+from warpgran.measure.schema import REDUCTIONS
 from conftest import tiny_toml
 
 TINY = tiny_toml(cycles=1, realisations=2, batch=None)
@@ -45,8 +47,8 @@ def _datasets(f):
 
 def test_every_result_name_has_units_declared():
     # a result without an entry would be written with no unit at all
-    assert set(REDUCTIONS) <= set(wio.OBSERVABLE_UNITS)
-    for name, unit in wio.OBSERVABLE_UNITS.items():
+    assert set(REDUCTIONS) <= set(units.OBSERVABLE_UNITS)
+    for name, unit in units.OBSERVABLE_UNITS.items():
         cols = wio.result_columns(name)
         if isinstance(unit, tuple) and cols is not None:
             assert len(unit) == len(cols), name
@@ -72,9 +74,9 @@ def test_every_dataset_with_a_unit_carries_it(result):
                 continue
             if parts[0] == "observables" and leaf == "value":
                 result_name = parts[2] if parts[1] != "summary" else parts[2]
-                declared = wio.OBSERVABLE_UNITS[result_name]
+                declared = units.OBSERVABLE_UNITS[result_name]
                 assert declared == "" or (isinstance(declared, tuple) and len(parts) == 5
-                                          and wio.column_unit(result_name, parts[3]) == ""), name
+                                          and units.column_unit(result_name, parts[3]) == ""), name
                 continue
             if parts[:2] == ["parameters", "sweep"]:
                 assert field_info(leaf)["unit"] == "", name
@@ -86,7 +88,7 @@ def test_synthetic_file_covers_every_result_name(tmp_path):
     rng = np.random.default_rng(0)
     res = {}
     for name, red in REDUCTIONS.items():
-        unit = wio.OBSERVABLE_UNITS[name]
+        unit = units.OBSERVABLE_UNITS[name]
         width = len(unit) if isinstance(unit, tuple) else 3
         arr = rng.integers(1, 5, size=(2, width)).astype(np.int64 if red == "sum" else np.float64)
         res[name] = (arr, red)
@@ -100,7 +102,7 @@ def test_synthetic_file_covers_every_result_name(tmp_path):
         assert _unit(f["parameters/sweep/inclusions.alpha"]) == "rad"
         for name in REDUCTIONS:
             v = f[f"observables/point_0000/{name}/value"]
-            unit = wio.OBSERVABLE_UNITS[name]
+            unit = units.OBSERVABLE_UNITS[name]
             if isinstance(unit, str):
                 assert _unit(v) == unit, name
             elif len(set(unit)) > 1:
@@ -110,18 +112,18 @@ def test_synthetic_file_covers_every_result_name(tmp_path):
 
 
 def test_parameter_units_follow_the_config_docs():
-    assert wio.parameter_unit("noise.Lambda_x") == "m0+2 sigma_g+2 tau-3"
-    assert wio.parameter_unit("contact.gamma") == "m0 tau-1"
-    assert wio.parameter_unit("grains.phi") == ""
+    assert units.parameter_unit("noise.Lambda_x") == "m0+2 sigma_g+2 tau-3"
+    assert units.parameter_unit("contact.gamma") == "m0 tau-1"
+    assert units.parameter_unit("grains.phi") == ""
     for key in field_keys():  # every documented unit converts to an H5MD string
-        wio.parameter_unit(key)
+        units.parameter_unit(key)
 
 
 def test_provenance(result):
     with h5py.File(result) as f:
         v = {k: (x.decode() if isinstance(x, bytes) else str(x)) for k, x in f["run/versions"].attrs.items()}
         command = f["run"].attrs["command"]
-    commit, dirty = wio.source_revision()
+    commit, dirty = provenance.source_revision()
     assert v["git_commit"] == commit and v["git_dirty"] == dirty
     if len(commit) == 40:  # run from a checkout (CI, a developer's clone)
         assert dirty in ("true", "false") and v["warpgran"].startswith("0.1.0+g" + commit[:12])
@@ -130,8 +132,8 @@ def test_provenance(result):
 
 
 def test_command_line_is_what_was_typed():
-    assert wio.command_line(["/x/warpgran/ensemble.py", "c.toml"],
+    assert provenance.command_line(["/x/warpgran/ensemble.py", "c.toml"],
                             ["/venv/bin/python3", "-m", "warpgran.ensemble", "c.toml", "--set", "a=b c"]) \
         == "python3 -m warpgran.ensemble c.toml --set 'a=b c'"
-    assert wio.command_line(["/venv/bin/warpgran", "run", "c.toml"], ["/venv/bin/python", "/venv/bin/warpgran",
+    assert provenance.command_line(["/venv/bin/warpgran", "run", "c.toml"], ["/venv/bin/python", "/venv/bin/warpgran",
                                                                        "run", "c.toml"]) == "warpgran run c.toml"

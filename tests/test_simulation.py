@@ -7,8 +7,10 @@ import warp as wp
 import pytest
 
 from conftest import tiny
-from warpgran import Simulation, SimulationError, reference
-from warpgran.scene import build_scene, max_overlap_np
+from warpgran.engine.simulation import Simulation
+from warpgran.engine.faults import SimulationError
+from warpgran.engine import options, reference
+from warpgran.engine.scene import build_scene, max_overlap_np
 
 
 def _run(cfg, indices, device, steps=400):
@@ -36,13 +38,13 @@ def test_grouped_neighbour_gathering_is_bitwise_the_same(device, mode, monkeypat
     # StepVariant.gather = 4 only reorders loads; the terms are summed in list order, so the
     # relaxation and the dynamics agree bit for bit with one slot at a time (300 steps of a
     # chaotic bed would amplify any difference in the last bit)
-    from warpgran import simulation
+    from warpgran.engine import simulation
 
     extra = {"fixed": ["inclusions.d=0.25"], "free": ["inclusions.d_min=0.5", "inclusions.d_max=2.0"]}.get(mode, [])
     cfg = tiny(f"inclusions.mode={mode}", *extra, "grains.phi=0.75", L=9.0)
     runs = []
     for gather in (1, 4):
-        monkeypatch.setattr(simulation, "DEFAULT_OPTIONS", simulation.EngineOptions(gather=gather))
+        monkeypatch.setattr(simulation, "DEFAULT_OPTIONS", options.EngineOptions(gather=gather))
         runs.append(_run(cfg, [0, 1], device, steps=300))
     a, b = runs
     np.testing.assert_array_equal(a.positions(), b.positions())
@@ -58,14 +60,14 @@ def test_trajectory_does_not_depend_on_the_rebuild_schedule(device, mode, monkey
     # side stream on CUDA, in order on the CPU) and a shorter rebuild interval give the same
     # trajectory bit for bit as the plain schedule (320 steps of a chaotic bed would amplify any
     # difference in the last bit)
-    from warpgran import simulation
+    from warpgran.engine import simulation
 
     extra = ["inclusions.d=0.25"] if mode == "fixed" else []
     cfg = tiny(f"inclusions.mode={mode}", *extra, "grains.phi=0.75", L=9.0)
     state = Simulation(cfg, realisations=[0, 1], device=device).state_dict()
     runs = []
     for overlap, every in ((False, 0), (True, 0), (False, 4)):
-        monkeypatch.setattr(simulation, "DEFAULT_OPTIONS", simulation.EngineOptions(overlap=overlap))
+        monkeypatch.setattr(simulation, "DEFAULT_OPTIONS", options.EngineOptions(overlap=overlap))
         c = cfg.replace([f"neighbors.rebuild_every={every}"]) if every else cfg
         sim = Simulation(c, realisations=[0, 1], device=device, relax=False)
         assert sim._overlap == overlap and (every or sim.rebuild_every == 16)
@@ -86,10 +88,11 @@ def test_first_step_of_an_overlapped_half_checks_its_own_list(monkeypatch):
     # list's reference (by the step before): the first step of a half compares it with its own.
     # A grain 0.002 beyond skin/2 from that reference, which the step carries back inside
     # (0.005 towards it), is flagged now and was not before (the control below)
-    from warpgran import simulation
-    from warpgran.contact import STATUS_SKIN
+    from warpgran.engine import simulation
+    from warpgran.engine import options
+    from warpgran.engine.contact import STATUS_SKIN
 
-    monkeypatch.setattr(simulation, "DEFAULT_OPTIONS", simulation.EngineOptions(overlap=True))
+    monkeypatch.setattr(simulation, "DEFAULT_OPTIONS", options.EngineOptions(overlap=True))
     cfg = tiny("inclusions.mode=none", "grains.phi=0.3", "noise.Lambda_x=0", "noise.Lambda_y=0", "drive.A0=0",
                L=9.0)
     for snap, flagged in ((0, True), (-1, False)):
@@ -129,8 +132,8 @@ def test_free_pair_start_follows_its_closed_form(start):
     # degrees), tested the same way
     from scipy import stats
 
-    from warpgran.scene import inclusion_positions, scene_rng
-    from warpgran.space import minimum_image_np
+    from warpgran.engine.scene import inclusion_positions, scene_rng
+    from warpgran.engine.space import minimum_image_np
 
     L, diameter, d_min, d_max = 12.0, 1.5, 0.5, 3.0
     cfg = tiny("inclusions.mode=free", f"inclusions.start={start}", f"inclusions.d_min={d_min}",

@@ -19,10 +19,11 @@ import pytest
 import warp as wp
 
 from conftest import tiny
-from warpgran.integrate import tray_velocity
-from warpgran.noise import DYNAMICS_STREAM, gaussian_pair_np, philox4x32_10_np, realisation_key
-from warpgran.observables import Measurement, field_every
-from warpgran.simulation import Simulation
+from warpgran.engine.integrate import tray_velocity
+from warpgran.engine.noise import DYNAMICS_STREAM, gaussian_pair_np, philox4x32_10_np, realisation_key
+from warpgran.measure.observables.measurement import Measurement
+from warpgran.measure.observables.base import field_every
+from warpgran.engine.simulation import Simulation
 
 CYCLES_6E6 = 6_000_000
 

@@ -3,7 +3,7 @@
 import numpy as np
 import warp as wp
 
-from warpgran.space import minimum_image, minimum_image_np, nearest_image, wrap, wrap_np
+from warpgran.engine.space import minimum_image, minimum_image_np, nearest_image, wrap, wrap_np
 
 
 @wp.kernel

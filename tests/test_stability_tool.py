@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from warpgran import stability
-from warpgran.config import Config
-from warpgran.integrate import DRIFT_WEIGHT
+from warpgran.tools import stability
+from warpgran.config.loading import Config
+from warpgran.engine.integrate import DRIFT_WEIGHT
 
 MU = (1.0 - Config().grains.polydispersity) ** 3 / 2.0  # reduced mass of the two smallest grains
 GAMMA = Config().contact.gamma
@@ -125,8 +125,8 @@ def test_bed_runs_sample_every_chunk():
     # k = 1e4, f = 100: spc = 5080 = 40 x 127 steps with a rebuild every 40; the auto
     # measure.field_every would sample once per cycle (at tray phase 0, v_s = 0), so e_k with
     # A0 > 0 would miss the tray-following motion. The map samples at every rebuild instead.
-    from warpgran.neighbors import default_rebuild_every
-    from warpgran.observables import field_every
+    from warpgran.engine.neighbors import default_rebuild_every
+    from warpgran.measure.observables.base import field_every
 
     cfg, tc, spc = stability._point_config(1e4, 0.5, 1.5, 100, 10.0, 3, 4, "symplectic_euler")
     S = default_rebuild_every(cfg)

@@ -47,9 +47,9 @@ def _warm_kernels(cfg_text: str, tmp_path: Path):
     """Compile the relaxation's kernels in this process (the kernel cache is shared with the
     subprocess), so that the signal does not arrive during a first compilation, which Python
     cannot interrupt: a short melt of the same scene."""
-    from warpgran import load_config
-    from warpgran.simulation import Simulation
-    from warpgran.sweep import load_ensemble
+    from warpgran.config.loading import load_config
+    from warpgran.engine.simulation import Simulation
+    from warpgran.ensemble.sweep import load_ensemble
 
     p = tmp_path / "warm.toml"
     p.write_text(cfg_text.replace("melt_time = 5000.0", "melt_time = 0.1"))

@@ -2,8 +2,8 @@
 
 import pytest
 
-from warpgran.config import ConfigError
-from warpgran.sweep import load_ensemble, point_seed
+from warpgran.config.sections import ConfigError
+from warpgran.ensemble.sweep import load_ensemble, point_seed
 
 BASE = {"box": {"L": 8.0}, "grains": {"phi": 0.5}, "inclusions": {"mode": "fixed"},
         "run": {"dt": 5e-4, "cycles": 1, "transient_cycles": 0, "realisations": 2, "seed": 7}}

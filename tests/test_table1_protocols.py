@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import load_script
 
-from warpgran.analysis import formation_energy
+from warpgran.measure.analysis.formation import formation_energy
 
 ROOT = Path(__file__).resolve().parent.parent
 PAIRS = ROOT / "docs/data/pair_gpu_h100.json"

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from warpgran import bench, pareto
-from warpgran.config import load_config
-from warpgran.neighbors import rebuild_interval
+from warpgran.tools import bench, pareto
+from warpgran.config.loading import load_config
+from warpgran.engine.neighbors import rebuild_interval
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -10,9 +10,10 @@ import pytest
 
 gsd_hoomd = pytest.importorskip("gsd.hoomd")
 
-from warpgran import ensemble as ens  # noqa: E402
-from warpgran import load_config, trajectory  # noqa: E402
-from warpgran.observables import Measurement  # noqa: E402
+from warpgran.ensemble import run as ens  # noqa: E402
+from warpgran.config.loading import load_config
+from warpgran.ensemble import trajectory  # noqa: E402
+from warpgran.measure.observables.measurement import Measurement  # noqa: E402
 
 BASE = ["box.L=8.0", "grains.phi=0.5", "inclusions.mode=fixed", "run.dt=5e-4", "run.transient_cycles=1",
         "run.cycles=2", "run.realisations=2", "run.device=cpu"]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import load_script
 
-from warpgran import ensemble as ens
+from warpgran.ensemble import run as ens
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -57,9 +57,9 @@ def test_verdict_of_a_tiny_campaign(tiny_campaign, tmp_path, capsys):
     # the numbers: every angle's (d, F_r, F_r_err) rows are analysis.pair_force_stats of each point's
     # realisations, and B_2, B_0 and the angles' F_2 are long_range.condition_summary of those curves:
     # the same rows through the same functions, and JSON writes doubles with repr, so equal bits
-    from warpgran import analysis as an
-    from warpgran import long_range as lr
-    from warpgran import plot
+    from warpgran.measure import analysis as an
+    from warpgran.measure.analysis import long_range as lr
+    from warpgran.tools import plot
 
     curves: dict = {}
     for r in plot.read_records(str(out)):
@@ -97,8 +97,8 @@ def test_verdict_pools_an_extension_run_by_realisation(tiny_campaign, tmp_path, 
     # point's realisations are stacked, so F_r(d) is analysis.pair_force_stats of both files'
     # rows (equal bits) over 2 + 3 realisations; the same file twice, or a run of other physics,
     # is refused with one line
-    from warpgran import analysis as an
-    from warpgran import plot
+    from warpgran.measure import analysis as an
+    from warpgran.tools import plot
 
     monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
     a = tiny_campaign
@@ -129,7 +129,7 @@ def test_verdict_pools_an_extension_run_by_realisation(tiny_campaign, tmp_path, 
 def test_a_sensitivity_row_and_table1_go_into_the_verdict(tiny_campaign, tmp_path, monkeypatch, capsys):
     # issue 17 items 2 and 4: a run with inclusions.fixed_velocity changed, at alpha 0 and pi/2 on
     # d in [4, 8] (step 0.5), compared with the tiny campaign at the same points; Table I carried over
-    from warpgran import long_range as lr
+    from warpgran.measure.analysis import long_range as lr
 
     monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
     sens = _campaign(tmp_path / "s.h5", "run.seed=11", "inclusions.fixed_velocity=zero",

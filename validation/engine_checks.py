@@ -21,10 +21,10 @@ import warp as wp  # noqa: E402
 
 wp.config.quiet = True
 
-from warpgran import Simulation  # noqa: E402
-from warpgran.config import OMEGA  # noqa: E402
-from warpgran.reference import (collision, collision_truth, dense_bed_ek_minus_tk, free_grain_ou,  # noqa: E402
-                                small_config, tray_response, tray_response_truth)
+from warpgran.engine.simulation import Simulation  # noqa: E402
+from warpgran.config.sections import OMEGA  # noqa: E402
+from warpgran.engine.reference import (collision, collision_truth, dense_bed_ek_minus_tk, free_grain_ou,
+    small_config, tray_response, tray_response_truth)
 
 
 def ou(device):

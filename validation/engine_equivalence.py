@@ -24,13 +24,14 @@ OVERRIDES = {"grains.phi": 0.75, "inclusions.mode": "fixed", "drive.A0": 1.5, "i
 
 def run(out: str, device: str, cycles: int, path: str | None, where: str | None = None):
     import warpgran as wg
-    from warpgran.simulation import Simulation
+    from warpgran.config import loading
+    from warpgran.engine.simulation import Simulation
 
-    cfg = wg.load_config(None, overrides=OVERRIDES)
+    cfg = loading.load_config(None, overrides=OVERRIDES)
     if path is None:
         sim = Simulation(cfg, device=device)
     else:  # an engine path of this checkout (EngineOptions.path, .onchip_list), not of older ones
-        from warpgran.simulation import EngineOptions
+        from warpgran.engine.options import EngineOptions
 
         sim = Simulation(cfg, device=device, options=EngineOptions(path=path, onchip_list=where or "grid"))
     sim.run(cycles=cycles)

@@ -31,8 +31,8 @@ CONFIG = ROOT / "configs" / "paper" / "fig02_landscape.toml"
 
 
 def measure(phi: float, A0: float, realisations: int, cycles: int) -> dict:
-    from warpgran import Simulation
-    from warpgran.sweep import load_ensemble
+    from warpgran.engine.simulation import Simulation
+    from warpgran.ensemble.sweep import load_ensemble
 
     ens = load_ensemble(CONFIG, [f"sweep.grains.phi=[{phi}]", f"sweep.drive.A0=[{A0}]", "run.device=cpu",
                                  f"run.realisations={realisations}", 'inclusions.start="gap"',

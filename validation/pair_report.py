@@ -27,8 +27,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from warpgran import analysis as an  # noqa: E402
-from warpgran import plot  # noqa: E402
+from warpgran.measure import analysis as an  # noqa: E402
+from warpgran.measure import schema  # noqa: E402
+from warpgran.measure.analysis.landscape import polar_bins  # noqa: E402
+from warpgran.tools import plot  # noqa: E402
 
 #: the fit ranges of warpgran.plot.render's defaults, so that the numbers are the figures'
 TAIL_D_MIN = 3.0
@@ -43,7 +45,7 @@ def _sector_density(pol: np.ndarray, L: float, r_lo: float, r_hi: float, a_lo: f
     """Counts per realisation, samples per realisation and area of the region r in [r_lo, r_hi)
     (centre distance), folded alpha in [a_lo, a_hi): the polar bins whose lower edges lie in it
     (a region must hold at least one bin's lower edge, else its area is 0 and its density NaN)."""
-    r_edges, a_edges = an._polar_bins(pol, L)
+    r_edges, a_edges = polar_bins(pol, L)
     ri = (r_edges[:-1] >= r_lo - 1e-9) & (r_edges[:-1] < r_hi - 1e-9)
     ai = (a_edges[:-1] >= a_lo - 1e-9) & (a_edges[:-1] < a_hi - 1e-9)
     area = 2.0 * (a_edges[1:][ai] - a_edges[:-1][ai]).sum() * (r_edges[1:][ri] ** 2 - r_edges[:-1][ri] ** 2).sum()
@@ -79,10 +81,10 @@ def free_pair(rec: dict, tail_d_min: float = TAIL_D_MIN) -> dict:
     L = float(c["box"]["L"])
     pol = np.asarray(rec["pair_polar"])
     rad = an.radial_density(pol, L)
-    dmax = L / 2 - an.INCLUSION_DIAMETER - 0.5
+    dmax = L / 2 - schema.INCLUSION_DIAMETER - 0.5
     fit = an.inverse_distance_fit(rad, d_min=min(tail_d_min, 0.5 * dmax), d_max=dmax)
     P_inf = fit["P_inf"]
-    s = an.INCLUSION_DIAMETER
+    s = schema.INCLUSION_DIAMETER
     out = {"phi": c["grains"]["phi"], "A0": c["drive"]["A0"], "realisations": int(pol.shape[0]),
            "samples": int(pol.sum()), "a": fit["a"], "a_err": fit["a_err"], "tail_chi2": fit["chi2"],
            "tail_dof": fit["dof"], "P_inf_over_ideal": P_inf * L * L}

@@ -15,8 +15,8 @@ import sys
 
 import warp as wp
 
-from warpgran.config import load_config
-from warpgran.simulation import Simulation
+from warpgran.config.loading import load_config
+from warpgran.engine.simulation import Simulation
 
 wp.config.quiet = True
 R = int(sys.argv[1]) if len(sys.argv) > 1 else 1024

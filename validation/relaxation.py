@@ -32,11 +32,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from warpgran import analysis  # noqa: E402
-from warpgran.config import SAMPLE_KEYS, ConfigError, load_config  # noqa: E402
-from warpgran.cli import ListAction  # noqa: E402
-from warpgran.ensemble import OneLineParser  # noqa: E402
-from warpgran.io import atomic_path, read_observables, read_point_config  # noqa: E402
+from warpgran.measure import analysis  # noqa: E402
+from warpgran.config.sections import SAMPLE_KEYS, ConfigError
+from warpgran.config.loading import load_config  # noqa: E402
+from warpgran.tools.cli import ListAction  # noqa: E402
+from warpgran.ensemble.run import OneLineParser  # noqa: E402
+from warpgran.ensemble.output_files import atomic_path
+from warpgran.ensemble.io import read_observables, read_point_config  # noqa: E402
 
 #: run keys in which the pooled files may differ (they choose the sample, not the bed)
 MAY_DIFFER = SAMPLE_KEYS + ("run.cycles", "run.transient_cycles")

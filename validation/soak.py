@@ -51,10 +51,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from warpgran import analysis  # noqa: E402
-from warpgran.config import load_config  # noqa: E402
-from warpgran.ensemble import OneLineParser  # noqa: E402
-from warpgran.io import RunDirectory, read_observables, read_point_config  # noqa: E402
+from warpgran.measure import analysis  # noqa: E402
+from warpgran.config.loading import load_config  # noqa: E402
+from warpgran.ensemble.run import OneLineParser  # noqa: E402
+from warpgran.ensemble.checkpoint import RunDirectory
+from warpgran.ensemble.io import read_observables, read_point_config  # noqa: E402
 
 Z_MAX = 4.0
 
@@ -134,9 +135,9 @@ def halves(series: np.ndarray, measured: np.ndarray, column) -> tuple[float, flo
 def checks(out: Path, ref: Path) -> dict:
     """The final checks of a finished soak ``out`` against its reference ``ref``; each run's
     config is read back from its own result file, so the checks of an old run stay its own."""
-    from warpgran.neighbors import rebuild_interval
-    from warpgran.observables import bed_series_every, field_every
-    from warpgran.scene import build_scene
+    from warpgran.engine.neighbors import rebuild_interval
+    from warpgran.measure.observables.base import bed_series_every, field_every
+    from warpgran.engine.scene import build_scene
 
     cfg, cfg_ref = load_config(read_point_config(out, 0)), load_config(read_point_config(ref, 0))
     obs, obs_ref = read_observables(out, 0), read_observables(ref, 0)

@@ -68,7 +68,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from warpgran.analysis import angle_average, formation_energy  # noqa: E402
+from warpgran.measure.analysis.formation import angle_average, formation_energy  # noqa: E402
 
 #: the paper's Table I (tex label "tau:compararison"), (A0, phi, alpha) -> k_B T_eff; alpha None = "-"
 PAPER = {

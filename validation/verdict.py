@@ -27,12 +27,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from warpgran import analysis as an  # noqa: E402
-from warpgran import long_range as lr  # noqa: E402
-from warpgran import plot  # noqa: E402
-from warpgran.config import SAMPLE_KEYS, load_config  # noqa: E402
-from warpgran.schema import COLUMNS  # noqa: E402
-from warpgran.ensemble import OneLineParser  # noqa: E402
+from warpgran.measure import analysis as an  # noqa: E402
+from warpgran.measure import statistics
+from warpgran.measure.analysis import long_range as lr  # noqa: E402
+from warpgran.tools import plot  # noqa: E402
+from warpgran.config.sections import SAMPLE_KEYS
+from warpgran.config.loading import load_config  # noqa: E402
+from warpgran.measure.schema import COLUMNS  # noqa: E402
+from warpgran.ensemble.run import OneLineParser  # noqa: E402
 
 
 #: the kind attribute of a verdict archive (:func:`write_archive`)
@@ -54,7 +56,7 @@ def write_archive(paths: list[str], records: list[dict], out: str) -> None:
     """
     import h5py
 
-    from warpgran.io import atomic_path
+    from warpgran.ensemble.output_files import atomic_path
 
     recs = [r for r in records if r["config"]["inclusions"]["mode"] == "fixed"]
     if not recs:
@@ -111,7 +113,7 @@ def bed_t_k(records: list[dict]) -> dict:
     out = {}
     for key, blocks in rows.items():
         b = np.concatenate(blocks)
-        out[key] = an.realisation_mean_error(b[:, cols["t_k"]], b[:, cols["count"]])
+        out[key] = statistics.realisation_mean_error(b[:, cols["t_k"]], b[:, cols["count"]])
     return out
 
 

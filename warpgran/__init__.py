@@ -4,10 +4,14 @@ The model is Codina & Pagonabarraga, "Asymmetric and Long Range Interactions in 
 Media", made precise in docs/model.md. Units: mean grain diameter 1, grain mass 1, tray period 1.
 
 ``Simulation`` and ``SimulationError`` load Warp on first use, so reading and analysing results
-(:mod:`warpgran.io`, :mod:`warpgran.analysis`, :mod:`warpgran.schema`) works without it.
+(:mod:`warpgran.ensemble.io`, :mod:`warpgran.measure.analysis`, :mod:`warpgran.measure.schema`)
+works without it. The layers, from the ground up: :mod:`warpgran.config`, :mod:`warpgran.engine`,
+:mod:`warpgran.measure`, :mod:`warpgran.ensemble` (the run), :mod:`warpgran.tools`
+(docs/architecture.md).
 """
 
-from .config import Config, ConfigError, load_config
+from .config.loading import Config, load_config
+from .config.sections import ConfigError
 
 __version__ = "0.1.0"
 __all__ = ["Config", "ConfigError", "load_config", "Simulation", "SimulationError", "__version__"]
@@ -15,7 +19,7 @@ __all__ = ["Config", "ConfigError", "load_config", "Simulation", "SimulationErro
 
 def __getattr__(name):
     if name in ("Simulation", "SimulationError"):
-        from . import simulation
+        from .engine import faults, simulation
 
-        return getattr(simulation, name)
+        return simulation.Simulation if name == "Simulation" else faults.SimulationError
     raise AttributeError(f"module 'warpgran' has no attribute {name!r}")

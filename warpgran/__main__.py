@@ -6,7 +6,7 @@ warpgran.ensemble`` still runs the ensemble directly.
 
 import sys
 
-from .cli import main
+from .tools.cli import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -247,8 +247,9 @@ def collision_lammps(dt, k=2.5e4, gamma=33.0, d1=0.9, d2=1.1, v0=2.0, L=8.0, **m
 
 def collision_warpgran(dt, k=2.5e4, gamma=33.0, d1=0.9, d2=1.1, v0=2.0, L=8.0, device="cpu"):
     """(restitution, contact time) of the same collision in warpgran (paper scheme, float64)."""
-    from warpgran import Simulation, load_config
-    from warpgran.scene import SceneState
+    from warpgran.engine.simulation import Simulation
+    from warpgran.config.loading import load_config
+    from warpgran.engine.scene import SceneState
 
     x, v, diam, mass, R = collision_setup(d1, d2, v0, L=L)
     cfg = load_config(None, [f"box.L={L}", f"run.dt={dt}", f"contact.k={k}", f"contact.gamma={gamma}",
@@ -282,7 +283,7 @@ def run_collision(dts=(2e-4, 1e-4, 5e-5), k=2.5e4, gamma=33.0, d1=0.9, d2=1.1, v
 
 # ---------------------------------------------------------------------------- (b) bed
 def bed_config(L=12.0, dt=2e-4, A0=1.5, phi=0.75, extra=()):
-    from warpgran import load_config
+    from warpgran.config.loading import load_config
 
     return load_config(None, [f"box.L={L}", f"run.dt={dt}", f"drive.A0={A0}", f"grains.phi={phi}",
                               "inclusions.mode=none", "run.device=cpu", *extra])
@@ -290,7 +291,7 @@ def bed_config(L=12.0, dt=2e-4, A0=1.5, phi=0.75, extra=()):
 
 def relaxed_states(cfg, realisations):
     """warpgran's relaxed initial packings (clock 0, v = 0): positions (R, n, 2), diameters, masses."""
-    from warpgran import Simulation
+    from warpgran.engine.simulation import Simulation
 
     sim = Simulation(cfg, realisations=realisations, device="cpu")
     R, n = sim.R, sim.n

@@ -77,9 +77,9 @@ def _parse_breakdown(text):
 
 
 def warpgran_sim(cfg, R):
-    import warpgran as wg
+    from warpgran.engine import simulation
 
-    return wg.Simulation(cfg.replace([f"run.realisations={R}"]), device="cpu")
+    return simulation.Simulation(cfg.replace([f"run.realisations={R}"]), device="cpu")
 
 
 def warpgran_timed(sim, steps):

@@ -1,0 +1,158 @@
+"""Initial conditions, built on the host from (config, realisation index) alone.
+
+A scene is the particles of one realisation: inclusions first (indices 0 and 1, or 0), then the
+N grains. Grain diameters are i.i.d. uniform on [1 - p, 1 + p], masses sigma^3, drags
+gamma_s sigma^2 (docs/model.md). Grains start on a jittered triangular lattice with more sites than
+grains (vacancies chosen at random) and no site inside an inclusion; the simulation then removes
+the remaining overlaps by a short soft relaxation on the device (:meth:`Simulation.relax`), with
+the inclusions held in place. Velocities start at zero.
+
+The scene's random numbers come from ``SeedSequence(seed, spawn_key=(index, SCENE_STREAM))``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config.loading import Config
+from .space import minimum_image_np, wrap_np
+
+SCENE_STREAM = 0
+
+
+@dataclass(frozen=True)
+class SceneState:
+    """One realisation's particles (host arrays, float64).
+
+    Attributes: ``x`` positions (n, 2) [sigma_g]; ``diameter`` (n,) [sigma_g]; ``mass`` (n,) [m0];
+    ``gamma`` drag coefficient (n,) [m0/tau]; ``tray`` 1 for grains (drag to the tray), 0 for
+    inclusions (drag to the lab frame); ``n_incl`` the number of inclusions (first rows).
+    """
+
+    x: np.ndarray
+    diameter: np.ndarray
+    mass: np.ndarray
+    gamma: np.ndarray
+    tray: np.ndarray
+    n_incl: int
+
+    @property
+    def n(self) -> int:
+        return len(self.diameter)
+
+
+def scene_rng(seed: int, index: int) -> np.random.Generator:
+    """The scene's random generator for realisation ``index``."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, SCENE_STREAM)))
+
+
+def inclusion_positions(cfg: Config, rng: np.random.Generator) -> np.ndarray:
+    """Inclusion centres (n_incl, 2), centred in the box.
+
+    ``fixed``: r = X_a - X_b has length d + diameter at angle alpha to e_x; ``free``: d uniform in
+    [d_min, d_max] and alpha uniform in [0, 2 pi) (``start = "gap"``), or r uniform over the
+    periodic box's minimum-image square [-L/2, L/2)^2 with |r| >= diameter + d_min
+    (``start = "area"``, by rejection: the ideal-gas distribution of r, flat at P(inf) = 1/L^2);
+    ``single``: the box centre. Positions wrapped into [0, L).
+    """
+    inc, L = cfg.inclusions, cfg.box.L
+    centre = np.array([L / 2.0, L / 2.0])
+    if inc.mode == "single":
+        return centre[None, :].copy()
+    if inc.mode == "fixed":
+        d, alpha = inc.d, inc.alpha
+    elif inc.mode == "free" and inc.start == "area":
+        while True:  # accepts with probability 1 - pi (d_min + diameter)^2 / L^2 > 1 - pi / 4
+            r = rng.uniform(-L / 2.0, L / 2.0, size=2)
+            if math.hypot(*r) >= inc.diameter + inc.d_min:
+                return wrap_np(np.stack([centre + 0.5 * r, centre - 0.5 * r]), L)
+    elif inc.mode == "free":
+        d = rng.uniform(inc.d_min, inc.d_max)
+        alpha = rng.uniform(0.0, 2.0 * math.pi)
+    else:
+        return np.zeros((0, 2))
+    r = d + inc.diameter
+    half = 0.5 * r * np.array([math.cos(alpha), math.sin(alpha)])
+    return wrap_np(np.stack([centre + half, centre - half]), L)
+
+
+def _lattice(L: float, n_sites: int) -> np.ndarray:
+    """A periodic triangular lattice of at least ``n_sites`` sites in the square box.
+
+    Rows are an even number apart (so the stagger is periodic); among the row and column counts
+    with enough sites, the one closest to an undistorted lattice (row spacing sqrt(3)/2 of the
+    column spacing) with the fewest extra sites is chosen.
+    """
+    best = None
+    a0 = math.sqrt(2.0 * L * L / (math.sqrt(3.0) * n_sites))
+    r0 = L / (a0 * math.sqrt(3.0) / 2.0)
+    for n_row in range(max(2, 2 * int(r0 / 2) - 4), 2 * int(r0 / 2) + 8, 2):
+        n_col = max(1, int(math.ceil(n_sites / n_row)))
+        ax, ay = L / n_col, L / n_row
+        distortion = abs(ay / (ax * math.sqrt(3.0) / 2.0) - 1.0)
+        score = distortion + 0.5 * (n_col * n_row - n_sites) / n_sites
+        if best is None or score < best[0]:
+            best = (score, n_col, n_row)
+    _, n_col, n_row = best
+    ax, ay = L / n_col, L / n_row
+    i, j = np.meshgrid(np.arange(n_col), np.arange(n_row), indexing="xy")
+    xs = (i + 0.5 * (j % 2)) * ax
+    ys = j * ay + 0.5 * ay
+    return np.stack([xs.ravel(), ys.ravel()], axis=-1)
+
+
+def build_scene(cfg: Config, index: int) -> SceneState:
+    """Particles of realisation ``index``: inclusions, then grains on a jittered lattice."""
+    rng = scene_rng(cfg.run.seed, index)
+    L = cfg.box.L
+    p = cfg.grains.polydispersity
+    N = cfg.n_grains
+    inc = cfg.inclusions
+    X = inclusion_positions(cfg, rng)
+    sig = rng.uniform(1.0 - p, 1.0 + p, size=N) if p > 0 else np.ones(N)
+
+    # keep lattice sites whose grain would not reach into an inclusion
+    n_sites = N
+    for _ in range(200):
+        sites = _lattice(L, n_sites)
+        ok = np.ones(len(sites), dtype=bool)
+        for Xc in X:
+            dd = sites - Xc
+            dd = minimum_image_np(dd, L)
+            ok &= np.linalg.norm(dd, axis=1) > 0.5 * (inc.diameter + 1.0 - p)
+        if ok.sum() >= N:
+            break
+        n_sites = n_sites + max(1, (N - int(ok.sum())) // 2)
+    else:  # pragma: no cover - config validation keeps the free area large enough
+        raise ValueError(f"grains.phi = {cfg.grains.phi}: no room for {N} grains around the inclusions")
+    free = np.flatnonzero(ok)
+    chosen = rng.choice(free, size=N, replace=False)
+    spacing = L / math.sqrt(len(sites))
+    xg = sites[chosen] + rng.uniform(-0.05, 0.05, size=(N, 2)) * spacing
+    xg = wrap_np(xg, L)
+
+    n_incl = len(X)
+    diameter = np.concatenate([np.full(n_incl, inc.diameter), sig])
+    mass = np.concatenate([np.full(n_incl, inc.mass), sig**3])
+    gamma = np.concatenate([np.full(n_incl, inc.gamma), cfg.substrate.gamma_s * sig**2])
+    tray = np.concatenate([np.zeros(n_incl), np.ones(N)])
+    x = np.concatenate([X.reshape(-1, 2), xg])
+    return SceneState(x=x, diameter=diameter, mass=mass, gamma=gamma, tray=tray, n_incl=n_incl)
+
+
+def max_overlap_np(x: np.ndarray, diameter: np.ndarray, L: float) -> float:
+    """Largest overlap (sigma_i + sigma_j)/2 - r_ij over all pairs [sigma_g] (brute force, host)."""
+    from scipy.spatial import cKDTree
+
+    xx = wrap_np(np.asarray(x, dtype=np.float64), L)
+    tree = cKDTree(xx, boxsize=L)
+    pairs = tree.query_pairs(float(np.max(diameter)), output_type="ndarray")
+    if len(pairs) == 0:
+        return 0.0
+    d = xx[pairs[:, 0]] - xx[pairs[:, 1]]
+    d = minimum_image_np(d, L)
+    r = np.linalg.norm(d, axis=1)
+    return float(np.max(0.5 * (diameter[pairs[:, 0]] + diameter[pairs[:, 1]]) - r))

@@ -1,0 +1,412 @@
+"""The task protocol: run a batch cycle by cycle, checkpoint it, resume it, stop it on a signal.
+
+A batch (:class:`warpgran.scheduler.Batch`) is built and relaxed, run to the end of its
+protocol with a checkpoint every ``--checkpoint-every`` seconds and at a stop signal, and leaves
+a completion record per task in the run directory; ``--resume`` reads completed tasks back and
+continues started ones bit for bit. Also the fingerprints and checks that keep a run directory's
+files to the config and layout that wrote them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import platform
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+from . import trajectory
+from .checkpoint import CorruptFile, RunDirectory, load_arrays, save_arrays
+from ..config.sections import ConfigError
+from ..config.loading import load_config
+from .scheduler import Batch, Messenger, Task, format_duration, running_tk
+
+log = logging.getLogger("warpgran.ensemble")
+
+class TestInterrupt(RuntimeError):
+    """Raised by the WARPGRAN_TEST_INTERRUPT_AFTER hook."""
+
+
+class Stopped(RuntimeError):
+    """Raised after a stop signal once this rank's running task is checkpointed; ``what`` says
+    where it stopped."""
+
+    def __init__(self, signum: int, what: str):
+        super().__init__(f"{signal.Signals(signum).name}: {what}; the same command with --resume continues")
+        self.signum = signum
+
+
+#: signals that stop a run cleanly: checkpoint the running task at the end of its cycle, exit
+#: 128 + signal number. SIGTERM is what SLURM (at the time limit or on pre-emption), mpirun and
+#: kill send; SIGUSR1 is for ``#SBATCH --signal=USR1@<seconds>``, a warning before the limit;
+#: SIGINT is Ctrl-C (exit 130), which would otherwise lose the cycles since the last checkpoint.
+STOP_SIGNALS = ("SIGTERM", "SIGUSR1", "SIGINT")
+#: largest value of a seconds option: ``time.sleep`` raises OverflowError from about 9.2e9 s
+#: (2^63 ns, the platform's clock type) on Linux; 1e9 s (31 years) is "never" for any run
+MAX_SECONDS = 1.0e9
+#: default of ``--stop-grace``: with several ranks, the first one stopped waits this long [s]
+#: before ending the job (MPI_Abort), so that ranks signalled with it finish their cycle and
+#: checkpoint too
+STOP_GRACE_S = 10.0
+
+
+class StopSignals:
+    """Install handlers for :data:`STOP_SIGNALS` that record the signal in ``hooks["stop"]``;
+    the old handlers come back on exit (the ensemble also runs inside other programs and tests).
+    Outside the main thread signals cannot be caught, and nothing is installed.
+
+    Inside an :func:`interruptible` phase (``hooks["interruptible"]`` set: device start-up,
+    module warm-up, building and relaxing a task's scenes, its first cycle) there is no state
+    worth a checkpoint, and the handler raises :class:`Stopped` at once instead of waiting for a
+    cycle end that may be far away; Python runs it between two Warp launches, within seconds."""
+
+    def __init__(self, hooks: dict):
+        self.hooks, self.old = hooks, {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for name in STOP_SIGNALS:
+                sig = getattr(signal, name, None)
+                if sig is not None:
+                    self.old[sig] = signal.signal(sig, self._record)
+        return self
+
+    def _record(self, signum, frame):
+        self.hooks.setdefault("stop", signum)
+        what = self.hooks.get("interruptible")
+        if what:
+            self.hooks["interruptible"] = None  # raise once; a second signal only records
+            raise Stopped(self.hooks["stop"], what)
+
+    def __exit__(self, *exc):
+        for sig, old in self.old.items():
+            # None: the old handler was not installed from Python (embedded use); give back the default
+            signal.signal(sig, signal.SIG_DFL if old is None else old)
+        return False
+
+
+@contextlib.contextmanager
+def interruptible(hooks: dict, what: str):
+    """A phase without state worth a checkpoint: a stop signal raises :class:`Stopped` (``what``
+    says where) at once, also one that came before the phase began (see :class:`StopSignals`)."""
+    if "stop" in hooks:
+        raise Stopped(hooks["stop"], what)
+    hooks["interruptible"] = what
+    try:
+        yield
+    finally:
+        hooks["interruptible"] = None
+
+
+class Heartbeat:
+    """While a long phase without cycles runs (building and relaxing a task's scenes, which
+    includes the first compilation of the kernels), log ``message`` and the seconds so far every
+    ``every`` seconds from a daemon thread (Warp's launches release the GIL)."""
+
+    def __init__(self, message: str, every: float, enabled: bool = True):
+        self.message, self.every, self.enabled = message, every, enabled
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.t0 = time.monotonic()
+
+    def _beat(self):
+        while not self._stop.wait(self.every):
+            log.info("%s: %s so far", self.message, format_duration(time.monotonic() - self.t0))
+
+    def __enter__(self):
+        if self.enabled:
+            log.debug("%s", self.message)
+            self._thread = threading.Thread(target=self._beat, name="warpgran-heartbeat", daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        return False
+
+
+def manifest_point_toml(cfg) -> str:
+    """A point's resolved TOML as the run directory records it (the device and the step path are
+    run-time choices: a piece started on one may be resumed on another).
+
+    The neighbour-list skin and rebuild interval stay in it, although a trajectory from a given
+    state does not depend on them (index-ordered lists, tests/test_simulation.py): the scene's
+    relaxation counts its phases in rebuild intervals, so a task that starts after a ``--resume``
+    with other values would start from another state.
+    """
+    return cfg.replace({"run.device": "auto", "run.engine": "auto"}).to_toml()
+
+
+def resolved_point_text(text: str) -> str:
+    """A stored point's TOML as this warpgran writes it: read with its defaults filling the
+    fields the text lacks (the text itself if it does not load: ``RunDirectory.check`` then
+    names the key)."""
+    try:
+        return manifest_point_toml(load_config(tomllib.loads(text)))
+    except (ConfigError, tomllib.TOMLDecodeError, TypeError, ValueError):
+        return text
+
+
+def adopt_older_points(rundir, point_toml: list[str]) -> list[str]:
+    """The run directory's own point texts where this warpgran resolves them to ``point_toml``.
+
+    That covers fields added to warpgran after the run was started, at their defaults (e.g.
+    ``inclusions.start``), and any other spelling of the same config (number format, key order).
+    The stored text is kept so that the manifest check and the task fingerprints of its
+    checkpoints match. A field whose default would change an old run's physics must come with a
+    new run-directory format instead. Anything else is left to :meth:`RunDirectory.check` to
+    refuse.
+    """
+    try:
+        old = json.loads(rundir.manifest_path.read_text())
+    except (OSError, ValueError):
+        return point_toml  # check() reports the unreadable manifest
+    old = old.get("points") if isinstance(old, dict) else None
+    if not isinstance(old, list) or len(old) != len(point_toml) or not all(isinstance(t, str) for t in old):
+        return point_toml  # check() reports it
+    return [ta if ta != tb and resolved_point_text(ta) == tb else tb for ta, tb in zip(old, point_toml)]
+
+
+def task_fingerprint(point_toml: str, task: Task) -> str:
+    import hashlib
+
+    return hashlib.sha256(f"{point_toml}\n{task.point}:{task.first}:{task.stop}".encode()).hexdigest()
+
+
+def batch_fingerprint(batch: Batch, fingerprints: Mapping[int, str]) -> str:
+    """A batch's checkpoint fingerprint: its task's, or a hash of its tasks' in order."""
+    import hashlib
+
+    if len(batch.tasks) == 1:
+        return fingerprints[batch.tasks[0].id]
+    return hashlib.sha256("\n".join(fingerprints[t.id] for t in batch.tasks).encode()).hexdigest()
+
+
+def kernel_signature(cfg) -> tuple:
+    """What selects compiled kernels (not box size or rates): for the one-time module warm-up."""
+    return (cfg.run.precision, cfg.inclusions.mode, cfg.inclusions.fixed_velocity,
+            cfg.noise.Lambda_x > 0 or cfg.noise.Lambda_y > 0, cfg.drive.A0 > 0,
+            tuple(sorted(vars(cfg.measure).items())))
+
+
+def warm_up(points, device: str):
+    """Compile and load every Warp module the points need (rank 0, before the others start)."""
+    from ..measure.observables.measurement import Measurement
+
+    seen = set()
+    for pt in points:
+        sig = kernel_signature(pt.cfg)
+        if sig in seen:
+            continue
+        seen.add(sig)
+        m = Measurement(pt.cfg, [0], device=device)
+        m.sim.run(steps=1)  # one step and one chunk end: every kernel launched once
+
+
+def device_name(device: str) -> str:
+    import warp as wp
+
+    try:
+        return str(wp.get_device(device).name)
+    except Exception:  # pragma: no cover
+        return device
+
+
+def split_rows(batch: Batch, results: Mapping[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
+    """A batch's results cut into its tasks' rows ("stack" results only: a batch of several tasks
+    holds no summed histogram, which config validation ensures)."""
+    from ..measure.schema import REDUCTIONS
+
+    if len(batch.tasks) == 1:
+        return [dict(results)]
+    out, row = [], 0
+    for t in batch.tasks:
+        part = {}
+        for name, arr in results.items():
+            if REDUCTIONS.get(name) != "stack":
+                raise RuntimeError(f"result {name!r} is not per realisation: it cannot be split into points")
+            part[name] = np.ascontiguousarray(arr[row:row + t.size])
+        out.append(part)
+        row += t.size
+    return out
+
+
+def run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: RunDirectory, fingerprints: Mapping[int, str],
+               resume: bool, checkpoint_every: float, messenger: Messenger,
+               hooks: dict) -> list[tuple[int, dict, dict]]:
+    """Run (or read back) one batch; returns (task id, results, meta) per task. Writes checkpoints
+    (one per batch, named after its first task) and a completion record per task.
+
+    ``cfgs[p]`` is the config of sweep point p.
+    """
+    tasks = batch.tasks
+    ids = tuple(t.id for t in tasks)
+    cfg = cfgs[tasks[0].point]
+    total = cfg.run.transient_cycles + cfg.run.cycles
+    done_paths = [rundir.task_path(t.id, "done") for t in tasks]
+    if resume and all(p.exists() for p in done_paths):
+        out = []
+        for t, path in zip(tasks, done_paths):
+            arrays, attrs = load_task_file(path)
+            if attrs.get("fingerprint") != fingerprints[t.id]:
+                raise ConfigError(f"--resume: {path} belongs to another config or task layout")
+            meta = {k: attrs[k] for k in ("rank", "device", "device_name", "host", "wall_time")}
+            # task files before run.engine existed were all run on the HashGrid path
+            meta.update(resumed=True, batch=batch.id, engine=attrs.get("engine", "hashgrid"))
+            out.append((t.id, arrays, meta))
+            log.info("task %d: read back from %s", t.id, path.name)
+        messenger.send(("cycles", ids, total, True, total), force=True)
+        return out
+    fingerprint = batch_fingerprint(batch, fingerprints)
+    t0 = time.monotonic()
+    slots = None
+    if len(tasks) > 1:
+        slots = [cfgs[t.point] for t in tasks for _ in range(t.size)]
+    indices = [i for t in tasks for i in t.indices]
+    m = build_measurement(batch, cfg, indices, slots, device, hooks)  # builds the scenes and relaxes them
+    # particle frames per [trajectory], if any; the sweep point of each slot
+    trajectory.attach(m, rundir.result_path, [t.point for t in tasks for _ in range(t.size)])
+    ckpt = rundir.task_path(tasks[0].id, "ckpt")
+    wall_before = 0.0
+    resumed = False
+    if resume and ckpt.exists():
+        state, attrs = load_task_file(ckpt)
+        if attrs.get("fingerprint") != fingerprint:
+            raise ConfigError(f"--resume: {ckpt} belongs to another config or task layout")
+        m.load_state_dict(state)
+        wall_before = float(attrs["wall_time"])
+        resumed = True
+        log.info("%s: resumed at cycle %d of %d", batch_name(batch, short=True), m.cycles_done, m.total_cycles)
+        messenger.send(("cycles", ids, m.cycles_done, False, m.cycles_done), force=True)
+    last_ckpt = time.monotonic()
+    while not m.finished:
+        with first_cycle(hooks, batch, m, resumed):
+            m.advance(1)
+        messenger.send(("cycles", ids, m.cycles_done, False, None, running_tk(m)))
+        messenger.poll()
+        now = time.monotonic()
+        hooks["cycles_run"] = hooks.get("cycles_run", 0) + 1
+        if hooks.get("self_signal") and hooks["cycles_run"] == hooks["self_signal"]:
+            os.kill(os.getpid(), hooks["self_signal_number"])  # delivered by the OS, to the handler below
+        stop = "stop" in hooks  # a stop signal checkpoints at once, whatever checkpoint_every
+        if not m.finished and (stop or now - last_ckpt >= checkpoint_every):
+            save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
+                                                   "wall_time": wall_before + now - t0})
+            if stop:
+                raise Stopped(hooks["stop"], f"{batch_name(batch, short=True)} checkpointed at cycle {m.cycles_done} of "
+                                              f"{m.total_cycles}")
+            last_ckpt = now
+            hooks["checkpoints"] += 1
+            if hooks["interrupt_after"] and hooks["checkpoints"] >= hooks["interrupt_after"]:
+                raise TestInterrupt(f"test hook WARPGRAN_TEST_INTERRUPT_AFTER={hooks['interrupt_after']}: "
+                                     f"interrupted after {hooks['checkpoints']} checkpoint(s)")
+    meta = {"rank": hooks["rank"], "device": device, "device_name": device_name(device), "host": platform.node(),
+            "engine": m.sim.path, "wall_time": wall_before + time.monotonic() - t0, "resumed": resumed}
+    out = []
+    for t, path, results in zip(tasks, done_paths, split_rows(batch, m.results())):
+        save_arrays(path, results, {**{k: v for k, v in meta.items() if k != "resumed"},
+                                        "fingerprint": fingerprints[t.id]})
+        out.append((t.id, results, {**meta, "batch": batch.id}))
+    if ckpt.exists():
+        ckpt.unlink()
+    messenger.send(("cycles", ids, m.total_cycles, True, None, running_tk(m)), force=True)
+    log.info("%s done in %.1f s on %s (%s path)", batch_name(batch), meta["wall_time"], device, m.sim.path)
+    return out
+
+
+def batch_name(batch: Batch, short: bool = False) -> str:
+    t = batch.tasks[0]
+    if len(batch.tasks) == 1:
+        return f"task {t.id}" if short else f"task {t.id} (point {t.point}, realisations {t.first}-{t.stop - 1})"
+    if short:
+        return f"batch {batch.id}"
+    return (f"batch {batch.id} (tasks {t.id}-{batch.tasks[-1].id}: {len(batch.tasks)} points, realisations "
+            f"{t.first}-{t.stop - 1} of each)")
+
+
+def build_measurement(batch: Batch, cfg, indices: Sequence[int], slots, device: str, hooks: dict):
+    """``Measurement(cfg, indices, device, slot_configs=slots)`` (it builds and relaxes the
+    scenes) as a phase that a stop signal ends at once (nothing to checkpoint yet) and that logs
+    a heartbeat."""
+    from ..measure.observables.measurement import Measurement
+
+    name = batch_name(batch, short=True)
+    what = f"{name} stopped while building and relaxing its scenes (nothing to checkpoint yet)"
+    beat = Heartbeat(f"{name}: building and relaxing {batch.size} realisation(s) (melt up to "
+                      f"{cfg.scene.melt_time:g} tau, relaxation up to {cfg.scene.relax_time:g} tau)",
+                      hooks.get("progress_every", 30.0), enabled=hooks.get("heartbeat", False))
+    with interruptible(hooks, what), beat:
+        return Measurement(cfg, indices, device=device, slot_configs=slots)
+
+
+def first_cycle(hooks: dict, batch: Batch, m, resumed: bool):
+    """The first cycle of a batch that did not resume is a phase a stop signal ends at once: its
+    state is the relaxed one, which a rerun rebuilds exactly."""
+    if resumed or m.cycles_done:
+        return contextlib.nullcontext()
+    return interruptible(hooks, f"{batch_name(batch, short=True)} stopped in its first cycle "
+                                 f"(nothing to checkpoint yet)")
+
+
+def work_left(rundir: RunDirectory, batches: Sequence[Batch], cycles: Sequence[int]) -> list[float]:
+    """Fraction of each batch still to run at a resume: 0 when all its tasks are done, 1 - cycles
+    done / ``cycles`` of its points (transient included) with a checkpoint, 1 otherwise (the
+    checkpoint's ``cycles_done`` attribute; read only to balance the ranks, so an unreadable one
+    counts as 1 and is judged later by the batch itself)."""
+    out = []
+    for b in batches:
+        if all(rundir.task_path(t.id, "done").exists() for t in b.tasks):
+            out.append(0.0)
+            continue
+        try:
+            done = rundir.checkpoint_cycles(b.tasks[0].id)
+        except (OSError, KeyError, ValueError):
+            done = None
+        out.append(1.0 if done is None else max(0.0, 1.0 - done / cycles[b.tasks[0].point]))
+    return out
+
+
+def check_task_files(rundir: RunDirectory, tasks: Sequence[Task], batches: Sequence[Batch],
+                      point_toml: Sequence[str]):
+    """Before any work at a ``--resume``: every task file is one of this task layout and belongs
+    to this config and task (its fingerprint; a checkpoint to its batch, named after the batch's
+    first task), else :class:`ConfigError` naming the file. Names
+    (:meth:`~warpgran.checkpoint.RunDirectory.foreign`) and checksums
+    (:meth:`~warpgran.checkpoint.RunDirectory.verify`) are checked before."""
+    import h5py
+
+    fingerprints = {t.id: task_fingerprint(point_toml[t.point], t) for t in tasks}
+    ckpt_fingerprints = {b.tasks[0].id: batch_fingerprint(b, fingerprints) for b in batches}
+    for p in sorted(rundir.path.glob("task-*.h5")):
+        t = int(p.name[5:11])
+        if t >= len(tasks):
+            raise ConfigError(f"--resume: {p} names task {t}, but this run has {len(tasks)} tasks: it belongs to "
+                              f"another run; delete it or move it away")
+        with h5py.File(p, "r") as f:
+            stored = f.attrs.get("fingerprint")
+        stored = stored.decode() if isinstance(stored, bytes) else stored
+        expected = ckpt_fingerprints.get(t) if p.name.endswith(".ckpt.h5") else fingerprints[t]
+        if stored != expected:
+            raise ConfigError(f"--resume: {p} belongs to another config or task layout (its fingerprint differs); "
+                              f"delete it to recompute task {t}")
+
+
+def load_task_file(path: Path):
+    try:
+        return load_arrays(path)
+    except CorruptFile as e:
+        raise ConfigError(f"--resume: {e}; delete that file to recompute its task from the start") from None

@@ -1,0 +1,276 @@
+"""One command for everything: ``warpgran run | plot | snapshot | bench | pareto | stability | info``.
+
+    warpgran run [CONFIG] [--out R.h5] [--set KEY=VALUE]...   # the ensemble (also: python -m warpgran.ensemble)
+    warpgran plot R.h5 [R2.h5 ...] [--out DIR]                # every figure the result files support
+    warpgran snapshot [R.h5 | CONFIG | F.gsd] [--movie]       # a realisation drawn to PNG, or a GIF
+    warpgran bench | pareto | stability [OPTIONS]             # speed and accuracy tools
+    warpgran info [CONFIG]                                    # the resolved config with units and ranges
+
+``warpgran CONFIG ...`` (no command word) still runs the ensemble, as it did before there were
+commands. Conventions shared by every command: ``--help`` shows each option's default; a list
+is space-separated values after its option (``--batches 1 16 128``; the older comma form
+``1,16,128`` is still read); a mistake is one line on stderr and exit code 2; ``--set`` takes
+dotted ``section.key=value`` overrides with TOML values (``--set 'trajectory.realisations=[0, 1]'``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+#: exit code of a user mistake (the same as warpgran.ensemble's)
+EXIT_USAGE = 2
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Help with every option's default (argparse's ArgumentDefaultsHelpFormatter; a list's as
+    it is typed, ``1 16 128``) and the description's line breaks kept."""
+
+    def _get_help_string(self, action):
+        if isinstance(action, ListAction) and action.default:
+            return (action.help or "") + " (default: " + " ".join(str(x) for x in action.default) + ")"
+        return super()._get_help_string(action)
+
+
+class ListAction(argparse.Action):
+    """A list option: ``--batches 1 16 128`` (``nargs="+"``). Each value may also be an older
+    comma list (``1,16,128``), which is split; items are converted by ``item_type``."""
+
+    def __init__(self, option_strings, dest, item_type=str, **kw):
+        kw.setdefault("nargs", "+")
+        super().__init__(option_strings, dest, **kw)
+        self.item_type = item_type
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        out = []
+        for v in values:
+            for item in (x for x in str(v).split(",") if x != ""):
+                try:
+                    out.append(self.item_type(item))
+                except ValueError:
+                    parser.error(f"{option_string}: {item!r} is not a valid {self.item_type.__name__}")
+        if not out:
+            parser.error(f"{option_string}: expected at least one value")
+        setattr(namespace, self.dest, out)
+
+
+def add_list(ap: argparse.ArgumentParser, flag: str, item_type, default: Sequence, help: str, **kw):
+    """Add a :class:`ListAction` option (space-separated values) with its default."""
+    ap.add_argument(flag, action=ListAction, item_type=item_type, default=list(default), help=help, **kw)
+
+
+def parser(prog: str, description: str) -> argparse.ArgumentParser:
+    """The argument parser of a warpgran command: one-line errors, defaults in the help."""
+    from ..ensemble.run import OneLineParser
+
+    return OneLineParser(prog=prog, description=description, formatter_class=HelpFormatter)
+
+
+# ------------------------------------------------------------------ info
+
+def info_text(cfg) -> str:
+    """The resolved config as TOML, each key followed by a comment with its unit, allowed
+    range and meaning (from the field metadata of :mod:`warpgran.config`)."""
+    from ..config.sections import SECTIONS, field_info
+    from ..config.toml import toml_value as _toml_value
+
+    lines = ["# warpgran config: value  # [unit] allowed range; meaning (units: docs/model.md)"]
+    d = cfg.to_dict()
+    for sec in SECTIONS:
+        lines.append(f"\n[{sec}]")
+        for key, value in d[sec].items():
+            i = field_info(f"{sec}.{key}")
+            unit = f"[{i['unit']}] " if i["unit"] else ""
+            lines.append(f"{key} = {_toml_value(value)}  # {unit}{i['range']}; {i['doc']}")
+    return "\n".join(lines) + "\n"
+
+
+def _info(argv, prog) -> int:
+    from ..config.sections import ConfigError
+
+    ap = parser(prog, "Print the resolved config of CONFIG (default: the embedded default ensemble), every key "
+                      "with its unit, allowed range and meaning. With a [sweep], the first point's config "
+                      "(or --point P's).")
+    ap.add_argument("config", nargs="?", help="a config or ensemble TOML")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override (repeatable)")
+    ap.add_argument("--point", type=int, default=0, help="sweep point to show")
+    a = ap.parse_args(argv)
+    try:
+        from .snapshot import point_config
+
+        sys.stdout.write(info_text(point_config(a.config, a.point, a.set)))
+    except ConfigError as e:
+        sys.stderr.write(f"{prog}: error: {e}\n")
+        return EXIT_USAGE
+    return 0
+
+
+# ------------------------------------------------------------------ plot
+
+def plot_files(results: Sequence[str | Path], outdir: str | Path | None = None) -> list[Path]:
+    """Every figure the result files support: :func:`warpgran.plot.render` of their points (PNG
+    and PDF, ``table_teff.csv`` where free and fixed pairs meet) and each file's F(d) figure
+    (:func:`warpgran.plot.figure`) where its sweep has ``inclusions.d``. ``outdir`` defaults
+    to ``<first result without .h5>_figures/``. Returns the paths written."""
+    from . import plot
+
+    results = [Path(r) for r in results]
+    outdir = Path(outdir) if outdir else results[0].with_name(results[0].stem + "_figures")
+    written = list(plot.render(plot.read_records(*results), outdir))
+    for r in results:
+        p = plot.figure(r, outdir / f"{r.stem}_forces.png")
+        if p:
+            written.append(p)
+    return written
+
+
+def _plot(argv, prog) -> int:
+    ap = parser(prog, "Render every figure that result files of `warpgran run` support.")
+    ap.add_argument("results", nargs="+", metavar="RESULT.h5", help="result files (rendered together)")
+    ap.add_argument("--out", metavar="DIR", help="output directory (default: <first result>_figures/)")
+    a = ap.parse_args(argv)
+    for r in a.results:
+        if not Path(r).is_file():
+            sys.stderr.write(f"{prog}: error: {r}: no such result file\n")
+            return EXIT_USAGE
+    written = plot_files(a.results, a.out)
+    for p in written:
+        print(p)
+    if not written:
+        print(f"{prog}: no figure: the files hold no observable a figure is made of", file=sys.stderr)
+    return 0
+
+
+# ------------------------------------------------------------------ snapshot
+
+def _snapshot(argv, prog) -> int:
+    from . import snapshot
+    from ..config.sections import ConfigError
+
+    ap = parser(prog, "Draw one realisation to scale (grains grey, intruders orange, tray phase in the title) "
+                      "as a PNG, or with --movie a GIF of a few tray cycles. SOURCE: a result file (the "
+                      "realisation is recomputed from its stored config), an ensemble config (TOML), or a GSD "
+                      "file of [trajectory]; default: the embedded default ensemble.")
+    ap.add_argument("source", nargs="?", help="RESULT.h5, CONFIG.toml or FRAMES.gsd")
+    ap.add_argument("--point", type=int, default=0, help="sweep point")
+    ap.add_argument("--realisation", type=int, default=0, help="realisation index")
+    ap.add_argument("--cycles", type=int, default=None,
+                    help="tray cycles to run before drawing (default: the run's transient + measured cycles)")
+    ap.add_argument("--frame", type=int, default=-1, help="frame of a GSD source (-1: the last)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
+    ap.add_argument("--device", default="cpu", help="warp device for the recomputation")
+    ap.add_argument("--movie", action="store_true", help="write a GIF of --movie-cycles more cycles instead")
+    ap.add_argument("--movie-cycles", type=int, default=2, help="tray cycles in the GIF")
+    ap.add_argument("--frames-per-cycle", type=int, default=16, help="GIF frames per tray cycle")
+    ap.add_argument("--fps", type=int, default=8, help="GIF frames per second")
+    ap.add_argument("--out", help="output file (default: <source>.r<realisation>.png or .gif beside it, "
+                                  "snapshot.png / movie.gif without a source)")
+    ap.add_argument("--verbose", action="store_true", help="Warp's start-up and module messages")
+    a = ap.parse_args(argv)
+    import warp as wp
+
+    if not a.verbose:
+        wp.config.log_level = wp.LOG_WARNING  # as warpgran run: no start-up and module-load lines
+    src = a.source
+    ext = ".gif" if a.movie else ".png"
+    if a.out:
+        out = Path(a.out)
+    elif src and src.endswith(".gsd"):
+        out = Path(src).with_suffix(".png")  # its name already says which point and realisation
+    elif src:
+        out = Path(src).with_name(f"{Path(src).stem}.p{a.point:04d}.r{a.realisation:06d}{ext}")
+    else:
+        out = Path("snapshot.png" if not a.movie else "movie.gif")
+    try:
+        if src and src.endswith(".gsd"):
+            if a.movie:
+                ap.error("--movie needs a result file or config (a GSD file holds frames a cycle or more apart)")
+            path = snapshot.save_png(snapshot.picture_from_gsd(src, a.frame), out)
+        else:
+            if src and not Path(src).is_file():
+                ap.error(f"{src}: no such file")
+            if a.realisation < 0:
+                ap.error(f"--realisation {a.realisation}: expected an index >= 0")
+            cfg = snapshot.point_config(src, a.point, a.set)
+            sim = snapshot.simulate(cfg, a.realisation, a.cycles, device=a.device)
+            label = f"point {a.point}, realisation {a.realisation}"
+            if a.movie:
+                path = snapshot.save_movie(sim, out, a.movie_cycles, a.frames_per_cycle, a.fps, label=label)
+            else:
+                path = snapshot.save_png(snapshot.picture_of(sim, 0, label), out)
+    except ConfigError as e:
+        sys.stderr.write(f"{prog}: error: {e}\n")
+        return EXIT_USAGE
+    print(path)
+    return 0
+
+
+# ------------------------------------------------------------------ dispatch
+
+def _run(argv, prog) -> int:
+    from ..ensemble import run as ensemble
+
+    return ensemble.main(argv, prog=prog)
+
+
+def _bench(argv, prog) -> int:
+    from . import bench
+
+    return bench.main(argv, prog=prog)
+
+
+def _pareto(argv, prog) -> int:
+    from . import pareto
+
+    return pareto.main(argv, prog=prog)
+
+
+def _stability(argv, prog) -> int:
+    from . import stability
+
+    return stability.main(argv, prog=prog)
+
+
+#: command -> (function(argv, prog) -> exit code, one-line summary)
+COMMANDS = {
+    "run": (_run, "run an ensemble (sweep x realisations, over MPI ranks) into one HDF5 result file"),
+    "plot": (_plot, "render every figure that result files support"),
+    "snapshot": (_snapshot, "draw a realisation to scale (PNG), or a few tray cycles (--movie, GIF)"),
+    "bench": (_bench, "throughput: particle-steps per second against batch size, scene, precision"),
+    "pareto": (_pareto, "run time against error for each integrator, dt and precision"),
+    "stability": (_stability, "where an integrator stays stable and accurate in (dt, phi, A0, k)"),
+    "info": (_info, "print the resolved config with every key's unit, range and meaning"),
+}
+
+
+def usage() -> str:
+    width = max(map(len, COMMANDS))
+    lines = ["usage: warpgran COMMAND [OPTIONS]   (warpgran COMMAND --help for its options)", "", "commands:"]
+    lines += [f"  {name:{width}s}  {summary}" for name, (_, summary) in COMMANDS.items()]
+    lines += ["", "warpgran CONFIG [OPTIONS] without a command runs the ensemble (warpgran run)."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``warpgran COMMAND ...``; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        sys.stdout.write(usage())
+        return 0
+    if argv[0] in COMMANDS:
+        fn, _ = COMMANDS[argv[0]]
+        return fn(argv[1:], f"warpgran {argv[0]}")
+    if argv[0].startswith("-") or argv[0].endswith(".toml"):  # the ensemble's options or config
+        return _run(argv, "warpgran")
+    import difflib
+
+    close = difflib.get_close_matches(argv[0], list(COMMANDS), n=1)
+    hint = f" (did you mean '{close[0]}'?)" if close else ""
+    sys.stderr.write(f"warpgran: error: unknown command {argv[0]!r}{hint}; commands: {', '.join(COMMANDS)}\n")
+    return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

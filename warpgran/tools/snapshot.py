@@ -1,0 +1,193 @@
+"""Pictures of the particles: one realisation drawn to scale (PNG), or a few cycles as a GIF.
+
+The state comes from one of three places:
+
+* a GSD file of ``[trajectory]`` (:mod:`warpgran.trajectory`): a frame of it, as written;
+* a result file of the ensemble: realisation ``r`` of sweep point ``p`` is recomputed from the
+  point's stored config (a realisation's trajectory depends only on its config and index, so
+  this is the state the run had after ``cycles`` tray cycles, bitwise on the same device type);
+* a config (TOML, with or without ``[sweep]``; none = the embedded default ensemble): the same,
+  for a run not made yet.
+
+Grains are grey discs, intruders orange, all drawn with their diameters in the box's units
+(``sigma_g``), periodic copies of the discs that cross an edge included; the title gives the
+time, the tray phase and the tray's velocity. matplotlib's object API only (no pyplot).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+GRAIN_COLOUR, GRAIN_EDGE = "0.78", "0.35"
+INTRUDER_COLOUR, INTRUDER_EDGE = "tab:orange", "0.15"
+
+
+@dataclass
+class Picture:
+    """What is drawn: positions ``x`` (n, 2) in [0, L) [sigma_g], ``diameter`` (n,) [sigma_g],
+    ``intruder`` (n,) bool, box side ``L`` [sigma_g], time ``t`` [tau], tray amplitude ``A0``
+    [sigma_g] (None if unknown) and a ``label`` (which realisation)."""
+
+    x: np.ndarray
+    diameter: np.ndarray
+    intruder: np.ndarray
+    L: float
+    t: float
+    A0: float | None
+    label: str
+
+    @property
+    def phase(self) -> float:
+        """Tray phase, time modulo one period, in [0, 1)."""
+        return self.t % 1.0
+
+    def title(self) -> str:
+        s = f"{self.label}: t = {self.t:.3f} $\\tau$, tray phase {self.phase:.2f}"
+        if self.A0 is not None:
+            vs = round(self.A0 * 2 * math.pi * math.sin(2 * math.pi * self.t), 2) + 0.0  # no "-0.00"
+            s += f", $v_s$ = {vs:+.2f} $\\sigma_g/\\tau$"
+        return s
+
+
+def picture_of(sim, slot: int = 0, label: str | None = None) -> Picture:
+    """The current state of batch slot ``slot`` of a :class:`~warpgran.simulation.Simulation`."""
+    intruder = np.zeros(sim.n, dtype=bool)
+    intruder[:sim.n_incl] = True
+    return Picture(x=sim.positions()[slot], diameter=np.asarray(sim.diameter).reshape(sim.R, sim.n)[slot],
+                   intruder=intruder, L=sim.cfg.box.L, t=sim.time, A0=sim.cfg.drive.A0,
+                   label=label or f"realisation {int(sim.indices[slot])}")
+
+
+def picture_from_gsd(path: str | os.PathLike, frame: int = -1) -> Picture:
+    """Frame ``frame`` (default the last) of a GSD file of :mod:`warpgran.trajectory`."""
+    import gsd.hoomd
+
+    with gsd.hoomd.open(path, mode="r") as f:
+        fr = f[frame]
+    L = float(fr.configuration.box[0])
+    t = float(fr.log["warpgran/time"][0]) if "warpgran/time" in fr.log else float("nan")
+    r = int(fr.log["warpgran/realisation"][0]) if "warpgran/realisation" in fr.log else None
+    return Picture(x=np.asarray(fr.particles.position[:, :2], dtype=np.float64) + L / 2,
+                   diameter=np.asarray(fr.particles.diameter, dtype=np.float64),
+                   intruder=np.asarray(fr.particles.typeid) == 1, L=L, t=t, A0=None,
+                   label=f"{Path(path).name}" + (f" (realisation {r})" if r is not None else ""))
+
+
+def point_config(source: str | os.PathLike | Mapping | None, point: int = 0, overrides=()):
+    """The resolved config of sweep point ``point`` of a result file (``.h5``), an ensemble config
+    (TOML), or the embedded default ensemble (None), with dotted ``overrides`` applied."""
+    from ..config.loading import load_config
+
+    if source is not None and not isinstance(source, Mapping) and str(source).endswith((".h5", ".hdf5")):
+        from ..ensemble import io as wio
+
+        cfg = load_config(wio.read_point_config(source, point))
+    else:
+        from ..ensemble.run import DEFAULT_CONFIG
+        from ..ensemble.sweep import load_ensemble
+
+        ens = load_ensemble(DEFAULT_CONFIG if source is None else source)
+        if not 0 <= point < len(ens.points):
+            from ..config.sections import ConfigError
+
+            raise ConfigError(f"--point {point}: the config has {len(ens.points)} sweep point(s)")
+        cfg = ens.points[point].cfg
+    return cfg.replace(list(overrides)) if overrides else cfg
+
+
+def simulate(cfg, realisation: int = 0, cycles: int | None = None, device: str | None = None):
+    """A one-realisation :class:`~warpgran.simulation.Simulation` of ``cfg`` advanced by ``cycles``
+    tray cycles (default: the run's transient and measured cycles, i.e. its final state)."""
+    from ..engine.simulation import Simulation
+
+    sim = Simulation(cfg, realisations=[realisation], device=device)
+    n = cfg.run.transient_cycles + cfg.run.cycles if cycles is None else int(cycles)
+    if n:
+        sim.run(cycles=n)
+    return sim
+
+
+def draw(ax, pic: Picture):
+    """Discs of ``pic`` on ``ax`` to scale, with their periodic copies across the box edges."""
+    from matplotlib.collections import EllipseCollection
+
+    L = pic.L
+    r = pic.diameter / 2
+    for intr, face, edge in ((False, GRAIN_COLOUR, GRAIN_EDGE), (True, INTRUDER_COLOUR, INTRUDER_EDGE)):
+        sel = pic.intruder == intr
+        xs, ds = [], []
+        for sx in (-1, 0, 1):
+            for sy in (-1, 0, 1):
+                shifted = pic.x[sel] + L * np.array([sx, sy])
+                keep = np.all((shifted + r[sel, None] > 0) & (shifted - r[sel, None] < L), axis=1)
+                xs.append(shifted[keep])
+                ds.append(pic.diameter[sel][keep])
+        xy, d = np.concatenate(xs), np.concatenate(ds)
+        ax.add_collection(EllipseCollection(d, d, np.zeros_like(d), units="xy", offsets=xy,
+                                            offset_transform=ax.transData, facecolors=face, edgecolors=edge,
+                                            linewidths=0.4, label="intruder" if intr else "grain"))
+    ax.set_xlim(0, L)
+    ax.set_ylim(0, L)
+    ax.set_aspect("equal")
+    ax.set_xlabel(r"$x$ [$\sigma_g$] (shaking axis)")
+    ax.set_ylabel(r"$y$ [$\sigma_g$]")
+    ax.set_title(pic.title(), fontsize=9)
+
+
+def figure(pic: Picture, size: float = 6.0):
+    """A :class:`matplotlib.figure.Figure` of one picture."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(size, size), layout="constrained")
+    draw(fig.add_subplot(), pic)
+    return fig
+
+
+def save_png(pic: Picture, path: str | os.PathLike, dpi: int = 150) -> Path:
+    """Write ``pic`` as a PNG (atomically); returns the path."""
+    from ..ensemble.output_files import atomic_path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        figure(pic).savefig(tmp, dpi=dpi, format="png")
+    return path
+
+
+def save_movie(sim, path: str | os.PathLike, cycles: int = 2, frames_per_cycle: int = 16, fps: int = 8,
+               dpi: int = 80, label: str | None = None) -> Path:
+    """A GIF of ``sim``'s slot 0 over ``cycles`` more tray cycles, ``frames_per_cycle`` frames a
+    cycle (evenly spaced in time, to the nearest step) plus the first, via matplotlib's
+    PillowWriter. Advances ``sim``. Returns the path."""
+    from matplotlib.animation import PillowWriter
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    spc = sim.spc
+    stops = [round(k * spc / frames_per_cycle) for k in range(cycles * frames_per_cycle + 1)]
+    fig = figure(picture_of(sim, 0, label), size=5.0)
+    ax = fig.axes[0]
+    writer = PillowWriter(fps=fps)
+    # Pillow picks the format from the name's suffix: the temporary file keeps ".gif"
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.gif")
+    try:
+        with writer.saving(fig, str(tmp), dpi):
+            done = 0
+            for s in stops:
+                if s > done:
+                    sim.run(steps=s - done)
+                    done = s
+                ax.clear()
+                draw(ax, picture_of(sim, 0, label))
+                writer.grab_frame()
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
