@@ -13,10 +13,9 @@ if os.environ.get("WARPGRAN_TEST_CPU_LANES"):
     # CPU kernels run blocks of this many lanes, as CUDA's do: the chunk reductions'
     # multi-lane path (strided shares, a tree over lanes) is then tested without a GPU
     wp.config.enable_cpu_blocks = True
-    import warpgran.engine.simulation
+    from warpgran.engine import options, simulation
 
-    warpgran.simulation.DEFAULT_OPTIONS = warpgran.simulation.EngineOptions(
-        reduce_lanes=int(os.environ["WARPGRAN_TEST_CPU_LANES"]))
+    simulation.DEFAULT_OPTIONS = options.EngineOptions(reduce_lanes=int(os.environ["WARPGRAN_TEST_CPU_LANES"]))
 wp.init()
 
 DEVICES = ["cpu"] + (["cuda:0"] if wp.get_cuda_device_count() > 0 else [])
@@ -32,7 +31,7 @@ def device(request):
 
 def tiny(*overrides, L=10.0, **kw):
     """A small validated config for fast tests (box 10 x 10, dt = 5e-4, no transient):
-    :func:`warpgran.reference.small_config`, which validation/ uses too."""
+    :func:`warpgran.engine.reference.small_config`, which validation/ uses too."""
     from warpgran.engine.reference import small_config
 
     return small_config(*overrides, L=L)
