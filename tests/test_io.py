@@ -115,3 +115,28 @@ def test_write_results_layout(tmp_path):
     assert v == pytest.approx([-10.0 / 6.0, -20.0 / 6.0]) and list(n) == [2, 2]
     assert list(wio.read_sweep(out)["inclusions.d"]) == [0.0, 1.0]
     assert set(wio.read_observables(out, 0)) == {"pair_forces", "future_hist"}
+
+
+def test_write_results_refuses_a_result_that_disagrees_with_its_record(tmp_path):
+    # a table whose column count, axes or reduction differ from its record in the schema is an
+    # error naming it (the columns and units would otherwise be written wrong or dropped)
+    points = [{"index": 0, "label": "inclusions.d=0.0", "values": {"inclusions.d": 0.0}, "config": "",
+               "seed": 1, "realisations": np.arange(2), "task": np.zeros(2, dtype=np.int64)}]
+    tasks = [{"point": 0, "first": 0, "stop": 2, "batch": 0, "rank": 0, "device": "cpu", "device_name": "CPU",
+              "host": "h", "wall_time": 1.0, "resumed": False}]
+
+    def write(name, arr, reduction="stack"):
+        return wio.write_results(tmp_path / "r.h5", ensemble_text="", sweep={"inclusions.d": [0.0]}, points=points,
+                                 observables=[{name: (arr, reduction)}], tasks=tasks, run={},
+                                 versions={"warpgran": "x"}, author="t")
+
+    with pytest.raises(ValueError, match=r"'pair_forces': 8 columns, its record .* has 9 \(count, Fa_x"):
+        write("pair_forces", np.zeros((2, 8)))
+    with pytest.raises(ValueError, match=r"'profile': shape \(2, 4\), .* 4 axes \(R, ns, nu, 4\)"):
+        write("profile", np.zeros((2, 4)))
+    with pytest.raises(ValueError, match="'jump_hist_abs': reduction 'stack'"):
+        write("jump_hist_abs", np.zeros(3, dtype=np.int64))
+    assert not list(tmp_path.iterdir())  # nothing written, not even a temporary
+    with h5py.File(write("bed_energies", np.ones((2, 5)))) as f:
+        g = f["observables/point_0000/bed_energies"]
+        assert list(g.attrs["columns"]) == ["count", "e_k", "t_k", "e_k2", "t_k2"] and "t_k" in g

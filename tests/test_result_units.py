@@ -2,8 +2,8 @@
 the provenance of the run (git commit and dirty flag, CUDA versions, the command as typed).
 
 One tiny ensemble (a fixed pair at two gaps, L = 8, one transient and one measured cycle, two
-realisations on the CPU) is run once for the module; a synthetic file covers every result name
-of ``schema.REDUCTIONS``, so that a new observable without units fails here.
+realisations on the CPU) is run once for the module; a synthetic file covers every record of
+``schema.RESULTS`` (each result's units and columns are in its record).
 """
 
 import h5py
@@ -15,7 +15,7 @@ from warpgran.ensemble import io as wio
 from warpgran.ensemble import provenance
 from warpgran.measure import units
 from warpgran.config.sections import field_info, field_keys
-from warpgran.measure.schema import REDUCTIONS
+from warpgran.measure.schema import RESULTS
 from conftest import tiny_toml
 
 TINY = tiny_toml(cycles=1, realisations=2, batch=None)
@@ -45,15 +45,6 @@ def _datasets(f):
     return out
 
 
-def test_every_result_name_has_units_declared():
-    # a result without an entry would be written with no unit at all
-    assert set(REDUCTIONS) <= set(units.OBSERVABLE_UNITS)
-    for name, unit in units.OBSERVABLE_UNITS.items():
-        cols = wio.result_columns(name)
-        if isinstance(unit, tuple) and cols is not None:
-            assert len(unit) == len(cols), name
-
-
 def test_every_dataset_with_a_unit_carries_it(result):
     with h5py.File(result) as f:
         # the units of the swept parameter, a force statistic and a wall time, spelled out here
@@ -73,10 +64,9 @@ def test_every_dataset_with_a_unit_carries_it(result):
             if _unit(ds) or "column_units" in ds.attrs or leaf in DIMENSIONLESS:
                 continue
             if parts[0] == "observables" and leaf == "value":
-                result_name = parts[2] if parts[1] != "summary" else parts[2]
-                declared = units.OBSERVABLE_UNITS[result_name]
-                assert declared == "" or (isinstance(declared, tuple) and len(parts) == 5
-                                          and units.column_unit(result_name, parts[3]) == ""), name
+                record = RESULTS[parts[2]]
+                declared = record.column_unit(parts[3]) if len(parts) == 5 else record.unit
+                assert declared == "" and (len(parts) == 5 or set(record.column_units) <= {""}), name
                 continue
             if parts[:2] == ["parameters", "sweep"]:
                 assert field_info(leaf)["unit"] == "", name
@@ -84,14 +74,15 @@ def test_every_dataset_with_a_unit_carries_it(result):
             raise AssertionError(f"{name}: no unit and not known to be dimensionless")
 
 
+#: small axis lengths for a synthetic file (labels of schema.AXES)
+SIZES = {"R": 2, "blocks": 3, "S": 4, "nb": 6, "n_r+1": 4, "n_alpha": 3, "ns": 5, "nu": 2, "nbin": 6, "nbin/2": 3,
+         "n_lags": 4}
+
+
 def test_synthetic_file_covers_every_result_name(tmp_path):
     rng = np.random.default_rng(0)
-    res = {}
-    for name, red in REDUCTIONS.items():
-        unit = units.OBSERVABLE_UNITS[name]
-        width = len(unit) if isinstance(unit, tuple) else 3
-        arr = rng.integers(1, 5, size=(2, width)).astype(np.int64 if red == "sum" else np.float64)
-        res[name] = (arr, red)
+    res = {name: (rng.integers(1, 5, size=r.shape_of(SIZES)).astype(r.dtype), r.reduction)
+           for name, r in RESULTS.items()}
     points = [{"index": 0, "label": "inclusions.alpha=0.5", "values": {"inclusions.alpha": 0.5}, "config": "",
                "seed": 1, "realisations": np.arange(2), "task": np.zeros(2, dtype=np.int64)}]
     tasks = [{"point": 0, "first": 0, "stop": 2, "batch": 0, "rank": 0, "device": "cpu", "device_name": "CPU", "host": "h",
@@ -100,13 +91,16 @@ def test_synthetic_file_covers_every_result_name(tmp_path):
                             observables=[res], tasks=tasks, run={}, versions={"warpgran": "x"}, author="t")
     with h5py.File(out) as f:
         assert _unit(f["parameters/sweep/inclusions.alpha"]) == "rad"
-        for name in REDUCTIONS:
-            v = f[f"observables/point_0000/{name}/value"]
-            unit = units.OBSERVABLE_UNITS[name]
-            if isinstance(unit, str):
-                assert _unit(v) == unit, name
-            elif len(set(unit)) > 1:
+        for name, record in RESULTS.items():
+            g = f[f"observables/point_0000/{name}"]
+            v = g["value"]
+            unit = record.column_units or (record.unit,)
+            if len(set(unit)) == 1:
+                assert _unit(v) == unit[0] and "column_units" not in v.attrs, name
+            else:
                 assert [u.decode() for u in v.attrs["column_units"]] == list(unit), name
+            assert g.attrs["reduction"] == record.reduction
+            assert list(g.attrs.get("columns", [])) == list(record.column_names), name
         assert _unit(f["observables/point_0000/msd/value"]) == "" and \
             f["observables/point_0000/msd/value"].attrs["column_units"][0] == b"tau"
 

@@ -33,7 +33,7 @@ from warpgran.measure.analysis import long_range as lr  # noqa: E402
 from warpgran.tools import plot  # noqa: E402
 from warpgran.config.sections import SAMPLE_KEYS
 from warpgran.config.loading import load_config  # noqa: E402
-from warpgran.measure.schema import COLUMNS  # noqa: E402
+from warpgran.measure.schema import BED_COLUMNS  # noqa: E402
 from warpgran.ensemble.run import OneLineParser  # noqa: E402
 
 
@@ -109,7 +109,7 @@ def bed_t_k(records: list[dict]) -> dict:
         if c["inclusions"]["mode"] != "fixed" or "bed_energies" not in rec:
             continue
         rows.setdefault((float(c["grains"]["phi"]), float(c["drive"]["A0"])), []).append(rec["bed_energies"])
-    cols = {k: i for i, k in enumerate(COLUMNS["bed_energies"])}
+    cols = {k: i for i, k in enumerate(BED_COLUMNS)}
     out = {}
     for key, blocks in rows.items():
         b = np.concatenate(blocks)

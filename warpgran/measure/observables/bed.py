@@ -7,7 +7,7 @@ import functools
 
 import warp as wp
 
-from ..schema import BED_COLUMNS
+from ..schema import BED_ENERGIES, BED_ENERGY_SERIES, BOND_ORDER_SERIES
 from ...engine.simulation import Simulation
 from ...engine.space import minimum_image
 from .base import Accumulator, Schedule, bed_series, block_sum, due, field_every, sample_index, schedule
@@ -87,9 +87,10 @@ class BedEnergies(Accumulator):
     """Grain kinetic energies e_k = (1/N) sum m|v|^2/2 and t_k = (1/N) sum m|v - V_cm|^2/2.
 
     V_cm is the grains' centre-of-mass velocity; inclusions are excluded. Sampled at chunk ends
-    (every ``measure.field_every`` steps, see :func:`field_every`; all tray phases alike) after the transient; per realisation
-    sums of e_k, t_k and their squares, and a coarse time series (about 64 points per run,
-    transient included). Units: [m0 sigma_g^2 / tau^2].
+    (every ``measure.field_every`` steps, see :func:`field_every`; all tray phases alike) after the
+    transient; results (records in :mod:`warpgran.measure.schema`): per realisation sums of e_k,
+    t_k and their squares (``BED_ENERGIES``), and a coarse time series (about 64 points per run,
+    transient included; ``BED_ENERGY_SERIES``). Units: [m0 sigma_g^2 / tau^2].
     """
 
     def __init__(self, sim: Simulation):
@@ -102,15 +103,15 @@ class BedEnergies(Accumulator):
         p.n = sim.n
         self.p = p
         self.mass = wp.array(sim.mass, dtype=wp.float64, device=sim.device)
-        self.acc = wp.zeros((sim.R, len(BED_COLUMNS)), dtype=wp.float64, device=sim.device)
-        self.series = wp.zeros((sim.R, points, 3), dtype=wp.float64, device=sim.device)
+        self.acc = wp.zeros((sim.R, len(BED_ENERGIES.columns)), dtype=wp.float64, device=sim.device)
+        self.series = wp.zeros((sim.R, points, len(BED_ENERGY_SERIES.columns)), dtype=wp.float64, device=sim.device)
 
     def launch_chunk(self, sim: Simulation):
         wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=sim.options.reduce_lanes, device=sim.device,
                         inputs=[self.p, sim.clock, sim.v, self.mass], outputs=[self.acc, self.series])
 
     def _results(self):
-        return {"bed_energies": self.acc, "bed_energy_series": self.series}
+        return {BED_ENERGIES.name: self.acc, BED_ENERGY_SERIES.name: self.series}
 
 
 # ---------------------------------------------------------------- bond-orientational order
@@ -187,10 +188,11 @@ class BondOrder(Accumulator):
 
     psi_6(j) = (1/n_j) sum_k exp(6 i theta_jk) over the grains k within ``ORDER_REACH`` times
     the contact distance (sigma_j + sigma_k)/2 of grain j (theta_jk the bond's angle to e_x).
-    The series ``bond_order_series`` (R, S, 3) holds (step, |Psi_6|, <|psi_6|>) at the points of
-    the bed-energy series (about 64 a run): the global order |(1/N) sum_j psi_6(j)| (1 on a
-    perfect triangular lattice, ~N^-1/2 without orientational order; the starting lattice's
-    memory) and the local one <|psi_6(j)|> (grains without neighbours count 0). Dimensionless.
+    The series ``bond_order_series`` (R, S, 3; record ``schema.BOND_ORDER_SERIES``) holds (step,
+    |Psi_6|, <|psi_6|>) at the points of the bed-energy series (about 64 a run): the global order
+    |(1/N) sum_j psi_6(j)| (1 on a perfect triangular lattice, ~N^-1/2 without orientational
+    order; the starting lattice's memory) and the local one <|psi_6(j)|> (grains without
+    neighbours count 0). Dimensionless.
     Enabled by ``measure.order = "on"``; the slow observable docs/model.md asks for to choose
     ``run.transient_cycles`` (with t_k, ``validation/relaxation.py --column``).
     """
@@ -204,11 +206,11 @@ class BondOrder(Accumulator):
         p.reach = sim.scalar(ORDER_REACH)
         p.series, points = bed_series(cfg, field_every(cfg, sim.rebuild_every))
         self.p = p
-        self.series = wp.zeros((sim.R, points, 3), dtype=wp.float64, device=sim.device)
+        self.series = wp.zeros((sim.R, points, len(BOND_ORDER_SERIES.columns)), dtype=wp.float64, device=sim.device)
 
     def launch_chunk(self, sim: Simulation):
         wp.launch_tiled(self.kernel, dim=[sim.R], block_dim=sim.options.reduce_lanes, device=sim.device,
                         inputs=[self.p, sim.clock, sim.x, sim.radius], outputs=[self.series])
 
     def _results(self):
-        return {"bond_order_series": self.series}
+        return {BOND_ORDER_SERIES.name: self.series}

@@ -8,7 +8,7 @@ import functools
 import numpy as np
 import warp as wp
 
-from ..schema import JUMP_COLUMNS, MSD_COLUMNS, jump_geometry, msd_lags
+from ..schema import JUMP_HIST_ABS, JUMP_HIST_XY, JUMP_MOMENTS, MSD, jump_geometry, msd_lags
 from ...engine.simulation import Simulation
 from .base import Accumulator, Schedule, block_sum, cycle_schedule, due
 
@@ -57,7 +57,7 @@ def _jump_kernel(scalar, n_incl: int):
         restart = k == wp.int64(0) or lag == p.max_lag
         base = g * p.n
         # a block per realisation, each lane a strided share of the grains (see bed energies):
-        # s = the jump moments (JUMP_COLUMNS) and the MSD's grain-samples and sum |e|^2
+        # s = the jump moments (JUMP_MOMENTS' columns) and the MSD's grain-samples and sum |e|^2
         s = vec11d()
         for j in range(n_incl + lane, p.n, wp.block_dim()):
             i = base + j
@@ -122,11 +122,12 @@ class Jumps(Accumulator):
     drift included. MSD: time origins at cycles 0, T, 2T, ... with T = the longest lag
     (see :func:`msd_lags`), |u(origin + lag) - u(origin)|^2 summed over grains at each lag.
 
-    Results: ``jump_moments`` (R, 9) "stack", sums of :data:`JUMP_COLUMNS`; ``jump_hist_xy``
+    Results: ``jump_moments`` (R, 9) "stack", sums of the columns of
+    ``schema.JUMP_MOMENTS``; ``jump_hist_xy``
     (2, nbin) int64 "sum", counts of Delta_x (row 0) and Delta_y (row 1) in bins of
     ``measure.jump_bin`` on [-J, J]; ``jump_hist_abs`` (nbin/2,) int64 "sum", counts of |Delta|
-    on [0, J] (see :func:`jump_geometry`); ``msd`` (R, n_lags, 3) "stack", columns
-    :data:`MSD_COLUMNS` (lag [cycles], grain-samples, sum of |Delta r|^2 [sigma_g^2]).
+    on [0, J] (see :func:`jump_geometry`); ``msd`` (R, n_lags, 3) "stack", columns of
+    ``schema.MSD`` (lag [cycles], grain-samples, sum of |Delta r|^2 [sigma_g^2]).
     """
 
     def __init__(self, sim: Simulation):
@@ -148,11 +149,11 @@ class Jumps(Accumulator):
         self.prev = wp.zeros(sim.R * sim.n, dtype=wp.vec2d, device=dev)
         self.origin = wp.zeros(sim.R * sim.n, dtype=wp.vec2d, device=dev)
         self.meta = wp.zeros((sim.R, 2), dtype=wp.int64, device=dev)
-        self.mom = wp.zeros((sim.R, len(JUMP_COLUMNS)), dtype=wp.float64, device=dev)
+        self.mom = wp.zeros((sim.R, len(JUMP_MOMENTS.columns)), dtype=wp.float64, device=dev)
         self.hist_xy = wp.zeros((2, geo["nbin"]), dtype=wp.int64, device=dev)
         self.hist_abs = wp.zeros(geo["nbin"] // 2, dtype=wp.int64, device=dev)
-        m = np.zeros((sim.R, len(lags), len(MSD_COLUMNS)))
-        m[:, :, 0] = lags
+        m = np.zeros((sim.R, len(lags), len(MSD.columns)))
+        m[:, :, MSD.column_names.index("lag")] = lags
         self.msd = wp.array(m, dtype=wp.float64, device=dev)
 
     def launch_chunk(self, sim: Simulation):
@@ -162,8 +163,8 @@ class Jumps(Accumulator):
                         outputs=[self.mom, self.hist_xy, self.hist_abs, self.msd])
 
     def _results(self):
-        return {"jump_moments": self.mom, "jump_hist_xy": self.hist_xy, "jump_hist_abs": self.hist_abs,
-                "msd": self.msd}
+        return {JUMP_MOMENTS.name: self.mom, JUMP_HIST_XY.name: self.hist_xy, JUMP_HIST_ABS.name: self.hist_abs,
+                MSD.name: self.msd}
 
     def _extra_state(self):
         return {"jump_prev": self.prev, "jump_origin": self.origin, "jump_meta": self.meta}

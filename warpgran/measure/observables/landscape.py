@@ -7,7 +7,7 @@ import functools
 
 import warp as wp
 
-from ..schema import landscape_geometry
+from ..schema import PAIR_LANDSCAPE, PAIR_POLAR, landscape_geometry
 from ...engine.simulation import Simulation
 from ...engine.space import minimum_image
 from .base import Accumulator, Schedule, cycle_schedule, due, landscape_every, schedule
@@ -113,4 +113,4 @@ class PairLandscape(Accumulator):
                   outputs=[self.hist, self.polar])
 
     def _results(self):
-        return {"pair_landscape": self.hist, "pair_polar": self.polar}
+        return {PAIR_LANDSCAPE.name: self.hist, PAIR_POLAR.name: self.polar}

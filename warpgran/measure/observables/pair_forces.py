@@ -7,7 +7,7 @@ import functools
 
 import warp as wp
 
-from ..schema import PAIR_BLOCK_COLUMNS, PAIR_COLUMNS
+from ..schema import PAIR_FORCE_BLOCKS, PAIR_FORCES
 from ...engine.simulation import Simulation
 from ...engine.space import minimum_image
 from .base import Accumulator, Schedule, due, schedule
@@ -98,9 +98,10 @@ class PairForces(Accumulator):
 
     ``F_r = (F_b - F_a)/2 . rhat`` (negative = attraction), ``F_t = (F_b - F_a) . that``
     (negative = clockwise), ``rhat = (X_b - X_a)/|X_b - X_a|``. Per realisation: sums of every
-    column of :data:`PAIR_COLUMNS` and per-block sums (``measure.blocks`` equal time blocks) for
-    correlated error bars. Sampled every ``measure.force_every`` steps after the transient; the
-    step kernel keeps a chunk's forces in a ring that one launch per chunk reads, in step order.
+    column of ``schema.PAIR_FORCES`` and per-block sums (``schema.PAIR_FORCE_BLOCKS``;
+    ``measure.blocks`` equal time blocks) for correlated error bars. Sampled every
+    ``measure.force_every`` steps after the transient; the step kernel keeps a chunk's forces in
+    a ring that one launch per chunk reads, in step order.
     Units: force [m0 sigma_g / tau^2].
     """
 
@@ -117,8 +118,9 @@ class PairForces(Accumulator):
         p.n = sim.n
         p.L = sim.scalar(cfg.box.L)
         self.p = p
-        self.acc = wp.zeros((sim.R, len(PAIR_COLUMNS)), dtype=wp.float64, device=sim.device)
-        self.blk = wp.zeros((sim.R, cfg.measure.blocks, len(PAIR_BLOCK_COLUMNS)), dtype=wp.float64, device=sim.device)
+        self.acc = wp.zeros((sim.R, len(PAIR_FORCES.columns)), dtype=wp.float64, device=sim.device)
+        self.blk = wp.zeros((sim.R, cfg.measure.blocks, len(PAIR_FORCE_BLOCKS.columns)), dtype=wp.float64,
+                            device=sim.device)
 
     def launch_chunk(self, sim: Simulation):
         wp.launch(self.kernel, dim=sim.R, device=sim.device,
@@ -126,4 +128,4 @@ class PairForces(Accumulator):
                   outputs=[self.acc, self.blk])
 
     def _results(self):
-        return {"pair_forces": self.acc, "pair_force_blocks": self.blk}
+        return {PAIR_FORCES.name: self.acc, PAIR_FORCE_BLOCKS.name: self.blk}

@@ -8,7 +8,7 @@ import functools
 import numpy as np
 import warp as wp
 
-from ..schema import PROFILE_COLUMNS, profile_geometry
+from ..schema import PROFILE, PROFILE_SAMPLES, profile_geometry
 from ...engine.simulation import Simulation
 from ...engine.space import nearest_image
 from .base import Accumulator, Schedule, block_sum, due, field_every, schedule
@@ -134,7 +134,7 @@ class Profiles(Accumulator):
 
     Sampled every ``measure.field_every`` steps (:func:`field_every`; all tray phases) after the transient.
     Results, reduction "stack": ``profile`` (R, ns, nu, 4) float64 sums over samples of
-    :data:`PROFILE_COLUMNS` per cell: number of grains, grain area pi sigma^2/4 [sigma_g^2],
+    the columns of ``schema.PROFILE`` per cell: number of grains, grain area pi sigma^2/4 [sigma_g^2],
     m|v|^2/2 and m|v - V_cm|^2/2 [m0 sigma_g^2/tau^2] (V_cm the grains' centre-of-mass velocity
     at that sample); ``profile_samples`` (R,) the number of samples.
     """
@@ -153,7 +153,7 @@ class Profiles(Accumulator):
         self.p = p
         self.mass = wp.array(sim.mass, dtype=wp.float64, device=sim.device)
         self.area = wp.array(np.pi * sim.diameter**2 / 4.0, dtype=wp.float64, device=sim.device)
-        self.acc = wp.zeros((sim.R, geo["ns"], geo["nu"], len(PROFILE_COLUMNS)), dtype=wp.float64, device=sim.device)
+        self.acc = wp.zeros((sim.R, geo["ns"], geo["nu"], len(PROFILE.columns)), dtype=wp.float64, device=sim.device)
         self.samples = wp.zeros(sim.R, dtype=wp.float64, device=sim.device)
         self.cell_of = wp.zeros(sim.R * sim.n, dtype=wp.int32, device=sim.device)  # scratch: a grain's cell
 
@@ -163,4 +163,4 @@ class Profiles(Accumulator):
                         outputs=[self.acc, self.samples])
 
     def _results(self):
-        return {"profile": self.acc, "profile_samples": self.samples}
+        return {PROFILE.name: self.acc, PROFILE_SAMPLES.name: self.samples}
