@@ -74,6 +74,11 @@ def test_info_lists_units_ranges_and_meanings(capsys):
     assert "L = 12.0  # [sigma_g] a number with 0.0 < value <= 10000.0; box side" in out
     assert "Lambda_x = 50.0  # [m0^2 sigma_g^2 / tau^3]" in out
     assert "[trajectory]" in out and "realisations = [0]" in out
+    # and every result a run can write, from its record (schema.RESULTS)
+    from warpgran.measure.schema import RESULTS
+
+    assert all(f"# {name}: {r.reduction}, {r.dtype} {r.shape_text()}" in out for name, r in RESULTS.items())
+    assert "# bed_energies: stack, float64 (R, 5); count; e_k, t_k [m0 sigma_g+2 tau-2]" in out
     assert cli.main(["info", "--set", "box.L=-1"]) == 2
 
 

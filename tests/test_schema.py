@@ -1,7 +1,8 @@
 """The records of the results (``warpgran.measure.schema``): one per result, consistent with
-themselves and with what the accumulators return."""
+themselves, with what the accumulators return and with the table of ``docs/output.md``."""
 
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,8 @@ from warpgran.measure import schema
 from warpgran.measure.observables.base import bed_series_points, field_every
 from warpgran.measure.observables.measurement import Measurement
 from warpgran.measure.schema import RESULTS, Column, Result
+
+DOCS = Path(__file__).resolve().parent.parent / "docs" / "output.md"
 
 
 def test_the_registry_holds_every_record_once():
@@ -79,3 +82,15 @@ def test_the_accumulators_return_what_their_records_say():
             seen.add(name)
     assert seen == set(RESULTS)
 
+
+def _docs_block() -> str:
+    text = DOCS.read_text()
+    begin = text.index("<!-- results table: warpgran.measure.schema.results_table() -->\n")
+    end = text.index("<!-- end of the results table -->")
+    return text[text.index("\n", begin) + 1:end]
+
+
+def test_the_docs_table_is_the_registry():
+    # docs/output.md holds schema.results_table() verbatim: a record changed without the docs
+    # (or the other way round) fails here; paste the function's output between the markers
+    assert _docs_block() == schema.results_table()

@@ -84,7 +84,22 @@ def info_text(cfg) -> str:
             i = field_info(f"{sec}.{key}")
             unit = f"[{i['unit']}] " if i["unit"] else ""
             lines.append(f"{key} = {_toml_value(value)}  # {unit}{i['range']}; {i['doc']}")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + results_lines()) + "\n"
+
+
+def results_lines() -> list[str]:
+    """``warpgran info``'s list of results, as TOML comments: every record of
+    :data:`warpgran.measure.schema.RESULTS` with its reduction, shape per point and columns with
+    their units (which of them a run writes depends on ``inclusions.mode`` and
+    ``measure.profiles``, ``jumps``, ``order``; docs/output.md)."""
+    from ..measure.schema import RESULTS
+
+    lines = ["", "# results a run can write (which: inclusions.mode, measure.profiles/jumps/order; docs/output.md)",
+             "# name: reduction, type and shape per point (R realisations); columns [H5MD unit]"]
+    for r in RESULTS.values():
+        columns = r.columns_text()
+        lines.append(f"# {r.name}: {r.reduction}, {r.dtype} {r.shape_text()}" + (f"; {columns}" if columns else ""))
+    return lines
 
 
 def _info(argv, prog) -> int:
