@@ -15,20 +15,54 @@ from .base import Accumulator, Schedule, block_sum, cycle_schedule, due
 
 # ---------------------------------------------------------------- one-cycle jumps and MSD
 
+@wp.struct
+class JumpParams:
+    when: Schedule  # once per measured cycle, at the sample step
+    n: int
+    L: wp.float64
+    nbin: int
+    bin: wp.float64
+    J: wp.float64
+    max_lag: wp.int64
+
+
+#: a lane's partial sums: the nine jump moments, then the MSD's grain-samples and sum |e|^2
+vec11d = wp.types.vector(11, wp.float64)
+
+
+@wp.func
+def add_jump(s: vec11d, dx: wp.float64, dy: wp.float64):
+    # one grain's jump Delta = (dx, dy) into the moments, in the order of JUMP_MOMENTS' columns
+    s[0] += wp.float64(1.0)
+    s[1] += dx
+    s[2] += dx * dx
+    s[3] += dx * dx * dx
+    s[4] += dx * dx * dx * dx
+    s[5] += dy
+    s[6] += dy * dy
+    s[7] += dy * dy * dy
+    s[8] += dy * dy * dy * dy
+    return s
+
+
+@wp.func
+def bin_jump(p: JumpParams, dx: wp.float64, dy: wp.float64, hist_xy: wp.array2d(dtype=wp.int64),
+             hist_abs: wp.array(dtype=wp.int64)):
+    # integer histograms shared by the batch: atomics are order independent
+    bx = int(wp.floor((dx + p.J) / p.bin))
+    if bx >= 0 and bx < p.nbin:
+        wp.atomic_add(hist_xy, 0, bx, wp.int64(1))
+    by = int(wp.floor((dy + p.J) / p.bin))
+    if by >= 0 and by < p.nbin:
+        wp.atomic_add(hist_xy, 1, by, wp.int64(1))
+    ba = int(wp.floor(wp.sqrt(dx * dx + dy * dy) / p.bin))
+    if ba < p.nbin // 2:
+        wp.atomic_add(hist_abs, ba, wp.int64(1))
+
+
 @functools.lru_cache(maxsize=None)
 def _jump_kernel(scalar, n_incl: int):
     vec3 = wp.types.vector(3, scalar)
-    vec11d = wp.types.vector(11, wp.float64)
-
-    @wp.struct
-    class JumpParams:
-        when: Schedule  # once per measured cycle, at the sample step
-        n: int
-        L: wp.float64
-        nbin: int
-        bin: wp.float64
-        J: wp.float64
-        max_lag: wp.int64
 
     @wp.kernel(enable_backward=False, module="unique")
     def accumulate_jumps(
@@ -56,8 +90,7 @@ def _jump_kernel(scalar, n_incl: int):
             li = int(lag_index[int(lag)])
         restart = k == wp.int64(0) or lag == p.max_lag
         base = g * p.n
-        # a block per realisation, each lane a strided share of the grains (see bed energies):
-        # s = the jump moments (JUMP_MOMENTS' columns) and the MSD's grain-samples and sum |e|^2
+        # a block per realisation, each lane a strided share of the grains (see bed energies)
         s = vec11d()
         for j in range(n_incl + lane, p.n, wp.block_dim()):
             i = base + j
@@ -67,27 +100,8 @@ def _jump_kernel(scalar, n_incl: int):
             u = wp.vec2d(wp.float64(xi[0]) + p.L * wp.float64(im[0]), wp.float64(xi[1]) + p.L * wp.float64(im[1]))
             if k > wp.int64(0):
                 d = u - prev[i]
-                dx = d[0]
-                dy = d[1]
-                s[0] += wp.float64(1.0)
-                s[1] += dx
-                s[2] += dx * dx
-                s[3] += dx * dx * dx
-                s[4] += dx * dx * dx * dx
-                s[5] += dy
-                s[6] += dy * dy
-                s[7] += dy * dy * dy
-                s[8] += dy * dy * dy * dy
-                # integer histograms shared by the batch: atomics are order independent
-                bx = int(wp.floor((dx + p.J) / p.bin))
-                if bx >= 0 and bx < p.nbin:
-                    wp.atomic_add(hist_xy, 0, bx, wp.int64(1))
-                by = int(wp.floor((dy + p.J) / p.bin))
-                if by >= 0 and by < p.nbin:
-                    wp.atomic_add(hist_xy, 1, by, wp.int64(1))
-                ba = int(wp.floor(wp.sqrt(dx * dx + dy * dy) / p.bin))
-                if ba < p.nbin // 2:
-                    wp.atomic_add(hist_abs, ba, wp.int64(1))
+                s = add_jump(s, d[0], d[1])
+                bin_jump(p, d[0], d[1], hist_xy, hist_abs)
             if li >= 0:
                 e = u - origin[i]
                 s[9] += wp.float64(1.0)

@@ -16,21 +16,50 @@ from .base import Accumulator, Schedule, block_sum, due, field_every, schedule
 
 # ---------------------------------------------------------------- strip profiles
 
+@wp.struct
+class ProfileParams:
+    when: Schedule
+    n: int
+    L: wp.float64
+    ns: int
+    nu: int
+    cell: wp.float64
+    ux: wp.float64  # axis direction without a pair (single inclusion, bed)
+    uy: wp.float64
+
+
+@wp.func
+def strip_cell(p: ProfileParams, dx: wp.float64, dy: wp.float64, ex: wp.float64, ey: wp.float64):
+    # the cell a * nu + b of the grain at (dx, dy) from the strip's origin along the axis (ex, ey),
+    # -1 outside the strip
+    dx = nearest_image(dx, p.L)
+    dy = nearest_image(dy, p.L)
+    sa = dx * ex + dy * ey
+    u = -dx * ey + dy * ex  # along that = rhat rotated by +pi/2
+    half_s = wp.float64(0.5) * wp.float64(p.ns) * p.cell
+    half_u = wp.float64(0.5) * wp.float64(p.nu) * p.cell
+    a = int(wp.floor((sa + half_s) / p.cell))
+    b = int(wp.floor((u + half_u) / p.cell))
+    c = int(-1)
+    if a >= 0 and a < p.ns and b >= 0 and b < p.nu:
+        c = a * p.nu + b
+    return c
+
+
+@wp.func
+def add_to_cell(acc: wp.array4d(dtype=wp.float64), g: int, a: int, b: int, area: wp.float64, mj: wp.float64,
+                vx: wp.float64, vy: wp.float64, vcx: wp.float64, vcy: wp.float64):
+    # one grain into its cell's sums, in the order of PROFILE's columns
+    acc[g, a, b, 0] = acc[g, a, b, 0] + wp.float64(1.0)
+    acc[g, a, b, 1] = acc[g, a, b, 1] + area
+    acc[g, a, b, 2] = acc[g, a, b, 2] + wp.float64(0.5) * mj * (vx * vx + vy * vy)
+    acc[g, a, b, 3] = acc[g, a, b, 3] + wp.float64(0.5) * mj * ((vx - vcx) * (vx - vcx) + (vy - vcy) * (vy - vcy))
+
+
 @functools.lru_cache(maxsize=None)
 def _profile_kernel(scalar, n_incl: int):
     vec3 = wp.types.vector(3, scalar)
     vec2 = wp.types.vector(2, scalar)
-
-    @wp.struct
-    class ProfileParams:
-        when: Schedule
-        n: int
-        L: wp.float64
-        ns: int
-        nu: int
-        cell: wp.float64
-        ux: wp.float64  # axis direction without a pair (single inclusion, bed)
-        uy: wp.float64
 
     @wp.kernel(enable_backward=False, module="unique")
     def accumulate_profile(
@@ -74,26 +103,13 @@ def _profile_kernel(scalar, n_incl: int):
         # a block per realisation: each lane sums its strided share of the grains for V_cm
         # (block_sum) and finds their cells (-1: outside the strip)
         s = wp.vec3d()
-        half_s = wp.float64(0.5) * wp.float64(p.ns) * p.cell
-        half_u = wp.float64(0.5) * wp.float64(p.nu) * p.cell
         for j in range(n_incl + lane, p.n, lanes):
             i = base + j
             mj = mass[i]
             vj = v[i]
             s = s + wp.vec3d(mj, mj * wp.float64(vj[0]), mj * wp.float64(vj[1]))
             xi = x[i]
-            dx = wp.float64(xi[0]) - ox
-            dy = wp.float64(xi[1]) - oy
-            dx = nearest_image(dx, L)
-            dy = nearest_image(dy, L)
-            sa = dx * ex + dy * ey
-            u = -dx * ey + dy * ex  # along that = rhat rotated by +pi/2
-            a = int(wp.floor((sa + half_s) / p.cell))
-            b = int(wp.floor((u + half_u) / p.cell))
-            c = int(-1)
-            if a >= 0 and a < p.ns and b >= 0 and b < p.nu:
-                c = a * p.nu + b
-            cell_of[i] = c
+            cell_of[i] = strip_cell(p, wp.float64(xi[0]) - ox, wp.float64(xi[1]) - oy, ex, ey)
         # the tree is also the block's barrier: every cell_of of the realisation is written
         tot = block_sum(s)
         sm = wp.max(tot[0], wp.float64(1.0e-300))  # no grains: nothing is binned below
@@ -106,15 +122,8 @@ def _profile_kernel(scalar, n_incl: int):
             c = cell_of[i]
             if c >= 0 and (c & (lanes - 1)) == lane:
                 a = c / p.nu
-                b = c - a * p.nu
                 vj = v[i]
-                vx = wp.float64(vj[0])
-                vy = wp.float64(vj[1])
-                mj = mass[i]
-                acc[g, a, b, 0] = acc[g, a, b, 0] + wp.float64(1.0)
-                acc[g, a, b, 1] = acc[g, a, b, 1] + area[i]
-                acc[g, a, b, 2] = acc[g, a, b, 2] + wp.float64(0.5) * mj * (vx * vx + vy * vy)
-                acc[g, a, b, 3] = acc[g, a, b, 3] + wp.float64(0.5) * mj * ((vx - vcx) * (vx - vcx) + (vy - vcy) * (vy - vcy))
+                add_to_cell(acc, g, a, c - a * p.nu, area[i], mass[i], wp.float64(vj[0]), wp.float64(vj[1]), vcx, vcy)
         if lane == 0:
             samples[g] = samples[g] + wp.float64(1.0)
 
