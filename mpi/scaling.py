@@ -29,7 +29,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from warpgran.ensemble.run import OneLineParser  # noqa: E402
+from warpgran.ensemble.arguments import OneLineParser  # noqa: E402
 from warpgran.ensemble.io import read_observables  # noqa: E402
 
 

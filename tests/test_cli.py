@@ -1,6 +1,6 @@
-"""The one command (``warpgran run | plot | snapshot | bench | pareto | stability | info``), its
-shared conventions (defaults in every help, one list syntax), and the progress output (quiet,
-periodic lines off a terminal, log lines that do not run into the redrawn line, running t_k).
+"""The one command (``warpgran run | plot | snapshot | bench | pareto | stability | info``): its
+subcommands, a default in every help, a quiet run (the list syntax they share is
+tests/test_arguments.py, the progress output tests/test_progress.py).
 
 One tiny ensemble (a fixed pair at two gaps, L = 8, one transient and one measured cycle, two
 realisations on the CPU, frames of realisation 0) is run once for the module through
@@ -10,13 +10,10 @@ realisations on the CPU, frames of realisation 0) is run once for the module thr
 import contextlib
 import io
 import logging
-import math
 
 import pytest
 
 from warpgran.tools import cli
-from warpgran.ensemble import scheduler
-from warpgran.ensemble import scheduler as scheduler_mod
 from conftest import tiny_toml
 
 TINY = tiny_toml(cycles=1, realisations=2, batch=None, extra="[trajectory]\nevery = 1\n")
@@ -56,16 +53,6 @@ def test_every_option_shows_its_default(command, capsys):
     assert "(default:" in out
     if command == "bench":
         assert "(default: 1 16 128)" in " ".join(out.split())  # a list's default as it is typed
-
-
-def test_one_list_syntax():
-    ap = cli.parser("t", "t")
-    cli.add_list(ap, "--batches", int, (1,), "batches")
-    assert ap.parse_args(["--batches", "1", "16", "128"]).batches == [1, 16, 128]
-    assert ap.parse_args(["--batches", "1,16,128"]).batches == [1, 16, 128]  # the older form, still read
-    assert ap.parse_args([]).batches == [1]
-    with pytest.raises(SystemExit):
-        ap.parse_args(["--batches", "x"])
 
 
 def test_info_lists_units_ranges_and_meanings(capsys):
@@ -130,61 +117,3 @@ def test_snapshot_recomputes_the_realisation_the_run_had():
     assert np.array_equal(sim.positions()[0], m.sim.positions()[1])  # a realisation depends on its index only
     pic = snapshot.picture_of(sim, 0)
     assert pic.intruder.sum() == 2 and "tray phase 0.00" in pic.title()
-
-
-class _Tty(io.StringIO):
-    def isatty(self):
-        return True
-
-
-def test_log_lines_do_not_run_into_the_progress_line():
-    s = _Tty()
-    tasks = scheduler_mod.make_tasks([2], [1])
-    p = scheduler_mod.Progress(tasks, [10], [100], [2], stream=s)
-    handler = scheduler_mod.ProgressLogHandler(s)
-    handler.setFormatter(logging.Formatter("%(message)s"))
-    try:
-        p.update(0, 1, tk=(3.0, 1))
-        assert p.drawn and "t_k 3" in s.getvalue()
-        handler.emit(logging.LogRecord("warpgran", logging.INFO, "", 0, "task 0 done", None, None))
-        text = s.getvalue()
-        # the line is erased before the log line, which ends in a newline, and drawn again after it
-        assert "\r\x1b[Ktask 0 done\n" in text
-        after = text.rsplit("\n", 1)[1]
-        assert after.startswith("tasks 0/2") and after.endswith("t_k 3")
-    finally:
-        p.close()
-    assert scheduler._ACTIVE_PROGRESS is None
-
-
-def test_progress_off_a_terminal_every_few_seconds_with_running_tk():
-    assert scheduler_mod.PROGRESS_EVERY_S <= 10  # "a line every few seconds" under mpirun by default
-    s = io.StringIO()
-    p = scheduler_mod.Progress(scheduler_mod.make_tasks([4], [2]), [100], [1000], [3], stream=s, every=0.0)
-    p.update(0, 1)
-    assert s.getvalue().splitlines()[-1].endswith("t_k -")  # nothing measured yet
-    p.update(0, 2, tk=(4.0, 2))
-    p.update(1, 2, tk=(1.0, 2))
-    assert math.isclose(p.running_tk(), 1.25)  # mean over the four realisations
-    assert "t_k 1.25" in s.getvalue().splitlines()[-1]
-    quiet = io.StringIO()
-    q = scheduler_mod.Progress(scheduler_mod.make_tasks([4], [2]), [100], [1000], [3], stream=quiet, every=0.0, enabled=False)
-    q.update(0, 1)
-    q.close()
-    assert quiet.getvalue() == ""
-
-
-def test_running_tk_reads_the_bed_energy_sums():
-    import numpy as np
-
-    from warpgran.config.loading import load_config
-    from warpgran.measure.schema import BED_COLUMNS
-    from warpgran.measure.observables.measurement import Measurement
-
-    cfg = load_config(None, ["box.L=8.0", "grains.phi=0.5", "run.dt=5e-4", "run.transient_cycles=0",
-                             "run.cycles=1", "run.realisations=2", "run.device=cpu"])
-    m = Measurement(cfg, range(2)).advance()
-    total, n = scheduler_mod.running_tk(m)
-    table = m.results()["bed_energies"]
-    c = BED_COLUMNS.index
-    assert n == 2 and total == pytest.approx(np.sum(table[:, c("t_k")] / table[:, c("count")]), rel=1e-12)

@@ -5,7 +5,6 @@ identical results for any rank count and after a restart on the same device type
 no tolerance to justify. Runs use a tiny scene (L = 8, dt = 5e-4, 2-3 cycles) on the CPU.
 """
 
-import io
 import json
 import os
 import shutil
@@ -177,18 +176,6 @@ def test_combine_stacks_in_realisation_order_and_sums():
     assert np.array_equal(out["rows"][0][:, 0], np.arange(5.0)) and out["rows"][1] == "stack"
     assert out["hist"][0].dtype == np.int64 and list(out["hist"][0]) == [5, 5, 5]
     assert out["unlisted"][0].shape == (5, 2)
-
-
-def test_progress_lines_when_not_a_tty():
-    s = io.StringIO()
-    tasks = scheduler.make_tasks([4], [2])
-    p = scheduler.Progress(tasks, [100], [1000], [3], stream=s, every=0.0)
-    p.update(0, 1)
-    p.update(1, 3, finished=True)
-    p.close()
-    lines = s.getvalue().splitlines()
-    assert lines and all(ln.startswith("progress: ") for ln in lines)
-    assert "tasks 1/2" in lines[-1] and "particle-steps/s" in lines[-1] and "ETA" in lines[-1]
 
 
 def test_default_config_is_valid_and_shipped_twice():

@@ -29,7 +29,7 @@ from warpgran.measure import analysis as an  # noqa: E402
 from warpgran.tools import plot  # noqa: E402
 from warpgran.config.sections import SAMPLE_KEYS
 from warpgran.config.loading import load_config  # noqa: E402
-from warpgran.ensemble.run import OneLineParser  # noqa: E402
+from warpgran.ensemble.arguments import OneLineParser  # noqa: E402
 
 #: config keys that may differ between pooled points: they choose which realisations, not the physics
 MAY_DIFFER = SAMPLE_KEYS

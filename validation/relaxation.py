@@ -35,8 +35,7 @@ sys.path.insert(0, str(ROOT))
 from warpgran.measure import analysis  # noqa: E402
 from warpgran.config.sections import SAMPLE_KEYS, ConfigError
 from warpgran.config.loading import load_config  # noqa: E402
-from warpgran.tools.cli import ListAction  # noqa: E402
-from warpgran.ensemble.run import OneLineParser  # noqa: E402
+from warpgran.ensemble.arguments import ListAction, OneLineParser  # noqa: E402
 from warpgran.ensemble.output_files import atomic_path
 from warpgran.ensemble.io import read_observables, read_point_config  # noqa: E402
 

@@ -53,7 +53,7 @@ sys.path.insert(0, str(ROOT))
 
 from warpgran.measure import analysis  # noqa: E402
 from warpgran.config.loading import load_config  # noqa: E402
-from warpgran.ensemble.run import OneLineParser  # noqa: E402
+from warpgran.ensemble.arguments import OneLineParser  # noqa: E402
 from warpgran.ensemble.checkpoint import RunDirectory
 from warpgran.ensemble.io import read_observables, read_point_config  # noqa: E402
 

@@ -34,7 +34,7 @@ from warpgran.tools import plot  # noqa: E402
 from warpgran.config.sections import SAMPLE_KEYS
 from warpgran.config.loading import load_config  # noqa: E402
 from warpgran.measure.schema import COLUMNS  # noqa: E402
-from warpgran.ensemble.run import OneLineParser  # noqa: E402
+from warpgran.ensemble.arguments import OneLineParser  # noqa: E402
 
 
 #: the kind attribute of a verdict archive (:func:`write_archive`)

@@ -199,6 +199,17 @@ class RunDirectory:
         return [p for p in sorted(self.path.iterdir())
                 if not RUNDIR_NAME.fullmatch(p.name) or p.is_symlink() or not p.is_file()]
 
+    def check_place(self):
+        """Raise :class:`OutputPathError` (one line) unless ``<result>.run/`` is absent or a
+        directory (not a link) holding only warpgran's run-directory files (:meth:`check_names`):
+        it is removed when the run ends. Before any work, beside
+        :func:`~warpgran.ensemble.output_files.check_output_path`."""
+        if self.path.exists() or self.path.is_symlink():
+            if self.path.is_symlink() or not self.path.is_dir():
+                raise OutputPathError(f"--out {self.result_path}: {self.path} exists and is not a run directory; "
+                                      f"refusing to replace it")
+            self.check_names()
+
     def check_names(self):
         """Raise :class:`OutputPathError` naming the first foreign entry (:meth:`foreign`): the
         directory is removed when the run ends, and temporaries are deleted at a resume."""
@@ -237,4 +248,3 @@ class RunDirectory:
 
     def remove(self):
         shutil.rmtree(self.path, ignore_errors=True)
-

@@ -121,15 +121,13 @@ def check_output_path(path: str | os.PathLike, protect: Sequence[str | os.PathLi
     ``path`` must be a file name (not empty, not a directory), not one of ``protect`` (the input
     files), and, where it exists, a warpgran result (:func:`is_warpgran_result`), which the run
     will replace; anything else there (another file, a device, a FIFO, a socket, a dangling
-    link) is refused. The run's companions must be warpgran's too where they exist: the lock
-    ``<path>.lock`` (empty, or the ``pid ...`` line of :class:`OutputLock`) and the run directory
-    ``<path>.run/`` (a directory holding only run-directory files, :meth:`RunDirectory.foreign`).
-    The nearest existing ancestor must be a directory in which this process can create a file
-    (checked by creating and removing a probe, since ``os.access`` says yes to root on a
-    read-only file system). Creates nothing that stays.
+    link) is refused. The run's lock ``<path>.lock`` must be warpgran's too where it exists
+    (empty, or the ``pid ...`` line of :class:`OutputLock`); its run directory ``<path>.run/``
+    is checked by :meth:`warpgran.ensemble.checkpoint.RunDirectory.check_place`. The nearest
+    existing ancestor must be a directory in which this process can create a file (checked by
+    creating and removing a probe, since ``os.access`` says yes to root on a read-only file
+    system). Creates nothing that stays.
     """
-    from .checkpoint import RunDirectory  # here, not above: checkpoint imports this module
-
     path = Path(path)
     if str(path).strip() == "" or path.name in ("", ".", ".."):
         raise OutputPathError(f"--out {str(path)!r}: expected a file name")
@@ -157,12 +155,6 @@ def check_output_path(path: str | os.PathLike, protect: Sequence[str | os.PathLi
         if lock.is_symlink() or len(head) > OutputLock.MAX_BYTES or (head and not head.startswith(b"pid ")):
             raise OutputPathError(f"--out {path}: {lock} exists and is not a warpgran lock file; refusing to "
                                   f"overwrite it")
-    rundir = RunDirectory(path)
-    if rundir.path.exists() or rundir.path.is_symlink():
-        if rundir.path.is_symlink() or not rundir.path.is_dir():
-            raise OutputPathError(f"--out {path}: {rundir.path} exists and is not a run directory; refusing to "
-                                  f"replace it")
-        rundir.check_names()
     anc = path.parent
     while not anc.exists():
         if anc.is_symlink() or anc == anc.parent:

@@ -31,7 +31,8 @@ from . import trajectory
 from .checkpoint import CorruptFile, RunDirectory, load_arrays, save_arrays
 from ..config.sections import ConfigError
 from ..config.loading import load_config
-from .scheduler import Batch, Messenger, Task, format_duration, running_tk
+from .progress import format_duration, running_tk
+from .scheduler import Batch, Messenger, Task
 
 log = logging.getLogger("warpgran.ensemble")
 

@@ -95,6 +95,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from . import io as wio
+from .arguments import EXIT_FAILURE, EXIT_USAGE, HelpFormatter, OneLineParser
 from .checkpoint import CorruptFile, ManifestMismatch, RunDirectory
 from ..config.sections import ConfigError
 from .output_files import OutputBusy, OutputLock, OutputPathError, check_output_path, is_warpgran_result
@@ -102,8 +103,8 @@ from .protocol import (MAX_SECONDS, STOP_GRACE_S, StopSignals, Stopped, TestInte
     adopt_older_points, batch_name, check_task_files, device_name, interruptible, manifest_point_toml,
     resolved_point_text, run_batch, task_fingerprint, warm_up, work_left)
 from .provenance import command_line, versions
-from .scheduler import (PROGRESS_EVERY_S, Messenger, Progress,
-    ProgressLogHandler, agree, assign_tasks, batch_sizes, combine, conditions,
+from .progress import PROGRESS_EVERY_S, Progress, ProgressLogHandler
+from .scheduler import (Messenger, agree, assign_tasks, batch_sizes, combine, conditions,
     device_for_rank, get_comm, local_rank, make_batches, make_tasks, mpi_versions, task_costs)
 from .sweep import Ensemble, load_ensemble
 
@@ -111,8 +112,6 @@ log = logging.getLogger("warpgran.ensemble")
 
 #: the embedded default ensemble config
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "defaults" / "default.toml"
-#: exit codes: user mistakes, failures
-EXIT_USAGE, EXIT_FAILURE = 2, 1
 
 # ------------------------------------------------------------------ running
 
@@ -211,6 +210,7 @@ def _run(args: argparse.Namespace, comm, locks: list, hooks: dict) -> int:
             if args.out is not None and args.out.strip() == "":
                 raise OutputPathError(f"--out {args.out!r}: expected a file name, not an empty one")
             check_output_path(out, protect=[source] if not isinstance(source, Mapping) else [])
+            RunDirectory(out).check_place()
             replaces = is_warpgran_result(out)
             if replaces:
                 log.info("%s is a warpgran result: this run replaces it when it finishes", out)
@@ -411,16 +411,6 @@ SEED_POLICY = ("no sweep: run.seed; sweep point: SeedSequence(run.seed, spawn_ke
 
 # ------------------------------------------------------------------ command line
 
-class OneLineParser(argparse.ArgumentParser):
-    """argparse for warpgran's command-line tools: a mistake is one line on stderr,
-    ``<prog>: error: <message> (see --help)``, with no usage block, and exit code EXIT_USAGE (2)."""
-
-    def error(self, message):
-        sys.stderr.write(f"{self.prog}: error: {message.replace(chr(10), ' ')} (see --help)\n")
-        sys.stderr.flush()
-        raise SystemExit(EXIT_USAGE)
-
-
 class _Parser(OneLineParser):
     """The ensemble's parser: its errors start with ``warpgran.ensemble: error:`` like its others."""
 
@@ -444,8 +434,6 @@ def _seconds(name: str, allow_zero: bool):
 
 def parse_args(argv: Sequence[str] | None = None, prog: str = "python -m warpgran.ensemble") -> argparse.Namespace:
     """The ensemble's options (``warpgran run --help`` prints them with their defaults)."""
-    from ..tools.cli import HelpFormatter
-
     ap = _Parser(
         prog=prog, formatter_class=HelpFormatter,
         description="Run a sweep x realisations ensemble over MPI ranks (mpirun -n N python -m warpgran.ensemble, "

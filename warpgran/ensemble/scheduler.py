@@ -2,9 +2,10 @@
 
 The communicator (mpi4py's, or :class:`SerialComm` without MPI), the device of each rank, the
 task list (sweep point x consecutive realisations), batches of a condition's tasks, balancing
-over ranks by particle-steps, the exact combination of per-realisation results, and rank 0's
-progress display that every rank feeds. No simulation here; this is the only module that
-imports MPI (lazily, in :func:`get_comm`). Tested with a fake communicator (tests/test_ensemble.py).
+over ranks by particle-steps, the exact combination of per-realisation results, and the
+messages that carry every rank's progress to rank 0 (:class:`Messenger`; the display itself is
+:mod:`warpgran.ensemble.progress`). No simulation here; this is the only module that imports
+MPI (lazily, in :func:`get_comm`). Tested with a fake communicator (tests/test_scheduler.py).
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import sys
 import time
 from dataclasses import dataclass
 from typing import Mapping, Sequence
@@ -309,160 +309,6 @@ def combine(tasks: Sequence[Task], results: Mapping[int, Mapping[str, np.ndarray
     return out
 
 
-# ------------------------------------------------------------------ progress
-
-def format_duration(s: float) -> str:
-    if not math.isfinite(s):
-        return "?"
-    s = int(round(s))
-    h, r = divmod(s, 3600)
-    m, s = divmod(r, 60)
-    return f"{h}h{m:02d}m{s:02d}s" if h else (f"{m}m{s:02d}s" if m else f"{s}s")
-
-
-#: default of ``--progress-every``: seconds between progress lines when stderr is not a terminal
-#: (a log file, or mpirun, which passes rank 0's stderr on line by line)
-PROGRESS_EVERY_S = 5.0
-
-#: the Progress that owns a redrawn line on a terminal now (so that log lines clear it first)
-_ACTIVE_PROGRESS: "Progress | None" = None
-
-
-class Progress:
-    """Rank 0's view of all ranks' progress: tasks, cycles, particle-steps per second, ETA, and
-    the running mean of the bed's kinetic temperature ``t_k`` over the realisations measured so
-    far (:func:`running_tk`), the way LAMMPS' thermo output shows a running observable.
-
-    ``work`` of a task = realisations x particles x steps per cycle x cycles (particle-steps).
-    On a TTY one line is redrawn (at most twice a second) and log lines printed meanwhile clear
-    it first (:class:`ProgressLogHandler`); otherwise a line is printed every ``every`` seconds and at
-    the end. Output goes to ``stream`` (stderr). Disabled (``--quiet``): prints nothing.
-    """
-
-    def __init__(self, tasks: Sequence[Task], particles: Sequence[int], steps_per_cycle: Sequence[int],
-                 total_cycles: Sequence[int], stream=None, every: float = PROGRESS_EVERY_S, enabled: bool = True):
-        global _ACTIVE_PROGRESS
-        self.stream = stream or sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.every = 0.5 if self.tty else every
-        self.enabled = enabled
-        self.unit = {t.id: t.size * particles[t.point] * steps_per_cycle[t.point] for t in tasks}
-        self.cycles_total = {t.id: total_cycles[t.point] for t in tasks}
-        self.total = sum(self.unit[t] * self.cycles_total[t] for t in self.unit)
-        self.done_cycles = {t: 0 for t in self.unit}
-        self.finished: set[int] = set()
-        self.skipped = 0.0  # work found done at start (resume): not counted in the rate
-        self.t0 = time.monotonic()
-        self.last = -math.inf
-        self.tk: dict[int, tuple[float, int]] = {}  # task -> (sum of realisations' mean t_k, realisations)
-        self.drawn = False  # a redrawn line is on the terminal now
-        if enabled and self.tty:
-            _ACTIVE_PROGRESS = self
-
-    def update(self, task: int, cycles: int, finished: bool = False, resumed_from: int | None = None,
-               tk: tuple[float, int] | None = None):
-        """Task ``task`` has run ``cycles`` cycles; ``tk`` its :func:`running_tk`, when known."""
-        if resumed_from is not None:
-            self.skipped += self.unit[task] * resumed_from
-        self.done_cycles[task] = cycles
-        if tk is not None and tk[1] > 0:
-            self.tk[task] = tk
-        if finished:
-            self.finished.add(task)
-        self.show()
-
-    def work_done(self) -> float:
-        return sum(self.unit[t] * c for t, c in self.done_cycles.items())
-
-    def running_tk(self) -> float:
-        """Mean over the realisations reported so far of their running mean t_k [m0 sigma_g^2/tau^2]
-        (NaN before any measured cycle)."""
-        n = sum(c for _, c in self.tk.values())
-        return sum(s for s, _ in self.tk.values()) / n if n else float("nan")
-
-    def line(self) -> str:
-        el = time.monotonic() - self.t0
-        done = self.work_done()
-        rate = (done - self.skipped) / el if el > 0 else 0.0
-        eta = (self.total - done) / rate if rate > 0 else math.inf
-        cyc = sum(self.done_cycles.values())
-        ctot = sum(self.cycles_total.values())
-        tk = self.running_tk()
-        return (f"tasks {len(self.finished)}/{len(self.unit)}  cycles {cyc}/{ctot}  "
-                f"{100.0 * done / max(self.total, 1):5.1f}%  {rate:.3g} particle-steps/s  "
-                f"elapsed {format_duration(el)}  ETA {format_duration(eta)}  "
-                f"t_k {'-' if math.isnan(tk) else f'{tk:.4g}'}")
-
-    def show(self, force: bool = False):
-        if not self.enabled:
-            return
-        now = time.monotonic()
-        if not force and now - self.last < self.every:
-            return
-        self.last = now
-        if self.tty:
-            self.stream.write("\r\x1b[K" + self.line())
-            self.drawn = True
-        else:
-            self.stream.write("progress: " + self.line() + "\n")
-        self.stream.flush()
-
-    def clear(self):
-        """Erase the redrawn line (a log line is about to be printed)."""
-        if self.drawn:
-            self.stream.write("\r\x1b[K")
-            self.stream.flush()
-            self.drawn = False
-
-    def redraw(self):
-        """Draw the line again after a log line."""
-        if self.enabled and self.tty:
-            self.stream.write(self.line())
-            self.stream.flush()
-            self.drawn = True
-
-    def close(self):
-        global _ACTIVE_PROGRESS
-        if self.enabled:
-            self.show(force=True)
-            if self.tty:
-                self.stream.write("\n")
-                self.stream.flush()
-                self.drawn = False
-        if _ACTIVE_PROGRESS is self:
-            _ACTIVE_PROGRESS = None
-
-
-class ProgressLogHandler(logging.StreamHandler):
-    """Log lines on stderr that clear a redrawn progress line first and redraw it after, so that
-    the two never run into each other on a terminal."""
-
-    def emit(self, record):
-        p = _ACTIVE_PROGRESS
-        if p is not None and p.drawn and p.stream is self.stream:
-            p.clear()
-            super().emit(record)
-            p.redraw()
-        else:
-            super().emit(record)
-
-
-def running_tk(measurement) -> tuple[float, int]:
-    """(sum over the batch's realisations of their mean t_k so far, number of realisations with a
-    sample) from the measurement's bed-energy sums (``bed_energies``, read from the device; the
-    kernels are untouched). (0, 0) before the first measured sample."""
-    from ..measure.schema import BED_COLUMNS
-    from ..measure.observables.bed import BedEnergies
-
-    for a in measurement.accumulators:
-        if isinstance(a, BedEnergies):
-            table = a.results()["bed_energies"]
-            cnt = table[:, BED_COLUMNS.index("count")]
-            ok = cnt > 0
-            return float(np.sum(table[ok, BED_COLUMNS.index("t_k")] / cnt[ok])), int(ok.sum())
-    return 0.0, 0
-
-
 def batch_sizes(pts, groups: Sequence[Sequence[int]], particles: Sequence[int], device: str) -> list[int]:
     """Realisations per task of each point: ``run.batch``, or with 0 :func:`auto_batch` for the
     device; a group of P points sharing batches (:class:`Batch`) gets 1/P of the auto batch of
@@ -478,9 +324,10 @@ def batch_sizes(pts, groups: Sequence[Sequence[int]], particles: Sequence[int], 
 
 
 class Messenger:
-    """Non-root ranks send progress to rank 0 (throttled); rank 0 drains and applies them."""
+    """Non-root ranks send progress to rank 0 (throttled); rank 0 drains and applies them to its
+    ``progress`` (a :class:`warpgran.ensemble.progress.Progress`, or None on the other ranks)."""
 
-    def __init__(self, comm, progress: Progress | None, every: float = 1.0):
+    def __init__(self, comm, progress, every: float = 1.0):
         self.comm, self.progress, self.every = comm, progress, every
         self.requests = []
         self.last = -math.inf

@@ -79,7 +79,7 @@ def time_batch(overrides: list[str], device: str, steps: int, accumulators: bool
 
 def main(argv=None, prog: str = "python -m warpgran.bench") -> int:
     """Print (and with ``--json`` write) the throughput table; returns the exit code."""
-    from .cli import add_list, parser
+    from ..ensemble.arguments import add_list, parser
 
     ap = parser(prog, __doc__.split("\n\n")[0])
     ap.add_argument("--device", default="auto", help="warp device: auto (cuda:0 if there is one, else cpu), cpu, cuda:N")

@@ -15,57 +15,11 @@ dotted ``section.key=value`` overrides with TOML values (``--set 'trajectory.rea
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 from typing import Sequence
 
-#: exit code of a user mistake (the same as warpgran.ensemble's)
-EXIT_USAGE = 2
-
-
-class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Help with every option's default (argparse's ArgumentDefaultsHelpFormatter; a list's as
-    it is typed, ``1 16 128``) and the description's line breaks kept."""
-
-    def _get_help_string(self, action):
-        if isinstance(action, ListAction) and action.default:
-            return (action.help or "") + " (default: " + " ".join(str(x) for x in action.default) + ")"
-        return super()._get_help_string(action)
-
-
-class ListAction(argparse.Action):
-    """A list option: ``--batches 1 16 128`` (``nargs="+"``). Each value may also be an older
-    comma list (``1,16,128``), which is split; items are converted by ``item_type``."""
-
-    def __init__(self, option_strings, dest, item_type=str, **kw):
-        kw.setdefault("nargs", "+")
-        super().__init__(option_strings, dest, **kw)
-        self.item_type = item_type
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        out = []
-        for v in values:
-            for item in (x for x in str(v).split(",") if x != ""):
-                try:
-                    out.append(self.item_type(item))
-                except ValueError:
-                    parser.error(f"{option_string}: {item!r} is not a valid {self.item_type.__name__}")
-        if not out:
-            parser.error(f"{option_string}: expected at least one value")
-        setattr(namespace, self.dest, out)
-
-
-def add_list(ap: argparse.ArgumentParser, flag: str, item_type, default: Sequence, help: str, **kw):
-    """Add a :class:`ListAction` option (space-separated values) with its default."""
-    ap.add_argument(flag, action=ListAction, item_type=item_type, default=list(default), help=help, **kw)
-
-
-def parser(prog: str, description: str) -> argparse.ArgumentParser:
-    """The argument parser of a warpgran command: one-line errors, defaults in the help."""
-    from ..ensemble.run import OneLineParser
-
-    return OneLineParser(prog=prog, description=description, formatter_class=HelpFormatter)
+from ..ensemble.arguments import EXIT_USAGE, parser
 
 
 # ------------------------------------------------------------------ info

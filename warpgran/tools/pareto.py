@@ -109,7 +109,7 @@ def pareto_front(rows: list[dict], key: str) -> list[int]:
 
 def main(argv=None, prog: str = "python -m warpgran.pareto") -> int:
     """Print (and with ``--json``/``--plot`` write) the run-time-against-error table; returns the exit code."""
-    from .cli import add_list, parser
+    from ..ensemble.arguments import add_list, parser
 
     ap = parser(prog, __doc__.split("\n\n")[0])
     ap.add_argument("--device", default="auto", help="warp device: auto (cuda:0 if there is one, else cpu), cpu, cuda:N")

@@ -312,7 +312,7 @@ def figure(data: dict, path: str | os.PathLike) -> Path:
 
 def main(argv=None, prog: str = "python -m warpgran.stability") -> int:
     """Run the stability map, print its tables, write JSON and PNG; returns the exit code."""
-    from .cli import add_list, parser
+    from ..ensemble.arguments import add_list, parser
     from ..config.loading import Config
 
     ap = parser(prog, __doc__.split("\n\n")[0])

@@ -1,0 +1,70 @@
+"""The command-line conventions every warpgran command shares (``warpgran run | plot | ...``, the
+ensemble's ``python -m warpgran.ensemble``, the scripts of validation/ and mpi/).
+
+* ``--help`` shows every option's default (:class:`HelpFormatter`);
+* a list is space-separated values after its option, ``--batches 1 16 128``; the older comma
+  form ``1,16,128`` is still read (:class:`ListAction`, :func:`add_list`);
+* a mistake is one line on stderr, ``<prog>: error: <message> (see --help)``, and exit code
+  :data:`EXIT_USAGE` (:class:`OneLineParser`, :func:`parser`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Sequence
+
+#: exit codes of every command: a user mistake (bad input, found before any work), a failure
+EXIT_USAGE, EXIT_FAILURE = 2, 1
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse for warpgran's command-line tools: a mistake is one line on stderr,
+    ``<prog>: error: <message> (see --help)``, with no usage block, and exit code EXIT_USAGE (2)."""
+
+    def error(self, message):
+        sys.stderr.write(f"{self.prog}: error: {message.replace(chr(10), ' ')} (see --help)\n")
+        sys.stderr.flush()
+        raise SystemExit(EXIT_USAGE)
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Help with every option's default (argparse's ArgumentDefaultsHelpFormatter; a list's as
+    it is typed, ``1 16 128``) and the description's line breaks kept."""
+
+    def _get_help_string(self, action):
+        if isinstance(action, ListAction) and action.default:
+            return (action.help or "") + " (default: " + " ".join(str(x) for x in action.default) + ")"
+        return super()._get_help_string(action)
+
+
+class ListAction(argparse.Action):
+    """A list option: ``--batches 1 16 128`` (``nargs="+"``). Each value may also be an older
+    comma list (``1,16,128``), which is split; items are converted by ``item_type``."""
+
+    def __init__(self, option_strings, dest, item_type=str, **kw):
+        kw.setdefault("nargs", "+")
+        super().__init__(option_strings, dest, **kw)
+        self.item_type = item_type
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        out = []
+        for v in values:
+            for item in (x for x in str(v).split(",") if x != ""):
+                try:
+                    out.append(self.item_type(item))
+                except ValueError:
+                    parser.error(f"{option_string}: {item!r} is not a valid {self.item_type.__name__}")
+        if not out:
+            parser.error(f"{option_string}: expected at least one value")
+        setattr(namespace, self.dest, out)
+
+
+def add_list(ap: argparse.ArgumentParser, flag: str, item_type, default: Sequence, help: str, **kw):
+    """Add a :class:`ListAction` option (space-separated values) with its default."""
+    ap.add_argument(flag, action=ListAction, item_type=item_type, default=list(default), help=help, **kw)
+
+
+def parser(prog: str, description: str) -> argparse.ArgumentParser:
+    """The argument parser of a warpgran command: one-line errors, defaults in the help."""
+    return OneLineParser(prog=prog, description=description, formatter_class=HelpFormatter)
