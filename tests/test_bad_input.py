@@ -30,6 +30,7 @@ from pathlib import Path
 import pytest
 
 from warpgran.ensemble import run as ens
+from warpgran.ensemble.arguments import EXIT_USAGE
 from warpgran.ensemble import protocol
 from warpgran.ensemble import scheduler
 from warpgran.ensemble import checkpoint
@@ -348,7 +349,7 @@ def _tree(tmp: Path) -> dict[str, str]:
 
 
 def _check(case: Case, rc: int, stderr: str, before: dict, tmp: Path, out: Path):
-    assert rc == ens.EXIT_USAGE, f"exit code {rc}, stderr:\n{stderr}"
+    assert rc == EXIT_USAGE, f"exit code {rc}, stderr:\n{stderr}"
     assert "Traceback" not in stderr, stderr
     lines = [ln for ln in stderr.splitlines() if ln.strip()]
     err = [ln for ln in lines if ln.startswith("warpgran.ensemble: error: ")]

@@ -18,15 +18,18 @@ import numpy as np
 import pytest
 
 from warpgran.ensemble import run as ens
+from warpgran.ensemble import phases
 from warpgran.ensemble import protocol
 from warpgran.ensemble import scheduler
 from warpgran.tools import plot
 from warpgran.ensemble import io as wio
 from warpgran.ensemble import checkpoint
+from warpgran.ensemble.context import TestHooks
 from warpgran.measure.schema import REDUCTIONS
 from warpgran.measure.observables.measurement import Measurement
 from warpgran.ensemble.sweep import load_ensemble
 from conftest import tiny_toml
+from hooked_ensemble import command as hooked
 
 ROOT = Path(__file__).resolve().parents[1]
 MPIRUN = shutil.which("mpirun") or (str(Path(sys.executable).with_name("mpirun"))
@@ -55,9 +58,11 @@ def _env(**extra):
     return env
 
 
-def _run(args, n=None, timeout=240, **env):
-    """Run the ensemble in a subprocess: under ``mpirun -n n``, or serially without MPI (n=None)."""
-    cmd = [sys.executable, "-m", "warpgran.ensemble", *map(str, args), "--no-figure"]
+def _run(args, n=None, timeout=240, hooks=(), **env):
+    """Run the ensemble in a subprocess: under ``mpirun -n n``, or serially without MPI (n=None);
+    with test ``hooks`` (arguments of tests/hooked_ensemble.py) through that script."""
+    head = hooked(*hooks) if hooks else [sys.executable, "-m", "warpgran.ensemble"]
+    cmd = [*head, *map(str, args), "--no-figure"]
     if n is None:
         env.setdefault("WARPGRAN_NO_MPI", "1")
     else:
@@ -67,12 +72,10 @@ def _run(args, n=None, timeout=240, **env):
     return p, time.monotonic() - t0
 
 
-def _main(args, monkeypatch, **env):
-    """Run the ensemble in this process on one rank (no MPI)."""
+def _main(args, monkeypatch, hooks=None):
+    """Run the ensemble in this process on one rank (no MPI), with test ``hooks`` if given."""
     monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
-    for k, v in env.items():
-        monkeypatch.setenv(k, v)
-    return ens.main([*map(str, args), "--no-figure", "--quiet"])
+    return ens.main([*map(str, args), "--no-figure", "--quiet"], hooks=hooks)
 
 
 def _observables(path):
@@ -219,7 +222,7 @@ def test_resume_after_interruption_equals_uninterrupted(tiny, tmp_path, monkeypa
     ref, out = tmp_path / "ref.h5", tmp_path / "r.h5"
     assert _main([cfg_path, "--out", ref], monkeypatch) == 0
     # 3 cycles per task, a checkpoint after cycles 1 and 2: task 0 finishes, task 1 stops at cycle 1
-    rc = _main([cfg_path, "--out", out, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="3")
+    rc = _main([cfg_path, "--out", out, "--checkpoint-every", "0"], monkeypatch, hooks=TestHooks(interrupt_after=3))
     assert rc == 1 and not out.exists()
     run_dir = tmp_path / "r.h5.run"
     assert sorted(p.name for p in run_dir.iterdir()) == ["manifest.json", "task-000000.done.h5", "task-000001.ckpt.h5"]
@@ -235,7 +238,6 @@ def test_resume_after_interruption_equals_uninterrupted(tiny, tmp_path, monkeypa
     assert _main([cfg_path, "--out", out, "--resume", "--set", "neighbors.skin=0.8"], monkeypatch) == 2
     err = _error_lines(capsys.readouterr().err)
     assert len(err) == 1 and "neighbors.skin: 0.6 there, 0.8 here" in err[0]
-    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
     assert _main([cfg_path, "--out", out, "--resume"], monkeypatch) == 0
     _assert_same_observables(ref, out)
     with h5py.File(out) as f:
@@ -258,11 +260,10 @@ def test_resume_of_a_run_written_before_a_field_existed(tiny, tmp_path, monkeypa
         assert 'start = "gap"\n' in text
         return text.replace('start = "gap"\n', "")
 
-    monkeypatch.setattr(ens, "manifest_point_toml", older)
-    rc = _main([cfg_path, "--out", out, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="3")
+    monkeypatch.setattr(phases, "manifest_point_toml", older)
+    rc = _main([cfg_path, "--out", out, "--checkpoint-every", "0"], monkeypatch, hooks=TestHooks(interrupt_after=3))
     assert rc == 1 and (tmp_path / "r.h5.run" / "task-000001.ckpt.h5").exists()
-    monkeypatch.setattr(ens, "manifest_point_toml", current)
-    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
+    monkeypatch.setattr(phases, "manifest_point_toml", current)
     capsys.readouterr()
     # a real difference is still refused, and named (not the field the older run lacked)
     assert _main([cfg_path, "--out", out, "--resume", "--set", "drive.A0=1.0"], monkeypatch) == 2
@@ -329,7 +330,7 @@ def test_one_two_three_ranks_identical(tiny, tmp_path):
 def test_interrupted_mpi_run_resumes_on_other_rank_count(tiny, tmp_path, monkeypatch):
     cfg_path = tiny()
     ref, out = tmp_path / "ref.h5", tmp_path / "r.h5"
-    p, _ = _run([cfg_path, "--out", out, "--checkpoint-every", "0"], n=2, WARPGRAN_TEST_INTERRUPT_AFTER="1")
+    p, _ = _run([cfg_path, "--out", out, "--checkpoint-every", "0"], n=2, hooks=["--interrupt-after", "1"])
     assert p.returncode != 0 and not out.exists() and (tmp_path / "r.h5.run").exists()
     _wait_for_lock(out)
     assert _main([cfg_path, "--out", out, "--resume"], monkeypatch) == 0
@@ -360,10 +361,10 @@ def _wait_for_lock(out, timeout=20.0):
 def test_failure_on_rank_1_ends_the_job_quickly(tiny, tmp_path):
     cfg_path = tiny(cycles=400)  # minutes of work for rank 0 if nothing stopped it
     out = tmp_path / "r.h5"
-    p, wall = _run([cfg_path, "--out", out], n=2, timeout=120, WARPGRAN_TEST_FAIL_RANK="1")
+    p, wall = _run([cfg_path, "--out", out], n=2, timeout=120, hooks=["--fail-rank", "1"])
     assert p.returncode != 0
     assert wall < 30.0, f"job took {wall:.1f} s to end"  # startup of 2 ranks is ~3 s here
-    assert "WARPGRAN_TEST_FAIL_RANK=1" in p.stderr
+    assert "test hook fail_rank=1: rank 1 fails on purpose" in p.stderr
     assert not out.exists()
 
 
@@ -450,9 +451,8 @@ def test_a_shared_batch_resumes_from_its_checkpoint_bitwise(tmp_path, monkeypatc
     over = ["--set", "run.batch_by=condition"]
     assert _main([cfg, "--out", tmp_path / "ref.h5", *over], monkeypatch) == 0
     out = tmp_path / "int.h5"
-    rc = _main([cfg, "--out", out, *over, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="1")
+    rc = _main([cfg, "--out", out, *over, "--checkpoint-every", "0"], monkeypatch, hooks=TestHooks(interrupt_after=1))
     assert rc == 1 and not out.exists()
-    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
     ckpts = sorted(p.name for p in checkpoint.RunDirectory(out).path.glob("*.ckpt.h5"))
     assert ckpts == ["task-000000.ckpt.h5"]  # one checkpoint for the batch of tasks 0, 2, 4, 6
     assert _main([cfg, "--out", out, *over, "--resume"], monkeypatch) == 0

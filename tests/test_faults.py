@@ -24,10 +24,13 @@ from warpgran.ensemble import run as ens
 from warpgran.ensemble import scheduler
 from warpgran.ensemble import checkpoint
 from warpgran.ensemble import output_files
+from warpgran.ensemble.arguments import EXIT_FAILURE, EXIT_USAGE
+from warpgran.ensemble.context import TestHooks
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_ensemble import (MPIRUN, TINY, _assert_same_observables, _env, _error_lines, _main,  # noqa: E402
                            _wait_for_lock, needs_mpirun)
+from hooked_ensemble import command as hooked  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -129,9 +132,9 @@ def test_sigterm_checkpoints_the_running_task_exits_143_and_resumes_bitwise(refe
     # timed checkpoint exists, so the one left is the signal's
     cfg, ref = reference[2]
     out = tmp_path / "s.h5"
-    p = subprocess.run([sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out), "--no-figure",
+    p = subprocess.run([*hooked("--signal-after", "1"), str(cfg), "--out", str(out), "--no-figure",
                         "--quiet", "--checkpoint-every", "600"], cwd=ROOT, capture_output=True, text=True,
-                       env=_env(WARPGRAN_NO_MPI="1", WARPGRAN_TEST_SIGTERM_AFTER="1"), timeout=240)
+                       env=_env(WARPGRAN_NO_MPI="1"), timeout=240)
     assert p.returncode == 128 + signal.SIGTERM, p.stderr
     lines = _error_lines(p.stderr)
     assert len(lines) == 1 and "SIGTERM: task 0 checkpointed at cycle 1 of 3" in lines[0], p.stderr
@@ -150,9 +153,9 @@ def test_sigterm_to_both_ranks_checkpoints_both_and_resumes_bitwise(reference, t
     # cycle); the first stopped waits --stop-grace for the other, so both running tasks checkpoint
     cfg, ref = reference[2]
     out = tmp_path / "m.h5"
-    p = subprocess.run([MPIRUN, "-n", "2", sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out),
+    p = subprocess.run([MPIRUN, "-n", "2", *hooked("--signal-after", "1"), str(cfg), "--out", str(out),
                         "--no-figure", "--quiet", "--checkpoint-every", "600", "--stop-grace", "2"], cwd=ROOT,
-                       capture_output=True, text=True, env=_env(WARPGRAN_TEST_SIGTERM_AFTER="1"), timeout=240)
+                       capture_output=True, text=True, env=_env(), timeout=240)
     assert p.returncode == 128 + signal.SIGTERM and not out.exists(), p.stderr
     assert "Traceback" not in p.stderr
     share1 = scheduler.assign_tasks([2.0, 1.0, 2.0, 1.0], 1, 2)
@@ -239,15 +242,14 @@ def test_corrupt_checkpoint_is_refused_then_recomputed(reference, tmp_path, monk
     cfg, ref = reference[2]
     out = tmp_path / "r.h5"
     # 3 cycles per task, a checkpoint after cycles 1 and 2: task 0 finishes, task 1 stops at cycle 1
-    assert _main([cfg, "--out", out, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="3") == 1
-    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
+    assert _main([cfg, "--out", out, "--checkpoint-every", "0"], monkeypatch, hooks=TestHooks(interrupt_after=3)) == 1
     run_dir = tmp_path / "r.h5.run"
     ckpt = run_dir / "task-000001.ckpt.h5"
     state, _ = checkpoint.load_arrays(ckpt)
     _flip_byte_of(ckpt, np.ascontiguousarray(state["sim/v"]).tobytes()[:16])  # a velocity bit flipped on disk
     before = {q.name: q.read_bytes() for q in run_dir.iterdir()}
     capsys.readouterr()
-    assert _main([cfg, "--out", out, "--resume"], monkeypatch) == ens.EXIT_USAGE
+    assert _main([cfg, "--out", out, "--resume"], monkeypatch) == EXIT_USAGE
     err = _error_lines(capsys.readouterr().err)
     assert len(err) == 1 and "task-000001.ckpt.h5" in err[0] and "checksum" in err[0] and "delete" in err[0]
     assert not out.exists() and {q.name: q.read_bytes() for q in run_dir.iterdir()} == before  # refused, untouched
@@ -261,8 +263,7 @@ def test_corrupt_checkpoint_is_refused_then_recomputed(reference, tmp_path, monk
 def test_half_written_temporaries_of_a_killed_writer_are_ignored_and_removed(reference, tmp_path, monkeypatch):
     cfg, ref = reference[2]
     out = tmp_path / "r.h5"
-    assert _main([cfg, "--out", out, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="3") == 1
-    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
+    assert _main([cfg, "--out", out, "--checkpoint-every", "0"], monkeypatch, hooks=TestHooks(interrupt_after=3)) == 1
     run_dir = tmp_path / "r.h5.run"
     # what a SIGKILL during save_arrays leaves: a partial temporary beside the real files
     (run_dir / "task-000001.ckpt.h5.tmp4242.deadbeef").write_bytes(b"\x89HDF\r\n partial")
@@ -292,7 +293,7 @@ def test_full_disk_while_writing_the_result_keeps_the_previous_one(reference, tm
 
     monkeypatch.setattr(h5py.Group, "create_dataset", create_dataset)
     capsys.readouterr()
-    assert _main([cfg, "--out", out], monkeypatch) == ens.EXIT_FAILURE
+    assert _main([cfg, "--out", out], monkeypatch) == EXIT_FAILURE
     assert calls["n"] == 25
     err = _error_lines(capsys.readouterr().err)
     assert len(err) == 1 and "No space left on device" in err[0] and "--resume" in err[0]
@@ -378,7 +379,7 @@ def test_two_concurrent_runs_on_one_result_path(reference, tmp_path):
     assert first.poll() is None, "the second run was refused only after the first ended: not a concurrency test"
     _, err1 = first.communicate(timeout=240)
     assert first.returncode == 0, err1
-    assert second.returncode == ens.EXIT_USAGE and "Traceback" not in second.stderr
+    assert second.returncode == EXIT_USAGE and "Traceback" not in second.stderr
     lines = _error_lines(second.stderr)
     assert len(lines) == 1 and "another run is writing" in lines[0] and "--out" in lines[0]
     _assert_same_observables(ref, out)
@@ -396,7 +397,7 @@ def test_unstable_point_stops_with_the_engine_error_and_writes_no_numbers(tmp_pa
                    'realisations = 2\ndevice = "cpu"\n')
     out = tmp_path / "u.h5"
     capsys.readouterr()
-    assert _main([cfg, "--out", out, "--set", "neighbors.rebuild_every=2000"], monkeypatch) == ens.EXIT_FAILURE
+    assert _main([cfg, "--out", out, "--set", "neighbors.rebuild_every=2000"], monkeypatch) == EXIT_FAILURE
     stderr = capsys.readouterr().err
     err = _error_lines(stderr)
     assert "Traceback" not in stderr and len(err) == 1

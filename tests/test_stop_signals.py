@@ -19,6 +19,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_ensemble import TINY, _assert_same_observables, _env, _error_lines, _main  # noqa: E402
+from hooked_ensemble import command as hooked  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -108,10 +109,9 @@ def test_sigint_checkpoints_the_running_task_exits_130_and_resumes_bitwise(tmp_p
     cfg.write_text(TINY.format(cycles=2))
     ref, out = tmp_path / "ref.h5", tmp_path / "s.h5"
     assert _main([cfg, "--out", ref], monkeypatch) == 0
-    p = subprocess.run([sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out), "--no-figure",
-                        "--quiet", "--checkpoint-every", "600"], cwd=ROOT, capture_output=True, text=True,
-                       env=_env(WARPGRAN_NO_MPI="1", WARPGRAN_TEST_SIGTERM_AFTER="2", WARPGRAN_TEST_SIGNAL="SIGINT"),
-                       timeout=240)
+    p = subprocess.run([*hooked("--signal-after", "2", "--signal", "SIGINT"), str(cfg), "--out", str(out),
+                        "--no-figure", "--quiet", "--checkpoint-every", "600"], cwd=ROOT, capture_output=True,
+                       text=True, env=_env(WARPGRAN_NO_MPI="1"), timeout=240)
     assert p.returncode == 130, p.stderr
     lines = _error_lines(p.stderr)
     assert len(lines) == 1 and "SIGINT: task 0 checkpointed at cycle 2 of 3" in lines[0], p.stderr
@@ -127,9 +127,9 @@ def test_stop_in_a_tasks_last_cycle_finishes_it_and_starts_no_other(tmp_path):
     cfg = tmp_path / "tiny.toml"
     cfg.write_text(TINY.format(cycles=2).replace("batch = 2", "batch = 3"))  # one task per point
     out = tmp_path / "f.h5"
-    p = subprocess.run([sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out), "--no-figure",
+    p = subprocess.run([*hooked("--signal-after", "3"), str(cfg), "--out", str(out), "--no-figure",
                         "--quiet", "--checkpoint-every", "600"], cwd=ROOT, capture_output=True, text=True,
-                       env=_env(WARPGRAN_NO_MPI="1", WARPGRAN_TEST_SIGTERM_AFTER="3"), timeout=240)
+                       env=_env(WARPGRAN_NO_MPI="1"), timeout=240)
     assert p.returncode == 143, p.stderr
     lines = _error_lines(p.stderr)
     assert len(lines) == 1 and "SIGTERM: stopped before task 1" in lines[0], p.stderr

@@ -12,11 +12,11 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import os
 import platform
 import signal
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -31,13 +31,11 @@ from . import trajectory
 from .checkpoint import CorruptFile, RunDirectory, load_arrays, save_arrays
 from ..config.sections import ConfigError
 from ..config.loading import load_config
+from .context import RunContext, RunState
 from .progress import format_duration, running_tk
 from .scheduler import Batch, Messenger, Task
 
 log = logging.getLogger("warpgran.ensemble")
-
-class TestInterrupt(RuntimeError):
-    """Raised by the WARPGRAN_TEST_INTERRUPT_AFTER hook."""
 
 
 class Stopped(RuntimeError):
@@ -64,17 +62,18 @@ STOP_GRACE_S = 10.0
 
 
 class StopSignals:
-    """Install handlers for :data:`STOP_SIGNALS` that record the signal in ``hooks["stop"]``;
-    the old handlers come back on exit (the ensemble also runs inside other programs and tests).
-    Outside the main thread signals cannot be caught, and nothing is installed.
+    """Install handlers for :data:`STOP_SIGNALS` that record the first signal in ``state.stop``
+    (a :class:`~warpgran.ensemble.context.RunState`); the old handlers come back on exit (the
+    ensemble also runs inside other programs and tests). Outside the main thread signals cannot
+    be caught, and nothing is installed.
 
-    Inside an :func:`interruptible` phase (``hooks["interruptible"]`` set: device start-up,
-    module warm-up, building and relaxing a task's scenes, its first cycle) there is no state
-    worth a checkpoint, and the handler raises :class:`Stopped` at once instead of waiting for a
-    cycle end that may be far away; Python runs it between two Warp launches, within seconds."""
+    Inside an :func:`interruptible` phase (``state.interruptible`` set: device start-up, module
+    warm-up, building and relaxing a task's scenes, its first cycle) there is no state worth a
+    checkpoint, and the handler raises :class:`Stopped` at once instead of waiting for a cycle
+    end that may be far away; Python runs it between two Warp launches, within seconds."""
 
-    def __init__(self, hooks: dict):
-        self.hooks, self.old = hooks, {}
+    def __init__(self, state: RunState):
+        self.state, self.old = state, {}
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
@@ -85,11 +84,12 @@ class StopSignals:
         return self
 
     def _record(self, signum, frame):
-        self.hooks.setdefault("stop", signum)
-        what = self.hooks.get("interruptible")
+        if self.state.stop is None:
+            self.state.stop = signum
+        what = self.state.interruptible
         if what:
-            self.hooks["interruptible"] = None  # raise once; a second signal only records
-            raise Stopped(self.hooks["stop"], what)
+            self.state.interruptible = None  # raise once; a second signal only records
+            raise Stopped(self.state.stop, what)
 
     def __exit__(self, *exc):
         for sig, old in self.old.items():
@@ -99,16 +99,16 @@ class StopSignals:
 
 
 @contextlib.contextmanager
-def interruptible(hooks: dict, what: str):
+def interruptible(state: RunState, what: str):
     """A phase without state worth a checkpoint: a stop signal raises :class:`Stopped` (``what``
     says where) at once, also one that came before the phase began (see :class:`StopSignals`)."""
-    if "stop" in hooks:
-        raise Stopped(hooks["stop"], what)
-    hooks["interruptible"] = what
+    if state.stop is not None:
+        raise Stopped(state.stop, what)
+    state.interruptible = what
     try:
         yield
     finally:
-        hooks["interruptible"] = None
+        state.interruptible = None
 
 
 class Heartbeat:
@@ -246,86 +246,103 @@ def split_rows(batch: Batch, results: Mapping[str, np.ndarray]) -> list[dict[str
     return out
 
 
-def run_batch(batch: Batch, cfgs: Sequence, device: str, rundir: RunDirectory, fingerprints: Mapping[int, str],
-               resume: bool, checkpoint_every: float, messenger: Messenger,
-               hooks: dict) -> list[tuple[int, dict, dict]]:
-    """Run (or read back) one batch; returns (task id, results, meta) per task. Writes checkpoints
-    (one per batch, named after its first task) and a completion record per task.
+@dataclass(frozen=True)
+class TaskSetting:
+    """What every batch of this rank reads besides the run context: the sweep points' configs
+    (``cfgs[p]`` of point p), this rank's Warp ``device``, the run directory and each task's
+    fingerprint (:func:`task_fingerprint`, by task id)."""
 
-    ``cfgs[p]`` is the config of sweep point p.
-    """
+    cfgs: tuple
+    device: str
+    rundir: RunDirectory
+    fingerprints: Mapping[int, str]
+
+
+def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Messenger,
+              state: RunState) -> list[tuple[int, dict, dict]]:
+    """Run (or read back) one batch; returns (task id, results, meta) per task. Writes checkpoints
+    (one per batch, named after its first task) every ``--checkpoint-every`` seconds and at a
+    stop signal, and a completion record per task; ``--resume`` reads completed tasks back and
+    continues a checkpointed batch. Progress goes to ``messenger``, the signal and the counts of
+    the test hooks to ``state``."""
     tasks = batch.tasks
     ids = tuple(t.id for t in tasks)
-    cfg = cfgs[tasks[0].point]
-    total = cfg.run.transient_cycles + cfg.run.cycles
-    done_paths = [rundir.task_path(t.id, "done") for t in tasks]
-    if resume and all(p.exists() for p in done_paths):
-        out = []
-        for t, path in zip(tasks, done_paths):
-            arrays, attrs = load_task_file(path)
-            if attrs.get("fingerprint") != fingerprints[t.id]:
-                raise ConfigError(f"--resume: {path} belongs to another config or task layout")
-            meta = {k: attrs[k] for k in ("rank", "device", "device_name", "host", "wall_time")}
-            # task files before run.engine existed were all run on the HashGrid path
-            meta.update(resumed=True, batch=batch.id, engine=attrs.get("engine", "hashgrid"))
-            out.append((t.id, arrays, meta))
-            log.info("task %d: read back from %s", t.id, path.name)
-        messenger.send(("cycles", ids, total, True, total), force=True)
-        return out
-    fingerprint = batch_fingerprint(batch, fingerprints)
+    cfg = setting.cfgs[tasks[0].point]
+    done_paths = [setting.rundir.task_path(t.id, "done") for t in tasks]
+    if ctx.args.resume and all(p.exists() for p in done_paths):
+        return read_back(batch, setting, done_paths, messenger)
+    fingerprint = batch_fingerprint(batch, setting.fingerprints)
     t0 = time.monotonic()
     slots = None
     if len(tasks) > 1:
-        slots = [cfgs[t.point] for t in tasks for _ in range(t.size)]
+        slots = [setting.cfgs[t.point] for t in tasks for _ in range(t.size)]
     indices = [i for t in tasks for i in t.indices]
-    m = build_measurement(batch, cfg, indices, slots, device, hooks)  # builds the scenes and relaxes them
+    m = build_measurement(batch, cfg, indices, slots, ctx, setting.device, state)  # builds and relaxes the scenes
     # particle frames per [trajectory], if any; the sweep point of each slot
-    trajectory.attach(m, rundir.result_path, [t.point for t in tasks for _ in range(t.size)])
-    ckpt = rundir.task_path(tasks[0].id, "ckpt")
+    trajectory.attach(m, setting.rundir.result_path, [t.point for t in tasks for _ in range(t.size)])
+    ckpt = setting.rundir.task_path(tasks[0].id, "ckpt")
     wall_before = 0.0
     resumed = False
-    if resume and ckpt.exists():
-        state, attrs = load_task_file(ckpt)
+    if ctx.args.resume and ckpt.exists():
+        arrays, attrs = load_task_file(ckpt)
         if attrs.get("fingerprint") != fingerprint:
             raise ConfigError(f"--resume: {ckpt} belongs to another config or task layout")
-        m.load_state_dict(state)
+        m.load_state_dict(arrays)
         wall_before = float(attrs["wall_time"])
         resumed = True
         log.info("%s: resumed at cycle %d of %d", batch_name(batch, short=True), m.cycles_done, m.total_cycles)
         messenger.send(("cycles", ids, m.cycles_done, False, m.cycles_done), force=True)
     last_ckpt = time.monotonic()
     while not m.finished:
-        with first_cycle(hooks, batch, m, resumed):
+        with first_cycle(state, batch, m, resumed):
             m.advance(1)
         messenger.send(("cycles", ids, m.cycles_done, False, None, running_tk(m)))
         messenger.poll()
         now = time.monotonic()
-        hooks["cycles_run"] = hooks.get("cycles_run", 0) + 1
-        if hooks.get("self_signal") and hooks["cycles_run"] == hooks["self_signal"]:
-            os.kill(os.getpid(), hooks["self_signal_number"])  # delivered by the OS, to the handler below
-        stop = "stop" in hooks  # a stop signal checkpoints at once, whatever checkpoint_every
-        if not m.finished and (stop or now - last_ckpt >= checkpoint_every):
+        state.cycles_run += 1
+        ctx.hooks.after_cycle(state.cycles_run)
+        stop = state.stop is not None  # a stop signal checkpoints at once, whatever checkpoint_every
+        if not m.finished and (stop or now - last_ckpt >= ctx.args.checkpoint_every):
             save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
-                                                   "wall_time": wall_before + now - t0})
+                                               "wall_time": wall_before + now - t0})
             if stop:
-                raise Stopped(hooks["stop"], f"{batch_name(batch, short=True)} checkpointed at cycle {m.cycles_done} of "
-                                              f"{m.total_cycles}")
+                raise Stopped(state.stop, f"{batch_name(batch, short=True)} checkpointed at cycle {m.cycles_done} of "
+                                          f"{m.total_cycles}")
             last_ckpt = now
-            hooks["checkpoints"] += 1
-            if hooks["interrupt_after"] and hooks["checkpoints"] >= hooks["interrupt_after"]:
-                raise TestInterrupt(f"test hook WARPGRAN_TEST_INTERRUPT_AFTER={hooks['interrupt_after']}: "
-                                     f"interrupted after {hooks['checkpoints']} checkpoint(s)")
-    meta = {"rank": hooks["rank"], "device": device, "device_name": device_name(device), "host": platform.node(),
-            "engine": m.sim.path, "wall_time": wall_before + time.monotonic() - t0, "resumed": resumed}
+            state.checkpoints += 1
+            ctx.hooks.after_checkpoint(state.checkpoints)
+    meta = {"rank": ctx.rank, "device": setting.device, "device_name": device_name(setting.device),
+            "host": platform.node(), "engine": m.sim.path, "wall_time": wall_before + time.monotonic() - t0,
+            "resumed": resumed}
     out = []
     for t, path, results in zip(tasks, done_paths, split_rows(batch, m.results())):
         save_arrays(path, results, {**{k: v for k, v in meta.items() if k != "resumed"},
-                                        "fingerprint": fingerprints[t.id]})
+                                    "fingerprint": setting.fingerprints[t.id]})
         out.append((t.id, results, {**meta, "batch": batch.id}))
     if ckpt.exists():
         ckpt.unlink()
     messenger.send(("cycles", ids, m.total_cycles, True, None, running_tk(m)), force=True)
-    log.info("%s done in %.1f s on %s (%s path)", batch_name(batch), meta["wall_time"], device, m.sim.path)
+    log.info("%s done in %.1f s on %s (%s path)", batch_name(batch), meta["wall_time"], setting.device, m.sim.path)
+    return out
+
+
+def read_back(batch: Batch, setting: TaskSetting, done_paths: Sequence[Path],
+              messenger: Messenger) -> list[tuple[int, dict, dict]]:
+    """The results of a batch whose tasks are all done, read from their completion records
+    (``done_paths``, in task order) at a ``--resume``: as :func:`run_batch` returns them."""
+    out = []
+    for t, path in zip(batch.tasks, done_paths):
+        arrays, attrs = load_task_file(path)
+        if attrs.get("fingerprint") != setting.fingerprints[t.id]:
+            raise ConfigError(f"--resume: {path} belongs to another config or task layout")
+        meta = {k: attrs[k] for k in ("rank", "device", "device_name", "host", "wall_time")}
+        # task files before run.engine existed were all run on the HashGrid path
+        meta.update(resumed=True, batch=batch.id, engine=attrs.get("engine", "hashgrid"))
+        out.append((t.id, arrays, meta))
+        log.info("task %d: read back from %s", t.id, path.name)
+    cfg = setting.cfgs[batch.tasks[0].point]
+    total = cfg.run.transient_cycles + cfg.run.cycles
+    messenger.send(("cycles", tuple(t.id for t in batch.tasks), total, True, total), force=True)
     return out
 
 
@@ -339,28 +356,29 @@ def batch_name(batch: Batch, short: bool = False) -> str:
             f"{t.first}-{t.stop - 1} of each)")
 
 
-def build_measurement(batch: Batch, cfg, indices: Sequence[int], slots, device: str, hooks: dict):
+def build_measurement(batch: Batch, cfg, indices: Sequence[int], slots, ctx: RunContext, device: str,
+                      state: RunState):
     """``Measurement(cfg, indices, device, slot_configs=slots)`` (it builds and relaxes the
     scenes) as a phase that a stop signal ends at once (nothing to checkpoint yet) and that logs
-    a heartbeat."""
+    a heartbeat every ``--progress-every`` seconds (none with ``--quiet``)."""
     from ..measure.observables.measurement import Measurement
 
     name = batch_name(batch, short=True)
     what = f"{name} stopped while building and relaxing its scenes (nothing to checkpoint yet)"
     beat = Heartbeat(f"{name}: building and relaxing {batch.size} realisation(s) (melt up to "
-                      f"{cfg.scene.melt_time:g} tau, relaxation up to {cfg.scene.relax_time:g} tau)",
-                      hooks.get("progress_every", 30.0), enabled=hooks.get("heartbeat", False))
-    with interruptible(hooks, what), beat:
+                     f"{cfg.scene.melt_time:g} tau, relaxation up to {cfg.scene.relax_time:g} tau)",
+                     ctx.args.progress_every, enabled=not ctx.args.quiet)
+    with interruptible(state, what), beat:
         return Measurement(cfg, indices, device=device, slot_configs=slots)
 
 
-def first_cycle(hooks: dict, batch: Batch, m, resumed: bool):
+def first_cycle(state: RunState, batch: Batch, m, resumed: bool):
     """The first cycle of a batch that did not resume is a phase a stop signal ends at once: its
     state is the relaxed one, which a rerun rebuilds exactly."""
     if resumed or m.cycles_done:
         return contextlib.nullcontext()
-    return interruptible(hooks, f"{batch_name(batch, short=True)} stopped in its first cycle "
-                                 f"(nothing to checkpoint yet)")
+    return interruptible(state, f"{batch_name(batch, short=True)} stopped in its first cycle "
+                                f"(nothing to checkpoint yet)")
 
 
 def work_left(rundir: RunDirectory, batches: Sequence[Batch], cycles: Sequence[int]) -> list[float]:

@@ -166,7 +166,16 @@ def _snapshot(argv, prog) -> int:
 def _run(argv, prog) -> int:
     from ..ensemble import run as ensemble
 
-    return ensemble.main(argv, prog=prog)
+    return ensemble.main(argv, prog=prog, figure=result_figure)
+
+
+def result_figure(result: str | Path) -> Path | None:
+    """The F(d) figure that ``warpgran run`` (and ``python -m warpgran.ensemble``) draws beside
+    its result (:func:`warpgran.tools.plot.figure`). matplotlib, optional and slow to import, is
+    imported only here, when the figure is drawn."""
+    from .plot import figure
+
+    return figure(result)
 
 
 def _bench(argv, prog) -> int:

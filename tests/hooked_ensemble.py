@@ -1,0 +1,47 @@
+"""``python -m warpgran.ensemble`` with test hooks, for tests that need a real process (a signal,
+an exit code, mpirun): ``python tests/hooked_ensemble.py [HOOKS] -- [ENSEMBLE ARGUMENTS]``.
+
+HOOKS build the run's :class:`warpgran.ensemble.context.TestHooks`: ``--fail-rank R``,
+``--interrupt-after K`` (checkpoints), ``--signal-after K`` (cycles) and ``--signal NAME``
+(SIGTERM by default). Everything after ``--`` goes to :func:`warpgran.ensemble.run.main` as
+``python -m warpgran.ensemble`` would pass it, figure included. The production code reads no
+test switch of its own. :func:`command` is the argv prefix for ``subprocess``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve()
+
+
+def command(*hooks: str) -> list[str]:
+    """The argv of this script with ``hooks`` (e.g. ``"--fail-rank", "1"``), up to and with ``--``."""
+    return [sys.executable, str(HERE), *hooks, "--"]
+
+
+def parse(argv: list[str]):
+    """(the TestHooks of the arguments before ``--``, the ensemble's arguments after it)."""
+    from warpgran.ensemble.context import TestHooks
+
+    cut = argv.index("--") if "--" in argv else len(argv)
+    ap = argparse.ArgumentParser(prog=HERE.name)
+    ap.add_argument("--fail-rank", type=int, default=None)
+    ap.add_argument("--interrupt-after", type=int, default=0)
+    ap.add_argument("--signal-after", type=int, default=0)
+    ap.add_argument("--signal", default="SIGTERM", choices=["SIGTERM", "SIGINT", "SIGUSR1"])
+    a = ap.parse_args(argv[:cut])
+    hooks = TestHooks(fail_rank=a.fail_rank, interrupt_after=a.interrupt_after, signal_after=a.signal_after,
+                      signal=getattr(signal, a.signal))
+    return hooks, argv[cut + 1:]
+
+
+if __name__ == "__main__":
+    from warpgran.ensemble.run import main
+    from warpgran.tools.cli import result_figure
+
+    hooks, rest = parse(sys.argv[1:])
+    sys.exit(main(rest, hooks=hooks, figure=result_figure))
