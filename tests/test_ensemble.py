@@ -1,4 +1,5 @@
-"""The ensemble: scheduling, exact reductions across rank counts, restart, failure handling.
+"""The ensemble's run: exact reductions across rank counts, restart, failure handling (the
+scheduling alone is tests/test_scheduler.py, the batch protocol tests/test_protocol.py).
 
 Every comparison of observables here is bitwise (``np.array_equal``): the ensemble promises
 identical results for any rank count and after a restart on the same device type, so there is
@@ -96,90 +97,7 @@ def _error_lines(stderr):
     return [ln for ln in stderr.splitlines() if ln.startswith("warpgran.ensemble")]
 
 
-# ------------------------------------------------------------------ scheduling (no simulation)
-
-@pytest.mark.parametrize("size", range(1, 9))
-def test_assignment_covers_every_task_once(size):
-    rng = np.random.default_rng(size)
-    for n_tasks in (0, 1, 5, 8, 17, 64):
-        for costs in ([1.0] * n_tasks, rng.integers(1, 5, n_tasks).astype(float).tolist()):
-            got = [t for r in range(size) for t in scheduler.assign_tasks(costs, r, size)]
-            assert sorted(got) == list(range(n_tasks))
-        # equal costs are round robin
-        assert scheduler.assign_tasks([1.0] * n_tasks, size - 1, size) == list(range(size - 1, n_tasks, size))
-
-
-def test_assignment_balances_unequal_batches_within_grahams_bound():
-    # a point of 4 realisations in batches of 3 makes tasks of 3 and 1: round robin put every 3 on
-    # rank 0 of 2 (3/4 of the work, measured as a 1.42 speed-up on 2 CPU ranks); balanced, each
-    # rank gets half
-    tasks = scheduler.make_tasks([4] * 32, [3] * 32)
-    costs = scheduler.task_costs(tasks, [100] * 32, [1000] * 32)
-    loads = [sum(costs[t] for t in scheduler.assign_tasks(costs, r, 2)) for r in range(2)]
-    assert loads[0] == loads[1] == sum(costs) / 2
-    # against the optimum by brute force on small random instances: LPT's largest load is at most
-    # (4/3 - 1/(3 m)) of the optimal one (Graham 1969), an exact bound: the 1e-12 only absorbs the
-    # rounding of the float product (the loads are sums of small integers, exact)
-    import itertools
-
-    rng = np.random.default_rng(3)
-    for _ in range(30):
-        m, n = int(rng.integers(2, 4)), int(rng.integers(2, 8))
-        c = rng.integers(1, 20, n).astype(float).tolist()
-        lpt = max(sum(c[t] for t in scheduler.assign_tasks(c, r, m)) for r in range(m))
-        best = min(max(sum(c[i] for i in range(n) if a[i] == r) for r in range(m))
-                   for a in itertools.product(range(m), repeat=n))
-        assert lpt <= (4 / 3 - 1 / (3 * m)) * best + 1e-12
-
-
-def test_tasks_are_batches_in_realisation_order():
-    tasks = scheduler.make_tasks([5, 2], [2, 4])
-    assert [(t.id, t.point, t.first, t.stop) for t in tasks] == [(0, 0, 0, 2), (1, 0, 2, 4), (2, 0, 4, 5), (3, 1, 0, 2)]
-
-
-class FakeComm:
-    """Ranks spread over named hosts; Split_type groups ranks of one host, as COMM_TYPE_SHARED does."""
-
-    def __init__(self, rank, hosts):
-        self.rank_, self.hosts = rank, hosts
-
-    def Get_rank(self):
-        return self.rank_
-
-    def Split_type(self, split_type, key=0):
-        same = [r for r, h in enumerate(self.hosts) if h == self.hosts[self.rank_]]
-        return FakeComm(same.index(self.rank_), [0] * len(same))
-
-
-def test_device_per_rank_with_fake_communicator():
-    hosts = ["a", "a", "a", "b", "b", "b", "b", "b"]
-    local = [scheduler.local_rank(FakeComm(r, hosts), split_type="shared") for r in range(8)]
-    assert local == [0, 1, 2, 0, 1, 2, 3, 4]
-    assert [scheduler.device_for_rank("auto", lr, 2) for lr in local] == [f"cuda:{i}" for i in (0, 1, 0, 0, 1, 0, 1, 0)]
-    assert scheduler.device_for_rank("auto", 3, 0) == "cpu"
-    assert scheduler.device_for_rank("cpu", 3, 4) == "cpu"
-    assert scheduler.device_for_rank("cuda:1", 0, 4) == "cuda:1"
-    assert scheduler.local_rank(scheduler.SerialComm()) == 0
-
-
-def test_auto_batch_rule():
-    assert scheduler.auto_batch("cpu", 248, 100) == 9          # ceil(2000 / 248)
-    assert scheduler.auto_batch("cpu", 5000, 100) == 1
-    assert scheduler.auto_batch("cuda:0", 975, 10_000) == 1026  # ceil(1e6 / 975)
-    assert scheduler.auto_batch("cuda:0", 10, 10_000) == scheduler.CUDA_MAX_BATCH
-    assert scheduler.auto_batch("cuda:0", 975, 16) == 16
-
-
-def test_combine_stacks_in_realisation_order_and_sums():
-    tasks = scheduler.make_tasks([5], [2])
-    results = {t.id: {"rows": np.arange(t.first, t.stop)[:, None] * 1.0,
-                      "hist": np.full(3, t.size, dtype=np.int64),
-                      "unlisted": np.zeros((t.size, 2))} for t in tasks}
-    out = scheduler.combine(tasks, results, {"rows": "stack", "hist": "sum"})
-    assert np.array_equal(out["rows"][0][:, 0], np.arange(5.0)) and out["rows"][1] == "stack"
-    assert out["hist"][0].dtype == np.int64 and list(out["hist"][0]) == [5, 5, 5]
-    assert out["unlisted"][0].shape == (5, 2)
-
+# ------------------------------------------------------------------ the default config
 
 def test_default_config_is_valid_and_shipped_twice():
     e = load_ensemble(ens.DEFAULT_CONFIG)
@@ -398,24 +316,6 @@ def test_scaling_script_finds_rank_counts_equal_and_a_changed_seed_different(tin
     assert [r["ranks"] for r in rows] == [1, 2] and all(r["equal"] and r["wall_s"] > 0 for r in rows)
     assert _main([cfg_path, "--out", tmp_path / "seed.h5", "--set", "run.seed=99"], monkeypatch) == 0
     assert not mod.same_observables(out / "ranks_1.h5", tmp_path / "seed.h5")
-
-
-def test_work_left_at_a_resume_from_done_records_and_checkpoints(tiny, tmp_path):
-    # the resume balances the ranks on the work left: a done task 0, a task checkpointed at cycle
-    # 1 of 3 (transient 1 + 2 cycles), an unreadable checkpoint (counted whole), an unstarted task
-    e = load_ensemble(tiny())
-    tasks = scheduler.make_tasks([p.cfg.run.realisations for p in e.points], [2] * len(e.points))
-    rd = checkpoint.RunDirectory(tmp_path / "w.h5")
-    rd.create({"points": [], "tasks": []})
-    rd.task_path(0, "done").write_bytes(b"")
-    with h5py.File(rd.task_path(1, "ckpt"), "w") as f:
-        f.attrs["cycles_done"] = 1
-    rd.task_path(2, "ckpt").write_bytes(b"not hdf5")
-    cycles = [p.cfg.run.transient_cycles + p.cfg.run.cycles for p in e.points]
-    assert cycles == [3, 3]
-    batches = scheduler.make_batches(tasks, scheduler.conditions([p.cfg for p in e.points]))
-    assert [b.tasks for b in batches] == [(t,) for t in tasks]  # run.batch_by = "point": a task each
-    assert protocol.work_left(rd, batches, cycles) == [0.0, 1.0 - 1 / 3, 1.0, 1.0]  # the same float expression
 
 
 # ------------------------------------------------------------------ batches of a condition

@@ -30,6 +30,7 @@ from warpgran.ensemble.context import TestHooks
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_ensemble import (MPIRUN, TINY, _assert_same_observables, _env, _error_lines, _main,  # noqa: E402
                            _wait_for_lock, needs_mpirun)
+from test_checkpoint import flip_byte_of  # noqa: E402
 from hooked_ensemble import command as hooked  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -196,48 +197,6 @@ def test_sigterm_to_mpirun_with_an_idle_rank_checkpoints_the_working_one(tmp_pat
 
 # ------------------------------------------------------------------ damaged checkpoints
 
-def _flip_byte_of(path: Path, needle: bytes):
-    data = bytearray(path.read_bytes())
-    i = data.find(needle)
-    assert i >= 0
-    data[i] ^= 0x01
-    path.write_bytes(bytes(data))
-
-
-def test_checksum_detects_truncation_bit_flips_and_edits(tmp_path):
-    x = np.arange(64, dtype=np.float64) * 0.5 + 1.0
-    good = tmp_path / "c.h5"
-    checkpoint.save_arrays(good, {"sim/x": x, "acc/n": np.arange(5)}, {"fingerprint": "abc", "cycles_done": 3})
-    arrays, attrs = checkpoint.load_arrays(good)
-    assert np.array_equal(arrays["sim/x"], x) and attrs == {"fingerprint": "abc", "cycles_done": 3}
-    raw = good.read_bytes()
-
-    cases = {}
-    trunc = tmp_path / "truncated.h5"
-    trunc.write_bytes(raw[: len(raw) * 2 // 3])
-    cases[trunc] = "damaged"
-    empty = tmp_path / "empty.h5"
-    empty.write_bytes(b"")
-    cases[empty] = "damaged"
-    flip = tmp_path / "flipped.h5"
-    flip.write_bytes(raw)
-    _flip_byte_of(flip, x[17:18].tobytes())  # one bit of one stored float: h5py reads it without complaint
-    cases[flip] = "checksum"
-    edited = tmp_path / "edited.h5"
-    edited.write_bytes(raw)
-    with h5py.File(edited, "r+") as f:
-        f.attrs["cycles_done"] = 4  # a wrong cycle count would resume at the wrong place
-    cases[edited] = "checksum"
-    old = tmp_path / "old.h5"
-    with h5py.File(old, "w") as f:
-        f.create_group("arrays").create_dataset("x", data=x)
-    cases[old] = "no checksum"
-    for path, needle in cases.items():
-        with pytest.raises(checkpoint.CorruptFile, match=needle) as e:
-            checkpoint.load_arrays(path)
-        assert str(path) in str(e.value) and "\n" not in str(e.value)
-
-
 def test_corrupt_checkpoint_is_refused_then_recomputed(reference, tmp_path, monkeypatch, capsys):
     cfg, ref = reference[2]
     out = tmp_path / "r.h5"
@@ -246,7 +205,7 @@ def test_corrupt_checkpoint_is_refused_then_recomputed(reference, tmp_path, monk
     run_dir = tmp_path / "r.h5.run"
     ckpt = run_dir / "task-000001.ckpt.h5"
     state, _ = checkpoint.load_arrays(ckpt)
-    _flip_byte_of(ckpt, np.ascontiguousarray(state["sim/v"]).tobytes()[:16])  # a velocity bit flipped on disk
+    flip_byte_of(ckpt, np.ascontiguousarray(state["sim/v"]).tobytes()[:16])  # a velocity bit flipped on disk
     before = {q.name: q.read_bytes() for q in run_dir.iterdir()}
     capsys.readouterr()
     assert _main([cfg, "--out", out, "--resume"], monkeypatch) == EXIT_USAGE

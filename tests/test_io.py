@@ -1,13 +1,11 @@
-"""HDF5 schema, atomic writes, run directories, derived statistics (no simulation)."""
-
-import json
+"""HDF5 schema, atomic writes, derived statistics (no simulation; checkpoints and run
+directories are tests/test_checkpoint.py)."""
 
 import h5py
 import numpy as np
 import pytest
 
 from warpgran.ensemble import io as wio
-from warpgran.ensemble import checkpoint
 from warpgran.ensemble import output_files
 
 
@@ -24,39 +22,6 @@ def test_atomic_path_replaces_only_on_success(tmp_path):
         assert tmp.parent == target.parent and tmp.name.startswith("r.h5.tmp")
         tmp.write_text("new")
     assert target.read_text() == "new"
-
-
-def test_save_load_arrays_round_trip_bitwise(tmp_path):
-    rng = np.random.default_rng(1)
-    arrays = {"sim/x": rng.random((6, 3)).astype(np.float32), "sim/clock": np.array([12345678901], dtype=np.int64),
-              "acc/hist": rng.integers(0, 9, (4, 5)), "flat": rng.random(3)}
-    checkpoint.save_arrays(tmp_path / "c.h5", arrays, {"fingerprint": "abc", "cycles_done": 3})
-    back, attrs = checkpoint.load_arrays(tmp_path / "c.h5")
-    assert back.keys() == arrays.keys()
-    for k in arrays:
-        assert back[k].dtype == arrays[k].dtype and np.array_equal(back[k], arrays[k])
-    assert attrs["fingerprint"] == "abc" and attrs["cycles_done"] == 3
-
-
-def _manifest(d=1.0, tasks=((0, 0, 2), (0, 2, 3))):
-    return {"points": [f"[inclusions]\nd = {d!r}\n[run]\nseed = 3\n"], "tasks": [list(t) for t in tasks]}
-
-
-def test_run_directory_manifest_check(tmp_path):
-    rd = checkpoint.RunDirectory(tmp_path / "x.h5")
-    assert rd.path == tmp_path / "x.h5.run" and not rd.exists()
-    rd.create(_manifest())
-    assert rd.exists() and json.loads(rd.manifest_path.read_text())["format"] == checkpoint.RUNDIR_VERSION
-    rd.check(_manifest())  # same: no error
-    with pytest.raises(checkpoint.ManifestMismatch, match=r"sweep point 0 differs .*inclusions.d: 1.0 there, 2.0 here"):
-        rd.check(_manifest(d=2.0))
-    with pytest.raises(checkpoint.ManifestMismatch, match="task layout differs"):
-        rd.check(_manifest(tasks=((0, 0, 3),)))
-    with pytest.raises(checkpoint.ManifestMismatch, match="1 sweep point"):
-        rd.check({"points": _manifest()["points"] * 2, "tasks": []})
-    assert rd.task_path(12, "done").name == "task-000012.done.h5"
-    rd.remove()
-    assert not rd.path.exists()
 
 
 def test_realisation_statistics():
