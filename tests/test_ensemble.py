@@ -1,11 +1,11 @@
-"""The ensemble: scheduling, exact reductions across rank counts, restart, failure handling.
+"""The ensemble's run: exact reductions across rank counts, restart, failure handling (the
+scheduling alone is tests/test_scheduler.py, the batch protocol tests/test_protocol.py).
 
 Every comparison of observables here is bitwise (``np.array_equal``): the ensemble promises
 identical results for any rank count and after a restart on the same device type, so there is
 no tolerance to justify. Runs use a tiny scene (L = 8, dt = 5e-4, 2-3 cycles) on the CPU.
 """
 
-import io
 import json
 import os
 import shutil
@@ -19,15 +19,18 @@ import numpy as np
 import pytest
 
 from warpgran.ensemble import run as ens
+from warpgran.ensemble import phases
 from warpgran.ensemble import protocol
 from warpgran.ensemble import scheduler
 from warpgran.tools import plot
 from warpgran.ensemble import io as wio
 from warpgran.ensemble import checkpoint
+from warpgran.ensemble.context import TestHooks
 from warpgran.measure.schema import REDUCTIONS
 from warpgran.measure.observables.measurement import Measurement
 from warpgran.ensemble.sweep import load_ensemble
 from conftest import tiny_toml
+from hooked_ensemble import command as hooked
 
 ROOT = Path(__file__).resolve().parents[1]
 MPIRUN = shutil.which("mpirun") or (str(Path(sys.executable).with_name("mpirun"))
@@ -56,9 +59,11 @@ def _env(**extra):
     return env
 
 
-def _run(args, n=None, timeout=240, **env):
-    """Run the ensemble in a subprocess: under ``mpirun -n n``, or serially without MPI (n=None)."""
-    cmd = [sys.executable, "-m", "warpgran.ensemble", *map(str, args), "--no-figure"]
+def _run(args, n=None, timeout=240, hooks=(), **env):
+    """Run the ensemble in a subprocess: under ``mpirun -n n``, or serially without MPI (n=None);
+    with test ``hooks`` (arguments of tests/hooked_ensemble.py) through that script."""
+    head = hooked(*hooks) if hooks else [sys.executable, "-m", "warpgran.ensemble"]
+    cmd = [*head, *map(str, args), "--no-figure"]
     if n is None:
         env.setdefault("WARPGRAN_NO_MPI", "1")
     else:
@@ -68,12 +73,10 @@ def _run(args, n=None, timeout=240, **env):
     return p, time.monotonic() - t0
 
 
-def _main(args, monkeypatch, **env):
-    """Run the ensemble in this process on one rank (no MPI)."""
+def _main(args, monkeypatch, hooks=None):
+    """Run the ensemble in this process on one rank (no MPI), with test ``hooks`` if given."""
     monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
-    for k, v in env.items():
-        monkeypatch.setenv(k, v)
-    return ens.main([*map(str, args), "--no-figure", "--quiet"])
+    return ens.main([*map(str, args), "--no-figure", "--quiet"], hooks=hooks)
 
 
 def _observables(path):
@@ -94,102 +97,7 @@ def _error_lines(stderr):
     return [ln for ln in stderr.splitlines() if ln.startswith("warpgran.ensemble")]
 
 
-# ------------------------------------------------------------------ scheduling (no simulation)
-
-@pytest.mark.parametrize("size", range(1, 9))
-def test_assignment_covers_every_task_once(size):
-    rng = np.random.default_rng(size)
-    for n_tasks in (0, 1, 5, 8, 17, 64):
-        for costs in ([1.0] * n_tasks, rng.integers(1, 5, n_tasks).astype(float).tolist()):
-            got = [t for r in range(size) for t in scheduler.assign_tasks(costs, r, size)]
-            assert sorted(got) == list(range(n_tasks))
-        # equal costs are round robin
-        assert scheduler.assign_tasks([1.0] * n_tasks, size - 1, size) == list(range(size - 1, n_tasks, size))
-
-
-def test_assignment_balances_unequal_batches_within_grahams_bound():
-    # a point of 4 realisations in batches of 3 makes tasks of 3 and 1: round robin put every 3 on
-    # rank 0 of 2 (3/4 of the work, measured as a 1.42 speed-up on 2 CPU ranks); balanced, each
-    # rank gets half
-    tasks = scheduler.make_tasks([4] * 32, [3] * 32)
-    costs = scheduler.task_costs(tasks, [100] * 32, [1000] * 32)
-    loads = [sum(costs[t] for t in scheduler.assign_tasks(costs, r, 2)) for r in range(2)]
-    assert loads[0] == loads[1] == sum(costs) / 2
-    # against the optimum by brute force on small random instances: LPT's largest load is at most
-    # (4/3 - 1/(3 m)) of the optimal one (Graham 1969), an exact bound: the 1e-12 only absorbs the
-    # rounding of the float product (the loads are sums of small integers, exact)
-    import itertools
-
-    rng = np.random.default_rng(3)
-    for _ in range(30):
-        m, n = int(rng.integers(2, 4)), int(rng.integers(2, 8))
-        c = rng.integers(1, 20, n).astype(float).tolist()
-        lpt = max(sum(c[t] for t in scheduler.assign_tasks(c, r, m)) for r in range(m))
-        best = min(max(sum(c[i] for i in range(n) if a[i] == r) for r in range(m))
-                   for a in itertools.product(range(m), repeat=n))
-        assert lpt <= (4 / 3 - 1 / (3 * m)) * best + 1e-12
-
-
-def test_tasks_are_batches_in_realisation_order():
-    tasks = scheduler.make_tasks([5, 2], [2, 4])
-    assert [(t.id, t.point, t.first, t.stop) for t in tasks] == [(0, 0, 0, 2), (1, 0, 2, 4), (2, 0, 4, 5), (3, 1, 0, 2)]
-
-
-class FakeComm:
-    """Ranks spread over named hosts; Split_type groups ranks of one host, as COMM_TYPE_SHARED does."""
-
-    def __init__(self, rank, hosts):
-        self.rank_, self.hosts = rank, hosts
-
-    def Get_rank(self):
-        return self.rank_
-
-    def Split_type(self, split_type, key=0):
-        same = [r for r, h in enumerate(self.hosts) if h == self.hosts[self.rank_]]
-        return FakeComm(same.index(self.rank_), [0] * len(same))
-
-
-def test_device_per_rank_with_fake_communicator():
-    hosts = ["a", "a", "a", "b", "b", "b", "b", "b"]
-    local = [scheduler.local_rank(FakeComm(r, hosts), split_type="shared") for r in range(8)]
-    assert local == [0, 1, 2, 0, 1, 2, 3, 4]
-    assert [scheduler.device_for_rank("auto", lr, 2) for lr in local] == [f"cuda:{i}" for i in (0, 1, 0, 0, 1, 0, 1, 0)]
-    assert scheduler.device_for_rank("auto", 3, 0) == "cpu"
-    assert scheduler.device_for_rank("cpu", 3, 4) == "cpu"
-    assert scheduler.device_for_rank("cuda:1", 0, 4) == "cuda:1"
-    assert scheduler.local_rank(scheduler.SerialComm()) == 0
-
-
-def test_auto_batch_rule():
-    assert scheduler.auto_batch("cpu", 248, 100) == 9          # ceil(2000 / 248)
-    assert scheduler.auto_batch("cpu", 5000, 100) == 1
-    assert scheduler.auto_batch("cuda:0", 975, 10_000) == 1026  # ceil(1e6 / 975)
-    assert scheduler.auto_batch("cuda:0", 10, 10_000) == scheduler.CUDA_MAX_BATCH
-    assert scheduler.auto_batch("cuda:0", 975, 16) == 16
-
-
-def test_combine_stacks_in_realisation_order_and_sums():
-    tasks = scheduler.make_tasks([5], [2])
-    results = {t.id: {"rows": np.arange(t.first, t.stop)[:, None] * 1.0,
-                      "hist": np.full(3, t.size, dtype=np.int64),
-                      "unlisted": np.zeros((t.size, 2))} for t in tasks}
-    out = scheduler.combine(tasks, results, {"rows": "stack", "hist": "sum"})
-    assert np.array_equal(out["rows"][0][:, 0], np.arange(5.0)) and out["rows"][1] == "stack"
-    assert out["hist"][0].dtype == np.int64 and list(out["hist"][0]) == [5, 5, 5]
-    assert out["unlisted"][0].shape == (5, 2)
-
-
-def test_progress_lines_when_not_a_tty():
-    s = io.StringIO()
-    tasks = scheduler.make_tasks([4], [2])
-    p = scheduler.Progress(tasks, [100], [1000], [3], stream=s, every=0.0)
-    p.update(0, 1)
-    p.update(1, 3, finished=True)
-    p.close()
-    lines = s.getvalue().splitlines()
-    assert lines and all(ln.startswith("progress: ") for ln in lines)
-    assert "tasks 1/2" in lines[-1] and "particle-steps/s" in lines[-1] and "ETA" in lines[-1]
-
+# ------------------------------------------------------------------ the default config
 
 def test_default_config_is_valid_and_shipped_twice():
     e = load_ensemble(ens.DEFAULT_CONFIG)
@@ -232,7 +140,7 @@ def test_resume_after_interruption_equals_uninterrupted(tiny, tmp_path, monkeypa
     ref, out = tmp_path / "ref.h5", tmp_path / "r.h5"
     assert _main([cfg_path, "--out", ref], monkeypatch) == 0
     # 3 cycles per task, a checkpoint after cycles 1 and 2: task 0 finishes, task 1 stops at cycle 1
-    rc = _main([cfg_path, "--out", out, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="3")
+    rc = _main([cfg_path, "--out", out, "--checkpoint-every", "0"], monkeypatch, hooks=TestHooks(interrupt_after=3))
     assert rc == 1 and not out.exists()
     run_dir = tmp_path / "r.h5.run"
     assert sorted(p.name for p in run_dir.iterdir()) == ["manifest.json", "task-000000.done.h5", "task-000001.ckpt.h5"]
@@ -248,7 +156,6 @@ def test_resume_after_interruption_equals_uninterrupted(tiny, tmp_path, monkeypa
     assert _main([cfg_path, "--out", out, "--resume", "--set", "neighbors.skin=0.8"], monkeypatch) == 2
     err = _error_lines(capsys.readouterr().err)
     assert len(err) == 1 and "neighbors.skin: 0.6 there, 0.8 here" in err[0]
-    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
     assert _main([cfg_path, "--out", out, "--resume"], monkeypatch) == 0
     _assert_same_observables(ref, out)
     with h5py.File(out) as f:
@@ -271,11 +178,10 @@ def test_resume_of_a_run_written_before_a_field_existed(tiny, tmp_path, monkeypa
         assert 'start = "gap"\n' in text
         return text.replace('start = "gap"\n', "")
 
-    monkeypatch.setattr(ens, "manifest_point_toml", older)
-    rc = _main([cfg_path, "--out", out, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="3")
+    monkeypatch.setattr(phases, "manifest_point_toml", older)
+    rc = _main([cfg_path, "--out", out, "--checkpoint-every", "0"], monkeypatch, hooks=TestHooks(interrupt_after=3))
     assert rc == 1 and (tmp_path / "r.h5.run" / "task-000001.ckpt.h5").exists()
-    monkeypatch.setattr(ens, "manifest_point_toml", current)
-    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
+    monkeypatch.setattr(phases, "manifest_point_toml", current)
     capsys.readouterr()
     # a real difference is still refused, and named (not the field the older run lacked)
     assert _main([cfg_path, "--out", out, "--resume", "--set", "drive.A0=1.0"], monkeypatch) == 2
@@ -342,7 +248,7 @@ def test_one_two_three_ranks_identical(tiny, tmp_path):
 def test_interrupted_mpi_run_resumes_on_other_rank_count(tiny, tmp_path, monkeypatch):
     cfg_path = tiny()
     ref, out = tmp_path / "ref.h5", tmp_path / "r.h5"
-    p, _ = _run([cfg_path, "--out", out, "--checkpoint-every", "0"], n=2, WARPGRAN_TEST_INTERRUPT_AFTER="1")
+    p, _ = _run([cfg_path, "--out", out, "--checkpoint-every", "0"], n=2, hooks=["--interrupt-after", "1"])
     assert p.returncode != 0 and not out.exists() and (tmp_path / "r.h5.run").exists()
     _wait_for_lock(out)
     assert _main([cfg_path, "--out", out, "--resume"], monkeypatch) == 0
@@ -373,10 +279,10 @@ def _wait_for_lock(out, timeout=20.0):
 def test_failure_on_rank_1_ends_the_job_quickly(tiny, tmp_path):
     cfg_path = tiny(cycles=400)  # minutes of work for rank 0 if nothing stopped it
     out = tmp_path / "r.h5"
-    p, wall = _run([cfg_path, "--out", out], n=2, timeout=120, WARPGRAN_TEST_FAIL_RANK="1")
+    p, wall = _run([cfg_path, "--out", out], n=2, timeout=120, hooks=["--fail-rank", "1"])
     assert p.returncode != 0
     assert wall < 30.0, f"job took {wall:.1f} s to end"  # startup of 2 ranks is ~3 s here
-    assert "WARPGRAN_TEST_FAIL_RANK=1" in p.stderr
+    assert "test hook fail_rank=1: rank 1 fails on purpose" in p.stderr
     assert not out.exists()
 
 
@@ -412,24 +318,6 @@ def test_scaling_script_finds_rank_counts_equal_and_a_changed_seed_different(tin
     assert not mod.same_observables(out / "ranks_1.h5", tmp_path / "seed.h5")
 
 
-def test_work_left_at_a_resume_from_done_records_and_checkpoints(tiny, tmp_path):
-    # the resume balances the ranks on the work left: a done task 0, a task checkpointed at cycle
-    # 1 of 3 (transient 1 + 2 cycles), an unreadable checkpoint (counted whole), an unstarted task
-    e = load_ensemble(tiny())
-    tasks = scheduler.make_tasks([p.cfg.run.realisations for p in e.points], [2] * len(e.points))
-    rd = checkpoint.RunDirectory(tmp_path / "w.h5")
-    rd.create({"points": [], "tasks": []})
-    rd.task_path(0, "done").write_bytes(b"")
-    with h5py.File(rd.task_path(1, "ckpt"), "w") as f:
-        f.attrs["cycles_done"] = 1
-    rd.task_path(2, "ckpt").write_bytes(b"not hdf5")
-    cycles = [p.cfg.run.transient_cycles + p.cfg.run.cycles for p in e.points]
-    assert cycles == [3, 3]
-    batches = scheduler.make_batches(tasks, scheduler.conditions([p.cfg for p in e.points]))
-    assert [b.tasks for b in batches] == [(t,) for t in tasks]  # run.batch_by = "point": a task each
-    assert protocol.work_left(rd, batches, cycles) == [0.0, 1.0 - 1 / 3, 1.0, 1.0]  # the same float expression
-
-
 # ------------------------------------------------------------------ batches of a condition
 
 SHARED = TINY.replace('"inclusions.d" = [0.5, 1.0]', '"inclusions.d" = [0.5, 1.0]\n"inclusions.alpha" = [0.0, 0.7853981633974483]')
@@ -463,9 +351,8 @@ def test_a_shared_batch_resumes_from_its_checkpoint_bitwise(tmp_path, monkeypatc
     over = ["--set", "run.batch_by=condition"]
     assert _main([cfg, "--out", tmp_path / "ref.h5", *over], monkeypatch) == 0
     out = tmp_path / "int.h5"
-    rc = _main([cfg, "--out", out, *over, "--checkpoint-every", "0"], monkeypatch, WARPGRAN_TEST_INTERRUPT_AFTER="1")
+    rc = _main([cfg, "--out", out, *over, "--checkpoint-every", "0"], monkeypatch, hooks=TestHooks(interrupt_after=1))
     assert rc == 1 and not out.exists()
-    monkeypatch.delenv("WARPGRAN_TEST_INTERRUPT_AFTER")
     ckpts = sorted(p.name for p in checkpoint.RunDirectory(out).path.glob("*.ckpt.h5"))
     assert ckpts == ["task-000000.ckpt.h5"]  # one checkpoint for the batch of tasks 0, 2, 4, 6
     assert _main([cfg, "--out", out, *over, "--resume"], monkeypatch) == 0
