@@ -43,11 +43,11 @@ def main(argv=None) -> dict:
     for d, P, e in list(zip(rad["d"][seen], rad["P"][seen], rad["P_err"][seen]))[:12]:
         print(f"  {d:9.2f}   {P:.4f} +- {e:.4f}")
     if a.out:
-        from warpgran.tools import plot
+        from warpgran.tools import figures
 
         h = an.coarsen_landscape(res["pair_landscape"], an.display_factor(res["pair_landscape"], 5.0))
         dens = an.landscape_density(h, cfg.box.L)
-        plot.fig_landscape([dens], [f"phi = {cfg.grains.phi}, A0 = {cfg.drive.A0}, bin {dens['bin']:.2g}"]).savefig(
+        figures.fig_landscape([dens], [f"phi = {cfg.grains.phi}, A0 = {cfg.drive.A0}, bin {dens['bin']:.2g}"]).savefig(
             a.out, dpi=120)
         print(f"wrote {a.out}")
     return rad

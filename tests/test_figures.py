@@ -6,7 +6,7 @@ import numpy as np
 
 from test_plot import fixed_record, free_record
 from warpgran.measure import analysis as an
-from warpgran.tools import plot
+from warpgran.tools import figures
 
 
 def _texts(fig):
@@ -24,7 +24,7 @@ def _texts(fig):
 def test_landscape_panels_share_one_colour_bar():
     rng = np.random.default_rng(1)
     dens = [an.landscape_density(free_record(rng, A0)["pair_landscape"], 12.0) for A0 in (0.75, 1.5)]
-    fig = plot.fig_landscape(dens, ["a", "b"])
+    fig = figures.fig_landscape(dens, ["a", "b"])
     meshes = [ax.collections[0] for ax in fig.axes[:2]]
     assert len(fig.axes) == 3  # two panels and one colour bar
     assert meshes[0].get_clim() == meshes[1].get_clim()
@@ -42,7 +42,7 @@ def test_landscape_panels_share_one_colour_bar():
 def test_force_figure_caption_and_angle_unit():
     rng = np.random.default_rng(2)
     recs = [fixed_record(rng, "fixed", d, a) for d in (0.0, 1.0) for a in (0.0, np.pi / 2)]
-    fig = plot.fig_forces(an.force_curves(recs))
+    fig = figures.fig_forces(an.force_curves(recs))
     texts = " ".join(_texts(fig))
     assert "$\\alpha$ = 90$^\\circ$" in texts and "alpha=90" not in texts
     assert "standard error across realisations, n = 4" in texts  # fixed_record has 4 realisations
@@ -54,6 +54,6 @@ def test_long_legend_goes_below_the_panels():
             for d in (0.0, 3.0, 4.0)]
     curves = an.force_curves(recs)
     tail = {k: an.inverse_square_fit(c["d"], c["F_r"], c["F_r_err"], 3.0) for k, c in curves.items()}
-    fig = plot.fig_long_range(curves, tail, {})
+    fig = figures.fig_long_range(curves, tail, {})
     assert fig.axes[0].get_legend() is None and len(fig.legends) == 1  # 12 entries: not over the data
     assert "standard error across realisations" in fig.legends[0].get_title().get_text()

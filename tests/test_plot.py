@@ -9,7 +9,7 @@ from matplotlib.figure import Figure
 from warpgran.config import loading
 from warpgran.measure import analysis as an
 from warpgran.measure import schema
-from warpgran.tools import plot
+from warpgran.tools import figures, plot
 from warpgran.measure.observables.measurement import Measurement
 
 L = 10.0
@@ -143,13 +143,13 @@ def test_each_figure_function_returns_a_figure():
     rng = np.random.default_rng(31)
     rec = free_record(rng, 1.5)
     dens = an.landscape_density(rec["pair_landscape"], L)
-    assert isinstance(plot.fig_landscape([dens], ["x"]), Figure)
+    assert isinstance(figures.fig_landscape([dens], ["x"]), Figure)
     rad = an.radial_density(rec["pair_polar"], L)
     fit = an.inverse_distance_fit(rad, 1.0, 3.0)
-    assert isinstance(plot.fig_radial([fit], ["x"]), Figure)
-    assert isinstance(plot.fig_angular([an.conditional_angular(rec["pair_polar"], L)], ["x"]), Figure)
+    assert isinstance(figures.fig_radial([fit], ["x"]), Figure)
+    assert isinstance(figures.fig_angular([an.conditional_angular(rec["pair_polar"], L)], ["x"]), Figure)
     f = an.fold_landscape(rec["pair_landscape"])
-    assert isinstance(plot.fig_anisotropy(f / f.sum(), L / rec["pair_landscape"].shape[0], fit["P_inf"]), Figure)
+    assert isinstance(figures.fig_anisotropy(f / f.sum(), L / rec["pair_landscape"].shape[0], fit["P_inf"]), Figure)
 
 
 def _errorbars(ax):
@@ -216,7 +216,7 @@ def test_jump_figure_of_a_whole_sweep_saves():
     import io
     buf = io.BytesIO()
     labels = [f"phi={0.5 + 0.05 * (k // 4):g}, A0={(0.5, 0.75, 1.0, 1.5)[k % 4]:g}" for k in range(32)]
-    fig = plot.fig_jumps(dists, stats, labels)
+    fig = figures.fig_jumps(dists, stats, labels)
     fig.savefig(buf, format="png")
     assert buf.getbuffer().nbytes > 1000
     # the Gaussians are drawn only down to (0.3 of) the smallest measured density, not to 1e-240

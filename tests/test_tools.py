@@ -77,7 +77,7 @@ def test_bench_one_row_per_scene_phi_precision_batch_variant(bench_json):
     for key in ("device_name", "warp", "host", "date"):
         assert bench_json[key]
     # the command that made the table, rerunnable (not the test runner's command line)
-    assert bench_json["argv"][:3] == ["python", "-m", "warpgran.bench"] and "--variants" in bench_json["argv"]
+    assert bench_json["argv"][:3] == ["python", "-m", "warpgran.tools.bench"] and "--variants" in bench_json["argv"]
 
 
 def test_bench_particle_counts(bench_json):

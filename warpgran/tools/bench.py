@@ -77,12 +77,46 @@ def time_batch(overrides: list[str], device: str, steps: int, accumulators: bool
     return sim.R * sim.n, time.perf_counter() - t0, steps
 
 
-def main(argv=None, prog: str = "python -m warpgran.bench") -> int:
-    """Print (and with ``--json`` write) the throughput table; returns the exit code."""
+#: the variant tokens that take no value (``--variants``); ``rebuild=K``, ``field_every=K`` and
+#: ``lanes=K`` take a count
+VARIANT_WORDS = ("default", "bare", "nonoise", "notray", "gather=1", "gather=4", "overlap=0", "overlap=1",
+                 "path=hashgrid", "path=onchip", "list=grid", "list=block")
+
+
+def variant_settings(variant: str) -> tuple[list[str], bool, dict]:
+    """A ``--variants`` entry (tokens joined by '+', e.g. ``"path=onchip+list=block"``) as config
+    overrides, whether the accumulators run, and :class:`~warpgran.engine.options.EngineOptions`
+    keywords."""
+    ov, acc, opts = [], True, {}
+    for token in variant.split("+"):
+        if token == "bare":
+            acc = False
+        elif token == "nonoise":
+            ov += ["noise.Lambda_x=0", "noise.Lambda_y=0"]
+        elif token == "notray":  # A0 = 0: no tray velocity (phase, sine) in the step
+            ov += ["drive.A0=0"]
+        elif token.startswith("gather="):  # the step kernel's neighbour gathering
+            opts["gather"] = int(token.split("=")[1])
+        elif token.startswith("path="):  # a launch per step, or per list interval on chip
+            opts["path"] = token.split("=")[1]
+        elif token.startswith("lanes="):  # on-chip lanes per block (several particles a lane)
+            opts["onchip_lanes"] = int(token.split("=")[1])
+        elif token.startswith("list="):  # the on-chip list: the HashGrid's, or the block's own
+            opts["onchip_list"] = token.split("=")[1]
+        elif token.startswith("overlap="):  # list rebuilds beside the steps, or not
+            opts["overlap"] = token == "overlap=1"
+        elif token.startswith(("rebuild=", "field_every=")):
+            key = "neighbors.rebuild_every" if token[0] == "r" else "measure.field_every"
+            ov += [f"{key}={int(token.split('=')[1])}"]
+    return ov, acc, opts
+
+
+def _parse(argv, prog: str):
     from .cli import add_list, parser
 
     ap = parser(prog, __doc__.split("\n\n")[0])
-    ap.add_argument("--device", default="auto", help="warp device: auto (cuda:0 if there is one, else cpu), cpu, cuda:N")
+    ap.add_argument("--device", default="auto",
+                    help="warp device: auto (cuda:0 if there is one, else cpu), cpu, cuda:N")
     add_list(ap, "--scenes", str, ("bed", "fixed", "free"), "scenes: " + ", ".join(SCENES))
     add_list(ap, "--phi", float, (0.6, 0.75), "packing fractions grains.phi")
     add_list(ap, "--batches", int, (1, 16, 128), "realisations per batch (one row each)")
@@ -93,7 +127,8 @@ def main(argv=None, prog: str = "python -m warpgran.bench") -> int:
              "variants, each tokens joined by '+': default, bare (no accumulators), nonoise, notray, rebuild=K, "
              "field_every=K, gather=1|4, overlap=0|1, path=hashgrid|onchip, lanes=K (on-chip lanes per block), "
              "list=grid|block (where the on-chip path builds its Verlet list)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra config override (repeatable)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="extra config override (repeatable)")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     args = ap.parse_args(argv)
     # every name is checked before the first row runs: a typo must not cost the rows before it
@@ -102,64 +137,44 @@ def main(argv=None, prog: str = "python -m warpgran.bench") -> int:
             ap.error(f"--scenes: unknown scene {scene!r}, expected one of {', '.join(SCENES)}")
     for variant in args.variants:
         for token in variant.split("+"):
-            if token not in ("default", "bare", "nonoise", "notray", "gather=1", "gather=4",
-                             "overlap=0", "overlap=1", "path=hashgrid", "path=onchip", "list=grid",
-                             "list=block") and not (
+            if token not in VARIANT_WORDS and not (
                     token.startswith(("rebuild=", "field_every=", "lanes=")) and token.split("=", 1)[1].isdigit()):
                 ap.error(f"--variants: unknown variant {token!r}")
+    return args
+
+
+def main(argv=None, prog: str = "python -m warpgran.tools.bench") -> int:
+    """Print (and with ``--json`` write) the throughput table; returns the exit code."""
+    args = _parse(argv, prog)
     device = resolve_device(args.device)
     rows: list[Row] = []
     name = wp.get_device(device).name
     print(f"# warpgran.bench on {device} ({name}), warp {wp.config.version}, {time.strftime('%Y-%m-%d')}")
     print(f"# {'scene':6s} {'phi':>5s} {'prec':8s} {'R':>6s} {'particles':>10s} {'variant':14s} "
           f"{'us/step':>9s} {'steps/s':>10s} {'pstep/s':>10s}")
-    for scene in args.scenes:
-        for phi in args.phi:
-            for prec in args.precision:
-                for R in args.batches:
-                    for variant in args.variants:
-                        ov = SCENES[scene] + [f"grains.phi={phi}", f"run.precision={prec}", f"box.L={args.L}",
-                                              f"run.realisations={R}", "run.transient_cycles=0",
-                                              "run.cycles=1000000"] + args.set
-                        acc = True
-                        opts = {}
-                        for token in variant.split("+"):  # e.g. "pair+bare"
-                            if token == "bare":
-                                acc = False
-                            elif token == "nonoise":
-                                ov += ["noise.Lambda_x=0", "noise.Lambda_y=0"]
-                            elif token == "notray":  # A0 = 0: no tray velocity (phase, sine) in the step
-                                ov += ["drive.A0=0"]
-                            elif token.startswith("gather="):  # the step kernel's neighbour gathering
-                                opts["gather"] = int(token.split("=")[1])
-                            elif token.startswith("path="):  # a launch per step, or per list interval on chip
-                                opts["path"] = token.split("=")[1]
-                            elif token.startswith("lanes="):  # on-chip lanes per block (several particles a lane)
-                                opts["onchip_lanes"] = int(token.split("=")[1])
-                            elif token.startswith("list="):  # the on-chip list: the HashGrid's, or the block's own
-                                opts["onchip_list"] = token.split("=")[1]
-                            elif token.startswith("overlap="):  # list rebuilds beside the steps, or not
-                                opts["overlap"] = token == "overlap=1"
-                            elif token.startswith(("rebuild=", "field_every=")):
-                                key = "neighbors.rebuild_every" if token[0] == "r" else "measure.field_every"
-                                ov += [f"{key}={int(token.split('=')[1])}"]
-                        try:
-                            particles, sec, steps = time_batch(ov, device, args.steps, accumulators=acc,
-                                                               options=options.EngineOptions(**opts))
-                        except ConfigError as e:
-                            raise SystemExit(f"error: {e}")
-                        row = Row(scene, phi, prec, R, particles, variant, steps, sec)
-                        rows.append(row)
-                        print(f"  {scene:6s} {phi:5.2f} {prec:8s} {R:6d} {particles:10d} {variant:14s} "
-                              f"{1e6 * sec / steps:9.1f} {row.steps_per_s:10.3g} {row.particle_steps_per_s:10.3g}",
-                              flush=True)
+    grid = [(sc, phi, prec, R, v) for sc in args.scenes for phi in args.phi for prec in args.precision
+            for R in args.batches for v in args.variants]
+    for scene, phi, prec, R, variant in grid:
+        extra, acc, opts = variant_settings(variant)
+        ov = SCENES[scene] + [f"grains.phi={phi}", f"run.precision={prec}", f"box.L={args.L}",
+                              f"run.realisations={R}", "run.transient_cycles=0", "run.cycles=1000000"]
+        ov += args.set + extra  # the variant's overrides last, as they always were
+        try:
+            particles, sec, steps = time_batch(ov, device, args.steps, accumulators=acc,
+                                               options=options.EngineOptions(**opts))
+        except ConfigError as e:
+            raise SystemExit(f"error: {e}")
+        row = Row(scene, phi, prec, R, particles, variant, steps, sec)
+        rows.append(row)
+        print(f"  {scene:6s} {phi:5.2f} {prec:8s} {R:6d} {particles:10d} {variant:14s} "
+              f"{1e6 * sec / steps:9.1f} {row.steps_per_s:10.3g} {row.particle_steps_per_s:10.3g}", flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"device": device, "device_name": name, "warp": wp.config.version,
                        "host": platform.node(), "date": time.strftime("%Y-%m-%d"),
-                       "argv": ["python", "-m", "warpgran.bench"] + list(sys.argv[1:] if argv is None else argv), "rows": [dict(r.__dict__, steps_per_s=r.steps_per_s,
-                                                       particle_steps_per_s=r.particle_steps_per_s)
-                                                  for r in rows]}, f, indent=1)
+                       "argv": ["python", "-m", "warpgran.tools.bench"] + list(sys.argv[1:] if argv is None else argv),
+                       "rows": [dict(r.__dict__, steps_per_s=r.steps_per_s,
+                                     particle_steps_per_s=r.particle_steps_per_s) for r in rows]}, f, indent=1)
     return 0
 
 

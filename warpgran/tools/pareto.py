@@ -107,12 +107,12 @@ def pareto_front(rows: list[dict], key: str) -> list[int]:
             if not any((b2 <= b and t2 <= t) and (b2 < b or t2 < t) for b2, t2 in pts)]
 
 
-def main(argv=None, prog: str = "python -m warpgran.pareto") -> int:
-    """Print (and with ``--json``/``--plot`` write) the run-time-against-error table; returns the exit code."""
+def _parse(argv, prog: str):
     from .cli import add_list, parser
 
     ap = parser(prog, __doc__.split("\n\n")[0])
-    ap.add_argument("--device", default="auto", help="warp device: auto (cuda:0 if there is one, else cpu), cpu, cuda:N")
+    ap.add_argument("--device", default="auto",
+                    help="warp device: auto (cuda:0 if there is one, else cpu), cpu, cuda:N")
     ap.add_argument("--realisations", type=int, default=256, help="realisations per row (errors across them)")
     ap.add_argument("--L", type=float, default=32.0, help="box side [sigma_g]")
     ap.add_argument("--cycles", type=int, default=2, help="timed tray cycles per row")
@@ -135,13 +135,58 @@ def main(argv=None, prog: str = "python -m warpgran.pareto") -> int:
         if abs(spc * d - 1.0) > 1e-9 or spc % LANDSCAPE_PER_CYCLE:
             ap.error(f"--dts: dt = {d} must give a whole number of steps per cycle divisible by "
                      f"{LANDSCAPE_PER_CYCLE} (P(d = 0) is sampled {LANDSCAPE_PER_CYCLE} times a cycle)")
+    return a
+
+
+def against_reference(r: dict, ref: dict) -> dict:
+    """Row ``r`` with each observable's bias against ``ref``, its standard error (both runs'
+    errors in quadrature) and T1, the wall time to a 1 % statistical error,
+    ``T1 = wall (se / (0.01 |ref|))^2`` [s] (the error falls as 1 / sqrt(time))."""
+    for key in OBSERVABLES:
+        wall = r["wall_free_s"] if key == "P0" else r["wall_s"]
+        r[f"{key}_bias"] = r[key] - ref[key]
+        r[f"{key}_bias_se"] = math.hypot(r[f"{key}_se"], ref[f"{key}_se"])
+        r[f"{key}_T1"] = wall * (r[f"{key}_se"] / (0.01 * abs(ref[key]))) ** 2
+    return r
+
+
+def _draw(path, rows: list[dict], ref: dict, schemes, device_name: str, realisations: int):
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import LogLocator, NullFormatter
+
+    fig = Figure(figsize=(15, 4.4), layout="constrained")
+    names = {"t_k": "$t_k$", "F_r": "$F_r$", "P0": "$P(d = 0)$"}
+    for ax, key in zip(fig.subplots(1, 3), OBSERVABLES):
+        for scheme, mk in zip(schemes, "osd^v"):
+            sel = [r for r in rows if r["scheme"] == scheme and r["precision"] == "float32"
+                   and r["tray_time"] == "midpoint"] or [r for r in rows if r["scheme"] == scheme]
+            ax.errorbar([r[f"{key}_T1"] for r in sel], [abs(r[f"{key}_bias"]) / abs(ref[key]) for r in sel],
+                        yerr=[r[f"{key}_bias_se"] / abs(ref[key]) for r in sel], marker=mk, ls="-",
+                        label=scheme)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        for axis in (ax.xaxis, ax.yaxis):  # decades only: labelled minor ticks overlapped
+            axis.set_major_locator(LogLocator(base=10, numticks=6))
+            axis.set_minor_formatter(NullFormatter())
+        ax.set_xlabel("wall time to a 1% statistical error [s]")
+        ax.set_ylabel(f"|bias| of {names.get(key, key)} / reference")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"run time against error on {device_name}")
+    fig.supxlabel(f"error bars: standard error of the bias across {realisations} realisations "
+                  f"(run and reference combined)", fontsize=8, color="0.3")
+    fig.savefig(path, dpi=120)
+
+
+def main(argv=None, prog: str = "python -m warpgran.tools.pareto") -> int:
+    """Print (and with ``--json``/``--plot`` write) the run-time-against-error table; returns the exit code."""
+    a = _parse(argv, prog)
     device = resolve_device(a.device)
     name = wp.get_device(device).name
     common = dict(device=device, realisations=a.realisations, L=a.L, cycles=a.cycles, transient=a.transient,
                   engine=a.engine)
     print(f"# warpgran.pareto on {device} ({name}), {time.strftime('%Y-%m-%d')}, R = {a.realisations}, "
-          f"L = {a.L}, {a.transient} + {a.cycles} cycles, engine {a.engine}, fixed pair d = 0, alpha = 0, phi = 0.75, A0 = 1.5",
-          flush=True)
+          f"L = {a.L}, {a.transient} + {a.cycles} cycles, engine {a.engine}, fixed pair d = 0, alpha = 0, "
+          f"phi = 0.75, A0 = 1.5", flush=True)
     ref = measure(scheme=REFERENCE[0], tray_time=REFERENCE[1], dt=REFERENCE[2], precision=REFERENCE[3], **common)
     print(f"# reference {REFERENCE}: t_k = {ref['t_k']:.4f} +- {ref['t_k_se']:.4f}, "
           f"F_r = {ref['F_r']:.3f} +- {ref['F_r_se']:.3f}, P(d=0) = {ref['P0']:.4f} +- {ref['P0_se']:.4f}, "
@@ -149,55 +194,25 @@ def main(argv=None, prog: str = "python -m warpgran.pareto") -> int:
     rows = []
     print(f"# {'scheme':16s} {'tray':8s} {'dt':>9s} {'t_c/dt':>6s} {'prec':8s} {'wall_s':>7s} "
           f"{'t_k bias':>16s} {'T1%(t_k)':>9s} {'F_r bias':>16s} {'T1%(F_r)':>9s} {'P0 bias':>16s} {'T1%(P0)':>9s}")
-    for scheme in a.schemes:
-        for tray in a.tray_times:
-            for prec in a.precisions:
-                for dt in a.dts:
-                    r = measure(scheme=scheme, tray_time=tray, dt=dt, precision=prec, **common)
-                    for key in OBSERVABLES:
-                        wall = r["wall_free_s"] if key == "P0" else r["wall_s"]
-                        r[f"{key}_bias"] = r[key] - ref[key]
-                        r[f"{key}_bias_se"] = math.hypot(r[f"{key}_se"], ref[f"{key}_se"])
-                        r[f"{key}_T1"] = wall * (r[f"{key}_se"] / (0.01 * abs(ref[key]))) ** 2
-                    rows.append(r)
-                    print(f"  {scheme:16s} {tray:8s} {dt:9.3g} {1 / r['dt_over_tc']:6.0f} {prec:8s} {r['wall_s']:7.2f} "
-                          f"{r['t_k_bias']:+8.4f}+-{r['t_k_bias_se']:.4f} {r['t_k_T1']:9.3g} "
-                          f"{r['F_r_bias']:+8.2f}+-{r['F_r_bias_se']:.2f} {r['F_r_T1']:9.3g} "
-                          f"{r['P0_bias']:+8.4f}+-{r['P0_bias_se']:.4f} {r['P0_T1']:9.3g}", flush=True)
+    grid = [(sc, tr, pr, dt) for sc in a.schemes for tr in a.tray_times for pr in a.precisions for dt in a.dts]
+    for scheme, tray, prec, dt in grid:
+        r = against_reference(measure(scheme=scheme, tray_time=tray, dt=dt, precision=prec, **common), ref)
+        rows.append(r)
+        print(f"  {scheme:16s} {tray:8s} {dt:9.3g} {1 / r['dt_over_tc']:6.0f} {prec:8s} {r['wall_s']:7.2f} "
+              f"{r['t_k_bias']:+8.4f}+-{r['t_k_bias_se']:.4f} {r['t_k_T1']:9.3g} "
+              f"{r['F_r_bias']:+8.2f}+-{r['F_r_bias_se']:.2f} {r['F_r_T1']:9.3g} "
+              f"{r['P0_bias']:+8.4f}+-{r['P0_bias_se']:.4f} {r['P0_T1']:9.3g}", flush=True)
     for key in OBSERVABLES:
         front = pareto_front(rows, key)
         print(f"# Pareto front for {key}: " + "; ".join(
             f"{rows[i]['scheme']}/{rows[i]['tray_time']}/{rows[i]['precision']} dt={rows[i]['dt']:.3g}" for i in front))
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"device": device, "device_name": name, "date": time.strftime("%Y-%m-%d"), "argv": ["python", "-m", "warpgran.pareto"] + list(sys.argv[1:] if argv is None else argv),
+            json.dump({"device": device, "device_name": name, "date": time.strftime("%Y-%m-%d"),
+                       "argv": ["python", "-m", "warpgran.tools.pareto"] + list(sys.argv[1:] if argv is None else argv),
                        "reference": ref, "rows": rows}, f, indent=1)
     if a.plot:
-        from matplotlib.figure import Figure
-
-        from matplotlib.ticker import LogLocator, NullFormatter
-
-        fig = Figure(figsize=(15, 4.4), layout="constrained")
-        names = {"t_k": "$t_k$", "F_r": "$F_r$", "P0": "$P(d = 0)$"}
-        for ax, key in zip(fig.subplots(1, 3), OBSERVABLES):
-            for scheme, mk in zip(a.schemes, "osd^v"):
-                sel = [r for r in rows if r["scheme"] == scheme and r["precision"] == "float32"
-                       and r["tray_time"] == "midpoint"] or [r for r in rows if r["scheme"] == scheme]
-                ax.errorbar([r[f"{key}_T1"] for r in sel], [abs(r[f"{key}_bias"]) / abs(ref[key]) for r in sel],
-                            yerr=[r[f"{key}_bias_se"] / abs(ref[key]) for r in sel], marker=mk, ls="-",
-                            label=scheme)
-            ax.set_xscale("log")
-            ax.set_yscale("log")
-            for axis in (ax.xaxis, ax.yaxis):  # decades only: labelled minor ticks overlapped
-                axis.set_major_locator(LogLocator(base=10, numticks=6))
-                axis.set_minor_formatter(NullFormatter())
-            ax.set_xlabel("wall time to a 1% statistical error [s]")
-            ax.set_ylabel(f"|bias| of {names.get(key, key)} / reference")
-            ax.legend(fontsize=8)
-        fig.suptitle(f"run time against error on {name}")
-        fig.supxlabel(f"error bars: standard error of the bias across {a.realisations} realisations "
-                      f"(run and reference combined)", fontsize=8, color="0.3")
-        fig.savefig(a.plot, dpi=120)
+        _draw(a.plot, rows, ref, a.schemes, name, a.realisations)
     return 0
 
 

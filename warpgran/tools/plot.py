@@ -1,14 +1,15 @@
-"""One function per paper figure, from analysed arrays (see :mod:`warpgran.analysis`), and :func:`render`.
+"""From result files to figures: :func:`render` writes every paper figure a set of results
+supports, :func:`read_records` reads its records from ensemble result files, and :func:`figure`
+draws the ensemble's own F(d) figure beside its result.
 
-Every function takes the outputs of analysis functions and returns a
-:class:`matplotlib.figure.Figure` built with matplotlib's object API (no pyplot, no global
-backend switch). Error bars are the analysis' standard errors. :func:`render` goes from raw
-results (one record per condition) to PNG and PDF files of every figure the data supports:
-:func:`warpgran.analysis.paper_numbers` computes the numbers, render only draws them.
+:func:`warpgran.measure.analysis.paper_numbers` computes the numbers; the figures themselves are
+:mod:`warpgran.tools.figures`' (one function per paper figure); this module only chooses and
+writes them.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import logging
 import math
 import os
@@ -19,369 +20,13 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .. import __version__
-from ..measure import analysis as an
-from ..measure import schema
-from ..ensemble import io as wio
 from ..config.toml import toml_loads
+from ..ensemble import io as wio
 from ..ensemble.output_files import atomic_path, is_warpgran_png
+from ..measure import analysis as an
+from . import figures as fg
 
 log = logging.getLogger("warpgran.ensemble")  # the ensemble's figure logs as the ensemble
-
-SIGMA_I = schema.INCLUSION_DIAMETER
-#: Figs. 2-3's display bins: mean counts per folded Fig. 3 cell (:data:`analysis.LANDSCAPE_MIN_COUNTS`)
-LANDSCAPE_MIN_COUNTS = an.LANDSCAPE_MIN_COUNTS
-#: Fig. 7(c)'s B_2(A0) threshold fit, computed in analysis (the name stays here for older scripts)
-b2_threshold = an.b2_threshold
-
-
-def _colors(n):
-    from matplotlib import colormaps
-
-    cmap = colormaps["viridis"]
-    return [cmap(x) for x in np.linspace(0.0, 0.9, max(n, 1))]
-
-
-def _label(key) -> str:
-    A0, phi = key[:2]
-    s = rf"$\phi$ = {phi:g}, $A_0$ = {A0:g}"
-    if len(key) > 2 and key[2] is not None:
-        s += rf", $\alpha$ = {math.degrees(key[2]):.0f}$^\circ$"
-    return s
-
-
-#: legends with more entries than this go below the panels, not over the data
-LEGEND_INSIDE_MAX = 6
-
-
-def _legend(fig: Figure, ax, fontsize=6):
-    """A legend of ``ax``'s curves: inside the axes when short, below the figure when long."""
-    handles, labels = ax.get_legend_handles_labels()
-    if not handles:
-        return
-    if len(handles) > LEGEND_INSIDE_MAX:
-        fig.legend(handles, labels, loc="outside lower center", ncols=min(4, math.ceil(len(handles) / 3)),
-                   fontsize=fontsize)
-    else:
-        ax.legend(fontsize=fontsize)
-
-
-def _caption(fig: Figure, text: str):
-    """What the figure's error bars (and dashed lines) are, in small type under the panels,
-    wrapped to the figure's width (about 16 characters of 7-point type per inch)."""
-    import textwrap
-
-    text = "\n".join(textwrap.wrap(text, max(30, int(16 * fig.get_figwidth()))))
-    if fig.legends:  # a legend below the panels already: the caption heads it, not under it
-        fig.legends[0].set_title(text, prop={"size": 7})
-    else:
-        fig.supxlabel(text, fontsize=7, color="0.3")
-
-
-def _force_error_caption(curves: Mapping) -> str:
-    """Caption of force figures: which error (realisations or blocks, :func:`analysis.pair_force_stats`)
-    and how many realisations are behind each point."""
-    R = np.concatenate([np.atleast_1d(c["R"]) for c in curves.values() if "R" in c]) if curves else np.array([])
-    if R.size == 0:
-        return "error bars: standard errors"
-    n = f"n = {R.min()}" if R.min() == R.max() else f"n = {R.min()} to {R.max()}"
-    if R.min() >= 4:
-        return f"error bars: standard error across realisations, {n}"
-    return f"error bars: block-average standard error (fewer than 4 realisations: {n})"
-
-
-def fig_landscape(densities: Sequence[dict], labels: Sequence[str], r_max: float = 5.0) -> Figure:
-    """Fig. 2: heat maps with contours of -ln P(r_x, r_y) (one panel per condition), contact disc in grey."""
-    n = max(len(densities), 1)
-    fig = Figure(figsize=(3.2 * n, 3.0), layout="constrained")
-    axes = fig.subplots(1, n, squeeze=False)[0]
-    panels = []
-    for dens in densities:
-        c = dens["centres"]
-        m = np.abs(c) <= r_max
-        panels.append((c[m], an.minus_log(dens["P"][np.ix_(m, m)]).T))  # rows = r_y for imshow/contour
-    # one colour scale for every panel (one colour bar), so that equal colours are equal -ln P
-    finite = [F[np.isfinite(F)] for _, F in panels if np.isfinite(F).any()]
-    vmin = min(float(f.min()) for f in finite) if finite else None
-    vmax = max(float(f.max()) for f in finite) if finite else None
-    im = None
-    for ax, (cm, F), lab in zip(axes, panels, labels):
-        X, Y = np.meshgrid(cm, cm)
-        im = ax.pcolormesh(X, Y, F, shading="nearest", cmap="magma_r", vmin=vmin, vmax=vmax)
-        if np.isfinite(F).sum() > 4:
-            ax.contour(X, Y, np.nan_to_num(F, nan=np.nanmax(F)), levels=8, colors="k", linewidths=0.5)
-        ax.add_patch(_disc(SIGMA_I))
-        ax.set_aspect("equal")
-        ax.set_xlabel(r"$r_x$ [$\sigma_g$]")
-        ax.set_ylabel(r"$r_y$ [$\sigma_g$]")
-        ax.set_title(lab, fontsize=8)
-    if im is not None:
-        fig.colorbar(im, ax=list(axes), label=r"$-\ln P$")
-    return fig
-
-
-def _disc(radius):
-    from matplotlib.patches import Circle
-
-    return Circle((0, 0), radius, color="0.7", zorder=3)
-
-
-def fig_anisotropy(folded_P: np.ndarray, bin_width: float, P_inf: float, label: str = "") -> Figure:
-    """Fig. 3: first-quadrant -ln(P / P(inf)) at long range; the exclusion zone P < P(inf) outlined in magenta."""
-    fig = Figure(figsize=(4.2, 3.6), layout="constrained")
-    ax = fig.subplots()
-    nq = folded_P.shape[0]
-    c = bin_width * (np.arange(nq) + 0.5)
-    X, Y = np.meshgrid(c, c)
-    F = (an.minus_log(folded_P) + math.log(P_inf)).T
-    im = ax.pcolormesh(X, Y, F, shading="nearest", cmap="RdBu_r", vmin=-1, vmax=1)
-    good = np.nan_to_num(F, nan=0.0)
-    if np.ptp(good) > 0:
-        ax.contour(X, Y, good, levels=[0.0], colors="magenta", linewidths=1.0)
-    ax.add_patch(_disc(SIGMA_I))
-    ax.set_aspect("equal")
-    ax.set_xlabel(r"$|r_x|$ [$\sigma_g$]")
-    ax.set_ylabel(r"$|r_y|$ [$\sigma_g$]")
-    ax.set_title(label, fontsize=8)
-    fig.colorbar(im, ax=ax, label=r"$-\ln(P/P(\infty))$")
-    return fig
-
-
-def fig_radial(fits: Sequence[dict], labels: Sequence[str]) -> Figure:
-    """Fig. 4: -ln(P(d)/P(inf)) against d with error bars and the fitted a/d tail (dashed)."""
-    fig = Figure(figsize=(4.5, 3.4), layout="constrained")
-    ax = fig.subplots()
-    for fit, lab, col in zip(fits, labels, _colors(len(fits))):
-        d = fit["d"]
-        m = d >= 0
-        ax.errorbar(d[m], fit["minus_log_ratio"][m], yerr=fit["minus_log_ratio_err"][m], fmt=".", ms=3, color=col,
-                    label=f"{lab}: $a$ = {fit['a']:.3g} $\\pm$ {fit['a_err']:.2g}")
-        if np.isfinite(fit["a"]):
-            dd = np.linspace(max(fit["range"][0], 0.2), d.max(), 100)
-            ax.plot(dd, fit["a"] / dd, "--", color=col)
-    ax.axhline(0, color="k", lw=0.5)
-    ax.set_xlabel(r"$d$ [$\sigma_g$]")
-    ax.set_ylabel(r"$-\ln(P(d)/P(\infty))$")
-    ax.legend(fontsize=7)
-    _caption(fig, "error bars: jackknife standard error over realisations")
-    return fig
-
-
-def fig_angular(angulars: Sequence[dict], labels: Sequence[str]) -> Figure:
-    """Fig. 5: P_<(r*; alpha) (a) and P_>(r*; alpha) (b) with the isotropic 2/pi (dashed)."""
-    fig = Figure(figsize=(7.0, 3.0), layout="constrained")
-    axes = fig.subplots(1, 2)
-    for a, lab, col in zip(angulars, labels, _colors(len(angulars))):
-        for ax, k in zip(axes, ("P_lt", "P_gt")):
-            ax.errorbar(np.degrees(a["alpha"]), a[k], yerr=a[k + "_err"], fmt="o-", ms=3, color=col, label=lab)
-    for ax, t in zip(axes, (r"(a) $d < r^*$", r"(b) $d > r^*$")):
-        ax.axhline(2 / np.pi, color="k", ls="--", lw=0.8)
-        ax.set_xlabel(r"$\alpha$ [$^\circ$]")
-        ax.set_title(t, fontsize=9)
-    axes[0].set_ylabel(r"$P(\alpha)$")
-    axes[0].legend(fontsize=7)
-    _caption(fig, "error bars: jackknife standard error over realisations; dashed: isotropic $2/\\pi$")
-    return fig
-
-
-def fig_forces(curves: Mapping) -> Figure:
-    """Fig. 6: F_r (top) and F_t (bottom) against d, one panel column per phi, colour by alpha,
-    squares for the largest A0 and circles for the others."""
-    phis = sorted({k[1] for k in curves})
-    A0s = sorted({k[0] for k in curves})
-    alphas = sorted({k[2] for k in curves})
-    cols = dict(zip(alphas, _colors(len(alphas))))
-    fig = Figure(figsize=(3.6 * len(phis), 5.0), layout="constrained")
-    axes = fig.subplots(2, len(phis), squeeze=False)
-    for (A0, phi, alpha), c in sorted(curves.items()):
-        j = phis.index(phi)
-        mk = "s" if A0 == A0s[-1] else "o"
-        lab = rf"$A_0$ = {A0:g}, $\alpha$ = {math.degrees(alpha):.0f}$^\circ$"
-        axes[0, j].errorbar(c["d"], c["F_r"], yerr=c["F_r_err"], fmt=mk + "-", ms=3, color=cols[alpha], label=lab)
-        axes[1, j].errorbar(c["d"], c["F_t"], yerr=c["F_t_err"], fmt=mk + "-", ms=3, color=cols[alpha])
-    for j, phi in enumerate(phis):
-        axes[0, j].set_title(rf"$\phi$ = {phi:g}", fontsize=9)
-        for i, name in enumerate((r"$F_r$", r"$F_t$")):
-            axes[i, j].axhline(0, color="k", lw=0.5)
-            axes[i, j].set_ylabel(name + r" [$m_0 \sigma_g / \tau^2$]")
-            axes[i, j].set_xlabel(r"$d$ [$\sigma_g$]")
-    _legend(fig, axes[0, 0], fontsize=6)
-    _caption(fig, _force_error_caption(curves))
-    return fig
-
-
-def fig_long_range(curves: Mapping, tail_fits: Mapping, cos2_fits: Mapping, threshold: dict | None = None) -> Figure:
-    """Fig. 7: (a) F_r d^2 with the fitted F_2 (lines), (b) F_2 against cos^2 alpha with
-    B_2 cos^2 + B_0, (c) B_2 against A0 with the threshold-linear fit."""
-    fig = Figure(figsize=(10.0, 3.2), layout="constrained")
-    axes = fig.subplots(1, 3)
-    keys = sorted(curves)
-    for key, col in zip(keys, _colors(len(keys))):
-        c = curves[key]
-        m = c["d"] > 0
-        axes[0].errorbar(c["d"][m], c["F_r"][m] * c["d"][m] ** 2, yerr=c["F_r_err"][m] * c["d"][m] ** 2, fmt=".",
-                         ms=3, color=col, label=_label(key))
-        if key in tail_fits:
-            axes[0].axhline(tail_fits[key]["F_2"], color=col, ls="--", lw=0.8)
-    axes[0].set_xlabel(r"$d$ [$\sigma_g$]")
-    axes[0].set_ylabel(r"$F_r d^2$ [$m_0 \sigma_g^3 / \tau^2$]")
-    _legend(fig, axes[0], fontsize=6)
-    groups = sorted(cos2_fits)
-    for g, col in zip(groups, _colors(len(groups))):
-        pts = [(k[2], tail_fits[k]) for k in tail_fits if k[:2] == g]
-        a = np.array([p[0] for p in pts])
-        F2 = np.array([p[1]["F_2"] for p in pts])
-        E = np.array([p[1]["F_2_err"] for p in pts])
-        axes[1].errorbar(np.cos(a) ** 2, F2, yerr=E, fmt="o", ms=3, color=col, label=_label(g))
-        x = np.linspace(0, 1, 20)
-        f = cos2_fits[g]
-        axes[1].plot(x, f["B_2"] * x + f["B_0"], color=col, lw=0.8)
-    axes[1].set_xlabel(r"$\cos^2\alpha$")
-    axes[1].set_ylabel(r"$F_2$ [$m_0 \sigma_g^3 / \tau^2$]")
-    if groups:
-        axes[1].legend(fontsize=6)
-    else:  # a cos^2 fit needs three angles at one (A0, phi)
-        axes[1].text(0.5, 0.5, "fewer than 3 angles:\nno $\\cos^2$ fit", ha="center", va="center",
-                     transform=axes[1].transAxes, fontsize=8)
-    if cos2_fits:
-        for phi in sorted({g[1] for g in groups}):
-            gs = [g for g in groups if g[1] == phi]
-            axes[2].errorbar([g[0] for g in gs], [cos2_fits[g]["B_2"] for g in gs],
-                             yerr=[cos2_fits[g]["B_2_err"] for g in gs], fmt="s", ms=4, label=rf"$\phi$ = {phi:g}")
-        if threshold is not None:
-            x = np.linspace(0, max(g[0] for g in groups) * 1.05, 100)
-            at = f" ($\\phi$ = {threshold['phi']:g})" if "phi" in threshold else ""
-            axes[2].plot(x, threshold["F"] * (threshold["B_0"] + np.maximum(0, x - threshold["A0c"])), "k-", lw=0.8,
-                         label=f"$A_0^c$ = {threshold['A0c']:.2f} $\\pm$ {threshold['A0c_err']:.2f}{at}")
-        axes[2].legend(fontsize=7)
-    axes[2].set_xlabel(r"$A_0$ [$\sigma_g$]")
-    axes[2].set_ylabel(r"$B_2$ [$m_0 \sigma_g^3 / \tau^2$]")
-    _caption(fig, _force_error_caption(curves) + "; dashed: fitted $F_2$")
-    return fig
-
-
-def fig_formation_energy(rows: Sequence[dict]) -> Figure:
-    """Figs. 8 and 9: U_alpha(d) (lines, with error band) and -kT_eff ln P + U_0 (points) for
-    each angle, and the angle-averaged <U>_alpha (right panel)."""
-    fig = Figure(figsize=(8.0, 3.4), layout="constrained")
-    axes = fig.subplots(1, 2)
-    per = [r for r in rows if r["alpha"] is not None]
-    avg = [r for r in rows if r["alpha"] is None]
-    for ax, sel in ((axes[0], per), (axes[1], avg)):
-        for r, col in zip(sel, _colors(len(sel))):
-            lab = _label((r["A0"], r["phi"], r["alpha"])) + f": $k T_{{eff}}$ = {r['kT']:.3g} $\\pm$ {r['kT_err']:.2g}"
-            ax.plot(r["d"], r["U"], color=col, label=lab)
-            ax.fill_between(r["d"], r["U"] - r["U_err"], r["U"] + r["U_err"], color=col, alpha=0.25, lw=0)
-            ax.plot(r["d_fit"], -r["kT"] * r["lnP_fit"] + r["U0"], "o", ms=3, mfc="none", color=col)
-        ax.axhline(0, color="k", lw=0.5)
-        ax.set_xlabel(r"$d$ [$\sigma_g$]")
-        ax.legend(fontsize=6)
-    axes[0].set_ylabel(r"$U_\alpha(d)$ [$m_0 \sigma_g^2 / \tau^2$]")
-    axes[1].set_ylabel(r"$\langle U \rangle_\alpha(d)$ [$m_0 \sigma_g^2 / \tau^2$]")
-    _caption(fig, "bands: propagated standard error of $U$; points: $-k T_{eff} \\ln P + U_0$")
-    return fig
-
-
-def fig_profiles(excess: dict, additive: dict | None = None, title: str = "") -> Figure:
-    """Fig. 10: delta e_k(h), delta t_k(h) and delta phi(h) against the surface distance h; hollow
-    points: the superposition of single-inclusion profiles in the gap."""
-    fig = Figure(figsize=(4.8, 3.4), layout="constrained")
-    ax = fig.subplots()
-    h = excess["h"]
-    inner = np.isfinite(h) & (h < 0)
-    names = {"delta_e_k": r"$\delta e_k$", "delta_t_k": r"$\delta t_k$", "delta_phi": r"$\delta \phi$"}
-    for key, col in (("delta_e_k", "C0"), ("delta_t_k", "C3"), ("delta_phi", "c")):
-        if key in excess:
-            ho, vo, eo = an.fold_outer(excess, key)  # h > 0: both sides averaged
-            hh = np.concatenate([h[inner], ho])
-            vv = np.concatenate([excess[key][inner], vo])
-            ee = np.concatenate([excess[key + "_err"][inner], eo])
-            o = np.argsort(hh)
-            ax.errorbar(hh[o], vv[o], yerr=ee[o], fmt="-", lw=0.8, color=col, label=names[key])
-            if additive and key in additive:
-                hh, v, e = additive[key]
-                ax.errorbar(hh, v, yerr=e, fmt="o", mfc="none", ms=3, color=col)
-    ax.axhline(0, color="k", lw=0.5)
-    ax.axvline(0, color="k", lw=0.5, ls=":")
-    ax.set_xlabel(r"$h$ [$\sigma_g$]")
-    ax.set_ylabel("relative excess")
-    ax.set_title(title, fontsize=8)
-    ax.legend(fontsize=7)
-    _caption(fig, "error bars: jackknife standard error over realisations")
-    return fig
-
-
-def fig_kinetic_energies(points: Sequence[dict]) -> Figure:
-    """Fig. 11: (a) t_k / Lambda_x, (b) e_k - t_k against pi^2 A0^2 (dashed), (c) e_k / (m omega^2 sigma^2),
-    against phi, one line per A0. ``points`` are dicts with ``phi``, ``A0``, ``Lambda_x`` and
-    :func:`warpgran.analysis.bed_energy_stats` keys."""
-    fig = Figure(figsize=(10.0, 3.0), layout="constrained")
-    axes = fig.subplots(1, 3)
-    groups = sorted({(p["A0"], p.get("Lambda_x", 1.0)) for p in points})
-    several_lambda = len({g[1] for g in groups}) > 1
-    for (A0, lam_x), col in zip(groups, _colors(len(groups))):
-        ps = sorted([p for p in points if (p["A0"], p.get("Lambda_x", 1.0)) == (A0, lam_x)], key=lambda p: p["phi"])
-        phi = np.array([p["phi"] for p in ps])
-        lam = np.array([p.get("Lambda_x", 1.0) for p in ps])
-        get = lambda k: np.array([p[k] for p in ps])  # noqa: E731
-        lab = f"$A_0$ = {A0:g}" + (f", $\\Lambda_x$ = {lam_x:g}" if several_lambda else "")
-        axes[0].errorbar(phi, get("t_k") / lam, yerr=get("t_k_err") / lam, fmt="o-", ms=3, color=col, label=lab)
-        axes[1].errorbar(phi, get("e_k_minus_t_k"), yerr=get("e_k_minus_t_k_err"), fmt="o-", ms=3, color=col)
-        axes[1].axhline(np.pi**2 * A0**2, color=col, ls="--", lw=0.8)
-        w2 = (2 * np.pi) ** 2
-        axes[2].errorbar(phi, get("e_k") / w2, yerr=get("e_k_err") / w2, fmt="o-", ms=3, color=col)
-    for ax, lab in zip(axes, (r"$t_k / \Lambda_x$ [$\tau$]", r"$e_k - t_k$ [$m_0 \sigma_g^2 / \tau^2$]",
-                              r"$e_k / (m_0 \omega^2 \sigma_g^2)$")):
-        ax.set_xlabel(r"$\phi$")
-        ax.set_ylabel(lab)
-    axes[0].legend(fontsize=7)
-    _caption(fig, "error bars: standard error across realisations; dashed: $\\pi^2 A_0^2$")
-    return fig
-
-
-def fig_jumps(dists: Sequence[dict], stats: Sequence[dict], labels: Sequence[str],
-              msds: Sequence[dict] | None = None) -> Figure:
-    """Fig. 12: P(Delta_x), P(Delta_y) (log scale) with Gaussians of the measured variance
-    (dashed), excess kurtosis in the legend; MSD against lag (right) when given."""
-    n = 3 if msds else 2
-    # many conditions (a whole phi x A0 sweep): the legend goes below the panels, two columns,
-    # and the figure grows with it (inside a panel it squeezed the axes to zero size, and the
-    # log axes could not be drawn)
-    below = len(dists) > 6
-    fig = Figure(figsize=(3.4 * n, 3.0 + (0.11 * math.ceil(len(dists) / 2) if below else 0.0)),
-                 layout="constrained")
-    axes = fig.subplots(1, n)
-    for dist, st, lab, col in zip(dists, stats, labels, _colors(len(dists))):
-        for k, ax in enumerate(axes[:2]):
-            ax_ = "xy"[k]
-            P, E = dist["P_xy"][k], dist["P_xy_err"][k]
-            m = P > 0
-            # a bin of one count has E = P: its lower bar would reach 0, -inf on the log axis
-            low = np.minimum(E[m], 0.9 * P[m])
-            ax.errorbar(dist["centres"][m], P[m], yerr=[low, E[m]], fmt=".", ms=2, color=col,
-                        label=f"{lab}: kurtosis {st['kurtosis_' + ax_]:.2f} $\\pm$ {st['kurtosis_' + ax_ + '_err']:.2f}")
-            v = st["var_" + ax_]
-            x = dist["centres"]
-            g = np.exp(-((x - st["mean_" + ax_]) ** 2) / (2 * v)) / np.sqrt(2 * np.pi * v)
-            # the Gaussian only down to the smallest measured density: over the whole range it
-            # falls to 1e-240 and squeezes the data into the top of the axis
-            shown = g >= 0.3 * P[m].min() if m.any() else np.zeros(len(g), dtype=bool)
-            ax.plot(x[shown], g[shown], "--", color=col, lw=0.8)
-            ax.set_yscale("log")
-            ax.set_xlabel(rf"$\Delta_{ax_}$ [$\sigma_g$]")
-            ax.set_ylabel(rf"$P(\Delta_{ax_})$ [$\sigma_g^{{-1}}$]")
-    if below:
-        fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=2, fontsize=6)
-    else:
-        axes[0].legend(fontsize=6)
-    if msds:
-        for cur, lab, col in zip(msds, labels, _colors(len(msds))):
-            axes[2].errorbar(cur["lag"], cur["msd"], yerr=cur["msd_err"], fmt="o-", ms=3, color=col, label=lab)
-        axes[2].set_xscale("log")
-        axes[2].set_yscale("log")
-        axes[2].set_xlabel(r"lag [cycles = $\tau$]")
-        axes[2].set_ylabel(r"MSD [$\sigma_g^2$]")
-    _caption(fig, "error bars: jackknife standard error over realisations; dashed: Gaussians of the measured variance")
-    return fig
 
 
 # ------------------------------------------------------------------ render
@@ -420,36 +65,36 @@ def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> lis
     """
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    nums = an.paper_numbers(results, tail_d_min=tail_d_min, r_star=r_star, landscape_min_counts=LANDSCAPE_MIN_COUNTS)
+    nums = an.paper_numbers(results, tail_d_min=tail_d_min, r_star=r_star, landscape_min_counts=an.LANDSCAPE_MIN_COUNTS)
     written: list[Path] = []
     if "free" in nums:
         fr = nums["free"]
-        labels = [_label(k) for k in fr["keys"]]
+        labels = [fg.condition_label(k) for k in fr["keys"]]
         bins = [f"{lab}, bin {d['bin']:.2g}" for lab, d in zip(labels, fr["landscapes"])]
-        _save(fig_landscape(fr["landscapes"], bins), outdir, "fig2_landscape", written)
-        _save(fig_radial(fr["radial_fits"], labels), outdir, "fig4_radial", written)
+        _save(fg.fig_landscape(fr["landscapes"], bins), outdir, "fig2_landscape", written)
+        _save(fg.fig_radial(fr["radial_fits"], labels), outdir, "fig4_radial", written)
         a = fr["anisotropy"]
-        _save(fig_anisotropy(a["P"], a["bin"], a["P_inf"], f"{labels[a['index']]}, bin {a['bin']:.2g}"), outdir,
+        _save(fg.fig_anisotropy(a["P"], a["bin"], a["P_inf"], f"{labels[a['index']]}, bin {a['bin']:.2g}"), outdir,
               "fig3_anisotropy", written)
-        _save(fig_angular(fr["angular"], labels), outdir, "fig5_angular", written)
+        _save(fg.fig_angular(fr["angular"], labels), outdir, "fig5_angular", written)
     if "fixed" in nums:
         fx = nums["fixed"]
-        _save(fig_forces(fx["curves"]), outdir, "fig6_forces", written)
+        _save(fg.fig_forces(fx["curves"]), outdir, "fig6_forces", written)
         if fx["tail_fits"]:
-            _save(fig_long_range(fx["curves"], fx["tail_fits"], fx["cos2_fits"], fx["threshold"]), outdir,
+            _save(fg.fig_long_range(fx["curves"], fx["tail_fits"], fx["cos2_fits"], fx["threshold"]), outdir,
                   "fig7_long_range", written)
         if fx["teff_rows"]:
-            _save(fig_formation_energy(fx["teff_rows"]), outdir, "fig8_9_formation_energy", written)
+            _save(fg.fig_formation_energy(fx["teff_rows"]), outdir, "fig8_9_formation_energy", written)
             written.append(write_teff_table(fx["teff_rows"], outdir / "table_teff.csv"))
     for i, p in enumerate(nums.get("profiles", [])):
         A0, phi, alpha, d = p["key"]
-        _save(fig_profiles(p["excess"], p["additivity"], _label((A0, phi, alpha)) + f", $d$ = {d:g}"), outdir,
+        _save(fg.fig_profiles(p["excess"], p["additivity"], fg.condition_label((A0, phi, alpha)) + f", $d$ = {d:g}"), outdir,
               f"fig10_profiles_{i}", written)
     if "bed" in nums:
-        _save(fig_kinetic_energies(nums["bed"]), outdir, "fig11_kinetic_energies", written)
+        _save(fg.fig_kinetic_energies(nums["bed"]), outdir, "fig11_kinetic_energies", written)
     if "jumps" in nums:
         j = nums["jumps"]
-        _save(fig_jumps(j["distributions"], j["statistics"], [_label(k) for k in j["keys"]], j["msd"]), outdir,
+        _save(fg.fig_jumps(j["distributions"], j["statistics"], [fg.condition_label(k) for k in j["keys"]], j["msd"]), outdir,
               "fig12_jumps", written)
     return written
 
@@ -507,9 +152,7 @@ def figure(result: str | os.PathLike, path: str | os.PathLike | None = None) -> 
     with h5py.File(result, "r") as f:
         if "inclusions.d" not in f["parameters/sweep"] or "pair_forces" not in f["observables/summary"]:
             return None
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("matplotlib") is None:
         log.warning("matplotlib is not installed: no figure")
         return None
     path = Path(path) if path else result.with_suffix(".png")
@@ -537,7 +180,6 @@ def _paper_force_figure(result: Path, n_points: int):
 
     try:
         from ..measure import analysis
-        from . import plot
         records = []
         with h5py.File(result, "r") as f:
             for p in range(n_points):
@@ -548,7 +190,7 @@ def _paper_force_figure(result: Path, n_points: int):
                 if "pair_force_blocks" in g:
                     rec["pair_force_blocks"] = g["pair_force_blocks/value"][()]
                 records.append(rec)
-        return plot.fig_forces(analysis.force_curves(records))
+        return fg.fig_forces(analysis.force_curves(records))
     except Exception as e:  # noqa: BLE001 - fall back to the generic figure
         log.debug("warpgran.plot.fig_forces not usable (%s: %s): generic figure", e.__class__.__name__, e)
         return None
