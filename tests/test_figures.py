@@ -57,3 +57,28 @@ def test_long_legend_goes_below_the_panels():
     fig = figures.fig_long_range(curves, tail, {})
     assert fig.axes[0].get_legend() is None and len(fig.legends) == 1  # 12 entries: not over the data
     assert "standard error across realisations" in fig.legends[0].get_title().get_text()
+
+
+def test_verdict_figure_draws_what_it_is_given_with_units_and_no_legend_over_data():
+    # two conditions, three angles, F_r(d) known exactly: every drawn point is a given one (at
+    # d >= d_min), every axis has a unit, and the one legend sits below the panels
+    d = np.arange(2.0, 9.0, 0.5)
+    alphas = (0.0, np.pi / 4, np.pi / 2)
+    curves = {(phi, 1.5): {a: {"d": d, "F_r": np.cos(a) / d ** 2 + phi, "F_r_err": np.full(d.size, 0.01),
+                               "R": np.full(d.size, 80)} for a in alphas} for phi in (0.6, 0.75)}
+    tails = {c: {a: (float(v["F_r"][(d >= 4) & (d <= 8)].mean()), 0.01) for a, v in cond.items()}
+             for c, cond in curves.items()}
+    fig = figures.fig_verdict(curves, tails, d_min=3.0)
+    assert len(fig.axes) == 3 and all(ax.get_legend() is None for ax in fig.axes) and len(fig.legends) == 1
+    for ax in fig.axes:
+        assert "[" in ax.get_xlabel() and "[" in ax.get_ylabel(), (ax.get_xlabel(), ax.get_ylabel())
+    first = fig.axes[0].containers[0]  # alpha = 0 of phi = 0.6: the points at d >= 3, shifted aside
+    x, y = (np.asarray(v, dtype=float) for v in first.lines[0].get_data())
+    m = d >= 3.0
+    np.testing.assert_allclose(y, curves[(0.6, 1.5)][0.0]["F_r"][m])
+    np.testing.assert_allclose(x - d[m], x[0] - d[m][0])  # one constant side shift
+    last = fig.axes[-1].containers[1]  # the tail averages of phi = 0.75 against alpha in degrees
+    xs, ys = (np.asarray(v, dtype=float) for v in last.lines[0].get_data())
+    np.testing.assert_allclose(xs, [0.0, 45.0, 90.0])
+    np.testing.assert_allclose(ys, [tails[(0.75, 1.5)][a][0] for a in alphas])
+    assert "80 a point" in " ".join(_texts(fig))

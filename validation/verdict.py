@@ -304,6 +304,8 @@ def main(argv=None) -> int:
                          "its own points; repeatable")
     ap.add_argument("--table1", metavar="JSON", help="Table I from validation/table1_protocols.py --json, "
                                                      "to carry into --json")
+    ap.add_argument("--figure", metavar="PNG", help="draw the verdict's figure here: F_r(d) per condition at each "
+                                                    "alpha and the tail average against alpha, with errors")
     args = ap.parse_args(argv)
     for p in args.results + args.sensitivity:
         if not Path(p).is_file():
@@ -369,6 +371,13 @@ def main(argv=None) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(record, indent=1) + "\n")
         print("wrote", args.json)
+    if args.figure:
+        from warpgran.tools.figures import fig_verdict
+
+        tails = {(c["phi"], c["A0"]): {e["alpha"]: (e["F_r_tail"], e["F_r_tail_err"]) for e in c["alpha"]}
+                 for c in record["conditions"]}
+        fig_verdict(curves, tails).savefig(args.figure, dpi=150)
+        print("wrote", args.figure)
     return 0
 
 

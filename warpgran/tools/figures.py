@@ -369,3 +369,59 @@ def fig_jumps(dists: Sequence[dict], stats: Sequence[dict], labels: Sequence[str
         axes[2].set_ylabel(r"MSD [$\sigma_g^2$]")
     _caption(fig, "error bars: jackknife standard error over realisations; dashed: Gaussians of the measured variance")
     return fig
+
+
+def fig_verdict(curves: Mapping, tails: Mapping, window: tuple[float, float] = (4.0, 8.0),
+                d_min: float = 2.0) -> Figure:
+    """The long-range verdict (Fig. 7 as the campaign measured it): per condition (phi, A0) one
+    panel of F_r(d) at each alpha, with the tail window shaded; last, the tail average of F_r
+    over the window against alpha for every condition.
+
+    ``curves`` is ``{(phi, A0): {alpha: {"d", "F_r", "F_r_err", "R"}}}`` (alpha in radians,
+    validation/verdict.py's ``curves_by_condition``), ``tails`` ``{(phi, A0): {alpha: (F_r_tail,
+    error)}}``. Points below ``d_min`` (contact, where F_r is 10 to 100 times the tail) are left
+    out so the tail can be read. Units: d [sigma_g], F_r [m0 sigma_g / tau^2].
+    """
+    conds = sorted(curves)
+    ncols = len(conds) + 1
+    fig = Figure(figsize=(3.0 * ncols, 3.4), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, ncols, sharey=False))
+    alphas = sorted({a for c in conds for a in curves[c]})
+    colours = dict(zip(alphas, _colors(len(alphas))))
+    markers = dict(zip(alphas, "osD^v<>"))
+    shift = 0.04 * (np.arange(len(alphas)) - (len(alphas) - 1) / 2)  # side by side, not on top
+    for ax, cond in zip(axes, conds):
+        ax.axvspan(*window, color="0.92", zorder=0)
+        ax.axhline(0.0, color="0.5", lw=0.8, zorder=1)
+        for a, dx in zip(alphas, shift):
+            c = curves[cond].get(a)
+            if c is None:
+                continue
+            m = c["d"] >= d_min
+            ax.errorbar(c["d"][m] + dx, c["F_r"][m], yerr=c["F_r_err"][m], fmt=markers[a], ms=2.5, lw=0.8,
+                        capsize=1.5, color=colours[a], label=rf"$\alpha$ = {math.degrees(a):.0f}$^\circ$")
+        ax.set_title(rf"$\phi$ = {cond[0]:g}, $A_0$ = {cond[1]:g} $\sigma_g$", fontsize=9)
+        ax.set_xlabel(r"surface gap $d$ [$\sigma_g$]")
+        ax.set_ylabel(r"$F_r$ [$m_0 \sigma_g / \tau^2$]")
+    ax = axes[-1]
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    # the conditions in the default colour cycle, apart from the angles' sequential colours
+    for k, (cond, mk) in enumerate(zip(conds, "osD^v<>")):
+        col = f"C{k % 10}"
+        pts = sorted(tails[cond].items())
+        ax.errorbar([math.degrees(a) for a, _ in pts], [v for _, (v, _) in pts], yerr=[e for _, (_, e) in pts],
+                    fmt=mk + "-", ms=4, lw=0.8, capsize=2, color=col,
+                    label=rf"$\phi$ = {cond[0]:g}, $A_0$ = {cond[1]:g}")
+    ax.set_xticks([math.degrees(a) for a in alphas])
+    ax.set_xlabel(r"angle to the shaking axis $\alpha$ [$^\circ$]")
+    ax.set_ylabel(rf"$\langle F_r \rangle$ over $d \in$ [{window[0]:g}, {window[1]:g}] [$m_0 \sigma_g / \tau^2$]")
+    ax.set_title("tail average", fontsize=9)
+    # both legends below the panels: none covers data
+    h, lab = axes[0].get_legend_handles_labels()
+    h2, lab2 = ax.get_legend_handles_labels()
+    fig.legend(h + h2, lab + lab2, loc="outside lower center", ncols=min(len(h + h2), 7), fontsize=7)
+    R = sorted({int(r) for c in conds for a in curves[c] for r in np.atleast_1d(curves[c][a]["R"])})
+    n = f"{R[0]}" if len(R) == 1 else f"{R[0]} to {R[-1]}"
+    _caption(fig, f"error bars: standard error across realisations ({n} a point); grey: the tail window; "
+                  f"points at d < {d_min:g} (contact) not shown")
+    return fig
