@@ -1,0 +1,121 @@
+"""Order among intruders (warpgran.measure.analysis.order) against closed forms: an ideal gas,
+perfect lattices, planted bands and planted chains."""
+
+import math
+
+import numpy as np
+import pytest
+
+from warpgran.measure.analysis.order import (band_order, band_spacing, contact_clusters, pair_correlation,
+                                             size_distribution, structure_factor)
+
+L = 24.0
+
+
+def _square_lattice(m: int, L: float = L) -> np.ndarray:
+    a = L / m
+    g = (np.arange(m) + 0.25) * a
+    return np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+
+
+def test_ideal_gas_structure_factor_is_one():
+    # N uniform points: <S(k)> = 1 at every reciprocal k != 0 and Var S = 1 - 1/N (the fourth
+    # moment of rho_k is 2 N^2 - N), so the mean over F frames has standard error sqrt((1 - 1/N)/F)
+    rng = np.random.default_rng(1)
+    F, N = 4000, 50
+    n, S = structure_factor(rng.uniform(0, L, (F, N, 2)), L, n_max=3)
+    mean = S.mean(axis=0)
+    se = math.sqrt((1 - 1 / N) / F)
+    c = len(n) // 2
+    assert mean[c, c] == pytest.approx(N)  # k = 0
+    off = np.delete(mean.ravel(), c * len(n) + c)
+    # 48 k-vectors at 4.5 standard errors: a false alarm once in ~3000 runs of this test
+    assert np.all(np.abs(off - 1.0) < 4.5 * se), (off.min(), off.max(), se)
+    # and no band order on average: B is odd under x <-> y, which leaves the gas unchanged
+    B = band_order(rng.uniform(0, L, (F, N, 2)), L)
+    assert abs(B.mean()) < 4.5 * B.std() / math.sqrt(F)
+
+
+def test_square_lattice_has_bragg_peaks_only():
+    # m x m lattice of spacing a = L / m: S = N on the reciprocal lattice (n a multiple of m), 0
+    # elsewhere (float64 sums of unit phasors: 1e-20 relative)
+    m = 6
+    x = _square_lattice(m)
+    n, S = structure_factor(x, L, n_max=m)
+    on = (n[:, None] % m == 0) & (n[None, :] % m == 0)
+    np.testing.assert_allclose(S[0][on], len(x), rtol=1e-12)
+    assert np.all(S[0][~on] < 1e-18 * len(x) ** 2)
+
+
+def _stripes(n_bands: int, per_band: int, along_x: bool = True) -> np.ndarray:
+    # bands of constant x (perpendicular to the shaking), members evenly spaced in y
+    xs = np.repeat(np.arange(n_bands) * L / n_bands + 1.0, per_band)
+    ys = np.tile((np.arange(per_band) + 0.5) * L / per_band, n_bands)
+    pts = np.stack([xs, ys], axis=-1)
+    return pts if along_x else pts[:, ::-1]
+
+
+def test_planted_bands_give_their_order_and_spacing():
+    # one band of constant x: S(k1 e_x) = N and S(k1 e_y) = 0 (members evenly spaced), so B = 1;
+    # the same band turned (constant y) gives B = -1
+    assert band_order(_stripes(1, 40), L)[0] == pytest.approx(1.0, abs=1e-12)
+    assert band_order(_stripes(1, 40, along_x=False), L)[0] == pytest.approx(-1.0, abs=1e-12)
+    # three bands of spacing L / 3: S(k_n e_x) = N at n = 3, 6 only, so n* = 3
+    for k in (1, 2, 3, 4):
+        assert band_spacing(_stripes(k, 30), L)[0] == pytest.approx(L / k)
+
+
+def test_ideal_gas_pair_correlation_is_one():
+    # uniform points: the pair count of a bin is Poisson to a good approximation (pairs of one
+    # frame share points, a correction of order N p, small for these bins), so |g - 1| stays
+    # within 5 Poisson errors in each of the 60 bins, and their weighted mean within 3 of its error
+    rng = np.random.default_rng(2)
+    res = pair_correlation(rng.uniform(0, L, (400, 60, 2)), L, r_max=L / 2, dr=1.2, n_alpha=6)
+    g, err = res["g"], res["g_err"]
+    assert np.all(np.abs(g - 1) < 5 * err)
+    w = 1 / err ** 2
+    assert abs((w * g).sum() / w.sum() - 1) < 3 / math.sqrt(w.sum())
+
+
+def test_square_lattice_pair_correlation_counts_its_neighbours():
+    # each site has 4 neighbours at a (alpha 0 or pi/2 folded) and 4 at a sqrt 2 (alpha pi/4):
+    # 2 N pairs at each distance
+    m = 6
+    a = L / m
+    x = _square_lattice(m)
+    res = pair_correlation(x, L, r_max=L / 2, dr=0.1 * a, n_alpha=4)
+    r_lo = res["r_edges"][:-1]
+    counts = res["counts"]
+    near = (r_lo <= a) & (a < r_lo + 0.1 * a)
+    diag = (r_lo <= a * math.sqrt(2)) & (a * math.sqrt(2) < r_lo + 0.1 * a)
+    assert counts[near].sum() == 2 * len(x) and counts[near][0][[0, 3]].sum() == 2 * len(x)
+    assert counts[diag].sum() == 2 * len(x) and counts[diag][0][[1, 2]].sum() == 2 * len(x)
+    assert counts[r_lo + 0.1 * a <= a].sum() == 0  # nothing closer than a
+
+
+@pytest.mark.parametrize("angle", [0.0, math.pi / 4, math.pi / 2, 2 * math.pi / 3])
+def test_a_straight_chain_is_one_cluster_along_its_own_axis(angle):
+    # five touching intruders (spacing 1.5 < contact 1.6) in a line through the periodic edge
+    u = np.array([math.cos(angle), math.sin(angle)])
+    chain = (np.array([L - 1.0, L - 1.0]) + np.arange(5)[:, None] * 1.5 * u) % L
+    lone = np.array([[8.0, 8.0], [14.0, 17.0]])
+    c = contact_clusters(np.concatenate([chain, lone]), L, contact=1.6)[0]
+    assert list(c["sizes"]) == [5, 1, 1]
+    folded = math.atan2(abs(u[1]), abs(u[0]))
+    assert c["orientation"][0] == pytest.approx(folded, abs=1e-9)
+    assert c["anisotropy"][0] == pytest.approx(1.0, abs=1e-9)
+    np.testing.assert_allclose(size_distribution([c]), [2 / 7, 0, 0, 0, 5 / 7])
+
+
+def test_a_compact_cluster_is_isotropic():
+    # a 3 x 3 square of spacing 1.5: the gyration tensor is a multiple of the identity
+    x = _square_lattice(3, 4.5) + 5.0
+    c = contact_clusters(x, L, contact=1.6)[0]
+    assert list(c["sizes"]) == [9] and c["anisotropy"][0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_bad_shapes_and_ranges_are_refused():
+    with pytest.raises(ValueError, match="expected"):
+        structure_factor(np.zeros((3, 3)), L)
+    with pytest.raises(ValueError, match="r_max"):
+        pair_correlation(np.zeros((2, 2)), L, r_max=L)

@@ -1,0 +1,192 @@
+"""Order among many intruders (issue 28): bands, pair correlations and contact clusters, from
+intruder positions (frames of one realisation or of many; numpy only).
+
+The shaking axis is x, as everywhere (docs/model.md): bands *perpendicular* to the shaking are
+stripes of constant x, a density modulated along x, so their structure-factor peak lies on the
+k_x axis. Angles alpha are measured from the shaking axis and folded into [0, pi/2] by the
+symmetries r -> -r and y -> -y. Units: lengths in sigma_g, wave vectors in 1/sigma_g.
+
+* :func:`structure_factor`: ``S(k) = |sum_j exp(-i k . r_j)|^2 / N`` on the box's k grid
+  ``k = 2 pi (n_x, n_y) / L``; an ideal gas has ``<S(k)> = 1`` at every ``k != 0``.
+* :func:`band_order`: ``B = (S(k_1 e_x) - S(k_1 e_y)) / (S(k_1 e_x) + S(k_1 e_y))``,
+  ``k_1 = 2 pi / L``, the box's smallest wave vector along and across the shaking axis: +1 for
+  bands perpendicular to the shaking, -1 for bands along it, 0 on average without order.
+* :func:`band_spacing`: the dominant band spacing ``L / n*``, ``n*`` the ``n`` of the largest
+  ``S(2 pi n / L, 0)``, ``n = 1 .. n_max`` (the smallest at a tie: sharp bands put equal weight
+  on every harmonic of their fundamental); it grows as bands coarsen.
+* :func:`pair_correlation`: ``g(r, alpha)`` of the intruders, normalised by the ideal gas of the
+  same number in the same box, so ``g = 1`` without correlation.
+* :func:`contact_clusters`: intruders closer than a contact distance, joined across the periodic
+  edges; each cluster's size, and the orientation and anisotropy of its gyration tensor.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _frames(positions) -> np.ndarray:
+    """Positions as (frames, N, 2) floats."""
+    x = np.asarray(positions, dtype=np.float64)
+    if x.ndim == 2:
+        x = x[None]
+    if x.ndim != 3 or x.shape[-1] != 2:
+        raise ValueError(f"positions of shape {np.shape(positions)}: expected (N, 2) or (frames, N, 2)")
+    return x
+
+
+def structure_factor(positions, L: float, n_max: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """``S(k)`` per frame on the k grid ``k = 2 pi (n_x, n_y) / L``, ``|n_x|, |n_y| <= n_max``.
+
+    Returns ``(n, S)``: the integer grid ``n`` (the values of ``n_x`` and ``n_y``, ``-n_max ..
+    n_max``) and ``S`` of shape (frames, 2 n_max + 1, 2 n_max + 1), index ``[f, n_x, n_y]`` (offset
+    by ``n_max``). ``S(0) = N``. ``S(k) = |rho_k|^2 / N``, ``rho_k = sum_j exp(-i k . r_j)``; the
+    phases need no minimum image, since ``k`` is a reciprocal vector of the periodic box.
+    """
+    x = _frames(positions)
+    n = np.arange(-n_max, n_max + 1)
+    k = 2.0 * math.pi * n / L
+    ex = np.exp(-1j * x[..., 0, None] * k)  # (frames, N, nk): the x factor of each exponential
+    ey = np.exp(-1j * x[..., 1, None] * k)
+    rho = np.einsum("fja,fjb->fab", ex, ey)  # sum_j exp(-i kx x_j) exp(-i ky y_j)
+    return n, np.abs(rho) ** 2 / x.shape[1]
+
+
+def band_order(positions, L: float) -> np.ndarray:
+    """The band order parameter of each frame, ``B = (S_x - S_y) / (S_x + S_y)`` with ``S_x =
+    S(2 pi / L, 0)`` and ``S_y = S(0, 2 pi / L)`` (the smallest k along and across the shaking
+    axis): +1 for bands perpendicular to the shaking (stripes of constant x), -1 for stripes of
+    constant y, 0 on average without order (then S_x and S_y are alike distributed)."""
+    n, S = structure_factor(positions, L, n_max=1)
+    sx, sy = S[:, 2, 1], S[:, 1, 2]
+    return (sx - sy) / (sx + sy)
+
+
+def band_spacing(positions, L: float, n_max: int = 8) -> np.ndarray:
+    """The dominant band spacing of each frame, ``L / n*`` [sigma_g]: ``n*`` the ``n`` of the
+    largest ``S(2 pi n / L, 0)`` over ``n = 1 .. n_max``, the smallest one at a tie (within 1e-9
+    relative: sharp bands of spacing ``L / n`` weigh every harmonic ``n, 2n, ...`` alike)."""
+    n, S = structure_factor(positions, L, n_max=n_max)
+    along = S[:, n_max + 1:, n_max]  # n_x = 1 .. n_max, n_y = 0
+    top = along.max(axis=1, keepdims=True)
+    first = np.argmax(along >= top * (1.0 - 1e-9), axis=1)  # the first n at the maximum
+    return L / (first + 1.0)
+
+
+def _separations(x: np.ndarray, L: float) -> np.ndarray:
+    """Minimum-image separations r_i - r_j of every pair i < j of each frame, (frames, pairs, 2)."""
+    i, j = np.triu_indices(x.shape[1], k=1)
+    r = x[:, i] - x[:, j]
+    return r - L * np.round(r / L)
+
+
+def pair_correlation(positions, L: float, r_max: float, dr: float = 0.25, n_alpha: int = 6) -> dict:
+    """``g(r, alpha)`` of the intruders over the frames, alpha folded into [0, pi/2].
+
+    The count of pairs with centre distance in ``[r, r + dr)`` and folded angle in
+    ``[a, a + da)`` divided by what an ideal gas of the same N in the box gives there,
+    ``frames * N (N - 1) / 2 * A / L^2`` with the folded bin's area ``A = 2 (r_2^2 - r_1^2) da``
+    (four mirror images of a polar cell ``(r_2^2 - r_1^2) da / 2``). ``r_max`` at most ``L / 2``,
+    where the minimum image covers the whole circle. Returns ``r_edges``, ``alpha_edges``, ``g``
+    (n_r, n_alpha), ``counts`` and ``g_err``, the Poisson error ``g / sqrt(counts)`` (exact for an
+    ideal gas; pairs of one frame are correlated in a dense system, so errors across realisations
+    are the honest ones there).
+    """
+    if not 0 < r_max <= L / 2:
+        raise ValueError(f"r_max = {r_max}: expected 0 < r_max <= L / 2 = {L / 2}")
+    x = _frames(positions)
+    nf, N = x.shape[:2]
+    r = _separations(x, L).reshape(-1, 2)
+    dist = np.hypot(r[:, 0], r[:, 1])
+    alpha = np.arctan2(np.abs(r[:, 1]), np.abs(r[:, 0]))
+    r_edges = np.arange(0.0, r_max + 0.5 * dr, dr)
+    a_edges = np.linspace(0.0, 0.5 * math.pi, n_alpha + 1)
+    counts, _, _ = np.histogram2d(dist, alpha, bins=[r_edges, a_edges])
+    area = 2.0 * np.diff(r_edges ** 2)[:, None] * np.diff(a_edges)[None, :]
+    ideal = nf * N * (N - 1) / 2 * area / L ** 2
+    g = counts / ideal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g_err = np.where(counts > 0, g / np.sqrt(counts), np.nan)
+    return {"r_edges": r_edges, "alpha_edges": a_edges, "g": g, "counts": counts.astype(np.int64), "g_err": g_err}
+
+
+def _label_clusters(x: np.ndarray, L: float, contact: float) -> np.ndarray:
+    """Cluster label of each of the N intruders of one frame (union-find over contacts)."""
+    N = x.shape[0]
+    parent = np.arange(N)
+
+    def root(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    i, j = np.triu_indices(N, k=1)
+    r = x[i] - x[j]
+    r -= L * np.round(r / L)
+    for a, b in zip(i[(r ** 2).sum(axis=1) < contact ** 2], j[(r ** 2).sum(axis=1) < contact ** 2]):
+        ra, rb = root(a), root(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    return np.array([root(a) for a in range(N)])
+
+
+def _unwrapped(x: np.ndarray, L: float, contact: float) -> np.ndarray:
+    """The positions of one cluster's members made contiguous across the periodic edges: each
+    member placed at its minimum-image offset from a member already placed that it touches."""
+    placed = np.zeros(len(x), dtype=bool)
+    out = x.copy()
+    placed[0] = True
+    frontier = [0]
+    while frontier:
+        a = frontier.pop()
+        d = x - out[a]
+        d -= L * np.round(d / L)
+        for b in np.flatnonzero(~placed & ((d ** 2).sum(axis=1) < contact ** 2)):
+            out[b] = out[a] + d[b]
+            placed[b] = True
+            frontier.append(b)
+    return out
+
+
+def contact_clusters(positions, L: float, contact: float) -> list[dict]:
+    """The contact clusters of each frame: intruders ``i, j`` with minimum-image distance below
+    ``contact`` (e.g. 1.05 times the intruder diameter) are joined, transitively.
+
+    Per frame a dict with ``sizes`` (one per cluster, descending), and for clusters of two or
+    more: ``orientation``, the angle [rad] of the gyration tensor's major axis to the shaking axis
+    folded into [0, pi/2], and ``anisotropy`` ``(l_1 - l_2) / (l_1 + l_2)`` of its eigenvalues
+    (1 for a straight chain, 0 for an isotropic cluster). The gyration tensor of a cluster is
+    ``G = (1/n) sum (r - r_c)(r - r_c)^T`` over its members, unwrapped across the periodic edges.
+    A cluster that percolates (wraps the box) has no unique unwrapping; its orientation is that
+    of the spanning tree's unwrapping.
+    """
+    out = []
+    for x in _frames(positions):
+        labels = _label_clusters(x, L, contact)
+        members = [np.flatnonzero(labels == lab) for lab in np.unique(labels)]
+        members.sort(key=len, reverse=True)
+        orientation, anisotropy = [], []
+        for m in members:
+            if len(m) < 2:
+                continue
+            y = _unwrapped(x[m], L, contact)
+            y -= y.mean(axis=0)
+            w, v = np.linalg.eigh(y.T @ y / len(m))
+            major = v[:, 1]
+            orientation.append(math.atan2(abs(major[1]), abs(major[0])))
+            anisotropy.append((w[1] - w[0]) / (w[1] + w[0]) if w.sum() > 0 else 0.0)
+        out.append({"sizes": np.array([len(m) for m in members]), "orientation": np.array(orientation),
+                    "anisotropy": np.array(anisotropy)})
+    return out
+
+
+def size_distribution(clusters: list[dict], n_max: int | None = None) -> np.ndarray:
+    """The number-weighted cluster size distribution over frames: entry ``s - 1`` is the fraction
+    of intruders that belong to a cluster of ``s`` (sums to 1)."""
+    sizes = np.concatenate([c["sizes"] for c in clusters])
+    n_max = int(sizes.max()) if n_max is None else n_max
+    counts = np.bincount(sizes, weights=sizes, minlength=n_max + 1)[1:n_max + 1]
+    return counts / counts.sum()
