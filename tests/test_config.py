@@ -40,7 +40,18 @@ BAD = [
     (["run.dt=3e-4"], "run.dt = 0.0003: 1/dt = 3333.33 must be an integer number of steps per tray cycle"),
     (["run.dt=0.002"], "run.dt = 0.002: out of range, expected dt <= t_c/10"),
     (["box.L=3"], "box.L = 3.0: out of range, expected L >= 3 x interaction range"),
-    (["inclusions.mode=fixd"], "inclusions.mode = 'fixd': expected one of 'none', 'free', 'fixed', 'single' (did you mean 'fixed'?)"),
+    (["inclusions.mode=fixd"], "inclusions.mode = 'fixd': expected one of 'none', 'free', 'fixed', 'single', 'mixture' "
+                               "(did you mean 'fixed'?)"),
+    (["inclusions.mode=mixture"], "inclusions.mode = 'mixture': set one of inclusions.number (> 0) and "
+                                  "inclusions.area_fraction (> 0), got neither"),
+    (["inclusions.mode=mixture", "inclusions.number=4", "inclusions.area_fraction=0.1"], "got both"),
+    (["inclusions.mode=fixed", "inclusions.number=4"], "inclusions.number = 4: only for inclusions.mode = 'mixture'"),
+    (["inclusions.mode=mixture", "inclusions.area_fraction=0.5"],
+     "inclusions.area_fraction = 0.5: out of range, expected a number with 0.0 <= value <= 0.4"),
+    (["inclusions.mode=mixture", "inclusions.number=300"],
+     "inclusions.number = 300: out of range, the intruders' area fraction 0.5177 must be <= 0.4"),
+    (["inclusions.mode=mixture", "inclusions.area_fraction=0.001"], "gives 1 intruder(s) in a box of side 32.0"),
+    (["inclusions.mode=mixture", "inclusions.number=-1"], "inclusions.number = -1: out of range"),
     (["inclusions.mode=fixed", "inclusions.d=20"], "inclusions.d = 20.0: out of range, the centre distance"),
     (["inclusions.mode=fixed", "inclusions.d=-1"], "inclusions.d = -1.0: out of range"),
     (["inclusions.mode=free", "inclusions.d_min=8", "inclusions.d_max=5"], "inclusions.d_min = 8.0: expected <="),
@@ -95,3 +106,18 @@ def test_first_difference_names_the_first_differing_key_outside_ignore():
     assert a.first_difference(b) == "drive.A0"  # section order: drive before run
     assert a.first_difference(b, ignore=("drive.A0",)) == "run.seed"
     assert a.first_difference(b, ignore=("drive.A0", "run.seed")) is None
+
+
+def test_a_mixture_counts_its_intruders_and_the_bed_around_them():
+    # N_I = round(f 4 L^2 / (pi sigma_I^2)); the grains fill the area the intruders leave at phi:
+    # N = round(4 phi (L^2 - N_I pi sigma_I^2 / 4) / (pi <sigma^2>)), <sigma^2> = 1 + p^2/3
+    cfg = load_config(None, ["inclusions.mode=mixture", "inclusions.area_fraction=0.1", "box.L=64", "grains.phi=0.75"])
+    n_i = round(0.1 * 4 * 64**2 / (math.pi * 1.5**2))
+    assert cfg.n_inclusions == n_i == 232
+    assert cfg.n_grains == round(4 * 0.75 * (64**2 - n_i * math.pi * 1.5**2 / 4) / (math.pi * (1 + 0.01 / 3)))
+    assert cfg.intruder_fraction == pytest.approx(n_i * math.pi * 1.5**2 / (4 * 64**2))
+    by_number = load_config(None, ["inclusions.mode=mixture", "inclusions.number=232", "box.L=64", "grains.phi=0.75"])
+    assert (by_number.n_inclusions, by_number.n_grains) == (cfg.n_inclusions, cfg.n_grains)
+    # the pair scenes keep the paper's definition: phi of the whole box
+    pair = load_config(None, ["inclusions.mode=fixed", "box.L=64", "grains.phi=0.75"])
+    assert pair.n_grains == round(4 * 0.75 * 64**2 / (math.pi * (1 + 0.01 / 3)))

@@ -50,3 +50,8 @@ def min_dt_float32(L: float) -> float:
     m, E = math.frexp(L)  # L = m 2^E, 0.5 <= m < 1; coordinates x < L have x < 2^E, or x < 2^(E-1) if m = 0.5
     e = E - 2 if m == 0.5 else E - 1
     return MIN_STEP_ULPS * 2.0 ** (e - 23)
+
+#: the largest intruder area fraction of a mixture: its intruders are placed at random without
+#: overlap (random sequential addition, which jams near 0.547 in 2D: Feder 1980, J. Theor. Biol.
+#: 87, 237), and the grains fill the rest
+MAX_INTRUDER_FRACTION = 0.4

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from .limits import MIN_STEP_ULPS, STEPS_MAX, contact_time, min_dt_float32
+from .limits import MAX_INTRUDER_FRACTION, MIN_STEP_ULPS, STEPS_MAX, contact_time, min_dt_float32
 from .sections import (SECTIONS, Box, ConfigError, Contact, Drive, Grains, Inclusions, Integrator, Measure, Neighbors,
                        Noise, Run, Scene, Substrate, Trajectory, did_you_mean, range_text)
 from .toml import parse_value, read_toml, split_override, toml_value
@@ -54,13 +54,27 @@ class Config:
 
     @property
     def n_grains(self) -> int:
-        """N = round(4 phi L^2 / (pi <sigma^2>)), <sigma^2> = 1 + p^2/3 (docs/model.md)."""
+        """N = round(4 phi A / (pi <sigma^2>)), <sigma^2> = 1 + p^2/3 (docs/model.md): A = L^2, or in
+        a mixture the area the intruders leave, L^2 - N_I pi diameter^2 / 4."""
         p = self.grains.polydispersity
-        return int(round(4.0 * self.grains.phi * self.box.L**2 / (math.pi * (1.0 + p * p / 3.0))))
+        area = self.box.L**2
+        if self.inclusions.mode == "mixture":
+            area -= self.n_inclusions * math.pi * self.inclusions.diameter**2 / 4.0
+        return int(round(4.0 * self.grains.phi * area / (math.pi * (1.0 + p * p / 3.0))))
 
     @property
     def n_inclusions(self) -> int:
-        return {"none": 0, "free": 2, "fixed": 2, "single": 1}[self.inclusions.mode]
+        """Intruders of the scene: 2 for a pair, 1 for ``single``, N_I for a mixture
+        (``inclusions.number``, or ``round(area_fraction 4 L^2 / (pi diameter^2))``)."""
+        inc = self.inclusions
+        if inc.mode == "mixture":
+            return inc.number or int(round(inc.area_fraction * 4.0 * self.box.L**2 / (math.pi * inc.diameter**2)))
+        return {"none": 0, "free": 2, "fixed": 2, "single": 1}[inc.mode]
+
+    @property
+    def intruder_fraction(self) -> float:
+        """The intruders' area fraction N_I pi diameter^2 / (4 L^2)."""
+        return self.n_inclusions * math.pi * self.inclusions.diameter**2 / (4.0 * self.box.L**2)
 
     @property
     def sigma_max(self) -> float:
@@ -258,13 +272,19 @@ def _check_consistency(cfg: Config) -> None:
         if inc.mode == "free" and inc.start == "area" and inc.d_min + inc.diameter >= cfg.box.L / 2.0:
             raise ConfigError(f"inclusions.d_min = {inc.d_min!r}: out of range, d_min + diameter "
                               f"must be < L/2 = {cfg.box.L / 2:.4g}")
-        if inc.mode in ("free",) and inc.gamma == 0.0 and cfg.noise.Lambda_x + cfg.noise.Lambda_y > 0:
+        if inc.mode in ("free", "mixture") and inc.gamma == 0.0 and cfg.noise.Lambda_x + cfg.noise.Lambda_y > 0:
             raise ConfigError("inclusions.gamma = 0.0: free inclusions with noise need gamma > 0 "
                               "(no stationary state otherwise)")
     if cfg.substrate.gamma_s == 0.0 and cfg.noise.Lambda_x + cfg.noise.Lambda_y > 0:
         raise ConfigError("substrate.gamma_s = 0.0: grains with noise need gamma_s > 0 (no stationary state otherwise)")
-    # area left for grains: the packing must be physically possible
-    area_incl = cfg.n_inclusions * math.pi * inc.diameter**2 / 4.0
+    if inc.mode == "mixture":
+        _check_mixture(cfg)
+    elif inc.number or inc.area_fraction:
+        key = "inclusions.number" if inc.number else "inclusions.area_fraction"
+        raise ConfigError(f"{key} = {inc.number or inc.area_fraction!r}: only for inclusions.mode = 'mixture', "
+                          f"got inclusions.mode = {inc.mode!r}")
+    # area left for grains: the packing must be physically possible (a mixture's phi is of that area)
+    area_incl = 0.0 if inc.mode == "mixture" else cfg.n_inclusions * math.pi * inc.diameter**2 / 4.0
     phi_eff = cfg.grains.phi * cfg.box.L**2 / (cfg.box.L**2 - area_incl)
     if phi_eff >= 0.9:
         raise ConfigError(f"grains.phi = {cfg.grains.phi!r}: with the inclusions the grains would pack at "
@@ -277,3 +297,20 @@ def _check_consistency(cfg: Config) -> None:
     dev = cfg.run.device
     if not (dev in ("auto", "cpu", "cuda") or (dev.startswith("cuda:") and dev[5:].isdigit())):
         raise ConfigError(f"run.device = {dev!r}: expected auto, cpu, cuda or cuda:N")
+
+
+def _check_mixture(cfg: Config) -> None:
+    """A mixture's intruders: set by exactly one of ``inclusions.number`` and
+    ``inclusions.area_fraction``, at an area fraction that random placement without overlap reaches."""
+    inc = cfg.inclusions
+    if bool(inc.number) == bool(inc.area_fraction):
+        got = "both" if inc.number else "neither"
+        raise ConfigError(f"inclusions.mode = 'mixture': set one of inclusions.number (> 0) and "
+                          f"inclusions.area_fraction (> 0), got {got}")
+    if cfg.n_inclusions < 2:
+        raise ConfigError(f"inclusions.area_fraction = {inc.area_fraction!r}: gives {cfg.n_inclusions} intruder(s) "
+                          f"in a box of side {cfg.box.L!r}, expected at least 2")
+    if cfg.intruder_fraction > MAX_INTRUDER_FRACTION:
+        key, val = ("inclusions.number", inc.number) if inc.number else ("inclusions.area_fraction", inc.area_fraction)
+        raise ConfigError(f"{key} = {val!r}: out of range, the intruders' area fraction {cfg.intruder_fraction:.4g} "
+                          f"must be <= {MAX_INTRUDER_FRACTION} (they are placed at random without overlap)")

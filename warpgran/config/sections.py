@@ -14,7 +14,8 @@ import re
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from .limits import INT32_MAX, MAX_BOX, MAX_RELAX_TIME, MIN_STEPS_PER_CYCLE, SEED_MAX, STEPS_MAX
+from .limits import (INT32_MAX, MAX_BOX, MAX_INTRUDER_FRACTION, MAX_RELAX_TIME, MIN_STEPS_PER_CYCLE, SEED_MAX,
+                     STEPS_MAX)
 
 OMEGA = 2.0 * math.pi
 """Tray angular frequency in the time unit of one tray period."""
@@ -48,7 +49,8 @@ class Box:
 class Grains:
     """Polydisperse grains: diameters uniform on [1-p, 1+p], mass sigma^3, drag gamma_s sigma^2."""
 
-    phi: float = _f(0.75, "packing fraction N pi <sigma^2> / (4 L^2), inclusions not counted",
+    phi: float = _f(0.75, "packing fraction N pi <sigma^2> / (4 L^2), inclusions not counted; in a mixture, "
+                    "of the area the intruders leave, N pi <sigma^2> / (4 (L^2 - N_I pi diameter^2 / 4))",
                     lo=0.0, hi=0.9, lo_open=True, hi_open=True)
     polydispersity: float = _f(0.1, "half-width p of the uniform diameter distribution [sigma_g]",
                                lo=0.0, hi=0.5, hi_open=True)
@@ -58,8 +60,14 @@ class Grains:
 class Inclusions:
     """Intruders (bronze spheres): diameter 1.5, mass 50, drag to the lab frame."""
 
-    mode: str = _f("none", "none | free (pair) | fixed (pair) | single (one fixed)",
-                   choices=("none", "free", "fixed", "single"))
+    mode: str = _f("none", "none | free (pair) | fixed (pair) | single (one fixed) | mixture (many free "
+                   "intruders, set by inclusions.number or inclusions.area_fraction)",
+                   choices=("none", "free", "fixed", "single", "mixture"))
+    number: int = _f(0, "mixture: number of intruders N_I (0: from inclusions.area_fraction)", lo=0,
+                     hi=INT32_MAX, kind=int)
+    area_fraction: float = _f(0.0, "mixture: the intruders' area fraction N_I pi diameter^2 / (4 L^2), N_I "
+                              "rounded to the nearest integer (0: from inclusions.number)", lo=0.0,
+                              hi=MAX_INTRUDER_FRACTION)
     diameter: float = _f(1.5, "inclusion diameter [sigma_g]", lo=0.0, lo_open=True)
     mass: float = _f(50.0, "inclusion mass M [m0]", lo=0.0, lo_open=True)
     gamma: float = _f(20.0, "inclusion drag gamma_I to the lab frame [m0/tau]", lo=0.0)

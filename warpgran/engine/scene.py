@@ -1,7 +1,7 @@
 """Initial conditions, built on the host from (config, realisation index) alone.
 
-A scene is the particles of one realisation: inclusions first (indices 0 and 1, or 0), then the
-N grains. Grain diameters are i.i.d. uniform on [1 - p, 1 + p], masses sigma^3, drags
+A scene is the particles of one realisation: inclusions first (indices 0 and 1, or 0, or a
+mixture's N_I intruders), then the N grains. Grain diameters are i.i.d. uniform on [1 - p, 1 + p], masses sigma^3, drags
 gamma_s sigma^2 (docs/model.md). Grains start on a jittered triangular lattice with more sites than
 grains (vacancies chosen at random) and no site inside an inclusion; the simulation then removes
 the remaining overlaps by a short soft relaxation on the device (:meth:`Simulation.relax`), with
@@ -56,10 +56,14 @@ def inclusion_positions(cfg: Config, rng: np.random.Generator) -> np.ndarray:
     [d_min, d_max] and alpha uniform in [0, 2 pi) (``start = "gap"``), or r uniform over the
     periodic box's minimum-image square [-L/2, L/2)^2 with |r| >= diameter + d_min
     (``start = "area"``, by rejection: the ideal-gas distribution of r, flat at P(inf) = 1/L^2);
-    ``single``: the box centre. Positions wrapped into [0, L).
+    ``single``: the box centre; ``mixture``: ``cfg.n_inclusions`` centres uniform in the box,
+    none closer than ``diameter + MIXTURE_GAP`` to another (:func:`random_sequential`).
+    Positions wrapped into [0, L).
     """
     inc, L = cfg.inclusions, cfg.box.L
     centre = np.array([L / 2.0, L / 2.0])
+    if inc.mode == "mixture":
+        return random_sequential(cfg.n_inclusions, inc.diameter + MIXTURE_GAP, L, rng)
     if inc.mode == "single":
         return centre[None, :].copy()
     if inc.mode == "fixed":
@@ -77,6 +81,57 @@ def inclusion_positions(cfg: Config, rng: np.random.Generator) -> np.ndarray:
     r = d + inc.diameter
     half = 0.5 * r * np.array([math.cos(alpha), math.sin(alpha)])
     return wrap_np(np.stack([centre + half, centre - half]), L)
+
+
+#: the smallest surface gap between a mixture's intruders at the start [sigma_g]: room for no
+#: contact force on the first step
+MIXTURE_GAP = 0.05
+
+
+def random_sequential(n: int, spacing: float, L: float, rng: np.random.Generator) -> np.ndarray:
+    """``n`` points uniform in the periodic box, none closer than ``spacing`` to another (minimum
+    image): random sequential addition, each point drawn until it lands clear of those placed.
+
+    Cells of side at least ``spacing`` keep each test to the nine cells around a point. Random
+    sequential addition of discs jams near an area fraction of 0.547; the config keeps a mixture
+    below :data:`warpgran.config.limits.MAX_INTRUDER_FRACTION`, where a point is placed within a
+    few dozen draws.
+    """
+    cells = max(1, int(L // spacing))
+    width = L / cells
+    members: dict[tuple[int, int], list[int]] = {}
+    pts = np.empty((n, 2))
+    placed = draws = 0
+    while placed < n:
+        if draws > 10_000 * (n + 1):  # pragma: no cover - the config's bound makes this unreachable
+            raise ValueError(f"no room for {n} discs of spacing {spacing} in a box of side {L}")
+        p = rng.uniform(0.0, L, size=2)
+        draws += 1
+        cx, cy = int(p[0] // width) % cells, int(p[1] // width) % cells
+        near = [j for dx in (-1, 0, 1) for dy in (-1, 0, 1)
+                for j in members.get(((cx + dx) % cells, (cy + dy) % cells), ())]
+        if near:
+            d = minimum_image_np(pts[near] - p, L)
+            if np.min(np.einsum("ij,ij->i", d, d)) < spacing * spacing:
+                continue
+        pts[placed] = p
+        members.setdefault((cx, cy), []).append(placed)
+        placed += 1
+    return pts
+
+
+def _clear_of(sites: np.ndarray, X: np.ndarray, radius: float, L: float) -> np.ndarray:
+    """Which lattice sites lie farther than ``radius`` from every inclusion centre of ``X``
+    (minimum image): one distance array per inclusion for a pair, a tree for a mixture's many."""
+    if len(X) <= 2:
+        ok = np.ones(len(sites), dtype=bool)
+        for Xc in X:
+            ok &= np.linalg.norm(minimum_image_np(sites - Xc, L), axis=1) > radius
+        return ok
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(wrap_np(X, L), boxsize=L).query(wrap_np(sites, L), k=1)
+    return dist > radius
 
 
 def _lattice(L: float, n_sites: int) -> np.ndarray:
@@ -118,11 +173,7 @@ def build_scene(cfg: Config, index: int) -> SceneState:
     n_sites = N
     for _ in range(200):
         sites = _lattice(L, n_sites)
-        ok = np.ones(len(sites), dtype=bool)
-        for Xc in X:
-            dd = sites - Xc
-            dd = minimum_image_np(dd, L)
-            ok &= np.linalg.norm(dd, axis=1) > 0.5 * (inc.diameter + 1.0 - p)
+        ok = _clear_of(sites, X, 0.5 * (inc.diameter + 1.0 - p), L)
         if ok.sum() >= N:
             break
         n_sites = n_sites + max(1, (N - int(ok.sum())) // 2)
