@@ -121,3 +121,18 @@ def test_a_mixture_counts_its_intruders_and_the_bed_around_them():
     # the pair scenes keep the paper's definition: phi of the whole box
     pair = load_config(None, ["inclusions.mode=fixed", "box.L=64", "grains.phi=0.75"])
     assert pair.n_grains == round(4 * 0.75 * 64**2 / (math.pi * (1 + 0.01 / 3)))
+
+
+def test_load_config_reads_toml_text_as_well_as_files(tmp_path):
+    text = "[drive]\nA0 = 0.75\n[grains]\nphi = 0.6\n"
+    cfg = load_config(text)
+    assert (cfg.drive.A0, cfg.grains.phi) == (0.75, 0.6)
+    assert load_config("drive.A0 = 0.5").drive.A0 == 0.5  # one line of dotted keys
+    (tmp_path / "c.toml").write_text(text)
+    assert load_config(str(tmp_path / "c.toml")) == cfg
+    with pytest.raises(ConfigError, match="config text is not valid TOML"):
+        load_config("[drive]\nA0 = = 1")
+    with pytest.raises(ConfigError, match="config file 'no_such=file.toml' does not exist"):
+        load_config("no_such=file.toml")
+    with pytest.raises(ConfigError, match="config file 'missing.toml' does not exist"):
+        load_config("missing.toml")

@@ -174,7 +174,8 @@ def load_config(source: str | Path | Mapping | None = None, overrides: Sequence[
     Parameters
     ----------
     source:
-        A TOML file path, a mapping ``{section: {key: value}}``, or None for docs/model.md's defaults.
+        A TOML file path, TOML text (a string with a newline or a ``=`` that names no file), a
+        mapping ``{section: {key: value}}``, or None for docs/model.md's defaults.
     overrides:
         Dotted overrides, either ``["drive.A0=0.75", "run.device=cpu"]`` (values parsed as TOML,
         bare words as strings) or a mapping ``{"drive.A0": 0.75}``.

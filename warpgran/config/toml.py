@@ -48,7 +48,16 @@ def split_override(text: str):
 
 
 def read_toml(source: str | Path) -> dict:
-    """The TOML table of a file, or a :class:`ConfigError` saying why it cannot be read."""
+    """The TOML table of a file, or of TOML text given as a string (one that is no existing file
+    and holds a newline or a ``=``: ``"[drive]\nA0 = 0.75"``, ``"drive.A0 = 0.75"``); else a
+    :class:`ConfigError` saying why it cannot be read."""
+    if isinstance(source, str) and ("\n" in source or "=" in source) and not Path(source).exists():
+        try:
+            return tomllib.loads(source)
+        except tomllib.TOMLDecodeError as e:
+            if "\n" in source:
+                raise ConfigError(f"config text is not valid TOML: {e}") from None
+            # one line that is no TOML: a file name with '=' in it, which does not exist
     path = Path(source)
     try:
         text = path.read_text()
