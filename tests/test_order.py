@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from warpgran.measure.analysis.order import (band_order, band_spacing, contact_clusters, pair_correlation,
-                                             size_distribution, structure_factor)
+from warpgran.measure.analysis.order import (band_order, band_series, band_spacing, contact_clusters, growth,
+                                             pair_correlation, size_distribution, structure_factor)
 
 L = 24.0
 
@@ -119,3 +119,28 @@ def test_bad_shapes_and_ranges_are_refused():
         structure_factor(np.zeros((3, 3)), L)
     with pytest.raises(ValueError, match="r_max"):
         pair_correlation(np.zeros((2, 2)), L, r_max=L)
+
+
+def test_band_series_and_growth_of_a_planted_coarsening():
+    # realisations whose bands merge from spacing L/4 to L/2 to L (36 intruders, at least 9 a band
+    # evenly spaced in y, so no y peak up to n_max = 8): the spacing series is exact;
+    # a series that ramps up is still growing, one that is flat apart from noise is not
+    frames = np.stack([np.stack([_stripes(k, 36 // k) for k in (4, 4, 2, 2, 1, 1)]) for _ in range(3)])
+    s = band_series(frames, L)
+    np.testing.assert_allclose(s["spacing"], np.tile([L / 4, L / 4, L / 2, L / 2, L, L], (3, 1)))
+    np.testing.assert_allclose(s["B_max"], 1.0, atol=1e-12)  # every spacing seen up to n_max = 8
+    # the smallest k sees only the box-scale band: S(k_1 e_x) = 0 for 2 or 4 evenly spaced bands
+    np.testing.assert_allclose(s["B"][:, 4:], 1.0, atol=1e-12)
+    assert np.all(np.abs(s["B"][:, :4]) < 1.0)
+    rng = np.random.default_rng(7)
+    ramp = np.linspace(0, 1, 30)[None, :] + 0.01 * rng.standard_normal((16, 30))
+    g = growth(ramp)
+    # first and last 10 of 30 points of a ramp from 0 to 1: means 4.5/29 and 24.5/29
+    assert g["still_growing"] and g["late_minus_early"] == pytest.approx(20 / 29, abs=0.01)
+    flat = 0.5 + 0.01 * rng.standard_normal((64, 30))
+    g = growth(flat)
+    # the difference of two means of 10 N(0, 0.01^2) samples has sd 0.01 sqrt(0.2); its error
+    # across 64 realisations estimates sd / 8, itself with a relative sd 1 / sqrt(2 x 63) = 9 %:
+    # 4 of those
+    assert not g["still_growing"]
+    assert g["late_minus_early_err"] == pytest.approx(0.01 * math.sqrt(0.2) / 8, rel=0.36)

@@ -10,7 +10,8 @@ symmetries r -> -r and y -> -y. Units: lengths in sigma_g, wave vectors in 1/sig
   ``k = 2 pi (n_x, n_y) / L``; an ideal gas has ``<S(k)> = 1`` at every ``k != 0``.
 * :func:`band_order`: ``B = (S(k_1 e_x) - S(k_1 e_y)) / (S(k_1 e_x) + S(k_1 e_y))``,
   ``k_1 = 2 pi / L``, the box's smallest wave vector along and across the shaking axis: +1 for
-  bands perpendicular to the shaking, -1 for bands along it, 0 on average without order.
+  bands perpendicular to the shaking, -1 for bands along it, 0 on average without order (or the
+  largest S on each axis up to ``n_max``, which sees bands of any spacing).
 * :func:`band_spacing`: the dominant band spacing ``L / n*``, ``n*`` the ``n`` of the largest
   ``S(2 pi n / L, 0)``, ``n = 1 .. n_max`` (the smallest at a tie: sharp bands put equal weight
   on every harmonic of their fundamental); it grows as bands coarsen.
@@ -18,6 +19,8 @@ symmetries r -> -r and y -> -y. Units: lengths in sigma_g, wave vectors in 1/sig
   same number in the same box, so ``g = 1`` without correlation.
 * :func:`contact_clusters`: intruders closer than a contact distance, joined across the periodic
   edges; each cluster's size, and the orientation and anisotropy of its gyration tensor.
+* :func:`band_series` and :func:`growth`: ``B(t)`` and the band spacing realisation by
+  realisation, and whether they still grow (late minus early, errors across realisations).
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from ..statistics import realisation_mean_error
 
 
 def _frames(positions) -> np.ndarray:
@@ -54,13 +59,16 @@ def structure_factor(positions, L: float, n_max: int = 8) -> tuple[np.ndarray, n
     return n, np.abs(rho) ** 2 / x.shape[1]
 
 
-def band_order(positions, L: float) -> np.ndarray:
-    """The band order parameter of each frame, ``B = (S_x - S_y) / (S_x + S_y)`` with ``S_x =
-    S(2 pi / L, 0)`` and ``S_y = S(0, 2 pi / L)`` (the smallest k along and across the shaking
-    axis): +1 for bands perpendicular to the shaking (stripes of constant x), -1 for stripes of
-    constant y, 0 on average without order (then S_x and S_y are alike distributed)."""
-    n, S = structure_factor(positions, L, n_max=1)
-    sx, sy = S[:, 2, 1], S[:, 1, 2]
+def band_order(positions, L: float, n_max: int = 1) -> np.ndarray:
+    """The band order parameter of each frame, ``B = (S_x - S_y) / (S_x + S_y)``: with
+    ``n_max = 1`` (the default) ``S_x = S(2 pi / L, 0)`` and ``S_y = S(0, 2 pi / L)``, the smallest
+    k along and across the shaking axis; with ``n_max > 1`` the largest ``S`` over ``n = 1 ..
+    n_max`` on each axis (bands of any spacing down to ``L / n_max``). +1 for bands perpendicular
+    to the shaking (stripes of constant x), -1 for stripes of constant y, 0 on average without
+    order (then S_x and S_y are alike distributed)."""
+    n, S = structure_factor(positions, L, n_max=n_max)
+    sx = S[:, n_max + 1:, n_max].max(axis=1)
+    sy = S[:, n_max, n_max + 1:].max(axis=1)
     return (sx - sy) / (sx + sy)
 
 
@@ -190,3 +198,36 @@ def size_distribution(clusters: list[dict], n_max: int | None = None) -> np.ndar
     n_max = int(sizes.max()) if n_max is None else n_max
     counts = np.bincount(sizes, weights=sizes, minlength=n_max + 1)[1:n_max + 1]
     return counts / counts.sum()
+
+
+def band_series(frames, L: float, n_max: int = 8) -> dict:
+    """The band order parameters and the band spacing of every frame of every realisation:
+    ``frames`` (R, T, N, 2) intruder positions gives ``{"B": (R, T), "B_max": (R, T),
+    "spacing": (R, T)}`` (:func:`band_order` at the smallest k and up to ``n_max``,
+    :func:`band_spacing`)."""
+    x = np.asarray(frames, dtype=np.float64)
+    if x.ndim != 4 or x.shape[-1] != 2:
+        raise ValueError(f"frames of shape {x.shape}: expected (realisations, times, N, 2)")
+    R, T = x.shape[:2]
+    flat = x.reshape(R * T, *x.shape[2:])
+    return {"B": band_order(flat, L).reshape(R, T), "B_max": band_order(flat, L, n_max).reshape(R, T),
+            "spacing": band_spacing(flat, L, n_max).reshape(R, T)}
+
+
+def growth(series, fraction: float = 1.0 / 3.0) -> dict:
+    """Whether a time series (R, T), one row per realisation, still changes: the mean over the
+    last ``fraction`` of the times minus that over the first, per realisation, averaged over the
+    realisations with its standard error across them (each realisation one independent sample).
+    Also the mean of the late part and its error. ``still_growing`` where the difference exceeds
+    three standard errors."""
+    y = np.asarray(series, dtype=np.float64)
+    R, T = y.shape
+    k = max(1, int(round(fraction * T)))
+    if 2 * k > T:
+        raise ValueError(f"{T} times: too few for an early and a late {fraction:.3g} apart")
+    early, late = y[:, :k].mean(axis=1), y[:, -k:].mean(axis=1)
+    ones = np.ones(R)
+    diff, diff_err = realisation_mean_error(late - early, ones)
+    mean, mean_err = realisation_mean_error(late, ones)
+    return {"late": mean, "late_err": mean_err, "late_minus_early": diff, "late_minus_early_err": diff_err,
+            "still_growing": bool(abs(diff) > 3.0 * diff_err), "realisations": R, "times_each": k}
