@@ -38,19 +38,11 @@ def normal_force(dx: Any, dv: Any, dist: Any, reach: Any, k: Any, gamma: Any):
     return f * n
 
 
-def neighbour_sum_func(scalar, Params, n_incl: int, track_overlap: bool, gather: int):
-    """The ``@wp.func`` summing :func:`normal_force` over particle i's Verlet-list neighbours.
+def pair_term_func(scalar, Params, n_incl: int, track_overlap: bool):
+    """The ``@wp.func`` adding one listed neighbour j's :func:`normal_force` to particle i's sums.
 
-    ``neighbour_sum(p, count, nbr, x, v, radius, base, i, g, xi, vi, ri)`` returns ``(f, fg, worst,
-    worst_abs)``: the total contact force on i [m0 sigma_g / tau^2]; its grains' part (only where
-    the scene has inclusions, ``n_incl > 0``, and the neighbour j is a grain of slot g); the largest
-    ``delta - max_overlap reach`` (> 0: an overlap beyond the contact model's bound); and, with
-    ``track_overlap``, the largest overlap delta [sigma_g]. ``Params`` is the step's parameter
-    struct (``L``, ``k``, ``gamma``, ``max_overlap``, ``n``). ``gather = 4`` loads four list slots
-    at a time (their loads independent of each other), adding the terms in list order, so the sum
-    is the same bit for bit as ``gather = 1``. The state ``x``, ``v``, ``radius`` is read at
-    ``j - base`` for the listed global index j: the batch's arrays with ``base = 0``, or one
-    realisation's shared-memory tiles with ``base = g n`` (:mod:`warpgran.onchip`).
+    ``pair_term(p, f, fg, worst, worst_abs, valid, g, j, xi, vi, ri, xj, vj, rj)`` returns the
+    sums of :func:`neighbour_sum_func` with j's term added where ``valid`` and in contact.
     """
     vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
@@ -75,6 +67,27 @@ def neighbour_sum_func(scalar, Params, n_incl: int, track_overlap: bool, gather:
                 if wp.static(track_overlap):
                     worst_abs = wp.max(worst_abs, reach - dist)
         return f, fg, worst, worst_abs
+
+    return pair_term
+
+
+def neighbour_sum_func(scalar, Params, n_incl: int, track_overlap: bool, gather: int):
+    """The ``@wp.func`` summing :func:`normal_force` over particle i's Verlet-list neighbours.
+
+    ``neighbour_sum(p, count, nbr, x, v, radius, base, i, g, xi, vi, ri)`` returns ``(f, fg, worst,
+    worst_abs)``: the total contact force on i [m0 sigma_g / tau^2]; its grains' part (only where
+    the scene has inclusions, ``n_incl > 0``, and the neighbour j is a grain of slot g); the largest
+    ``delta - max_overlap reach`` (> 0: an overlap beyond the contact model's bound); and, with
+    ``track_overlap``, the largest overlap delta [sigma_g]. ``Params`` is the step's parameter
+    struct (``L``, ``k``, ``gamma``, ``max_overlap``, ``n``). ``gather = 4`` loads four list slots
+    at a time (their loads independent of each other), adding the terms in list order, so the sum
+    is the same bit for bit as ``gather = 1``. The state ``x``, ``v``, ``radius`` is read at
+    ``j - base`` for the listed global index j: the batch's arrays with ``base = 0``, or one
+    realisation's shared-memory tiles with ``base = g n`` (:mod:`warpgran.engine.onchip`).
+    """
+    vec2 = wp.types.vector(2, scalar)
+    vec3 = wp.types.vector(3, scalar)
+    pair_term = pair_term_func(scalar, Params, n_incl, track_overlap)
 
     @wp.func
     def neighbour_sum(p: Params, count: wp.array(dtype=wp.int32), nbr: wp.array2d(dtype=wp.int32),
