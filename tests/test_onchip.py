@@ -15,7 +15,7 @@ from warpgran.engine.options import EngineOptions
 
 def _state(sim):
     return dict(x=sim.positions(unwrapped=True), v=sim.velocities(), f=sim.contact_forces(),
-                fg=sim.inclusion_grain_forces(), clocks=sim._clockbuf.numpy(), status=sim.status.numpy())
+                fg=sim.inclusion_grain_forces(), clocks=sim.clocks.numpy(), status=sim.status.numpy())
 
 
 def _run(cfg, options, device, steps):
@@ -34,7 +34,7 @@ MODES = {"none": [], "fixed": ["inclusions.d=0.25"], "free": ["inclusions.d_min=
 
 def _lists(sim):
     # each particle's Verlet list, as (count, the listed indices in order)
-    count, nbr = sim.nbr_count.numpy(), sim.nbr.numpy()
+    count, nbr = sim.lists[0].count.numpy(), sim.lists[0].nbr.numpy()
     return [(int(c), tuple(nbr[: min(c, nbr.shape[0]), i])) for i, c in enumerate(count)]
 
 
@@ -54,7 +54,7 @@ def test_onchip_trajectory_is_the_fused_kernels_bit_for_bit(device, mode, precis
     assert not np.array_equal(ref["x"][0], ref["x"][1])  # and the two realisations do differ
     if where == "block":
         assert _lists(other) == _lists(sim)
-        np.testing.assert_array_equal(other.x_build.numpy(), sim.x_build.numpy())
+        np.testing.assert_array_equal(other.lists[0].x_ref.numpy(), sim.lists[0].x_ref.numpy())
 
 
 def test_onchip_blocks_of_several_lanes_give_the_same_trajectory():
@@ -72,7 +72,7 @@ def test_onchip_blocks_of_several_lanes_give_the_same_trajectory():
             for where in ("grid", "block"):  # the block's list: a cooperative sort, then the cells
                 got, other = _run(cfg, EngineOptions(path="onchip", onchip_lanes=lanes, onchip_list=where), "cpu",
                                   steps=43)
-                assert other._onchip_lanes == (lanes or sim.n)
+                assert other.onchip.lanes == (lanes or sim.n)
                 _assert_same(ref, got)
     finally:
         wp.config.enable_cpu_blocks = enabled

@@ -74,8 +74,8 @@ def test_estimate_equals_the_arrays_a_task_allocates(scene):
     cfg = tiny(*SCENES[scene], "run.realisations=3", "run.cycles=5")
     sim = Simulation(cfg, [0, 1, 2], device="cpu", relax=False)
     accs = [cls(sim) for cls in enabled_accumulators(cfg)]
-    got, names = _allocated_bytes(sim, *accs)
-    est = preflight.estimate(cfg, 3, overlap=sim._overlap)
+    got, names = _allocated_bytes(sim, *sim.lists, *accs)
+    est = preflight.estimate(cfg, 3, overlap=sim.overlap)
     skip = {"grid points", "grid cells", "relax consts"}
     want = sum(n.nbytes for n in est.needs if n.where == "device" and n.name not in skip)
     assert got == want, (got, want, names)

@@ -3,12 +3,11 @@
 import math
 
 import numpy as np
-import warp as wp
 import pytest
 
 from conftest import tiny
 from warpgran.engine.simulation import Simulation
-from warpgran.engine.faults import SimulationError
+from warpgran.engine.faults import SimulationError, soft_contact_cause
 from warpgran.engine import options, reference
 from warpgran.engine.scene import build_scene, max_overlap_np
 
@@ -70,7 +69,7 @@ def test_trajectory_does_not_depend_on_the_rebuild_schedule(device, mode, monkey
         monkeypatch.setattr(simulation, "DEFAULT_OPTIONS", options.EngineOptions(overlap=overlap))
         c = cfg.replace([f"neighbors.rebuild_every={every}"]) if every else cfg
         sim = Simulation(c, realisations=[0, 1], device=device, relax=False)
-        assert sim._overlap == overlap and (every or sim.rebuild_every == 16)
+        assert sim.overlap == overlap and len(sim.lists) == 1 + overlap and (every or sim.rebuild_every == 16)
         sim.load_state_dict(state)
         sim.run(steps=320)
         runs.append(sim)
@@ -95,20 +94,19 @@ def test_first_step_of_an_overlapped_half_checks_its_own_list(monkeypatch):
     monkeypatch.setattr(simulation, "DEFAULT_OPTIONS", options.EngineOptions(overlap=True))
     cfg = tiny("inclusions.mode=none", "grains.phi=0.3", "noise.Lambda_x=0", "noise.Lambda_y=0", "drive.A0=0",
                L=9.0)
-    for snap, flagged in ((0, True), (-1, False)):
+    for snap, flagged in ((0, True), (None, False)):
         sim = Simulation(cfg, realisations=[0], device="cpu")
-        assert sim._overlap
+        assert sim.overlap
         v = np.zeros((1, sim.n, 2))
         v[0, 0, 0] = 10.0 / (1.0 - cfg.substrate.gamma_s * cfg.run.dt)  # about 0.005 in one step
         sim.set_state(v=v)
-        ref = sim._lists[1]["x_ref"]
-        wp.copy(ref, sim.x)
-        sim._build_lists(1)
-        xr = ref.numpy()
+        lst = sim.lists[1]
+        lst.rebuild(sim.x)
+        xr = lst.x_ref.numpy()
         xr[0, 0] += 0.5 * cfg.neighbors.skin + 0.002
-        ref.assign(xr)
+        lst.x_ref.assign(xr)
         sim.status.zero_()
-        sim._launch_step("run", b=1, snap=snap)
+        sim.step_with(lst, snapshot=None if snap is None else sim.lists[snap])
         st = sim.status.numpy()
         assert (st[0] == STATUS_SKIN and st[2] == 0) == flagged, st
 
@@ -270,5 +268,4 @@ def test_a_blow_up_from_soft_contacts_names_the_stiffness():
     with pytest.raises(SimulationError) as e:
         sim.run(cycles=1)
     assert "likely cause: contact.k = 10.0 too soft" in str(e.value), str(e.value)
-    assert Simulation(tiny("inclusions.mode=none"), realisations=[0], device="cpu",
-                      relax=False)._soft_contact_cause() is None
+    assert soft_contact_cause(tiny("inclusions.mode=none")) is None

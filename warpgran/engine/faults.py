@@ -1,9 +1,13 @@
-"""The engine's faults: the kernels' status word decoded into one line that names the realisation,
-the particle, the step and the likely cause (time step, soft contacts, skin), and the error type.
+"""The engine's faults: the kernels' status word and the Verlet lists' overflow flags decoded into
+one line that names the realisation, the particle, the step and the likely cause (time step, soft
+contacts, skin), and the error type.
 
 The step kernel writes the first fault of a batch into a small status array
-(:data:`warpgran.simulation._STATUS_LEN` entries: code, slot, particle, step); :func:`check_status`
-reads it after each chunk and raises :class:`SimulationError`.
+(:data:`warpgran.engine.simulation._STATUS_LEN` entries: code, slot, particle, step), a list's
+builder its first overflow into the list's own flag
+(:meth:`warpgran.engine.neighbors.NeighborList.overflowed`); :func:`fault_message` reads both
+after each chunk, and :meth:`~warpgran.engine.simulation.Simulation.check_status` raises
+:class:`SimulationError` with it.
 """
 
 from __future__ import annotations
@@ -18,49 +22,60 @@ class SimulationError(RuntimeError):
     """The dynamics became unstable or an initial state could not be built; no result is valid."""
 
 
-def check_status(sim) -> None:
-    st = sim.status.numpy()
-    if st[0] == 0:
-        return
-    code, slot, particle = int(st[0]), int(st[1]), int(st[2])
-    step = int(st[4]) * 1_000_000_000 + int(st[3])
-    cfg = sim.cfg
-    sc = sim.slot_configs[slot]
+def _particle(sim, slot: int, particle: int) -> str:
+    # realisation, sweep point (in a batch of several), batch slot and particle of a fault
+    cfg, sc = sim.cfg, sim.slot_configs[slot]
     point = ("" if sc is cfg else
              f" of the point inclusions.d = {sc.inclusions.d}, inclusions.alpha = {sc.inclusions.alpha}")
-    where = (f"realisation {int(sim.indices[slot])}{point} (batch slot {slot}), particle {particle} "
-             f"({'inclusion' if particle < sim.n_incl else 'grain'}), step {step} (t = {step * cfg.run.dt:.6g})")
-    dt_cause = soft_contact_cause(sim) or (
+    return (f"realisation {int(sim.indices[slot])}{point} (batch slot {slot}), particle {particle} "
+            f"({'inclusion' if particle < sim.n_incl else 'grain'})")
+
+
+def fault_message(sim) -> str | None:
+    """The fault of :class:`~warpgran.engine.simulation.Simulation` ``sim`` since its state was
+    set, in one line, or None (a host synchronisation). A list overflow comes first: it truncated
+    a list, so every step after it, and any fault they record, lacks contacts."""
+    cfg = sim.cfg
+    for lst in sim.lists:
+        over = lst.overflowed()
+        if over:
+            slot, particle, count = over
+            return (f"neighbour list overflow: {count} neighbours of {_particle(sim, slot, particle)} exceed its "
+                    f"{lst.capacity} rows; likely cause: a collapsed, overlapping state (an unstable "
+                    f"run.dt = {cfg.run.dt}) or a very large neighbors.skin = {cfg.neighbors.skin}")
+    st = sim.status.numpy()
+    if st[0] == 0:
+        return None
+    code, slot, particle = int(st[0]), int(st[1]), int(st[2])
+    step = int(st[4]) * 1_000_000_000 + int(st[3])
+    where = f"{_particle(sim, slot, particle)}, step {step} (t = {step * cfg.run.dt:.6g})"
+    dt_cause = soft_contact_cause(cfg) or (
                 f"likely cause: run.dt = {cfg.run.dt} too large for contact.k = {cfg.contact.k} "
                 f"(shortest contact time {cfg.contact_time_min:.4g} = {cfg.contact_time_min / cfg.run.dt:.0f} dt; "
                 f"dense or stiff beds need dt <= t_c/40 or less, docs/reliability.md)")
     if code == _contact.STATUS_OVERLAP:
-        msg = (f"overlap above contact.max_overlap = {cfg.contact.max_overlap} of the contact distance at "
-               f"{where}; {dt_cause}")
-    elif code == _contact.STATUS_NONFINITE:
-        msg = f"non-finite velocity at {where}; {dt_cause}, or a non-finite state was set"
-    elif code == _contact.STATUS_NEIGHBORS:
-        msg = (f"neighbour list overflow: {int(st[3])} neighbours of {where.split(', step')[0]} exceed its "
-               f"{sim.nbr.shape[0]} rows; likely cause: a collapsed, overlapping state (an unstable "
-               f"run.dt = {cfg.run.dt}) or a very large neighbors.skin = {cfg.neighbors.skin}")
-    elif code == _contact.STATUS_SKIN:
-        msg = (f"moved farther than neighbors.skin/2 = {0.5 * cfg.neighbors.skin} between neighbour-list "
-               f"rebuilds at {where}; "
-               f"likely cause: neighbors.rebuild_every = {sim.rebuild_every} too large for the speeds "
-               f"reached (raise neighbors.skin or lower rebuild_every), or an unstable run.dt = {cfg.run.dt}")
-    else:  # pragma: no cover
-        msg = f"unknown kernel status {code} at {where}"
-    sim._failed = msg
-    raise SimulationError(msg)
+        return (f"overlap above contact.max_overlap = {cfg.contact.max_overlap} of the contact distance at "
+                f"{where}; {dt_cause}")
+    if code == _contact.STATUS_NONFINITE:
+        return f"non-finite velocity at {where}; {dt_cause}, or a non-finite state was set"
+    if code == _contact.STATUS_SKIN:
+        return (f"moved farther than neighbors.skin/2 = {0.5 * cfg.neighbors.skin} between neighbour-list "
+                f"rebuilds at {where}; "
+                f"likely cause: neighbors.rebuild_every = {sim.rebuild_every} too large for the speeds "
+                f"reached (raise neighbors.skin or lower rebuild_every), or an unstable run.dt = {cfg.run.dt}")
+    return f"unknown kernel status {code} at {where}"  # pragma: no cover
 
-def soft_contact_cause(sim) -> str | None:
-    # an overlap is the stiffness's fault, not the time step's, where two of the smallest
-    # grains meeting head-on at a relative speed the bed reaches (the tray speed, against a
-    # grain held back, plus two opposite 6-sigma thermal speeds, plus 1: the rebuild policy's
-    # bound, warpgran.neighbors) overlap beyond contact.max_overlap even when integrated
-    # exactly: delta = v_rel sqrt(mu / k) for the undamped spring, mu = m_min / 2. At the
-    # defaults delta = 0.13 against the bound 0.18
-    cfg = sim.cfg
+
+def soft_contact_cause(cfg) -> str | None:
+    """The likely cause of an overlap where the contacts of ``cfg`` are too soft for its speeds,
+    or None where the time step is to blame.
+
+    Two of the smallest grains meeting head-on at a relative speed the bed reaches (the tray
+    speed, against a grain held back, plus two opposite 6-sigma thermal speeds, plus 1: the
+    rebuild policy's bound, :mod:`warpgran.engine.neighbors`) overlap beyond
+    ``contact.max_overlap`` even when integrated exactly: delta = v_rel sqrt(mu / k) for the
+    undamped spring, mu = m_min / 2. At the defaults delta = 0.13 against the bound 0.18.
+    """
     p = cfg.grains.polydispersity
     tray, thermal = speed_bound(cfg)
     v_rel = tray + 12.0 * thermal + 1.0

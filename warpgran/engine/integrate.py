@@ -36,9 +36,12 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
+from ..config.loading import Config
+from ..config.sections import OMEGA
 from .contact import STATUS_NONFINITE, STATUS_OVERLAP, STATUS_SKIN, neighbour_sum_func
+from .neighbors import list_structs
 from .noise import gaussian_pair_func, philox4x32_10
 from .space import minimum_image, wrap
 
@@ -97,6 +100,21 @@ class StepVariant:
     gather: int = 1
 
 
+def step_variants(cfg: Config, n_incl: int, gather: int) -> dict[str, StepVariant]:
+    """The step kernel's switches for each stage of a simulation of ``cfg`` with ``n_incl``
+    inclusions per realisation: ``"run"`` (the dynamics), ``"forces"`` (its contact forces
+    only), and the initial relaxation's ``"quench"`` (no noise) and ``"anneal"``, which hold every
+    inclusion, track overlaps and freeze the realisations that are done."""
+    fixed = cfg.inclusions.mode in ("fixed", "single") and n_incl > 0
+    noise = cfg.noise.Lambda_x > 0 or cfg.noise.Lambda_y > 0
+    run = StepVariant(noise=noise, tray=cfg.drive.A0 > 0, n_incl=n_incl, pinned=fixed,
+                      zero_velocity=cfg.inclusions.fixed_velocity == "zero", gather=gather)
+    relax = dict(tray=False, n_incl=n_incl, pinned=n_incl > 0, zero_velocity=True, track_images=False,
+                 track_overlap=True, freezable=True, gather=gather)
+    return {"run": run, "forces": replace(run, integrate=False),
+            "quench": StepVariant(noise=False, **relax), "anneal": StepVariant(noise=noise, **relax)}
+
+
 @functools.lru_cache(maxsize=None)
 def step_params(scalar):
     """The ``@wp.struct`` of the step's constant parameters for floating type ``scalar``."""
@@ -106,7 +124,6 @@ def step_params(scalar):
         k: scalar
         gamma: scalar
         max_overlap: scalar  # delta / reach that flags a run as unstable
-        reach_extra: scalar  # largest grain radius + skin (the list builder's grid query radius is r_i + this)
         dt: scalar
         drift_old: scalar  # x' = x + drift_old v + drift_new v': (3/4, 1/4) dt for the paper's scheme
         drift_new: scalar
@@ -123,18 +140,41 @@ def step_params(scalar):
     return StepParams
 
 
+def make_step_params(cfg: Config, scalar, n: int, stream: int):
+    """The step's parameters (:func:`step_params`) of ``cfg`` for realisations of ``n`` particles,
+    with the noise counter stream ``stream`` (the dynamics' or the relaxation's)."""
+    S = scalar
+    p = step_params(scalar)()
+    p.k = S(cfg.contact.k)
+    p.gamma = S(cfg.contact.gamma)
+    p.max_overlap = S(cfg.contact.max_overlap)
+    p.dt = S(cfg.run.dt)
+    w = DRIFT_WEIGHT[cfg.integrator.scheme]
+    p.drift_old = S(w * cfg.run.dt)
+    p.drift_new = S((1.0 - w) * cfg.run.dt)
+    p.L = S(cfg.box.L)
+    p.A0_omega = S(cfg.drive.A0 * OMEGA)
+    p.tray_offset = S(0.5 if cfg.integrator.tray_time == "midpoint" else 0.0)
+    p.steps_per_cycle = cfg.steps_per_cycle
+    p.sqrt_Lambda_x = S(math.sqrt(cfg.noise.Lambda_x))
+    p.sqrt_Lambda_y = S(math.sqrt(cfg.noise.Lambda_y))
+    p.half_skin = S(0.5 * cfg.neighbors.skin)
+    p.n = n
+    p.stream = stream
+    return p
+
+
 @functools.lru_cache(maxsize=None)
 def step_buffers(scalar):
-    """The ``@wp.struct``s of arrays the step kernel reads and writes, for floating type ``scalar``.
+    """The ``@wp.struct``s of arrays the step kernel reads and writes besides its Verlet list
+    (:func:`warpgran.engine.neighbors.list_structs`), for floating type ``scalar``.
 
     ``StepState``: one of the two alternating state buffers (the step index ``clock[0]``,
     positions ``x`` [sigma_g] with the realisation's grid layer in z, velocities ``v``
-    [sigma_g/tau]). ``VerletList``: one neighbour-list buffer (the particles in the grid's cell
-    order of its rebuild, the neighbour counts and indices, and the positions it was built from,
-    the skin check's reference). ``StepRecord``: what a step writes besides the state (contact
-    forces, the grains' forces on the inclusions, periodic image counts, the relaxation's largest
-    overlap per realisation, the fault word). One class per ``scalar``, shared by the kernels
-    and :class:`warpgran.simulation.Simulation`.
+    [sigma_g/tau]). ``StepRecord``: what a step writes besides the state (contact forces, the
+    grains' forces on the inclusions, periodic image counts, the relaxation's largest overlap
+    per realisation, the fault word). One class per ``scalar``, shared by the kernels and
+    :class:`warpgran.engine.simulation.Simulation`.
     """
     vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
@@ -146,13 +186,6 @@ def step_buffers(scalar):
         v: wp.array(dtype=vec2)
 
     @wp.struct
-    class VerletList:
-        order: wp.array(dtype=wp.int32)
-        count: wp.array(dtype=wp.int32)
-        nbr: wp.array2d(dtype=wp.int32)
-        x_ref: wp.array(dtype=vec3)
-
-    @wp.struct
     class StepRecord:
         force: wp.array(dtype=vec2)
         force_grains_on_incl: wp.array2d(dtype=vec2)
@@ -160,7 +193,45 @@ def step_buffers(scalar):
         overlap_max: wp.array(dtype=scalar)
         status: wp.array(dtype=wp.int32)
 
-    return StepState, VerletList, StepRecord
+    return StepState, StepRecord
+
+
+def step_state(scalar, clock: wp.array, x: wp.array, v: wp.array):
+    """A ``StepState`` (:func:`step_buffers`) of the arrays ``clock``, ``x``, ``v``."""
+    st = step_buffers(scalar)[0]()
+    st.clock, st.x, st.v = clock, x, v
+    return st
+
+
+@functools.lru_cache(maxsize=None)
+def record_contacts_func(scalar, variant: StepVariant):
+    """The ``@wp.func`` that records what one particle's contact sum found, shared by every step kernel.
+
+    ``record_contacts(rec, step_n, g, li, fg, worst, worst_abs)``: the grains' force ``fg`` on
+    inclusion ``li`` into row ``step_n % rows`` of ``rec.force_grains_on_incl``; with
+    ``track_overlap`` the largest overlap ``worst_abs`` into ``rec.overlap_max[g]``, otherwise an
+    overlap beyond the bound (``worst > 0``) into the fault word.
+    """
+    V = variant
+    n_incl = V.n_incl
+    vec2 = wp.types.vector(2, scalar)
+    StepRecord = step_buffers(scalar)[1]
+
+    @wp.func
+    def record_contacts(rec: StepRecord, step_n: wp.int64, g: int, li: int, fg: vec2, worst: scalar,
+                        worst_abs: scalar):
+        if wp.static(n_incl > 0):
+            if li < n_incl:
+                # row step % rows: a ring of the last rows steps, read once per chunk by the
+                # pair-force accumulator instead of a launch of its own every step
+                rec.force_grains_on_incl[int(step_n % wp.int64(rec.force_grains_on_incl.shape[0])), g * n_incl + li] = fg
+        if wp.static(V.track_overlap):
+            wp.atomic_max(rec.overlap_max, g, worst_abs)
+        if wp.static(not V.track_overlap):
+            if worst > scalar(0.0):
+                _flag(rec.status, STATUS_OVERLAP, g, li, step_n)
+
+    return record_contacts
 
 
 @functools.lru_cache(maxsize=None)
@@ -181,7 +252,7 @@ def advance_func(scalar, variant: StepVariant):
     vec4 = wp.types.vector(4, scalar)
     gaussian_pair = gaussian_pair_func(scalar)
     StepParams = step_params(scalar)
-    StepRecord = step_buffers(scalar)[2]
+    StepRecord = step_buffers(scalar)[1]
 
     @wp.func
     def advance(p: StepParams, rec: StepRecord, keys: wp.array(dtype=wp.vec2ui), consts: wp.array(dtype=vec4),
@@ -237,7 +308,7 @@ def step_kernel(scalar, variant: StepVariant):
 
     One thread per particle, in the grid's cell order of the last rebuild (``lst.order``, written
     by the list builder): it gathers the contact forces of its Verlet-list neighbours
-    (``lst.count``, ``lst.nbr``: :func:`warpgran.neighbors.neighbor_list_kernel`) from the state
+    (``lst.count``, ``lst.nbr``: :class:`warpgran.engine.neighbors.NeighborList`) from the state
     buffer ``s_in`` at step n and writes particle i's state at step n + 1 into ``s_out``
     (:func:`step_buffers`). Reading one buffer and writing the other makes the fusion race-free,
     so a whole step is one launch. The step index is read from ``s_in.clock`` and
@@ -246,13 +317,14 @@ def step_kernel(scalar, variant: StepVariant):
     Returns ``(StepParams, kernel)``.
     """
     V = variant
-    n_incl = V.n_incl
     vec3 = wp.types.vector(3, scalar)
     vec4 = wp.types.vector(4, scalar)
     StepParams = step_params(scalar)
-    neighbour_sum = neighbour_sum_func(scalar, StepParams, n_incl, V.track_overlap, V.gather)
+    neighbour_sum = neighbour_sum_func(scalar, StepParams, V.n_incl, V.track_overlap, V.gather)
+    record_contacts = record_contacts_func(scalar, V)
     advance = advance_func(scalar, V)
-    StepState, VerletList, StepRecord = step_buffers(scalar)
+    StepState, StepRecord = step_buffers(scalar)
+    VerletList = list_structs(scalar)[0]
 
     @wp.kernel(enable_backward=False, module="unique")
     def step(
@@ -293,20 +365,11 @@ def step_kernel(scalar, variant: StepVariant):
                 return
         ri = radius[i]
 
-        # ---- contacts: the Verlet list of the last rebuild (warpgran.neighbors), grains and
-        # inclusions alike, summed by the contact module's loop (inlined: one fused launch)
+        # ---- contacts: the Verlet list of the last rebuild (warpgran.engine.neighbors), grains
+        # and inclusions alike, summed by the contact module's loop (inlined: one fused launch)
         f, fg, worst, worst_abs = neighbour_sum(p, lst.count, lst.nbr, s_in.x, s_in.v, radius, 0, i, g, xi, vi, ri)
         rec.force[i] = f
-        if wp.static(n_incl > 0):
-            if li < n_incl:
-                # row step % rows: a ring of the last rows steps, read once per chunk by the
-                # pair-force accumulator instead of a launch of its own every step
-                rec.force_grains_on_incl[int(step_n % wp.int64(rec.force_grains_on_incl.shape[0])), g * n_incl + li] = fg
-        if wp.static(V.track_overlap):
-            wp.atomic_max(rec.overlap_max, g, worst_abs)
-        if wp.static(not V.track_overlap):
-            if worst > scalar(0.0):
-                _flag(rec.status, STATUS_OVERLAP, g, li, step_n)
+        record_contacts(rec, step_n, g, li, fg, worst, worst_abs)
         if wp.static(not V.integrate):
             return
 

@@ -1,4 +1,5 @@
-"""Neighbour search: a periodic ``wp.HashGrid`` shared by a batch, and its brute-force reference.
+"""Neighbour search: a periodic ``wp.HashGrid`` shared by a batch, the Verlet list built from it
+(:class:`NeighborList`), and its brute-force reference.
 
 Warp wraps cell indices modulo the grid dimension, so the grid is periodic exactly when
 ``dim * cell_width == L``. The cell width is ``w = L / dim`` with
@@ -30,10 +31,14 @@ docs/benchmarks.md).
 Each list is kept in ascending particle index, so the step kernel adds a particle's contact
 forces in index order whichever valid list it walks: a trajectory is the same bit for bit for
 any rebuild interval and schedule (tested). That allows the overlapped rebuild of
-:class:`~warpgran.simulation.Simulation` (small batches on CUDA): the list for the next half
-interval is built on a side stream, from a snapshot of the positions, while the steps run.
+:class:`~warpgran.engine.simulation.Simulation` (small batches on CUDA): the list for the next
+half interval is built on a side stream, from a snapshot of the positions, while the steps run.
+
+A list has :func:`max_neighbors` rows; a particle with more neighbours truncates its list and
+sets the list's own overflow flag (:meth:`NeighborList.overflowed`), which stops the run.
 """
 
+import dataclasses
 import functools
 import logging
 import math
@@ -44,12 +49,13 @@ import warp as wp
 
 from ..config.sections import OMEGA
 from ..config.loading import Config
-from .contact import STATUS_NEIGHBORS
 from .space import minimum_image, minimum_image_np
 
 log = logging.getLogger(__name__)
 
 MAX_REBUILD_EVERY = 100
+#: entries of a list's overflow record: set (1), slot, particle in its realisation, its true count
+OVERFLOW_LEN = 4
 #: offset of a realisation's particles inside its z layer, in cell widths (float32 keeps
 #: z / w exact to 2e-2 up to 1e5 realisations, so the layer index is never in doubt)
 LAYER_EPS = 0.03
@@ -71,6 +77,29 @@ def grid_dim(L: float, sigma_max: float, skin: float) -> int:
     if dim < 3:
         raise ValueError(f"box.L = {L}: fewer than 3 grid cells of width sigma_max + skin = {sigma_max + skin}")
     return dim
+
+
+@dataclasses.dataclass(frozen=True)
+class GridLayout:
+    """The batch's periodic grid (module docstring): ``cells`` x ``cells`` cells of width
+    ``cell_width`` [sigma_g] per z layer, and ``layers`` z layers per realisation."""
+
+    cells: int
+    cell_width: float
+    layers: int
+
+    @classmethod
+    def of(cls, cfg: Config) -> "GridLayout":
+        """The layout of ``cfg``'s box: w = L / floor(L / (sigma_g,max + skin)), and m layers for the
+        largest query radius r_max = sigma_max / 2 + r_g,max + skin."""
+        cells = grid_dim(cfg.box.L, 1.0 + cfg.grains.polydispersity, cfg.neighbors.skin)
+        width = cfg.box.L / cells
+        query_max = 0.5 * cfg.sigma_max + 0.5 * (1.0 + cfg.grains.polydispersity) + cfg.neighbors.skin
+        return cls(cells, width, layers_per_realisation(query_max, width))
+
+    def z(self, R: int, n: int) -> np.ndarray:
+        """z coordinate of every particle of a batch of R realisations of n particles (R n,)."""
+        return np.repeat(layer_z(np.arange(R), self.layers, self.cell_width), n)
 
 
 def speed_bound(cfg: Config) -> tuple[float, float]:
@@ -158,16 +187,16 @@ def list_inclusions(nbr: wp.array2d(dtype=wp.int32), i: int, c: int, xi: Any, ri
 
 
 @wp.func
-def close_list(count: wp.array(dtype=wp.int32), nbr: wp.array2d(dtype=wp.int32), status: wp.array(dtype=wp.int32),
+def close_list(count: wp.array(dtype=wp.int32), nbr: wp.array2d(dtype=wp.int32), overflow: wp.array(dtype=wp.int32),
                i: int, c: int, g: int, li: int):
-    # the true count; beyond the list's rows it was truncated, and the run stops naming its size
+    # the true count; beyond the list's rows it was truncated, and the first such particle is
+    # recorded (slot, particle, count) for the run to stop naming it
     count[i] = c
     if c > nbr.shape[0]:
-        if wp.atomic_cas(status, 0, 0, STATUS_NEIGHBORS) == 0:
-            status[1] = g
-            status[2] = li
-            status[3] = c
-            status[4] = 0
+        if wp.atomic_cas(overflow, 0, 0, 1) == 0:
+            overflow[1] = g
+            overflow[2] = li
+            overflow[3] = c
 
 
 @wp.func
@@ -197,58 +226,85 @@ def query_span(v: Any, r: Any, inv: Any, dim: int):
 
 
 @functools.lru_cache(maxsize=None)
+def list_structs(scalar):
+    """The ``@wp.struct``s of a Verlet list for floating type ``scalar``.
+
+    ``VerletList``: the list's device arrays, as the kernels see them: ``order`` (the particles
+    in the grid's cell order of the rebuild, the step kernel's thread order), ``count`` (each
+    particle's true neighbour count), ``nbr[k, i]`` (its k-th neighbour; consecutive threads read
+    consecutive addresses), ``x_ref`` (the positions it was built from, the skin check's
+    reference) and ``overflow`` (:data:`OVERFLOW_LEN` entries: set, slot, particle, count of the
+    first particle whose neighbours passed the rows). ``ListParams``: the builder's constants
+    (the grains' query radius beyond r_i, the skin, the box, the inverse cell width, particles
+    and inclusions per realisation, whether inclusions are pinned).
+    """
+    vec3 = wp.types.vector(3, scalar)
+
+    @wp.struct
+    class VerletList:
+        order: wp.array(dtype=wp.int32)
+        count: wp.array(dtype=wp.int32)
+        nbr: wp.array2d(dtype=wp.int32)
+        x_ref: wp.array(dtype=vec3)
+        overflow: wp.array(dtype=wp.int32)
+
+    @wp.struct
+    class ListParams:
+        reach_extra: scalar  # largest grain radius + skin: a grain's grid query radius is r_i + this
+        cut: scalar  # j is listed while r_ij < r_i + r_j + cut (cut = skin)
+        L: scalar
+        cell_inv: scalar  # 1 / cell width, for the on-chip block's own cell search
+        n: int  # particles per realisation; particle i belongs to slot i // n
+        n_incl: int
+        pinned: int  # pinned inclusions do not list each other
+
+    return VerletList, ListParams
+
+
+@functools.lru_cache(maxsize=None)
 def neighbor_list_kernel(scalar):
     """The Verlet-list builder: for each particle, the particles j with r_ij < r_i + r_j + cut.
 
-    Run at every grid rebuild with ``cut = skin``; the step kernel then walks only this list.
-    Each list is in ascending particle index (so the force sum is independent of the rebuild
-    schedule), and ``order[tid]`` is the particle of the tid-th grid point, the step kernel's
-    thread order.
-    Grains come from the grid query (radius ``r_i + reach_extra``), the realisation's inclusions
-    are checked directly; with ``pinned != 0`` (fixed inclusions) an inclusion does not list the
-    other inclusions, so pinned inclusions never exert a contact force on each other. Layout
-    ``nbr[k, i]`` (k-th neighbour of i; consecutive threads read consecutive addresses). Outputs ``count[i]`` (the true count; beyond ``nbr.shape[0]`` the
-    list is truncated and ``status`` records :data:`~warpgran.contact.STATUS_NEIGHBORS`) and
-    ``foreign[i]``, the candidates the query returned from other realisations (the z-layer
-    layout makes it zero; the tests check it).
+    Run at every rebuild (:meth:`NeighborList.build`) with ``cut = skin``; the step kernel then
+    walks only this list. Each list is in ascending particle index (so the force sum is
+    independent of the rebuild schedule), and ``lst.order[tid]`` is the particle of the tid-th
+    grid point, the step kernel's thread order. Grains come from the grid query (radius
+    ``r_i + reach_extra``) of the positions ``lst.x_ref``, the realisation's inclusions are
+    checked directly; with ``pinned != 0`` (fixed inclusions) an inclusion does not list the
+    other inclusions, so pinned inclusions never exert a contact force on each other. Outputs
+    the list (:func:`list_structs`; a count beyond ``nbr.shape[0]`` truncates the list and sets
+    ``overflow``) and ``foreign[i]``, the candidates the query returned from other realisations
+    (the z-layer layout makes it zero; the tests check it).
     """
-    vec3 = wp.types.vector(3, scalar)
+    VerletList, ListParams = list_structs(scalar)
 
     @wp.kernel(enable_backward=False, module="unique")
     def list_neighbors(
         grid: wp.uint64,
-        x: wp.array(dtype=vec3),
+        p: ListParams,
         radius: wp.array(dtype=scalar),
-        reach_extra: scalar,
-        cut: scalar,
-        L: scalar,
-        n: int,
-        n_incl: int,
-        pinned: int,
-        # outputs
-        count: wp.array(dtype=wp.int32),
-        nbr: wp.array2d(dtype=wp.int32),
-        order: wp.array(dtype=wp.int32),
+        # outputs (lst.x_ref is read: the positions of the rebuild)
+        lst: VerletList,
         foreign: wp.array(dtype=wp.int32),
-        status: wp.array(dtype=wp.int32),
     ):
         tid = wp.tid()
         i = wp.hash_grid_point_id(grid, tid)
-        order[tid] = i  # the step kernel's thread order (cell order: neighbours are near in memory)
+        lst.order[tid] = i  # the step kernel's thread order (cell order: neighbours are near in memory)
+        x = lst.x_ref
         xi = x[i]
         ri = radius[i]
         c = int(0)
         alien = int(0)
-        g = i // n
-        for j in wp.hash_grid_query(grid, xi, ri + reach_extra):
-            if j // n != g:
+        g = i // p.n
+        for j in wp.hash_grid_query(grid, xi, ri + p.reach_extra):
+            if j // p.n != g:
                 alien += 1
-            elif j != i and j - g * n >= n_incl:
-                c = list_if_within(nbr, i, c, j, xi, x[j], ri, radius[j], cut, L)
+            elif j != i and j - g * p.n >= p.n_incl:
+                c = list_if_within(lst.nbr, i, c, j, xi, x[j], ri, radius[j], p.cut, p.L)
         # inclusions are visited directly: they do not widen the grid
-        c = list_inclusions(nbr, i, c, xi, ri, x, radius, g * n, 0, n_incl, cut, L, pinned)
+        c = list_inclusions(lst.nbr, i, c, xi, ri, x, radius, g * p.n, 0, p.n_incl, p.cut, p.L, p.pinned)
         foreign[i] = alien
-        close_list(count, nbr, status, i, c, g, i - g * n)
+        close_list(lst.count, lst.nbr, lst.overflow, i, c, g, i - g * p.n)
 
     return list_neighbors
 
@@ -264,3 +320,91 @@ def max_neighbors(cfg: Config) -> int:
     r_i = 0.5 * cfg.sigma_max
     area = math.pi * ((r_i + r_g + cfg.neighbors.skin) ** 2 - (r_i if cfg.n_inclusions else 0.0) ** 2)
     return max(8, int(math.ceil(2.0 * 1.15 * area)))
+
+
+class NeighborList:
+    """The Verlet list of a batch of R realisations of n particles: its device buffers, its
+    ``@wp.struct`` (:attr:`record`), its rebuild and its overflow flag.
+
+    Particle j is in i's list when both belong to the same realisation and
+    ``|x_i - x_j| < r_i + r_j + skin`` (minimum image in the L x L box), each list in ascending
+    index. :meth:`rebuild` takes the positions to build from, :meth:`build` builds from
+    :attr:`x_ref` as it stands (the overlapped rebuild's step kernel writes it). A particle with
+    more neighbours than :attr:`capacity` rows truncates its list and sets the overflow flag,
+    which stays set until :meth:`clear_overflow` (jax-md's ``did_buffer_overflow``).
+
+    Parameters
+    ----------
+    cfg:
+        The config (box, skin, grain sizes, inclusion count: :class:`GridLayout`, :func:`max_neighbors`).
+    R, n, n_incl:
+        Realisations, particles per realisation (inclusions first) and inclusions per realisation.
+    radius:
+        Device radii (R n,) [sigma_g]; the list is built in its precision, on its device.
+    pinned:
+        Pinned inclusions: leave them out of each other's lists (see :func:`list_inclusions`).
+    grid:
+        A ``wp.HashGrid`` of the batch's layout to build in (the overlapped rebuild's pair shares
+        one, built in turn); default a new one.
+
+    Attributes ``x_ref``, ``count``, ``nbr``, ``order``, ``overflow`` and ``foreign`` are the
+    device arrays of :func:`list_structs` and :func:`neighbor_list_kernel`.
+    """
+
+    def __init__(self, cfg: Config, R: int, n: int, radius: wp.array, n_incl: int = 0, pinned: bool = False,
+                 grid: wp.HashGrid | None = None):
+        self.R, self.n, self.n_incl = R, n, n_incl
+        self.layout = GridLayout.of(cfg)
+        self.radius = radius
+        self.device = radius.device
+        scalar = radius.dtype
+        dev, P = self.device, R * n
+        self.x_ref = wp.zeros(P, dtype=wp.types.vector(3, scalar), device=dev)
+        self.count = wp.zeros(P, dtype=wp.int32, device=dev)
+        self.nbr = wp.zeros((max_neighbors(cfg), P), dtype=wp.int32, device=dev)
+        self.order = wp.array(np.arange(P, dtype=np.int32), dtype=wp.int32, device=dev)
+        self.overflow = wp.zeros(OVERFLOW_LEN, dtype=wp.int32, device=dev)
+        self.foreign = wp.zeros(P, dtype=wp.int32, device=dev)
+        if grid is None:
+            cells = self.layout.cells
+            grid = wp.HashGrid(cells, cells, self.layout.layers * R, device=dev, dtype=scalar)
+            grid.reserve(P)
+        self.grid = grid
+        VerletList, ListParams = list_structs(scalar)
+        self.record = VerletList()
+        r = self.record
+        r.order, r.count, r.nbr, r.x_ref, r.overflow = self.order, self.count, self.nbr, self.x_ref, self.overflow
+        self.params = ListParams()
+        p = self.params
+        p.reach_extra = scalar(0.5 * (1.0 + cfg.grains.polydispersity) + cfg.neighbors.skin)
+        p.cut = scalar(cfg.neighbors.skin)
+        p.L = scalar(cfg.box.L)
+        p.cell_inv = scalar(1.0) / scalar(self.layout.cell_width)
+        p.n, p.n_incl, p.pinned = n, n_incl, int(pinned)
+        self._kernel = neighbor_list_kernel(scalar)
+
+    @property
+    def capacity(self) -> int:
+        """Rows of the list: the most neighbours a particle may have (:func:`max_neighbors`)."""
+        return self.nbr.shape[0]
+
+    def rebuild(self, x: wp.array) -> None:
+        """Rebuild from the positions ``x`` (vec3, z the grid layer): ``x_ref <- x``, then :meth:`build`."""
+        wp.copy(self.x_ref, x)
+        self.build()
+
+    def build(self) -> None:
+        """Rebuild the grid and the lists from :attr:`x_ref` (on the current stream)."""
+        self.grid.build(self.x_ref, self.layout.cell_width)
+        wp.launch(self._kernel, dim=self.R * self.n, device=self.device,
+                  inputs=[self.grid.id, self.params, self.radius], outputs=[self.record, self.foreign])
+
+    def overflowed(self) -> tuple[int, int, int] | None:
+        """The first overflow since the last :meth:`clear_overflow`: (slot, particle in its
+        realisation, its neighbour count), or None (a host synchronisation)."""
+        flag, slot, particle, count = (int(v) for v in self.overflow.numpy())
+        return (slot, particle, count) if flag else None
+
+    def clear_overflow(self) -> None:
+        """Forget a recorded overflow (after the state was replaced)."""
+        self.overflow.zero_()

@@ -11,26 +11,30 @@ and stores the state at the end. Each step is the fused step kernel's
 2. integration: each lane advances its own particles by the same
    :func:`warpgran.integrate.advance_func`, in place in the shared tiles.
 
-The Verlet list is the HashGrid path's (:mod:`warpgran.neighbors`), built before the launch and
-read from global memory, or (``cells`` > 0, :attr:`EngineOptions.onchip_list` = "block") built by
-the block at the launch's start from its shared tiles, the same list entry for entry (see
-:func:`onchip_kernel`). What a chunk of step launches leaves behind is left behind here too:
-the last step's input state in the other state buffer, the step's contact forces, the grains'
-forces on the inclusions in the force ring every step, the image counters and the fault word.
-So the accumulators, which all run at chunk ends, see no difference. One
-thing differs: with several faults in one chunk, the fault word names the first one a block
-records, which need not be the earliest step (blocks run their steps at their own pace). On the CPU a block is one
-lane (unless ``warp.config.enable_cpu_blocks``) that does every particle in index order: the
-arithmetic is the fused kernel's, and the trajectory is the same bit for bit (tested).
+The Verlet list is the simulation's :class:`~warpgran.engine.neighbors.NeighborList`, rebuilt
+before the launch and read from global memory, or (``cells`` > 0, :attr:`EngineOptions.onchip_list`
+= "block") built into the same list's buffers by the block at the launch's start from its shared
+tiles, the same list entry for entry, its overflow flag included (see :func:`onchip_kernel`).
+What a chunk of step launches leaves behind is left behind here too: the last step's input state in
+the other state buffer, the step's contact forces, the grains' forces on the inclusions in the
+force ring every step, the image counters and the fault word. So the accumulators, which all run at
+chunk ends, see no difference. One thing differs: with several faults in one chunk, the fault word
+names the first one a block records, which need not be the earliest step (blocks run their steps at
+their own pace). On the CPU a block is one lane (unless ``warp.config.enable_cpu_blocks``) that
+does every particle in index order: the arithmetic is the fused kernel's, and the trajectory is the
+same bit for bit (tested).
 """
 
 import functools
+from typing import Any
 
 import warp as wp
 
-from .contact import STATUS_OVERLAP, neighbour_sum_func
-from .integrate import StepVariant, _flag, advance_func, step_buffers, step_params
-from .neighbors import cell_coord, close_list, list_if_within, list_inclusions, query_span, wrap_cell
+from .contact import neighbour_sum_func
+from .faults import SimulationError
+from .integrate import StepVariant, advance_func, record_contacts_func, step_buffers, step_params
+from .neighbors import (NeighborList, cell_coord, close_list, list_if_within, list_inclusions, list_structs,
+                        query_span, wrap_cell)
 
 #: CUDA's largest block; a realisation of up to this many particles gets one lane per particle
 MAX_BLOCK = 1024
@@ -90,57 +94,187 @@ def block_dim(n: int, device, lanes: int | None = None) -> int:
     return min(MAX_BLOCK, 32 * ((n + 31) // 32))
 
 
+def block_list_funcs(scalar, n: int, n_incl: int, cells: int):
+    """The ``@wp.func``s of the Verlet list a block builds from its shared tiles (``cells`` > 0).
+
+    Each lane loops over its particles ``lane + k lanes``, k < ``per_lane`` (a barrier ends
+    every scatter). ``cell_keys(X, Key, Idx, ...)``: each grain's key is its cell (as
+    ``wp.HashGrid`` computes it) times n plus its index, an inclusion's the key past the last
+    cell (the grid does not hold them); ``wp.tile_sort(Key, Idx)`` then orders them.
+    ``cell_bounds(Key, First, Last, ...)``: each cell's entries [First, Last) in the sorted
+    order (both 0 for an empty cell). ``list_lanes(lp, lst, X, Rad, Idx, First, Last, ...)``:
+    each lane lists its own particles, visiting the cells the HashGrid query of radius
+    ``r_i + reach_extra`` visits, with the same distance test
+    (:func:`warpgran.engine.neighbors.neighbor_list_kernel`).
+    """
+    n_cells = cells * cells
+    VerletList, ListParams = list_structs(scalar)
+
+    @wp.func
+    def cell_keys(X: Any, Key: Any, Idx: Any, cell_inv: scalar, lane: int, lanes: int, per_lane: int):
+        for k in range(per_lane):
+            li = lane + k * lanes
+            valid = li < n
+            key = int(0)
+            if valid:
+                cell = n_cells
+                if li >= n_incl:
+                    xl = X[li]
+                    cell = wrap_cell(cell_coord(xl[0], cell_inv), cells) + cells * wrap_cell(
+                        cell_coord(xl[1], cell_inv), cells)
+                key = cell * n + li
+            wp.tile_scatter_masked(Key, li, key, valid)
+            wp.tile_scatter_masked(Idx, li, li, valid)
+
+    @wp.func
+    def cell_bounds(Key: Any, First: Any, Last: Any, lane: int, lanes: int, per_lane: int):
+        for k in range(per_lane):
+            li = lane + k * lanes
+            cell = int(0)
+            opens = False
+            closes = False
+            if li < n:
+                cell = Key[li] // n
+                if cell < n_cells:
+                    opens = True
+                    closes = True
+                    if li > 0:
+                        opens = Key[li - 1] // n != cell
+                    if li < n - 1:
+                        closes = Key[li + 1] // n != cell
+                else:
+                    cell = 0
+            wp.tile_scatter_masked(First, cell, li, opens)
+            wp.tile_scatter_masked(Last, cell, li + 1, closes)
+
+    @wp.func
+    def list_lanes(lp: ListParams, lst: VerletList, X: Any, Rad: Any, Idx: Any, First: Any, Last: Any, g: int,
+                   lane: int, lanes: int, per_lane: int):
+        base = g * n
+        for k in range(per_lane):
+            li = lane + k * lanes
+            if li < n:
+                i = base + li
+                xi = X[li]
+                ri = Rad[li]
+                lst.x_ref[i] = xi
+                r = ri + lp.reach_extra
+                x0, x1 = query_span(xi[0], r, lp.cell_inv, cells)
+                y0, y1 = query_span(xi[1], r, lp.cell_inv, cells)
+                c = int(0)
+                for cy in range(y0, y1 + 1):
+                    row = cells * wrap_cell(cy, cells)
+                    for cx in range(x0, x1 + 1):
+                        cell = row + wrap_cell(cx, cells)
+                        for e in range(First[cell], Last[cell]):
+                            jl = Idx[e]
+                            if jl != li:
+                                c = list_if_within(lst.nbr, i, c, base + jl, xi, X[jl], ri, Rad[jl], lp.cut, lp.L)
+                c = list_inclusions(lst.nbr, i, c, xi, ri, X, Rad, base, base, n_incl, lp.cut, lp.L, lp.pinned)
+                close_list(lst.count, lst.nbr, lst.overflow, i, c, g, li)
+
+    return cell_keys, cell_bounds, list_lanes
+
+
+def step_phase_funcs(scalar, variant: StepVariant, n: int):
+    """The ``@wp.func``s of one on-chip step's two phases, each lane over its particles.
+
+    ``forces(p, lst, rec, X, Vel, Rad, F, g, lane, lanes, per_lane, step_n, last)``: phase 1, the
+    fused kernel's contact sum from the step's state tiles into the force tile ``F`` (on the
+    chunk's ``last`` step also into ``rec.force``); each scatter ends in a barrier, so no lane
+    writes the state below before every lane has read it here.
+    ``advance(p, lst, rec, keys, consts, X, Vel, F, g, lane, lanes, per_lane, step_n)``: phase 2,
+    each lane advances its own particles in place by :func:`warpgran.engine.integrate.advance_func`.
+    """
+    vec2 = wp.types.vector(2, scalar)
+    vec3 = wp.types.vector(3, scalar)
+    vec4 = wp.types.vector(4, scalar)
+    StepParams = step_params(scalar)
+    StepRecord = step_buffers(scalar)[1]
+    VerletList = list_structs(scalar)[0]
+    # neighbours one at a time: gathering four (StepVariant.gather) shortens chains of global
+    # loads, which shared memory does not have, and costs registers the block cannot spare (ptxas
+    # for sm_90 at 64 registers: 140 B of spill stores in float32 with 4, 32 B with 1); the sum
+    # is the same bit for bit either way
+    neighbour_sum = neighbour_sum_func(scalar, StepParams, variant.n_incl, False, 1)
+    record_contacts = record_contacts_func(scalar, variant)
+    advance_one = advance_func(scalar, variant)
+
+    @wp.func
+    def forces(p: StepParams, lst: VerletList, rec: StepRecord, X: Any, Vel: Any, Rad: Any, F: Any, g: int,
+               lane: int, lanes: int, per_lane: int, step_n: wp.int64, last: bool):
+        base = g * n
+        for k in range(per_lane):
+            li = lane + k * lanes
+            valid = li < n
+            f = vec2(scalar(0.0), scalar(0.0))
+            if valid:
+                i = base + li
+                f, fg, worst, worst_abs = neighbour_sum(p, lst.count, lst.nbr, X, Vel, Rad, base, i, g, X[li],
+                                                        Vel[li], Rad[li])
+                if last:
+                    rec.force[i] = f
+                record_contacts(rec, step_n, g, li, fg, worst, worst_abs)
+            wp.tile_scatter_masked(F, li, f, valid)
+
+    @wp.func
+    def advance(p: StepParams, lst: VerletList, rec: StepRecord, keys: wp.array(dtype=wp.vec2ui),
+                consts: wp.array(dtype=vec4), X: Any, Vel: Any, F: Any, g: int, lane: int, lanes: int,
+                per_lane: int, step_n: wp.int64):
+        base = g * n
+        for k in range(per_lane):
+            li = lane + k * lanes
+            valid = li < n
+            xn = vec3(scalar(0.0), scalar(0.0), scalar(0.0))
+            vn = vec2(scalar(0.0), scalar(0.0))
+            if valid:
+                i = base + li
+                xn, vn = advance_one(p, rec, keys, consts, lst.x_ref[i], step_n, i, g, li, X[li], Vel[li], F[li])
+            wp.tile_scatter_masked(X, li, xn, valid)
+            wp.tile_scatter_masked(Vel, li, vn, valid)
+
+    return forces, advance
+
+
 @functools.lru_cache(maxsize=None)
 def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, cells: int = 0):
     """Build the on-chip chunk kernel for floating type ``scalar``, ``n`` particles per realisation
     and blocks of at most ``lanes`` lanes (CUDA's register bound, ``launch_bounds``).
 
     ``cells = 0``: the Verlet list ``lst`` is the HashGrid path's, built before the launch.
-    ``cells`` > 0: the block builds it at the launch's start, from its shared tiles, on the
-    batch's grid of ``cells`` x ``cells`` cells of ``1 / cell_inv``: each grain's key is its cell
-    (as ``wp.HashGrid`` computes it) times n plus its index, ``wp.tile_sort`` orders the keys, and
-    each lane visits the cells the HashGrid query of radius ``r_i + reach_extra`` visits, with the
-    same distance test (:func:`warpgran.neighbors.neighbor_list_kernel`). The candidates are the
-    query's and each list is kept in ascending index, so the list is the HashGrid path's entry
-    for entry (tested), and so is the trajectory.
+    ``cells`` > 0: the block builds it at the launch's start from its shared tiles, on the
+    batch's grid of ``cells`` x ``cells`` cells (:func:`block_list_funcs`), the HashGrid path's
+    list entry for entry (tested), and so is the trajectory.
 
-    Launched with ``wp.launch_tiled(dim=[R], block_dim=B)``: block g advances realisation g by
-    ``steps`` steps from ``s_in`` (clock n0), using the list ``lst`` throughout; it writes the
-    state of step n0 + steps - 1 to ``s_last`` and that of n0 + steps to ``s_final`` (their clocks
-    are the simulation's to set, after the launch: blocks run in any order, and one block's
-    clock write could reach another before it reads). ``variant`` is the run's
-    :class:`~warpgran.integrate.StepVariant` (integrating, no overlap tracking, not freezable).
+    Launched by :meth:`OnChip.launch`: block g advances realisation g by ``steps`` steps from
+    ``s_in`` (clock n0) with the list ``lst``; it writes the state of step n0 + steps - 1 to
+    ``s_last`` and that of n0 + steps to ``s_final`` (their clocks are set after the launch:
+    blocks run in any order, and one block's clock write could reach another before it reads).
+    ``variant`` is the run's :class:`~warpgran.engine.integrate.StepVariant` (integrating).
     """
     V = variant
     if not V.integrate or V.track_overlap or V.freezable:
         raise ValueError("the on-chip kernel runs the dynamics only (not the relaxation or a force evaluation)")
-    n_incl = V.n_incl
     vec2 = wp.types.vector(2, scalar)
-    vec3 = wp.types.vector(3, scalar)
     vec4 = wp.types.vector(4, scalar)
     StepParams = step_params(scalar)
-    StepState, VerletList, StepRecord = step_buffers(scalar)
-    # neighbours one at a time: gathering four (StepVariant.gather) shortens chains of global
-    # loads, which shared memory does not have, and costs registers the block cannot spare (ptxas
-    # for sm_90 at 64 registers: 140 B of spill stores in float32 with 4, 32 B with 1); the sum
-    # is the same bit for bit either way
-    neighbour_sum = neighbour_sum_func(scalar, StepParams, n_incl, False, 1)
-    advance = advance_func(scalar, V)
+    StepState, StepRecord = step_buffers(scalar)
+    VerletList, ListParams = list_structs(scalar)
+    forces, advance = step_phase_funcs(scalar, V, n)
+    cell_keys, cell_bounds, list_lanes = block_list_funcs(scalar, n, V.n_incl, cells)  # compiled where cells > 0
     n_cells = cells * cells  # a compile-time constant, as tile shapes must be
 
     # at most 65536 / lanes registers a lane (64 at 1024), so that the block can launch
     @wp.kernel(enable_backward=False, module="unique", launch_bounds=lanes)
     def onchip(
         p: StepParams,
+        lp: ListParams,
         lst: VerletList,
         s_in: StepState,
         keys: wp.array(dtype=wp.vec2ui),
         consts: wp.array(dtype=vec4),
         radius: wp.array(dtype=scalar),
         steps: int,
-        cell_inv: scalar,
-        cut: scalar,
-        pinned: int,
         # outputs
         s_last: StepState,
         s_final: StepState,
@@ -149,79 +283,25 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, 
         g, lane = wp.tid()
         lanes = wp.block_dim()
         base = g * n
-        x_in = s_in.x
-        v_in = s_in.v
         x_last = s_last.x
         v_last = s_last.v
-        x_final = s_final.x
+        x_final = s_final.x  # (a tile is stored to a local array, not to a struct's field)
         v_final = s_final.v
-        X = wp.tile_load(x_in, shape=n, offset=base, storage="shared")
-        Vel = wp.tile_load(v_in, shape=n, offset=base, storage="shared")
+        X = wp.tile_load(s_in.x, shape=n, offset=base, storage="shared")
+        Vel = wp.tile_load(s_in.v, shape=n, offset=base, storage="shared")
         Rad = wp.tile_load(radius, shape=n, offset=base, storage="shared")
         F = wp.tile_zeros(shape=n, dtype=vec2, storage="shared")
         per_lane = (n + lanes - 1) // lanes  # the same for every lane: the barriers below are uniform
         if wp.static(cells > 0):
-            # ---- the Verlet list from this block's positions: grains sorted by (cell, index);
-            # inclusions get the key past the last cell (the grid does not hold them)
+            # ---- the Verlet list from this block's positions: grains sorted by (cell, index)
             Key = wp.tile_zeros(shape=n, dtype=wp.int32, storage="shared")
             Idx = wp.tile_zeros(shape=n, dtype=wp.int32, storage="shared")
-            for k in range(per_lane):
-                li = lane + k * lanes
-                valid = li < n
-                key = int(0)
-                if valid:
-                    cell = n_cells
-                    if li >= n_incl:
-                        xl = X[li]
-                        cell = wrap_cell(cell_coord(xl[0], cell_inv), cells) + cells * wrap_cell(
-                            cell_coord(xl[1], cell_inv), cells)
-                    key = cell * n + li
-                wp.tile_scatter_masked(Key, li, key, valid)
-                wp.tile_scatter_masked(Idx, li, li, valid)
+            cell_keys(X, Key, Idx, lp.cell_inv, lane, lanes, per_lane)
             wp.tile_sort(Key, Idx)
-            # each cell's entries [First, Last) in the sorted order (both 0 for an empty cell)
             First = wp.tile_zeros(shape=n_cells, dtype=wp.int32, storage="shared")
             Last = wp.tile_zeros(shape=n_cells, dtype=wp.int32, storage="shared")
-            for k in range(per_lane):
-                li = lane + k * lanes
-                cell = int(0)
-                opens = False
-                closes = False
-                if li < n:
-                    cell = Key[li] // n
-                    if cell < n_cells:
-                        opens = True
-                        closes = True
-                        if li > 0:
-                            opens = Key[li - 1] // n != cell
-                        if li < n - 1:
-                            closes = Key[li + 1] // n != cell
-                    else:
-                        cell = 0
-                wp.tile_scatter_masked(First, cell, li, opens)
-                wp.tile_scatter_masked(Last, cell, li + 1, closes)
-            # each lane lists its own particles (and later reads only those lists)
-            for k in range(per_lane):
-                li = lane + k * lanes
-                if li < n:
-                    i = base + li
-                    xi = X[li]
-                    ri = Rad[li]
-                    lst.x_ref[i] = xi
-                    r = ri + p.reach_extra
-                    x0, x1 = query_span(xi[0], r, cell_inv, cells)
-                    y0, y1 = query_span(xi[1], r, cell_inv, cells)
-                    c = int(0)
-                    for cy in range(y0, y1 + 1):
-                        row = cells * wrap_cell(cy, cells)
-                        for cx in range(x0, x1 + 1):
-                            cell = row + wrap_cell(cx, cells)
-                            for e in range(First[cell], Last[cell]):
-                                jl = Idx[e]
-                                if jl != li:
-                                    c = list_if_within(lst.nbr, i, c, base + jl, xi, X[jl], ri, Rad[jl], cut, p.L)
-                    c = list_inclusions(lst.nbr, i, c, xi, ri, X, Rad, base, base, n_incl, cut, p.L, pinned)
-                    close_list(lst.count, lst.nbr, rec.status, i, c, g, li)
+            cell_bounds(Key, First, Last, lane, lanes, per_lane)
+            list_lanes(lp, lst, X, Rad, Idx, First, Last, g, lane, lanes, per_lane)
         step_n = s_in.clock[0]
         for s in range(steps):
             last = s == steps - 1
@@ -229,41 +309,50 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, 
                 # the last step's input is what the other state buffer holds after step launches
                 wp.tile_store(x_last, X, offset=base)
                 wp.tile_store(v_last, Vel, offset=base)
-            # ---- phase 1, forces from the step's state; each scatter ends in a barrier, so no
-            # lane writes the state below before every lane has read it here
-            for k in range(per_lane):
-                li = lane + k * lanes
-                valid = li < n
-                f = vec2(scalar(0.0), scalar(0.0))
-                if valid:
-                    i = base + li
-                    f, fg, worst, worst_abs = neighbour_sum(p, lst.count, lst.nbr, X, Vel, Rad, base, i, g, X[li],
-                                                            Vel[li], Rad[li])
-                    if last:
-                        rec.force[i] = f
-                    if wp.static(n_incl > 0):
-                        if li < n_incl:
-                            rec.force_grains_on_incl[int(step_n % wp.int64(rec.force_grains_on_incl.shape[0])),
-                                                     g * n_incl + li] = fg
-                    if worst > scalar(0.0):
-                        _flag(rec.status, STATUS_OVERLAP, g, li, step_n)
-                wp.tile_scatter_masked(F, li, f, valid)
-            # ---- phase 2, each lane advances its own particles in place
-            for k in range(per_lane):
-                li = lane + k * lanes
-                valid = li < n
-                xn = vec3(scalar(0.0), scalar(0.0), scalar(0.0))
-                vn = vec2(scalar(0.0), scalar(0.0))
-                if valid:
-                    i = base + li
-                    xn, vn = advance(p, rec, keys, consts, lst.x_ref[i], step_n, i, g, li, X[li], Vel[li], F[li])
-                wp.tile_scatter_masked(X, li, xn, valid)
-                wp.tile_scatter_masked(Vel, li, vn, valid)
+            forces(p, lst, rec, X, Vel, Rad, F, g, lane, lanes, per_lane, step_n, last)
+            advance(p, lst, rec, keys, consts, X, Vel, F, g, lane, lanes, per_lane, step_n)
             step_n = step_n + wp.int64(1)
         wp.tile_store(x_final, X, offset=base)
         wp.tile_store(v_final, Vel, offset=base)
 
     return onchip
+
+
+class OnChip:
+    """The on-chip path of a simulation: its kernel (:func:`onchip_kernel`), the lanes of a block
+    and where the Verlet list is built.
+
+    ``options`` are the simulation's :class:`~warpgran.engine.options.EngineOptions`
+    (``onchip_lanes``, ``onchip_list``); ``cells`` the grid's cells per axis. Raises
+    :class:`~warpgran.engine.faults.SimulationError` where a realisation does not fit one block.
+    """
+
+    def __init__(self, scalar, variant: StepVariant, n: int, device, options, cells: int):
+        #: lanes per block (:func:`block_dim`)
+        self.lanes = block_dim(n, device, options.onchip_lanes)
+        cells = cells if options.onchip_list == "block" else 0
+        if not fits(n, scalar, device, self.lanes, cells):
+            raise SimulationError(f"run.engine = 'onchip': a realisation of {n} particles needs "
+                                  f"{shared_bytes(n, scalar, cells)} bytes of shared memory, more than the "
+                                  f"{shared_limit(device, self.lanes)} a block may use on {device}; "
+                                  f"use run.engine = 'hashgrid'")
+        #: whether the block builds the list at a launch's start (else it is rebuilt before the launch)
+        self.block_list = cells > 0
+        self.kernel = onchip_kernel(scalar, variant, n, max(self.lanes, 32), cells)
+        self.device = device
+
+    def launch(self, p, lst: NeighborList, states, start: int, clocks: wp.array, keys, consts, radius, steps: int,
+               rec) -> int:
+        """Advance every realisation ``steps`` steps from state buffer ``start`` (of the two
+        ``StepState``s ``states``) with the list ``lst``, leave the buffers and their ``clocks`` as
+        ``steps`` step launches would, and return the buffer that holds the final state."""
+        final = start ^ (steps % 2)
+        last = 1 - final
+        wp.launch_tiled(self.kernel, dim=[lst.R], block_dim=self.lanes, device=self.device,
+                        inputs=[p, lst.params, lst.record, states[start], keys, consts, radius, steps],
+                        outputs=[states[last], states[final], rec])
+        wp.launch(set_clocks, dim=1, device=self.device, inputs=[clocks, start, last, final, steps])
+        return final
 
 
 @wp.kernel(enable_backward=False)

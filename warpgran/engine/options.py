@@ -82,6 +82,21 @@ def resolve_device(name: str) -> str:
 
 
 
+def choose_overlap(options: EngineOptions, path: str, rebuild_every: int, device: str, particles: int) -> bool:
+    """Whether a batch of ``particles`` on ``device`` runs the overlapped rebuild
+    (:meth:`~warpgran.engine.simulation.Simulation.run`): :attr:`EngineOptions.overlap`, where
+    its halves of ``rebuild_every / 2`` steps are possible, never on the on-chip path."""
+    if path == "onchip":
+        return False  # the list is built before each on-chip launch, which runs its whole interval
+    half = rebuild_every // 2
+    possible = rebuild_every % 2 == 0 and half >= 2
+    if options.overlap is None:
+        # halves of fewer than 8 steps are shorter than a side rebuild (on an H100 at R = 8,
+        # dt = 1e-3, halves of 4 steps: 29.2 against 22.2 us/step without, docs/benchmarks.md)
+        return possible and half >= 8 and wp.get_device(device).is_cuda and particles <= OVERLAP_MAX_PARTICLES
+    return bool(options.overlap) and possible
+
+
 def choose_path(cfg, n: int, device: str) -> str:
     """The step path of a batch of realisations of ``n`` particles: ``run.engine``, or for
     ``auto`` the rule of docs/benchmarks.md ("Choosing the step path")."""

@@ -1,8 +1,9 @@
 """The initial state's relaxation, beside the scene that builds it: the lattice melted, overlaps
 quenched, jammed packings grown back, until every realisation's largest overlap is tolerable.
 
-:func:`relax` runs on a :class:`warpgran.simulation.Simulation`'s device state through its
-chunked steps ("anneal" and "quench" modes of the step kernel); ``Simulation.relax`` calls it.
+:func:`relax` runs on a :class:`warpgran.engine.simulation.Simulation`'s device state through its
+public chunks (``relax_chunk`` in the "anneal" and "quench" modes of the step kernel,
+``set_quench_drag``, ``check_status``); ``Simulation.relax`` calls it.
 It is a module of its own because it is a protocol over the engine, not part of the engine's
 state or stepping.
 """
@@ -13,7 +14,6 @@ import logging
 import math
 
 import numpy as np
-import warp as wp
 
 from .faults import SimulationError
 
@@ -39,15 +39,11 @@ def relax(sim) -> None:
     afterwards; the anneal's noise uses its own counter stream.
     """
     cfg = sim.cfg
-    g_relax = 2.0 * np.sqrt(cfg.contact.k * sim.mass)
-    sim._relax_consts = wp.array(sim._consts(g_relax, np.zeros_like(sim.tray), sim.mass).astype(sim._np_scalar),
-                                  dtype=sim._vec4, device=sim.device)
+    sim.set_quench_drag(2.0 * np.sqrt(cfg.contact.k * sim.mass))
     tol = cfg.scene.overlap_tolerance
     S = sim.rebuild_every
     quench = max(1, int(round(0.5 / cfg.run.dt / S)))
     max_steps = int(cfg.scene.relax_time / cfg.run.dt)
-    radius_full = (0.5 * sim.diameter).astype(sim._np_scalar)
-    is_grain = (sim.tray > 0).reshape(sim.R, sim.n)
     frozen = np.zeros(sim.R, dtype=np.int32)
     sim.frozen.zero_()
     done = 0
@@ -55,35 +51,16 @@ def relax(sim) -> None:
     lam0 = min(1.0, math.sqrt(0.75 / cfg.grains.phi))
     rounds = 0
     if cfg.scene.melt_time > 0 and cfg.scene.melt_phi < cfg.grains.phi:
-        # melt the lattice at a fluid packing, then grow back: the orientation is forgotten
-        lam_m = math.sqrt(cfg.scene.melt_phi / cfg.grains.phi)
-        melt_chunks = max(1, int(round(cfg.scene.melt_time / cfg.run.dt / S)))
-        sim.radius.assign((radius_full * np.where(is_grain, lam_m, 1.0).ravel()).astype(sim._np_scalar))
-        for _ in range(melt_chunks):
-            sim._chunk(S, "anneal")
-        for c in range(grow_chunks):
-            lam = lam_m + (1.0 - lam_m) * (c + 1) / grow_chunks
-            sim.radius.assign((radius_full * np.where(is_grain, lam, 1.0).ravel()).astype(sim._np_scalar))
-            sim._chunk(S, "anneal")
-        sim.v.zero_()
+        _melt(sim, grow_chunks)
         # the melt does not count against scene.relax_time: it took 3 of its 4 default tau,
         # which left a jammed dense packing (phi = 0.85) no time for a retry
     while True:
         if rounds:  # growth from lam0 to 1 for the realisations still jammed
-            for c in range(grow_chunks):
-                lam = lam0 + (1.0 - lam0) * (c + 1) / grow_chunks
-                scale = np.where(is_grain & (frozen[:, None] == 0), lam, 1.0).ravel()
-                sim.radius.assign((radius_full * scale).astype(sim._np_scalar))
-                sim._chunk(S, "anneal")
+            _grow(sim, lam0, 1.0, grow_chunks, frozen == 0)
             done += grow_chunks * S
             grow_chunks *= 2
             sim.v.zero_()
-        for _ in range(quench - 1):
-            sim._chunk(S, "quench")
-        sim.overlap_max.zero_()
-        sim._chunk(S, "quench")
-        worst_slots = sim.overlap_max.numpy().astype(np.float64)
-        sim._check_status()
+        worst_slots = _quench(sim, quench)
         frozen[worst_slots < tol] = 1
         sim.frozen.assign(frozen)
         done += quench * S
@@ -101,3 +78,43 @@ def relax(sim) -> None:
     sim.image.zero_()
     sim.frozen.zero_()
     log.debug("relaxed in %d steps (%d rounds), largest overlap %.3g", done, rounds, float(worst_slots.max()))
+
+
+def _scale_grains(sim, lam: float, which: np.ndarray | None = None) -> None:
+    # grain radii times lam (of the realisations `which`, default all), inclusions at full size;
+    # the full radii are rounded to the kernels' precision first, as the device holds them
+    radius_full = (0.5 * sim.diameter).astype(sim.np_scalar)
+    is_grain = (sim.tray > 0).reshape(sim.R, sim.n)
+    if which is not None:
+        is_grain = is_grain & which[:, None]
+    sim.radius.assign((radius_full * np.where(is_grain, lam, 1.0).ravel()).astype(sim.np_scalar))
+
+
+def _grow(sim, lam_start: float, lam_end: float, chunks: int, which: np.ndarray | None = None) -> None:
+    # annealed chunks while the grains grow linearly from lam_start (exclusive) to lam_end
+    for c in range(chunks):
+        _scale_grains(sim, lam_start + (lam_end - lam_start) * (c + 1) / chunks, which)
+        sim.relax_chunk("anneal")
+
+
+def _melt(sim, grow_chunks: int) -> None:
+    # the lattice melted at a fluid packing, then grown back: the orientation is forgotten
+    cfg = sim.cfg
+    lam_m = math.sqrt(cfg.scene.melt_phi / cfg.grains.phi)
+    melt_chunks = max(1, int(round(cfg.scene.melt_time / cfg.run.dt / sim.rebuild_every)))
+    _scale_grains(sim, lam_m)
+    for _ in range(melt_chunks):
+        sim.relax_chunk("anneal")
+    _grow(sim, lam_m, 1.0, grow_chunks)
+    sim.v.zero_()
+
+
+def _quench(sim, chunks: int) -> np.ndarray:
+    # `chunks` quenched chunks, the last measuring each realisation's largest overlap (R,)
+    for _ in range(chunks - 1):
+        sim.relax_chunk("quench")
+    sim.overlap_max.zero_()
+    sim.relax_chunk("quench")
+    worst_slots = sim.overlap_max.numpy().astype(np.float64)
+    sim.check_status()
+    return worst_slots

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config.loading import Config
+from ..config.sections import SLOT_KEYS
 from .space import minimum_image_np, wrap_np
 
 SCENE_STREAM = 0
@@ -141,6 +142,29 @@ def build_scene(cfg: Config, index: int) -> SceneState:
     tray = np.concatenate([np.zeros(n_incl), np.ones(N)])
     x = np.concatenate([X.reshape(-1, 2), xg])
     return SceneState(x=x, diameter=diameter, mass=mass, gamma=gamma, tray=tray, n_incl=n_incl)
+
+
+def batch_scenes(cfg: Config, indices, slot_configs=None, scenes=None) -> tuple[list[Config], list[SceneState]]:
+    """The config and scene of every slot of a batch of realisations ``indices`` of ``cfg``.
+
+    ``slot_configs`` (default ``cfg`` for every slot) may differ from ``cfg`` only in
+    :data:`~warpgran.config.sections.SLOT_KEYS`; ``scenes`` (default :func:`build_scene` of each
+    slot's config and realisation) must all have the same particle and inclusion counts.
+    """
+    slot_configs = list(slot_configs) if slot_configs is not None else [cfg] * len(indices)
+    if len(slot_configs) != len(indices):
+        raise ValueError("slot_configs and realisations differ in length")
+    for c in {id(c): c for c in slot_configs if c is not cfg}.values():  # each point's config once
+        key = cfg.first_difference(c, ignore=SLOT_KEYS)
+        if key:
+            raise ValueError(f"slot config differs from the batch's in {key} (only {', '.join(SLOT_KEYS)} "
+                             f"may differ within a batch)")
+    scenes = list(scenes) if scenes is not None else [build_scene(c, int(i)) for c, i in zip(slot_configs, indices)]
+    if len(scenes) != len(indices):
+        raise ValueError("scenes and realisations differ in length")
+    if any(s.n != scenes[0].n or s.n_incl != scenes[0].n_incl for s in scenes):
+        raise ValueError("all scenes of a batch must have the same particle and inclusion counts")
+    return slot_configs, scenes
 
 
 def max_overlap_np(x: np.ndarray, diameter: np.ndarray, L: float) -> float:

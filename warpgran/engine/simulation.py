@@ -1,4 +1,4 @@
-"""The simulation: state, parameters, grid and kernels of a batch of realisations on one device.
+"""The simulation: state, parameters, Verlet lists and step schedule of a batch of realisations on one device.
 
 A batch holds R realisations of the same scene type, each with the same number n of particles
 (inclusions first, then grains), stored flat: particle ``j`` of batch slot ``g`` is index
@@ -18,23 +18,19 @@ Library use::
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-import math
 from typing import Iterable, Sequence
 
 import numpy as np
 import warp as wp
 
 from . import faults, onchip, relaxation
-from .options import DEFAULT_OPTIONS, OVERLAP_MAX_PARTICLES, EngineOptions, choose_path, resolve_device
-from ..config.sections import OMEGA, SLOT_KEYS
+from .options import DEFAULT_OPTIONS, EngineOptions, choose_overlap, choose_path, resolve_device
 from ..config.loading import Config
-from .integrate import DRIFT_WEIGHT, StepVariant, ou_constants, step_buffers, step_kernel
-from .neighbors import (grid_dim, layer_z, layers_per_realisation, max_neighbors, neighbor_list_kernel,
-    rebuild_interval)
+from .integrate import make_step_params, ou_constants, step_buffers, step_kernel, step_state, step_variants
+from .neighbors import GridLayout, NeighborList, rebuild_interval
 from .noise import DYNAMICS_STREAM, RELAX_STREAM, realisation_key
-from .scene import SceneState, build_scene
+from .scene import SceneState, batch_scenes
 from .faults import SimulationError
 from .space import wrap_np
 
@@ -80,25 +76,12 @@ class Simulation:
                                   dtype=np.int64)
         if self.indices.size == 0:
             raise ValueError("a simulation needs at least one realisation")
-        self.slot_configs = list(slot_configs) if slot_configs is not None else [cfg] * len(self.indices)
-        if len(self.slot_configs) != len(self.indices):
-            raise ValueError("slot_configs and realisations differ in length")
-        for c in {id(c): c for c in self.slot_configs if c is not cfg}.values():  # each point's config once
-            key = cfg.first_difference(c, ignore=SLOT_KEYS)
-            if key:
-                raise ValueError(f"slot config differs from the batch's in {key} (only {', '.join(SLOT_KEYS)} "
-                                 f"may differ within a batch)")
         self.device = resolve_device(device or cfg.run.device)
         self.scalar = wp.float64 if cfg.run.precision == "float64" else wp.float32
-        self._np_scalar = np.float64 if cfg.run.precision == "float64" else np.float32
-        self.scenes = (list(scenes) if scenes is not None
-                       else [build_scene(c, int(i)) for c, i in zip(self.slot_configs, self.indices)])
-        if len(self.scenes) != len(self.indices):
-            raise ValueError("scenes and realisations differ in length")
-        self.n = self.scenes[0].n
-        self.n_incl = self.scenes[0].n_incl
-        if any(s.n != self.n or s.n_incl != self.n_incl for s in self.scenes):
-            raise ValueError("all scenes of a batch must have the same particle and inclusion counts")
+        #: the numpy type of the kernels' precision (``scalar``)
+        self.np_scalar = np.float64 if cfg.run.precision == "float64" else np.float32
+        self.slot_configs, self.scenes = batch_scenes(cfg, self.indices, slot_configs, scenes)
+        self.n, self.n_incl = self.scenes[0].n, self.scenes[0].n_incl
         self.R = len(self.indices)
         #: the step path, "hashgrid" or "onchip" (:attr:`EngineOptions.path`, else ``run.engine``)
         self.path = self.options.path or choose_path(cfg, self.n, self.device)
@@ -113,6 +96,7 @@ class Simulation:
         self._graphs: dict[int, object] = {}
         self._warm = False
         self._failed: str | None = None
+        self._quench_consts = None  # set_quench_drag
         self._build_device_state()
         self._build_kernels()
         if relax:
@@ -120,25 +104,17 @@ class Simulation:
 
     # ------------------------------------------------------------------ construction
     def _build_device_state(self):
-        cfg, R, n, sc = self.cfg, self.R, self.n, self._np_scalar
-        diameter = np.concatenate([s.diameter for s in self.scenes])
+        cfg, R, n, sc = self.cfg, self.R, self.n, self.np_scalar
+        self.diameter = np.concatenate([s.diameter for s in self.scenes])
         self.mass = np.concatenate([s.mass for s in self.scenes])
         self.gamma = np.concatenate([s.gamma for s in self.scenes])
         self.tray = np.concatenate([s.tray for s in self.scenes])
-        self.diameter = diameter
-        vec2 = wp.types.vector(2, self.scalar)
-        vec3 = wp.types.vector(3, self.scalar)
-        vec4 = wp.types.vector(4, self.scalar)
-        self._vec2, self._vec3, self._vec4 = vec2, vec3, vec4
+        vec2, vec3 = wp.types.vector(2, self.scalar), wp.types.vector(3, self.scalar)
         dev = self.device
-        # one HashGrid for the batch (see warpgran.neighbors): x and y wrap modulo dim, and slot g
-        # lives in z layer m g + 1
-        dim = grid_dim(cfg.box.L, 1.0 + cfg.grains.polydispersity, cfg.neighbors.skin)
-        self.cell_width = cfg.box.L / dim
-        self._cells = dim
-        query_max = 0.5 * cfg.sigma_max + 0.5 * (1.0 + cfg.grains.polydispersity) + cfg.neighbors.skin
-        self._layers = layers_per_realisation(query_max, self.cell_width)
-        self._z = np.repeat(layer_z(np.arange(R), self._layers, self.cell_width), n)
+        #: the batch's grid (warpgran.engine.neighbors): x and y wrap modulo its cells, and slot g
+        #: lives in z layer m g + 1
+        self.layout = GridLayout.of(cfg)
+        self._z = self.layout.z(R, n)
         x = self._with_layers(np.concatenate([s.x for s in self.scenes]))
         self._xbuf = [wp.array(x, dtype=vec3, device=dev), wp.array(x, dtype=vec3, device=dev)]
         self._vbuf = [wp.zeros(R * n, dtype=vec2, device=dev), wp.zeros(R * n, dtype=vec2, device=dev)]
@@ -151,62 +127,32 @@ class Simulation:
         self.force_grains_on_incl = wp.zeros((1, max(R * self.n_incl, 1)), dtype=vec2, device=dev)
         self._forces_evaluated = False  # whether the last evaluation was evaluate_forces (no step)
         self.chunk_steps = self.rebuild_every
-        self.radius = wp.array((0.5 * diameter).astype(sc), dtype=self.scalar, device=dev)
+        self.radius = wp.array((0.5 * self.diameter).astype(sc), dtype=self.scalar, device=dev)
         self.overlap_max = wp.zeros(R, dtype=self.scalar, device=dev)
         self.frozen = wp.zeros(R, dtype=wp.int32, device=dev)
         self.status = wp.zeros(_STATUS_LEN, dtype=wp.int32, device=dev)
         keys = np.stack([realisation_key(c.run.seed, int(i)) for c, i in zip(self.slot_configs, self.indices)])
         self.keys = wp.array(keys, dtype=wp.vec2ui, device=dev)
-        self.consts = wp.array(self._consts(self.gamma, self.tray, self.mass).astype(sc), dtype=vec4, device=dev)
-        self.grid = wp.HashGrid(dim, dim, self._layers * R, device=dev, dtype=self.scalar)
-        self.grid.reserve(R * n)
-        # neighbour lists: buffer 0, and buffer 1 for the overlapped rebuild (see run()). Each
-        # buffer holds the positions it was built from (the skin check's reference), the lists
-        # and the grid order of its rebuild
-        self._overlap = self._choose_overlap()
-        self._lists = []
-        for _ in range(2 if self._overlap else 1):
-            self._lists.append(dict(
-                x_ref=wp.array(x, dtype=vec3, device=dev),
-                count=wp.zeros(R * n, dtype=wp.int32, device=dev),
-                nbr=wp.zeros((max_neighbors(cfg), R * n), dtype=wp.int32, device=dev),
-                order=wp.array(np.arange(R * n, dtype=np.int32), dtype=wp.int32, device=dev)))
-        self.x_build, self.nbr_count, self.nbr = (self._lists[0][k] for k in ("x_ref", "count", "nbr"))
-        # the step kernel's records of these arrays (warpgran.integrate.step_buffers): the two
-        # state buffers and the list buffers are fixed for the simulation's life
-        StepState, VerletList, _ = step_buffers(self.scalar)
-        self._states = []
-        for k in range(2):
-            st = StepState()
-            st.clock, st.x, st.v = self._clocks[k], self._xbuf[k], self._vbuf[k]
-            self._states.append(st)
-        self._list_records = []
-        for lst in self._lists:
-            vl = VerletList()
-            vl.order, vl.count, vl.nbr, vl.x_ref = lst["order"], lst["count"], lst["nbr"], lst["x_ref"]
-            self._list_records.append(vl)
+        self.consts = self._consts(self.gamma, self.tray)
+        #: whether a chunk runs the overlapped rebuild (see :meth:`run`)
+        self.overlap = choose_overlap(self.options, self.path, self.rebuild_every, self.device, R * n)
+        #: the Verlet lists: the one each chunk starts from, and for the overlapped rebuild a second,
+        #: built half an interval ahead in the same grid. Pinned inclusions are left out of each
+        #: other's lists (warpgran.engine.neighbors)
+        pinned = cfg.inclusions.mode in ("fixed", "single") and self.n_incl > 1
+        first = NeighborList(cfg, R, n, self.radius, self.n_incl, pinned)
+        self.lists = (first,) + ((NeighborList(cfg, R, n, self.radius, self.n_incl, pinned, first.grid),)
+                                 if self.overlap else ())
+        # the step kernel's records of the two state buffers, fixed for the simulation's life
+        self._states = [step_state(self.scalar, self._clocks[k], self._xbuf[k], self._vbuf[k]) for k in range(2)]
         self._record = self._step_record()
-        self._foreign = wp.zeros(R * n, dtype=wp.int32, device=dev)
-        self._list_kernel = neighbor_list_kernel(self.scalar)
-        self._side = wp.Stream(dev) if self._overlap and wp.get_device(dev).is_cuda else None
-
-    def _choose_overlap(self) -> bool:
-        if self.path == "onchip":
-            return False  # the list is built before each on-chip launch, which runs its whole interval
-        half = self.rebuild_every // 2
-        possible = self.rebuild_every % 2 == 0 and half >= 2
-        if self.options.overlap is None:
-            # halves of fewer than 8 steps are shorter than a side rebuild (on an H100 at R = 8,
-            # dt = 1e-3, halves of 4 steps: 29.2 against 22.2 us/step without, docs/benchmarks.md)
-            return (possible and half >= 8 and wp.get_device(self.device).is_cuda
-                    and self.R * self.n <= OVERLAP_MAX_PARTICLES)
-        return bool(self.options.overlap) and possible
+        self._side = wp.Stream(dev) if self.overlap and wp.get_device(dev).is_cuda else None
 
     def _with_layers(self, xy: np.ndarray) -> np.ndarray:
         x = np.empty((self.R * self.n, 3))
         x[:, :2] = xy.reshape(-1, 2)
         x[:, 2] = self._z
-        return x.astype(self._np_scalar)
+        return x.astype(self.np_scalar)
 
     @property
     def x(self) -> wp.array:
@@ -223,155 +169,101 @@ class Simulation:
         """Device step counter of the current step (int64, one element)."""
         return self._clocks[self._cur]
 
-    def _consts(self, gamma, tray, mass):
-        c = ou_constants(mass, gamma, self.cfg.run.dt)
-        return np.concatenate([c, tray[:, None]], axis=1)
+    @property
+    def clocks(self) -> wp.array:
+        """Both state buffers' step counters (int64, two elements): the current step's, and the
+        other buffer's, which holds the last step's input."""
+        return self._clockbuf
+
+    def _consts(self, gamma, tray):
+        # per particle (a, a/gamma, c, s) of the velocity update (warpgran.engine.integrate)
+        c = np.concatenate([ou_constants(self.mass, gamma, self.cfg.run.dt), tray[:, None]], axis=1)
+        return wp.array(c.astype(self.np_scalar), dtype=wp.types.vector(4, self.scalar), device=self.device)
+
+    def set_quench_drag(self, gamma: np.ndarray):
+        """Set the drag of the relaxation's ``"quench"`` mode, per particle (R n,) [m0/tau], to the
+        lab frame (no tray coupling, s = 0; constants of :func:`~warpgran.engine.integrate.ou_constants`)."""
+        self._quench_consts = self._consts(np.asarray(gamma), np.zeros_like(self.tray))
 
     def _build_kernels(self):
         cfg, S = self.cfg, self.scalar
-        fixed = cfg.inclusions.mode in ("fixed", "single") and self.n_incl > 0
-        # pinned inclusions are left out of each other's lists (warpgran.neighbors)
-        self._pinned_pair = int(fixed and self.n_incl > 1)
-        noise = cfg.noise.Lambda_x > 0 or cfg.noise.Lambda_y > 0
-        run = StepVariant(noise=noise, tray=cfg.drive.A0 > 0, n_incl=self.n_incl, pinned=fixed,
-                          zero_velocity=cfg.inclusions.fixed_velocity == "zero")
-        # the initial relaxation holds every inclusion, tracks overlaps and freezes done realisations
-        relax = dict(tray=False, n_incl=self.n_incl, pinned=self.n_incl > 0, zero_velocity=True,
-                     track_images=False, track_overlap=True, freezable=True)
-        run = dataclasses.replace(run, gather=self.options.gather)
-        relax["gather"] = self.options.gather
-        variants = {
-            "run": run,
-            "forces": dataclasses.replace(run, integrate=False),
-            "quench": StepVariant(noise=False, **relax),
-            "anneal": StepVariant(noise=noise, **relax),
-        }
-        self._SP = step_kernel(S, variants["run"])[0]
+        variants = step_variants(cfg, self.n_incl, self.options.gather)
         self._kernels = {mode: step_kernel(S, v)[1] for mode, v in variants.items()}
-        self._onchip = None
-        if self.path == "onchip":
-            lanes = onchip.block_dim(self.n, self.device, self.options.onchip_lanes)
-            cells = self._cells if self.options.onchip_list == "block" else 0
-            if not onchip.fits(self.n, S, self.device, lanes, cells):
-                raise SimulationError(f"run.engine = 'onchip': a realisation of {self.n} particles needs "
-                                      f"{onchip.shared_bytes(self.n, S, cells)} bytes of shared memory, more than "
-                                      f"the {onchip.shared_limit(self.device, lanes)} a block may use on "
-                                      f"{self.device}; use run.engine = 'hashgrid'")
-            self._onchip = onchip.onchip_kernel(S, run, self.n, max(lanes, 32), cells)
-            self._onchip_lanes = lanes
-            self._onchip_block_list = cells > 0
-            self._cell_inv = S(1.0) / S(self.cell_width)
-        sp = self._SP()
-        sp.k = S(cfg.contact.k)
-        sp.gamma = S(cfg.contact.gamma)
-        sp.max_overlap = S(cfg.contact.max_overlap)
-        sp.reach_extra = S(0.5 * (1.0 + cfg.grains.polydispersity) + cfg.neighbors.skin)
-        sp.dt = S(cfg.run.dt)
-        w = DRIFT_WEIGHT[cfg.integrator.scheme]
-        sp.drift_old = S(w * cfg.run.dt)
-        sp.drift_new = S((1.0 - w) * cfg.run.dt)
-        sp.L = S(cfg.box.L)
-        sp.A0_omega = S(cfg.drive.A0 * OMEGA)
-        sp.tray_offset = S(0.5 if cfg.integrator.tray_time == "midpoint" else 0.0)
-        sp.steps_per_cycle = self.spc
-        sp.sqrt_Lambda_x = S(math.sqrt(cfg.noise.Lambda_x))
-        sp.sqrt_Lambda_y = S(math.sqrt(cfg.noise.Lambda_y))
-        sp.half_skin = S(0.5 * cfg.neighbors.skin)
-        sp.n = self.n
-        sp.stream = DYNAMICS_STREAM
-        ap = self._SP()
-        for f in ("k", "gamma", "max_overlap", "reach_extra", "dt", "drift_old", "drift_new", "L", "A0_omega", "tray_offset",
-                  "steps_per_cycle", "sqrt_Lambda_x", "sqrt_Lambda_y", "half_skin", "n"):
-            setattr(ap, f, getattr(sp, f))
-        ap.stream = RELAX_STREAM
+        sp = make_step_params(cfg, S, self.n, DYNAMICS_STREAM)
+        ap = make_step_params(cfg, S, self.n, RELAX_STREAM)
         self._params = {"run": sp, "forces": sp, "quench": ap, "anneal": ap}
-        self._list_cut = S(cfg.neighbors.skin)
+        #: the on-chip path (:class:`warpgran.engine.onchip.OnChip`), or None on the HashGrid path
+        self.onchip = (onchip.OnChip(S, variants["run"], self.n, self.device, self.options, self.layout.cells)
+                       if self.path == "onchip" else None)
 
     # ------------------------------------------------------------------ stepping
-    def _build_lists(self, b: int):
-        # grid and lists of buffer b from its reference positions x_ref
-        lst = self._lists[b]
-        self.grid.build(lst["x_ref"], self.cell_width)
-        p = self._params["run"]
-        wp.launch(self._list_kernel, dim=self.R * self.n, device=self.device,
-                  inputs=[self.grid.id, lst["x_ref"], self.radius, p.reach_extra, self._list_cut, p.L, self.n,
-                          self.n_incl, self._pinned_pair],
-                  outputs=[lst["count"], lst["nbr"], lst["order"], self._foreign, self.status])
-
-    def _rebuild(self):
-        wp.copy(self.x_build, self.x)
-        self._build_lists(0)
-
     def _step_record(self):
         # the step kernel's record of its output arrays; made again when one is replaced
-        rec = step_buffers(self.scalar)[2]()
+        rec = step_buffers(self.scalar)[1]()
         rec.force, rec.force_grains_on_incl, rec.image = self.force, self.force_grains_on_incl, self.image
         rec.overlap_max, rec.status = self.overlap_max, self.status
         return rec
 
-    def _launch_dynamics(self, mode: str, cur: int, nxt: int, b: int = 0, snap: int = -1):
-        # one step kernel: state cur -> nxt with list buffer b; snap >= 0: x(n) into buffer snap
-        consts = self._relax_consts if mode == "quench" else self.consts
+    def _launch_dynamics(self, mode: str, cur: int, nxt: int, lst: NeighborList, snap: NeighborList | None = None):
+        # one step kernel: state cur -> nxt with the list lst; with snap, x(n) into snap's reference
+        consts = self._quench_consts if mode == "quench" else self.consts
         wp.launch(self._kernels[mode], dim=self.R * self.n, device=self.device,
-                  inputs=[self._params[mode], self._list_records[b], self._states[cur], self.keys, consts,
-                          self.radius, self.frozen, int(snap >= 0)],
-                  outputs=[self._states[nxt], self._record,
-                           self._lists[snap]["x_ref"] if snap >= 0 else self._lists[b]["x_ref"]])
+                  inputs=[self._params[mode], lst.record, self._states[cur], self.keys, consts,
+                          self.radius, self.frozen, int(snap is not None)],
+                  outputs=[self._states[nxt], self._record, (snap or lst).x_ref])
 
-    def _launch_step(self, mode: str = "run", b: int = 0, snap: int = -1):
+    def _launch_step(self, mode: str, lst: NeighborList, snap: NeighborList | None = None):
         cur, nxt = self._cur, 1 - self._cur
-        self._launch_dynamics(mode, cur, nxt, b, snap)
+        self._launch_dynamics(mode, cur, nxt, lst, snap)
         if mode == "run":
             # observers see step n: x(n), v(n), F(x(n), v(n)) and the clock n (the old buffers)
             for ob in self.observers:
                 ob.launch_step(self)
         self._cur = nxt
 
+    def step_with(self, lst: NeighborList, snapshot: NeighborList | None = None) -> "Simulation":
+        """One step of the dynamics with the Verlet list ``lst`` (one of :attr:`lists`), with no
+        rebuild and no status check: the building block of a rebuild schedule. With ``snapshot``
+        the step also copies x(n) into ``snapshot.x_ref`` and checks x(n) against ``lst``'s
+        reference, as the first step of an overlapped half does (:meth:`run`)."""
+        self._require_ok()
+        self._launch_step("run", lst, snapshot)
+        return self
+
     def _overlapped_steps(self, steps: int):
         # two halves of h steps; half k steps with the list built from x at the start of half
-        # k - 1 (buffer k % 2, valid for 2h = rebuild_every steps, the plain interval) while
+        # k - 1 (list k % 2, valid for 2h = rebuild_every steps, the plain interval) while
         # the list for half k + 1 is built from x at the start of half k, on a side stream on
-        # CUDA (in order on the CPU). Buffer 0 holds a valid list at entry (run() builds it)
+        # CUDA (in order on the CPU). List 0 is valid at entry (run() builds it)
         h = steps // 2
         main = wp.get_stream(self.device) if self._side is not None else None
         for b in (0, 1):
-            self._launch_step("run", b, snap=1 - b)
+            lst, ahead = self.lists[b], self.lists[1 - b]
+            self._launch_step("run", lst, snap=ahead)
             if main is not None:
                 self._side.wait_stream(main)
                 with wp.ScopedStream(self._side):
-                    self._build_lists(1 - b)
+                    ahead.build()
             else:
-                self._build_lists(1 - b)
+                ahead.build()
             for _ in range(h - 1):
-                self._launch_step("run", b)
+                self._launch_step("run", lst)
             if main is not None:
                 main.wait_stream(self._side)
 
-    def _launch_onchip(self, steps: int):
-        # the whole interval in one launch, a block per realisation (warpgran.onchip), then the
-        # two clocks as `steps` step launches leave them
-        start = self._cur
-        final = start ^ (steps % 2)
-        last = 1 - final
-        wp.launch_tiled(self._onchip, dim=[self.R], block_dim=self._onchip_lanes, device=self.device,
-                        inputs=[self._params["run"], self._list_records[0], self._states[start], self.keys,
-                                self.consts, self.radius, steps, self._cell_inv, self._list_cut, self._pinned_pair],
-                        outputs=[self._states[last], self._states[final], self._record])
-        wp.launch(onchip.set_clocks, dim=1, device=self.device,
-                  inputs=[self._clockbuf, start, last, final, steps])
-        self._cur = final
-
     def _chunk(self, steps: int, mode: str = "run"):
-        if self._onchip is not None and mode == "run":
-            if not self._onchip_block_list:
-                self._rebuild()  # else the block builds the same list at the launch's start
-            self._launch_onchip(steps)
-        elif self._overlap and mode == "run" and steps == self.rebuild_every:
+        if self.onchip is not None and mode == "run":
+            if not self.onchip.block_list:
+                self.lists[0].rebuild(self.x)  # else the block builds the same list at the launch's start
+            # the whole interval in one launch, a block per realisation (warpgran.engine.onchip)
+            self._cur = self.onchip.launch(self._params["run"], self.lists[0], self._states, self._cur,
+                                           self._clockbuf, self.keys, self.consts, self.radius, steps, self._record)
+        elif self.overlap and mode == "run" and steps == self.rebuild_every:
             self._overlapped_steps(steps)
         else:
-            self._rebuild()
+            self.lists[0].rebuild(self.x)
             for _ in range(steps):
-                self._launch_step(mode)
+                self._launch_step(mode, self.lists[0])
         #: steps of the chunk whose end the observers' ``launch_chunk`` sees (rebuild_every, or fewer
         #: for the remainder of a run)
         self.chunk_steps = steps
@@ -379,12 +271,19 @@ class Simulation:
             for ob in self.observers:
                 ob.launch_chunk(self)
 
-    def _use_graph(self) -> bool:
-        return wp.get_device(self.device).is_cuda
+    def relax_chunk(self, mode: str):
+        """A rebuild, then ``rebuild_every`` steps of the relaxation's ``mode`` (:func:`step_variants
+        <warpgran.engine.integrate.step_variants>`): ``"anneal"`` (the model's drag and noise) or
+        ``"quench"`` (:meth:`set_quench_drag`, no noise); no status check (:meth:`check_status`)."""
+        if mode not in ("anneal", "quench"):
+            raise ValueError(f"relax_chunk mode = {mode!r}: expected anneal or quench")
+        if mode == "quench" and self._quench_consts is None:
+            raise ValueError("relax_chunk mode = 'quench': set_quench_drag first")
+        self._chunk(self.rebuild_every, mode)
 
     def _replay_chunks(self, count: int):
         S = self.rebuild_every
-        if not self._use_graph():
+        if not wp.get_device(self.device).is_cuda:  # graphs are CUDA's
             for _ in range(count):
                 self._chunk(S)
             return
@@ -409,10 +308,10 @@ class Simulation:
     def evaluate_forces(self) -> "Simulation":
         """Rebuild the grid and evaluate the contact forces of the current state, without stepping."""
         self._require_ok()
-        self._rebuild()
-        self._launch_dynamics("forces", self._cur, 1 - self._cur)
+        self.lists[0].rebuild(self.x)
+        self._launch_dynamics("forces", self._cur, 1 - self._cur, self.lists[0])
         self._forces_evaluated = True
-        self._check_status()
+        self.check_status()
         return self
 
     def invalidate_graph(self):
@@ -424,7 +323,8 @@ class Simulation:
 
         Order of operations, per chunk of ``rebuild_every`` steps::
 
-            rebuild the HashGrid from x (one z layer per realisation); x_build <- x
+            rebuild lists[0] from x (NeighborList.rebuild): x_ref <- x, the HashGrid (a z layer per
+                realisation), each particle's neighbours within r_i + r_j + skin
             repeat rebuild_every times, with state buffers A (step n) and B (step n + 1):
                 one fused kernel, a thread per particle:
                     F_i <- contact forces of (x_A, v_A) over i's neighbours; grain forces on inclusions
@@ -436,8 +336,8 @@ class Simulation:
 
         Overlapped rebuild (on CUDA for batches of at most ``OVERLAP_MAX_PARTICLES`` particles,
         where a step leaves most of the GPU idle; see :class:`EngineOptions`): the chunk is two halves
-        of ``rebuild_every / 2`` steps; the first step of a half also copies x into the other
-        list buffer, whose grid and lists are then built on a side stream while the half's
+        of ``rebuild_every / 2`` steps; the first step of half k also copies x into the other
+        list, ``lists[1 - k]``, whose grid and lists are then built on a side stream while the half's
         remaining steps run with the list built at the start of the previous half (valid for
         ``rebuild_every`` steps, as in the plain schedule). The lists are in index order, so
         both schedules give the same trajectory bit for bit.
@@ -451,7 +351,7 @@ class Simulation:
         the state may no longer be read.
         """
         self._require_ok()
-        if self._onchip is not None:
+        if self.onchip is not None:
             for ob in self.observers:
                 if not getattr(ob, "chunk_only", False):
                     raise SimulationError(f"run.engine = 'onchip' runs a chunk per launch: observer "
@@ -466,16 +366,16 @@ class Simulation:
         full, rest = divmod(total, S)
         per_check = max(1, CHECK_EVERY_STEPS // S)
         done = 0
-        if self._overlap and full:
-            self._rebuild()  # the overlapped chunks start from a list in buffer 0
+        if self.overlap and full:
+            self.lists[0].rebuild(self.x)  # the overlapped chunks start from a valid lists[0]
         while done < full:
             k = min(per_check, full - done)
             self._replay_chunks(k)
             done += k
-            self._check_status()
+            self.check_status()
         if rest:
             self._chunk(rest)
-            self._check_status()
+            self.check_status()
         return self
 
     def relax(self):
@@ -485,11 +385,14 @@ class Simulation:
         relaxation.relax(self)
 
     # ------------------------------------------------------------------ safety
-    def _check_status(self):
-        faults.check_status(self)
-
-    def _soft_contact_cause(self) -> str | None:
-        return faults.soft_contact_cause(self)
+    def check_status(self):
+        """Read the kernels' fault word and the lists' overflow flags (a host synchronisation); on a
+        fault raise :class:`SimulationError` naming the realisation, step, particle and likely cause
+        (:func:`warpgran.engine.faults.fault_message`), after which the state may no longer be read."""
+        msg = faults.fault_message(self)
+        if msg:
+            self._failed = msg
+            raise SimulationError(msg)
 
     def _require_ok(self):
         if self._failed:
@@ -545,8 +448,8 @@ class Simulation:
         """
         rows = self.rebuild_every
         if self.force_grains_on_incl.shape[0] != rows:
-            self.force_grains_on_incl = wp.zeros((rows, self.force_grains_on_incl.shape[1]), dtype=self._vec2,
-                                                 device=self.device)
+            self.force_grains_on_incl = wp.zeros((rows, self.force_grains_on_incl.shape[1]),
+                                                 dtype=self.force.dtype, device=self.device)
             self._record = self._step_record()  # the old record names the old array
             self.invalidate_graph()
 
@@ -556,13 +459,11 @@ class Simulation:
         if x is not None:
             # round to the kernel precision first, then wrap: wrapping in float64 and casting can
             # turn a position just below L into exactly L
-            x = np.asarray(x, dtype=np.float64).reshape(self.R * self.n, 2).astype(self._np_scalar)
-            x = wrap_np(x, self._np_scalar(L))
-            x3 = self._with_layers(x)
-            self.x.assign(x3)
-            self.x_build.assign(x3)
+            x = np.asarray(x, dtype=np.float64).reshape(self.R * self.n, 2).astype(self.np_scalar)
+            x = wrap_np(x, self.np_scalar(L))
+            self.x.assign(self._with_layers(x))
         if v is not None:
-            self.v.assign(np.asarray(v, dtype=np.float64).reshape(self.R * self.n, 2).astype(self._np_scalar))
+            self.v.assign(np.asarray(v, dtype=np.float64).reshape(self.R * self.n, 2).astype(self.np_scalar))
 
     def state_dict(self) -> dict[str, np.ndarray]:
         """Everything needed to continue this batch exactly (host copies, native precision).
@@ -579,11 +480,12 @@ class Simulation:
         if not np.array_equal(np.asarray(state["indices"]), self.indices):
             raise ValueError("checkpoint holds other realisations than this batch")
         self.x.assign(state["x"])
-        self.x_build.assign(state["x"])
         self.v.assign(state["v"])
         self.image.assign(state["image"])
         self.clock.assign(state["clock"])
         self.status.zero_()
+        for lst in self.lists:
+            lst.clear_overflow()
         self._failed = None
 
     def grain_kinetic_energies(self) -> tuple[np.ndarray, np.ndarray]:

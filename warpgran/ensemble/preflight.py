@@ -159,7 +159,7 @@ def estimate(cfg: Config, batch: int, overlap: bool = False) -> Estimate:
     from ..measure.schema import (BED_COLUMNS, JUMP_COLUMNS, MSD_COLUMNS, PAIR_BLOCK_COLUMNS, PAIR_COLUMNS,
                                   PROFILE_COLUMNS)
     from ..measure.schema import jump_geometry, landscape_geometry, msd_lags, profile_geometry
-    from ..engine.neighbors import grid_dim, layers_per_realisation, max_neighbors, rebuild_interval
+    from ..engine.neighbors import OVERFLOW_LEN, grid_dim, layers_per_realisation, max_neighbors, rebuild_interval
     from ..measure.observables.bed import BedEnergies
     from ..measure.observables.jumps import Jumps
     from ..measure.observables.pair_forces import PairForces
@@ -184,14 +184,15 @@ def estimate(cfg: Config, batch: int, overlap: bool = False) -> Estimate:
              2 * s, drv),
         Need("radius", (P,), s, drv), Need("overlap_max", (R,), s, drv), Need("frozen", (R,), 4, drv),
         Need("status", (8,), 4, drv), Need("keys", (R,), 8, drv), Need("consts", (P,), 4 * s, drv),
-        Need("relax consts", (P,), 4 * s, drv), Need("foreign", (P,), 4, drv),
+        Need("relax consts", (P,), 4 * s, drv),
         # HashGrid (warp/native/hashgrid.cpp): point_cells and point_ids, each 2 x 1.5 x points int;
         # cell_starts and cell_ends, each one int per cell
         Need("grid points", (4, (P * 3) // 2), 4, drv), Need("grid cells", (2, dim * dim * layers * R), 4, "box.L"),
     ]
     for b in range(2 if overlap else 1):
         need += [Need(f"list {b}: x_ref", (P,), 3 * s, drv), Need(f"list {b}: count", (P,), 4, drv),
-                 Need(f"list {b}: nbr", (max_neighbors(cfg), P), 4, drv), Need(f"list {b}: order", (P,), 4, drv)]
+                 Need(f"list {b}: nbr", (max_neighbors(cfg), P), 4, drv), Need(f"list {b}: order", (P,), 4, drv),
+                 Need(f"list {b}: foreign", (P,), 4, drv), Need(f"list {b}: overflow", (OVERFLOW_LEN,), 4, drv)]
     acc = enabled_accumulators(cfg)
     m = cfg.measure
     if BedEnergies in acc:  # field_every raises ConfigError where the accumulator would, after the relaxation
