@@ -62,17 +62,20 @@ def _sizes(m: Measurement) -> dict[str, int]:
     return {"R": sim.R, "blocks": cfg.measure.blocks, "S": bed_series_points(cfg, field_every(cfg, sim.rebuild_every)),
             "nb": land["nb"], "n_r+1": land["n_r"] + 1, "n_alpha": cfg.measure.angle_bins, "ns": prof["ns"],
             "nu": prof["nu"], "nbin": jump["nbin"], "nbin/2": jump["nbin"] // 2,
-            "n_lags": len(schema.msd_lags(cfg.run.cycles, cfg.measure.msd_max_lag))}
+            "n_lags": len(schema.msd_lags(cfg.run.cycles, cfg.measure.msd_max_lag)),
+            "frames": len(schema.frame_cycles(cfg.run.transient_cycles + cfg.run.cycles, cfg.measure.intruder_every)),
+            "N_I": cfg.n_inclusions}
 
 
 def test_the_accumulators_return_what_their_records_say():
-    # a fixed pair with every optional family on, and a free pair: every result between them.
+    # a fixed pair with every optional family on, a free pair and a mixture: every result between them.
     # The arrays are sized when the accumulators are built, so nothing needs to run
     base = {"box.L": 8.0, "grains.phi": 0.3, "run.dt": 5e-4, "run.cycles": 3, "run.transient_cycles": 1,
             "run.realisations": 2, "run.device": "cpu", "inclusions.d_min": 1.0, "inclusions.d_max": 2.0}
     seen = set()
     for extra in ({"inclusions.mode": "fixed", "measure.jumps": "on", "measure.order": "on"},
-                  {"inclusions.mode": "free"}):
+                  {"inclusions.mode": "free"}, {"inclusions.mode": "mixture", "inclusions.number": 3,
+                                                "box.L": 12.0, "inclusions.d_min": 4.0, "inclusions.d_max": 7.0}):
         m = Measurement(loading.load_config(None, overrides={**base, **extra}), [0, 1], device="cpu")
         sizes = _sizes(m)
         for name, arr in m.results().items():

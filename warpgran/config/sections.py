@@ -192,6 +192,9 @@ class Measure:
     jump_bin: float = _f(0.02, "bin width of the jump histograms [sigma_g]", lo=0.0, lo_open=True)
     order: str = _f("off", "hexatic order |Psi_6| and <|psi_6|> against time, transient included "
                            "(bond_order_series): on, off", choices=("on", "off"))
+    intruder_every: int = _f(0, "mixture: cycles between frames of the intruders' positions (intruder_frames), "
+                             "transient included; 0 = auto (the run's cycles in about 100 frames)", lo=0,
+                             hi=INT32_MAX, kind=int)
     msd_max_lag: int = _f(1024, "longest MSD lag [cycles]; time origins restart every min(this, run.cycles) cycles",
                           lo=1, hi=INT32_MAX, kind=int)
 

@@ -41,6 +41,8 @@ AXES = {
     "nbin": "bins of a jump component on [-J, J], ``schema.jump_geometry``",
     "nbin/2": "bins of |Delta| on [0, J], ``schema.jump_geometry``",
     "n_lags": "MSD lags, ``schema.msd_lags``",
+    "frames": "frames of a mixture's intruders, every ``measure.intruder_every`` cycles (``schema.frame_cycles``)",
+    "N_I": "a mixture's intruders, ``Config.n_inclusions``",
 }
 
 
@@ -197,10 +199,14 @@ MSD = Result(
     "msd", "stack", ("R", "n_lags", "C"), columns=_columns("lag count dr2", TIME, "", LENGTH2),
     doc="per lag (about 8 a decade, in cycles): grain-samples and sums of |u(o + lag) - u(o)|^2 over origins o")
 
+INTRUDER_FRAMES = Result(
+    "intruder_frames", "stack", ("R", "frames", "N_I", 2), unit=LENGTH, dtype="float32",
+    doc="a mixture's intruder centres (x, y) in [0, L), at the cycles of `schema.frame_cycles`, transient included")
+
 #: every result, by name, in the order of the docs' table
 RESULTS: dict[str, Result] = {r.name: r for r in (
     PAIR_FORCES, PAIR_FORCE_BLOCKS, BED_ENERGIES, BED_ENERGY_SERIES, BOND_ORDER_SERIES, PAIR_LANDSCAPE, PAIR_POLAR,
-    PROFILE, PROFILE_SAMPLES, JUMP_MOMENTS, JUMP_HIST_XY, JUMP_HIST_ABS, MSD)}
+    PROFILE, PROFILE_SAMPLES, JUMP_MOMENTS, JUMP_HIST_XY, JUMP_HIST_ABS, MSD, INTRUDER_FRAMES)}
 
 #: how each result combines over realisations (see the module docstring)
 REDUCTIONS = {name: r.reduction for name, r in RESULTS.items()}
@@ -264,3 +270,9 @@ def msd_lags(cycles: int, max_lag: int) -> np.ndarray:
     return np.unique(np.round(np.logspace(0.0, math.log10(top), n)).astype(np.int64))
 
 
+def frame_cycles(total_cycles: int, every: int) -> np.ndarray:
+    """The cycles of a mixture's intruder frames: ``every, 2 every, ...`` up to the run's
+    ``total_cycles`` (transient included), ``every`` = ``measure.intruder_every`` or, for 0,
+    the whole cycles of about ``total / 100`` (at least 1)."""
+    k = every or max(1, total_cycles // 100)
+    return np.arange(k, total_cycles + 1, k, dtype=np.int64)

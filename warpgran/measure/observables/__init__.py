@@ -22,12 +22,13 @@ Accumulators gate themselves on the device clock: nothing is summed during the t
 from .base import (Accumulator, bed_series_every, bed_series_points, cycle_window, field_every, landscape_every,
                    sample_step)
 from .bed import ORDER_REACH, BedEnergies, BondOrder
+from .intruders import IntruderFrames
 from .jumps import Jumps
 from .landscape import PairLandscape
 from .measurement import Measurement, enabled_accumulators
 from .pair_forces import PairForces
 from .profiles import Profiles
 
-__all__ = ["Accumulator", "BedEnergies", "BondOrder", "Jumps", "Measurement", "ORDER_REACH", "PairForces",
+__all__ = ["Accumulator", "BedEnergies", "BondOrder", "IntruderFrames", "Jumps", "Measurement", "ORDER_REACH", "PairForces",
            "PairLandscape", "Profiles", "bed_series_every", "bed_series_points", "cycle_window",
            "enabled_accumulators", "field_every", "landscape_every", "sample_step"]

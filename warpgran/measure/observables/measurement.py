@@ -9,6 +9,7 @@ import numpy as np
 from ...config.loading import Config
 from ...engine.simulation import Simulation
 from .bed import BedEnergies, BondOrder
+from .intruders import IntruderFrames
 from .jumps import Jumps
 from .landscape import PairLandscape
 from .pair_forces import PairForces
@@ -29,6 +30,8 @@ def enabled_accumulators(cfg: Config) -> list[type]:
         acc.append(PairForces)
     if mode == "free":
         acc.append(PairLandscape)
+    if mode == "mixture":
+        acc.append(IntruderFrames)
     m = cfg.measure
     if m.profiles == "on" or (m.profiles == "auto" and mode in ("fixed", "single")):
         acc.append(Profiles)
