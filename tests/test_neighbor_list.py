@@ -104,6 +104,38 @@ def test_list_equals_brute_force_across_edges_and_realisations(device, pinned):
         assert ((0, 1) in truth) != pinned  # the inclusions' own pair: listed unless pinned
 
 
+def test_a_mixtures_intruders_are_found_through_the_grid(device):
+    # a mixture lists nothing apart (n_apart = 0): its intruders, radius 0.75 against a grain's
+    # 0.55, are grid particles, so the query must reach r_i + 0.75 + skin. Brute force on
+    # uniform positions (overlaps allowed: the list does not care; seams included) finds every
+    # intruder-intruder and intruder-grain pair
+    cfg = tiny("inclusions.mode=mixture", "inclusions.number=12", "grains.phi=0.35", L=12.0)
+    batch = Batch(cfg, device)
+    assert batch.n_incl == 12
+    rng = np.random.default_rng(8)
+    xy = rng.uniform(0, cfg.box.L, size=(batch.R, batch.n, 2))
+    # and a grain and an intruder just inside each intruder's reach, in random directions: a
+    # query that reached only a grain's radius beyond its own would miss some of them
+    r = batch.radius_np.reshape(batch.R, batch.n)
+    for g in range(batch.R):
+        for k in range(12):
+            for j, partner in ((12 + 2 * k, True), (12 + 2 * k + 1, False)):
+                other = j if partner else (k + 1) % 12
+                u = rng.normal(size=2)
+                reach = r[g, k] + r[g, other] + cfg.neighbors.skin
+                xy[g, other] = (xy[g, k] + (reach - 0.02) * u / np.linalg.norm(u)) % cfg.box.L
+    x = batch.positions(xy)
+    lst = NeighborList(cfg, batch.R, batch.n, batch.radius, 0)
+    lst.rebuild(batch.device_positions(x))
+    assert lst.overflowed() is None
+    for g in range(batch.R):
+        truth = batch.truth(x, g)
+        assert _listed_pairs(lst, g) == truth
+        big = [(a, b) for a, b in truth if a < 12 and b < 12]
+        mixed = [(a, b) for a, b in truth if a < 12 <= b]
+        assert big and mixed, "the positions should hold intruder pairs of both kinds"
+
+
 def test_rebuild_lists_the_new_positions_and_lists_own_their_buffers():
     # two lists in one grid, as the overlapped rebuild's pair: building the second from other
     # positions leaves the first as it was (the grid is the builder's scratch); a rebuild from

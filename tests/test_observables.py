@@ -404,3 +404,23 @@ def test_bond_order_of_a_lattice_and_of_a_gas_against_brute_force():
         assert abs(s[g, 0, 1] - glob) < 1e-5 and abs(s[g, 0, 2] - loc) < 1e-5, (g, s[g, 0], glob, loc)
     assert s[0, 0, 1] > 0.999 and s[0, 0, 2] > 0.999
     assert s[1, 0, 1] < 0.5  # no orientational order in a gas: |Psi_6| ~ N^-1/2 = 0.13
+
+
+def test_intruder_frames_are_the_intruders_positions_at_their_cycles():
+    # a mixture run cycle by cycle: after cycle k the frame of that cycle holds the intruders'
+    # wrapped positions as float32 (the frames are copies, so exactly), and the frame cycles are
+    # intruder_every, 2 intruder_every, ... transient included
+    cfg = loading.load_config(None, ["inclusions.mode=mixture", "inclusions.number=5", "box.L=10.0", "grains.phi=0.4",
+                                     "run.dt=5e-4", "run.transient_cycles=1", "run.cycles=3", "run.device=cpu",
+                                     "measure.intruder_every=2"])
+    assert list(schema.frame_cycles(4, 2)) == [2, 4] and list(schema.frame_cycles(450, 0)) == list(range(4, 451, 4))
+    m = Measurement(cfg, [0, 1], device="cpu")
+    seen = []
+    for cycle in range(1, 5):
+        m.advance(1)
+        if cycle % 2 == 0:
+            seen.append(m.sim.positions()[:, :5].astype(np.float32))
+    frames = m.results()["intruder_frames"]
+    assert frames.shape == (2, 2, 5, 2) and frames.dtype == np.float32
+    np.testing.assert_array_equal(frames, np.stack(seen, axis=1))
+    assert not np.array_equal(frames[:, 0], frames[:, 1])  # the intruders moved

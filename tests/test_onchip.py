@@ -29,7 +29,8 @@ def _assert_same(a, b):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
-MODES = {"none": [], "fixed": ["inclusions.d=0.25"], "free": ["inclusions.d_min=0.5", "inclusions.d_max=2.0"]}
+MODES = {"none": [], "fixed": ["inclusions.d=0.25"], "free": ["inclusions.d_min=0.5", "inclusions.d_max=2.0"],
+         "mixture": ["inclusions.number=6"]}
 
 
 def _lists(sim):

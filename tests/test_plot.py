@@ -232,8 +232,8 @@ def test_b2_threshold_fits_one_packing_only():
     def fits(pts):
         return {(A0, phi): {"B_2": B, "B_2_err": 1.0} for A0, phi, B in pts}
 
-    assert plot.b2_threshold(fits([(0.75, 0.6, 6.0), (1.5, 0.6, 30.0), (0.75, 0.75, 42.0), (1.5, 0.75, 74.0)])) is None
+    assert b2_threshold(fits([(0.75, 0.6, 6.0), (1.5, 0.6, 30.0), (0.75, 0.75, 42.0), (1.5, 0.75, 74.0)])) is None
     at75 = [(0.25, 0.75, -2.0), (0.5, 0.75, -2.0), (1.0, 0.75, -6.0), (1.5, 0.75, -10.0)]
-    thr = plot.b2_threshold(fits(at75 + [(0.75, 0.6, 50.0), (1.5, 0.6, 90.0)]))
+    thr = b2_threshold(fits(at75 + [(0.75, 0.6, 50.0), (1.5, 0.6, 90.0)]))
     ref = an.threshold_linear_fit([p[0] for p in at75], [p[2] for p in at75], [1.0] * 4)
     assert thr["phi"] == 0.75 and thr["A0c"] == ref["A0c"] and thr["F"] == ref["F"]

@@ -90,16 +90,26 @@ class GridLayout:
 
     @classmethod
     def of(cls, cfg: Config) -> "GridLayout":
-        """The layout of ``cfg``'s box: w = L / floor(L / (sigma_g,max + skin)), and m layers for the
-        largest query radius r_max = sigma_max / 2 + r_g,max + skin."""
-        cells = grid_dim(cfg.box.L, 1.0 + cfg.grains.polydispersity, cfg.neighbors.skin)
+        """The layout of ``cfg``'s box: w = L / floor(L / (2 r_nb + skin)), and m layers for the
+        largest query radius r_max = sigma_max / 2 + r_nb + skin, with r_nb
+        :func:`grid_radius_max`."""
+        r_nb = grid_radius_max(cfg)
+        cells = grid_dim(cfg.box.L, 2.0 * r_nb, cfg.neighbors.skin)
         width = cfg.box.L / cells
-        query_max = 0.5 * cfg.sigma_max + 0.5 * (1.0 + cfg.grains.polydispersity) + cfg.neighbors.skin
+        query_max = 0.5 * cfg.sigma_max + r_nb + cfg.neighbors.skin
         return cls(cells, width, layers_per_realisation(query_max, width))
 
     def z(self, R: int, n: int) -> np.ndarray:
         """z coordinate of every particle of a batch of R realisations of n particles (R n,)."""
         return np.repeat(layer_z(np.arange(R), self.layers, self.cell_width), n)
+
+
+def grid_radius_max(cfg: Config) -> float:
+    """The largest radius of a particle found through the grid [sigma_g]: a grain's, (1 + p) / 2,
+    while a pair's inclusions are listed apart (:func:`list_inclusions`); a mixture's intruders
+    are grid particles too, so there the larger of that and the intruders' radius."""
+    r = 0.5 * (1.0 + cfg.grains.polydispersity)
+    return max(r, 0.5 * cfg.inclusions.diameter) if cfg.inclusions.mode == "mixture" else r
 
 
 def speed_bound(cfg: Config) -> tuple[float, float]:
@@ -316,7 +326,7 @@ def max_neighbors(cfg: Config) -> int:
     1.15 grains per unit area is above the densest packing of unit disks (2/sqrt(3) = 1.155), so
     the factor 2 covers crowding by smaller grains. An overflow stops the run with a message.
     """
-    r_g = 0.5 * (1.0 + cfg.grains.polydispersity)
+    r_g = grid_radius_max(cfg)
     r_i = 0.5 * cfg.sigma_max
     area = math.pi * ((r_i + r_g + cfg.neighbors.skin) ** 2 - (r_i if cfg.n_inclusions else 0.0) ** 2)
     return max(8, int(math.ceil(2.0 * 1.15 * area)))
@@ -376,7 +386,7 @@ class NeighborList:
         r.order, r.count, r.nbr, r.x_ref, r.overflow = self.order, self.count, self.nbr, self.x_ref, self.overflow
         self.params = ListParams()
         p = self.params
-        p.reach_extra = scalar(0.5 * (1.0 + cfg.grains.polydispersity) + cfg.neighbors.skin)
+        p.reach_extra = scalar(grid_radius_max(cfg) + cfg.neighbors.skin)
         p.cut = scalar(cfg.neighbors.skin)
         p.L = scalar(cfg.box.L)
         p.cell_inv = scalar(1.0) / scalar(self.layout.cell_width)

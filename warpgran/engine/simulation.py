@@ -81,7 +81,8 @@ class Simulation:
         #: the numpy type of the kernels' precision (``scalar``)
         self.np_scalar = np.float64 if cfg.run.precision == "float64" else np.float32
         self.slot_configs, self.scenes = batch_scenes(cfg, self.indices, slot_configs, scenes)
-        self.n, self.n_incl = self.scenes[0].n, self.scenes[0].n_incl
+        self.n, self.n_incl = self.scenes[0].n, self.scenes[0].n_incl  # intruders first, then grains
+        self.n_apart = 0 if cfg.inclusions.mode == "mixture" else self.n_incl  # listed apart from the grid
         self.R = len(self.indices)
         #: the step path, "hashgrid" or "onchip" (:attr:`EngineOptions.path`, else ``run.engine``)
         self.path = self.options.path or choose_path(cfg, self.n, self.device)
@@ -124,7 +125,7 @@ class Simulation:
         self.force = wp.zeros(R * n, dtype=vec2, device=dev)
         self.image = wp.zeros(R * n, dtype=wp.vec2i, device=dev)
         # grain forces on the inclusions, row step % rows (see keep_inclusion_force_history)
-        self.force_grains_on_incl = wp.zeros((1, max(R * self.n_incl, 1)), dtype=vec2, device=dev)
+        self.force_grains_on_incl = wp.zeros((1, max(R * self.n_apart, 1)), dtype=vec2, device=dev)
         self._forces_evaluated = False  # whether the last evaluation was evaluate_forces (no step)
         self.chunk_steps = self.rebuild_every
         self.radius = wp.array((0.5 * self.diameter).astype(sc), dtype=self.scalar, device=dev)
@@ -140,8 +141,8 @@ class Simulation:
         #: built half an interval ahead in the same grid. Pinned inclusions are left out of each
         #: other's lists (warpgran.engine.neighbors)
         pinned = cfg.inclusions.mode in ("fixed", "single") and self.n_incl > 1
-        first = NeighborList(cfg, R, n, self.radius, self.n_incl, pinned)
-        self.lists = (first,) + ((NeighborList(cfg, R, n, self.radius, self.n_incl, pinned, first.grid),)
+        first = NeighborList(cfg, R, n, self.radius, self.n_apart, pinned)
+        self.lists = (first,) + ((NeighborList(cfg, R, n, self.radius, self.n_apart, pinned, first.grid),)
                                  if self.overlap else ())
         # the step kernel's records of the two state buffers, fixed for the simulation's life
         self._states = [step_state(self.scalar, self._clocks[k], self._xbuf[k], self._vbuf[k]) for k in range(2)]
@@ -187,7 +188,7 @@ class Simulation:
 
     def _build_kernels(self):
         cfg, S = self.cfg, self.scalar
-        variants = step_variants(cfg, self.n_incl, self.options.gather)
+        variants = step_variants(cfg, self.n_apart, self.options.gather)
         self._kernels = {mode: step_kernel(S, v)[1] for mode, v in variants.items()}
         sp = make_step_params(cfg, S, self.n, DYNAMICS_STREAM)
         ap = make_step_params(cfg, S, self.n, RELAX_STREAM)
@@ -430,14 +431,14 @@ class Simulation:
         return self._host(self.force)
 
     def inclusion_grain_forces(self) -> np.ndarray:
-        """Grain contact force on each inclusion from the last force evaluation (R, n_incl, 2)."""
-        if self.n_incl == 0:
+        """Grain contact force on each of a pair's inclusions at the last force evaluation (R, n_apart, 2)."""
+        if self.n_apart == 0:
             return np.zeros((self.R, 0, 2))
         self._require_ok()
         rows = self.force_grains_on_incl.shape[0]
         last = self.step if self._forces_evaluated else self.step - 1  # the step the forces belong to
         a = self.force_grains_on_incl.numpy()[last % rows].astype(np.float64)
-        return a.reshape(self.R, self.n_incl, 2)
+        return a.reshape(self.R, self.n_apart, 2)
 
     def keep_inclusion_force_history(self):
         """Keep the grain forces on the inclusions of every step of a chunk, not only the last.

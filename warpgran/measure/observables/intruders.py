@@ -58,16 +58,16 @@ class IntruderFrames(Accumulator):
         cycles = frame_cycles(total, cfg.measure.intruder_every)
         P, self.kernel = _frame_kernel(sim.scalar)
         p = P()
-        p.n, p.n_i, p.L = sim.n, sim.n_intruders, sim.scalar(cfg.box.L)
+        p.n, p.n_i, p.L = sim.n, sim.n_incl, sim.scalar(cfg.box.L)
         every = int(cycles[1] - cycles[0]) * sim.spc if len(cycles) > 1 else sim.spc
         p.when = schedule(int(cycles[0]) * sim.spc, every, int(cycles[-1]) * sim.spc + 1) if len(cycles) else \
             schedule(0, 1, 0)
         self.p = p
         self.cycles = cycles
-        self.frames = wp.zeros((sim.R, len(cycles), sim.n_intruders, 2), dtype=wp.float32, device=sim.device)
+        self.frames = wp.zeros((sim.R, len(cycles), sim.n_incl, 2), dtype=wp.float32, device=sim.device)
 
     def launch_chunk(self, sim: Simulation):
-        wp.launch(self.kernel, dim=(sim.R, sim.n_intruders), device=sim.device, inputs=[self.p, sim.clock, sim.x],
+        wp.launch(self.kernel, dim=(sim.R, sim.n_incl), device=sim.device, inputs=[self.p, sim.clock, sim.x],
                   outputs=[self.frames])
 
     def _results(self):
