@@ -83,7 +83,7 @@ if stage equivalence 150; then
     done_stage equivalence
 fi
 if stage bench 200; then
-    python -m warpgran.bench "${bench[@]}" \
+    python -m warpgran.tools.bench "${bench[@]}" \
         --variants path=hashgrid path=onchip path=onchip+list=block path=onchip+list=block+lanes=512 \
         --json "$out/bench_head.json" | grep -v "^Module"
     done_stage bench
@@ -100,13 +100,13 @@ if stage device_tests 200; then
     done_stage device_tests
 fi
 if stage bench64 90; then
-    python -m warpgran.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1024 --precision float64 \
+    python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1024 --precision float64 \
         --variants path=hashgrid path=onchip path=onchip+list=block --json "$out/bench_onchip64.json" \
         | grep -v "^Module"
     done_stage bench64
 fi
 if stage bench_L64 120; then  # issue 19 item 5: the larger box on chip (four particles a lane), beside the HashGrid path
-    python -m warpgran.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 256 --set box.L=64 \
+    python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 256 --set box.L=64 \
         --set measure.profiles=off --variants path=hashgrid path=onchip path=onchip+list=block \
         --json "$out/bench_L64.json" | grep -v "^Module"
     done_stage bench_L64
@@ -142,7 +142,7 @@ if stage sanitizer 250; then
     done_stage sanitizer
 fi
 if stage pareto 300; then  # issue 19 item 4: run time against error on the on-chip path
-    python -m warpgran.pareto --device cuda:0 --engine onchip --realisations 256 --cycles 2 --transient 1 \
+    python -m warpgran.tools.pareto --device cuda:0 --engine onchip --realisations 256 --cycles 2 --transient 1 \
         --precisions float32 --json "$out/pareto_onchip.json" 2>&1 | grep -v "^Module" | tail -30
     done_stage pareto
 fi

@@ -1,0 +1,68 @@
+"""configs/segregation/ (issue 28): every config is a mixture that loads at full size, differs
+from bands_L64.toml only where its header says, and runs tiny through ``warpgran run`` into
+intruder frames that the order analysis reads."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from warpgran.ensemble.io import read_observables, read_point_config
+from warpgran.ensemble.sweep import load_ensemble
+from warpgran.measure.analysis.order import band_series, contact_clusters, growth
+from warpgran.tools import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+SEG = ROOT / "configs" / "segregation"
+CONFIGS = sorted(p.name for p in SEG.glob("*.toml"))
+#: each config's one change from bands_L64.toml's physics (run.seed aside), as its header says
+CHANGES = {"bands_L64.toml": {}, "bands_L128.toml": {("box", "L"): 128.0},
+           "control_isotropic_noise.toml": {("noise", "Lambda_y"): 50.0},
+           "control_no_tray.toml": {("drive", "A0"): 0.0},
+           "control_grain_density.toml": {("inclusions", "mass"): 3.375}}
+#: shrink a run: a 12 x 12 box, two realisations, four cycles with a frame each, one sweep point
+TINY = ["box.L=12", "run.realisations=2", "run.cycles=4", "measure.intruder_every=1", "sweep.grains.phi=[0.6]"]
+
+
+def test_every_segregation_config_is_listed_here():
+    assert CONFIGS == sorted(CHANGES)
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_segregation_config_loads_and_changes_only_what_it_says(name):
+    ens = load_ensemble(SEG / name)
+    ref = {(p.cfg.grains.phi, p.cfg.inclusions.area_fraction, p.cfg.drive.A0): p.cfg
+           for p in load_ensemble(SEG / "bands_L64.toml").points}
+    for p in ens.points:
+        cfg = p.cfg
+        assert cfg.inclusions.mode == "mixture" and cfg.run.transient_cycles == 0 and cfg.measure.intruder_every > 0
+        # the bands_L64.toml point of the same phi and f (and A0, which only no_tray changes)
+        base = ref[(cfg.grains.phi, cfg.inclusions.area_fraction, cfg.drive.A0 or 1.5)]
+        a, b = cfg.to_dict(), base.to_dict()
+        diff = {(s, k): a[s][k] for s in a for k in a[s] if a[s][k] != b[s][k] and (s, k) != ("run", "seed")}
+        assert diff == CHANGES[name], (name, diff)
+        assert cfg.run.seed != base.run.seed or name == "bands_L64.toml"  # other realisations
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_segregation_config_runs_tiny_through_warpgran_run(name, tmp_path):
+    out = tmp_path / "r.h5"
+    sweep = ["sweep.inclusions.area_fraction=[0.2]", "sweep.drive.A0=[1.5]"] if "bands" in name else []
+    argv = ["run", str(SEG / name), "--out", str(out), "--no-figure", "--quiet", "--device", "cpu"]
+    for s in TINY + sweep:
+        argv += ["--set", s]
+    assert cli.main(argv) == 0
+    with h5py.File(out) as f:
+        assert int(f["parameters"].attrs["n_points"]) == 1
+    obs, cfg = read_observables(out, 0), read_point_config(out, 0)
+    frames = obs["intruder_frames"]
+    n_i = frames.shape[2]
+    assert frames.shape == (2, 4, n_i, 2) and n_i >= 2
+    assert np.all((frames >= 0) & (frames < cfg["box"]["L"]))
+    s = band_series(frames, cfg["box"]["L"])
+    assert s["B"].shape == (2, 4) and np.all(np.abs(s["B"]) <= 1)
+    assert growth(s["B"], fraction=0.25)["realisations"] == 2
+    assert all(c["sizes"].sum() == n_i for c in contact_clusters(frames[0], cfg["box"]["L"], 1.6))
