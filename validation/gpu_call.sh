@@ -89,7 +89,7 @@ if stage bench 200; then
     done_stage bench
 fi
 if [ -d .gpu/base/warpgran ] && stage bench_base 100; then
-    (cd .gpu/base && PYTHONPATH=/tmp/site python -m warpgran.bench "${bench[@]}" --json "$out/bench_base.json" \
+    (cd .gpu/base && PYTHONPATH=/tmp/site python -m warpgran.tools.bench "${bench[@]}" --json "$out/bench_base.json" \
         | grep -v "^Module")
     done_stage bench_base
 fi
