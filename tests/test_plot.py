@@ -11,6 +11,7 @@ from warpgran.measure import analysis as an
 from warpgran.measure import schema
 from warpgran.tools import figures, plot
 from warpgran.measure.observables.measurement import Measurement
+from warpgran.measure.analysis.paper import b2_threshold
 
 L = 10.0
 

@@ -23,11 +23,11 @@ OVERRIDES = {"grains.phi": 0.75, "inclusions.mode": "fixed", "drive.A0": 1.5, "i
 
 
 def run(out: str, device: str, cycles: int, path: str | None, where: str | None = None):
+    # the package face (warpgran.load_config, warpgran.Simulation), which every version has
     import warpgran as wg
-    from warpgran.config import loading
-    from warpgran.engine.simulation import Simulation
 
-    cfg = loading.load_config(None, overrides=OVERRIDES)
+    cfg = wg.load_config(None, overrides=OVERRIDES)
+    Simulation = wg.Simulation
     if path is None:
         sim = Simulation(cfg, device=device)
     else:  # an engine path of this checkout (EngineOptions.path, .onchip_list), not of older ones

@@ -89,7 +89,8 @@ if stage bench 200; then
     done_stage bench
 fi
 if [ -d .gpu/base/warpgran ] && stage bench_base 100; then
-    (cd .gpu/base && PYTHONPATH=/tmp/site python -m warpgran.tools.bench "${bench[@]}" --json "$out/bench_base.json" \
+    # .gpu/base is an older warpgran (a9f3713 by default): its bench module is warpgran.bench
+    (cd .gpu/base && PYTHONPATH=/tmp/site python -m warpgran.bench "${bench[@]}" --json "$out/bench_base.json" \
         | grep -v "^Module")
     done_stage bench_base
 fi

@@ -215,9 +215,10 @@ class Run:
     device: str = _f("auto", "warp device: auto | cpu | cuda | cuda:N")
     precision: str = _f("float32", "kernel floating point type", choices=("float32", "float64"))
     engine: str = _f("auto", "step path: hashgrid (a launch per step), onchip (a block per realisation, a list "
-                     "interval per launch) or auto (warpgran.engine.choose_path)", choices=("auto", "hashgrid", "onchip"))
+                     "interval per launch) or auto (warpgran.engine.options.choose_path: on-chip on CUDA where "
+                     "it is measured faster)", choices=("auto", "hashgrid", "onchip"))
     batch: int = _f(0, "realisations of a sweep point advanced together on one device (one ensemble task); "
-                       "0 = auto (warpgran.ensemble.auto_batch)", lo=0, hi=INT32_MAX, kind=int)
+                       "0 = auto (warpgran.ensemble.scheduler.auto_batch)", lo=0, hi=INT32_MAX, kind=int)
     batch_by: str = _f("point", "what one ensemble batch holds: 'point' (one sweep point's realisations) or "
                                 "'condition' (a task of every fixed-pair point that differs only in "
                                 "inclusions.d and inclusions.alpha, in one batch; the same results bit for bit)",

@@ -97,10 +97,25 @@ def choose_overlap(options: EngineOptions, path: str, rebuild_every: int, device
     return bool(options.overlap) and possible
 
 
-def choose_path(cfg, n: int, device: str) -> str:
-    """The step path of a batch of realisations of ``n`` particles: ``run.engine``, or for
-    ``auto`` the rule of docs/benchmarks.md ("Choosing the step path")."""
+def choose_path(cfg, n: int, R: int, device: str) -> str:
+    """The step path of a batch of ``R`` realisations of ``n`` particles: ``run.engine``, or for
+    ``auto`` the rule of docs/benchmarks.md ("Choosing the step path"), from rows measured side
+    by side on an H200 (2026-12-23):
+
+    * on CUDA the on-chip path where a realisation fits one block and either has at most
+      :data:`~warpgran.engine.onchip.MAX_BLOCK` particles (a lane each: L = 32, 2.2 times the
+      HashGrid path's rate at R = 1024, as fast at R = 1) or the batch has a realisation for
+      every streaming multiprocessor (L = 64 at R = 256: 2.1 times; at R = 1 one block on one
+      multiprocessor was 2.8 times slower than the HashGrid path);
+    * else, and on the CPU (the reference device of the tests, whose paths give the same bits),
+      the HashGrid path.
+    """
     if cfg.run.engine != "auto":
         return cfg.run.engine
-    # until the on-chip path is timed on a GPU, auto keeps the reference path
-    return "hashgrid"
+    dev = wp.get_device(device)
+    if not dev.is_cuda:
+        return "hashgrid"
+    scalar = wp.float64 if cfg.run.precision == "float64" else wp.float32
+    if not onchip.fits(n, scalar, device, onchip.block_dim(n, device)):
+        return "hashgrid"
+    return "onchip" if n <= onchip.MAX_BLOCK or R >= dev.sm_count else "hashgrid"

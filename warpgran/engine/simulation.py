@@ -85,7 +85,7 @@ class Simulation:
         self.n_apart = 0 if cfg.inclusions.mode == "mixture" else self.n_incl  # listed apart from the grid
         self.R = len(self.indices)
         #: the step path, "hashgrid" or "onchip" (:attr:`EngineOptions.path`, else ``run.engine``)
-        self.path = self.options.path or choose_path(cfg, self.n, self.device)
+        self.path = self.options.path or choose_path(cfg, self.n, self.R, self.device)
         self.spc = cfg.steps_per_cycle
         self.rebuild_every = rebuild_interval(cfg)
         if self.spc % self.rebuild_every:

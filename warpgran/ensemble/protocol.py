@@ -101,12 +101,22 @@ class StopSignals:
 @contextlib.contextmanager
 def interruptible(state: RunState, what: str):
     """A phase without state worth a checkpoint: a stop signal raises :class:`Stopped` (``what``
-    says where) at once, also one that came before the phase began (see :class:`StopSignals`)."""
+    says where) at once, also one that came before the phase began (see :class:`StopSignals`).
+
+    The handler raises where the signal lands, which may be inside a library that turns the
+    exception into one of its own (Warp's argument packing reports a RuntimeError): any failure
+    of the phase after a stop signal is the stop."""
     if state.stop is not None:
         raise Stopped(state.stop, what)
     state.interruptible = what
     try:
         yield
+    except Stopped:
+        raise
+    except Exception as e:
+        if state.stop is None:
+            raise
+        raise Stopped(state.stop, what) from e
     finally:
         state.interruptible = None
 

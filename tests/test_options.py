@@ -1,0 +1,45 @@
+"""How a batch runs (warpgran.engine.options): run.engine's auto rule of docs/benchmarks.md
+("Choosing the step path"), on the CPU and on a stand-in for a CUDA card."""
+
+from types import SimpleNamespace
+
+import pytest
+
+from conftest import tiny
+from warpgran.engine import onchip, options
+from warpgran.engine.options import choose_path
+
+
+def test_an_engine_named_in_the_config_is_taken_as_it_is():
+    for engine in ("hashgrid", "onchip"):
+        assert choose_path(tiny(f"run.engine={engine}"), 500, 1, "cpu") == engine
+
+
+def test_auto_keeps_the_reference_path_on_the_cpu():
+    assert choose_path(tiny(), 500, 64, "cpu") == "hashgrid"
+
+
+@pytest.fixture
+def card(monkeypatch):
+    # a CUDA card of 132 multiprocessors (an H100 or H200) on which every realisation fits a block
+    # unless it is marked too large; the rule reads only these properties
+    dev = SimpleNamespace(is_cuda=True, sm_count=132)
+    monkeypatch.setattr(options.wp, "get_device", lambda name=None: dev)
+    monkeypatch.setattr(onchip, "block_dim", lambda n, device, lanes=None: min(n, onchip.MAX_BLOCK))
+    too_large = set()
+    monkeypatch.setattr(onchip, "fits", lambda n, scalar, device=None, lanes=0, cells=0: n not in too_large)
+    return too_large
+
+
+def test_auto_on_a_card_follows_the_measured_rule(card):
+    cfg = tiny()
+    # a realisation of a lane per particle (L = 32: 975 particles): on chip at any batch size
+    assert choose_path(cfg, 975, 1, "cuda:0") == "onchip"
+    assert choose_path(cfg, 975, 1024, "cuda:0") == "onchip"
+    # several particles a lane (L = 64: 3898): on chip once the batch fills the multiprocessors
+    assert choose_path(cfg, 3898, 1, "cuda:0") == "hashgrid"
+    assert choose_path(cfg, 3898, 131, "cuda:0") == "hashgrid"
+    assert choose_path(cfg, 3898, 132, "cuda:0") == "onchip"
+    # what does not fit one block (L = 128) always takes the HashGrid path
+    card.add(15600)
+    assert choose_path(cfg, 15600, 4096, "cuda:0") == "hashgrid"

@@ -1,0 +1,125 @@
+"""Issue 28's verdict from mixture result files: do the intruders form bands perpendicular to the
+shaking? (docs/segregation.md)
+
+    python validation/segregation.py results/bands_L64.h5 [more.h5 ...] [--json out.json] [--figure out.png]
+
+For every sweep point: the band order parameter B at the box's smallest k and B_max up to
+n_max = 8 (warpgran.measure.analysis.order), their late mean (the last third of the frames) with
+the standard error across realisations, whether they still grow (late minus early at 3 s.e.),
+the band spacing, the contact clusters of the last frame (sizes; orientation and anisotropy of
+clusters of 3 or more) and g(r, alpha) of the late frames at contact along (alpha < 30 deg) and
+across (alpha > 60 deg) the shaking axis. The verdict of a point: bands perpendicular (B > 0 at
+3 s.e.), along (B < 0 at 3 s.e.), or none, with the bound |B| < 2 s.e. + |mean|.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from warpgran.ensemble.io import read_observables, read_point_config  # noqa: E402
+from warpgran.measure.analysis.order import (band_series, contact_clusters, growth,  # noqa: E402
+                                             pair_correlation)
+from warpgran.measure.schema import frame_cycles  # noqa: E402
+from warpgran.measure.statistics import realisation_mean_error  # noqa: E402
+
+#: intruders closer than this many diameters are in contact (a gap of 5 % of a diameter)
+CONTACT = 1.05
+
+
+def point_summary(frames: np.ndarray, cfg: dict) -> dict:
+    """The numbers of one sweep point from its ``intruder_frames`` (R, T, N_I, 2)."""
+    L, sigma = cfg["box"]["L"], cfg["inclusions"]["diameter"]
+    R, T = frames.shape[:2]
+    cycles = frame_cycles(cfg["run"]["transient_cycles"] + cfg["run"]["cycles"], cfg["measure"]["intruder_every"])
+    s = band_series(frames, L)
+    out = {"phi": cfg["grains"]["phi"], "area_fraction": cfg["inclusions"]["area_fraction"],
+           "A0": cfg["drive"]["A0"], "L": L, "Lambda_y": cfg["noise"]["Lambda_y"], "mass": cfg["inclusions"]["mass"],
+           "n_intruders": frames.shape[2], "realisations": R, "frames": T, "last_cycle": int(cycles[-1]),
+           "B_t": s["B"].mean(axis=0).tolist(), "cycles": cycles.tolist()}
+    for key in ("B", "B_max", "spacing"):
+        g = growth(s[key])
+        out[key] = {k: g[k] for k in ("late", "late_err", "late_minus_early", "late_minus_early_err",
+                                      "still_growing")}
+    b = out["B"]
+    z = b["late"] / b["late_err"] if b["late_err"] > 0 else math.nan
+    out["verdict"] = ("bands perpendicular to the shaking" if z > 3 else "bands along the shaking" if z < -3
+                      else f"no bands: |B| < {abs(b['late']) + 2 * b['late_err']:.3f} (2 s.e.)")
+    out["B_z"] = z
+    clusters = contact_clusters(frames[:, -1], L, CONTACT * sigma)
+    sizes = np.concatenate([c["sizes"] for c in clusters])
+    big = [(o, a) for c in clusters for o, a, n in zip(c["orientation"], c["anisotropy"], c["sizes"][c["sizes"] > 1])
+           if n >= 3]
+    out["clusters"] = {"mean_size_by_intruder": float((sizes ** 2).sum() / sizes.sum()),
+                       "fraction_in_clusters_of_3_or_more": float(sizes[sizes >= 3].sum() / sizes.sum()),
+                       "orientation_deg_mean": float(np.degrees(np.mean([o for o, _ in big]))) if big else math.nan,
+                       "anisotropy_mean": float(np.mean([a for _, a in big])) if big else math.nan}
+    late = frames[:, -max(1, T // 3):].reshape(-1, *frames.shape[2:])
+    g = pair_correlation(late, L, r_max=min(4.0 * sigma, L / 2), dr=0.25 * sigma, n_alpha=3)
+    first = 4  # r in [sigma, 1.25 sigma): contact
+    per_real = [pair_correlation(frames[r, -max(1, T // 3):], L, r_max=min(4.0 * sigma, L / 2), dr=0.25 * sigma,
+                                 n_alpha=3)["g"][first] for r in range(R)]
+    along = [p[0] for p in per_real]
+    across = [p[2] for p in per_real]
+    out["g_contact"] = {"along": realisation_mean_error(np.array(along), np.ones(R)),
+                        "across": realisation_mean_error(np.array(across), np.ones(R)),
+                        "all_bins": g["g"].tolist()}
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="validation/segregation.py", description=__doc__.splitlines()[0])
+    ap.add_argument("results", nargs="+", help="mixture result files (warpgran run configs/segregation/...)")
+    ap.add_argument("--json", help="write the numbers here")
+    ap.add_argument("--figure", help="draw B(t) of every point here (PNG)")
+    args = ap.parse_args(argv)
+    rows = []
+    for path in args.results:
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            n = int(f["parameters"].attrs["n_points"])
+        for p in range(n):
+            obs, cfg = read_observables(path, p), read_point_config(path, p)
+            if "intruder_frames" not in obs:
+                continue
+            rows.append({"file": str(path), "point": p, **point_summary(obs["intruder_frames"], cfg)})
+    print(f"{'phi':>5} {'f':>5} {'A0':>5} {'L':>5} {'N_I':>5} {'R':>3} {'cycles':>6}  {'B late':>15} {'grows':>5} "
+          f"{'B_max late':>15} {'spacing':>13} {'<s>':>5} {'g along/across':>15}  verdict")
+    for r in rows:
+        b, bm, sp, g = r["B"], r["B_max"], r["spacing"], r["g_contact"]
+        print(f"{r['phi']:5.2f} {r['area_fraction']:5.2f} {r['A0']:5.2f} {r['L']:5.0f} {r['n_intruders']:5d} "
+              f"{r['realisations']:3d} {r['last_cycle']:6d}  {b['late']:+7.3f} +- {b['late_err']:.3f} "
+              f"{'yes' if b['still_growing'] else 'no':>5} {bm['late']:+7.3f} +- {bm['late_err']:.3f} "
+              f"{sp['late']:6.1f} +- {sp['late_err']:4.1f} {r['clusters']['mean_size_by_intruder']:5.2f} "
+              f"{g['along'][0]:7.2f}/{g['across'][0]:<7.2f}  {r['verdict']}")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"command": " ".join(["python", "validation/segregation.py",
+                                                                      *(argv or sys.argv[1:])]), "points": rows},
+                                              indent=1) + "\n")
+    if args.figure and rows:
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(6.0, 3.6), layout="constrained")
+        ax = fig.subplots()
+        for r in rows:
+            ax.plot(r["cycles"], r["B_t"], label=f"$\\phi$ = {r['phi']:g}, f = {r['area_fraction']:g}, "
+                                                 f"$A_0$ = {r['A0']:g}, L = {r['L']:g}")
+        ax.axhline(0.0, color="0.5", lw=0.8)
+        ax.set_xlabel(r"time [tray cycles $\tau$]")
+        ax.set_ylabel(r"band order $B$ (mean over realisations)")
+        fig.legend(loc="outside lower center", fontsize=7, ncols=2)
+        fig.savefig(args.figure, dpi=150)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
