@@ -9,7 +9,8 @@ the standard error across realisations, whether they still grow (late minus earl
 the band spacing, the contact clusters of the last frame (sizes; orientation and anisotropy of
 clusters of 3 or more) and g(r, alpha) of the late frames at contact along (alpha < 30 deg) and
 across (alpha > 60 deg) the shaking axis. The verdict of a point: bands perpendicular (B > 0 at
-3 s.e.), along (B < 0 at 3 s.e.), or none, with the bound |B| < 2 s.e. + |mean|.
+3 s.e.), along (B < 0 at 3 s.e.), or none, with the bound |B| < 2 s.e. + |mean|; undecided
+below 16 realisations, whose standard error is itself too uncertain.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from warpgran.measure.statistics import realisation_mean_error  # noqa: E402
 
 #: intruders closer than this many diameters are in contact (a gap of 5 % of a diameter)
 CONTACT = 1.05
+#: the issue's least number of realisations for a verdict of a condition
+MIN_REALISATIONS = 16
 
 
 def point_summary(frames: np.ndarray, cfg: dict) -> dict:
@@ -44,7 +47,9 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
     out = {"phi": cfg["grains"]["phi"], "area_fraction": cfg["inclusions"]["area_fraction"],
            "A0": cfg["drive"]["A0"], "L": L, "Lambda_y": cfg["noise"]["Lambda_y"], "mass": cfg["inclusions"]["mass"],
            "n_intruders": frames.shape[2], "realisations": R, "frames": T, "last_cycle": int(cycles[-1]),
-           "B_t": s["B"].mean(axis=0).tolist(), "cycles": cycles.tolist()}
+           "B_t": s["B"].mean(axis=0).tolist(),
+           "B_t_err": (s["B"].std(axis=0, ddof=1) / math.sqrt(R)).tolist() if R > 1 else [math.nan] * T,
+           "cycles": cycles.tolist(), "seed": cfg["run"]["seed"]}
     for key in ("B", "B_max", "spacing"):
         g = growth(s[key])
         out[key] = {k: g[k] for k in ("late", "late_err", "late_minus_early", "late_minus_early_err",
@@ -53,6 +58,8 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
     z = b["late"] / b["late_err"] if b["late_err"] > 0 else math.nan
     out["verdict"] = ("bands perpendicular to the shaking" if z > 3 else "bands along the shaking" if z < -3
                       else f"no bands: |B| < {abs(b['late']) + 2 * b['late_err']:.3f} (2 s.e.)")
+    if R < MIN_REALISATIONS:  # a standard error from a few realisations is itself uncertain by ~1/sqrt(2(R-1))
+        out["verdict"] = f"undecided (R = {R} < {MIN_REALISATIONS}; would read: {out['verdict']})"
     out["B_z"] = z
     clusters = contact_clusters(frames[:, -1], L, CONTACT * sigma)
     sizes = np.concatenate([c["sizes"] for c in clusters])
@@ -108,15 +115,20 @@ def main(argv=None) -> int:
     if args.figure and rows:
         from matplotlib.figure import Figure
 
-        fig = Figure(figsize=(6.0, 3.6), layout="constrained")
+        fig = Figure(figsize=(6.0, 4.6), layout="constrained")
         ax = fig.subplots()
         for r in rows:
-            ax.plot(r["cycles"], r["B_t"], label=f"$\\phi$ = {r['phi']:g}, f = {r['area_fraction']:g}, "
-                                                 f"$A_0$ = {r['A0']:g}, L = {r['L']:g}")
+            lab = (f"$\\phi$ = {r['phi']:g}, f = {r['area_fraction']:g}, $A_0$ = {r['A0']:g}, "
+                   f"$\\Lambda_y$ = {r['Lambda_y']:g}, M = {r['mass']:g}, L = {r['L']:g}, R = {r['realisations']}")
+            line, = ax.plot(r["cycles"], r["B_t"], label=lab)
+            lo = np.array(r["B_t"]) - np.array(r["B_t_err"])
+            hi = np.array(r["B_t"]) + np.array(r["B_t_err"])
+            ax.fill_between(r["cycles"], lo, hi, color=line.get_color(), alpha=0.2, lw=0)
         ax.axhline(0.0, color="0.5", lw=0.8)
         ax.set_xlabel(r"time [tray cycles $\tau$]")
         ax.set_ylabel(r"band order $B$ (mean over realisations)")
-        fig.legend(loc="outside lower center", fontsize=7, ncols=2)
+        fig.legend(loc="outside lower center", fontsize=6, ncols=1,
+                   title="bands: standard error across realisations", title_fontsize=6)
         fig.savefig(args.figure, dpi=150)
     return 0
 
