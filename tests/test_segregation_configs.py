@@ -6,9 +6,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import json
+
 import h5py
 import numpy as np
 import pytest
+from conftest import load_script
 
 from warpgran.ensemble.io import read_observables, read_point_config
 from warpgran.ensemble.sweep import load_ensemble
@@ -66,3 +69,9 @@ def test_segregation_config_runs_tiny_through_warpgran_run(name, tmp_path):
     assert s["B"].shape == (2, 4) and np.all(np.abs(s["B"]) <= 1)
     assert growth(s["B"], fraction=0.25)["realisations"] == 2
     assert all(c["sizes"].sum() == n_i for c in contact_clusters(frames[0], cfg["box"]["L"], 1.6))
+    if name == "bands_L64.toml":  # the verdict script reads it: 2 realisations are no verdict
+        js = tmp_path / "v.json"
+        assert load_script("validation/segregation.py").main([str(out), "--json", str(js)]) == 0
+        (row,) = json.loads(js.read_text())["points"]
+        assert row["realisations"] == 2 and row["n_intruders"] == n_i and row["frames"] == 4
+        assert row["verdict"].startswith("undecided (R = 2 < 16")
