@@ -311,8 +311,8 @@ def test_output_lock_is_exclusive_and_survives_a_killed_holder(tmp_path):
     a.release()
     assert not (tmp_path / "r.h5.lock").exists()
     # a holder killed by SIGKILL: the kernel drops its flock, the stale file is reused
-    code = ("import sys, os; sys.path.insert(0, %r); from warpgran import io; "
-            "io.OutputLock(%r).acquire(); os.kill(os.getpid(), 9)") % (str(ROOT), str(tmp_path / "r.h5"))
+    code = ("import sys, os; sys.path.insert(0, %r); from warpgran.ensemble import output_files; "
+            "output_files.OutputLock(%r).acquire(); os.kill(os.getpid(), 9)") % (str(ROOT), str(tmp_path / "r.h5"))
     subprocess.run([sys.executable, "-c", code], timeout=60)
     assert (tmp_path / "r.h5.lock").exists()
     b = output_files.OutputLock(tmp_path / "r.h5").acquire()
