@@ -57,9 +57,7 @@ class Config:
         """N = round(4 phi A / (pi <sigma^2>)), <sigma^2> = 1 + p^2/3 (docs/model.md): A = L^2, or in
         a mixture the area the intruders leave, L^2 - N_I pi diameter^2 / 4."""
         p = self.grains.polydispersity
-        area = self.box.L**2
-        if self.inclusions.mode == "mixture":
-            area -= self.n_inclusions * math.pi * self.inclusions.diameter**2 / 4.0
+        area = self.box.L**2 * (1.0 - self.intruder_fraction if self.inclusions.mode == "mixture" else 1.0)
         return int(round(4.0 * self.grains.phi * area / (math.pi * (1.0 + p * p / 3.0))))
 
     @property
@@ -308,10 +306,10 @@ def _check_mixture(cfg: Config) -> None:
         got = "both" if inc.number else "neither"
         raise ConfigError(f"inclusions.mode = 'mixture': set one of inclusions.number (> 0) and "
                           f"inclusions.area_fraction (> 0), got {got}")
+    key, val = ("inclusions.number", inc.number) if inc.number else ("inclusions.area_fraction", inc.area_fraction)
     if cfg.n_inclusions < 2:
-        raise ConfigError(f"inclusions.area_fraction = {inc.area_fraction!r}: gives {cfg.n_inclusions} intruder(s) "
-                          f"in a box of side {cfg.box.L!r}, expected at least 2")
+        raise ConfigError(f"{key} = {val!r}: gives {cfg.n_inclusions} intruder(s) in a box of side {cfg.box.L!r}, "
+                          f"expected at least 2")
     if cfg.intruder_fraction > MAX_INTRUDER_FRACTION:
-        key, val = ("inclusions.number", inc.number) if inc.number else ("inclusions.area_fraction", inc.area_fraction)
         raise ConfigError(f"{key} = {val!r}: out of range, the intruders' area fraction {cfg.intruder_fraction:.4g} "
                           f"must be <= {MAX_INTRUDER_FRACTION} (they are placed at random without overlap)")

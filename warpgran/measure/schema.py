@@ -270,9 +270,14 @@ def msd_lags(cycles: int, max_lag: int) -> np.ndarray:
     return np.unique(np.round(np.logspace(0.0, math.log10(top), n)).astype(np.int64))
 
 
+def frame_every(total_cycles: int, every: int) -> int:
+    """Cycles between a mixture's intruder frames: ``measure.intruder_every``, or for 0 the whole
+    cycles of about ``total_cycles / 100`` (at least 1)."""
+    return every or max(1, total_cycles // 100)
+
+
 def frame_cycles(total_cycles: int, every: int) -> np.ndarray:
-    """The cycles of a mixture's intruder frames: ``every, 2 every, ...`` up to the run's
-    ``total_cycles`` (transient included), ``every`` = ``measure.intruder_every`` or, for 0,
-    the whole cycles of about ``total / 100`` (at least 1)."""
-    k = every or max(1, total_cycles // 100)
+    """The cycles of a mixture's intruder frames: ``k, 2 k, ...`` up to the run's
+    ``total_cycles`` (transient included), ``k`` = :func:`frame_every`."""
+    k = frame_every(total_cycles, every)
     return np.arange(k, total_cycles + 1, k, dtype=np.int64)

@@ -9,7 +9,7 @@ import functools
 
 import warp as wp
 
-from ..schema import INTRUDER_FRAMES, frame_cycles
+from ..schema import INTRUDER_FRAMES, frame_cycles, frame_every
 from ...engine.simulation import Simulation
 from .base import Accumulator, Schedule, due, sample_index, schedule
 
@@ -21,8 +21,7 @@ def _frame_kernel(scalar):
     @wp.struct
     class FrameParams:
         when: Schedule  # the frames' steps: every intruder_every cycles, transient included
-        n: int  # particles per realisation
-        n_i: int  # intruders per realisation (its first particles)
+        n: int  # particles per realisation (the intruders first)
         L: scalar
 
     @wp.kernel(enable_backward=False, module="unique")
@@ -58,10 +57,9 @@ class IntruderFrames(Accumulator):
         cycles = frame_cycles(total, cfg.measure.intruder_every)
         P, self.kernel = _frame_kernel(sim.scalar)
         p = P()
-        p.n, p.n_i, p.L = sim.n, sim.n_incl, sim.scalar(cfg.box.L)
-        every = int(cycles[1] - cycles[0]) * sim.spc if len(cycles) > 1 else sim.spc
-        p.when = schedule(int(cycles[0]) * sim.spc, every, int(cycles[-1]) * sim.spc + 1) if len(cycles) else \
-            schedule(0, 1, 0)
+        p.n, p.L = sim.n, sim.scalar(cfg.box.L)
+        step = frame_every(total, cfg.measure.intruder_every) * sim.spc  # frame k at the end of step (k + 1) step
+        p.when = schedule(step, step, len(cycles) * step + 1)
         self.p = p
         self.cycles = cycles
         self.frames = wp.zeros((sim.R, len(cycles), sim.n_incl, 2), dtype=wp.float32, device=sim.device)
