@@ -38,6 +38,13 @@ CONTACT = 1.05
 MIN_REALISATIONS = 16
 
 
+def shown(path) -> str:
+    """A path as the record shows it: relative to the repository inside it, else its file name
+    (a result elsewhere is named, not located: no machine path in a tracked file)."""
+    p = Path(path).resolve()
+    return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else p.name
+
+
 def point_summary(frames: np.ndarray, cfg: dict) -> dict:
     """The numbers of one sweep point from its ``intruder_frames`` (R, T, N_I, 2)."""
     L, sigma = cfg["box"]["L"], cfg["inclusions"]["diameter"]
@@ -69,16 +76,16 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
                        "fraction_in_clusters_of_3_or_more": float(sizes[sizes >= 3].sum() / sizes.sum()),
                        "orientation_deg_mean": float(np.degrees(np.mean([o for o, _ in big]))) if big else math.nan,
                        "anisotropy_mean": float(np.mean([a for _, a in big])) if big else math.nan}
-    late = frames[:, -max(1, T // 3):].reshape(-1, *frames.shape[2:])
-    g = pair_correlation(late, L, r_max=min(4.0 * sigma, L / 2), dr=0.25 * sigma, n_alpha=3)
-    first = 4  # r in [sigma, 1.25 sigma): contact
-    per_real = [pair_correlation(frames[r, -max(1, T // 3):], L, r_max=min(4.0 * sigma, L / 2), dr=0.25 * sigma,
-                                 n_alpha=3)["g"][first] for r in range(R)]
-    along = [p[0] for p in per_real]
-    across = [p[2] for p in per_real]
-    out["g_contact"] = {"along": realisation_mean_error(np.array(along), np.ones(R)),
-                        "across": realisation_mean_error(np.array(across), np.ones(R)),
-                        "all_bins": g["g"].tolist()}
+    # g(r, alpha) of each realisation's late frames (the same frame count each, so their mean is
+    # the pooled g); r in [sigma, 1.25 sigma) is contact, alpha bins [0, 30), [30, 60), [60, 90] deg
+    late = max(1, T // 3)
+    g = np.stack([pair_correlation(frames[r, -late:], L, r_max=min(4.0 * sigma, L / 2), dr=0.25 * sigma,
+                                   n_alpha=3)["g"] for r in range(R)])
+    contact = 4
+    ones = np.ones(R)
+    out["g_contact"] = {"along": realisation_mean_error(g[:, contact, 0], ones),
+                        "across": realisation_mean_error(g[:, contact, 2], ones),
+                        "all_bins": g.mean(axis=0).tolist()}
     return out
 
 
@@ -98,7 +105,7 @@ def main(argv=None) -> int:
             obs, cfg = read_observables(path, p), read_point_config(path, p)
             if "intruder_frames" not in obs:
                 continue
-            rows.append({"file": str(path), "point": p, **point_summary(obs["intruder_frames"], cfg)})
+            rows.append({"file": shown(path), "point": p, **point_summary(obs["intruder_frames"], cfg)})
     print(f"{'phi':>5} {'f':>5} {'A0':>5} {'L':>5} {'N_I':>5} {'R':>3} {'cycles':>6}  {'B late':>15} {'grows':>5} "
           f"{'B_max late':>15} {'spacing':>13} {'<s>':>5} {'g along/across':>15}  verdict")
     for r in rows:
@@ -109,9 +116,10 @@ def main(argv=None) -> int:
               f"{sp['late']:6.1f} +- {sp['late_err']:4.1f} {r['clusters']['mean_size_by_intruder']:5.2f} "
               f"{g['along'][0]:7.2f}/{g['across'][0]:<7.2f}  {r['verdict']}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"command": " ".join(["python", "validation/segregation.py",
-                                                                      *(argv or sys.argv[1:])]), "points": rows},
-                                              indent=1) + "\n")
+        words = [shown(a) if Path(a).exists() or a in (args.json, args.figure) else a
+                 for a in (argv if argv is not None else sys.argv[1:])]
+        Path(args.json).write_text(json.dumps({"command": " ".join(["python", "validation/segregation.py", *words]),
+                                               "points": rows}, indent=1) + "\n")
     if args.figure and rows:
         from matplotlib.figure import Figure
 
