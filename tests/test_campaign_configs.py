@@ -7,6 +7,7 @@ points key for key, and each sensitivity config is the first part's phi = 0.6, A
 with exactly its one variant key changed.
 """
 
+import math
 from pathlib import Path
 
 import pytest
@@ -61,3 +62,25 @@ def test_a_sensitivity_row_changes_one_key(name, key, value):
         sec, field = key.split(".")
         assert getattr(getattr(c, sec), field) == value
         assert base[k].first_difference(c, SAMPLE_KEYS + (key,)) is None, (k, base[k].first_difference(c, SAMPLE_KEYS + (key,)))
+
+
+def test_the_lattice_angle_pieces_are_the_campaigns_protocol_at_seven_angles():
+    # issue 32 item 4: the pieces' 0, pi/4 and pi/2 points pool with the campaign's (their configs
+    # differ only in SAMPLE_KEYS), and the new angles differ from a campaign point only in alpha
+    base = _by_geometry("long_range.toml", grains__phi=0.75, drive__A0=1.5)
+    angles = [0.0, math.pi / 8, math.pi / 6, math.pi / 4, math.pi / 3, 3 * math.pi / 8, math.pi / 2]
+    seeds = {c.run.seed for p in (1, 2, 3, 4) for c in _by_geometry(f"long_range_phi075_{p}.toml").values()}
+    seeds |= {c.run.seed for c in base.values()}
+    for piece in (1, 2, 3, 4):
+        row = _by_geometry(f"lattice_angles_{piece}.toml")
+        assert len(row) == 7 * 17
+        assert sorted({a for _, a, _ in row}) == angles  # each angle to the last bit
+        for (A0, alpha, d), c in row.items():
+            if (A0, alpha, d) in base:
+                assert base[(A0, alpha, d)].first_difference(c, SAMPLE_KEYS) is None, (piece, alpha, d)
+            else:
+                ref = base[(A0, 0.0, d)]
+                assert ref.first_difference(c, SAMPLE_KEYS + ("inclusions.alpha",)) is None, (piece, alpha, d)
+        new = {c.run.seed for c in row.values()}
+        assert len(new) == len(row) and not new & seeds
+        seeds |= new

@@ -376,33 +376,40 @@ def _psi6_reference(x, sigma, L, reach):
     z = np.where(nb, np.exp(6j * np.arctan2(d[..., 1], d[..., 0])), 0.0).sum(axis=1)
     cnt = nb.sum(axis=1)
     psi = np.where(cnt > 0, z / np.maximum(cnt, 1), 0.0)
-    return abs(psi.mean()), np.abs(psi).mean()
+    return abs(psi.mean()), np.abs(psi).mean(), np.angle(psi.mean()) / 6.0
 
 
 def test_bond_order_of_a_lattice_and_of_a_gas_against_brute_force():
     # realisation 0: a 7 x 8 triangular lattice in a box of side 8 (row spacing 1, columns 8/7
     # apart: 1 % from an undistorted lattice, bond angles 60.3 instead of 60 degrees), so
-    # psi_6 = 0.9998 for every grain; realisation 1: a random gas. Both against a float64 brute
-    # force; 1e-5 allows for the kernel's float32 positions (bond angles to ~1e-7 rad)
+    # psi_6 = 0.9998 for every grain and its bonds lie along e_x (director 0); realisation 1: a
+    # random gas; realisation 2: the lattice turned by 90 degrees (x and y swapped), bonds along
+    # e_y, so director +-pi/6 (6 theta_6 = pi: the sign is float rounding's). All against a float64
+    # brute force; 1e-5 allows for the kernel's float32 positions (bond angles to ~1e-7 rad)
     from warpgran.measure.observables.bed import ORDER_REACH, BondOrder
 
     cfg = tiny("inclusions.mode=none", "grains.phi=0.6872", "grains.polydispersity=0.0", "measure.order=on",
                L=8.0)
-    sim = Simulation(cfg, device="cpu", relax=False)
+    sim = Simulation(cfg, realisations=[0, 1, 2], device="cpu", relax=False)
     assert sim.n == 56
     acc = BondOrder(sim)
     k = np.arange(56)
     lattice = np.stack([(k % 7 + 0.5 * ((k // 7) % 2) + 0.25) * 8.0 / 7.0, (k // 7) + 0.5], axis=1)
     gas = np.random.default_rng(2).uniform(0.0, 8.0, size=(56, 2))
-    sim.set_state(x=np.stack([lattice, gas]))
+    sim.set_state(x=np.stack([lattice, gas, lattice[:, ::-1]]))
     acc.launch_chunk(sim)
     s = acc.results()["bond_order_series"]
-    assert s[0, 0, 0] == 0.0 and s[1, 0, 0] == 0.0  # step 0 is a series point
+    assert s.shape[-1] == 4 and (s[:, 0, 0] == 0.0).all()  # step 0 is a series point
     x = sim.positions()
-    for g in (0, 1):
-        glob, loc = _psi6_reference(x[g], np.ones(56), 8.0, ORDER_REACH)
+    for g in (0, 1, 2):
+        glob, loc, director = _psi6_reference(x[g], np.ones(56), 8.0, ORDER_REACH)
         assert abs(s[g, 0, 1] - glob) < 1e-5 and abs(s[g, 0, 2] - loc) < 1e-5, (g, s[g, 0], glob, loc)
-    assert s[0, 0, 1] > 0.999 and s[0, 0, 2] > 0.999
+        if g != 1:
+            # a director off the +-pi/6 branch cut compares directly, one on it modulo pi/3
+            gap = (s[g, 0, 3] - director + np.pi / 6) % (np.pi / 3) - np.pi / 6
+            assert abs(gap) < 1e-5, (g, s[g, 0, 3], director)
+    assert s[0, 0, 1] > 0.999 and s[0, 0, 2] > 0.999 and s[2, 0, 1] > 0.999
+    assert abs(s[0, 0, 3]) < 1e-5 and abs(abs(s[2, 0, 3]) - np.pi / 6) < 1e-5
     assert s[1, 0, 1] < 0.5  # no orientational order in a gas: |Psi_6| ~ N^-1/2 = 0.13
 
 

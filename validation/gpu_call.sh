@@ -7,6 +7,7 @@
 #   bash validation/gpu_call.sh SECONDS CONFIG[,CONFIG...] [--check]
 #
 # CAMPAIGN_SET=KEY=VALUE (e.g. run.engine=onchip) is passed to the ensemble as --set.
+# CHECK_STAGES="equivalence device_tests" runs only those --check stages (default: all, in order).
 # Several configs, comma-separated, are advanced in order: one that finishes leaves the rest of
 # the call to the next (the sensitivity rows take a few minutes each).
 #
@@ -58,6 +59,9 @@ mkdir -p /tmp/check
 stage() {  # stage NAME ESTIMATED_SECONDS: whether to run it now
     [ "$check" = "--check" ] || return 1
     [ -f "/tmp/check/$1" ] && return 1
+    if [ -n "${CHECK_STAGES:-}" ] && [[ " $CHECK_STAGES " != *" $1 "* ]]; then
+        return 1
+    fi
     if [ $(( $(date +%s) - t0 + $2 )) -gt "$budget" ]; then
         echo "gpu_call: stage $1 (about $2 s) left for the next --check call" | tee -a "$out/check.txt"
         return 1

@@ -173,8 +173,9 @@ BED_ENERGY_SERIES = Result(
     "bed_energy_series", "stack", ("R", "S", "C"), columns=_columns("step e_k t_k", "", ENERGY, ENERGY),
     doc="coarse time series of e_k, t_k (about 64 points a run), transient included")
 BOND_ORDER_SERIES = Result(
-    "bond_order_series", "stack", ("R", "S", "C"), columns=_columns("step psi6_global psi6_local", "", "", ""),
-    doc='hexatic order |Psi_6| and <|psi_6|> at the points of `bed_energy_series` (`measure.order = "on"`)')
+    "bond_order_series", "stack", ("R", "S", "C"), columns=_columns("step psi6_global psi6_local psi6_director", "", "", "", ""),
+    doc='hexatic order |Psi_6|, <|psi_6|> and the director arg(Psi_6)/6 (radians to e_x, modulo 60 degrees) at '
+        'the points of `bed_energy_series` (`measure.order = "on"`)')
 PAIR_LANDSCAPE = Result(
     "pair_landscape", "sum", ("nb", "nb"), dtype="int64",
     doc="counts of r = X_a - X_b in bins of L/nb on [-L/2, L/2]^2, index [i_x, i_y], unfolded (free pairs)")

@@ -174,6 +174,8 @@ def _bond_order_kernel(scalar, n_incl: int):
         series[g, k, 0] = wp.float64(step)
         series[g, k, 1] = wp.sqrt(tot[0] * tot[0] + tot[1] * tot[1]) / N
         series[g, k, 2] = tot[2] / N
+        # the director: Psi_6 = |Psi_6| exp(6 i theta_6), so theta_6 is defined modulo 60 degrees
+        series[g, k, 3] = wp.atan2(tot[1], tot[0]) / wp.float64(6.0)
 
     return OrderParams, accumulate_bond_order
 
@@ -188,11 +190,13 @@ class BondOrder(Accumulator):
 
     psi_6(j) = (1/n_j) sum_k exp(6 i theta_jk) over the grains k within ``ORDER_REACH`` times
     the contact distance (sigma_j + sigma_k)/2 of grain j (theta_jk the bond's angle to e_x).
-    The series ``bond_order_series`` (R, S, 3; record ``schema.BOND_ORDER_SERIES``) holds (step,
-    |Psi_6|, <|psi_6|>) at the points of the bed-energy series (about 64 a run): the global order
-    |(1/N) sum_j psi_6(j)| (1 on a perfect triangular lattice, ~N^-1/2 without orientational
-    order; the starting lattice's memory) and the local one <|psi_6(j)|> (grains without
-    neighbours count 0). Dimensionless.
+    The series ``bond_order_series`` (R, S, 4; record ``schema.BOND_ORDER_SERIES``) holds (step,
+    |Psi_6|, <|psi_6|>, theta_6) at the points of the bed-energy series (about 64 a run): the
+    global order |Psi_6| = |(1/N) sum_j psi_6(j)| (1 on a perfect triangular lattice, ~N^-1/2
+    without orientational order; the starting lattice's memory), the local one <|psi_6(j)|>
+    (grains without neighbours count 0), both dimensionless, and the hexatic director
+    theta_6 = arg(Psi_6) / 6 in radians, in (-pi/6, pi/6]: the angle of the bed's bond directions
+    to the shaking axis e_x, modulo 60 degrees (meaningful where |Psi_6| is well above N^-1/2).
     Enabled by ``measure.order = "on"``; the slow observable docs/model.md asks for to choose
     ``run.transient_cycles`` (with t_k, ``validation/relaxation.py --column``).
     """
