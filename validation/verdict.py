@@ -41,6 +41,10 @@ from warpgran.ensemble.arguments import OneLineParser  # noqa: E402
 ARCHIVE_KIND = "warpgran verdict archive 1"
 #: the observables a verdict reads, and so the ones an archive keeps
 ARCHIVED = ("pair_forces", "pair_force_blocks", "bed_energies")
+#: kept as well where every point has it: the hexatic order against time, director included
+#: (validation/lattice_angles.py reads it; the campaign's parts ran with measure.order = "on" but
+#: predate the director column and were archived without it)
+ARCHIVED_IF_PRESENT = ("bond_order_series",)
 
 
 def write_archive(paths: list[str], records: list[dict], out: str) -> None:
@@ -75,9 +79,11 @@ def write_archive(paths: list[str], records: list[dict], out: str) -> None:
         f.attrs["kind"] = ARCHIVE_KIND
         f.attrs["sources"] = json.dumps(provenance)
         f.create_dataset("config", data=np.array([json.dumps(r["config"]) for r in recs], dtype=h5py.string_dtype()))
-        for k in ARCHIVED:
-            f.create_dataset(k, data=np.stack([np.asarray(r[k]) for r in recs]), compression="gzip",
-                             compression_opts=9, shuffle=True)
+        for k in ARCHIVED + tuple(k for k in ARCHIVED_IF_PRESENT if all(r.get(k) is not None for r in recs)):
+            # the order series as float32 (half the bytes a device call carries): |Psi_6| and the
+            # director to 1e-7, far below their spread over realisations (0.05 and 0.13 rad)
+            data = np.stack([np.asarray(r[k]) for r in recs]).astype(np.float32 if k in ARCHIVED_IF_PRESENT else None)
+            f.create_dataset(k, data=data, compression="gzip", compression_opts=9, shuffle=True)
 
 
 def read_records(paths: list[str]) -> list[dict]:
@@ -90,8 +96,8 @@ def read_records(paths: list[str]) -> list[dict]:
         with h5py.File(pth, "r") as f:
             if f.attrs.get("kind") == ARCHIVE_KIND:
                 cfgs = [json.loads(x.decode() if isinstance(x, bytes) else x) for x in f["config"][()]]
-                tables = {k: f[k][()] for k in ARCHIVED}
-                out += [{"config": c, **{k: tables[k][i] for k in ARCHIVED}} for i, c in enumerate(cfgs)]
+                tables = {k: f[k][()] for k in ARCHIVED + ARCHIVED_IF_PRESENT if k in f}
+                out += [{"config": c, **{k: v[i] for k, v in tables.items()}} for i, c in enumerate(cfgs)]
                 continue
         out += plot.read_records(pth)
     return out

@@ -371,6 +371,10 @@ def fig_jumps(dists: Sequence[dict], stats: Sequence[dict], labels: Sequence[str
     return fig
 
 
+def _angle_label(alpha: float) -> str:
+    return rf"$\alpha$ = {math.degrees(alpha):.3g}$^\circ$"
+
+
 def fig_verdict(curves: Mapping, tails: Mapping, window: tuple[float, float] = (4.0, 8.0),
                 d_min: float = 2.0) -> Figure:
     """The long-range verdict (Fig. 7 as the campaign measured it): per condition (phi, A0) one
@@ -399,7 +403,7 @@ def fig_verdict(curves: Mapping, tails: Mapping, window: tuple[float, float] = (
                 continue
             m = c["d"] >= d_min
             ax.errorbar(c["d"][m] + dx, c["F_r"][m], yerr=c["F_r_err"][m], fmt=markers[a], ms=2.5, lw=0.8,
-                        capsize=1.5, color=colours[a], label=rf"$\alpha$ = {math.degrees(a):.0f}$^\circ$")
+                        capsize=1.5, color=colours[a], label=_angle_label(a))
         ax.set_title(rf"$\phi$ = {cond[0]:g}, $A_0$ = {cond[1]:g} $\sigma_g$", fontsize=9)
         ax.set_xlabel(r"surface gap $d$ [$\sigma_g$]")
         ax.set_ylabel(r"$F_r$ [$m_0 \sigma_g / \tau^2$]")
@@ -412,12 +416,18 @@ def fig_verdict(curves: Mapping, tails: Mapping, window: tuple[float, float] = (
         ax.errorbar([math.degrees(a) for a, _ in pts], [v for _, (v, _) in pts], yerr=[e for _, (_, e) in pts],
                     fmt=mk + "-", ms=4, lw=0.8, capsize=2, color=col,
                     label=rf"$\phi$ = {cond[0]:g}, $A_0$ = {cond[1]:g}")
-    ax.set_xticks([math.degrees(a) for a in alphas])
+    ax.set_xticks(range(0, 91, 15))  # every alpha of a campaign is a multiple of 7.5 degrees in [0, 90]
     ax.set_xlabel(r"angle to the shaking axis $\alpha$ [$^\circ$]")
     ax.set_ylabel(rf"$\langle F_r \rangle$ over $d \in$ [{window[0]:g}, {window[1]:g}] [$m_0 \sigma_g / \tau^2$]")
     ax.set_title("tail average", fontsize=9)
     # both legends below the panels: none covers data
-    h, lab = axes[0].get_legend_handles_labels()
+    # every angle once, from whichever panel has it (a condition may hold more angles than another)
+    seen: dict = {}
+    for a_ in axes[:-1]:
+        for hh, ll in zip(*a_.get_legend_handles_labels()):
+            seen.setdefault(ll, hh)
+    lab = [_angle_label(a) for a in alphas if _angle_label(a) in seen]  # in the order of the angles
+    h = [seen[k] for k in lab]
     h2, lab2 = ax.get_legend_handles_labels()
     fig.legend(h + h2, lab + lab2, loc="outside lower center", ncols=min(len(h + h2), 7), fontsize=7)
     R = sorted({int(r) for c in conds for a in curves[c] for r in np.atleast_1d(curves[c][a]["R"])})

@@ -1,0 +1,130 @@
+"""warpgran.measure.analysis.angular: the angular harmonics of the tail force and the lattice test,
+against closed forms and synthetic data whose answer is known; and validation/lattice_angles.py
+regenerates its committed record from the committed archives."""
+
+import json
+import math
+import os
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from warpgran.measure.analysis import angular
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_harmonic_fit_recovers_exact_coefficients_and_counts_dof():
+    a = np.radians([0, 22.5, 30, 45, 60, 67.5, 90])
+    F = 0.2 + 0.6 * np.cos(2 * a) - 0.9 * np.cos(4 * a)
+    f = angular.harmonic_fit(a, F, np.full(7, 0.1), (0, 2, 4))
+    # noiseless data: the normal equations' solution to float64 rounding (7 points, condition ~10)
+    np.testing.assert_allclose(f["c"], [0.2, 0.6, -0.9], atol=1e-12)
+    assert f["chi2"] < 1e-20 and f["dof"] == 4 and f["p"] > 0.999
+    # the paper's cos^2 form is harmonics (0, 2): cos^2 a = (1 + cos 2a)/2
+    g = angular.harmonic_fit(a, 1.0 + 2.0 * np.cos(a) ** 2, np.full(7, 0.1), (0, 2))
+    np.testing.assert_allclose(g["c"], [2.0, 1.0], atol=1e-12)
+
+
+def test_harmonic_fit_errors_are_honest_on_gaussian_noise():
+    # 2000 synthetic data sets with known errors: the coefficients' pulls have unit sd and chi^2
+    # averages its dof. Tolerances: the sd of a sample sd of 2000 is 1/sqrt(4000) = 0.016 (5 of
+    # them: 0.08); the mean of 2000 chi^2 with 4 dof has sd sqrt(8/2000) = 0.063 (4 of them: 0.25)
+    rng = np.random.default_rng(7)
+    a = np.radians([0, 22.5, 30, 45, 60, 67.5, 90])
+    e = np.array([0.06, 0.1, 0.1, 0.06, 0.12, 0.12, 0.07])
+    true = np.array([0.2, 0.6, -0.9])
+    pulls, chi2 = [], []
+    for _ in range(2000):
+        F = true[0] + true[1] * np.cos(2 * a) + true[2] * np.cos(4 * a) + rng.normal(0, e)
+        f = angular.harmonic_fit(a, F, e, (0, 2, 4))
+        pulls.append((np.array(f["c"]) - true) / f["c_err"])
+        chi2.append(f["chi2"])
+    np.testing.assert_allclose(np.std(pulls, axis=0), 1.0, atol=0.08)
+    assert abs(np.mean(chi2) - 4.0) < 0.25
+
+
+def test_harmonic_fit_refuses_too_many_harmonics_and_bad_errors():
+    with pytest.raises(ValueError, match="harmonics need more"):
+        angular.harmonic_fit([0, 1], [0, 1], [1, 1], (0, 2))
+    with pytest.raises(ValueError, match="positive"):
+        angular.harmonic_fit([0, 1, 2], [0, 1, 2], [1, 0, 1], (0, 2))
+
+
+def test_harmonic_slope_is_the_derivative():
+    fit = {"harmonics": [0, 2, 4], "c": [0.2, 0.6, -0.9]}
+    F = lambda x: 0.2 + 0.6 * math.cos(2 * x) - 0.9 * math.cos(4 * x)
+    for x in (0.1, 0.5, 1.2):
+        h = 1e-6  # central difference: error ~h^2 F''' ~ 1e-11
+        assert abs(angular.harmonic_slope(x, fit) - (F(x + h) - F(x - h)) / (2 * h)) < 1e-8
+
+
+def test_hexatic_director_averages_across_the_branch_cut():
+    # two samples at -29 and +29 degrees are one lattice about 30 degrees: the hexatic average is
+    # +-30 (the cut), not 0; the earlier sample (step 0) is before from_step and left out
+    s = np.zeros((2, 3, 4))
+    s[:, :, 0] = [0, 10, 20]
+    s[:, :, 1] = 0.5
+    s[0, 1:, 3] = np.radians([-29.0, 29.0])
+    s[1, 1:, 3] = np.radians([4.0, 6.0])
+    s[:, 0, 3] = np.radians(-20.0)
+    h = angular.hexatic_director(s, from_step=10)
+    assert abs(abs(math.degrees(h["theta"][0])) - 30.0) < 1e-9
+    assert abs(math.degrees(h["theta"][1]) - 5.0) < 1e-9
+    np.testing.assert_allclose(np.degrees(h["wander"]), [1.0, 1.0], atol=1e-9)
+    np.testing.assert_allclose(h["order"], 0.5)
+    with pytest.raises(ValueError, match="no sample"):
+        angular.hexatic_director(s, from_step=30)
+
+
+def test_director_slope_recovers_a_known_slope_within_its_error():
+    # 40 groups (points) with their own offsets, slope 0.7, noise 1: over 400 data sets the slope's
+    # mean is 0.7 and its stated error matches the spread (tolerances: 4 s.e. of the mean of 400;
+    # the ratio of sds to 0.1, about 3 times the 1/sqrt(800) sampling spread of a sample sd)
+    rng = np.random.default_rng(3)
+    g = np.repeat(np.arange(40), 16)
+    got, errs = [], []
+    for _ in range(400):
+        x = rng.normal(0, 0.13, g.size)
+        y = 5.0 * np.sin(g) + 0.7 * x + rng.normal(0, 1.0, g.size)
+        s = angular.director_slope(y, x, g)
+        got.append(s["slope"])
+        errs.append(s["slope_err"])
+    assert abs(np.mean(got) - 0.7) < 4 * np.std(got) / math.sqrt(400)
+    assert abs(np.std(got) / np.mean(errs) - 1.0) < 0.1
+
+
+def test_riding_test_tells_riding_from_none():
+    pred = np.array([0.0, -0.05, -0.03, 0.02, 0.07, 0.08, 0.0])
+    e = np.full(7, 0.01)
+    ride = angular.riding_test(pred, e, pred)
+    assert abs(ride["k"] - 1.0) < 1e-12 and abs(ride["s0"]) < 1e-12 and ride["chi2"] < 1e-20
+    none = angular.riding_test(np.zeros(7), e, pred)
+    assert abs(none["k"]) < 1e-12 and none["k_z"] < -5
+
+
+def test_the_committed_record_is_what_its_command_gives(tmp_path):
+    # docs/data/lattice_angles.json is regenerated by its recorded command from committed archives
+    sys.path.insert(0, str(ROOT / "validation"))
+    import lattice_angles
+
+    rec = json.loads((ROOT / "docs/data/lattice_angles.json").read_text())
+    args = shlex.split(rec["command"])[2:]
+    out = tmp_path / "again.json"
+    args[args.index("--json") + 1] = str(out)
+    for option in ("--figure", "--title"):  # the figure is not compared
+        if option in args:
+            j = args.index(option)
+            del args[j:j + 2]
+    cwd = os.getcwd()
+    os.chdir(ROOT)
+    try:
+        assert lattice_angles.main(args) == 0
+    finally:
+        os.chdir(cwd)
+    again = json.loads(out.read_text())
+    for key in ("tails", "fits", "director", "lattice_test"):
+        assert again[key] == rec[key], key
