@@ -71,7 +71,7 @@ def test_the_lattice_angle_pieces_are_the_campaigns_protocol_at_seven_angles():
     angles = [0.0, math.pi / 8, math.pi / 6, math.pi / 4, math.pi / 3, 3 * math.pi / 8, math.pi / 2]
     seeds = {c.run.seed for p in (1, 2, 3, 4) for c in _by_geometry(f"long_range_phi075_{p}.toml").values()}
     seeds |= {c.run.seed for c in base.values()}
-    for piece in (1, 2, 3, 4):
+    for piece in (1, 2, 3, 4, 5, 6):
         row = _by_geometry(f"lattice_angles_{piece}.toml")
         assert len(row) == 7 * 17
         assert sorted({a for _, a, _ in row}) == angles  # each angle to the last bit
@@ -81,6 +81,21 @@ def test_the_lattice_angle_pieces_are_the_campaigns_protocol_at_seven_angles():
             else:
                 ref = base[(A0, 0.0, d)]
                 assert ref.first_difference(c, SAMPLE_KEYS + ("inclusions.alpha",)) is None, (piece, alpha, d)
+        new = {c.run.seed for c in row.values()}
+        assert len(new) == len(row) and not new & seeds
+        seeds |= new
+
+
+def test_the_square_box_pieces_change_only_the_box():
+    # issue 32 item 4: the 4-fold term against the box's images, L = 64 against the campaign's 32
+    base = _by_geometry("long_range.toml", grains__phi=0.75, drive__A0=1.5)
+    seeds = {c.run.seed for c in base.values()}
+    for piece in (1, 2):
+        row = _by_geometry(f"square_box_L64_{piece}.toml")
+        assert len(row) == 3 * 17 and set(row) <= set(base)
+        for k, c in row.items():
+            assert c.box.L == 64.0
+            assert base[k].first_difference(c, SAMPLE_KEYS + ("box.L",)) is None, k
         new = {c.run.seed for c in row.values()}
         assert len(new) == len(row) and not new & seeds
         seeds |= new
