@@ -99,3 +99,16 @@ def test_the_square_box_pieces_change_only_the_box():
         new = {c.run.seed for c in row.values()}
         assert len(new) == len(row) and not new & seeds
         seeds |= new
+
+
+def test_the_table1_free_pair_rerun_is_fig02_at_the_h100_runs_statistics():
+    # issue 32 item 5: fig02's four free-pair points at the statistics and dt of the H100 run whose
+    # fixed pairs docs/data/pair_gpu_h100.json holds (512 x 512 cycles after 64, dt = 1e-3)
+    paper = {(p.cfg.grains.phi, p.cfg.drive.A0): p.cfg
+             for p in load_ensemble(CAMPAIGN.parent / "paper" / "fig02_landscape.toml").points}
+    rerun = {(p.cfg.grains.phi, p.cfg.drive.A0): p.cfg for p in load_ensemble(CAMPAIGN / "table1_free_pair.toml").points}
+    assert set(rerun) == set(paper) and len(rerun) == 4
+    for k, c in rerun.items():
+        assert (c.run.realisations, c.run.cycles, c.run.transient_cycles, c.run.dt) == (512, 512, 64, 1e-3)
+        extra = ("run.cycles", "run.transient_cycles", "run.dt")
+        assert paper[k].first_difference(c, SAMPLE_KEYS + extra) is None, k

@@ -237,6 +237,14 @@ def test_pair_report_reads_the_tiny_table1_runs(runner, tmp_path, capsys):
         for q in ("A0", "phi", "alpha", "kT", "kT_err", "U0", "U0_err", "chi2", "dof"):
             assert (got[q] is None and ref[q] is None) or same(got[q], float(ref[q])), (q, got[q], ref[q])
         assert same(got["U_contact"], float(ref["U"][0])) and same(got["U_max"], float(np.max(ref["U"])))
+    # the centred pi/4 window's profile (Table I's pi/4 rows), and a free-pair-only report (a rerun
+    # for table1_protocols.py --free) with the same free numbers
+    for f in j["free"]:
+        assert len(f["profile"]["diagonal"]) == len(f["profile"]["d"])
+    out2 = tmp_path / "free_only.json"
+    assert mod.main(["--free", str(free), "--tail-d-min", str(tail_d_min), "--json", str(out2)]) == 0
+    j2 = json.loads(out2.read_text())
+    assert j2["free"] == j["free"] and j2["fixed"] == {} and j2["table1"] == []
 
 
 def test_pool_forces_equals_force_curves_and_refuses_a_repeated_seed(runner):

@@ -157,3 +157,24 @@ def test_a_per_condition_scalar_is_found_when_it_exists(t1):
     assert s["opposite_sign_rows"] == 0
     assert all(x == pytest.approx(1.0, rel=1e-12) for x in s["within_condition_max_over_min"].values())
     assert s["most_trends_matched"] == "12/12"
+
+
+def test_the_pi4_rows_are_redone_from_a_report_with_the_diagonal_profile(t1, tmp_path):
+    # a free-pair report with the centred pi/4 window ("diagonal"): here the stored "all" profile
+    # stands in for it, so the pi/4 rows must come out as the protocol fit of that profile (the
+    # same numbers as a direct protocol_row call), and --free takes the free pairs from the file
+    data = json.loads(PAIRS.read_text())
+    free = {"free": [dict(f, profile=dict(f["profile"], diagonal=f["profile"]["all"],
+                                          diagonal_err=f["profile"]["all_err"])) for f in data["free"]]}
+    path = tmp_path / "free.json"
+    path.write_text(json.dumps(free))
+    out = tmp_path / "t.json"
+    assert t1.main([str(PAIRS), "--free", str(path), "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    pi4 = [r for r in rows if r["alpha"] is not None and abs(r["alpha"] - math.pi / 4) < 1e-9]
+    assert len(pi4) == 4 and all(r["protocol"] is not None and r["profile"] == "diagonal" for r in pi4)
+    fx = data["fixed"][next(k for k in data["fixed"] if k == f"{pi4[0]['A0']:g},{pi4[0]['phi']:g},0.7854")]
+    prof = next(f for f in data["free"] if (f["A0"], f["phi"]) == (pi4[0]["A0"], pi4[0]["phi"]))["profile"]
+    direct = t1.protocol_row(np.array(fx["d"]), np.array(fx["F_r"]), np.array(fx["F_r_err"]), np.array(prof["d"]),
+                             t1._arr(prof["all"]), t1._arr(prof["all_err"]), float(data["fit"]["tail_d_min"]))
+    assert pi4[0]["protocol"] == direct["kT"]

@@ -35,8 +35,11 @@ from warpgran.tools import plot  # noqa: E402
 #: the fit ranges of warpgran.plot.render's defaults, so that the numbers are the figures'
 TAIL_D_MIN = 3.0
 R_STAR = 2.0
-#: sectors of the folded angle [rad] that stand for "along" and "across" the shaking axis
+#: sectors of the folded angle [rad] that stand for "along" and "across" the shaking axis, and
+#: "diagonal" for alpha = pi/4: [40, 50) degrees, centred on it (the window P(d, alpha) uses since
+#: the defect fixed in issue 32: [45, 50) before), for Table I's pi/4 rows
 ALONG, ACROSS = (0.0, math.radians(15)), (math.radians(75), math.pi / 2)
+DIAGONAL = (math.radians(40), math.radians(50))
 #: half-width of the contact window in the gap [sigma_g], as analysis.contact_density's default
 CONTACT_W = 0.1
 
@@ -102,7 +105,8 @@ def free_pair(rec: dict, tail_d_min: float = TAIL_D_MIN) -> dict:
     # rings: -ln(P/P(inf)) in 0.25-wide gap bins from d = 0 to 6 (the grain period is 1)
     grid = np.arange(0.0, 6.0 + 1e-9, 0.25)
     prof = {"d": list(grid[:-1] + 0.125)}
-    for name, (a_lo, a_hi) in (("all", (0.0, math.pi / 2)), ("along", ALONG), ("across", ACROSS)):
+    for name, (a_lo, a_hi) in (("all", (0.0, math.pi / 2)), ("along", ALONG), ("across", ACROSS),
+                               ("diagonal", DIAGONAL)):
         vals = [_vs_inf(pol, L, (s + g, s + g + 0.25, a_lo, a_hi), P_inf) for g in grid[:-1]]
         prof[name] = [v for v, _ in vals]
         prof[name + "_err"] = [e for _, e in vals]
@@ -159,13 +163,15 @@ def _nan_to_none(x):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--free", nargs="+", required=True, help="free-pair result files (fig02)")
-    ap.add_argument("--fixed", nargs="+", required=True, help="fixed-pair result files (fig06 / table1)")
+    ap.add_argument("--fixed", nargs="+", default=[],
+                    help="fixed-pair result files (fig06 / table1); without them only the free pairs are reported "
+                         "(a free-pair rerun, for table1_protocols.py --free)")
     ap.add_argument("--tail-d-min", type=float, default=TAIL_D_MIN,
                     help="smallest gap of the a/d and F_2/d^2 tail fits [sigma_g] (default %(default)s)")
     ap.add_argument("--json", help="write everything here")
     a = ap.parse_args(argv)
     free = [free_pair(r, a.tail_d_min) for r in plot.read_records(*a.free)]
-    fixed_recs = [{**r, **an.condition(r["config"])} for r in plot.read_records(*a.fixed)]
+    fixed_recs = [{**r, **an.condition(r["config"])} for r in (plot.read_records(*a.fixed) if a.fixed else [])]
     curves, fixed = fixed_pair(fixed_recs, a.tail_d_min)
     lands = {(float(r["config"]["drive"]["A0"]), float(r["config"]["grains"]["phi"])):
              {"pair_polar": r["pair_polar"], "L": float(r["config"]["box"]["L"])} for r in plot.read_records(*a.free)}

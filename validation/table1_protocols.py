@@ -16,9 +16,12 @@ Choices, each one a reading of the paper (Sec. III.C and Table I):
   <F_r>_alpha over the three measured angles (:func:`warpgran.analysis.angle_average`).
 * ln P from the free-pair profiles -ln(P/P_inf) in the JSON (0.25-wide gap bins, centres
   0.125..5.875): alpha = 0 is "along" (folded angle in [0, 15 deg)), pi/2 is "across" ([75, 90
-  deg]), "-" is "all" (the angle average). ln P = -profile up to ln P_inf, and that constant goes
-  into U_0. Rows at pi/4 cannot be redone: the JSON has no pi/4 profile (and the pi/4 window of
-  the run that wrote it had a defect, fixed since). They show the paper and the weighted fit only.
+  deg]), pi/4 is "diagonal" ([40, 50 deg)), "-" is "all" (the angle average). ln P = -profile up
+  to ln P_inf, and that constant goes into U_0. The rows at pi/4 are redone only from a pair report
+  with the "diagonal" profile (pair_report.py since issue 32: ``--free`` takes the free pairs from
+  such a rerun, configs/campaign/table1_free_pair.toml); docs/data/pair_gpu_h100.json has none (and
+  the pi/4 window of the run that wrote it had a defect, fixed since), so from it they show the
+  paper and the weighted fit only.
 * d_i: the fixed-pair grid points where ln P exists, ln P linearly interpolated between the two
   neighbouring bin centres: d_i = 0.5, 1.0, ..., 5.5 (11 points; d = 0 lies below the first
   centre, d >= 6 above the last). A d_i whose neighbouring bin is empty (P = 0, stored as null)
@@ -84,7 +87,7 @@ M_SIGMA2_OMEGA2 = (2.0 * math.pi) ** 2  # m0 = sigma_g = 1, omega = 2 pi / tau w
 #: <t_k> per (phi, A0) [m0 sigma_g^2 / tau^2]: verdict campaign, H200, 2026-12-17 (see the docstring)
 T_K = {(0.6, 0.75): (1.6977, 0.0003), (0.6, 1.5): (1.7091, 0.0003),
        (0.75, 0.75): (1.5041, 0.0002), (0.75, 1.5): (1.5228, 0.0002)}
-PROFILE = {0.0: "along", math.pi / 2: "across", None: "all"}
+PROFILE = {0.0: "along", round(math.pi / 4, 4): "diagonal", round(math.pi / 2, 4): "across", None: "all"}
 FACTOR = 2.0   # "magnitude reproduced": within this factor of the paper, same sign
 Z_TIE = 2.0    # a paper change of 0 is matched by a change within this many errors of 0
 
@@ -170,13 +173,13 @@ def compute(data: dict) -> dict:
                "weighted": None if w is None else w["kT"], "weighted_err": None if w is None else w["kT_err"]}
         tk, tk_err = T_K[(phi, A0)]
         row["t_k"], row["t_k_err"] = tk, tk_err
-        if alpha is not None and ka not in (0.0, round(math.pi / 2, 4)):
+        prof = free[(A0, phi)]["profile"]
+        name = PROFILE[ka]
+        if name not in prof:  # a pair report older than the centred pi/4 window
             row["protocol"] = None
             row["note"] = "no pi/4 profile in the JSON (and the old pi/4 window had a defect): not redone"
             rows.append(row)
             continue
-        prof = free[(A0, phi)]["profile"]
-        name = PROFILE[0.0 if ka == 0.0 else (math.pi / 2 if ka is not None else None)]
         if alpha is None:
             angles = sorted(a for (a0, p, a) in fixed if a0 == A0 and p == phi)
             cs = [fixed[(A0, phi, a)] for a in angles]
@@ -406,12 +409,17 @@ def _clean(x):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("pairs", help="docs/data/pair_gpu_h100.json (validation/pair_report.py's output)")
+    ap.add_argument("--free", help="take the free-pair profiles from this pair_report.py JSON instead (a free-pair "
+                                   "rerun with the pi/4 profile, configs/campaign/table1_free_pair.toml)")
     ap.add_argument("--json", help="write every number here")
     a = ap.parse_args(argv)
-    res = compute(json.loads(Path(a.pairs).read_text()))
+    data = json.loads(Path(a.pairs).read_text())
+    if a.free:
+        data["free"] = json.loads(Path(a.free).read_text())["free"]
+    res = compute(data)
     print(report(res))
     if a.json:
-        res["source"] = str(a.pairs)
+        res["source"] = str(a.pairs) if not a.free else f"{a.pairs} (fixed pairs), {a.free} (free pairs)"
         Path(a.json).write_text(json.dumps(_clean(res), indent=1) + "\n")
     return 0
 
