@@ -70,8 +70,19 @@ def test_segregation_config_runs_tiny_through_warpgran_run(name, tmp_path):
     assert growth(s["B"], fraction=0.25)["realisations"] == 2
     assert all(c["sizes"].sum() == n_i for c in contact_clusters(frames[0], cfg["box"]["L"], 1.6))
     if name == "bands_L64.toml":  # the verdict script reads it: 2 realisations are no verdict
+        # and with a tiny free pair of the same condition it compares g with the pair's g_2
+        free = tmp_path / "free.h5"
+        argv = ["run", str(ROOT / "configs" / "paper" / "fig02_landscape.toml"), "--out", str(free), "--no-figure",
+                "--quiet", "--device", "cpu"]
+        for s in ["box.L=12", "run.realisations=2", "run.cycles=4", "run.transient_cycles=0",
+                  "sweep.grains.phi=[0.6]", "sweep.drive.A0=[1.5]"]:
+            argv += ["--set", s]
+        assert cli.main(argv) == 0
         js = tmp_path / "v.json"
-        assert load_script("validation/segregation.py").main([str(out), "--json", str(js)]) == 0
+        assert load_script("validation/segregation.py").main([str(out), "--json", str(js), "--pair", str(free)]) == 0
         (row,) = json.loads(js.read_text())["points"]
         assert row["realisations"] == 2 and row["n_intruders"] == n_i and row["frames"] == 4
         assert row["verdict"].startswith("undecided (R = 2 < 16")
+        a = row["pair_additivity"]
+        assert a["free_pair"] == "free.h5" and len(a["r_edges"]) == 25 and np.shape(a["g_mix"]) == (24, 3)
+        assert a["dof"] >= 0 and len(a["contact_pair"]) == 3

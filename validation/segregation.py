@@ -1,7 +1,8 @@
 """Issue 28's verdict from mixture result files: do the intruders form bands perpendicular to the
 shaking? (docs/segregation.md)
 
-    python validation/segregation.py results/bands_L64.h5 [more.h5 ...] [--json out.json] [--figure out.png]
+    python validation/segregation.py results/bands_L64.h5 [more.h5 ...] [--json out.json] [--figure out.png] \
+        [--pair results/free_pair.h5 ...]
 
 For every sweep point: the band order parameter B at the box's smallest k and B_max up to
 n_max = 8 (warpgran.measure.analysis.order), their late mean (the last third of the frames) with
@@ -10,7 +11,9 @@ the band spacing, the contact clusters of the last frame (sizes; orientation and
 clusters of 3 or more) and g(r, alpha) of the late frames at contact along (alpha < 30 deg) and
 across (alpha > 60 deg) the shaking axis. The verdict of a point: bands perpendicular (B > 0 at
 3 s.e.), along (B < 0 at 3 s.e.), or none, with the bound |B| < 2 s.e. + |mean|; undecided
-below 16 realisations, whose standard error is itself too uncertain.
+below 16 realisations, whose standard error is itself too uncertain. With ``--pair``, each
+point's g(r, alpha) against the free pair's of the same condition (the pair-additivity test:
+where they part, ``warpgran.measure.analysis.pair_additivity``).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from warpgran.ensemble.io import read_observables, read_point_config  # noqa: E402
+from warpgran.measure.analysis import pair_additivity  # noqa: E402
 from warpgran.measure.analysis.order import (band_series, contact_clusters, growth,  # noqa: E402
                                              pair_correlation)
 from warpgran.measure.schema import frame_cycles  # noqa: E402
@@ -89,12 +93,59 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
     return out
 
 
+#: the grid of the pair-additivity comparison: 0.25 sigma_g rings (5 of the free pair's default
+#: 0.05 bins), alpha in [0, 30), [30, 60), [60, 90] degrees, out to 6 sigma_g (4 intruder diameters)
+ADD_DR, ADD_N_ALPHA, ADD_R_MAX = 0.25, 3, 6.0
+
+
+def free_pairs(paths: list[str]) -> dict:
+    """{(phi, A0, Lambda_y, mass): (file, pair_polar, L)} of the free-pair points of ``paths``."""
+    import h5py
+
+    out = {}
+    for path in paths:
+        with h5py.File(path, "r") as f:
+            n = int(f["parameters"].attrs["n_points"])
+        for p in range(n):
+            cfg = read_point_config(path, p)
+            if cfg["inclusions"]["mode"] != "free":
+                continue
+            key = (cfg["grains"]["phi"], cfg["drive"]["A0"], cfg["noise"]["Lambda_y"], cfg["inclusions"]["mass"])
+            out[key] = (shown(path), read_observables(path, p)["pair_polar"], cfg["box"]["L"])
+    return out
+
+
+def additivity_summary(frames: np.ndarray, cfg: dict, pair: tuple) -> dict:
+    """The mixture's g(r, alpha) of the late frames against the free pair's g_2 = exp(-U / k_B T_eff)
+    at the same condition (warpgran.measure.analysis.pair_additivity), errors across realisations."""
+    file, polar, L_pair = pair
+    L, sigma = cfg["box"]["L"], cfg["inclusions"]["diameter"]
+    r_max = ADD_DR * math.floor(min(ADD_R_MAX, L / 2, L_pair / 2) / ADD_DR)
+    R, T = frames.shape[:2]
+    late = max(1, T // 3)
+    g = np.stack([pair_correlation(frames[r, -late:], L, r_max=r_max, dr=ADD_DR, n_alpha=ADD_N_ALPHA)["g"]
+                  for r in range(R)])
+    gm = g.mean(axis=0)
+    em = g.std(axis=0, ddof=1) / math.sqrt(R) if R > 1 else np.full_like(gm, np.nan)
+    gp = pair_additivity.pair_g(polar, L_pair, ADD_DR, ADD_N_ALPHA, r_max)
+    c = pair_additivity.compare(gm, em, gp["g"], gp["g_err"], gp["r_edges"])
+    ring = int(sigma / ADD_DR)  # contact: r in [sigma, sigma + dr)
+    return {"free_pair": file, "chi2": c["chi2"], "dof": c["dof"], "p": c["p"], "parting_r": c["parting_r"],
+            "r_edges": gp["r_edges"].tolist(), "g_mix": gm.tolist(), "g_pair": gp["g"].tolist(),
+            "contact_mix": gm[ring].tolist(), "contact_mix_err": em[ring].tolist(),
+            "contact_pair": gp["g"][ring].tolist(), "contact_pair_err": gp["g_err"][ring].tolist()}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="validation/segregation.py", description=__doc__.splitlines()[0])
     ap.add_argument("results", nargs="+", help="mixture result files (warpgran run configs/segregation/...)")
     ap.add_argument("--json", help="write the numbers here")
     ap.add_argument("--figure", help="draw B(t) of every point here (PNG)")
+    ap.add_argument("--pair", nargs="+", default=[],
+                    help="free-pair result files: each mixture point is compared with the free pair of its "
+                         "(phi, A0, Lambda_y, mass), g(r, alpha) against g_2 = exp(-U / k_B T_eff)")
     args = ap.parse_args(argv)
+    pairs = free_pairs(args.pair)
     rows = []
     for path in args.results:
         import h5py
@@ -105,7 +156,11 @@ def main(argv=None) -> int:
             obs, cfg = read_observables(path, p), read_point_config(path, p)
             if "intruder_frames" not in obs:
                 continue
-            rows.append({"file": shown(path), "point": p, **point_summary(obs["intruder_frames"], cfg)})
+            row = {"file": shown(path), "point": p, **point_summary(obs["intruder_frames"], cfg)}
+            key = (cfg["grains"]["phi"], cfg["drive"]["A0"], cfg["noise"]["Lambda_y"], cfg["inclusions"]["mass"])
+            if key in pairs:
+                row["pair_additivity"] = additivity_summary(obs["intruder_frames"], cfg, pairs[key])
+            rows.append(row)
     print(f"{'phi':>5} {'f':>5} {'A0':>5} {'L':>5} {'N_I':>5} {'R':>3} {'cycles':>6}  {'B late':>15} {'grows':>5} "
           f"{'B_max late':>15} {'spacing':>13} {'<s>':>5} {'g along/across':>15}  verdict")
     for r in rows:
@@ -115,6 +170,14 @@ def main(argv=None) -> int:
               f"{'yes' if b['still_growing'] else 'no':>5} {bm['late']:+7.3f} +- {bm['late_err']:.3f} "
               f"{sp['late']:6.1f} +- {sp['late_err']:4.1f} {r['clusters']['mean_size_by_intruder']:5.2f} "
               f"{g['along'][0]:7.2f}/{g['across'][0]:<7.2f}  {r['verdict']}")
+    for r in rows:
+        a = r.get("pair_additivity")
+        if a:
+            part = "no ring parts" if a["parting_r"] is None else f"parts from r = {a['parting_r']:g}"
+            print(f"  point {r['point']} against the free pair ({a['free_pair']}): chi^2 {a['chi2']:.1f} for "
+                  f"{a['dof']} bins (p = {a['p']:.2g}), {part}; contact g along/across "
+                  f"{a['contact_mix'][0]:.2f}/{a['contact_mix'][-1]:.2f} (pair {a['contact_pair'][0]:.2f}/"
+                  f"{a['contact_pair'][-1]:.2f})")
     if args.json:
         words = [shown(a) if Path(a).exists() or a in (args.json, args.figure) else a
                  for a in (argv if argv is not None else sys.argv[1:])]
