@@ -25,7 +25,9 @@ CONFIGS = sorted(p.name for p in SEG.glob("*.toml"))
 CHANGES = {"bands_L64.toml": {}, "bands_L128.toml": {("box", "L"): 128.0},
            "control_isotropic_noise.toml": {("noise", "Lambda_y"): 50.0},
            "control_no_tray.toml": {("drive", "A0"): 0.0},
-           "control_grain_density.toml": {("inclusions", "mass"): 3.375}}
+           "control_grain_density.toml": {("inclusions", "mass"): 3.375},
+           "decisive_L64.toml": {("run", "realisations"): 64},
+           "decisive_isotropic_L64.toml": {("run", "realisations"): 64, ("noise", "Lambda_y"): 50.0}}
 #: shrink a run: a 12 x 12 box, two realisations, four cycles with a frame each, one sweep point
 TINY = ["box.L=12", "run.realisations=2", "run.cycles=4", "measure.intruder_every=1", "sweep.grains.phi=[0.6]"]
 
