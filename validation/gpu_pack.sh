@@ -4,17 +4,25 @@
 #
 #   bash validation/gpu_pack.sh [BASE_COMMIT]
 #
-# * .gpu/p1, .gpu/p2: the warp-lang wheel in two parts (../shared/gpu/pack_warp.sh), as ever;
+# Every call carries the repository as well (19 MB on 2026-12-23, most of it the verdict's
+# archives in docs/data), and a call carries at most 64 MiB, so the pieces are cut to fit:
+# * .gpu/w1, .gpu/w2, .gpu/w3: the warp-lang wheel (../shared/gpu/pack_warp.sh's two 41 MB
+#   parts) re-cut into three parts of about 28 MB (w.aa, w.ab, w.ac), one a call;
 # * .gpu/camp/c.tgz.aa, .gpu/camp2/c.tgz.ab: the campaign's run directories (campaign/*.h5.run,
 #   a piece in progress), gzipped and split in two halves, when there are any: the first rides
-#   with .gpu/p1 in the first call, the second with .gpu/p2 in the second (a 19 MB piece beside
-#   one 41 MB warp-lang part and the repository would pass the 64 MiB a call carries);
+#   with w1 in the first call, the second with w2 in the second (a 16 MB piece beside one
+#   warp-lang part and the repository: 28 + 8 + 19 MB);
 # * .gpu/base: the warpgran package of BASE_COMMIT (default a9f3713, the engine of the campaign's
-#   part 1), for the side-by-side bench of validation/gpu_call.sh --check.
+#   part 1), for the side-by-side bench of validation/gpu_call.sh --check, with w3 in the third.
+#
+# The calls (validation/gpu_call.sh's header): 1 and 2 copy their parts into /tmp/wp, 3 runs.
 set -eu
 base=${1:-a9f3713}
 cd "$(dirname "$0")/.."
 bash ../shared/gpu/pack_warp.sh
+rm -rf .gpu/w1 .gpu/w2 .gpu/w3 && mkdir -p .gpu/w1 .gpu/w2 .gpu/w3
+cat .gpu/p1/part00 .gpu/p2/part01 > .gpu/w.all && (cd .gpu && split -n 3 w.all w. && rm w.all)
+mv .gpu/w.aa .gpu/w1/ && mv .gpu/w.ab .gpu/w2/ && mv .gpu/w.ac .gpu/w3/
 rm -rf .gpu/camp .gpu/camp2 && mkdir -p .gpu/camp .gpu/camp2
 runs=$(ls -d campaign/*.h5.run 2>/dev/null || true)
 if [ -n "$runs" ]; then
@@ -28,4 +36,5 @@ fi
 rm -rf .gpu/base && mkdir -p .gpu/base
 git archive "$base" warpgran | tar -x -C .gpu/base
 echo "gpu_pack: .gpu/base holds warpgran at $base"
-du -sh .gpu/p1 .gpu/p2 .gpu/camp .gpu/camp2 .gpu/base
+du -sh .gpu/w1 .gpu/w2 .gpu/w3 .gpu/camp .gpu/camp2 .gpu/base
+echo "gpu_pack: the repository the calls carry: $(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1) bytes tracked"
