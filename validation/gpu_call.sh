@@ -123,6 +123,19 @@ if stage bench_L64 120; then  # issue 19 item 5: the larger box on chip (four pa
         --json "$out/bench_L64.json" | grep -v "^Module"
     done_stage bench_L64
 fi
+if stage bench_large 240; then  # issue 29 item 4: one large system against a batch of the same particle count
+    for pair in "128 16" "256 64" "512 256" "1024 1024"; do
+        set -- $pair  # L, and the realisations of the L = 32 bed that hold as many particles
+        python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 --L "$1" --steps 400 \
+            --set measure.profiles=off --variants path=hashgrid --json "/tmp/bench_L$1.json" | grep -v "^Module"
+        python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches "$2" --steps 400 \
+            --set measure.profiles=off --variants path=hashgrid path=onchip --json "/tmp/bench_L32_R$2.json" \
+            | grep -v "^Module"
+    done
+    python -c "import json, glob, sys; json.dump({f: json.load(open(f)) for f in sorted(glob.glob('/tmp/bench_L*.json'))}, \
+open(sys.argv[1], 'w'), indent=1)" "$out/bench_large.json"
+    done_stage bench_large
+fi
 if stage ncu 160; then
     if command -v ncu > /dev/null; then  # the on-chip kernel's profile (issue 19, item 4)
         timeout 150 ncu --profile-from-start off --graph-profiling node --print-summary per-kernel --metrics \
