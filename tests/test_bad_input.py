@@ -5,7 +5,7 @@ all; no MPI); a selection also runs as ``python -m warpgran.ensemble`` in a subp
 real interpreter exit code and stderr are checked too. Each case must:
 
 * exit with code 2 (a user mistake, docs/output.md),
-* print exactly one line ``warpgran.ensemble: error: ...`` that names the offending field,
+* print exactly one line ``python -m warpgran.ensemble: error: ...`` (the command as invoked) that names the offending field,
   option or file (``needle``), and no traceback,
 * leave the directory as it found it, byte for byte: no result file, run directory, lock or
   temporary created, and every file that was there (a foreign file at ``--out``, a run
@@ -352,7 +352,7 @@ def _check(case: Case, rc: int, stderr: str, before: dict, tmp: Path, out: Path)
     assert rc == EXIT_USAGE, f"exit code {rc}, stderr:\n{stderr}"
     assert "Traceback" not in stderr, stderr
     lines = [ln for ln in stderr.splitlines() if ln.strip()]
-    err = [ln for ln in lines if ln.startswith("warpgran.ensemble: error: ")]
+    err = [ln for ln in lines if ln.startswith("python -m warpgran.ensemble: error: ")]
     assert len(err) == 1, stderr
     # anything else on stderr is Warp's own start-up notice (no CUDA driver on this machine)
     assert all(ln in err or ln.startswith("Warp") for ln in lines), stderr

@@ -5,12 +5,15 @@ ensemble's ``python -m warpgran.ensemble``, the scripts of validation/ and mpi/)
 * a list is space-separated values after its option, ``--batches 1 16 128``; the older comma
   form ``1,16,128`` is still read (:class:`ListAction`, :func:`add_list`);
 * a mistake is one line on stderr, ``<prog>: error: <message> (see --help)``, and exit code
-  :data:`EXIT_USAGE` (:class:`OneLineParser`, :func:`parser`).
+  :data:`EXIT_USAGE` (:class:`OneLineParser`, :func:`parser`); ``<prog>`` is the command as
+  invoked (``warpgran run``, ``python -m warpgran.ensemble``);
+* ``--version`` prints warpgran's and warp-lang's versions (:func:`version_text`).
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from typing import Sequence
 
@@ -28,13 +31,22 @@ class OneLineParser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
+#: a help text that already names its default ("default: the run's ..."); "default.toml" is a file name
+_SAYS_DEFAULT = re.compile(r"\bdefault\b(?![./])", re.IGNORECASE)
+
+
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
     """Help with every option's default (argparse's ArgumentDefaultsHelpFormatter; a list's as
-    it is typed, ``1 16 128``) and the description's line breaks kept."""
+    it is typed, ``1 16 128``) and the description's line breaks kept. A help text that names
+    its default itself, or an option whose default is None (it says what None means, or has
+    none), gets no second ``(default: ...)``."""
 
     def _get_help_string(self, action):
+        text = action.help or ""
+        if _SAYS_DEFAULT.search(text) or action.default is None:
+            return text
         if isinstance(action, ListAction) and action.default:
-            return (action.help or "") + " (default: " + " ".join(str(x) for x in action.default) + ")"
+            return text + " (default: " + " ".join(str(x) for x in action.default) + ")"
         return super()._get_help_string(action)
 
 
@@ -65,6 +77,30 @@ def add_list(ap: argparse.ArgumentParser, flag: str, item_type, default: Sequenc
     ap.add_argument(flag, action=ListAction, item_type=item_type, default=list(default), help=help, **kw)
 
 
+def version_text() -> str:
+    """``warpgran 0.1.0 (warp-lang 1.x.y, Python 3.x.y)``: the package's version and the Warp it
+    runs on, read from the installed metadata (Warp is not imported, so this is instant)."""
+    import platform
+    from importlib import metadata
+
+    from .. import __version__
+
+    try:
+        warp = metadata.version("warp-lang")
+    except metadata.PackageNotFoundError:
+        warp = "not installed"
+    return f"warpgran {__version__} (warp-lang {warp}, Python {platform.python_version()})"
+
+
+def add_version(ap: argparse.ArgumentParser):
+    """Add ``--version`` (:func:`version_text`, on stdout, exit 0)."""
+    ap.add_argument("--version", action="version", version=version_text(),
+                    help="print warpgran's and warp-lang's versions and exit")
+
+
 def parser(prog: str, description: str) -> argparse.ArgumentParser:
-    """The argument parser of a warpgran command: one-line errors, defaults in the help."""
-    return OneLineParser(prog=prog, description=description, formatter_class=HelpFormatter)
+    """The argument parser of a warpgran command: one-line errors, defaults in the help,
+    ``--version``."""
+    ap = OneLineParser(prog=prog, description=description, formatter_class=HelpFormatter)
+    add_version(ap)
+    return ap

@@ -93,7 +93,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from . import phases
-from .arguments import EXIT_FAILURE, EXIT_USAGE, HelpFormatter, OneLineParser
+from .arguments import EXIT_FAILURE, EXIT_USAGE, HelpFormatter, OneLineParser, add_version
 from ..config.sections import ConfigError
 from .context import RunContext, RunState, TestHooks, TestInterrupt
 from .phases import UsageError, WriteError
@@ -139,10 +139,10 @@ def run(ctx: RunContext, figure: Callable[[Path], Path | None] | None = None) ->
 # ------------------------------------------------------------------ command line
 
 class _Parser(OneLineParser):
-    """The ensemble's parser: its errors start with ``warpgran.ensemble: error:`` like its others."""
+    """The ensemble's parser: its errors start with ``<prog>: error:`` like its others."""
 
     def error(self, message):
-        _error(message.replace("\n", " ") + " (see --help)")
+        _error(message.replace("\n", " ") + " (see --help)", self.prog)
         raise SystemExit(EXIT_USAGE)
 
 
@@ -166,6 +166,7 @@ def parse_args(argv: Sequence[str] | None = None, prog: str = "python -m warpgra
         description="Run a sweep x realisations ensemble over MPI ranks (mpirun -n N python -m warpgran.ensemble, "
                     "or mpirun -n N warpgran run) into one HDF5 file. Without CONFIG: the embedded default "
                     "(F_r(d) of a fixed pair at two angles).")
+    add_version(ap)
     ap.add_argument("config", nargs="?", help="ensemble TOML (a config with an optional [sweep] table); "
                                               "default: the embedded warpgran/defaults/default.toml")
     ap.add_argument("--out", help="result file; default: results/<config name>.h5")
@@ -212,8 +213,8 @@ def _setup_logging(rank: int, verbose: bool, quiet: bool = False):
     root.propagate = False
 
 
-def _error(msg: str):
-    sys.stderr.write(f"warpgran.ensemble: error: {msg}\n")
+def _error(msg: str, prog: str):
+    sys.stderr.write(f"{prog}: error: {msg}\n")
     sys.stderr.flush()
 
 
@@ -231,24 +232,24 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m warpgran.ense
         return run(run_context(args, comm, hooks or TestHooks()), figure)
     except UsageError as e:
         if rank == 0:
-            _error(str(e))
+            _error(str(e), prog)
         return EXIT_USAGE
     except BaseException as e:  # noqa: BLE001 - every failure must end every rank
         from ..engine.faults import SimulationError
 
         if isinstance(e, Stopped):
-            _error(f"rank {rank}: {e}" if size > 1 else str(e))
+            _error(f"rank {rank}: {e}" if size > 1 else str(e), prog)
             if size > 1:
                 comm.Abort(128 + e.signum)  # after run()'s grace time
             return 128 + e.signum
         if isinstance(e, (SimulationError, ConfigError, TestInterrupt, WriteError)):
-            _error(f"rank {rank}: {e}" if size > 1 else str(e))
+            _error(f"rank {rank}: {e}" if size > 1 else str(e), prog)
         elif isinstance(e, OSError) and (e.errno is not None or e.filename is not None):
-            _error(f"rank {rank}: {e}" if size > 1 else f"{e}")
+            _error(f"rank {rank}: {e}" if size > 1 else f"{e}", prog)
         elif isinstance(e, KeyboardInterrupt):
-            _error(f"rank {rank}: interrupted")
+            _error(f"rank {rank}: interrupted", prog)
         else:
-            sys.stderr.write(f"warpgran.ensemble: rank {rank} failed:\n{traceback.format_exc()}")
+            sys.stderr.write(f"{prog}: rank {rank} failed:\n{traceback.format_exc()}")
             sys.stderr.flush()
         if size > 1:
             comm.Abort(EXIT_FAILURE)

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from ..ensemble.arguments import EXIT_USAGE, parser
+from ..ensemble.arguments import EXIT_USAGE, parser, version_text
 
 
 # ------------------------------------------------------------------ info
@@ -225,7 +225,8 @@ COMMANDS = {
 
 def usage() -> str:
     width = max(map(len, COMMANDS))
-    lines = ["usage: warpgran COMMAND [OPTIONS]   (warpgran COMMAND --help for its options)", "", "commands:"]
+    lines = ["usage: warpgran COMMAND [OPTIONS]   (warpgran COMMAND --help for its options; "
+             "warpgran --version)", "", "commands:"]
     lines += [f"  {name:{width}s}  {summary}" for name, (_, summary) in COMMANDS.items()]
     lines += ["", "warpgran CONFIG [OPTIONS] without a command runs the ensemble (warpgran run)."]
     return "\n".join(lines) + "\n"
@@ -236,6 +237,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help", "help"):
         sys.stdout.write(usage())
+        return 0
+    if argv[0] == "--version":
+        print(version_text())
         return 0
     if argv[0] in COMMANDS:
         fn, _ = COMMANDS[argv[0]]
