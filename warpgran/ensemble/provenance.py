@@ -48,11 +48,32 @@ def source_revision(package_dir: str | os.PathLike | None = None) -> tuple[str, 
         return ("unknown", "unknown")
 
 
-def cuda_versions() -> dict[str, str]:
-    """CUDA driver and toolkit versions as Warp reports them ("12.8"), or why there is none.
+def driver_version_from_libcuda(load=None) -> tuple[int, int] | None:
+    """The installed CUDA driver's version (major, minor) from ``cuDriverGetVersion`` of
+    ``libcuda.so.1`` itself (it needs no ``cuInit``), or None without a driver. ``load`` opens a
+    library by name (``ctypes.CDLL``; a test passes a fake)."""
+    import ctypes
 
-    The toolkit is the one Warp was built with; the driver is the installed one (none on a
-    machine without a CUDA driver).
+    load = load or ctypes.CDLL
+    for name in ("libcuda.so.1", "libcuda.so", "nvcuda.dll"):
+        try:
+            lib = load(name)
+        except OSError:
+            continue
+        v = ctypes.c_int(0)
+        if lib.cuDriverGetVersion(ctypes.byref(v)) == 0 and v.value > 0:  # CUDA_SUCCESS; 12080 = 12.8
+            return v.value // 1000, (v.value % 1000) // 10
+    return None
+
+
+def cuda_versions(load=None) -> dict[str, str]:
+    """CUDA driver and toolkit versions ("12.8"), or why there is none.
+
+    The toolkit is the one Warp was built with (``wp.get_cuda_toolkit_version``); the driver is
+    the installed one: Warp's ``wp.get_cuda_driver_version``, which is None where Warp found the
+    driver uninitialised at its start, then the driver's own answer
+    (:func:`driver_version_from_libcuda`; ``load`` as there), so that a run on a GPU never records
+    "none". "none (no CUDA driver)" only where neither finds a driver.
     """
     import warp as wp
 
@@ -65,8 +86,11 @@ def cuda_versions() -> dict[str, str]:
             return f"none (no CUDA {what})"
         return ".".join(str(x) for x in v) if isinstance(v, (tuple, list)) else str(v)
 
+    def driver():
+        return wp.get_cuda_driver_version() or driver_version_from_libcuda(load)
+
     wp.init()
-    return {"cuda_driver": text(wp.get_cuda_driver_version, "driver"),
+    return {"cuda_driver": text(driver, "driver"),
             "cuda_toolkit": text(wp.get_cuda_toolkit_version, "toolkit")}
 
 

@@ -1,6 +1,6 @@
 """The one estimator of a mean and its standard error across independent realisations.
 
-Both the result file's ``/observables/summary`` (:mod:`warpgran.io`) and the analysis
+Both the result file's ``/observables/summary`` (:mod:`warpgran.ensemble.io`) and the analysis
 (:mod:`warpgran.analysis`) use it, so the two never disagree. Pure numpy.
 """
 

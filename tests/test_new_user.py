@@ -1,0 +1,152 @@
+"""What a new user met on 2026-12-23 (issue 30, item 4), each fixed and kept so: ``--version``,
+the program names in errors, help texts that name a default once, every rank's finished
+batches reported, an ETA from the rate after compilation, Warp's output off stdout, the thermo
+table, the figures' log axes and legend, and the CUDA driver in the provenance."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+
+import pytest
+
+from warpgran.ensemble import arguments
+from warpgran.ensemble import run as ens
+from warpgran.tools import cli
+
+COMMANDS = ["run", "info", "plot", "snapshot", "bench", "pareto", "stability"]
+
+
+def _call(fn, *args) -> tuple[int, str, str]:
+    """(exit code, stdout, stderr) of a command function (argparse exits through SystemExit)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            rc = fn(*args)
+        except SystemExit as e:
+            rc = e.code
+    return rc, out.getvalue(), err.getvalue()
+
+
+# ------------------------------------------------------------------ --version
+
+def test_version_names_warpgran_and_warp():
+    from importlib import metadata
+
+    import warpgran
+
+    rc, out, _ = _call(cli.main, ["--version"])
+    assert rc == 0
+    assert out.strip() == arguments.version_text()
+    assert f"warpgran {warpgran.__version__}" in out
+    assert f"warp-lang {metadata.version('warp-lang')}" in out
+
+
+@pytest.mark.parametrize("argv", [["run", "--version"], ["pareto", "--version"], ["info", "--version"]])
+def test_every_command_has_version(argv):
+    rc, out, _ = _call(cli.main, argv)
+    assert rc == 0 and out.strip() == arguments.version_text()
+
+
+def test_ensemble_entry_point_has_version():
+    rc, out, _ = _call(ens.main, ["--version"])
+    assert rc == 0 and out.strip() == arguments.version_text()
+
+
+# ------------------------------------------------------------------ program names
+
+def test_run_errors_are_prefixed_as_invoked(monkeypatch):
+    monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
+    rc, _, err = _call(cli.main, ["run", "--bogus"])
+    assert rc == arguments.EXIT_USAGE
+    assert err.startswith("warpgran run: error: ") and "warpgran.ensemble" not in err
+    rc, _, err = _call(ens.main, ["--bogus"])
+    assert rc == arguments.EXIT_USAGE and err.startswith("python -m warpgran.ensemble: error: ")
+
+
+def test_run_config_error_is_prefixed_as_invoked(monkeypatch, tmp_path):
+    """An error found after parsing (a missing config, phase 1) carries the same program name."""
+    monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
+    rc, _, err = _call(cli.main, ["run", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "r.h5")])
+    assert rc == arguments.EXIT_USAGE
+    assert err.splitlines()[-1].startswith("warpgran run: error: "), err
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_help_prog_is_the_command(command):
+    rc, out, _ = _call(cli.main, [command, "--help"])
+    assert rc == 0 and out.startswith(f"usage: warpgran {command} ")
+
+
+# ------------------------------------------------------------------ help texts
+
+#: "default" as a word, not the file name default.toml or the folder defaults/
+_DEFAULT = re.compile(r"\bdefault\b(?![./])", re.IGNORECASE)
+
+
+def _help_entries(text: str) -> list[str]:
+    """argparse's help, one entry per option or positional (continuation lines joined)."""
+    entries: list[str] = []
+    for ln in text.splitlines():
+        if re.match(r"^  \S", ln):
+            entries.append(ln.strip())
+        elif entries and ln.startswith("   "):
+            entries[-1] += " " + ln.strip()
+    return entries
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_no_help_entry_names_its_default_twice(command):
+    _, out, _ = _call(cli.main, [command, "--help"])
+    entries = _help_entries(out)
+    assert len(entries) >= 3, out  # --help, --version and the command's own options
+    twice = [e for e in entries if len(_DEFAULT.findall(e)) > 1]
+    assert twice == [], twice
+
+
+def test_help_still_shows_a_plain_default():
+    """The fix keeps argparse's (default: ...) where the help text does not name one itself."""
+    _, out, _ = _call(cli.main, ["run", "--help"])
+    entry = next(e for e in _help_entries(out) if e.startswith("--checkpoint-every"))
+    assert "(default: 600.0)" in entry
+
+
+# ------------------------------------------------------------------ provenance: the CUDA driver
+
+class _FakeLibcuda:
+    """libcuda.so.1 as ctypes sees it: cuDriverGetVersion writes 12080 (CUDA 12.8)."""
+
+    def __init__(self, version: int):
+        self.version = version
+
+    def cuDriverGetVersion(self, ref):
+        ref._obj.value = self.version
+        return 0  # CUDA_SUCCESS
+
+
+def test_driver_version_falls_back_to_the_driver(monkeypatch):
+    """Warp reports no driver where it found one uninitialised (the campaign's H200 archive):
+    the driver's own cuDriverGetVersion is recorded instead."""
+    import warp as wp
+
+    from warpgran.ensemble import provenance
+
+    monkeypatch.setattr(wp, "get_cuda_driver_version", lambda: None)
+    v = provenance.cuda_versions(load=lambda name: _FakeLibcuda(12080))
+    assert v["cuda_driver"] == "12.8"
+
+
+def test_driver_version_none_without_a_driver(monkeypatch):
+    import warp as wp
+
+    from warpgran.ensemble import provenance
+
+    def no_library(name):
+        raise OSError(f"{name}: cannot open shared object file")
+
+    monkeypatch.setattr(wp, "get_cuda_driver_version", lambda: None)
+    assert provenance.driver_version_from_libcuda(no_library) is None
+    assert provenance.cuda_versions(load=no_library)["cuda_driver"] == "none (no CUDA driver)"
+    monkeypatch.setattr(wp, "get_cuda_driver_version", lambda: (13, 0))  # Warp's answer comes first
+    assert provenance.cuda_versions(load=no_library)["cuda_driver"] == "13.0"
