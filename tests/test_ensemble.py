@@ -94,7 +94,7 @@ def _assert_same_observables(a, b):
 
 
 def _error_lines(stderr):
-    return [ln for ln in stderr.splitlines() if ln.startswith("warpgran.ensemble")]
+    return [ln for ln in stderr.splitlines() if ln.startswith("python -m warpgran.ensemble")]
 
 
 # ------------------------------------------------------------------ the default config

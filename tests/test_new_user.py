@@ -7,13 +7,20 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
 import re
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
+from conftest import tiny_toml
 
 from warpgran.ensemble import arguments
 from warpgran.ensemble import run as ens
 from warpgran.tools import cli
+
+ROOT = Path(__file__).resolve().parents[1]
 
 COMMANDS = ["run", "info", "plot", "snapshot", "bench", "pareto", "stability"]
 
@@ -150,3 +157,30 @@ def test_driver_version_none_without_a_driver(monkeypatch):
     assert provenance.cuda_versions(load=no_library)["cuda_driver"] == "none (no CUDA driver)"
     monkeypatch.setattr(wp, "get_cuda_driver_version", lambda: (13, 0))  # Warp's answer comes first
     assert provenance.cuda_versions(load=no_library)["cuda_driver"] == "13.0"
+
+
+# ------------------------------------------------------------------ Warp's output off stdout
+
+def _command(args, cwd) -> subprocess.CompletedProcess:
+    """``python -m warpgran ARGS`` in a fresh interpreter (Warp's start-up happens there)."""
+    env = dict(os.environ, WARPGRAN_NO_MPI="1", PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "warpgran", *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=300, check=False)
+
+
+def test_quiet_cpu_run_prints_nothing_on_stdout(tmp_path):
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(tiny_toml(realisations=2, sweep='"inclusions.d" = [0.5]'))
+    p = _command(["run", str(cfg), "--out", str(tmp_path / "r.h5"), "--quiet", "--no-figure"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout == ""
+    assert (tmp_path / "r.h5").is_file()
+
+
+def test_bench_stdout_holds_only_its_table(tmp_path):
+    p = _command(["bench", "--device", "cpu", "--scenes", "bed", "--phi", "0.6", "--batches", "1", "--L", "8",
+                  "--steps", "20"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()
+    assert len(lines) == 3 and lines[0].startswith("# warpgran.bench on cpu"), p.stdout  # title, header, one row
+    assert not any("Warp" in ln or "Module" in ln for ln in lines), p.stdout

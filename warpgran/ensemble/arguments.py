@@ -7,7 +7,10 @@ ensemble's ``python -m warpgran.ensemble``, the scripts of validation/ and mpi/)
 * a mistake is one line on stderr, ``<prog>: error: <message> (see --help)``, and exit code
   :data:`EXIT_USAGE` (:class:`OneLineParser`, :func:`parser`); ``<prog>`` is the command as
   invoked (``warpgran run``, ``python -m warpgran.ensemble``);
-* ``--version`` prints warpgran's and warp-lang's versions (:func:`version_text`).
+* ``--version`` prints warpgran's and warp-lang's versions (:func:`version_text`);
+* Warp's own output (its start-up banner and module-load lines, which Warp writes to stdout)
+  is kept off stdout unless ``--verbose`` asks for it (:func:`quiet_warp`), so that stdout holds
+  only what the command prints (a table, a path) and ``--quiet`` means nothing there.
 """
 
 from __future__ import annotations
@@ -90,6 +93,19 @@ def version_text() -> str:
     except metadata.PackageNotFoundError:
         warp = "not installed"
     return f"warpgran {__version__} (warp-lang {warp}, Python {platform.python_version()})"
+
+
+def quiet_warp(verbose: bool = False):
+    """Warp's info-level output (its start-up banner, "Module ... load" lines: on stdout) only
+    with ``verbose`` (``--verbose``, which also turns on ``wp.config.verbose``); its warnings and
+    errors (stderr) always. Call before the first ``wp.init()`` of the command."""
+    import warp as wp
+
+    if hasattr(wp.config, "log_level"):  # warp >= 1.10
+        wp.config.log_level = wp.LOG_INFO if verbose else wp.LOG_WARNING
+    else:  # older warp: one switch for the banner and the module lines
+        wp.config.quiet = not verbose
+    wp.config.verbose = bool(verbose)
 
 
 def add_version(ap: argparse.ArgumentParser):

@@ -23,6 +23,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from . import io as wio
+from .arguments import quiet_warp
 from .checkpoint import CorruptFile, ManifestMismatch, RunDirectory
 from ..config.sections import ConfigError
 from .context import RunContext, RunState
@@ -118,8 +119,7 @@ def start_device(ctx: RunContext, state: RunState, ens: Ensemble) -> tuple[str, 
     from ..engine.faults import SimulationError
     from ..engine.options import resolve_device
 
-    if not ctx.args.verbose:
-        wp.config.log_level = wp.LOG_WARNING
+    quiet_warp(ctx.args.verbose)  # Warp's banner and module lines only with --verbose
     err = None
     device = ""
     try:

@@ -24,6 +24,7 @@ from ..measure.observables.measurement import Measurement
 from ..engine import options
 from ..engine.simulation import Simulation
 from ..engine.options import resolve_device
+from ..ensemble.arguments import quiet_warp
 
 
 SCENES = {
@@ -130,6 +131,7 @@ def _parse(argv, prog: str):
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="extra config override (repeatable)")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
+    ap.add_argument("--verbose", action="store_true", help="Warp's start-up and module messages (stdout)")
     args = ap.parse_args(argv)
     # every name is checked before the first row runs: a typo must not cost the rows before it
     for scene in args.scenes:
@@ -146,6 +148,7 @@ def _parse(argv, prog: str):
 def main(argv=None, prog: str = "python -m warpgran.tools.bench") -> int:
     """Print (and with ``--json`` write) the throughput table; returns the exit code."""
     args = _parse(argv, prog)
+    quiet_warp(args.verbose)
     device = resolve_device(args.device)
     rows: list[Row] = []
     name = wp.get_device(device).name

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from ..ensemble.arguments import EXIT_USAGE, parser, version_text
+from ..ensemble.arguments import EXIT_USAGE, parser, quiet_warp, version_text
 
 
 # ------------------------------------------------------------------ info
@@ -138,10 +138,7 @@ def _snapshot(argv, prog) -> int:
                                   "snapshot.png / movie.gif without a source)")
     ap.add_argument("--verbose", action="store_true", help="Warp's start-up and module messages")
     a = ap.parse_args(argv)
-    import warp as wp
-
-    if not a.verbose:
-        wp.config.log_level = wp.LOG_WARNING  # as warpgran run: no start-up and module-load lines
+    quiet_warp(a.verbose)  # as warpgran run: no start-up and module-load lines on stdout
     src = a.source
     ext = ".gif" if a.movie else ".png"
     if a.out:

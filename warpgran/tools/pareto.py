@@ -37,6 +37,7 @@ from ..config.loading import load_config
 from ..engine.neighbors import rebuild_interval
 from ..measure.observables.measurement import Measurement
 from ..engine.options import resolve_device
+from ..ensemble.arguments import quiet_warp
 
 REFERENCE = ("paper", "start", 6.25e-5, "float64")
 DTS = (1e-3, 5e-4, 2.5e-4, 2e-4, 1.25e-4)
@@ -125,6 +126,7 @@ def _parse(argv, prog: str):
     add_list(ap, "--precisions", str, ("float32", "float64"), "kernel precisions")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     ap.add_argument("--plot", default=None, help="also draw the fronts to this PNG")
+    ap.add_argument("--verbose", action="store_true", help="Warp's start-up and module messages (stdout)")
     a = ap.parse_args(argv)
     if a.transient < 1:
         ap.error("--transient must be at least 1 (it compiles and captures outside the timing)")
@@ -180,6 +182,7 @@ def _draw(path, rows: list[dict], ref: dict, schemes, device_name: str, realisat
 def main(argv=None, prog: str = "python -m warpgran.tools.pareto") -> int:
     """Print (and with ``--json``/``--plot`` write) the run-time-against-error table; returns the exit code."""
     a = _parse(argv, prog)
+    quiet_warp(a.verbose)
     device = resolve_device(a.device)
     name = wp.get_device(device).name
     common = dict(device=device, realisations=a.realisations, L=a.L, cycles=a.cycles, transient=a.transient,

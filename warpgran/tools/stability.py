@@ -159,9 +159,9 @@ def _classify(msg: str) -> str:
 def run_point(job: tuple) -> dict:
     """One (k, phi, A0, factor) run: energies or the engine's error (picklable, for workers)."""
     k, phi, A0, factor, L, cycles, R, scheme = job
-    import warp as wp
+    from ..ensemble.arguments import quiet_warp
 
-    wp.config.quiet = True
+    quiet_warp()  # a worker process: Warp's banner and module lines would interleave with the tables
     from ..config.sections import ConfigError
     from ..measure.observables.measurement import Measurement
     from ..engine.faults import SimulationError
