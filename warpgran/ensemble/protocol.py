@@ -300,7 +300,7 @@ def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Me
         m.load_state_dict(arrays)
         wall_before = float(attrs["wall_time"])
         resumed = True
-        log.info("%s: resumed at cycle %d of %d", batch_name(batch, short=True), m.cycles_done, m.total_cycles)
+        messenger.report(f"{batch_name(batch, short=True)}: resumed at cycle {m.cycles_done} of {m.total_cycles}")
         messenger.send(("cycles", ids, m.cycles_done, False, m.cycles_done), force=True)
     last_ckpt = time.monotonic()
     while not m.finished:
@@ -332,7 +332,8 @@ def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Me
     if ckpt.exists():
         ckpt.unlink()
     messenger.send(("cycles", ids, m.total_cycles, True, None, running_tk(m)), force=True)
-    log.info("%s done in %.1f s on %s (%s path)", batch_name(batch), meta["wall_time"], setting.device, m.sim.path)
+    # through rank 0's log: a rank above 0 logs warnings only, so its own line would never show
+    messenger.report(f"{batch_name(batch)} done in {meta['wall_time']:.1f} s on {setting.device} ({m.sim.path} path)")
     return out
 
 
@@ -349,7 +350,7 @@ def read_back(batch: Batch, setting: TaskSetting, done_paths: Sequence[Path],
         # task files before run.engine existed were all run on the HashGrid path
         meta.update(resumed=True, batch=batch.id, engine=attrs.get("engine", "hashgrid"))
         out.append((t.id, arrays, meta))
-        log.info("task %d: read back from %s", t.id, path.name)
+        messenger.report(f"task {t.id}: read back from {path.name}")
     cfg = setting.cfgs[batch.tasks[0].point]
     total = cfg.run.transient_cycles + cfg.run.cycles
     messenger.send(("cycles", tuple(t.id for t in batch.tasks), total, True, total), force=True)

@@ -325,7 +325,9 @@ def batch_sizes(pts, groups: Sequence[Sequence[int]], particles: Sequence[int], 
 
 class Messenger:
     """Non-root ranks send progress to rank 0 (throttled); rank 0 drains and applies them to its
-    ``progress`` (a :class:`warpgran.ensemble.progress.Progress`, or None on the other ranks)."""
+    ``progress`` (a :class:`warpgran.ensemble.progress.Progress`, or None on the other ranks).
+    :meth:`report` carries a log line (a finished batch) from any rank to rank 0's log, where
+    only rank 0 logs at info level."""
 
     def __init__(self, comm, progress, every: float = 1.0):
         self.comm, self.progress, self.every = comm, progress, every
@@ -342,10 +344,22 @@ class Messenger:
             self.last = now
             self.requests.append(self.comm.isend(msg, dest=0, tag=PROGRESS_TAG))
 
+    def report(self, text: str):
+        """Log ``text`` on rank 0 (at info level), prefixed ``rank r:`` where rank r > 0 sent it
+        (never throttled: every finished batch of every rank gets its line)."""
+        rank = self.comm.Get_rank()
+        if rank == 0:
+            self.apply(("report", 0, text))
+        else:
+            self.requests.append(self.comm.isend(("report", rank, text), dest=0, tag=PROGRESS_TAG))
+
     def apply(self, msg: tuple):
         kind = msg[0]
         if kind == "done":
             self.done_ranks.add(msg[1])
+        elif kind == "report":
+            _, rank, text = msg
+            log.info("%s", text if rank == 0 else f"rank {rank}: {text}")
         elif self.progress is not None:
             _, ids, cycles, finished, resumed_from, *tk = msg  # the tasks of one batch; tk: its running t_k
             for k, task in enumerate(ids):  # the batch's t_k sums count once, with its first task
