@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import contextlib
 import io
+import logging
+import math
 import os
 import re
 import subprocess
@@ -184,3 +186,124 @@ def test_bench_stdout_holds_only_its_table(tmp_path):
     lines = p.stdout.splitlines()
     assert len(lines) == 3 and lines[0].startswith("# warpgran.bench on cpu"), p.stdout  # title, header, one row
     assert not any("Warp" in ln or "Module" in ln for ln in lines), p.stdout
+
+
+# ------------------------------------------------------------------ every rank's finished batches
+
+class _Lines(logging.Handler):
+    """The messages logged to ``warpgran.ensemble`` while it is installed."""
+
+    def __init__(self):
+        super().__init__(logging.INFO)
+        self.lines: list[str] = []
+
+    def emit(self, record):
+        self.lines.append(record.getMessage())
+
+
+@pytest.fixture
+def ensemble_log():
+    logger = logging.getLogger("warpgran.ensemble")
+    handler, level = _Lines(), logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    yield handler.lines
+    logger.removeHandler(handler)
+    logger.setLevel(level)
+
+
+def test_rank_1s_finished_batch_is_logged_by_rank_0(ensemble_log):
+    from test_scheduler import PairComm
+
+    from warpgran.ensemble.scheduler import Messenger
+
+    queue: list = []
+    root, other = Messenger(PairComm(0, queue), None), Messenger(PairComm(1, queue), None, every=1e9)
+    other.report("task 3 (point 1, realisations 0-1) done in 1.0 s on cpu (hashgrid path)")
+    other.report("task 4 (point 1, realisations 2-2) done in 0.5 s on cpu (hashgrid path)")  # never throttled
+    root.report("task 0 (point 0, realisations 0-1) done in 1.1 s on cpu (hashgrid path)")
+    assert ensemble_log == ["task 0 (point 0, realisations 0-1) done in 1.1 s on cpu (hashgrid path)"]
+    other.finish()
+    root.finish()  # drains rank 1's lines before it returns
+    assert ensemble_log[1:] == ["rank 1: task 3 (point 1, realisations 0-1) done in 1.0 s on cpu (hashgrid path)",
+                                "rank 1: task 4 (point 1, realisations 2-2) done in 0.5 s on cpu (hashgrid path)"]
+
+
+MPIRUN = Path(sys.executable).with_name("mpirun")
+
+
+@pytest.mark.mpi
+@pytest.mark.skipif(not MPIRUN.exists(), reason="mpirun not found (pip install mpich mpi4py)")
+def test_every_ranks_tasks_get_done_lines_under_mpirun(tmp_path):
+    """mpirun -n 2: a "done" line for every task, whichever rank ran it (the result says which)."""
+    import h5py
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(tiny_toml())  # 2 points x 2 tasks
+    out = tmp_path / "r.h5"
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env.pop("WARPGRAN_NO_MPI", None)
+    p = subprocess.run([str(MPIRUN), "-n", "2", sys.executable, "-m", "warpgran.ensemble", str(cfg), "--out", str(out),
+                        "--no-figure", "--progress-every", "1000"], cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=300, check=False)
+    assert p.returncode == 0, p.stderr
+    with h5py.File(out) as f:
+        ranks = f["run/tasks/rank"][()]
+    assert sorted(set(ranks)) == [0, 1]
+    for task, rank in enumerate(ranks):
+        prefix = "" if rank == 0 else f"rank {rank}: "
+        assert re.search(rf"INFO warpgran.ensemble: {prefix}task {task} \(.*\) done in ", p.stderr), p.stderr
+
+
+# ------------------------------------------------------------------ the ETA after compilation
+
+class _Clock:
+    """A fake time.monotonic: seconds advance only when the test says so."""
+
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+
+def _progress(clock, cycles=10):
+    from types import SimpleNamespace as NS
+
+    from warpgran.ensemble.progress import Progress
+
+    task = NS(id=0, point=0, size=1)  # one realisation of 10 particles, 100 steps a cycle: 1000 a cycle
+    return Progress([task], [10], [100], [cycles], stream=io.StringIO(), enabled=False, clock=clock)
+
+
+def test_eta_excludes_compilation_and_the_first_cycle():
+    """The new user's case: 7 min of compilation before the first cycle, then 2 s a cycle. The
+    ETA is the work left at the rate measured after the first cycle: 8 cycles x 2 s = 16 s,
+    exactly (the fake clock makes every number exact, so no tolerance)."""
+    clock = _Clock()
+    p = _progress(clock)
+    assert math.isinf(p.eta()) and math.isnan(p.rate())  # nothing computed yet
+    clock.t += 420.0 + 2.0  # kernel compilation, then the first cycle
+    p.update(0, 1)
+    assert math.isinf(p.eta())  # one report is no rate yet: the ETA says "?"
+    assert "ETA ?" in p.line()
+    clock.t += 2.0
+    p.update(0, 2)
+    assert p.rate() == 1000.0 / 2.0  # particle-steps per second of the cycles after the first
+    assert p.eta() == 8 * 2.0
+    assert "ETA 16s" in p.line()
+
+
+def test_eta_after_a_resume_ignores_the_work_read_back():
+    clock = _Clock()
+    p = _progress(clock)
+    p.update(0, 6, resumed_from=6)  # a checkpoint at cycle 6: not the pace of this run
+    clock.t += 30.0  # the relaxation is skipped at a resume, yet the first cycle still compiles
+    p.update(0, 7)
+    clock.t += 4.0
+    p.update(0, 9)
+    assert p.rate() == 2 * 1000 / 4.0
+    assert p.eta() == 1 * 2.0  # one cycle left at 2 s a cycle
+    clock.t += 2.0
+    p.update(0, 10, finished=True)
+    assert p.eta() == 0.0

@@ -42,14 +42,20 @@ class Progress:
     far (:func:`running_tk`), the way LAMMPS' thermo output shows a running observable.
 
     ``work`` of a task = realisations x particles x steps per cycle x cycles (particle-steps).
+    The rate and the ETA are measured from the first computed cycle on (:meth:`rate`): what came
+    before it (Warp's kernel compilation, building and relaxing the scenes, the first cycle
+    itself) is not the pace of the run; until a second report there is no rate and the ETA is
+    ``?``. ``clock`` gives the time in seconds (``time.monotonic``; a test passes a fake).
     On a TTY one line is redrawn (at most twice a second) and log lines printed meanwhile clear
     it first (:class:`ProgressLogHandler`); otherwise a line is printed every ``every`` seconds and at
     the end. Output goes to ``stream`` (stderr). Disabled (``--quiet``): prints nothing.
     """
 
     def __init__(self, tasks: Sequence[Task], particles: Sequence[int], steps_per_cycle: Sequence[int],
-                 total_cycles: Sequence[int], stream=None, every: float = PROGRESS_EVERY_S, enabled: bool = True):
+                 total_cycles: Sequence[int], stream=None, every: float = PROGRESS_EVERY_S, enabled: bool = True,
+                 clock=time.monotonic):
         global _ACTIVE_PROGRESS
+        self.clock = clock
         self.stream = stream or sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.every = 0.5 if self.tty else every
@@ -60,7 +66,8 @@ class Progress:
         self.done_cycles = {t: 0 for t in self.unit}
         self.finished: set[int] = set()
         self.skipped = 0.0  # work found done at start (resume): not counted in the rate
-        self.t0 = time.monotonic()
+        self.t0 = clock()
+        self.base: tuple[float, float] | None = None  # (time, computed work) at the first computed cycle
         self.last = -math.inf
         self.tk: dict[int, tuple[float, int]] = {}  # task -> (sum of realisations' mean t_k, realisations)
         self.drawn = False  # a redrawn line is on the terminal now
@@ -77,6 +84,8 @@ class Progress:
             self.tk[task] = tk
         if finished:
             self.finished.add(task)
+        if self.base is None and resumed_from is None and cycles > 0:
+            self.base = (self.clock(), self.work_done() - self.skipped)
         self.show()
 
     def work_done(self) -> float:
@@ -88,23 +97,40 @@ class Progress:
         n = sum(c for _, c in self.tk.values())
         return sum(s for s, _ in self.tk.values()) / n if n else float("nan")
 
+    def rate(self) -> float:
+        """Particle-steps per second computed since the first computed cycle (NaN before a
+        second report: compilation and scene set-up do not count); work read back at a resume
+        never counts."""
+        if self.base is None:
+            return float("nan")
+        t, work = self.base
+        dt = self.clock() - t
+        computed = self.work_done() - self.skipped - work
+        return computed / dt if dt > 0 and computed > 0 else float("nan")
+
+    def eta(self) -> float:
+        """Seconds left at :meth:`rate` (inf while there is no rate yet)."""
+        rate = self.rate()
+        left = self.total - self.work_done()
+        return left / rate if rate > 0 else (0.0 if left <= 0 else math.inf)
+
     def line(self) -> str:
-        el = time.monotonic() - self.t0
+        el = self.clock() - self.t0
         done = self.work_done()
-        rate = (done - self.skipped) / el if el > 0 else 0.0
-        eta = (self.total - done) / rate if rate > 0 else math.inf
+        rate = self.rate()
+        eta = self.eta()
         cyc = sum(self.done_cycles.values())
         ctot = sum(self.cycles_total.values())
         tk = self.running_tk()
         return (f"tasks {len(self.finished)}/{len(self.unit)}  cycles {cyc}/{ctot}  "
-                f"{100.0 * done / max(self.total, 1):5.1f}%  {rate:.3g} particle-steps/s  "
+                f"{100.0 * done / max(self.total, 1):5.1f}%  {'-' if math.isnan(rate) else f'{rate:.3g}'} particle-steps/s  "
                 f"elapsed {format_duration(el)}  ETA {format_duration(eta)}  "
                 f"t_k {'-' if math.isnan(tk) else f'{tk:.4g}'}")
 
     def show(self, force: bool = False):
         if not self.enabled:
             return
-        now = time.monotonic()
+        now = self.clock()
         if not force and now - self.last < self.every:
             return
         self.last = now
