@@ -307,3 +307,61 @@ def test_eta_after_a_resume_ignores_the_work_read_back():
     clock.t += 2.0
     p.update(0, 10, finished=True)
     assert p.eta() == 0.0
+
+
+# ------------------------------------------------------------------ figures: log axes and legends
+
+def _labels_in_view(ax, which: str) -> list[str]:
+    """The non-empty tick labels inside the view of ``ax``'s x or y axis, major and minor."""
+    axis = ax.xaxis if which == "x" else ax.yaxis
+    lo, hi = sorted(ax.get_xlim() if which == "x" else ax.get_ylim())
+    out = []
+    for locs, fmt in ((axis.get_majorticklocs(), axis.get_major_formatter()),
+                      (axis.get_minorticklocs(), axis.get_minor_formatter())):
+        locs = [x for x in locs if lo <= x <= hi]
+        out += [t for t in fmt.format_ticks(locs) if t.strip()]
+    return out
+
+
+def _stability_data(phis, factors):
+    """docs/stability.json (a committed run of `warpgran stability`) cut to some phi and dt."""
+    import json
+
+    data = json.loads((ROOT / "docs" / "stability.json").read_text())
+    data["bed"] = [r for r in data["bed"] if r["phi"] in phis and r["factor"] in factors]
+    data["collision"] = [r for r in data["collision"] if r["factor"] in factors]
+    return data
+
+
+def test_stability_log_axes_keep_labels_within_a_decade():
+    from warpgran.tools import stability
+
+    fig = stability.draw(_stability_data((0.7,), (20, 40)))  # dt/t_c from 1/40 to 1/20: half a decade
+    for ax in fig.axes:
+        assert len(_labels_in_view(ax, "x")) >= 2, ax.get_xlim()
+    assert len(_labels_in_view(fig.axes[1], "y")) >= 2, fig.axes[1].get_ylim()
+
+
+def test_stability_legend_lists_only_the_packing_fractions_run():
+    from warpgran.tools import stability
+
+    for phis in ((0.7,), (0.5, 0.85)):
+        fig = stability.draw(_stability_data(phis, (10, 20, 40, 100)))
+        texts = [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+        shown = sorted(float(re.search(r"= ([0-9.]+)", t).group(1)) for t in texts if "phi" in t)
+        assert shown == sorted(phis), texts
+
+
+def test_pareto_log_axes_keep_labels_within_a_decade(tmp_path):
+    from warpgran.tools import pareto
+
+    ref = {"t_k": 2.0, "F_r": -1.0, "P0": 0.1}
+    rows = []
+    for i, dt in enumerate((0.004, 0.002)):  # T1 from 2 to 5 s, |bias| from 1 % to 3 %: no decade tick
+        row = {"scheme": "paper", "precision": "float32", "tray_time": "midpoint", "dt": dt}
+        for key, v in ref.items():
+            row |= {f"{key}_T1": 2.0 + 3.0 * i, f"{key}_bias": (0.03 - 0.02 * i) * v, f"{key}_bias_se": 0.001 * abs(v)}
+        rows.append(row)
+    fig = pareto._draw(tmp_path / "p.png", rows, ref, ["paper"], "cpu", 8)
+    for ax in fig.axes:
+        assert len(_labels_in_view(ax, "x")) >= 2 and len(_labels_in_view(ax, "y")) >= 2, (ax.get_xlim(), ax.get_ylim())

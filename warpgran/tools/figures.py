@@ -20,6 +20,27 @@ from ..measure import schema
 SIGMA_I = schema.INCLUSION_DIAMETER
 
 
+def label_log_axes(ax, numticks: int = 6):
+    """Tick labels on every log axis of ``ax`` whatever its span: decades as major ticks; where
+    the view spans less than a decade (no or one decade tick inside it) the minor ticks at 2, 3
+    and 5 x 10^n are labelled too ("0.03"), else they stay unlabelled (they would overlap). Call
+    after the data are drawn (the span is the autoscaled view)."""
+    from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
+
+    for axis, limits in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+        if axis.get_scale() != "log":
+            continue
+        lo, hi = sorted(limits)
+        axis.set_major_locator(LogLocator(base=10, numticks=numticks))
+        decades = [e for e in range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)
+                   if lo <= 10.0**e <= hi] if lo > 0 else [0, 1]
+        if len(decades) < 2:
+            axis.set_minor_locator(LogLocator(base=10, subs=(2.0, 3.0, 5.0), numticks=numticks))
+            axis.set_minor_formatter(LogFormatterSciNotation(labelOnlyBase=False, minor_thresholds=(math.inf, math.inf)))
+        else:
+            axis.set_minor_formatter(NullFormatter())
+
+
 def _colors(n):
     from matplotlib import colormaps
 

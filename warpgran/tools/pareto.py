@@ -153,8 +153,11 @@ def against_reference(r: dict, ref: dict) -> dict:
 
 
 def _draw(path, rows: list[dict], ref: dict, schemes, device_name: str, realisations: int):
+    """The fronts (one panel per observable: |bias| / reference against T1 [s], log-log) to the
+    PNG ``path``; returns the matplotlib Figure."""
     from matplotlib.figure import Figure
-    from matplotlib.ticker import LogLocator, NullFormatter
+
+    from .figures import label_log_axes
 
     fig = Figure(figsize=(15, 4.4), layout="constrained")
     names = {"t_k": "$t_k$", "F_r": "$F_r$", "P0": "$P(d = 0)$"}
@@ -167,9 +170,7 @@ def _draw(path, rows: list[dict], ref: dict, schemes, device_name: str, realisat
                         label=scheme)
         ax.set_xscale("log")
         ax.set_yscale("log")
-        for axis in (ax.xaxis, ax.yaxis):  # decades only: labelled minor ticks overlapped
-            axis.set_major_locator(LogLocator(base=10, numticks=6))
-            axis.set_minor_formatter(NullFormatter())
+        label_log_axes(ax)  # decades; minor ticks labelled too on an axis spanning less than a decade
         ax.set_xlabel("wall time to a 1% statistical error [s]")
         ax.set_ylabel(f"|bias| of {names.get(key, key)} / reference")
         ax.legend(fontsize=8)
@@ -177,6 +178,7 @@ def _draw(path, rows: list[dict], ref: dict, schemes, device_name: str, realisat
     fig.supxlabel(f"error bars: standard error of the bias across {realisations} realisations "
                   f"(run and reference combined)", fontsize=8, color="0.3")
     fig.savefig(path, dpi=120)
+    return fig
 
 
 def main(argv=None, prog: str = "python -m warpgran.tools.pareto") -> int:

@@ -258,11 +258,28 @@ def print_tables(data: dict, stream=None) -> None:
         w(f"{key[0]:8.3g} {key[1]:5.2f} {key[2]:4.1f} | " + " | ".join(cells) + "\n")
 
 
+#: markers of the bed panel, one per packing fraction run (in increasing phi)
+PHI_MARKERS = "os^Dv<>p"
+
+
 def figure(data: dict, path: str | os.PathLike) -> Path:
-    """Two panels: restitution against dt/t_c per k; the bed's worst deviation against dt/t_c."""
+    """Two panels (:func:`draw`) as a PNG at ``path``; returns the path."""
+    from ..ensemble.output_files import atomic_path
+
+    fig = draw(data)
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    return path
+
+
+def draw(data: dict):
+    """Two panels: restitution against dt/t_c per k; the bed's worst deviation [%] against
+    dt/t_c, a marker per packing fraction that was run (the legend lists those only). Returns
+    the matplotlib Figure."""
     from matplotlib.figure import Figure
 
-    from ..ensemble.output_files import atomic_path
+    from .figures import label_log_axes
 
     fig = Figure(figsize=(10.0, 4.0), layout="constrained")
     ax1, ax2 = fig.subplots(1, 2)
@@ -275,7 +292,8 @@ def figure(data: dict, path: str | os.PathLike) -> Path:
     ax1.set_xlabel(r"$\Delta t / t_c$")
     ax1.set_ylabel("restitution coefficient (binary collision)")
     ax1.legend(fontsize=7)
-    markers = {0.5: "o", 0.7: "s", 0.85: "^"}
+    phis = sorted({r["phi"] for r in data["bed"] if "e_k_dev" in r})
+    markers = {phi: PHI_MARKERS[i % len(PHI_MARKERS)] for i, phi in enumerate(phis)}
     colors = {}
     for r in data["bed"]:
         if "e_k_dev" not in r:
@@ -301,13 +319,12 @@ def figure(data: dict, path: str | os.PathLike) -> Path:
     ax2.set_xlabel(r"$\Delta t / t_c$")
     ax2.set_ylabel(r"driven bed: max(|$\delta e_k$|, |$\delta t_k$|) [%]")
     ax2.legend(fontsize=7, ncol=2)
+    label_log_axes(ax1)  # a dt range of less than a decade kept no tick label
+    label_log_axes(ax2)
     fig.suptitle(f"{_scheme_label(data)}, L = {data['parameters']['L']}, {data['parameters']['realisations']} "
                  f"realisations x {data['parameters']['cycles']} cycles, reference dt = t_c/"
                  f"{max(data['parameters']['factors'])}", fontsize=10)
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    return path
+    return fig
 
 
 def main(argv=None, prog: str = "python -m warpgran.stability") -> int:
