@@ -15,6 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import tiny_toml
 
@@ -365,3 +366,91 @@ def test_pareto_log_axes_keep_labels_within_a_decade(tmp_path):
     fig = pareto._draw(tmp_path / "p.png", rows, ref, ["paper"], "cpu", 8)
     for ax in fig.axes:
         assert len(_labels_in_view(ax, "x")) >= 2 and len(_labels_in_view(ax, "y")) >= 2, (ax.get_xlim(), ax.get_ylim())
+
+
+# ------------------------------------------------------------------ the thermo table
+
+def _run_tiny(args, monkeypatch, hooks=None) -> int:
+    monkeypatch.setenv("WARPGRAN_NO_MPI", "1")
+    return ens.main([*map(str, args), "--no-figure"], hooks=hooks)
+
+
+def _points(path) -> dict:
+    import h5py
+
+    out = {}
+    with h5py.File(path) as f:
+        for name, g in f["observables"].items():
+            if name.startswith("point_"):
+                out[name] = {k: g[k]["value"][()] for k in g}
+    return out
+
+
+def test_thermo_rows_come_from_the_bed_series_and_change_no_trajectory(tmp_path, monkeypatch, capsys):
+    """--thermo 2 on 1 + 3 cycles: two rows per realisation, their e_k and t_k the bed-energy
+    series' values at the rows' steps (the same floats: equality), on stderr as a table; every
+    other observable bitwise that of a run without --thermo."""
+    import h5py
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(tiny_toml(cycles=3))
+    plain, thermo = tmp_path / "plain.h5", tmp_path / "thermo.h5"
+    assert _run_tiny([cfg, "--out", plain, "--quiet"], monkeypatch) == 0
+    capsys.readouterr()
+    assert _run_tiny([cfg, "--out", thermo, "--thermo", "2", "--progress-every", "1000"], monkeypatch) == 0
+    err = capsys.readouterr().err
+    a, b = _points(plain), _points(thermo)
+    for point in a:
+        assert set(b[point]) == set(a[point]) | {"thermo"}
+        for name, arr in a[point].items():
+            assert np.array_equal(b[point][name], arr), name
+        rows, series = b[point]["thermo"], b[point]["bed_energy_series"]
+        assert rows.shape == (3, 2, 5)  # 3 realisations, (1 + 3) // 2 rows
+        dt = 5e-4  # the tiny config's run.dt
+        assert np.array_equal(rows[..., 1], rows[..., 0] * dt)
+        spc = round(1.0 / dt)  # steps per tray cycle (period 1 tau)
+        assert np.all(rows[:, 1, 0] <= 4 * spc) and np.all(rows[:, 0, 0] <= 2 * spc) and np.all(rows[:, 0, 0] > 0)
+        for r in range(3):
+            for k in range(2):
+                j = int(np.nonzero(series[r, :, 0] == rows[r, k, 0])[0][0])
+                assert rows[r, k, 2] == series[r, j, 2] and rows[r, k, 3] == series[r, j, 1]  # t_k, e_k
+        assert np.all(rows[..., 4] > 0)
+    with h5py.File(thermo) as f:
+        assert f["run"].attrs["thermo"] == 2
+        assert list(f["observables/point_0000/thermo"].attrs["columns"]) == ["step", "time", "t_k", "e_k",
+                                                                            "particle_steps_per_s"]
+    table = [ln for ln in err.splitlines() if ln.startswith("thermo:")]
+    assert table[0].split()[1:] == ["task", "cycle", "step", "time[tau]", "t_k", "e_k", "particle-steps/s"]
+    assert len(table) == 1 + 4 * 2  # the header once, then 4 tasks x 2 rows
+
+
+def test_thermo_rows_survive_a_resume(tmp_path, monkeypatch, capsys):
+    """Interrupted after 3 checkpoints, resumed: the rows (all but the wall-clock rate) equal an
+    uninterrupted run's, bitwise."""
+    from warpgran.ensemble.context import TestHooks
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(tiny_toml(cycles=2))
+    ref, out = tmp_path / "ref.h5", tmp_path / "r.h5"
+    assert _run_tiny([cfg, "--out", ref, "--quiet", "--thermo", "1"], monkeypatch) == 0
+    rc = _run_tiny([cfg, "--out", out, "--quiet", "--thermo", "1", "--checkpoint-every", "0"], monkeypatch,
+                   hooks=TestHooks(interrupt_after=3))
+    assert rc == 1 and (tmp_path / "r.h5.run").is_dir()
+    assert _run_tiny([cfg, "--out", out, "--quiet", "--thermo", "1", "--resume"], monkeypatch) == 0
+    a, b = _points(ref), _points(out)
+    for point in a:
+        assert np.array_equal(a[point]["thermo"][..., :4], b[point]["thermo"][..., :4]), point
+        assert not np.isnan(b[point]["thermo"]).any()
+
+
+def test_thermo_flag_is_checked():
+    rc, _, err = _call(cli.main, ["run", "--thermo", "-1"])
+    assert rc == arguments.EXIT_USAGE and err.startswith("warpgran run: error: ") and "--thermo" in err
+
+
+def test_thermo_line_format():
+    from warpgran.ensemble.progress import THERMO_HEADER, thermo_line
+
+    line = thermo_line("task 3", 20, (40000.0, 20.0, 1.25, 3.5, float("nan")))
+    assert line.split() == ["thermo:", "task", "3", "20", "40000", "20", "1.25", "3.5", "-"]
+    assert len(line) == len(THERMO_HEADER)  # the columns line up under the header

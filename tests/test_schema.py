@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from warpgran.config import loading
+from warpgran.ensemble.progress import ThermoTable
 from warpgran.measure import schema
 from warpgran.measure.observables.base import bed_series_points, field_every
 from warpgran.measure.observables.measurement import Measurement
@@ -22,9 +23,10 @@ def test_the_registry_holds_every_record_once():
     assert schema.REDUCTIONS == {n: r.reduction for n, r in RESULTS.items()}
     for r in RESULTS.values():
         assert len(set(r.column_names)) == len(r.columns), r.name
-        # every unit is an H5MD string of warpgran's symbols: "" or factors "sym" / "sym+p" / "sym-p"
+        # every unit is an H5MD string of warpgran's symbols: "" or factors "sym" / "sym+p" / "sym-p";
+        # "s" is a wall-clock second (thermo's particle-steps per second), never a model time
         for unit in r.column_units or (r.unit,):
-            assert all(re.fullmatch(r"(sigma_g|m0|tau)([+-]\d+)?", f) for f in unit.split()), (r.name, unit)
+            assert all(re.fullmatch(r"(sigma_g|m0|tau|s)([+-]\d+)?", f) for f in unit.split()), (r.name, unit)
     assert [n for n, r in RESULTS.items() if r.summary] == ["pair_forces", "bed_energies"]
 
 
@@ -53,6 +55,10 @@ def test_check_names_the_result_and_what_disagrees():
         rec.column_unit("T")
 
 
+#: the --thermo N of the test: rows every 2 cycles of the 4 run
+THERMO_EVERY = 2
+
+
 def _sizes(m: Measurement) -> dict[str, int]:
     """The axis lengths of schema.AXES for a measurement, from its config alone."""
     cfg, sim = m.cfg, m.sim
@@ -64,7 +70,7 @@ def _sizes(m: Measurement) -> dict[str, int]:
             "nu": prof["nu"], "nbin": jump["nbin"], "nbin/2": jump["nbin"] // 2,
             "n_lags": len(schema.msd_lags(cfg.run.cycles, cfg.measure.msd_max_lag)),
             "frames": len(schema.frame_cycles(cfg.run.transient_cycles + cfg.run.cycles, cfg.measure.intruder_every)),
-            "N_I": cfg.n_inclusions}
+            "N_I": cfg.n_inclusions, "n_thermo": m.total_cycles // THERMO_EVERY}
 
 
 def test_the_accumulators_return_what_their_records_say():
@@ -78,7 +84,8 @@ def test_the_accumulators_return_what_their_records_say():
                                                 "box.L": 12.0, "inclusions.d_min": 4.0, "inclusions.d_max": 7.0}):
         m = Measurement(loading.load_config(None, overrides={**base, **extra}), [0, 1], device="cpu")
         sizes = _sizes(m)
-        for name, arr in m.results().items():
+        # the thermo table (warpgran run --thermo N) is the run's, beside the accumulators'
+        for name, arr in {**m.results(), **ThermoTable(THERMO_EVERY, m).results()}.items():
             rec = RESULTS[name]
             rec.check(arr)
             assert arr.shape == rec.shape_of(sizes) and arr.dtype == np.dtype(rec.dtype), name

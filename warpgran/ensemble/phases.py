@@ -311,6 +311,7 @@ def write_result(ctx: RunContext, plan: TaskPlan, rundir: RunDirectory, gathered
         "rank_wall_time": np.asarray(rank_walls, dtype=np.float64),
         "particle_steps": float(sum(plan.costs)),
         "checkpoint_every": float(ctx.args.checkpoint_every),
+        "thermo": int(getattr(ctx.args, "thermo", 0)),  # --thermo N: the rows of the result 'thermo'
     }
     out = ctx.out
     try:

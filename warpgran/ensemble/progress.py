@@ -71,6 +71,7 @@ class Progress:
         self.last = -math.inf
         self.tk: dict[int, tuple[float, int]] = {}  # task -> (sum of realisations' mean t_k, realisations)
         self.drawn = False  # a redrawn line is on the terminal now
+        self.thermo_started = False  # the thermo table's header is printed
         if enabled and self.tty:
             _ACTIVE_PROGRESS = self
 
@@ -141,6 +142,19 @@ class Progress:
             self.stream.write("progress: " + self.line() + "\n")
         self.stream.flush()
 
+    def thermo(self, label: str, cycle: int, row: Sequence[float]):
+        """Print a thermo row (:func:`thermo_line`) on the progress stream, the header first, a
+        redrawn progress line cleared before and drawn again after (disabled: nothing)."""
+        if not self.enabled:
+            return
+        self.clear()
+        if not self.thermo_started:
+            self.stream.write(THERMO_HEADER + "\n")
+            self.thermo_started = True
+        self.stream.write(thermo_line(label, cycle, row) + "\n")
+        self.stream.flush()
+        self.redraw()
+
     def clear(self):
         """Erase the redrawn line (a log line is about to be printed)."""
         if self.drawn:
@@ -179,6 +193,104 @@ class ProgressLogHandler(logging.StreamHandler):
             p.redraw()
         else:
             super().emit(record)
+
+
+# ------------------------------------------------------------------ the thermo table (--thermo N)
+
+#: the thermo table's header line (the columns of ``schema.THERMO``; time = step x run.dt)
+THERMO_HEADER = (f"thermo: {'task':>9s} {'cycle':>7s} {'step':>10s} {'time[tau]':>10s} {'t_k':>11s} {'e_k':>11s} "
+                 f"{'particle-steps/s':>17s}")
+
+
+def thermo_line(label: str, cycle: int, row: Sequence[float]) -> str:
+    """One line of the thermo table: ``label`` (the batch), the cycle just completed and the
+    mean over the batch's realisations of a thermo row (step, time, t_k, e_k, rate)."""
+    step, t, tk, ek, rate = row
+
+    def num(x, fmt):
+        return f"{'-':>{fmt.split('.')[0]}s}" if not math.isfinite(x) else format(x, fmt)
+
+    return (f"thermo: {label:>9s} {cycle:7d} {num(step, '10.0f')} {num(t, '10.4g')} {num(tk, '11.5g')} "
+            f"{num(ek, '11.5g')} {num(rate, '17.4g')}")
+
+
+class ThermoTable:
+    """A batch's thermo rows, LAMMPS' thermo output for an ensemble (``warpgran run --thermo N``):
+    after every ``every`` cycles (transient included) one row per realisation: the step and time
+    [tau] of the bed-energy series' latest point (``bed_energy_series``: about 64 points a run,
+    so rows closer than that repeat a point), its t_k and e_k [m0 sigma_g^2 / tau^2], and the
+    batch's particle-steps per wall second over the ``every`` cycles just run. Read from what the
+    run already records between cycles (the kernels and the trajectory are untouched), kept in
+    ``rows`` (R, ``total_cycles // every``, 5; NaN for rows not reached), the result ``thermo``
+    (``schema.THERMO``) and in the batch's checkpoint (:meth:`state_dict`). ``every`` 0: none."""
+
+    def __init__(self, every: int, measurement, clock=time.monotonic):
+        m = measurement
+        self.every, self.clock = int(every), clock
+        self.dt = float(m.cfg.run.dt)
+        self.rows = np.full((m.sim.R, m.total_cycles // self.every if self.every else 0, 5), np.nan)
+        self.particle_steps_per_cycle = float(m.sim.x.shape[0] * m.sim.spc)  # every realisation's particles
+        self.last = (clock(), m.cycles_done)
+
+    def after_cycle(self, measurement) -> tuple | None:
+        """The row of this cycle (also stored), as (cycle, batch mean of the row), or None where
+        no row is due (``every`` 0, not a multiple of it, or no bed-energy series)."""
+        m = measurement
+        c = m.cycles_done
+        if not self.every or c % self.every or c // self.every > self.rows.shape[1]:
+            return None
+        sample = thermo_sample(m)
+        if sample is None:
+            return None
+        now = self.clock()
+        t0, c0 = self.last
+        self.last = (now, c)
+        rate = self.particle_steps_per_cycle * (c - c0) / (now - t0) if now > t0 else float("nan")
+        row = self.rows[:, c // self.every - 1]
+        row[:, 0] = sample[:, 0]
+        row[:, 1] = sample[:, 0] * self.dt
+        row[:, 2] = sample[:, 2]
+        row[:, 3] = sample[:, 1]
+        row[:, 4] = rate
+        return c, tuple(float(x) for x in np.mean(row, axis=0))
+
+    def results(self) -> dict[str, np.ndarray]:
+        """``{"thermo": rows}`` where a table was asked for, else nothing."""
+        return {"thermo": self.rows.copy()} if self.every else {}
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        return {"thermo/rows": self.rows.copy()} if self.every else {}
+
+    def load_state_dict(self, s, cycles_done: int):
+        """Rows from a checkpoint (kept where its table has this one's shape: a resume with another
+        ``--thermo`` starts its rows anew, NaN before the resume)."""
+        rows = s.get("thermo/rows")
+        if rows is not None and np.shape(rows) == self.rows.shape:
+            self.rows[...] = rows
+        self.last = (self.clock(), cycles_done)
+
+
+def fit_thermo(results: dict, rows_shape: tuple | None) -> dict:
+    """A completed task's results with its ``thermo`` rows as this run asks for them (read back
+    at a resume): dropped without ``--thermo``, NaN where the task was run with another one."""
+    out = {k: v for k, v in results.items() if k != "thermo"}
+    if rows_shape is not None:
+        old = results.get("thermo")
+        out["thermo"] = old if old is not None and old.shape == rows_shape else np.full(rows_shape, np.nan)
+    return out
+
+
+def thermo_sample(measurement) -> np.ndarray | None:
+    """(R, 3): step, e_k, t_k of each realisation at the latest point of the bed-energy series
+    written so far (read from the device; None without the bed-energy accumulator)."""
+    from ..measure.observables.bed import BedEnergies
+
+    for a in measurement.accumulators:
+        if isinstance(a, BedEnergies):
+            series = a.results()["bed_energy_series"]
+            written = np.nonzero(series[0, :, 0] > 0)[0]  # point 0 is step 0
+            return series[:, int(written[-1]) if len(written) else 0, :].copy()
+    return None
 
 
 def running_tk(measurement) -> tuple[float, int]:

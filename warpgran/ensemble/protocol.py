@@ -32,7 +32,7 @@ from .checkpoint import CorruptFile, RunDirectory, load_arrays, save_arrays
 from ..config.sections import ConfigError
 from ..config.loading import load_config
 from .context import RunContext, RunState
-from .progress import format_duration, running_tk
+from .progress import ThermoTable, fit_thermo, format_duration, running_tk
 from .scheduler import Batch, Messenger, Task
 
 log = logging.getLogger("warpgran.ensemble")
@@ -280,7 +280,7 @@ def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Me
     cfg = setting.cfgs[tasks[0].point]
     done_paths = [setting.rundir.task_path(t.id, "done") for t in tasks]
     if ctx.args.resume and all(p.exists() for p in done_paths):
-        return read_back(batch, setting, done_paths, messenger)
+        return read_back(batch, setting, done_paths, messenger, getattr(ctx.args, "thermo", 0))
     fingerprint = batch_fingerprint(batch, setting.fingerprints)
     t0 = time.monotonic()
     slots = None
@@ -290,6 +290,7 @@ def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Me
     m = build_measurement(batch, cfg, indices, slots, ctx, setting.device, state)  # builds and relaxes the scenes
     # particle frames per [trajectory], if any; the sweep point of each slot
     trajectory.attach(m, setting.rundir.result_path, [t.point for t in tasks for _ in range(t.size)])
+    thermo = ThermoTable(getattr(ctx.args, "thermo", 0), m)  # --thermo N: rows every N cycles
     ckpt = setting.rundir.task_path(tasks[0].id, "ckpt")
     wall_before = 0.0
     resumed = False
@@ -298,6 +299,7 @@ def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Me
         if attrs.get("fingerprint") != fingerprint:
             raise ConfigError(f"--resume: {ckpt} belongs to another config or task layout")
         m.load_state_dict(arrays)
+        thermo.load_state_dict(arrays, m.cycles_done)
         wall_before = float(attrs["wall_time"])
         resumed = True
         messenger.report(f"{batch_name(batch, short=True)}: resumed at cycle {m.cycles_done} of {m.total_cycles}")
@@ -307,13 +309,15 @@ def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Me
         with first_cycle(state, batch, m, resumed):
             m.advance(1)
         messenger.send(("cycles", ids, m.cycles_done, False, None, running_tk(m)))
+        if (row := thermo.after_cycle(m)) is not None:
+            messenger.send(("thermo", batch_name(batch, short=True), *row), force=True)
         messenger.poll()
         now = time.monotonic()
         state.cycles_run += 1
         ctx.hooks.after_cycle(state.cycles_run)
         stop = state.stop is not None  # a stop signal checkpoints at once, whatever checkpoint_every
         if not m.finished and (stop or now - last_ckpt >= ctx.args.checkpoint_every):
-            save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
+            save_arrays(ckpt, {**m.state_dict(), **thermo.state_dict()}, {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
                                                "wall_time": wall_before + now - t0})
             if stop:
                 raise Stopped(state.stop, f"{batch_name(batch, short=True)} checkpointed at cycle {m.cycles_done} of "
@@ -325,7 +329,7 @@ def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Me
             "host": platform.node(), "engine": m.sim.path, "wall_time": wall_before + time.monotonic() - t0,
             "resumed": resumed}
     out = []
-    for t, path, results in zip(tasks, done_paths, split_rows(batch, m.results())):
+    for t, path, results in zip(tasks, done_paths, split_rows(batch, {**m.results(), **thermo.results()})):
         save_arrays(path, results, {**{k: v for k, v in meta.items() if k != "resumed"},
                                     "fingerprint": setting.fingerprints[t.id]})
         out.append((t.id, results, {**meta, "batch": batch.id}))
@@ -338,9 +342,10 @@ def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Me
 
 
 def read_back(batch: Batch, setting: TaskSetting, done_paths: Sequence[Path],
-              messenger: Messenger) -> list[tuple[int, dict, dict]]:
+              messenger: Messenger, thermo_every: int = 0) -> list[tuple[int, dict, dict]]:
     """The results of a batch whose tasks are all done, read from their completion records
-    (``done_paths``, in task order) at a ``--resume``: as :func:`run_batch` returns them."""
+    (``done_paths``, in task order) at a ``--resume``: as :func:`run_batch` returns them, with
+    thermo rows as ``thermo_every`` (``--thermo``) asks (:func:`~warpgran.ensemble.progress.fit_thermo`)."""
     out = []
     for t, path in zip(batch.tasks, done_paths):
         arrays, attrs = load_task_file(path)
@@ -349,7 +354,9 @@ def read_back(batch: Batch, setting: TaskSetting, done_paths: Sequence[Path],
         meta = {k: attrs[k] for k in ("rank", "device", "device_name", "host", "wall_time")}
         # task files before run.engine existed were all run on the HashGrid path
         meta.update(resumed=True, batch=batch.id, engine=attrs.get("engine", "hashgrid"))
-        out.append((t.id, arrays, meta))
+        cfg = setting.cfgs[t.point]
+        rows = (t.size, (cfg.run.transient_cycles + cfg.run.cycles) // thermo_every, 5) if thermo_every else None
+        out.append((t.id, fit_thermo(arrays, rows), meta))
         messenger.report(f"task {t.id}: read back from {path.name}")
     cfg = setting.cfgs[batch.tasks[0].point]
     total = cfg.run.transient_cycles + cfg.run.cycles

@@ -159,6 +159,18 @@ def _seconds(name: str, allow_zero: bool):
     return parse
 
 
+def _cycles(name: str):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} {text!r}: expected a whole number of cycles") from None
+        if not 0 <= v <= MAX_SECONDS:  # the same bound as the seconds options
+            raise argparse.ArgumentTypeError(f"{name} {text!r}: expected cycles >= 0 and <= {MAX_SECONDS:g}")
+        return v
+    return parse
+
+
 def parse_args(argv: Sequence[str] | None = None, prog: str = "python -m warpgran.ensemble") -> argparse.Namespace:
     """The ensemble's options (``warpgran run --help`` prints them with their defaults)."""
     ap = _Parser(
@@ -185,6 +197,9 @@ def parse_args(argv: Sequence[str] | None = None, prog: str = "python -m warpgra
     ap.add_argument("--progress-every", type=_seconds("--progress-every", False), default=PROGRESS_EVERY_S,
                     metavar="SECONDS",
                     help="seconds between progress lines when stderr is not a terminal (a log file, mpirun)")
+    ap.add_argument("--thermo", type=_cycles("--thermo"), default=0, metavar="N",
+                    help="every N tray cycles a thermo row per batch (step, time [tau], t_k, e_k, particle-steps/s) "
+                         "on stderr, also stored as the result 'thermo' (0 = none)")
     ap.add_argument("--no-figure", action="store_true", help="do not draw the F(d) figure")
     ap.add_argument("--quiet", action="store_true", help="no progress and no per-task log lines: warnings and "
                                                          "errors only")

@@ -360,6 +360,9 @@ class Messenger:
         elif kind == "report":
             _, rank, text = msg
             log.info("%s", text if rank == 0 else f"rank {rank}: {text}")
+        elif kind == "thermo":  # ("thermo", batch label, cycle, the batch's mean row)
+            if self.progress is not None:
+                self.progress.thermo(*msg[1:])
         elif self.progress is not None:
             _, ids, cycles, finished, resumed_from, *tk = msg  # the tasks of one batch; tk: its running t_k
             for k, task in enumerate(ids):  # the batch's t_k sums count once, with its first task

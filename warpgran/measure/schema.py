@@ -43,6 +43,7 @@ AXES = {
     "n_lags": "MSD lags, ``schema.msd_lags``",
     "frames": "frames of a mixture's intruders, every ``measure.intruder_every`` cycles (``schema.frame_cycles``)",
     "N_I": "a mixture's intruders, ``Config.n_inclusions``",
+    "n_thermo": "rows of the thermo table, one every ``--thermo`` N cycles (transient included)",
 }
 
 
@@ -205,9 +206,14 @@ INTRUDER_FRAMES = Result(
     doc="a mixture's intruder centres (x, y) in [0, L), at the cycles of `schema.frame_cycles`, transient included")
 
 #: every result, by name, in the order of the docs' table
+THERMO = Result(
+    "thermo", "stack", ("R", "n_thermo", "C"),
+    columns=_columns("step time t_k e_k particle_steps_per_s", "", TIME, ENERGY, ENERGY, "s-1"),
+    doc="`warpgran run --thermo N`'s rows: step, time and e_k, t_k of the latest point of `bed_energy_series` "
+        "every N cycles, and the batch's particle-steps per wall second over those cycles (not reproducible)")
 RESULTS: dict[str, Result] = {r.name: r for r in (
     PAIR_FORCES, PAIR_FORCE_BLOCKS, BED_ENERGIES, BED_ENERGY_SERIES, BOND_ORDER_SERIES, PAIR_LANDSCAPE, PAIR_POLAR,
-    PROFILE, PROFILE_SAMPLES, JUMP_MOMENTS, JUMP_HIST_XY, JUMP_HIST_ABS, MSD, INTRUDER_FRAMES)}
+    PROFILE, PROFILE_SAMPLES, JUMP_MOMENTS, JUMP_HIST_XY, JUMP_HIST_ABS, MSD, INTRUDER_FRAMES, THERMO)}
 
 #: how each result combines over realisations (see the module docstring)
 REDUCTIONS = {name: r.reduction for name, r in RESULTS.items()}
