@@ -454,3 +454,13 @@ def test_thermo_line_format():
     line = thermo_line("task 3", 20, (40000.0, 20.0, 1.25, 3.5, float("nan")))
     assert line.split() == ["thermo:", "task", "3", "20", "40000", "20", "1.25", "3.5", "-"]
     assert len(line) == len(THERMO_HEADER)  # the columns line up under the header
+
+
+@pytest.mark.parametrize("head, prefix", [(["-m", "warpgran", "run"], "python -m warpgran run"),
+                                          (["-m", "warpgran.tools.stability"], "python -m warpgran.tools.stability")])
+def test_program_name_follows_the_invocation(head, prefix, tmp_path):
+    env = dict(os.environ, WARPGRAN_NO_MPI="1", PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.run([sys.executable, *head, "--bogus"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                       timeout=120, check=False)
+    assert p.returncode == arguments.EXIT_USAGE
+    assert p.stderr.splitlines()[-1].startswith(f"{prefix}: error: "), p.stderr

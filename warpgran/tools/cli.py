@@ -229,8 +229,16 @@ def usage() -> str:
     return "\n".join(lines) + "\n"
 
 
+def command_name(argv0: str | None = None) -> str:
+    """How the command was invoked, for its programs' names: ``python -m warpgran`` where
+    ``argv0`` (``sys.argv[0]``) is the package's ``__main__.py``, else ``warpgran``."""
+    return "python -m warpgran" if Path(sys.argv[0] if argv0 is None else argv0).name == "__main__.py" else "warpgran"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``warpgran COMMAND ...``; returns the exit code."""
+    """``warpgran COMMAND ...``; returns the exit code. Each command's program name (in its
+    help and errors) is ``warpgran COMMAND``, or ``python -m warpgran COMMAND`` as invoked so."""
+    name = command_name() if argv is None else "warpgran"
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help", "help"):
         sys.stdout.write(usage())
@@ -240,14 +248,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if argv[0] in COMMANDS:
         fn, _ = COMMANDS[argv[0]]
-        return fn(argv[1:], f"warpgran {argv[0]}")
+        return fn(argv[1:], f"{name} {argv[0]}")
     if argv[0].startswith("-") or argv[0].endswith(".toml"):  # the ensemble's options or config
-        return _run(argv, "warpgran")
+        return _run(argv, name)
     import difflib
 
     close = difflib.get_close_matches(argv[0], list(COMMANDS), n=1)
     hint = f" (did you mean '{close[0]}'?)" if close else ""
-    sys.stderr.write(f"warpgran: error: unknown command {argv[0]!r}{hint}; commands: {', '.join(COMMANDS)}\n")
+    sys.stderr.write(f"{name}: error: unknown command {argv[0]!r}{hint}; commands: {', '.join(COMMANDS)}\n")
     return EXIT_USAGE
 
 

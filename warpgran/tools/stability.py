@@ -327,7 +327,7 @@ def draw(data: dict):
     return fig
 
 
-def main(argv=None, prog: str = "python -m warpgran.stability") -> int:
+def main(argv=None, prog: str = "python -m warpgran.tools.stability") -> int:
     """Run the stability map, print its tables, write JSON and PNG; returns the exit code."""
     from ..ensemble.arguments import add_list, parser
     from ..config.loading import Config
