@@ -124,7 +124,8 @@ class Progress:
         ctot = sum(self.cycles_total.values())
         tk = self.running_tk()
         return (f"tasks {len(self.finished)}/{len(self.unit)}  cycles {cyc}/{ctot}  "
-                f"{100.0 * done / max(self.total, 1):5.1f}%  {'-' if math.isnan(rate) else f'{rate:.3g}'} particle-steps/s  "
+                f"{100.0 * done / max(self.total, 1):5.1f}%  "
+                f"{'-' if math.isnan(rate) else f'{rate:.3g}'} particle-steps/s  "
                 f"elapsed {format_duration(el)}  ETA {format_duration(eta)}  "
                 f"t_k {'-' if math.isnan(tk) else f'{tk:.4g}'}")
 

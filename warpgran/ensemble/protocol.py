@@ -317,8 +317,8 @@ def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Me
         ctx.hooks.after_cycle(state.cycles_run)
         stop = state.stop is not None  # a stop signal checkpoints at once, whatever checkpoint_every
         if not m.finished and (stop or now - last_ckpt >= ctx.args.checkpoint_every):
-            save_arrays(ckpt, {**m.state_dict(), **thermo.state_dict()}, {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
-                                               "wall_time": wall_before + now - t0})
+            save_arrays(ckpt, {**m.state_dict(), **thermo.state_dict()},
+                        {"fingerprint": fingerprint, "cycles_done": m.cycles_done, "wall_time": wall_before + now - t0})
             if stop:
                 raise Stopped(state.stop, f"{batch_name(batch, short=True)} checkpointed at cycle {m.cycles_done} of "
                                           f"{m.total_cycles}")

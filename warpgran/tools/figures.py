@@ -36,7 +36,8 @@ def label_log_axes(ax, numticks: int = 6):
                    if lo <= 10.0**e <= hi] if lo > 0 else [0, 1]
         if len(decades) < 2:
             axis.set_minor_locator(LogLocator(base=10, subs=(2.0, 3.0, 5.0), numticks=numticks))
-            axis.set_minor_formatter(LogFormatterSciNotation(labelOnlyBase=False, minor_thresholds=(math.inf, math.inf)))
+            every_minor = LogFormatterSciNotation(labelOnlyBase=False, minor_thresholds=(math.inf, math.inf))
+            axis.set_minor_formatter(every_minor)
         else:
             axis.set_minor_formatter(NullFormatter())
 
