@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from ..ensemble.arguments import EXIT_USAGE, parser
+from ..ensemble.arguments import EXIT_USAGE, parser, quiet_warp, version_text
 
 
 # ------------------------------------------------------------------ info
@@ -138,10 +138,7 @@ def _snapshot(argv, prog) -> int:
                                   "snapshot.png / movie.gif without a source)")
     ap.add_argument("--verbose", action="store_true", help="Warp's start-up and module messages")
     a = ap.parse_args(argv)
-    import warp as wp
-
-    if not a.verbose:
-        wp.config.log_level = wp.LOG_WARNING  # as warpgran run: no start-up and module-load lines
+    quiet_warp(a.verbose)  # as warpgran run: no start-up and module-load lines on stdout
     src = a.source
     ext = ".gif" if a.movie else ".png"
     if a.out:
@@ -225,28 +222,40 @@ COMMANDS = {
 
 def usage() -> str:
     width = max(map(len, COMMANDS))
-    lines = ["usage: warpgran COMMAND [OPTIONS]   (warpgran COMMAND --help for its options)", "", "commands:"]
+    lines = ["usage: warpgran COMMAND [OPTIONS]   (warpgran COMMAND --help for its options; "
+             "warpgran --version)", "", "commands:"]
     lines += [f"  {name:{width}s}  {summary}" for name, (_, summary) in COMMANDS.items()]
     lines += ["", "warpgran CONFIG [OPTIONS] without a command runs the ensemble (warpgran run)."]
     return "\n".join(lines) + "\n"
 
 
+def command_name(argv0: str | None = None) -> str:
+    """How the command was invoked, for its programs' names: ``python -m warpgran`` where
+    ``argv0`` (``sys.argv[0]``) is the package's ``__main__.py``, else ``warpgran``."""
+    return "python -m warpgran" if Path(sys.argv[0] if argv0 is None else argv0).name == "__main__.py" else "warpgran"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``warpgran COMMAND ...``; returns the exit code."""
+    """``warpgran COMMAND ...``; returns the exit code. Each command's program name (in its
+    help and errors) is ``warpgran COMMAND``, or ``python -m warpgran COMMAND`` as invoked so."""
+    name = command_name() if argv is None else "warpgran"
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help", "help"):
         sys.stdout.write(usage())
         return 0
+    if argv[0] == "--version":
+        print(version_text())
+        return 0
     if argv[0] in COMMANDS:
         fn, _ = COMMANDS[argv[0]]
-        return fn(argv[1:], f"warpgran {argv[0]}")
+        return fn(argv[1:], f"{name} {argv[0]}")
     if argv[0].startswith("-") or argv[0].endswith(".toml"):  # the ensemble's options or config
-        return _run(argv, "warpgran")
+        return _run(argv, name)
     import difflib
 
     close = difflib.get_close_matches(argv[0], list(COMMANDS), n=1)
     hint = f" (did you mean '{close[0]}'?)" if close else ""
-    sys.stderr.write(f"warpgran: error: unknown command {argv[0]!r}{hint}; commands: {', '.join(COMMANDS)}\n")
+    sys.stderr.write(f"{name}: error: unknown command {argv[0]!r}{hint}; commands: {', '.join(COMMANDS)}\n")
     return EXIT_USAGE
 
 

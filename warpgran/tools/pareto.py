@@ -37,6 +37,7 @@ from ..config.loading import load_config
 from ..engine.neighbors import rebuild_interval
 from ..measure.observables.measurement import Measurement
 from ..engine.options import resolve_device
+from ..ensemble.arguments import quiet_warp
 
 REFERENCE = ("paper", "start", 6.25e-5, "float64")
 DTS = (1e-3, 5e-4, 2.5e-4, 2e-4, 1.25e-4)
@@ -125,6 +126,7 @@ def _parse(argv, prog: str):
     add_list(ap, "--precisions", str, ("float32", "float64"), "kernel precisions")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
     ap.add_argument("--plot", default=None, help="also draw the fronts to this PNG")
+    ap.add_argument("--verbose", action="store_true", help="Warp's start-up and module messages (stdout)")
     a = ap.parse_args(argv)
     if a.transient < 1:
         ap.error("--transient must be at least 1 (it compiles and captures outside the timing)")
@@ -151,8 +153,11 @@ def against_reference(r: dict, ref: dict) -> dict:
 
 
 def _draw(path, rows: list[dict], ref: dict, schemes, device_name: str, realisations: int):
+    """The fronts (one panel per observable: |bias| / reference against T1 [s], log-log) to the
+    PNG ``path``; returns the matplotlib Figure."""
     from matplotlib.figure import Figure
-    from matplotlib.ticker import LogLocator, NullFormatter
+
+    from .figures import label_log_axes
 
     fig = Figure(figsize=(15, 4.4), layout="constrained")
     names = {"t_k": "$t_k$", "F_r": "$F_r$", "P0": "$P(d = 0)$"}
@@ -165,9 +170,7 @@ def _draw(path, rows: list[dict], ref: dict, schemes, device_name: str, realisat
                         label=scheme)
         ax.set_xscale("log")
         ax.set_yscale("log")
-        for axis in (ax.xaxis, ax.yaxis):  # decades only: labelled minor ticks overlapped
-            axis.set_major_locator(LogLocator(base=10, numticks=6))
-            axis.set_minor_formatter(NullFormatter())
+        label_log_axes(ax)  # decades; minor ticks labelled too on an axis spanning less than a decade
         ax.set_xlabel("wall time to a 1% statistical error [s]")
         ax.set_ylabel(f"|bias| of {names.get(key, key)} / reference")
         ax.legend(fontsize=8)
@@ -175,11 +178,13 @@ def _draw(path, rows: list[dict], ref: dict, schemes, device_name: str, realisat
     fig.supxlabel(f"error bars: standard error of the bias across {realisations} realisations "
                   f"(run and reference combined)", fontsize=8, color="0.3")
     fig.savefig(path, dpi=120)
+    return fig
 
 
 def main(argv=None, prog: str = "python -m warpgran.tools.pareto") -> int:
     """Print (and with ``--json``/``--plot`` write) the run-time-against-error table; returns the exit code."""
     a = _parse(argv, prog)
+    quiet_warp(a.verbose)
     device = resolve_device(a.device)
     name = wp.get_device(device).name
     common = dict(device=device, realisations=a.realisations, L=a.L, cycles=a.cycles, transient=a.transient,
