@@ -1,5 +1,6 @@
-"""Numerical limits of a run: the largest counts Warp can index, seed, step count and box, and
-the bounds of the time step (the binary contact time that caps dt, the float32 floor)."""
+"""Numerical limits of a run: the largest counts Warp can index, seed, step count and box, the
+bounds of the time step (the binary contact time that caps dt, the float32 floor), the tray drag
+a contact can hold, and the bounds of what a config text may be (nesting, sweep size, echo)."""
 
 from __future__ import annotations
 
@@ -55,3 +56,35 @@ def min_dt_float32(L: float) -> float:
 #: overlap (random sequential addition, which jams near 0.547 in 2D: Feder 1980, J. Theor. Biol.
 #: 87, 237), and the grains fill the rest
 MAX_INTRUDER_FRACTION = 0.4
+
+#: longest echo of a value in an error line [characters]: a pasted array or a runaway string would
+#: otherwise fill the terminal and push the key's name out of the one line
+ECHO_MAX = 80
+#: deepest nesting of tables and arrays in a config text: a warpgran config needs 4 levels
+#: ([sweep] -> section -> key -> list of values); deeper text is refused before anything walks it
+#: (the TOML parser and the copies of the table recurse once per level, Python's limit is ~1000)
+MAX_NESTING = 16
+#: most points of a [sweep]: each point is validated one by one before any work (about 0.5 ms on
+#: one CPU core, so 1e4 points take ~5 s) and gets its own groups ``point_0000`` ... in the result
+#: file, whose names keep four digits; a larger product is refused before it is expanded
+MAX_SWEEP_POINTS = 10_000
+
+
+def max_tray_drag(k: float, max_overlap: float, polydispersity: float, intruder_diameter: float) -> float:
+    """Largest tray drag ``substrate.gamma_s`` [m0/tau] per unit of tray speed [sigma_g/tau] that a
+    grain pressed against an intruder can hold: multiply by ``A0 omega`` to compare.
+
+    The exponential step integrates the drag exactly, so no gamma_s makes it unstable by itself
+    (``warpgran.engine.integrate``: ``a = 1 - exp(-gamma dt/m)`` stays in [0, 1]); what fails is the
+    contact. Intruders drag against the lab frame, grains against the tray, so at the tray's peak
+    speed ``A0 omega`` the largest grain (diameter ``s = 1 + p``, drag ``gamma_s s^2``) is pushed
+    into an intruder with the force ``gamma_s s^2 A0 omega``. The linear spring holds it at the
+    overlap ``delta = F / k``; the run stops as unstable when ``delta`` passes ``max_overlap`` of the
+    contact distance ``(s + D) / 2`` (the same stop that makes dt <= t_c/10 necessary). So the
+    run survives only if ``gamma_s s^2 A0 omega <= k max_overlap (s + D) / 2``, and this returns
+    ``k max_overlap (s + D) / (2 s^2)``. ``s^2 / (s + D)`` grows with ``s``: the largest grain is the
+    binding one. For the defaults (k = 2.5e4, 0.2, p = 0.1, D = 1.5, A0 = 1.5) the bound is
+    gamma_s <= 570; a run at 570 stops at the first peak of the tray speed, one at 300 runs.
+    """
+    s = 1.0 + polydispersity
+    return k * max_overlap * (s + intruder_diameter) / (2.0 * s * s)

@@ -22,9 +22,9 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from .limits import MAX_INTRUDER_FRACTION, MIN_STEP_ULPS, STEPS_MAX, contact_time, min_dt_float32
-from .sections import (SECTIONS, Box, ConfigError, Contact, Drive, Grains, Inclusions, Integrator, Measure, Neighbors,
-                       Noise, Run, Scene, Substrate, Trajectory, did_you_mean, range_text)
+from .limits import MAX_INTRUDER_FRACTION, MIN_STEP_ULPS, STEPS_MAX, contact_time, max_tray_drag, min_dt_float32
+from .sections import (OMEGA, SECTIONS, Box, ConfigError, Contact, Drive, Grains, Inclusions, Integrator, Measure,
+                       Neighbors, Noise, Run, Scene, Substrate, Trajectory, did_you_mean, range_text, clipped, shown)
 from .toml import parse_value, read_toml, split_override, toml_value
 
 
@@ -119,32 +119,35 @@ def _check_field(key: str, f: dataclasses.Field, value):
     m = f.metadata
     if f.type in ("str", str) or isinstance(f.default, str):
         if not isinstance(value, str):
-            raise ConfigError(f"{key} = {value!r}: expected a string, {range_text(m)}")
+            raise ConfigError(f"{key} = {shown(value)}: expected a string, {range_text(m)}")
         if m["choices"] and value not in m["choices"]:
-            raise ConfigError(f"{key} = {value!r}: expected {range_text(m)}{did_you_mean(value, m['choices'])}")
+            raise ConfigError(f"{key} = {shown(value)}: expected {range_text(m)}{did_you_mean(value, m['choices'])}")
         return value
     if m["kind"] is tuple:
         if not isinstance(value, (list, tuple)) or any(isinstance(x, bool) or not isinstance(x, int) for x in value) \
                 or (m["lo"] is not None and any(x < m["lo"] for x in value)):
-            raise ConfigError(f"{key} = {value!r}: expected {range_text(m)}")
+            raise ConfigError(f"{key} = {shown(value)}: expected {range_text(m)}")
         return tuple(int(x) for x in value)
     if m["kind"] is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
                 value = int(value)
             else:
-                raise ConfigError(f"{key} = {value!r}: expected {range_text(m)}")
+                raise ConfigError(f"{key} = {shown(value)}: expected {range_text(m)}")
     else:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} = {value!r}: expected {range_text(m)}")
-        value = float(value)
+            raise ConfigError(f"{key} = {shown(value)}: expected {range_text(m)}")
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond float64's range
+            raise ConfigError(f"{key} = {shown(value)}: expected a finite number, {range_text(m)}") from None
         if not math.isfinite(value):
-            raise ConfigError(f"{key} = {value!r}: expected a finite number, {range_text(m)}")
+            raise ConfigError(f"{key} = {shown(value)}: expected a finite number, {range_text(m)}")
     lo, hi = m["lo"], m["hi"]
     bad = (lo is not None and (value < lo or (m["lo_open"] and value == lo))) or \
           (hi is not None and (value > hi or (m["hi_open"] and value == hi)))
     if bad:
-        raise ConfigError(f"{key} = {value!r}: out of range, expected {range_text(m)}")
+        raise ConfigError(f"{key} = {shown(value)}: out of range, expected {range_text(m)}")
     return value
 
 
@@ -155,10 +158,10 @@ def _merge_overrides(data: dict, overrides) -> dict:
             value = parse_value(value)
         parts = key.split(".")
         if len(parts) != 2:
-            raise ConfigError(f"override '{key}': expected section.key=value, for example drive.A0=0.75")
+            raise ConfigError(f"override {shown(key)}: expected section.key=value, for example drive.A0=0.75")
         sec, name = parts
         if sec not in SECTIONS:
-            raise ConfigError(f"unknown section '{sec}' in override '{key}'{did_you_mean(sec, SECTIONS)}")
+            raise ConfigError(f"unknown section {shown(sec)} in override {shown(key)}{did_you_mean(sec, SECTIONS)}")
         data.setdefault(sec, {})
         if not isinstance(data[sec], dict):
             raise ConfigError(f"[{sec}] must be a table")
@@ -199,16 +202,16 @@ def _build(data: Mapping) -> Config:
         if sec == "sweep":
             raise ConfigError("[sweep] belongs to an ensemble config: use warpgran.ensemble to run it")
         if sec not in SECTIONS:
-            raise ConfigError(f"unknown section [{sec}]{did_you_mean(sec, SECTIONS)}; "
+            raise ConfigError(f"unknown section [{clipped(sec)}]{did_you_mean(sec, SECTIONS)}; "
                               f"allowed: {', '.join(SECTIONS)}")
         if not isinstance(values, Mapping):
-            raise ConfigError(f"[{sec}] must be a table of key = value, got {values!r}")
+            raise ConfigError(f"[{sec}] must be a table of key = value, got {shown(values)}")
         cls = SECTIONS[sec]
         known = {f.name: f for f in fields(cls)}
         kw = {}
         for key, value in values.items():
             if key not in known:
-                raise ConfigError(f"unknown key '{sec}.{key}'{did_you_mean(key, known)}; "
+                raise ConfigError(f"unknown key '{sec}.{clipped(key)}'{did_you_mean(key, known)}; "
                                   f"allowed in [{sec}]: {', '.join(known)}")
             kw[key] = _check_field(f"{sec}.{key}", known[key], value)
         sections[sec] = cls(**kw)
@@ -276,6 +279,7 @@ def _check_consistency(cfg: Config) -> None:
                               "(no stationary state otherwise)")
     if cfg.substrate.gamma_s == 0.0 and cfg.noise.Lambda_x + cfg.noise.Lambda_y > 0:
         raise ConfigError("substrate.gamma_s = 0.0: grains with noise need gamma_s > 0 (no stationary state otherwise)")
+    _check_tray_drag(cfg)
     if inc.mode == "mixture":
         _check_mixture(cfg)
     elif inc.number or inc.area_fraction:
@@ -296,6 +300,21 @@ def _check_consistency(cfg: Config) -> None:
     dev = cfg.run.device
     if not (dev in ("auto", "cpu", "cuda") or (dev.startswith("cuda:") and dev[5:].isdigit())):
         raise ConfigError(f"run.device = {dev!r}: expected auto, cpu, cuda or cuda:N")
+
+
+def _check_tray_drag(cfg: Config) -> None:
+    """The tray drag a grain-intruder contact can hold (:func:`warpgran.config.limits.max_tray_drag`):
+    checked where intruders meet a moving tray."""
+    if not (cfg.n_inclusions and cfg.drive.A0 > 0):
+        return
+    bound = max_tray_drag(cfg.contact.k, cfg.contact.max_overlap, cfg.grains.polydispersity,
+                          cfg.inclusions.diameter) / (cfg.drive.A0 * OMEGA)
+    if cfg.substrate.gamma_s > bound:
+        raise ConfigError(f"substrate.gamma_s = {cfg.substrate.gamma_s!r}: out of range, the tray drags the largest "
+                          f"grain into an intruder deeper than contact.max_overlap = {cfg.contact.max_overlap!r} "
+                          f"at the tray's peak speed; expected gamma_s <= k max_overlap (s + D) / (2 s^2 A0 omega) "
+                          f"= {bound:.4g} (s = 1 + grains.polydispersity, D = inclusions.diameter; or a larger "
+                          f"contact.k, a smaller drive.A0)")
 
 
 def _check_mixture(cfg: Config) -> None:

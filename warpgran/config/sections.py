@@ -11,11 +11,12 @@ from __future__ import annotations
 import difflib
 import math
 import re
+import reprlib
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from .limits import (INT32_MAX, MAX_BOX, MAX_INTRUDER_FRACTION, MAX_RELAX_TIME, MIN_STEPS_PER_CYCLE, SEED_MAX,
-                     STEPS_MAX)
+from .limits import (ECHO_MAX, INT32_MAX, MAX_BOX, MAX_INTRUDER_FRACTION, MAX_RELAX_TIME, MIN_STEPS_PER_CYCLE,
+                     SEED_MAX, STEPS_MAX)
 
 OMEGA = 2.0 * math.pi
 """Tray angular frequency in the time unit of one tray period."""
@@ -23,6 +24,25 @@ OMEGA = 2.0 * math.pi
 
 class ConfigError(ValueError):
     """A configuration value is missing, of the wrong type or out of its allowed range."""
+
+
+_ECHO = reprlib.Repr()
+_ECHO.maxlevel, _ECHO.maxlist, _ECHO.maxtuple, _ECHO.maxdict = 3, 6, 6, 4
+_ECHO.maxstring = _ECHO.maxother = ECHO_MAX
+
+
+def shown(value: Any) -> str:
+    """``repr(value)`` as an error line echoes it: at most :data:`~warpgran.config.limits.ECHO_MAX`
+    characters, the rest replaced by ``...``; nested lists are cut at three levels, so a deeply
+    nested value cannot raise RecursionError here."""
+    return clipped(_ECHO.repr(value))
+
+
+def clipped(text: str) -> str:
+    """``text`` (a key or a name an error line echoes) cut to :data:`~warpgran.config.limits.ECHO_MAX`
+    characters, the rest replaced by ``...``."""
+    text = str(text)
+    return text if len(text) <= ECHO_MAX else text[:ECHO_MAX - 3] + "..."
 
 
 #: a field's unit: the bracketed text that ends its doc, or ends the doc's first clause before
@@ -283,6 +303,9 @@ def field_keys() -> list[str]:
 
 
 def did_you_mean(word, options):
+    """`` (did you mean 'x'?)`` for the option closest to ``word``, or ``""``."""
+    if not isinstance(word, str) or len(word) > 2 * ECHO_MAX:  # no name is that long: no near miss
+        return ""
     close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
     return f" (did you mean '{close[0]}'?)" if close else ""
 

@@ -12,12 +12,33 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from .sections import ConfigError
+from .limits import MAX_NESTING
+from .sections import ConfigError, clipped
 
 
-def toml_loads(text: str) -> dict:
-    """The TOML table of a text (``tomllib.loads``; ``tomli`` before Python 3.11)."""
-    return tomllib.loads(text)
+def nesting_depth(value, limit: int = MAX_NESTING) -> int:
+    """Levels of tables and arrays in ``value`` (a scalar is 0), counted without recursion and
+    stopped once past ``limit``."""
+    depth, level = 0, [value]
+    while level and depth <= limit:
+        level = [x for v in level for x in (v.values() if isinstance(v, dict) else v)
+                 if isinstance(x, (dict, list))] if depth else [v for v in level if isinstance(v, (dict, list))]
+        depth += bool(level)
+    return depth
+
+
+def toml_loads(text: str, what: str = "config text") -> dict:
+    """The TOML table of a text (``tomllib.loads``; ``tomli`` before Python 3.11); a text nested
+    deeper than :data:`~warpgran.config.limits.MAX_NESTING` levels is a :class:`ConfigError`
+    naming ``what``, as is one the parser cannot descend (its RecursionError)."""
+    try:
+        data = tomllib.loads(text)
+    except RecursionError:
+        data = None
+    if data is None or nesting_depth(data) > MAX_NESTING:
+        raise ConfigError(f"{what} is nested deeper than {MAX_NESTING} levels of tables and arrays "
+                          f"(a warpgran config needs 4)")
+    return data
 
 
 def toml_value(v):
@@ -35,25 +56,32 @@ def toml_value(v):
 def parse_value(text: str):
     """Parse the right-hand side of a ``key=value`` override as a TOML value (bare words are strings)."""
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        return toml_loads(f"v = {text}", what=f"override value {clipped(text)!r}")["v"]
     except tomllib.TOMLDecodeError:
         return text
 
 
 def split_override(text: str):
     if "=" not in text:
-        raise ConfigError(f"override '{text}': expected section.key=value, for example drive.A0=0.75")
+        raise ConfigError(f"override '{clipped(text)}': expected section.key=value, for example drive.A0=0.75")
     k, v = text.split("=", 1)
     return k.strip(), v.strip()
+
+
+def _names_a_file(text: str) -> bool:
+    try:
+        return Path(text).exists()
+    except (OSError, ValueError):  # too long for a file name, or a NUL in it: text, not a name
+        return False
 
 
 def read_toml(source: str | Path) -> dict:
     """The TOML table of a file, or of TOML text given as a string (one that is no existing file
     and holds a newline or a ``=``: ``"[drive]\nA0 = 0.75"``, ``"drive.A0 = 0.75"``); else a
     :class:`ConfigError` saying why it cannot be read."""
-    if isinstance(source, str) and ("\n" in source or "=" in source) and not Path(source).exists():
+    if isinstance(source, str) and ("\n" in source or "=" in source) and not _names_a_file(source):
         try:
-            return tomllib.loads(source)
+            return toml_loads(source)
         except tomllib.TOMLDecodeError as e:
             if "\n" in source:
                 raise ConfigError(f"config text is not valid TOML: {e}") from None
@@ -62,10 +90,11 @@ def read_toml(source: str | Path) -> dict:
     try:
         text = path.read_text()
     except FileNotFoundError:
-        raise ConfigError(f"config file '{path}' does not exist") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError(f"config file '{path}' cannot be read: {e.__class__.__name__}: {e}") from None
+        raise ConfigError(f"config file '{clipped(path)}' does not exist") from None
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ConfigError(f"config file '{clipped(path)}' cannot be read: {e.__class__.__name__}: "
+                          f"{clipped(str(e))}") from None
     try:
-        return tomllib.loads(text)
+        return toml_loads(text, what=f"config file '{path}'")
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config file '{path}' is not valid TOML: {e}") from None

@@ -29,13 +29,15 @@ import copy
 import difflib
 import hashlib
 import itertools
+import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..config.sections import SECTIONS, ConfigError
+from ..config.limits import MAX_SWEEP_POINTS
+from ..config.sections import SECTIONS, ConfigError, clipped, shown
 from ..config.loading import Config, load_config
 from ..config.toml import parse_value as _parse_value, split_override as _split_override, read_toml
 
@@ -92,11 +94,11 @@ def _check_sweep(sweep: Mapping[str, Any]) -> dict[str, list]:
         if key not in known:
             close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
             hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise ConfigError(f"[sweep] unknown key '{key}'{hint}; sweep keys are section.key config fields")
+            raise ConfigError(f"[sweep] unknown key '{clipped(key)}'{hint}; sweep keys are section.key config fields")
         if key in UNSWEEPABLE:
             raise ConfigError(f"[sweep] '{key}' cannot be swept: all points of a run use one device per rank")
         if not isinstance(values, list):
-            raise ConfigError(f"[sweep] '{key}' = {values!r}: expected a non-empty list of values")
+            raise ConfigError(f"[sweep] '{key}' = {shown(values)}: expected a non-empty list of values")
         if not values:
             raise ConfigError(f"[sweep] '{key}' = []: expected a non-empty list of values")
         out[key] = list(values)
@@ -140,7 +142,7 @@ def load_ensemble(source: str | Path | Mapping | None, overrides: Sequence[str] 
         data = read_toml(source)
     raw_sweep = data.pop("sweep", {})
     if not isinstance(raw_sweep, Mapping):
-        raise ConfigError(f"[sweep] must be a table of \"section.key\" = [values], got {raw_sweep!r}")
+        raise ConfigError(f"[sweep] must be a table of \"section.key\" = [values], got {shown(raw_sweep)}")
     sweep = _flatten(raw_sweep)
     base_overrides = []
     for o in overrides:
@@ -154,15 +156,20 @@ def load_ensemble(source: str | Path | Mapping | None, overrides: Sequence[str] 
         if key in sweep:
             raise ConfigError(f"--set {key}: this key is swept by [sweep]; use --set sweep.{key}=[...] instead")
     base = load_config(data, overrides=[f"{k}={v}" for k, v in base_overrides])
-    points = []
     keys = list(sweep)
+    size = math.prod(len(sweep[k]) for k in keys)
+    if size > MAX_SWEEP_POINTS:  # refused before the product is formed (limits.MAX_SWEEP_POINTS says why)
+        lengths = " x ".join(f"{len(sweep[k])} ({k})" for k in keys)
+        raise ConfigError(f"[sweep] {lengths} = {size:.4g} points, expected at most {MAX_SWEEP_POINTS} "
+                          f"(each is validated and stored before any work); split the sweep into several runs")
+    points = []
     for p, combo in enumerate(itertools.product(*(sweep[k] for k in keys))):
         values = dict(zip(keys, combo))
         try:
             cfg = load_config(base.to_dict(), overrides=dict(values))
         except ConfigError as e:
             label = ", ".join(f"{k}={v!r}" for k, v in values.items())
-            raise ConfigError(f"[sweep] point {p} ({label}): {e}") from None
+            raise ConfigError(f"[sweep] point {p} ({clipped(label)}): {e}") from None
         resolved = {k: getattr(getattr(cfg, k.split(".")[0]), k.split(".")[1]) for k in keys}
         if keys:
             cfg = cfg.replace({"run.seed": point_seed(cfg.run.seed, resolved)})
