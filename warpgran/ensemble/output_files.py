@@ -155,21 +155,31 @@ def check_output_path(path: str | os.PathLike, protect: Sequence[str | os.PathLi
         if lock.is_symlink() or len(head) > OutputLock.MAX_BYTES or (head and not head.startswith(b"pid ")):
             raise OutputPathError(f"--out {path}: {lock} exists and is not a warpgran lock file; refusing to "
                                   f"overwrite it")
+    check_parent(path)
+    return path
+
+
+def check_parent(path: str | os.PathLike, option: str = "--out") -> Path:
+    """Raise :class:`OutputPathError` (one line naming ``option``) unless the nearest existing
+    ancestor of ``path`` is a directory in which this process can create a file (checked by
+    creating and removing a probe, since ``os.access`` says yes to root on a read-only file
+    system). Returns that ancestor; creates nothing that stays."""
+    path = Path(path)
     anc = path.parent
     while not anc.exists():
         if anc.is_symlink() or anc == anc.parent:
             break
         anc = anc.parent
     if not anc.is_dir():
-        raise OutputPathError(f"--out {path}: {anc} is not a directory")
+        raise OutputPathError(f"{option} {path}: {anc} is not a directory")
     probe = anc / f".{path.name}.probe{os.getpid()}.{secrets.token_hex(4)}"
     try:
         fd = os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
     except OSError as e:
-        raise OutputPathError(f"--out {path}: cannot create files in {anc} ({e.strerror or e})") from None
+        raise OutputPathError(f"{option} {path}: cannot create files in {anc} ({e.strerror or e})") from None
     os.close(fd)
     os.unlink(probe)
-    return path
+    return anc
 
 
 class OutputLock:
