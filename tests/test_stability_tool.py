@@ -78,7 +78,7 @@ def test_cli_runs_each_scheme_and_records_it(tmp_path, monkeypatch, capsys):
     data = {}
     for scheme, out in (("paper", ["--out", str(tmp_path / "p.json")]), ("symplectic_euler", [])):
         assert stability.main(["--scheme", scheme] + out + TINY) == 0
-        path = tmp_path / "p.json" if out else tmp_path / "docs" / f"stability_{scheme}.json"  # default --out
+        path = tmp_path / "p.json" if out else tmp_path / f"stability_{scheme}.json"  # default --out: the working directory
         assert path.with_suffix(".png").stat().st_size > 0
         d = data[scheme] = json.loads(path.read_text())
         printed = capsys.readouterr().out

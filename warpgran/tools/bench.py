@@ -140,6 +140,14 @@ def _parse(argv, prog: str):
             if token not in VARIANT_WORDS and not (
                     token.startswith(("rebuild=", "field_every=", "lanes=")) and token.split("=", 1)[1].isdigit()):
                 ap.error(f"--variants: unknown variant {token!r}")
+    if args.json is not None:  # before the first row: a record must not be lost at the end
+        from ..ensemble.output_files import OutputPathError
+        from ..ensemble.paths import check_output
+
+        try:
+            check_output(args.json, "bench", option="--json")
+        except OutputPathError as e:
+            ap.error(str(e))
     return args
 
 
@@ -169,12 +177,13 @@ def main(argv=None, prog: str = "python -m warpgran.tools.bench") -> int:
         print(f"  {scene:6s} {phi:5.2f} {prec:8s} {R:6d} {particles:10d} {variant:14s} "
               f"{1e6 * sec / steps:9.1f} {row.steps_per_s:10.3g} {row.particle_steps_per_s:10.3g}", flush=True)
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"device": device, "device_name": name, "warp": wp.config.version,
+        from ..ensemble.paths import write_text
+
+        write_text(args.json, json.dumps({"creator": "warpgran bench", "device": device, "device_name": name, "warp": wp.config.version,
                        "host": platform.node(), "date": time.strftime("%Y-%m-%d"),
                        "argv": ["python", "-m", "warpgran.tools.bench"] + list(sys.argv[1:] if argv is None else argv),
                        "rows": [dict(r.__dict__, steps_per_s=r.steps_per_s,
-                                     particle_steps_per_s=r.particle_steps_per_s) for r in rows]}, f, indent=1)
+                                     particle_steps_per_s=r.particle_steps_per_s) for r in rows]}, indent=1))
     return 0
 
 

@@ -66,11 +66,15 @@ def _info(argv, prog) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override (repeatable)")
     ap.add_argument("--point", type=int, default=0, help="sweep point to show")
     a = ap.parse_args(argv)
+    from ..ensemble.paths import InputFileError, check_index, check_result, check_source
+
     try:
         from .snapshot import point_config
 
+        if a.config is not None and check_source(a.config, "CONFIG", ("config", "result")) == "result":
+            check_index("--point", a.point, check_result(a.config), f"{a.config} (sweep points)")
         sys.stdout.write(info_text(point_config(a.config, a.point, a.set)))
-    except ConfigError as e:
+    except (ConfigError, InputFileError) as e:
         sys.stderr.write(f"{prog}: error: {e}\n")
         return EXIT_USAGE
     return 0
@@ -100,11 +104,20 @@ def _plot(argv, prog) -> int:
     ap.add_argument("results", nargs="+", metavar="RESULT.h5", help="result files (rendered together)")
     ap.add_argument("--out", metavar="DIR", help="output directory (default: <first result>_figures/)")
     a = ap.parse_args(argv)
-    for r in a.results:
-        if not Path(r).is_file():
-            sys.stderr.write(f"{prog}: error: {r}: no such result file\n")
-            return EXIT_USAGE
-    written = plot_files(a.results, a.out)
+    from ..ensemble.output_files import OutputPathError
+    from ..ensemble.paths import InputFileError, check_output_dir, check_result
+    from ..ensemble.paths import check_outputs_in
+    from .plot import figure_names
+
+    try:  # every input and the folder's files this plot may replace, before any figure
+        for r in a.results:
+            check_result(r, "RESULT.h5")
+        outdir = check_output_dir(a.out or Path(a.results[0]).with_name(Path(a.results[0]).stem + "_figures"))
+        check_outputs_in(outdir, figure_names([Path(r).stem for r in a.results]))
+        written = plot_files(a.results, outdir)  # a profile figure's file is checked as it is written
+    except (InputFileError, OutputPathError) as e:
+        sys.stderr.write(f"{prog}: error: {e}\n")
+        return EXIT_USAGE
     for p in written:
         print(p)
     if not written:
@@ -140,36 +153,26 @@ def _snapshot(argv, prog) -> int:
     a = ap.parse_args(argv)
     import warp as wp
 
+    from ..ensemble.output_files import OutputPathError
+    from ..ensemble.paths import InputFileError
+    from .snapshot import snapshot_checks
+
     if not a.verbose:
         wp.config.log_level = wp.LOG_WARNING  # as warpgran run: no start-up and module-load lines
-    src = a.source
-    ext = ".gif" if a.movie else ".png"
-    if a.out:
-        out = Path(a.out)
-    elif src and src.endswith(".gsd"):
-        out = Path(src).with_suffix(".png")  # its name already says which point and realisation
-    elif src:
-        out = Path(src).with_name(f"{Path(src).stem}.p{a.point:04d}.r{a.realisation:06d}{ext}")
-    else:
-        out = Path("snapshot.png" if not a.movie else "movie.gif")
     try:
-        if src and src.endswith(".gsd"):
-            if a.movie:
-                ap.error("--movie needs a result file or config (a GSD file holds frames a cycle or more apart)")
-            path = snapshot.save_png(snapshot.picture_from_gsd(src, a.frame), out)
+        out, kind = snapshot_checks(a)
+        if kind == "trajectory":
+            path = snapshot.save_png(snapshot.picture_from_gsd(a.source, a.frame), out)
         else:
-            if src and not Path(src).is_file():
-                ap.error(f"{src}: no such file")
-            if a.realisation < 0:
-                ap.error(f"--realisation {a.realisation}: expected an index >= 0")
-            cfg = snapshot.point_config(src, a.point, a.set)
+            cfg = snapshot.point_config(a.source, a.point, a.set)
+            snapshot.check_realisation_and_cycles(cfg, a)
             sim = snapshot.simulate(cfg, a.realisation, a.cycles, device=a.device)
             label = f"point {a.point}, realisation {a.realisation}"
             if a.movie:
                 path = snapshot.save_movie(sim, out, a.movie_cycles, a.frames_per_cycle, a.fps, label=label)
             else:
                 path = snapshot.save_png(snapshot.picture_of(sim, 0, label), out)
-    except ConfigError as e:
+    except (ConfigError, InputFileError, OutputPathError) as e:
         sys.stderr.write(f"{prog}: error: {e}\n")
         return EXIT_USAGE
     print(path)

@@ -135,6 +135,16 @@ def _parse(argv, prog: str):
         if abs(spc * d - 1.0) > 1e-9 or spc % LANDSCAPE_PER_CYCLE:
             ap.error(f"--dts: dt = {d} must give a whole number of steps per cycle divisible by "
                      f"{LANDSCAPE_PER_CYCLE} (P(d = 0) is sampled {LANDSCAPE_PER_CYCLE} times a cycle)")
+    from ..ensemble.output_files import OutputPathError
+    from ..ensemble.paths import check_output
+
+    try:  # before the reference run: a record must not be lost at the end
+        if a.json is not None:
+            check_output(a.json, "pareto", option="--json")
+        if a.plot is not None:
+            check_output(a.plot, "png", option="--plot")
+    except OutputPathError as e:
+        ap.error(str(e))
     return a
 
 
@@ -174,7 +184,11 @@ def _draw(path, rows: list[dict], ref: dict, schemes, device_name: str, realisat
     fig.suptitle(f"run time against error on {device_name}")
     fig.supxlabel(f"error bars: standard error of the bias across {realisations} realisations "
                   f"(run and reference combined)", fontsize=8, color="0.3")
-    fig.savefig(path, dpi=120)
+    from .. import __version__
+    from ..ensemble.output_files import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png", metadata={"Software": f"warpgran {__version__}"})
 
 
 def main(argv=None, prog: str = "python -m warpgran.tools.pareto") -> int:
@@ -207,10 +221,12 @@ def main(argv=None, prog: str = "python -m warpgran.tools.pareto") -> int:
         print(f"# Pareto front for {key}: " + "; ".join(
             f"{rows[i]['scheme']}/{rows[i]['tray_time']}/{rows[i]['precision']} dt={rows[i]['dt']:.3g}" for i in front))
     if a.json:
-        with open(a.json, "w") as f:
-            json.dump({"device": device, "device_name": name, "date": time.strftime("%Y-%m-%d"),
-                       "argv": ["python", "-m", "warpgran.tools.pareto"] + list(sys.argv[1:] if argv is None else argv),
-                       "reference": ref, "rows": rows}, f, indent=1)
+        from ..ensemble.paths import write_text
+
+        write_text(a.json, json.dumps({
+            "creator": "warpgran pareto", "device": device, "device_name": name, "date": time.strftime("%Y-%m-%d"),
+            "argv": ["python", "-m", "warpgran.tools.pareto"] + list(sys.argv[1:] if argv is None else argv),
+            "reference": ref, "rows": rows}, indent=1))
     if a.plot:
         _draw(a.plot, rows, ref, a.schemes, name, a.realisations)
     return 0

@@ -23,6 +23,7 @@ from .. import __version__
 from ..config.toml import toml_loads
 from ..ensemble import io as wio
 from ..ensemble.output_files import atomic_path, is_warpgran_png
+from ..ensemble.paths import TEFF_HEADER, check_output, write_text
 from ..measure import analysis as an
 from . import figures as fg
 
@@ -32,23 +33,38 @@ log = logging.getLogger("warpgran.ensemble")  # the ensemble's figure logs as th
 # ------------------------------------------------------------------ render
 
 
+#: the figures render() may write (each as .png and .pdf), besides fig10_profiles_<i> and table_teff.csv
+FIGURE_NAMES = ("fig2_landscape", "fig3_anisotropy", "fig4_radial", "fig5_angular", "fig6_forces",
+                "fig7_long_range", "fig8_9_formation_energy", "fig11_kinetic_energies", "fig12_jumps")
+
+
+def figure_names(stems: Sequence[str] = ()) -> list[str]:
+    """File names warpgran plot may write into its folder: every figure of :data:`FIGURE_NAMES` as
+    PNG and PDF, ``table_teff.csv``, and ``<stem>_forces.png`` for each result's stem (the profile
+    figures ``fig10_profiles_<i>``, whose count depends on the data, are checked as they are written)."""
+    return ([f"{n}.{e}" for n in FIGURE_NAMES for e in ("png", "pdf")] + ["table_teff.csv"]
+            + [f"{s}_forces.png" for s in stems])
+
+
 def _save(fig: Figure, outdir: Path, name: str, written: list):
-    for ext in ("png", "pdf"):
-        p = outdir / f"{name}.{ext}"
-        fig.savefig(p, dpi=150)
+    """Write ``fig`` as ``<name>.png`` and ``.pdf`` atomically, each tagged as warpgran's; an
+    existing file there that is not warpgran's is refused (:func:`warpgran.ensemble.paths.check_output`)."""
+    for ext, key in (("png", "Software"), ("pdf", "Creator")):
+        p = check_output(outdir / f"{name}.{ext}", ext)
+        with atomic_path(p) as tmp:
+            fig.savefig(tmp, dpi=150, format=ext, metadata={key: f"warpgran {__version__}"})
         written.append(p)
 
 
 def write_teff_table(rows: Sequence[dict], path: Path) -> Path:
     """Table I as CSV: one line per :func:`analysis.effective_temperature_table` row (alpha empty:
     the angle average)."""
-    with open(path, "w") as f:
-        f.write("A0,phi,alpha,kT_eff,kT_eff_err,U0,U0_err,chi2,dof\n")
-        for r in rows:
-            a = "" if r["alpha"] is None else f"{r['alpha']:.6g}"
-            f.write(f"{r['A0']:g},{r['phi']:g},{a},{r['kT']:.6g},{r['kT_err']:.3g},{r['U0']:.6g},"
-                    f"{r['U0_err']:.3g},{r['chi2']:.4g},{r['dof']}\n")
-    return path
+    lines = [TEFF_HEADER]
+    for r in rows:
+        a = "" if r["alpha"] is None else f"{r['alpha']:.6g}"
+        lines.append(f"{r['A0']:g},{r['phi']:g},{a},{r['kT']:.6g},{r['kT_err']:.3g},{r['U0']:.6g},"
+                     f"{r['U0_err']:.3g},{r['chi2']:.4g},{r['dof']}")
+    return write_text(check_output(path, "csv"), "\n".join(lines) + "\n")
 
 
 def render(results, outdir, tail_d_min: float = 3.0, r_star: float = 2.0) -> list[Path]:

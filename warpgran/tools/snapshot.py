@@ -24,7 +24,14 @@ from typing import Mapping
 
 import numpy as np
 
+from .. import __version__
+
 GRAIN_COLOUR, GRAIN_EDGE = "0.78", "0.35"
+#: most frames of a GIF: matplotlib's PillowWriter holds every frame in memory until the end
+#: (a 400 x 400 RGB frame at the movie's 80 dpi is 0.5 MB), so 1000 frames need about 0.5 GB
+MAX_MOVIE_FRAMES = 1000
+#: highest GIF frame rate [1/s]: a GIF stores each frame's delay in whole 1/100 s
+MAX_FPS = 100
 INTRUDER_COLOUR, INTRUDER_EDGE = "tab:orange", "0.15"
 
 
@@ -96,9 +103,58 @@ def point_config(source: str | os.PathLike | Mapping | None, point: int = 0, ove
         if not 0 <= point < len(ens.points):
             from ..config.sections import ConfigError
 
-            raise ConfigError(f"--point {point}: the config has {len(ens.points)} sweep point(s)")
+            raise ConfigError(f"--point {point}: the config has {len(ens.points)} sweep point(s), expected 0 to "
+                              f"{len(ens.points) - 1}")
         cfg = ens.points[point].cfg
     return cfg.replace(list(overrides)) if overrides else cfg
+
+
+def snapshot_checks(a) -> tuple[Path, str]:
+    """The output path and the source's kind (``result``, ``config``, ``trajectory``) of
+    ``warpgran snapshot``'s arguments ``a``, after checking the source file, ``--point``,
+    ``--frame``, the movie's counts and ``--out`` (:mod:`warpgran.ensemble.paths`) before any
+    work; raises :class:`~warpgran.ensemble.paths.InputFileError` or
+    :class:`~warpgran.ensemble.output_files.OutputPathError` (one line)."""
+    from ..ensemble.paths import InputFileError, check_count, check_index, check_output
+    from ..ensemble.paths import check_result, check_source, check_trajectory
+
+    src = a.source
+    kind = "config" if src is None else check_source(src, "SOURCE")
+    if kind == "trajectory":
+        if a.movie:
+            raise InputFileError("--movie: expected a result file or config as SOURCE (a GSD file holds frames a "
+                                 "cycle or more apart)")
+        check_index("--frame", a.frame, check_trajectory(src), f"{src} (frames)", negative=True)
+    elif kind == "result":
+        check_index("--point", a.point, check_result(src), f"{src} (sweep points)")
+    if a.movie:
+        check_count("--movie-cycles", a.movie_cycles, 1, MAX_MOVIE_FRAMES, "tray cycles in the GIF")
+        check_count("--frames-per-cycle", a.frames_per_cycle, 1, MAX_MOVIE_FRAMES // a.movie_cycles,
+                    f"at most {MAX_MOVIE_FRAMES} frames in all: every frame is held in memory")
+        check_count("--fps", a.fps, 1, MAX_FPS, "a GIF stores frame delays in 1/100 s")
+    ext = ".gif" if a.movie else ".png"
+    if a.out:
+        out = Path(a.out)
+    elif kind == "trajectory":
+        out = Path(src).with_suffix(".png")  # its name already says which point and realisation
+    elif src:
+        out = Path(src).with_name(f"{Path(src).stem}.p{a.point:04d}.r{a.realisation:06d}{ext}")
+    else:
+        out = Path("snapshot.png" if not a.movie else "movie.gif")
+    check_output(out, ext[1:], protect=[src] if src else [])
+    return out, kind
+
+
+def check_realisation_and_cycles(cfg, a) -> None:
+    """Raise :class:`~warpgran.ensemble.paths.InputFileError` unless ``a.realisation`` is one of
+    ``cfg``'s realisations and ``a.cycles`` (None: the run's own) keeps the step count within
+    :data:`~warpgran.config.limits.STEPS_MAX` (where time and step stay exact in float64)."""
+    from ..config.limits import STEPS_MAX
+    from ..ensemble.paths import check_count, check_index
+
+    check_index("--realisation", a.realisation, cfg.run.realisations, "the point (run.realisations)")
+    if a.cycles is not None:
+        check_count("--cycles", a.cycles, 0, STEPS_MAX // cfg.steps_per_cycle, "at most 2^53 time steps")
 
 
 def simulate(cfg, realisation: int = 0, cycles: int | None = None, device: str | None = None):
@@ -156,8 +212,21 @@ def save_png(pic: Picture, path: str | os.PathLike, dpi: int = 150) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
-        figure(pic).savefig(tmp, dpi=dpi, format="png")
+        figure(pic).savefig(tmp, dpi=dpi, format="png", metadata={"Software": f"warpgran {__version__}"})
     return path
+
+
+def _writer(fps: int):
+    """matplotlib's PillowWriter whose GIF carries the comment ``warpgran <version>``, by which
+    a later movie knows it may replace this file (:func:`warpgran.ensemble.paths.is_warpgran_gif`)."""
+    from matplotlib.animation import PillowWriter
+
+    class Writer(PillowWriter):
+        def finish(self):
+            self._frames[0].save(self.outfile, save_all=True, append_images=self._frames[1:],
+                                 duration=int(1000 / self.fps), loop=0, comment=f"warpgran {__version__}".encode())
+
+    return Writer(fps=fps)
 
 
 def save_movie(sim, path: str | os.PathLike, cycles: int = 2, frames_per_cycle: int = 16, fps: int = 8,
@@ -165,15 +234,13 @@ def save_movie(sim, path: str | os.PathLike, cycles: int = 2, frames_per_cycle: 
     """A GIF of ``sim``'s slot 0 over ``cycles`` more tray cycles, ``frames_per_cycle`` frames a
     cycle (evenly spaced in time, to the nearest step) plus the first, via matplotlib's
     PillowWriter. Advances ``sim``. Returns the path."""
-    from matplotlib.animation import PillowWriter
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     spc = sim.spc
     stops = [round(k * spc / frames_per_cycle) for k in range(cycles * frames_per_cycle + 1)]
     fig = figure(picture_of(sim, 0, label), size=5.0)
     ax = fig.axes[0]
-    writer = PillowWriter(fps=fps)
+    writer = _writer(fps)
     # Pillow picks the format from the name's suffix: the temporary file keeps ".gif"
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.gif")
     try:

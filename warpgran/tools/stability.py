@@ -262,6 +262,7 @@ def figure(data: dict, path: str | os.PathLike) -> Path:
     """Two panels: restitution against dt/t_c per k; the bed's worst deviation against dt/t_c."""
     from matplotlib.figure import Figure
 
+    from .. import __version__
     from ..ensemble.output_files import atomic_path
 
     fig = Figure(figsize=(10.0, 4.0), layout="constrained")
@@ -306,8 +307,25 @@ def figure(data: dict, path: str | os.PathLike) -> Path:
                  f"{max(data['parameters']['factors'])}", fontsize=10)
     path = Path(path)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+        fig.savefig(tmp, dpi=110, format="png", metadata={"Software": f"warpgran {__version__}"})
     return path
+
+
+def _check_outputs(ap, args) -> None:
+    """Resolve and check ``--out`` (default ``stability_<scheme>.json`` in the working directory,
+    never a folder the user did not name) and ``--figure`` (default: ``--out`` with ``.png``)
+    before any point runs (:func:`warpgran.ensemble.paths.check_output`): argparse's one-line error."""
+    from ..ensemble.output_files import OutputPathError
+    from ..ensemble.paths import check_output
+
+    if args.out is None:
+        args.out = f"stability_{args.scheme}.json"
+    try:
+        check_output(args.out, "stability", option="--out")
+        args.figure = args.figure or str(Path(args.out).with_suffix(".png"))
+        check_output(args.figure, "png", protect=[args.out], option="--figure")
+    except OutputPathError as e:
+        ap.error(str(e))
 
 
 def main(argv=None, prog: str = "python -m warpgran.stability") -> int:
@@ -319,7 +337,7 @@ def main(argv=None, prog: str = "python -m warpgran.stability") -> int:
     d = Config()
     ap.add_argument("--scheme", choices=sorted(DRIFT_WEIGHT), default=d.integrator.scheme,
                     help="integrator.scheme of every run and of the collision table")
-    ap.add_argument("--out", help="JSON output; default: docs/stability_<scheme>.json")
+    ap.add_argument("--out", help="JSON output; default: stability_<scheme>.json in the working directory")
     ap.add_argument("--figure", help="PNG of the map; default: the JSON path with .png")
     add_list(ap, "--k", float, K_VALUES, "contact stiffnesses contact.k [m0/tau^2]")
     add_list(ap, "--phi", float, PHI_VALUES, "packing fractions grains.phi")
@@ -333,8 +351,7 @@ def main(argv=None, prog: str = "python -m warpgran.stability") -> int:
                     help="largest relative t_k deviation from the reference dt that counts as accurate")
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes")
     args = ap.parse_args(argv)
-    if args.out is None:
-        args.out = f"docs/stability_{args.scheme}.json"
+    _check_outputs(ap, args)
     w = DRIFT_WEIGHT[args.scheme]
     t0 = time.monotonic()
     factors = sorted(set(args.factors))
@@ -366,7 +383,7 @@ def main(argv=None, prog: str = "python -m warpgran.stability") -> int:
             progress(i)
     judge(bed, args.tolerance)
     bed.sort(key=lambda r: (r["k"], r["phi"], r["A0"], r["factor"]))
-    data = {"command": "python -m warpgran.stability " + " ".join(argv if argv is not None else sys.argv[1:]),
+    data = {"creator": "warpgran stability", "command": "python -m warpgran.stability " + " ".join(argv if argv is not None else sys.argv[1:]),
             "date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "host": platform.node(),
             "cpu_count": os.cpu_count(), "wall_s": None,
             "parameters": {"scheme": args.scheme, "drift_weight": w, "L": args.L, "cycles": args.cycles,
@@ -376,12 +393,14 @@ def main(argv=None, prog: str = "python -m warpgran.stability") -> int:
                            "max_overlap": d.contact.max_overlap, "skin": d.neighbors.skin},
             "collision": collision, "bed": bed}
     data["wall_s"] = time.monotonic() - t0
+    from ..ensemble.paths import write_text
+
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(data, indent=1))
+    write_text(out, json.dumps(data, indent=1))
     print_tables(data)
     try:
-        fig = figure(data, args.figure or out.with_suffix(".png"))
+        fig = figure(data, args.figure)
         print(f"\nwrote {out} and {fig} in {data['wall_s']:.0f} s")
     except ImportError:  # pragma: no cover - matplotlib missing
         print(f"\nwrote {out} in {data['wall_s']:.0f} s (no matplotlib: no figure)")
