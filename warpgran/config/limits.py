@@ -70,6 +70,12 @@ MAX_NESTING = 16
 MAX_SWEEP_POINTS = 10_000
 
 
+#: fraction of :func:`max_tray_drag` that ``substrate.gamma_s`` may reach: a factor 2 below the
+#: static balance, which measured runs already fail at 0.9 of (see there); as dt <= t_c/10 keeps a
+#: factor below the contact time, so that the defaults (gamma_s = 20, bound 285) are far inside
+TRAY_DRAG_MARGIN = 0.5
+
+
 def max_tray_drag(k: float, max_overlap: float, polydispersity: float, intruder_diameter: float) -> float:
     """Largest tray drag ``substrate.gamma_s`` [m0/tau] per unit of tray speed [sigma_g/tau] that a
     grain pressed against an intruder can hold: multiply by ``A0 omega`` to compare.
@@ -83,8 +89,10 @@ def max_tray_drag(k: float, max_overlap: float, polydispersity: float, intruder_
     contact distance ``(s + D) / 2`` (the same stop that makes dt <= t_c/10 necessary). So the
     run survives only if ``gamma_s s^2 A0 omega <= k max_overlap (s + D) / 2``, and this returns
     ``k max_overlap (s + D) / (2 s^2)``. ``s^2 / (s + D)`` grows with ``s``: the largest grain is the
-    binding one. For the defaults (k = 2.5e4, 0.2, p = 0.1, D = 1.5, A0 = 1.5) the bound is
-    gamma_s <= 570; a run at 570 stops at the first peak of the tray speed, one at 300 runs.
+    binding one. For the defaults (k = 2.5e4, 0.2, p = 0.1, D = 1.5, A0 = 1.5) this static balance
+    is gamma_s = 570. It is the least a run needs, not enough: the grain's approach and the grains
+    pushing behind it add to the overlap (a fixed pair in an 8 x 8 box at phi = 0.5 runs a cycle
+    at 0.8 of it and stops at 0.9), so the config check keeps the margin :data:`TRAY_DRAG_MARGIN`.
     """
     s = 1.0 + polydispersity
     return k * max_overlap * (s + intruder_diameter) / (2.0 * s * s)

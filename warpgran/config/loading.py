@@ -22,7 +22,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from .limits import MAX_INTRUDER_FRACTION, MIN_STEP_ULPS, STEPS_MAX, contact_time, max_tray_drag, min_dt_float32
+from .limits import (MAX_INTRUDER_FRACTION, MIN_STEP_ULPS, STEPS_MAX, TRAY_DRAG_MARGIN, contact_time, max_tray_drag,
+                     min_dt_float32)
 from .sections import (OMEGA, SECTIONS, Box, ConfigError, Contact, Drive, Grains, Inclusions, Integrator, Measure,
                        Neighbors, Noise, Run, Scene, Substrate, Trajectory, did_you_mean, range_text, clipped, shown)
 from .toml import parse_value, read_toml, split_override, toml_value
@@ -303,17 +304,18 @@ def _check_consistency(cfg: Config) -> None:
 
 
 def _check_tray_drag(cfg: Config) -> None:
-    """The tray drag a grain-intruder contact can hold (:func:`warpgran.config.limits.max_tray_drag`):
-    checked where intruders meet a moving tray."""
+    """The tray drag a grain-intruder contact can hold (:func:`warpgran.config.limits.max_tray_drag`,
+    with its margin :data:`~warpgran.config.limits.TRAY_DRAG_MARGIN`): checked where intruders meet
+    a moving tray."""
     if not (cfg.n_inclusions and cfg.drive.A0 > 0):
         return
-    bound = max_tray_drag(cfg.contact.k, cfg.contact.max_overlap, cfg.grains.polydispersity,
-                          cfg.inclusions.diameter) / (cfg.drive.A0 * OMEGA)
+    bound = TRAY_DRAG_MARGIN * max_tray_drag(cfg.contact.k, cfg.contact.max_overlap, cfg.grains.polydispersity,
+                                             cfg.inclusions.diameter) / (cfg.drive.A0 * OMEGA)
     if cfg.substrate.gamma_s > bound:
-        raise ConfigError(f"substrate.gamma_s = {cfg.substrate.gamma_s!r}: out of range, the tray drags the largest "
-                          f"grain into an intruder deeper than contact.max_overlap = {cfg.contact.max_overlap!r} "
-                          f"at the tray's peak speed; expected gamma_s <= k max_overlap (s + D) / (2 s^2 A0 omega) "
-                          f"= {bound:.4g} (s = 1 + grains.polydispersity, D = inclusions.diameter; or a larger "
+        raise ConfigError(f"substrate.gamma_s = {cfg.substrate.gamma_s!r}: out of range, at the tray's peak speed its "
+                          f"drag pushes the largest grain into an intruder harder than a contact holds within "
+                          f"contact.max_overlap = {cfg.contact.max_overlap!r} (with a margin of 2); expected gamma_s <= {TRAY_DRAG_MARGIN} k max_overlap (s + D) / "
+                          f"(2 s^2 A0 omega) = {bound:.4g} (s = 1 + grains.polydispersity, D = inclusions.diameter; or a larger "
                           f"contact.k, a smaller drive.A0)")
 
 

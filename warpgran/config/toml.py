@@ -30,11 +30,16 @@ def nesting_depth(value, limit: int = MAX_NESTING) -> int:
 def toml_loads(text: str, what: str = "config text") -> dict:
     """The TOML table of a text (``tomllib.loads``; ``tomli`` before Python 3.11); a text nested
     deeper than :data:`~warpgran.config.limits.MAX_NESTING` levels is a :class:`ConfigError`
-    naming ``what``, as is one the parser cannot descend (its RecursionError)."""
+    naming ``what``, as is one the parser cannot descend (its RecursionError) or an integer too
+    long to convert."""
     try:
         data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        raise
     except RecursionError:
         data = None
+    except ValueError as e:  # an integer of more digits than Python converts (sys.get_int_max_str_digits)
+        raise ConfigError(f"{what} holds a number too long to read: {clipped(str(e))}") from None
     if data is None or nesting_depth(data) > MAX_NESTING:
         raise ConfigError(f"{what} is nested deeper than {MAX_NESTING} levels of tables and arrays "
                           f"(a warpgran config needs 4)")
