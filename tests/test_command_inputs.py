@@ -156,6 +156,34 @@ def test_a_device_as_input_is_refused_without_reading_it(made, tmp_path, capsys)
     _fails_cleanly(["plot", "/dev/zero"], "not a regular file", capsys, made, tmp_path)
 
 
+def test_a_fifo_as_input_is_refused_without_opening_it(made, tmp_path, capsys):
+    fifo = tmp_path / "pipe.h5"
+    os.mkfifo(fifo)  # opening it for reading would block until a writer comes
+    _fails_cleanly(["snapshot", str(fifo), "--out", str(tmp_path / "s.png")], "not a regular file", capsys, made,
+                   tmp_path)
+
+
+@pytest.mark.parametrize("content, needle", [
+    (b"", "is empty"),
+    (b"frames\n", "is a text file, expected a GSD trajectory"),
+    (None, "damaged or truncated"),  # the first 256 bytes of a real trajectory: its header, no index
+])
+def test_a_bad_trajectory_is_one_line(content, needle, made, tmp_path, capsys):
+    gsd = tmp_path / "f.gsd"
+    gsd.write_bytes((made / "r.p0000.r000000.gsd").read_bytes()[:256] if content is None else content)
+    _fails_cleanly(["snapshot", str(gsd), "--out", str(tmp_path / "s.png")], needle, capsys, made, tmp_path)
+
+
+def test_a_line_break_in_a_file_name_keeps_the_error_one_line(made, tmp_path, capsys):
+    line = _fails_cleanly(["plot", str(tmp_path / "a\nb.h5")], "no such file", capsys, made, tmp_path)
+    assert "a\\nb.h5" in line
+
+
+def test_plot_checks_every_result_before_any_figure(made, tmp_path, capsys):
+    _fails_cleanly(["plot", str(made / "r.h5"), str(_make("checkpoint", tmp_path, made)), "--out", str(tmp_path)],
+                   "checkpoint", capsys, made, tmp_path)
+
+
 # ------------------------------------------------------------------ indices and counts
 
 INDEX_CASES = [
@@ -246,6 +274,17 @@ def test_plot_out_must_be_a_directory(what, needle, made, tmp_path, capsys):
 def test_plot_never_replaces_a_foreign_file_among_its_figures(made, tmp_path, capsys):
     (tmp_path / "fig6_forces.png").write_bytes(b"\x89PNG\r\n\x1a\n someone's figure")
     _fails_cleanly(["plot", str(made / "r.h5"), "--out", str(tmp_path)], "fig6_forces.png", capsys, made, tmp_path)
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["bench", "--device", "cpu", "--json", "{d}/x.json"], "--json"),  # pareto's record is not bench's
+    (["stability", "--out", "{d}/m.json", "--figure", "{d}/c.toml"], "--figure"),
+    (["pareto", "--device", "cpu", "--plot", "{d}/c.toml"], "--plot"),
+])
+def test_a_record_or_figure_of_another_kind_is_not_replaced(argv, needle, made, tmp_path, capsys):
+    (tmp_path / "x.json").write_text('{"creator": "warpgran pareto", "rows": []}')
+    _make("config", tmp_path, made)
+    _fails_cleanly([a.format(d=tmp_path) for a in argv], needle, capsys, made, tmp_path)
 
 
 def test_snapshot_out_never_replaces_the_trajectory(made, tmp_path, capsys):

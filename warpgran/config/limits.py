@@ -60,6 +60,9 @@ MAX_INTRUDER_FRACTION = 0.4
 #: longest echo of a value in an error line [characters]: a pasted array or a runaway string would
 #: otherwise fill the terminal and push the key's name out of the one line
 ECHO_MAX = 80
+#: longest echo of a file name in an error line [characters]: Linux's PATH_MAX, so a real path is
+#: shown whole and only text that is no path is cut
+PATH_ECHO_MAX = 4096
 #: deepest nesting of tables and arrays in a config text: a warpgran config needs 4 levels
 #: ([sweep] -> section -> key -> list of values); deeper text is refused before anything walks it
 #: (the TOML parser and the copies of the table recurse once per level, Python's limit is ~1000)

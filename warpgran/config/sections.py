@@ -38,11 +38,13 @@ def shown(value: Any) -> str:
     return clipped(_ECHO.repr(value))
 
 
-def clipped(text: str) -> str:
-    """``text`` (a key or a name an error line echoes) cut to :data:`~warpgran.config.limits.ECHO_MAX`
-    characters, the rest replaced by ``...``."""
-    text = str(text)
-    return text if len(text) <= ECHO_MAX else text[:ECHO_MAX - 3] + "..."
+def clipped(text: str, limit: int = ECHO_MAX) -> str:
+    """``text`` (a key or a name an error line echoes) cut to ``limit`` characters (default
+    :data:`~warpgran.config.limits.ECHO_MAX`; a file name gets :data:`~warpgran.config.limits.PATH_ECHO_MAX`),
+    the rest replaced by ``...``; line breaks in it are written ``\\n`` and ``\\r``, so that the
+    error stays one line."""
+    text = str(text).replace("\n", "\\n").replace("\r", "\\r")
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 #: a field's unit: the bracketed text that ends its doc, or ends the doc's first clause before

@@ -12,7 +12,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from .limits import MAX_NESTING
+from .limits import MAX_NESTING, PATH_ECHO_MAX
 from .sections import ConfigError, clipped
 
 
@@ -95,11 +95,11 @@ def read_toml(source: str | Path) -> dict:
     try:
         text = path.read_text()
     except FileNotFoundError:
-        raise ConfigError(f"config file '{clipped(path)}' does not exist") from None
+        raise ConfigError(f"config file '{clipped(path, PATH_ECHO_MAX)}' does not exist") from None
     except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise ConfigError(f"config file '{clipped(path)}' cannot be read: {e.__class__.__name__}: "
+        raise ConfigError(f"config file '{clipped(path, PATH_ECHO_MAX)}' cannot be read: {e.__class__.__name__}: "
                           f"{clipped(str(e))}") from None
     try:
-        return toml_loads(text, what=f"config file '{path}'")
+        return toml_loads(text, what=f"config file '{clipped(path, PATH_ECHO_MAX)}'")
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"config file '{path}' is not valid TOML: {e}") from None
+        raise ConfigError(f"config file '{clipped(path, PATH_ECHO_MAX)}' is not valid TOML: {e}") from None

@@ -27,7 +27,8 @@ import stat
 from pathlib import Path
 from collections.abc import Callable, Iterable, Sequence
 
-from ..config.sections import clipped
+from ..config.limits import PATH_ECHO_MAX
+from ..config.sections import clipped as _clipped
 from .output_files import HDF5_SIGNATURE, OutputPathError, atomic_path, check_parent, is_warpgran_png
 
 #: the first 8 bytes of a GSD file (gsd/gsd.c: GSD_MAGIC_ID 0x65DF65DF65DF65DF, little endian)
@@ -45,6 +46,11 @@ PDF_TAIL_BYTES = 1 << 20
 CREATOR = "warpgran"
 #: the first line of Table I's CSV (warpgran.tools.plot.write_teff_table)
 TEFF_HEADER = "A0,phi,alpha,kT_eff,kT_eff_err,U0,U0_err,chi2,dof"
+
+
+def clipped(path) -> str:
+    """A file name as an error line shows it: whole up to Linux's PATH_MAX, line breaks escaped."""
+    return _clipped(path, PATH_ECHO_MAX)
 
 
 class InputFileError(ValueError):

@@ -72,7 +72,7 @@ def _info(argv, prog) -> int:
         from .snapshot import point_config
 
         if a.config is not None and check_source(a.config, "CONFIG", ("config", "result")) == "result":
-            check_index("--point", a.point, check_result(a.config), f"{a.config} (sweep points)")
+            check_index("--point", a.point, check_result(a.config), "the result (sweep points)")
         sys.stdout.write(info_text(point_config(a.config, a.point, a.set)))
     except (ConfigError, InputFileError) as e:
         sys.stderr.write(f"{prog}: error: {e}\n")

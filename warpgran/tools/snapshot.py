@@ -116,7 +116,7 @@ def snapshot_checks(a) -> tuple[Path, str]:
     work; raises :class:`~warpgran.ensemble.paths.InputFileError` or
     :class:`~warpgran.ensemble.output_files.OutputPathError` (one line)."""
     from ..ensemble.paths import InputFileError, check_count, check_index, check_output
-    from ..ensemble.paths import check_result, check_source, check_trajectory
+    from ..ensemble.paths import check_result, check_source, check_trajectory, clipped
 
     src = a.source
     kind = "config" if src is None else check_source(src, "SOURCE")
@@ -124,9 +124,9 @@ def snapshot_checks(a) -> tuple[Path, str]:
         if a.movie:
             raise InputFileError("--movie: expected a result file or config as SOURCE (a GSD file holds frames a "
                                  "cycle or more apart)")
-        check_index("--frame", a.frame, check_trajectory(src), f"{src} (frames)", negative=True)
+        check_index("--frame", a.frame, check_trajectory(src), f"{clipped(src)} (frames)", negative=True)
     elif kind == "result":
-        check_index("--point", a.point, check_result(src), f"{src} (sweep points)")
+        check_index("--point", a.point, check_result(src), f"{clipped(src)} (sweep points)")
     if a.movie:
         check_count("--movie-cycles", a.movie_cycles, 1, MAX_MOVIE_FRAMES, "tray cycles in the GIF")
         check_count("--frames-per-cycle", a.frames_per_cycle, 1, MAX_MOVIE_FRAMES // a.movie_cycles,
