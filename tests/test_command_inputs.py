@@ -302,6 +302,29 @@ def test_snapshot_replaces_its_own_png_and_gif_atomically(made, tmp_path, capsys
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.gif", "s.png"]  # no temporary left
 
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_every_committed_record_is_its_own_tools_and_no_others():
+    # the records in docs/ (written before records had a "creator") stay replaceable by a rerun of
+    # their own tool, and by no other tool
+    from warpgran.ensemble.paths import is_warpgran_json
+
+    tools = ("bench", "pareto", "stability")
+    records = {t: sorted(p for p in (ROOT / "docs").rglob(f"{t}*.json")) for t in tools}
+    assert all(records.values())
+    for tool, paths in records.items():
+        for p in paths:
+            assert [t for t in tools if is_warpgran_json(p, t)] == [tool], p
+
+
+def test_plot_replaces_its_own_figures(made, tmp_path, capsys):
+    for _ in range(2):  # the second run finds the first's PNG, PDF and CSV files: its own, replaced
+        assert cli.main(["plot", str(made / "r.h5"), "--out", str(tmp_path)]) == 0
+    names = [p.name for p in tmp_path.iterdir()]
+    assert "fig6_forces.pdf" in names and not [n for n in names if ".tmp" in n]
+
+
 def test_stability_default_output_is_in_the_working_directory(made, tmp_path, capsys, monkeypatch):
     # stability_<scheme>.json of the working directory, never docs/: checked (and refused here,
     # a foreign file) before any point of the map runs

@@ -229,7 +229,8 @@ def _text_head(path: Path, limit: int) -> str | None:
 def is_warpgran_json(path: str | os.PathLike, tool: str) -> bool:
     """Whether ``path`` is a JSON record of ``warpgran <tool>`` (bench, pareto, stability): its
     ``creator`` is ``warpgran <tool>``, or (records written before there was one) its ``argv``
-    names ``warpgran.tools.<tool>`` or its ``command`` starts with ``python -m warpgran.<tool>``."""
+    starts with the tool's module or script (``warpgran.tools.<tool>``, ``warpgran.<tool>``,
+    ``warpgran/<tool>.py``) or its ``command`` with ``python -m warpgran.<tool>``."""
     text = _text_head(Path(path), MAX_JSON_BYTES)
     try:
         data = json.loads(text) if text else None
@@ -238,8 +239,9 @@ def is_warpgran_json(path: str | os.PathLike, tool: str) -> bool:
     if not isinstance(data, dict):
         return False
     argv = data.get("argv")
+    names = {f"warpgran.{tool}", f"warpgran.tools.{tool}", f"warpgran/{tool}.py", f"warpgran/tools/{tool}.py"}
     return (data.get("creator") == f"{CREATOR} {tool}"
-            or (isinstance(argv, list) and f"warpgran.tools.{tool}" in argv)
+            or (isinstance(argv, list) and any(str(x).endswith(n) for x in argv[:3] for n in names))
             or str(data.get("command", "")).startswith(f"python -m warpgran.{tool}"))
 
 
