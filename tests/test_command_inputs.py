@@ -287,6 +287,24 @@ def test_a_record_or_figure_of_another_kind_is_not_replaced(argv, needle, made, 
     _fails_cleanly([a.format(d=tmp_path) for a in argv], needle, capsys, made, tmp_path)
 
 
+@pytest.mark.parametrize("argv, needle", [
+    (["snapshot", "{r}", "--out", ""], "--out ''"),  # empty: an error, not the default name
+    (["plot", "{r}", "--out", ""], "--out ''"),
+    (["snapshot", "{r}", "--out", "{d}/s.jpg"], "ending in .png"),
+    (["snapshot", "{r}", "--device", "bogus", "--out", "{d}/s.png"], "--device bogus"),
+    (["snapshot", "{r}", "--device", "cuda:99", "--out", "{d}/s.png"], "--device cuda:99"),  # no host has 100
+])
+def test_an_empty_or_misnamed_out_or_an_unknown_device_is_one_line(argv, needle, made, tmp_path, capsys):
+    _fails_cleanly([a.format(r=made / "r.h5", d=tmp_path) for a in argv], needle, capsys, made, tmp_path)
+
+
+def test_json_into_a_new_folder_is_written_whole(tmp_path):
+    from warpgran.ensemble.paths import is_warpgran_json, write_text
+
+    p = write_text(tmp_path / "new" / "deeper" / "b.json", '{"creator": "warpgran bench"}')
+    assert is_warpgran_json(p, "bench") and [q.name for q in p.parent.iterdir()] == ["b.json"]
+
+
 def test_snapshot_out_never_replaces_the_trajectory(made, tmp_path, capsys):
     gsd = _make("gsd", tmp_path, made)
     _fails_cleanly(["snapshot", str(made / "r.h5"), "--out", str(gsd)], str(gsd), capsys, made, tmp_path)

@@ -351,9 +351,9 @@ def check_output_dir(path: str | os.PathLike, protect: Sequence[str | os.PathLik
                      option: str = "--out") -> Path:
     """Raise :class:`OutputPathError` unless ``path`` is an existing directory or can be created
     as one (an existing file, device or dangling link there is refused). Returns the path."""
-    p = Path(path)
     if str(path).strip() == "":
         raise OutputPathError(f"{option} {str(path)!r}: expected a directory name")
+    p = Path(path)
     if p.exists() or p.is_symlink():
         try:
             mode = os.stat(p).st_mode
@@ -378,8 +378,10 @@ def check_outputs_in(folder: Path, names: Iterable[str], option: str = "--out") 
 
 
 def write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically (a temporary file beside it, then ``os.replace``)."""
+    """Write ``text`` to ``path`` atomically (a temporary file beside it, then ``os.replace``),
+    creating the folders of ``path`` that do not exist yet."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         tmp.write_text(text)
     return path

@@ -112,7 +112,8 @@ def _plot(argv, prog) -> int:
     try:  # every input and the folder's files this plot may replace, before any figure
         for r in a.results:
             check_result(r, "RESULT.h5")
-        outdir = check_output_dir(a.out or Path(a.results[0]).with_name(Path(a.results[0]).stem + "_figures"))
+        first = Path(a.results[0])
+        outdir = check_output_dir(first.with_name(first.stem + "_figures") if a.out is None else a.out)
         check_outputs_in(outdir, figure_names([Path(r).stem for r in a.results]))
         written = plot_files(a.results, outdir)  # a profile figure's file is checked as it is written
     except (InputFileError, OutputPathError) as e:

@@ -118,6 +118,16 @@ def snapshot_checks(a) -> tuple[Path, str]:
     from ..ensemble.paths import InputFileError, check_count, check_index, check_output
     from ..ensemble.paths import check_result, check_source, check_trajectory, clipped
 
+    from ..engine.faults import SimulationError
+    from ..engine.options import resolve_device
+
+    dev = a.device
+    if not (dev in ("auto", "cpu", "cuda") or (dev.startswith("cuda:") and dev[5:].isdigit())):
+        raise InputFileError(f"--device {clipped(dev)}: expected auto, cpu, cuda or cuda:N")
+    try:
+        resolve_device(dev)
+    except SimulationError as e:  # "run.device = 'cuda:3': this machine has 0 CUDA device(s)"
+        raise InputFileError(f"--device {dev}: {str(e).split(': ', 1)[-1]}") from None
     src = a.source
     kind = "config" if src is None else check_source(src, "SOURCE")
     if kind == "trajectory":
@@ -133,8 +143,8 @@ def snapshot_checks(a) -> tuple[Path, str]:
                     f"at most {MAX_MOVIE_FRAMES} frames in all: every frame is held in memory")
         check_count("--fps", a.fps, 1, MAX_FPS, "a GIF stores frame delays in 1/100 s")
     ext = ".gif" if a.movie else ".png"
-    if a.out:
-        out = Path(a.out)
+    if a.out is not None:  # an empty --out is refused by check_output, not replaced by the default
+        out = Path(a.out) if a.out.strip() else a.out
     elif kind == "trajectory":
         out = Path(src).with_suffix(".png")  # its name already says which point and realisation
     elif src:
