@@ -336,6 +336,24 @@ def test_every_committed_record_is_its_own_tools_and_no_others():
             assert [t for t in tools if is_warpgran_json(p, t)] == [tool], p
 
 
+def test_an_untagged_figure_is_its_tools_only_beside_its_record(tmp_path):
+    # docs/stability.png was drawn before figures were tagged: beside its own record (same stem)
+    # a rerun may replace it; alone, or beside another tool's record, it is anybody's figure
+    from warpgran.ensemble.output_files import OutputPathError
+    from warpgran.ensemble.paths import check_output
+
+    png, record = tmp_path / "stability.png", tmp_path / "stability.json"
+    shutil.copy(ROOT / "docs" / "stability.png", png)
+    with pytest.raises(OutputPathError, match="is not a PNG figure of warpgran"):
+        check_output(png, "png", record=(record, "stability"))  # no record there yet
+    shutil.copy(ROOT / "docs" / "stability.json", record)
+    assert check_output(png, "png", record=(record, "stability")) == png
+    with pytest.raises(OutputPathError, match="is not a PNG figure of warpgran"):
+        check_output(png, "png", record=(record, "pareto"))
+    with pytest.raises(OutputPathError, match="is not a PNG figure of warpgran"):
+        check_output(png, "png")
+
+
 def test_plot_replaces_its_own_figures(made, tmp_path, capsys):
     for _ in range(2):  # the second run finds the first's PNG, PDF and CSV files: its own, replaced
         assert cli.main(["plot", str(made / "r.h5"), "--out", str(tmp_path)]) == 0

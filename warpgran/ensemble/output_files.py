@@ -94,24 +94,30 @@ def is_warpgran_png(path: str | os.PathLike) -> bool:
     """Whether ``path`` is a regular PNG file whose ``Software`` text chunk starts with
     ``warpgran`` (the figures :func:`warpgran.plot.figure` draws); reads the chunks before
     the image data only."""
+    return (png_software(path) or "").startswith("warpgran")
+
+
+def png_software(path: str | os.PathLike) -> str | None:
+    """The ``Software`` text chunk of a regular PNG file (``warpgran 0.x``, ``Matplotlib
+    version...``), or None (no PNG, no such chunk); reads the chunks before the image data only."""
     try:
         if not stat.S_ISREG(os.stat(path).st_mode):
-            return False
+            return None
         with open(path, "rb") as f:
             if f.read(8) != b"\x89PNG\r\n\x1a\n":
-                return False
+                return None
             while True:
                 head = f.read(8)
                 if len(head) < 8:
-                    return False
+                    return None
                 size, kind = int.from_bytes(head[:4], "big"), head[4:]
                 if kind in (b"IDAT", b"IEND") or size > 1 << 20:
-                    return False
+                    return None
                 data = f.read(size + 4)[:size]  # the chunk and its CRC
-                if kind == b"tEXt" and data.startswith(b"Software\0warpgran"):
-                    return True
+                if kind == b"tEXt" and data.startswith(b"Software\0"):
+                    return data[len(b"Software\0"):].decode("latin-1")
     except OSError:
-        return False
+        return None
 
 
 def check_output_path(path: str | os.PathLike, protect: Sequence[str | os.PathLike] = ()) -> Path:

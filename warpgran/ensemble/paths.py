@@ -29,7 +29,7 @@ from collections.abc import Callable, Iterable, Sequence
 
 from ..config.limits import PATH_ECHO_MAX
 from ..config.sections import clipped as _clipped
-from .output_files import HDF5_SIGNATURE, OutputPathError, atomic_path, check_parent, is_warpgran_png
+from .output_files import HDF5_SIGNATURE, OutputPathError, atomic_path, check_parent, is_warpgran_png, png_software
 
 #: the first 8 bytes of a GSD file (gsd/gsd.c: GSD_MAGIC_ID 0x65DF65DF65DF65DF, little endian)
 GSD_SIGNATURE = (0x65DF65DF65DF65DF).to_bytes(8, "little")
@@ -319,15 +319,28 @@ def _same_file(a: Path, b: str | os.PathLike) -> bool:
         return False
 
 
+def _figure_of_record(p: Path, record: tuple[str | os.PathLike, str] | None) -> bool:
+    """Whether ``p`` is a matplotlib PNG beside ``record`` = (its JSON path, tool), with the
+    record's stem, the record being that tool's: a figure the tool drew before figures were
+    tagged (``docs/stability.png`` beside ``docs/stability.json``)."""
+    if record is None:
+        return False
+    json_path = Path(record[0])
+    return (p.parent == json_path.parent and p.stem == json_path.stem
+            and (png_software(p) or "").startswith("Matplotlib") and is_warpgran_json(json_path, record[1]))
+
+
 def check_output(path: str | os.PathLike, kind: str, protect: Iterable[str | os.PathLike] = (),
-                 option: str = "--out") -> Path:
+                 option: str = "--out", record: tuple[str | os.PathLike, str] | None = None) -> Path:
     """Raise :class:`OutputPathError` (one line naming ``option``) unless a file of ``kind`` (a
     key of :data:`OUTPUT_KINDS`) can be written at ``path`` without destroying anything.
 
     ``path`` must be a file name ending as ``kind``'s files do, not one of ``protect`` (the
     command's inputs), and where something exists there it must be a regular file the same
     command wrote, which is replaced; a directory, device, FIFO, socket, dangling link or any
-    other file is refused. Its nearest existing folder must accept a new file. Creates nothing."""
+    other file is refused. A figure whose tool also writes a JSON ``record`` = (path, tool) is
+    its own too when it is an untagged matplotlib PNG of the record's name beside that record
+    (:func:`_figure_of_record`). Its nearest existing folder must accept a new file. Creates nothing."""
     suffix, what, own = OUTPUT_KINDS[kind]
     text = str(path)
     p = Path(path)
@@ -338,7 +351,7 @@ def check_output(path: str | os.PathLike, kind: str, protect: Iterable[str | os.
         for q in protect:
             if _same_file(p, q):
                 raise OutputPathError(f"{option} {clipped(p)}: is the input file {clipped(q)}; refusing to replace it")
-        if not own(p):
+        if not own(p) and not _figure_of_record(p, record):
             raise OutputPathError(f"{option} {clipped(p)}: exists and is not {what}; refusing to replace it "
                                   f"(move it away or choose another {option})")
     if p.suffix.lower() != suffix:

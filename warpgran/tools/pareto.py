@@ -142,7 +142,7 @@ def _parse(argv, prog: str):
         if a.json is not None:
             check_output(a.json, "pareto", option="--json")
         if a.plot is not None:
-            check_output(a.plot, "png", option="--plot")
+            check_output(a.plot, "png", option="--plot", record=(a.json, "pareto") if a.json else None)
     except OutputPathError as e:
         ap.error(str(e))
     return a

@@ -323,7 +323,7 @@ def _check_outputs(ap, args) -> None:
     try:
         check_output(args.out, "stability", option="--out")
         args.figure = args.figure or str(Path(args.out).with_suffix(".png"))
-        check_output(args.figure, "png", protect=[args.out], option="--figure")
+        check_output(args.figure, "png", protect=[args.out], option="--figure", record=(args.out, "stability"))
     except OutputPathError as e:
         ap.error(str(e))
 
