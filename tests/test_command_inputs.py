@@ -152,6 +152,16 @@ def test_a_result_named_as_a_config_is_refused_by_its_content(made, tmp_path, ca
     _fails_cleanly(["info", str(cfg)], "is an HDF5 file, expected a config", capsys, made, tmp_path)
 
 
+def test_a_result_under_another_name_is_read_as_a_result(made, tmp_path, capsys):
+    # the kind comes from the content where the name does not say it: --point is checked against
+    # the result's two points, as for r.h5
+    odd = tmp_path / "r.dat"
+    shutil.copy(made / "r.h5", odd)
+    _fails_cleanly(["info", str(odd), "--point", "2"], "--point 2: the result (sweep points) has 2", capsys, made,
+                   tmp_path)
+    assert cli.main(["info", str(odd), "--point", "1"]) == 0
+
+
 def test_a_device_as_input_is_refused_without_reading_it(made, tmp_path, capsys):
     _fails_cleanly(["plot", "/dev/zero"], "not a regular file", capsys, made, tmp_path)
 

@@ -86,12 +86,25 @@ def picture_from_gsd(path: str | os.PathLike, frame: int = -1) -> Picture:
                    label=f"{Path(path).name}" + (f" (realisation {r})" if r is not None else ""))
 
 
+def _is_result_name_or_hdf5(source) -> bool:
+    """A result by its name (``.h5``, ``.hdf5``) or, under any other name, by its first bytes."""
+    from ..ensemble.output_files import HDF5_SIGNATURE
+
+    if str(source).endswith((".h5", ".hdf5")):
+        return True
+    try:
+        with open(source, "rb") as f:
+            return f.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE
+    except (OSError, ValueError):
+        return False
+
+
 def point_config(source: str | os.PathLike | Mapping | None, point: int = 0, overrides=()):
     """The resolved config of sweep point ``point`` of a result file (``.h5``), an ensemble config
     (TOML), or the embedded default ensemble (None), with dotted ``overrides`` applied."""
     from ..config.loading import load_config
 
-    if source is not None and not isinstance(source, Mapping) and str(source).endswith((".h5", ".hdf5")):
+    if source is not None and not isinstance(source, Mapping) and _is_result_name_or_hdf5(source):
         from ..ensemble import io as wio
 
         cfg = load_config(wio.read_point_config(source, point))
