@@ -2,8 +2,9 @@
 an exit code, mpirun): ``python tests/hooked_ensemble.py [HOOKS] -- [ENSEMBLE ARGUMENTS]``.
 
 HOOKS build the run's :class:`warpgran.ensemble.context.TestHooks`: ``--fail-rank R``,
-``--interrupt-after K`` (checkpoints), ``--signal-after K`` (cycles) and ``--signal NAME``
-(SIGTERM by default). Everything after ``--`` goes to :func:`warpgran.ensemble.run.main` as
+``--interrupt-after K`` (checkpoints), ``--signal-after K`` (cycles), ``--signal NAME``
+(SIGTERM by default), ``--stall S`` (seconds asleep after that signal),
+``--signal-after-result`` and ``--fail-write KIND``. Everything after ``--`` goes to :func:`warpgran.ensemble.run.main` as
 ``python -m warpgran.ensemble`` would pass it, figure included. The production code reads no
 test switch of its own. :func:`command` is the argv prefix for ``subprocess``.
 """
@@ -33,9 +34,13 @@ def parse(argv: list[str]):
     ap.add_argument("--interrupt-after", type=int, default=0)
     ap.add_argument("--signal-after", type=int, default=0)
     ap.add_argument("--signal", default="SIGTERM", choices=["SIGTERM", "SIGINT", "SIGUSR1"])
+    ap.add_argument("--stall", type=float, default=0.0)
+    ap.add_argument("--signal-after-result", action="store_true")
+    ap.add_argument("--fail-write", default="", choices=["", "result", "done", "checkpoint", "frames"])
     a = ap.parse_args(argv[:cut])
     hooks = TestHooks(fail_rank=a.fail_rank, interrupt_after=a.interrupt_after, signal_after=a.signal_after,
-                      signal=getattr(signal, a.signal))
+                      signal=getattr(signal, a.signal), stall_s=a.stall, signal_after_result=a.signal_after_result,
+                      fail_write=a.fail_write)
     return hooks, argv[cut + 1:]
 
 

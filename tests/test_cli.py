@@ -105,7 +105,7 @@ def test_snapshot_and_movie_of_a_result(result, tmp_path):
     assert cli.main(["snapshot", str(path), "--movie", "--movie-cycles", "1", "--frames-per-cycle", "3",
                      "--out", str(gif)]) == 0
     assert Image.open(gif).n_frames == 4  # the first frame and three a cycle
-    gsd = path.with_name("r.p0000.r000000.gsd")
+    gsd = path.with_name("r.h5.p0000.r000000.gsd")
     assert cli.main(["snapshot", str(gsd), "--out", str(tmp_path / "g.png")]) == 0
 
 

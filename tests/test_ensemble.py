@@ -380,8 +380,8 @@ def test_a_shared_batch_writes_each_points_particle_frames(tmp_path, monkeypatch
     assert _main([cfg, "--out", tmp_path / "cond.h5", "--set", "run.batch_by=condition", *frames], monkeypatch) == 0
     assert _main([cfg, "--out", tmp_path / "point.h5", *frames], monkeypatch) == 0
     for p in range(4):
-        a = tmp_path / f"cond.p{p:04d}.r000000.gsd"
-        b = tmp_path / f"point.p{p:04d}.r000000.gsd"
+        a = tmp_path / f"cond.h5.p{p:04d}.r000000.gsd"
+        b = tmp_path / f"point.h5.p{p:04d}.r000000.gsd"
         with gsd_hoomd.open(a) as fa, gsd_hoomd.open(b) as fb:
             assert len(fa) == len(fb) == 3  # the relaxed state, then 2 cycle ends (transient 1 + 1)
             for x, y in zip(fa, fb):

@@ -26,7 +26,7 @@ def test_frames_read_back_equal_the_simulation_and_change_nothing(tmp_path):
     assert writer is not None
     m.advance()
     path = trajectory.trajectory_path(tmp_path / "r.h5", 0, 1)
-    assert path.name == "r.p0000.r000001.gsd" and not trajectory.trajectory_path(tmp_path / "r.h5", 0, 0).exists()
+    assert path.name == "r.h5.p0000.r000001.gsd" and not trajectory.trajectory_path(tmp_path / "r.h5", 0, 0).exists()
     L, spc = cfg.box.L, cfg.steps_per_cycle
     with gsd_hoomd.open(path, mode="r") as f:
         assert [fr.configuration.step for fr in f] == [0, spc, 2 * spc, 3 * spc]  # initial state, 3 cycle ends
@@ -69,6 +69,6 @@ def test_ensemble_writes_frames_beside_the_result(tmp_path):
     out = tmp_path / "r.h5"
     assert ens.main([str(tmp_path / "c.toml"), "--out", str(out), "--no-figure", "--quiet"]) == 0
     files = sorted(p.name for p in tmp_path.glob("*.gsd"))
-    assert files == [f"r.p{p:04d}.r{r:06d}.gsd" for p in range(2) for r in range(2)]
+    assert files == [f"r.h5.p{p:04d}.r{r:06d}.gsd" for p in range(2) for r in range(2)]
     with gsd_hoomd.open(tmp_path / files[-1], mode="r") as f:
         assert len(f) == 2 and f[-1].log["warpgran/point"][0] == 1

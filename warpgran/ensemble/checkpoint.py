@@ -125,6 +125,15 @@ def _first_difference(a: Mapping, b: Mapping, prefix: str = "") -> str | None:
     return None
 
 
+def run_identity(manifest: Mapping) -> str:
+    """A run's identity: 16 hex digits of the SHA-256 of its manifest's points and tasks (the
+    resolved config of each point and the task layout). A run and its resumes share it; the
+    result file records it (``/run`` attribute ``run_id``) and so does every frame of its
+    trajectory files (:mod:`warpgran.ensemble.frame_files`)."""
+    body = {"points": list(manifest["points"]), "tasks": [list(map(int, t)) for t in manifest["tasks"]]}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
+
+
 #: names a run directory may hold: its manifest and task files, and temporaries of either
 #: (``<name>.tmp<pid>.<hex>``, :func:`atomic_path`)
 RUNDIR_NAME = re.compile(r"(manifest\.json|task-\d{6}\.(ckpt|done)\.h5)(\.tmp\d+\.[0-9a-f]+)?")

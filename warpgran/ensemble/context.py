@@ -9,14 +9,21 @@ A run is :func:`warpgran.ensemble.run.main`; its phases are the functions of
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import signal
+import time
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import Any, Mapping
 
 from .output_files import OutputLock
+
+
+class WriteError(OSError):
+    """A file of the run could not be written (a full disk, ...): one line that says what to do;
+    what was written before (the run directory, a previous result) is kept."""
 
 
 class TestInterrupt(RuntimeError):
@@ -34,7 +41,13 @@ class TestHooks:
     * ``interrupt_after = k``: a rank raises :class:`TestInterrupt` after writing its ``k``-th
       checkpoint, as if the job had been killed (the run directory stays for ``--resume``);
     * ``signal_after = k``: a rank sends itself ``signal`` (SIGTERM by default, a number) after
-      its ``k``-th cycle, delivered by the OS to the run's stop handlers.
+      its ``k``-th cycle, delivered by the OS to the run's stop handlers;
+    * ``stall_s``: after that signal, the rank sleeps ``stall_s`` seconds before it goes on, as
+      a rank inside a cycle far longer than ``--stop-grace`` would;
+    * ``signal_after_result``: rank 0 sends itself ``signal`` once the result file is written;
+    * ``fail_write = kind``: the write of the first file of that kind (``"result"``, ``"done"``
+      a completion record, ``"checkpoint"``, ``"frames"``) raises ``OSError(ENOSPC)``, as a full
+      disk would.
     """
 
     __test__ = False  # not a test class for pytest
@@ -43,6 +56,19 @@ class TestHooks:
     interrupt_after: int = 0
     signal_after: int = 0
     signal: int = signal.SIGTERM
+    stall_s: float = 0.0
+    signal_after_result: bool = False
+    fail_write: str = ""
+
+    def before_write(self, kind: str, path: Path):
+        """A file of ``kind`` is about to be written at ``path``."""
+        if self.fail_write and self.fail_write == kind:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    def after_result(self):
+        """Rank 0 has written the result file."""
+        if self.signal_after_result:
+            os.kill(os.getpid(), self.signal)
 
     def before_tasks(self, rank: int):
         """Rank ``rank`` is about to run its first task."""
@@ -53,6 +79,8 @@ class TestHooks:
         """This rank has run ``cycles_run`` cycles."""
         if self.signal_after and cycles_run == self.signal_after:
             os.kill(os.getpid(), self.signal)  # delivered by the OS, to the stop handler
+            if self.stall_s:
+                time.sleep(self.stall_s)  # the handler only records: the sleep goes on (PEP 475)
 
     def after_checkpoint(self, checkpoints: int):
         """This rank has written ``checkpoints`` checkpoints."""
@@ -91,10 +119,15 @@ class RunState:
     ``interruptible``: where this rank is while in a phase that a stop signal ends at once
     (:func:`warpgran.ensemble.protocol.interruptible`), else None; ``checkpoints`` written and
     ``cycles_run`` so far (the test hooks count them); ``lock``: rank 0's lock of the result
-    path, released however the run ends.
+    path, released however the run ends; ``stop_at``: ``time.monotonic()`` of the first stop
+    signal; ``stopping``: this rank has raised its stop and waits out the grace time;
+    ``result_written``: the result file is completely written (a stop after it is exit 0).
     """
 
     stop: int | None = None
+    stop_at: float | None = None
+    stopping: bool = False
+    result_written: bool = False
     interruptible: str | None = None
     checkpoints: int = 0
     cycles_run: int = 0

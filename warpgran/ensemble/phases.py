@@ -23,9 +23,10 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from . import io as wio
-from .checkpoint import CorruptFile, ManifestMismatch, RunDirectory
+from . import frame_files
+from .checkpoint import CorruptFile, ManifestMismatch, RunDirectory, run_identity
 from ..config.sections import ConfigError
-from .context import RunContext, RunState
+from .context import RunContext, RunState, WriteError
 from .output_files import OutputBusy, OutputLock, OutputPathError, check_output_path, is_warpgran_result
 from .progress import Progress
 from .protocol import (Stopped, TaskSetting, adopt_older_points, batch_name, check_task_files, device_name,
@@ -47,10 +48,6 @@ SEED_POLICY = ("no sweep: run.seed; sweep point: SeedSequence(run.seed, spawn_ke
 
 class UsageError(Exception):
     """A one-line user mistake found collectively: every rank exits with EXIT_USAGE."""
-
-
-class WriteError(OSError):
-    """The result file could not be written (a full disk, ...); the run directory is kept."""
 
 
 def _agree_or_stop(comm, err: str | None):
@@ -90,7 +87,8 @@ def read_config(ctx: RunContext) -> tuple[Ensemble, bool]:
         ens = load_ensemble(ctx.source, ctx.args.set or [])
         if ctx.args.device is not None:
             ens.points[0].cfg.replace({"run.device": ctx.args.device})  # validates the name
-    except ConfigError as e:
+        frame_files.check_config(ens)
+    except (ConfigError, frame_files.FrameFileError) as e:
         err = str(e)
     _agree_or_stop(ctx.comm, err)
     assert ens is not None
@@ -203,7 +201,8 @@ def open_run_directory(ctx: RunContext, state: RunState, plan: TaskPlan) -> tupl
     if ctx.rank == 0:
         try:
             point_toml, resumed = _prepare_run_directory(ctx, state, plan, rundir, point_toml)
-        except (ConfigError, ManifestMismatch, OutputBusy, CorruptFile, OutputPathError) as e:
+        except (ConfigError, ManifestMismatch, OutputBusy, CorruptFile, OutputPathError,
+                frame_files.FrameFileError) as e:
             err = str(e)
         except OSError as e:
             err = f"--out {ctx.out}: cannot create the run directory {rundir.path} ({e.strerror or e})"
@@ -211,6 +210,7 @@ def open_run_directory(ctx: RunContext, state: RunState, plan: TaskPlan) -> tupl
     resumed = ctx.comm.bcast(resumed)
     point_toml = ctx.comm.bcast(point_toml)  # a resume may adopt an older warpgran's texts (rank 0)
     fingerprints = {t.id: task_fingerprint(point_toml[t.point], t) for t in plan.tasks}
+    run_id = run_identity({"points": point_toml, "tasks": [[t.point, t.first, t.stop] for t in plan.tasks]})
     shared = f" in {len(plan.batches)} batch(es) of up to {max(len(b.tasks) for b in plan.batches)} points" \
         if len(plan.batches) < len(plan.tasks) else ""
     log.info("%d sweep point(s), %d task(s)%s on %d rank(s); batches %s; devices %s; result %s; %s",
@@ -220,7 +220,7 @@ def open_run_directory(ctx: RunContext, state: RunState, plan: TaskPlan) -> tupl
         with interruptible(state, "stopped while compiling the kernels, before any task started"):
             warm_up(pts, plan.device)
     ctx.comm.barrier()
-    return TaskSetting(tuple(p.cfg for p in pts), plan.device, rundir, fingerprints), resumed
+    return TaskSetting(tuple(p.cfg for p in pts), plan.device, rundir, fingerprints, run_id), resumed
 
 
 def _prepare_run_directory(ctx: RunContext, state: RunState, plan: TaskPlan, rundir: RunDirectory,
@@ -236,6 +236,7 @@ def _prepare_run_directory(ctx: RunContext, state: RunState, plan: TaskPlan, run
     if not rundir.exists():
         if ctx.args.resume:
             log.info("--resume: no run directory %s, starting a new run", rundir.path)
+        frame_files.check_fresh(plan.ens, plan.tasks, ctx.out)
         rundir.create(manifest)
         return point_toml, False
     if not ctx.args.resume:
@@ -249,6 +250,7 @@ def _prepare_run_directory(ctx: RunContext, state: RunState, plan: TaskPlan, run
         log.info("removed %s (half-written by an interrupted writer)", stale.name)
     rundir.verify()
     check_task_files(rundir, plan.tasks, plan.batches, point_toml)
+    frame_files.check_resume(plan.ens, plan.tasks, plan.batches, rundir, run_identity(manifest))
     return point_toml, True
 
 
@@ -279,11 +281,11 @@ def run_own_tasks(ctx: RunContext, state: RunState, plan: TaskPlan, setting: Tas
     return local, rank_wall
 
 
-def write_result(ctx: RunContext, plan: TaskPlan, rundir: RunDirectory, gathered: list, resumed: bool,
+def write_result(ctx: RunContext, plan: TaskPlan, setting: TaskSetting, gathered: list, resumed: bool,
                  replaces: bool):
     """Phase 6, on rank 0: every rank's results (``gathered``: (its tasks' results, its wall
     time) per rank) combined per point in realisation order, written to the result file
-    atomically; then the run directory goes."""
+    atomically with the run's identity and its frame files' names; then the run directory goes."""
     from ..measure.schema import REDUCTIONS
 
     results, metas, rank_walls = {}, {}, []
@@ -311,9 +313,13 @@ def write_result(ctx: RunContext, plan: TaskPlan, rundir: RunDirectory, gathered
         "rank_wall_time": np.asarray(rank_walls, dtype=np.float64),
         "particle_steps": float(sum(plan.costs)),
         "checkpoint_every": float(ctx.args.checkpoint_every),
+        "run_id": setting.run_id,
+        "trajectory_files": wio.str_array([f.path.name for f in frame_files.frame_files(plan.ens, plan.tasks,
+                                                                                         ctx.out)]),
     }
-    out = ctx.out
+    out, rundir = ctx.out, setting.rundir
     try:
+        ctx.hooks.before_write("result", out)
         wio.write_results(out, ensemble_text=plan.ens.text, sweep=plan.ens.sweep, points=points_meta,
                           observables=observables, tasks=task_rows, run=run_attrs, versions=vers,
                           seed_policy=SEED_POLICY)

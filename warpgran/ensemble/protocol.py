@@ -31,7 +31,7 @@ from . import trajectory
 from .checkpoint import CorruptFile, RunDirectory, load_arrays, save_arrays
 from ..config.sections import ConfigError
 from ..config.loading import load_config
-from .context import RunContext, RunState
+from .context import RunContext, RunState, WriteError
 from .progress import format_duration, running_tk
 from .scheduler import Batch, Messenger, Task
 
@@ -59,6 +59,12 @@ MAX_SECONDS = 1.0e9
 #: before ending the job (MPI_Abort), so that ranks signalled with it finish their cycle and
 #: checkpoint too
 STOP_GRACE_S = 10.0
+#: largest ``--stop-grace`` [s]: the grace only has to cover one cycle and one checkpoint, and a
+#: batch system kills a job soon after its SIGTERM anyway (SLURM's KillWait is 30 s by default,
+#: PBS's kill_delay and LSF's JOB_TERMINATE_INTERVAL 10 s); an hour is a hundred times those, so
+#: a larger value can only be a slip that would leave a stopped job running for days. A run
+#: whose cycles take longer should checkpoint more often (``--checkpoint-every``) instead
+MAX_STOP_GRACE_S = 3600.0
 
 
 class StopSignals:
@@ -67,13 +73,20 @@ class StopSignals:
     ensemble also runs inside other programs and tests). Outside the main thread signals cannot
     be caught, and nothing is installed.
 
+    The first signal also starts a watchdog: if the run has not ended ``grace`` seconds later (a
+    cycle or a write longer than the grace), ``expire(signum)`` ends it (the run passes a
+    function that writes one line and exits); a rank that has raised its stop and waits out the
+    grace (``state.stopping``) is left to end the job itself.
+
     Inside an :func:`interruptible` phase (``state.interruptible`` set: device start-up, module
     warm-up, building and relaxing a task's scenes, its first cycle) there is no state worth a
     checkpoint, and the handler raises :class:`Stopped` at once instead of waiting for a cycle
     end that may be far away; Python runs it between two Warp launches, within seconds."""
 
-    def __init__(self, state: RunState):
+    def __init__(self, state: RunState, grace: float | None = None, expire=None):
         self.state, self.old = state, {}
+        self.grace, self.expire = grace, expire
+        self._timer: threading.Timer | None = None
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
@@ -85,13 +98,23 @@ class StopSignals:
 
     def _record(self, signum, frame):
         if self.state.stop is None:
-            self.state.stop = signum
+            self.state.stop, self.state.stop_at = signum, time.monotonic()
+            if self.expire is not None and self.grace is not None:
+                self._timer = threading.Timer(self.grace, self._expire)
+                self._timer.daemon = True
+                self._timer.start()
         what = self.state.interruptible
         if what:
             self.state.interruptible = None  # raise once; a second signal only records
             raise Stopped(self.state.stop, what)
 
+    def _expire(self):
+        if not self.state.stopping:
+            self.expire(self.state.stop)
+
     def __exit__(self, *exc):
+        if self._timer is not None:
+            self._timer.cancel()
         for sig, old in self.old.items():
             # None: the old handler was not installed from Python (embedded use); give back the default
             signal.signal(sig, signal.SIG_DFL if old is None else old)
@@ -260,12 +283,14 @@ def split_rows(batch: Batch, results: Mapping[str, np.ndarray]) -> list[dict[str
 class TaskSetting:
     """What every batch of this rank reads besides the run context: the sweep points' configs
     (``cfgs[p]`` of point p), this rank's Warp ``device``, the run directory and each task's
-    fingerprint (:func:`task_fingerprint`, by task id)."""
+    fingerprint (:func:`task_fingerprint`, by task id), and the run's identity
+    (:func:`~warpgran.ensemble.checkpoint.run_identity`) that its frames carry."""
 
     cfgs: tuple
     device: str
     rundir: RunDirectory
     fingerprints: Mapping[int, str]
+    run_id: str = ""
 
 
 def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Messenger,
@@ -289,7 +314,8 @@ def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Me
     indices = [i for t in tasks for i in t.indices]
     m = build_measurement(batch, cfg, indices, slots, ctx, setting.device, state)  # builds and relaxes the scenes
     # particle frames per [trajectory], if any; the sweep point of each slot
-    trajectory.attach(m, setting.rundir.result_path, [t.point for t in tasks for _ in range(t.size)])
+    trajectory.attach(m, setting.rundir.result_path, [t.point for t in tasks for _ in range(t.size)], setting.run_id,
+                      ctx.hooks.before_write)
     ckpt = setting.rundir.task_path(tasks[0].id, "ckpt")
     wall_before = 0.0
     resumed = False
@@ -313,8 +339,9 @@ def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Me
         ctx.hooks.after_cycle(state.cycles_run)
         stop = state.stop is not None  # a stop signal checkpoints at once, whatever checkpoint_every
         if not m.finished and (stop or now - last_ckpt >= ctx.args.checkpoint_every):
-            save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
-                                               "wall_time": wall_before + now - t0})
+            with write_errors(ckpt, "checkpoint", ctx):
+                save_arrays(ckpt, m.state_dict(), {"fingerprint": fingerprint, "cycles_done": m.cycles_done,
+                                                   "wall_time": wall_before + now - t0})
             if stop:
                 raise Stopped(state.stop, f"{batch_name(batch, short=True)} checkpointed at cycle {m.cycles_done} of "
                                           f"{m.total_cycles}")
@@ -326,14 +353,29 @@ def run_batch(batch: Batch, ctx: RunContext, setting: TaskSetting, messenger: Me
             "resumed": resumed}
     out = []
     for t, path, results in zip(tasks, done_paths, split_rows(batch, m.results())):
-        save_arrays(path, results, {**{k: v for k, v in meta.items() if k != "resumed"},
-                                    "fingerprint": setting.fingerprints[t.id]})
+        with write_errors(path, "done", ctx):
+            save_arrays(path, results, {**{k: v for k, v in meta.items() if k != "resumed"},
+                                        "fingerprint": setting.fingerprints[t.id]})
         out.append((t.id, results, {**meta, "batch": batch.id}))
     if ckpt.exists():
         ckpt.unlink()
     messenger.send(("cycles", ids, m.total_cycles, True, None, running_tk(m)), force=True)
     log.info("%s done in %.1f s on %s (%s path)", batch_name(batch), meta["wall_time"], setting.device, m.sim.path)
     return out
+
+
+@contextlib.contextmanager
+def write_errors(path: Path, kind: str, ctx: RunContext):
+    """Write a task file (``kind``: ``"checkpoint"`` or ``"done"``, a completion record) under the
+    test hooks' faults; an OSError (a full disk) becomes one :class:`WriteError` line that says
+    what is kept and what to do (the write is atomic: the file is the old one or none)."""
+    try:
+        ctx.hooks.before_write(kind, path)
+        yield
+    except OSError as e:
+        what = "checkpoint" if kind == "checkpoint" else "completion record"
+        raise WriteError(f"cannot write the {what} {path} ({e.strerror or e}); the files written before are "
+                         f"kept in {path.parent}: free space and rerun the same command with --resume") from None
 
 
 def read_back(batch: Batch, setting: TaskSetting, done_paths: Sequence[Path],

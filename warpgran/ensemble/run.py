@@ -85,6 +85,8 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
+import signal
 import sys
 import time
 import traceback
@@ -95,23 +97,24 @@ from typing import Callable, Sequence
 from . import phases
 from .arguments import EXIT_FAILURE, EXIT_USAGE, HelpFormatter, OneLineParser
 from ..config.sections import ConfigError
-from .context import RunContext, RunState, TestHooks, TestInterrupt
-from .phases import UsageError, WriteError
+from .context import RunContext, RunState, TestHooks, TestInterrupt, WriteError
+from .phases import UsageError
 from .progress import PROGRESS_EVERY_S, ProgressLogHandler
-from .protocol import MAX_SECONDS, STOP_GRACE_S, StopSignals, Stopped
+from .protocol import MAX_SECONDS, MAX_STOP_GRACE_S, STOP_GRACE_S, StopSignals, Stopped
 from .scheduler import get_comm
 
 #: the embedded default ensemble config
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "defaults" / "default.toml"
 
 
-def run(ctx: RunContext, figure: Callable[[Path], Path | None] | None = None) -> int:
+def run(ctx: RunContext, figure: Callable[[Path], Path | None] | None = None, state: RunState | None = None) -> int:
     """The ensemble run on this rank (see the module docstring), phase by phase; returns the
-    exit code. ``figure`` draws the figure beside the result (None: no figure)."""
-    state = RunState()
+    exit code. ``figure`` draws the figure beside the result (None: no figure); ``state`` is
+    the run's :class:`RunState` (a new one by default; :func:`main` passes its own)."""
+    state = state if state is not None else RunState()
     # the stop handlers cover the whole run, the wait for other ranks and the grace time: a rank
     # killed by the signal outside its task loop would make the launcher kill the working ranks
-    with StopSignals(state):
+    with StopSignals(state, ctx.args.stop_grace, lambda signum: _expire(ctx, state, signum)):
         try:
             try:
                 ens, replaces = phases.read_config(ctx)
@@ -120,20 +123,49 @@ def run(ctx: RunContext, figure: Callable[[Path], Path | None] | None = None) ->
                 setting, resumed = phases.open_run_directory(ctx, state, plan)
                 gathered = ctx.comm.gather(phases.run_own_tasks(ctx, state, plan, setting, resumed))
                 if ctx.rank == 0:
-                    phases.write_result(ctx, plan, setting.rundir, gathered, resumed, replaces)
-                    if figure is not None and not ctx.args.no_figure:
+                    phases.write_result(ctx, plan, setting, gathered, resumed, replaces)
+                    state.result_written = True
+                    ctx.hooks.after_result()
+                    if figure is not None and not ctx.args.no_figure and state.stop is None:
                         phases.draw_figure(ctx.out, figure)
                 # every rank waits here for the others: one that returned early would sit in
                 # MPI_Finalize, after Python has put the default handlers back, and die of the signal
                 ctx.comm.barrier()
+                if state.stop is not None and ctx.rank == 0:
+                    _note(_complete_after(state.stop, ctx.out))
                 return 0
-            except Stopped:
-                if ctx.size > 1:  # the other ranks, signalled too, checkpoint meanwhile
-                    time.sleep(ctx.args.stop_grace)
+            except Stopped as e:
+                _error(f"rank {ctx.rank}: {e}" if ctx.size > 1 else str(e))
+                e.reported = True
+                if ctx.size > 1:  # the other ranks, signalled too, checkpoint meanwhile, up to the grace
+                    state.stopping = True
+                    time.sleep(max(0.0, ctx.args.stop_grace - (time.monotonic() - (state.stop_at or time.monotonic()))))
                 raise
         finally:
             if state.lock is not None:
                 state.lock.release()
+
+
+def _complete_after(signum: int, out: Path) -> str:
+    return (f"{signal.Signals(signum).name} came after the result was completely written: {out} is complete "
+            f"(exit 0)")
+
+
+def _expire(ctx: RunContext, state: RunState, signum: int):
+    """The stop grace has passed and this rank is still running (a cycle or a write longer than
+    ``--stop-grace``): one line, then the job ends, with 0 if the result is complete."""
+    if state.result_written:
+        _note(_complete_after(signum, ctx.out))
+        code = 0
+    else:
+        what = (f"{signal.Signals(signum).name}: not stopped within --stop-grace {ctx.args.stop_grace:g} s (a cycle "
+                f"or a write was still running): ended without a new checkpoint; the same command with --resume "
+                f"continues from the last one")
+        _error(f"rank {ctx.rank}: {what}" if ctx.size > 1 else what)
+        code = 128 + signum
+    if ctx.size > 1:
+        ctx.comm.Abort(code)
+    os._exit(code)
 
 
 # ------------------------------------------------------------------ command line
@@ -146,15 +178,15 @@ class _Parser(OneLineParser):
         raise SystemExit(EXIT_USAGE)
 
 
-def _seconds(name: str, allow_zero: bool):
+def _seconds(name: str, allow_zero: bool, most: float = MAX_SECONDS):
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} {text!r}: expected a number of seconds") from None
-        if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero) or v > MAX_SECONDS:
+        if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero) or v > most:
             raise argparse.ArgumentTypeError(f"{name} {text!r}: expected a finite number of seconds "
-                                             f"{'>= 0' if allow_zero else '> 0'} and <= {MAX_SECONDS:g}")
+                                             f"{'>= 0' if allow_zero else '> 0'} and <= {most:g}")
         return v
     return parse
 
@@ -178,9 +210,11 @@ def parse_args(argv: Sequence[str] | None = None, prog: str = "python -m warpgra
                     help="continue an interrupted run from <out>.run/ (starts anew if there is none)")
     ap.add_argument("--checkpoint-every", type=_seconds("--checkpoint-every", True), default=600.0, metavar="SECONDS",
                     help="wall time between checkpoints of a rank's running task (0 = after every cycle)")
-    ap.add_argument("--stop-grace", type=_seconds("--stop-grace", True), default=STOP_GRACE_S, metavar="SECONDS",
-                    help="after SIGTERM/SIGUSR1 with several ranks: how long the first stopped rank waits for the "
-                         "others to checkpoint before ending the job")
+    ap.add_argument("--stop-grace", type=_seconds("--stop-grace", True, MAX_STOP_GRACE_S), default=STOP_GRACE_S,
+                    metavar="SECONDS",
+                    help="after a stop signal (SIGTERM, SIGUSR1, SIGINT): the job ends within this time, with "
+                         "several ranks the first stopped waiting for the others to checkpoint; a rank whose cycle "
+                         "runs longer is ended without a new checkpoint")
     ap.add_argument("--progress-every", type=_seconds("--progress-every", False), default=PROGRESS_EVERY_S,
                     metavar="SECONDS",
                     help="seconds between progress lines when stderr is not a terminal (a log file, mpirun)")
@@ -217,6 +251,12 @@ def _error(msg: str):
     sys.stderr.flush()
 
 
+def _note(msg: str):
+    """One line on stderr that is not an error (a stop signal after the result was complete)."""
+    sys.stderr.write(f"warpgran.ensemble: {msg}\n")
+    sys.stderr.flush()
+
+
 def main(argv: Sequence[str] | None = None, prog: str = "python -m warpgran.ensemble",
          hooks: TestHooks | None = None, figure: Callable[[Path], Path | None] | None = None) -> int:
     """Entry point; returns the exit code (0 ok, 2 user mistake, 1 failure, 128 + signal number after a
@@ -227,8 +267,9 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m warpgran.ense
     comm = get_comm()
     rank, size = comm.Get_rank(), comm.Get_size()
     _setup_logging(rank, args.verbose, args.quiet)
+    state = RunState()
     try:
-        return run(run_context(args, comm, hooks or TestHooks()), figure)
+        return run(run_context(args, comm, hooks or TestHooks()), figure, state)
     except UsageError as e:
         if rank == 0:
             _error(str(e))
@@ -237,7 +278,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m warpgran.ense
         from ..engine.faults import SimulationError
 
         if isinstance(e, Stopped):
-            _error(f"rank {rank}: {e}" if size > 1 else str(e))
+            if not getattr(e, "reported", False):
+                _error(f"rank {rank}: {e}" if size > 1 else str(e))
             if size > 1:
                 comm.Abort(128 + e.signum)  # after run()'s grace time
             return 128 + e.signum
@@ -245,8 +287,15 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m warpgran.ense
             _error(f"rank {rank}: {e}" if size > 1 else str(e))
         elif isinstance(e, OSError) and (e.errno is not None or e.filename is not None):
             _error(f"rank {rank}: {e}" if size > 1 else f"{e}")
-        elif isinstance(e, KeyboardInterrupt):
-            _error(f"rank {rank}: interrupted")
+        elif isinstance(e, KeyboardInterrupt):  # a Ctrl-C outside the stop handlers (before or after them)
+            if state.result_written:
+                _note(_complete_after(signal.SIGINT, run_context(args, comm, TestHooks()).out))
+                return 0
+            _error(f"rank {rank}: interrupted" if size > 1 else "SIGINT: interrupted; the same command with --resume "
+                                                                 "continues from the last checkpoint")
+            if size > 1:
+                comm.Abort(128 + signal.SIGINT)
+            return 128 + signal.SIGINT
         else:
             sys.stderr.write(f"warpgran.ensemble: rank {rank} failed:\n{traceback.format_exc()}")
             sys.stderr.flush()

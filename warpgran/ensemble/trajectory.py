@@ -9,7 +9,7 @@ file per realisation (a GSD frame holds one box), frames at tray-cycle ends::
 
     cfg = wg.load_config("x.toml", overrides=["trajectory.every=1", "trajectory.realisations=[0]"])
     m = Measurement(cfg, range(cfg.run.realisations))
-    trajectory.attach(m, "results/x.h5")       # writes results/x.p0000.r000000.gsd as m advances
+    trajectory.attach(m, "results/x.h5")       # writes results/x.h5.p0000.r000000.gsd as m advances
     m.advance()
 
 :func:`attach` wraps the measurement's ``advance`` so that it stops at every cycle end that is a
@@ -26,7 +26,9 @@ float32 centred on the box, ``x - L/2`` with ``x`` in [0, L) of :meth:`Simulatio
 periodic image counts (unwrapped position = position + L image); ``typeid`` 0 for grains, 1 for
 intruders (``types = ["grain", "intruder"]``; intruders are the first rows). ``log`` holds
 ``warpgran/time`` [tau], ``warpgran/tray_phase`` (time mod one period, in [0, 1)),
-``warpgran/realisation`` and ``warpgran/point``.
+``warpgran/realisation`` and ``warpgran/point``, and the file's owner: ``warpgran/result`` (the
+result's file name) and ``warpgran/run_id`` (the run's identity), both as uint8 arrays of ASCII
+(:func:`read_identity`; :mod:`warpgran.ensemble.frame_files` checks them before a run).
 
 Restarts: the first frame a writer appends drops the frames of its file from that step on (left
 by the interrupted run after its last checkpoint), so a resumed run leaves each frame once.
@@ -45,18 +47,55 @@ TYPES = ("grain", "intruder")
 
 
 def trajectory_path(result_path: str | os.PathLike, point: int, realisation: int) -> Path:
-    """The GSD file of one realisation: ``results/x.h5`` -> ``results/x.p0000.r000003.gsd``."""
+    """The GSD file of one realisation, named from the result's full file name (so ``x.h5`` and
+    ``x.hdf5`` never share one): ``results/x.h5`` -> ``results/x.h5.p0000.r000003.gsd``."""
     result_path = Path(result_path)
-    return result_path.with_name(f"{result_path.stem}.p{point:04d}.r{realisation:06d}.gsd")
+    return result_path.with_name(f"{result_path.name}.p{point:04d}.r{realisation:06d}.gsd")
 
 
-def _gsd():
+def gsd_module():
+    """``gsd.hoomd``, or ImportError with one line saying how to install it."""
     try:
         import gsd.hoomd
     except ImportError:
-        raise ImportError("trajectory.format = 'gsd' needs the gsd package: pip install gsd "
-                          "(or pip install 'warpgran[trajectory]')") from None
+        raise ImportError("trajectory.every > 0 needs the gsd package (trajectory.format = 'gsd'): pip install "
+                          "gsd (or pip install 'warpgran[trajectory]')") from None
     return gsd.hoomd
+
+
+def _text_log(text: str) -> np.ndarray:
+    return np.frombuffer(text.encode("ascii", "backslashreplace"), dtype=np.uint8).copy()
+
+
+def _log_text(frame, key: str) -> str | None:
+    v = frame.log.get(key)
+    return None if v is None else bytes(np.asarray(v, dtype=np.uint8)).decode("ascii", "replace")
+
+
+def read_identity(path: str | os.PathLike) -> tuple[str | None, str | None, list[int]]:
+    """(result name, run id, the frames' steps) of a frame file; (None, None, []) for a GSD file
+    without frames. ValueError (one line: ``is not a GSD file`` ...) for anything else: not GSD,
+    damaged, without warpgran's identity, or with frames of several runs."""
+    hoomd = gsd_module()
+    names, ids, steps = set(), set(), []
+    try:
+        with hoomd.open(path, mode="r") as f:
+            for fr in f:
+                names.add(_log_text(fr, "warpgran/result"))
+                ids.add(_log_text(fr, "warpgran/run_id"))
+                steps.append(int(fr.configuration.step))
+    except (RuntimeError, OSError, ValueError, KeyError) as e:
+        msg = str(e).splitlines()[0] if str(e) else e.__class__.__name__
+        raise ValueError("is not a GSD file" if "Not a GSD file" in msg
+                         else f"cannot be read as GSD (damaged or truncated: {msg})") from None
+    if not steps:
+        return None, None, []
+    if None in names or None in ids:
+        raise ValueError("is a GSD file that warpgran did not write for a result (no warpgran/result, "
+                         "warpgran/run_id in its frames)")
+    if len(names) > 1 or len(ids) > 1:
+        raise ValueError(f"mixes the frames of {max(len(names), len(ids))} runs")
+    return names.pop(), ids.pop(), steps
 
 
 def _point_of(point, g: int) -> int:
@@ -64,10 +103,11 @@ def _point_of(point, g: int) -> int:
     return int(point) if np.ndim(point) == 0 else int(point[g])
 
 
-def frames(sim, slots: Sequence[int], point: int | Sequence[int] = 0) -> list:
+def frames(sim, slots: Sequence[int], point: int | Sequence[int] = 0, owner: tuple[str, str] = ("", "")) -> list:
     """GSD frames (``gsd.hoomd.Frame``) of batch slots ``slots`` of ``sim`` now (see the module doc);
-    ``point`` is the sweep point of the batch, or of each slot."""
-    hoomd = _gsd()
+    ``point`` is the sweep point of the batch, or of each slot; ``owner`` (result file name, run
+    id) goes into every frame's log."""
+    hoomd = gsd_module()
     L = sim.cfg.box.L
     x = sim.positions()
     xu = sim.positions(unwrapped=True)
@@ -101,6 +141,8 @@ def frames(sim, slots: Sequence[int], point: int | Sequence[int] = 0) -> list:
         f.log["warpgran/tray_phase"] = np.array([t % 1.0], dtype=np.float64)
         f.log["warpgran/realisation"] = np.array([int(sim.indices[g])], dtype=np.int64)
         f.log["warpgran/point"] = np.array([_point_of(point, g)], dtype=np.int64)
+        f.log["warpgran/result"] = _text_log(owner[0])
+        f.log["warpgran/run_id"] = _text_log(owner[1])
         out.append(f)
     return out
 
@@ -110,24 +152,37 @@ class TrajectoryWriter:
 
     ``paths`` maps a batch slot to its file. :meth:`write` appends the current frame of each;
     its first call per file drops the frames from the current step on (a restart's leftovers).
+    ``owner`` (result file name, run id) is written into every frame. An OSError while writing
+    (a full disk) is :class:`~warpgran.ensemble.context.WriteError`, one line.
     """
 
-    def __init__(self, sim, paths: dict[int, Path], point: int | Sequence[int] = 0):
-        self.sim, self.paths, self.point = sim, dict(paths), point
+    def __init__(self, sim, paths: dict[int, Path], point: int | Sequence[int] = 0,
+                 owner: tuple[str, str] = ("", ""), before_write=None):
+        self.sim, self.paths, self.point, self.owner = sim, dict(paths), point, owner
+        self.before_write = before_write  # the test hooks' fault (TestHooks.before_write), if any
         self._started: set[int] = set()
         self.frames_written = 0
 
     def write(self):
-        hoomd = _gsd()
+        hoomd = gsd_module()
         step = self.sim.step
-        for g, frame in zip(self.paths, frames(self.sim, list(self.paths), self.point)):
+        for g, frame in zip(self.paths, frames(self.sim, list(self.paths), self.point, self.owner)):
             path = self.paths[g]
-            if g not in self._started:
-                self._started.add(g)
-                _truncate_from(path, step)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with hoomd.open(path, mode="a" if path.exists() else "w") as f:
-                f.append(frame)
+            try:
+                if self.before_write is not None:
+                    self.before_write("frames", path)
+                if g not in self._started:
+                    _truncate_from(path, step)
+                    self._started.add(g)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                with hoomd.open(path, mode="a" if path.exists() else "w") as f:
+                    f.append(frame)
+            except OSError as e:
+                from .context import WriteError
+
+                raise WriteError(f"cannot write the frame file {path} ({e.strerror or e}); the checkpoints are "
+                                 f"kept: free space and rerun with --resume (it rewrites the frames from the "
+                                 f"last checkpoint on)") from None
             self.frames_written += 1
 
 
@@ -137,7 +192,7 @@ def _truncate_from(path: Path, step: int):
         return
     from .output_files import atomic_path
 
-    hoomd = _gsd()
+    hoomd = gsd_module()
     with hoomd.open(path, mode="r") as f:
         keep = [fr for fr in f if fr.configuration.step < step]
     if not keep:
@@ -149,13 +204,16 @@ def _truncate_from(path: Path, step: int):
                 f.append(fr)
 
 
-def attach(measurement, result_path: str | os.PathLike, point: int | Sequence[int] = 0) -> TrajectoryWriter | None:
+def attach(measurement, result_path: str | os.PathLike, point: int | Sequence[int] = 0,
+           run_id: str = "", before_write=None) -> TrajectoryWriter | None:
     """Write frames of ``measurement`` as it advances, per its config's ``[trajectory]``.
 
     Returns the writer, or None (and changes nothing) when ``trajectory.every`` is 0 or none of
     ``trajectory.realisations`` is in this batch. Files: :func:`trajectory_path` of
     ``result_path``, the sweep point (``point``: the batch's, or one per slot for a batch of a
-    condition's points) and each realisation index.
+    condition's points) and each realisation index; every frame names the result file and
+    ``run_id`` (the run's identity, :func:`warpgran.ensemble.checkpoint.run_identity`);
+    ``before_write(kind, path)`` is called before each write (the test hooks' faults).
     """
     tcfg = measurement.cfg.trajectory
     sim = measurement.sim
@@ -164,7 +222,7 @@ def attach(measurement, result_path: str | os.PathLike, point: int | Sequence[in
     if tcfg.every <= 0 or not slots:
         return None
     writer = TrajectoryWriter(sim, {g: trajectory_path(result_path, _point_of(point, g), int(sim.indices[g]))
-                                    for g in slots}, point)
+                                    for g in slots}, point, (Path(result_path).name, run_id), before_write)
     advance = measurement.advance
     every = tcfg.every
 
