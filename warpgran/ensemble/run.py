@@ -69,7 +69,11 @@ several ranks the first one stopped waits ``--stop-grace`` seconds (``STOP_GRACE
 for the others (``mpirun`` and ``srun`` signal every rank), then ends the job; ranks without
 work wait at a final barrier, where the handlers still hold. So a run stopped this way loses at
 most one cycle per rank, not ``--checkpoint-every``, provided a cycle fits in the grace time
-and the launcher's own kill delay.
+and the launcher's own kill delay. A rank still running when the grace is up (a cycle or a
+write longer than it) is ended by the stop handlers' watchdog with one line and 128 + the
+signal number, without a new checkpoint: a stopped job always ends within ``--stop-grace``
+(at most :data:`~warpgran.ensemble.protocol.MAX_STOP_GRACE_S`). A stop signal that comes after
+the result file is completely written is exit 0, with one line saying the result is complete.
 
 Two runs aimed at one result path: rank 0 holds ``<out>.lock`` (:class:`warpgran.ensemble.output_files.OutputLock`)
 from step 4 to the end; the second run stops with exit code 2 and touches nothing.
