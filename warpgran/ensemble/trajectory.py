@@ -67,23 +67,32 @@ def _text_log(text: str) -> np.ndarray:
     return np.frombuffer(text.encode("ascii", "backslashreplace"), dtype=np.uint8).copy()
 
 
-def _log_text(frame, key: str) -> str | None:
-    v = frame.log.get(key)
-    return None if v is None else bytes(np.asarray(v, dtype=np.uint8)).decode("ascii", "replace")
+def _chunk(f, i: int, name: str):
+    """Chunk ``name`` of frame ``i`` of an open ``gsd.fl`` file, with gsd.hoomd's fallback: frame
+    0's where frame ``i`` lacks it, None where frame 0 lacks it too (the default)."""
+    for frame in (i, 0):
+        if f.chunk_exists(frame=frame, name=name):
+            return f.read_chunk(frame=frame, name=name)
+    return None
 
 
 def read_identity(path: str | os.PathLike) -> tuple[str | None, str | None, list[int]]:
     """(result name, run id, the frames' steps) of a frame file; (None, None, []) for a GSD file
     without frames. ValueError (one line: ``is not a GSD file`` ...) for anything else: not GSD,
-    damaged, without warpgran's identity, or with frames of several runs."""
-    hoomd = gsd_module()
+    damaged, without warpgran's identity, or with frames of several runs. Reads the steps and
+    the two log chunks only (``gsd.fl``), never the particles: cheap on a long trajectory."""
+    gsd_module()
+    import gsd.fl
+
     names, ids, steps = set(), set(), []
     try:
-        with hoomd.open(path, mode="r") as f:
-            for fr in f:
-                names.add(_log_text(fr, "warpgran/result"))
-                ids.add(_log_text(fr, "warpgran/run_id"))
-                steps.append(int(fr.configuration.step))
+        with gsd.fl.open(os.fspath(path), mode="r") as f:
+            for i in range(f.nframes):
+                step, name, run_id = (_chunk(f, i, k) for k in ("configuration/step", "log/warpgran/result",
+                                                                   "log/warpgran/run_id"))
+                steps.append(0 if step is None else int(step[0]))
+                names.add(None if name is None else bytes(np.asarray(name, dtype=np.uint8)).decode("ascii", "replace"))
+                ids.add(None if run_id is None else bytes(np.asarray(run_id, dtype=np.uint8)).decode("ascii", "replace"))
     except (RuntimeError, OSError, ValueError, KeyError) as e:
         msg = str(e).splitlines()[0] if str(e) else e.__class__.__name__
         raise ValueError("is not a GSD file" if "Not a GSD file" in msg
