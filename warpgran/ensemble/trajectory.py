@@ -67,6 +67,10 @@ def _text_log(text: str) -> np.ndarray:
     return np.frombuffer(text.encode("ascii", "backslashreplace"), dtype=np.uint8).copy()
 
 
+def _ascii(chunk) -> str | None:
+    return None if chunk is None else bytes(np.asarray(chunk, dtype=np.uint8)).decode("ascii", "replace")
+
+
 def _chunk(f, i: int, name: str):
     """Chunk ``name`` of frame ``i`` of an open ``gsd.fl`` file, with gsd.hoomd's fallback: frame
     0's where frame ``i`` lacks it, None where frame 0 lacks it too (the default)."""
@@ -91,8 +95,8 @@ def read_identity(path: str | os.PathLike) -> tuple[str | None, str | None, list
                 step, name, run_id = (_chunk(f, i, k) for k in ("configuration/step", "log/warpgran/result",
                                                                    "log/warpgran/run_id"))
                 steps.append(0 if step is None else int(step[0]))
-                names.add(None if name is None else bytes(np.asarray(name, dtype=np.uint8)).decode("ascii", "replace"))
-                ids.add(None if run_id is None else bytes(np.asarray(run_id, dtype=np.uint8)).decode("ascii", "replace"))
+                names.add(_ascii(name))
+                ids.add(_ascii(run_id))
     except (RuntimeError, OSError, ValueError, KeyError) as e:
         msg = str(e).splitlines()[0] if str(e) else e.__class__.__name__
         raise ValueError("is not a GSD file" if "Not a GSD file" in msg
