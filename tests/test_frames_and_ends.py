@@ -11,6 +11,7 @@ same bits), so there is no tolerance to justify.
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import subprocess
@@ -340,6 +341,25 @@ def test_a_full_disk_is_one_line_and_the_resume_loses_nothing(kind, words, refer
     _assert_same_observables(ref / "r.h5", out)
     for name in FRAMES:
         _assert_same_frames(ref / name, tmp_path / name)
+
+
+@pytest.mark.parametrize("err", ["EROFS", "EIO"])
+def test_another_io_error_writing_the_result_is_one_line_too(err, reference, cfg, tmp_path, monkeypatch, capsys):
+    _, ref = reference
+    out = tmp_path / "r.h5"
+    capsys.readouterr()
+    rc = _main([cfg, "--out", out], monkeypatch, hooks=TestHooks(fail_write="result", fail_errno=getattr(errno, err)))
+    stderr = capsys.readouterr().err
+    lines = _error_lines(stderr)
+    assert rc == EXIT_FAILURE and len(lines) == 1 and "Traceback" not in stderr, stderr
+    assert os.strerror(getattr(errno, err)) in lines[0] and "--resume" in lines[0], lines[0]
+    assert not out.exists() and not [q for q in tmp_path.rglob("*") if ".tmp" in q.name]
+    assert sorted(q.name for q in (tmp_path / "r.h5.run").glob("task-*")) == ["task-000000.done.h5",
+                                                                           "task-000001.done.h5"]
+    assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0  # the completion records, nothing recomputed
+    _assert_same_observables(ref / "r.h5", out)
+    with h5py.File(out) as f:
+        assert all(f["run/tasks/resumed"][()])
 
 
 def test_stop_grace_has_an_upper_bound(cfg, tmp_path, monkeypatch, capsys):

@@ -46,8 +46,8 @@ class TestHooks:
       a rank inside a cycle far longer than ``--stop-grace`` would;
     * ``signal_after_result``: rank 0 sends itself ``signal`` once the result file is written;
     * ``fail_write = kind``: the write of the first file of that kind (``"result"``, ``"done"``
-      a completion record, ``"checkpoint"``, ``"frames"``) raises ``OSError(ENOSPC)``, as a full
-      disk would.
+      a completion record, ``"checkpoint"``, ``"frames"``) raises ``OSError(fail_errno)``
+      (ENOSPC by default, as a full disk would; EROFS, EIO ...).
     """
 
     __test__ = False  # not a test class for pytest
@@ -59,11 +59,12 @@ class TestHooks:
     stall_s: float = 0.0
     signal_after_result: bool = False
     fail_write: str = ""
+    fail_errno: int = errno.ENOSPC
 
     def before_write(self, kind: str, path: Path):
         """A file of ``kind`` is about to be written at ``path``."""
         if self.fail_write and self.fail_write == kind:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+            raise OSError(self.fail_errno, os.strerror(self.fail_errno), str(path))
 
     def after_result(self):
         """Rank 0 has written the result file."""

@@ -218,7 +218,7 @@ def parse_args(argv: Sequence[str] | None = None, prog: str = "python -m warpgra
                     metavar="SECONDS",
                     help="after a stop signal (SIGTERM, SIGUSR1, SIGINT): the job ends within this time, with "
                          "several ranks the first stopped waiting for the others to checkpoint; a rank whose cycle "
-                         "runs longer is ended without a new checkpoint")
+                         "runs longer is ended without a new checkpoint (0: every rank at once)")
     ap.add_argument("--progress-every", type=_seconds("--progress-every", False), default=PROGRESS_EVERY_S,
                     metavar="SECONDS",
                     help="seconds between progress lines when stderr is not a terminal (a log file, mpirun)")
