@@ -362,6 +362,40 @@ def test_another_io_error_writing_the_result_is_one_line_too(err, reference, cfg
         assert all(f["run/tasks/resumed"][()])
 
 
+@pytest.fixture
+def small_disk(tmp_path):
+    """A tmpfs of 64 KiB (the tiny run's manifest and completion records fit, 45 KiB; its result,
+    about 100 KiB, does not); remounted larger by the test to "free space"."""
+    d = tmp_path / "disk"
+    d.mkdir()
+    p = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(d)], check=False, capture_output=True)
+    if p.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({p.stderr.decode().strip()}); the TestHooks cases cover it")
+    yield d
+    subprocess.run(["umount", str(d)], check=False, capture_output=True)
+
+
+@pytest.mark.parametrize("size,words", [
+    ("64k", ("cannot write the result file", "No space left on device", "free space", "--resume")),
+    ("16k", ("cannot write the completion record", "No space left on device", "free space", "--resume")),
+])
+def test_a_real_full_disk_is_one_line_without_a_crash(size, words, reference, cfg, small_disk):
+    # a real ENOSPC, in a real process: HDF5 met it in its finalisers before (hundreds of ignored
+    # exceptions, then a segmentation fault at exit); 16 KiB holds the manifest only
+    _, ref = reference
+    subprocess.run(["mount", "-o", f"remount,size={size}", str(small_disk)], check=True)
+    out = small_disk / "r.h5"
+    p = _sub([cfg, "--out", out, "--set", "trajectory.every=0", "--checkpoint-every", "600"])
+    lines = _error_lines(p.stderr)
+    assert p.returncode == EXIT_FAILURE and len(lines) == 1, p.stderr[-3000:]
+    assert all(w in lines[0] for w in words), lines[0]
+    assert "Traceback" not in p.stderr and "Exception ignored" not in p.stderr
+    assert not out.exists() and not [q for q in small_disk.rglob("*") if ".tmp" in q.name]
+    subprocess.run(["mount", "-o", "remount,size=1m", str(small_disk)], check=True)  # space freed
+    assert _sub([cfg, "--out", out, "--set", "trajectory.every=0", "--resume"]).returncode == 0
+    _assert_same_observables(ref / "r.h5", out)
+
+
 def test_stop_grace_has_an_upper_bound(cfg, tmp_path, monkeypatch, capsys):
     capsys.readouterr()
     with pytest.raises(SystemExit) as e:

@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 
 from ..config.toml import toml_loads
-from .output_files import OutputPathError, atomic_path
+from .output_files import OutputPathError, atomic_hdf5, atomic_path
 
 #: version of the run-directory format (manifest, checkpoint and completion records);
 #: 2: checkpoints and completion records carry a SHA-256 (attribute ``sha256``)
@@ -72,12 +72,11 @@ def save_arrays(path: str | os.PathLike, arrays: Mapping[str, np.ndarray], attrs
     attrs = dict(attrs)
     if CHECKSUM_ATTR in attrs:
         raise ValueError(f"attribute name {CHECKSUM_ATTR!r} is reserved for the checksum")
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            _write_tree(f.require_group("arrays"), arrays)
-            for k, v in attrs.items():
-                f.attrs[k] = v
-            f.attrs[CHECKSUM_ATTR] = _digest(arrays, attrs)
+    with atomic_hdf5(path) as f:  # built in memory: a full disk is one OSError (atomic_hdf5)
+        _write_tree(f.require_group("arrays"), arrays)
+        for k, v in attrs.items():
+            f.attrs[k] = v
+        f.attrs[CHECKSUM_ATTR] = _digest(arrays, attrs)
 
 
 def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

@@ -35,7 +35,7 @@ import h5py
 import numpy as np
 
 from ..config.toml import toml_loads
-from .output_files import atomic_path
+from .output_files import atomic_hdf5
 from ..measure.schema import RESULTS, Result
 from ..measure.units import LENGTH, MASS, TIME, parameter_unit
 
@@ -152,12 +152,11 @@ def write_results(path: str | os.PathLike, *, ensemble_text: str, sweep: Mapping
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            _write_h5md(f.create_group("h5md"), author, versions)
-            _write_parameters(f.create_group("parameters"), ensemble_text, sweep, points, seed_policy)
-            _write_observables(f.create_group("observables"), points, observables)
-            _write_run(f.create_group("run"), run, versions, tasks)
+    with atomic_hdf5(path) as f:  # built in memory: a full disk is one OSError (atomic_hdf5)
+        _write_h5md(f.create_group("h5md"), author, versions)
+        _write_parameters(f.create_group("parameters"), ensemble_text, sweep, points, seed_policy)
+        _write_observables(f.create_group("observables"), points, observables)
+        _write_run(f.create_group("run"), run, versions, tasks)
     return path
 
 

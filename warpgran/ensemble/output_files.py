@@ -38,6 +38,32 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             tmp.unlink()
 
 
+@contextlib.contextmanager
+def atomic_hdf5(path: str | os.PathLike) -> Iterator[h5py.File]:
+    """Yield a new HDF5 file held in memory; once the block succeeds, its bytes go to ``path``
+    through :func:`atomic_path` (so ``path`` holds the old content or the new, never a part).
+
+    HDF5 buffers its writes and meets a full disk only when it flushes, which h5py reports from
+    finalisers: on a full tmpfs (2026-12-23) a run printed hundreds of ignored exceptions, a
+    multi-line error and died of a segmentation fault at exit. Built in memory (HDF5's core
+    driver, no backing store), the file reaches the disk by plain writes, whose OSError is one
+    clean exception, and the temporary is removed. The memory is the file's size, which the run
+    holds anyway (the results it writes, a checkpoint's state).
+    """
+    # named like atomic_path's temporary (nothing is created under that name: no backing store)
+    name = f"{Path(path).name}.tmp{os.getpid()}.{secrets.token_hex(4)}"
+    f = h5py.File(name, "w", driver="core", backing_store=False)
+    try:
+        yield f
+        f.flush()
+        image = f.id.get_file_image()
+    finally:
+        f.close()
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as out:
+            out.write(image)
+
+
 def _fsync(path: Path):
     fd = os.open(path, os.O_RDONLY)
     try:

@@ -326,7 +326,8 @@ def write_result(ctx: RunContext, plan: TaskPlan, setting: TaskSetting, gathered
     except OSError as e:
         raise WriteError(f"cannot write the result file {out} ({e.strerror or e}); "
                           f"{'the previous result is untouched; ' if out.exists() else ''}every task's "
-                          f"result is kept in {rundir.path}: rerun with --resume to write it") from None
+                          f"result is kept in {rundir.path}: free space there and rerun with --resume to write "
+                          f"it") from None
     rundir.remove()
     log.info("wrote %s (%.1f s)%s", out, time.monotonic() - ctx.t_start,
              ", replacing the previous warpgran result" if replaces else "")
