@@ -59,9 +59,8 @@ def atomic_hdf5(path: str | os.PathLike) -> Iterator[h5py.File]:
         image = f.id.get_file_image()
     finally:
         f.close()
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as out:
-            out.write(image)
+    with atomic_path(path) as tmp, open(tmp, "wb") as out:
+        out.write(image)
 
 
 def _fsync(path: Path):
