@@ -26,7 +26,7 @@ import pytest
 gsd_hoomd = pytest.importorskip("gsd.hoomd")
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_ensemble import _assert_same_observables, _env, _error_lines, _main  # noqa: E402
+from test_ensemble import MPIRUN, _assert_same_observables, _env, _error_lines, _main, needs_mpirun  # noqa: E402
 from hooked_ensemble import command as hooked  # noqa: E402
 
 from warpgran.ensemble.arguments import EXIT_FAILURE, EXIT_USAGE  # noqa: E402
@@ -228,6 +228,26 @@ def test_sigterm_then_resume_gives_the_frames_of_an_uninterrupted_run(reference,
     lines = _error_lines(p.stderr)
     assert len(lines) == 1 and "SIGTERM: task 0 checkpointed at cycle 2 of 3" in lines[0]
     assert not out.exists()
+    assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
+    _assert_same_observables(ref / "r.h5", out)
+    for name in FRAMES:
+        _assert_same_frames(ref / name, tmp_path / name)
+
+
+@pytest.mark.mpi
+@needs_mpirun
+def test_sigterm_to_both_ranks_then_a_serial_resume_gives_the_same_frames(reference, cfg, tmp_path, monkeypatch):
+    # each rank runs one task (one frame file each) and is signalled after its first cycle (its
+    # own test hook); the first stopped waits --stop-grace 5 for the other, so both checkpoint;
+    # the resume on one rank writes each frame once, bitwise those of the uninterrupted run
+    _, ref = reference
+    out = tmp_path / "r.h5"
+    p = subprocess.run([MPIRUN, "-n", "2", *hooked("--signal-after", "1"), str(cfg), "--out", str(out), "--no-figure",
+                        "--quiet", "--checkpoint-every", "600", "--stop-grace", "5"], check=False, cwd=ROOT,
+                       capture_output=True, text=True, env=_env(), timeout=240)
+    assert p.returncode == 143 and "Traceback" not in p.stderr and not out.exists(), p.stderr
+    assert sorted(q.name for q in (tmp_path / "r.h5.run").glob("task-*")) == ["task-000000.ckpt.h5",
+                                                                           "task-000001.ckpt.h5"], p.stderr
     assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
     _assert_same_observables(ref / "r.h5", out)
     for name in FRAMES:
