@@ -122,3 +122,16 @@ def test_snapshot_recomputes_the_realisation_the_run_had():
     assert np.array_equal(sim.positions()[0], m.sim.positions()[1])  # a realisation depends on its index only
     pic = snapshot.picture_of(sim, 0)
     assert pic.intruder.sum() == 2 and "tray phase 0.00" in pic.title()
+
+
+def test_the_console_script_entry_point_exists():
+    # pyproject's [project.scripts] names the function `warpgran` calls: a module that moved (the
+    # house's second step moved cli into warpgran.tools) left a console script that could not start
+    import importlib
+    import tomllib
+    from pathlib import Path
+
+    scripts = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
+    assert set(scripts) == {"warpgran"}
+    module, func = scripts["warpgran"].split(":")
+    assert callable(getattr(importlib.import_module(module), func))
