@@ -43,7 +43,7 @@ TINY = tiny_toml(cycles=1, realisations=2, batch=None, extra="[trajectory]\never
 
 @pytest.fixture(scope="module")
 def made(tmp_path_factory):
-    """The module's tiny run: its folder with ``tiny.toml``, ``r.h5`` and the frames ``r.p0000.r000000.gsd``."""
+    """The module's tiny run: its folder with ``tiny.toml``, ``r.h5`` and the frames ``r.h5.p0000.r000000.gsd``."""
     d = tmp_path_factory.mktemp("inputs")
     (d / "tiny.toml").write_text(TINY)
     with contextlib.redirect_stderr(io.StringIO()):
@@ -77,7 +77,7 @@ def _make(kind: str, d: Path, made: Path) -> Path:
     elif kind == "dangling":
         p.symlink_to(d / "nowhere.h5")
     elif kind in ("result", "config", "gsd"):
-        shutil.copy(made / {"result": "r.h5", "config": "tiny.toml", "gsd": "r.p0000.r000000.gsd"}[kind], p)
+        shutil.copy(made / {"result": "r.h5", "config": "tiny.toml", "gsd": "r.h5.p0000.r000000.gsd"}[kind], p)
     else:
         raise ValueError(kind)
     return p
@@ -180,7 +180,7 @@ def test_a_fifo_as_input_is_refused_without_opening_it(made, tmp_path, capsys):
 ])
 def test_a_bad_trajectory_is_one_line(content, needle, made, tmp_path, capsys):
     gsd = tmp_path / "f.gsd"
-    gsd.write_bytes((made / "r.p0000.r000000.gsd").read_bytes()[:256] if content is None else content)
+    gsd.write_bytes((made / "r.h5.p0000.r000000.gsd").read_bytes()[:256] if content is None else content)
     _fails_cleanly(["snapshot", str(gsd), "--out", str(tmp_path / "s.png")], needle, capsys, made, tmp_path)
 
 
@@ -219,7 +219,7 @@ INDEX_CASES = [
 
 @pytest.mark.parametrize("argv, needle", INDEX_CASES, ids=[" ".join(a[2:4]) for a, _ in INDEX_CASES])
 def test_an_index_or_count_out_of_range_is_one_line(argv, needle, made, tmp_path, capsys):
-    sub = {"r": made / "r.h5", "g": made / "r.p0000.r000000.gsd", "c": made / "tiny.toml", "d": tmp_path}
+    sub = {"r": made / "r.h5", "g": made / "r.h5.p0000.r000000.gsd", "c": made / "tiny.toml", "d": tmp_path}
     line = _fails_cleanly([a.format(**sub) for a in argv], needle, capsys, made, tmp_path)
     assert "expected" in line  # says what is allowed
 

@@ -76,7 +76,7 @@ def test_every_dataset_with_a_unit_carries_it(result):
 
 #: small axis lengths for a synthetic file (labels of schema.AXES)
 SIZES = {"R": 2, "blocks": 3, "S": 4, "nb": 6, "n_r+1": 4, "n_alpha": 3, "ns": 5, "nu": 2, "nbin": 6, "nbin/2": 3,
-         "n_lags": 4, "frames": 3, "N_I": 5}
+         "n_lags": 4, "frames": 3, "N_I": 5, "n_thermo": 3}
 
 
 def test_synthetic_file_covers_every_result_name(tmp_path):
