@@ -234,6 +234,27 @@ def test_sigterm_then_resume_gives_the_frames_of_an_uninterrupted_run(reference,
         _assert_same_frames(ref / name, tmp_path / name)
 
 
+def _wait_for_the_lock(result: Path, timeout_s: float = 30.0) -> None:
+    # mpirun returns once its launcher has passed on the abort; the last rank's exit, and with it
+    # the kernel's release of its flock on <result>.lock, can follow a moment later on a loaded
+    # machine (a fresh clone's CI run met it). A user would read "another run is writing this
+    # result ... wait for it"; the test waits, up to 30 s, far above the sub-second it takes
+    import fcntl
+
+    lock = result.with_name(result.name + ".lock")
+    t0 = time.monotonic()
+    while lock.exists() and time.monotonic() - t0 < timeout_s:
+        fd = os.open(lock, os.O_RDWR)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            return
+        except OSError:
+            time.sleep(0.1)
+        finally:
+            os.close(fd)
+
+
 @pytest.mark.mpi
 @needs_mpirun
 def test_sigterm_to_both_ranks_then_a_serial_resume_gives_the_same_frames(reference, cfg, tmp_path, monkeypatch):
@@ -248,6 +269,7 @@ def test_sigterm_to_both_ranks_then_a_serial_resume_gives_the_same_frames(refere
     assert p.returncode == 143 and "Traceback" not in p.stderr and not out.exists(), p.stderr
     assert sorted(q.name for q in (tmp_path / "r.h5.run").glob("task-*")) == ["task-000000.ckpt.h5",
                                                                            "task-000001.ckpt.h5"], p.stderr
+    _wait_for_the_lock(out)
     assert _main([cfg, "--out", out, "--resume"], monkeypatch) == 0
     _assert_same_observables(ref / "r.h5", out)
     for name in FRAMES:
