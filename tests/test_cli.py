@@ -135,3 +135,26 @@ def test_the_console_script_entry_point_exists():
     assert set(scripts) == {"warpgran"}
     module, func = scripts["warpgran"].split(":")
     assert callable(getattr(importlib.import_module(module), func))
+
+
+def test_snapshot_and_info_take_sweep_overrides_like_run(tmp_path):
+    # --set sweep.section.key=[...] narrows a config's sweep before --point chooses, as in
+    # warpgran run; a plain key then sets the chosen point's value; a result's points are fixed
+    from pathlib import Path
+
+    from warpgran.config.sections import ConfigError
+    from warpgran.tools.snapshot import point_config
+
+    seg = Path(__file__).resolve().parents[1] / "configs" / "segregation" / "bands_L64.toml"
+    cfg = point_config(seg, 0, ["sweep.grains.phi=[0.75]", "sweep.inclusions.area_fraction=[0.2]",
+                                "sweep.drive.A0=[0.75]", "box.L=24"])
+    assert (cfg.grains.phi, cfg.inclusions.area_fraction, cfg.drive.A0, cfg.box.L) == (0.75, 0.2, 0.75, 24.0)
+    with pytest.raises(ConfigError, match="1 sweep point"):
+        point_config(seg, 1, ["sweep.grains.phi=[0.75]", "sweep.inclusions.area_fraction=[0.2]",
+                              "sweep.drive.A0=[0.75]"])
+    assert point_config(seg, 0, ["grains.phi=0.7"]).grains.phi == 0.7  # a swept key of the chosen point
+    out = tmp_path / "r.h5"
+    assert cli.main(["run", "--out", str(out), "--no-figure", "--quiet", "--device", "cpu", "--set", "run.cycles=1",
+                     "--set", "run.transient_cycles=0", "--set", "run.realisations=1", "--set", "box.L=10"]) == 0
+    with pytest.raises(ConfigError, match="a result's points are fixed"):
+        point_config(out, 0, ["sweep.drive.A0=[1.5]"])

@@ -101,21 +101,27 @@ def _is_result_name_or_hdf5(source) -> bool:
 
 def point_config(source: str | os.PathLike | Mapping | None, point: int = 0, overrides=()):
     """The resolved config of sweep point ``point`` of a result file (``.h5``), an ensemble config
-    (TOML), or the embedded default ensemble (None), with dotted ``overrides`` applied."""
+    (TOML), or the embedded default ensemble (None), with dotted ``overrides`` applied: as in
+    ``warpgran run --set``, ``sweep.section.key=[...]`` replaces a config's sweep list before the
+    point is chosen; ``section.key=value`` then sets that key of the chosen point (a swept key too)."""
     from ..config.loading import load_config
+    from ..config.sections import ConfigError
 
+    sweeps = [o for o in overrides if o.strip().startswith("sweep.")]
+    overrides = [o for o in overrides if not o.strip().startswith("sweep.")]
     if source is not None and not isinstance(source, Mapping) and _is_result_name_or_hdf5(source):
         from ..ensemble import io as wio
 
+        if sweeps:
+            raise ConfigError(f"override {sweeps[0].split('=')[0].strip()!r}: a result's points are fixed; "
+                              "a sweep override applies to a config source")
         cfg = load_config(wio.read_point_config(source, point))
     else:
         from ..ensemble.run import DEFAULT_CONFIG
         from ..ensemble.sweep import load_ensemble
 
-        ens = load_ensemble(DEFAULT_CONFIG if source is None else source)
+        ens = load_ensemble(DEFAULT_CONFIG if source is None else source, sweeps)
         if not 0 <= point < len(ens.points):
-            from ..config.sections import ConfigError
-
             raise ConfigError(f"--point {point}: the config has {len(ens.points)} sweep point(s), expected 0 to "
                               f"{len(ens.points) - 1}")
         cfg = ens.points[point].cfg
