@@ -235,7 +235,7 @@ OUTPUT_COMMANDS = {
 }
 TARGETS = {  # what the target is -> the words of the refusal
     "the input result": "",
-    "a config": "is not",
+    "a config": "expected a file name ending in",  # c.toml: the wrong ending is the reason said first
     "a directory": "is a directory",
     "/dev/null": "not a regular file",
     "an unrelated file": "is not",
@@ -474,3 +474,11 @@ def _quiet_warp():
     level = wp.config.log_level
     yield
     wp.config.log_level = level  # snapshot lowers Warp's log level for the process
+
+
+def test_a_foreign_file_of_the_right_ending_is_still_refused_as_not_its_own(made, tmp_path, capsys):
+    # the review's order: the ending first, then whose file it is; a GIF whose comment only
+    # starts with "warpgran" (not "warpgran <version>") is not warpgran's
+    gif = tmp_path / "m.gif"
+    gif.write_bytes(b"GIF89a" + b"\x01\x00\x01\x00\x00\x00\x00" + b"\x21\xfe\x12warpgranX not ours\x00" + b"\x3b")
+    _fails_cleanly(["snapshot", str(made / "r.h5"), "--movie", "--out", str(gif)], "is not", capsys, made, tmp_path)

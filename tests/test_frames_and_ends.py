@@ -294,6 +294,7 @@ def test_frames_written_after_the_checkpoint_are_dropped_once(reference, cfg, tm
     ("a text file", ("is not a GSD file", "refusing")),
     ("another run's", ("frames of another run", "task-000000.ckpt.h5", "delete")),
     ("a gap", ("holds 1 frame(s) up to cycle 1, expected 2", "delete")),
+    ("swapped", ("holds frames of point 0 realisation 2, not of point 0 realisation 0", "swapped", "delete")),
 ])
 def test_a_damaged_frame_file_blocks_the_resume_with_one_line(damage, words, reference, cfg, tmp_path, monkeypatch,
                                                               capsys):
@@ -312,6 +313,14 @@ def test_a_damaged_frame_file_blocks_the_resume_with_one_line(damage, words, ref
         assert _main([cfg, "--out", tmp_path / "o" / "r.h5", "--set", "run.seed=7"], monkeypatch) == 0
         shutil.copy(tmp_path / "o" / FRAMES[0], frames)
         shutil.rmtree(tmp_path / "o")
+    elif damage == "swapped":  # this run's realisation 2 under realisation 0's name (a review found it passed)
+        steps = len(_frames(frames))
+        with gsd_hoomd.open(ref / FRAMES[1], mode="r") as f:  # the same config and name: the same run id
+            kept = [f[i] for i in range(steps)]
+        frames.unlink()
+        with gsd_hoomd.open(frames, mode="w") as f:
+            for fr in kept:
+                f.append(fr)
     else:  # the relaxed state only: the frame of cycle 1 lost
         keep = _frames(frames)[:1]
         with gsd_hoomd.open(frames, mode="r") as f:
@@ -482,3 +491,25 @@ def test_warpgran_run_refuses_a_frame_directory_with_one_line(cfg, tmp_path):
     lines = [ln for ln in p.stderr.splitlines() if "error" in ln]
     assert len(lines) == 1 and "is a directory" in lines[0], p.stderr
     assert sorted(q.name for q in tmp_path.iterdir()) == ["c.toml", FRAMES[0]]
+
+
+def test_a_rank_above_0_knows_the_result_is_complete_after_rank_0_removed_the_run_directory(tmp_path):
+    # the watchdog's exit code on ranks above 0 (a review: SIGTERM to rank 1 after "wrote" gave
+    # 143 and "--resume continues"): complete once this rank handed over, the result exists and
+    # rank 0 has removed the run directory, its last step after the atomic write
+    from types import SimpleNamespace
+
+    from warpgran.ensemble.context import RunState
+    from warpgran.ensemble.run import _result_complete
+
+    out = tmp_path / "r.h5"
+    rundir = tmp_path / "r.h5.run"
+    rundir.mkdir()
+    out.write_bytes(b"an earlier result")
+    one, zero = SimpleNamespace(rank=1, out=out), SimpleNamespace(rank=0, out=out)
+    state = RunState(handed_over=True)
+    assert not _result_complete(one, state)  # rank 0 still writing: the run directory is there
+    rundir.rmdir()
+    assert _result_complete(one, state)
+    assert not _result_complete(one, RunState())  # before the hand-over the old file says nothing
+    assert not _result_complete(zero, state) and _result_complete(zero, RunState(result_written=True))

@@ -464,3 +464,17 @@ def test_program_name_follows_the_invocation(head, prefix, tmp_path):
                        timeout=120, check=False)
     assert p.returncode == arguments.EXIT_USAGE
     assert p.stderr.splitlines()[-1].startswith(f"{prefix}: error: "), p.stderr
+
+
+def test_thermo_beyond_the_runs_cycles_is_one_line(tmp_path, monkeypatch, capsys):
+    # --thermo 5 on 1 + 3 cycles would print no row and store an empty table (a review found it
+    # silent): refused before work, as trajectory.every is, with nothing written
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(tiny_toml(cycles=3))
+    out = tmp_path / "r.h5"
+    capsys.readouterr()
+    assert _run_tiny([cfg, "--out", out, "--thermo", "5"], monkeypatch) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "error" in ln]
+    assert len(err) == 1 and "--thermo 5: expected at most the run's 4 tray cycles" in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.toml"]
+    assert _run_tiny([cfg, "--out", out, "--thermo", "4", "--quiet"], monkeypatch) == 0  # the bound itself runs

@@ -122,13 +122,16 @@ class RunState:
     ``cycles_run`` so far (the test hooks count them); ``lock``: rank 0's lock of the result
     path, released however the run ends; ``stop_at``: ``time.monotonic()`` of the first stop
     signal; ``stopping``: this rank has raised its stop and waits out the grace time;
-    ``result_written``: the result file is completely written (a stop after it is exit 0).
+    ``result_written``: the result file is completely written (a stop after it is exit 0);
+    ``handed_over``: this rank's tasks have gone to rank 0 (past the gather), so on a rank above 0
+    the result is complete once rank 0 has removed the run directory.
     """
 
     stop: int | None = None
     stop_at: float | None = None
     stopping: bool = False
     result_written: bool = False
+    handed_over: bool = False
     interruptible: str | None = None
     checkpoints: int = 0
     cycles_run: int = 0

@@ -21,7 +21,7 @@ from pathlib import Path
 from collections.abc import Sequence
 
 from .checkpoint import RunDirectory
-from .trajectory import gsd_module, read_identity, trajectory_path
+from .trajectory import gsd_module, read_identity, read_labels, trajectory_path
 
 #: longest suffix :func:`warpgran.ensemble.output_files.atomic_path` adds to a name while the
 #: frame writer rewrites a file: ``.tmp`` + the pid (at most 7 digits: Linux's pid_max is at most
@@ -181,6 +181,11 @@ def check_resume(ens, tasks: Sequence, batches: Sequence, rundir: RunDirectory, 
         if found != run_id:
             raise FrameFileError(f"{head} holds frames of another run (run id {found}, this run {run_id}); {todo}")
         _, _, steps = read_identity(f.path)
+        labels = read_labels(f.path)
+        if labels != {(f.point, f.realisation)}:
+            shown = ", ".join(f"point {p} realisation {r}" for p, r in sorted(labels))
+            raise FrameFileError(f"{head} holds frames of {shown}, not of point {f.point} realisation "
+                                 f"{f.realisation} (frame files swapped or copied over each other?); {todo}")
         want = _expected_steps(cfg, cycles)
         have = [s for s in steps if s <= want[-1]]
         if have != want:

@@ -115,11 +115,20 @@ def _check_not_foreign(path: Path, what: str) -> None:
                               f"refusing to write to it")
 
 
+def _shown(path) -> str:
+    # a path in a one-line error: line breaks escaped, whole up to PATH_MAX (as paths.clipped)
+    from ..config.limits import PATH_ECHO_MAX
+    from ..config.sections import clipped
+
+    return clipped(path, PATH_ECHO_MAX)
+
+
 def is_warpgran_png(path: str | os.PathLike) -> bool:
-    """Whether ``path`` is a regular PNG file whose ``Software`` text chunk starts with
-    ``warpgran`` (the figures :func:`warpgran.plot.figure` draws); reads the chunks before
-    the image data only."""
-    return (png_software(path) or "").startswith("warpgran")
+    """Whether ``path`` is a regular PNG file whose ``Software`` text chunk is ``warpgran`` or
+    starts with ``warpgran `` (the figures the commands draw tag themselves ``warpgran
+    <version>``); reads the chunks before the image data only."""
+    sw = png_software(path) or ""
+    return sw == "warpgran" or sw.startswith("warpgran ")
 
 
 def png_software(path: str | os.PathLike) -> str | None:
@@ -202,12 +211,12 @@ def check_parent(path: str | os.PathLike, option: str = "--out") -> Path:
             break
         anc = anc.parent
     if not anc.is_dir():
-        raise OutputPathError(f"{option} {path}: {anc} is not a directory")
+        raise OutputPathError(f"{option} {_shown(path)}: {_shown(anc)} is not a directory")
     probe = anc / f".{path.name}.probe{os.getpid()}.{secrets.token_hex(4)}"
     try:
         fd = os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
     except OSError as e:
-        raise OutputPathError(f"{option} {path}: cannot create files in {anc} ({e.strerror or e})") from None
+        raise OutputPathError(f"{option} {_shown(path)}: cannot create files in {_shown(anc)} ({e.strerror or e})") from None
     os.close(fd)
     os.unlink(probe)
     return anc

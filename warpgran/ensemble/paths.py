@@ -240,9 +240,13 @@ def is_warpgran_json(path: str | os.PathLike, tool: str) -> bool:
         return False
     argv = data.get("argv")
     names = {f"warpgran.{tool}", f"warpgran.tools.{tool}", f"warpgran/{tool}.py", f"warpgran/tools/{tool}.py"}
-    return (data.get("creator") == f"{CREATOR} {tool}"
-            or (isinstance(argv, list) and any(str(x).endswith(n) for x in argv[:3] for n in names))
-            or str(data.get("command", "")).startswith(f"python -m warpgran.{tool}"))
+    # whole names only: "my_warpgran.bench" or "warpgran.stability_notes" are not the tool's
+    named = (isinstance(argv, list)
+             and any(str(x) == n or str(x).endswith("/" + n) for x in argv[:3] for n in names))
+    command = str(data.get("command", ""))
+    return (data.get("creator") == f"{CREATOR} {tool}" or named
+            or any(command == c or command.startswith(c + " ")
+                   for c in (f"python -m warpgran.{tool}", f"python -m warpgran.tools.{tool}")))
 
 
 def is_warpgran_gif(path: str | os.PathLike) -> bool:
@@ -259,7 +263,7 @@ def is_warpgran_gif(path: str | os.PathLike) -> bool:
                 data = b""
                 while (size := f.read(1)) and size[0]:
                     data += f.read(size[0])
-                if block[1] == 0xFE and data.startswith(CREATOR.encode()):
+                if block[1] == 0xFE and (data == CREATOR.encode() or data.startswith(CREATOR.encode() + b" ")):
                     return True
     except (OSError, IndexError):
         return False
@@ -351,11 +355,11 @@ def check_output(path: str | os.PathLike, kind: str, protect: Iterable[str | os.
         for q in protect:
             if _same_file(p, q):
                 raise OutputPathError(f"{option} {clipped(p)}: is the input file {clipped(q)}; refusing to replace it")
-        if not own(p) and not _figure_of_record(p, record):
-            raise OutputPathError(f"{option} {clipped(p)}: exists and is not {what}; refusing to replace it "
-                                  f"(move it away or choose another {option})")
-    if p.suffix.lower() != suffix:
+    if p.suffix.lower() != suffix:  # before the "own" test: the wrong ending is the reason to say
         raise OutputPathError(f"{option} {clipped(p)}: expected a file name ending in {suffix}")
+    if (p.exists() or p.is_symlink()) and not own(p) and not _figure_of_record(p, record):
+        raise OutputPathError(f"{option} {clipped(p)}: exists and is not {what}; refusing to replace it "
+                              f"(move it away or choose another {option})")
     check_parent(p, option)
     return p
 

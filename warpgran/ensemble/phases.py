@@ -89,6 +89,7 @@ def read_config(ctx: RunContext) -> tuple[Ensemble, bool]:
         if ctx.args.device is not None:
             ens.points[0].cfg.replace({"run.device": ctx.args.device})  # validates the name
         frame_files.check_config(ens)
+        _check_thermo(ens, int(getattr(ctx.args, "thermo", 0) or 0))
     except (ConfigError, frame_files.FrameFileError) as e:
         err = str(e)
     _agree_or_stop(ctx.comm, err)
@@ -107,6 +108,17 @@ def read_config(ctx: RunContext) -> tuple[Ensemble, bool]:
             err = str(e)
     _agree_or_stop(ctx.comm, err)
     return ens, replaces
+
+
+def _check_thermo(ens: Ensemble, every: int) -> None:
+    # --thermo N with N beyond a point's cycles would print no row and store an empty table
+    # (a review found it silent): the same bound as trajectory.every
+    if every <= 0:
+        return
+    longest = max(p.cfg.run.transient_cycles + p.cfg.run.cycles for p in ens.points)
+    if every > longest:
+        raise ConfigError(f"--thermo {every}: expected at most the run's {longest} tray cycles "
+                          "(transient + measured), or 0 for none")
 
 
 def start_device(ctx: RunContext, state: RunState, ens: Ensemble) -> tuple[str, list | None]:

@@ -126,6 +126,7 @@ def run(ctx: RunContext, figure: Callable[[Path], Path | None] | None = None, st
                 plan = phases.plan_tasks(ctx, ens, device, devices)
                 setting, resumed = phases.open_run_directory(ctx, state, plan)
                 gathered = ctx.comm.gather(phases.run_own_tasks(ctx, state, plan, setting, resumed))
+                state.handed_over = True
                 if ctx.rank == 0:
                     phases.write_result(ctx, plan, setting, gathered, resumed, replaces)
                     state.result_written = True
@@ -155,10 +156,20 @@ def _complete_after(signum: int, out: Path) -> str:
             f"(exit 0)")
 
 
+def _result_complete(ctx: RunContext, state: RunState) -> bool:
+    """Whether the result is completely written, as this rank can tell: rank 0 knows; a rank
+    above 0 that has handed its tasks over sees rank 0's last step, the run directory removed
+    after the result's atomic write (a review found ranks above 0 reporting 143 after it)."""
+    if state.result_written:
+        return True
+    run_dir = ctx.out.with_name(ctx.out.name + ".run")
+    return ctx.rank > 0 and state.handed_over and ctx.out.exists() and not run_dir.exists()
+
+
 def _expire(ctx: RunContext, state: RunState, signum: int):
     """The stop grace has passed and this rank is still running (a cycle or a write longer than
     ``--stop-grace``): one line, then the job ends, with 0 if the result is complete."""
-    if state.result_written:
+    if _result_complete(ctx, state):
         _note(_complete_after(signum, ctx.out), _prog(ctx))
         code = 0
     else:

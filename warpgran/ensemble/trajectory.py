@@ -111,6 +111,21 @@ def read_identity(path: str | os.PathLike) -> tuple[str | None, str | None, list
     return names.pop(), ids.pop(), steps
 
 
+def read_labels(path: str | os.PathLike) -> set[tuple[int, int]]:
+    """The (sweep point, realisation) pairs the frames of a warpgran frame file say they show
+    (``log/warpgran/point``, ``log/warpgran/realisation``; -1 where a frame lacks one). Reads
+    those two log chunks only. A file :func:`read_identity` accepted has one pair, that of its
+    name, unless frame files were swapped or copied over each other."""
+    import gsd.fl
+
+    with gsd.fl.open(os.fspath(path), mode="r") as f:
+        out = set()
+        for i in range(f.nframes):
+            p, r = (_chunk(f, i, k) for k in ("log/warpgran/point", "log/warpgran/realisation"))
+            out.add((-1 if p is None else int(p[0]), -1 if r is None else int(r[0])))
+    return out
+
+
 def _point_of(point, g: int) -> int:
     # one sweep point for the batch, or one per slot (a batch of a condition's points)
     return int(point) if np.ndim(point) == 0 else int(point[g])

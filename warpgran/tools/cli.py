@@ -119,6 +119,11 @@ def _plot(argv, prog) -> int:
     except (InputFileError, OutputPathError) as e:
         sys.stderr.write(f"{prog}: error: {e}\n")
         return EXIT_USAGE
+    except (KeyError, OSError) as e:  # HDF5 damaged inside (the opening checks passed): one line, not a traceback
+        msg = str(e).strip("'\"").splitlines()[0] if str(e) else e.__class__.__name__
+        sys.stderr.write(f"{prog}: error: a result cannot be read (damaged inside: {msg}); figures written so far "
+                         f"stay in {outdir}\n")
+        return EXIT_USAGE
     for p in written:
         print(p)
     if not written:
@@ -154,7 +159,7 @@ def _snapshot(argv, prog) -> int:
     a = ap.parse_args(argv)
     quiet_warp(a.verbose)  # as warpgran run: no start-up and module-load lines on stdout
     from ..ensemble.output_files import OutputPathError
-    from ..ensemble.paths import InputFileError
+    from ..ensemble.paths import InputFileError, check_output
     from .snapshot import snapshot_checks
 
     try:
@@ -166,6 +171,8 @@ def _snapshot(argv, prog) -> int:
             snapshot.check_realisation_and_cycles(cfg, a)
             sim = snapshot.simulate(cfg, a.realisation, a.cycles, device=a.device)
             label = f"point {a.point}, realisation {a.realisation}"
+            # the output checked again after the computation: a file put there meanwhile is not replaced
+            check_output(out, "gif" if a.movie else "png", protect=[a.source] if a.source else [])
             if a.movie:
                 path = snapshot.save_movie(sim, out, a.movie_cycles, a.frames_per_cycle, a.fps, label=label)
             else:

@@ -143,12 +143,11 @@ def snapshot_checks(a) -> tuple[Path, str]:
     dev = a.device
     if not (dev in ("auto", "cpu", "cuda") or (dev.startswith("cuda:") and dev[5:].isdigit())):
         raise InputFileError(f"--device {clipped(dev)}: expected auto, cpu, cuda or cuda:N")
-    try:
-        resolve_device(dev)
-    except SimulationError as e:  # "run.device = 'cuda:3': this machine has 0 CUDA device(s)"
-        raise InputFileError(f"--device {dev}: {str(e).split(': ', 1)[-1]}") from None
     src = a.source
     kind = "config" if src is None else check_source(src, "SOURCE")
+    if kind != "trajectory" and a.frame != -1:  # ignored silently before (a review found it)
+        raise InputFileError(f"--frame {a.frame}: applies to a GSD SOURCE (a result or config is recomputed; "
+                             "--cycles sets its time)")
     if kind == "trajectory":
         if a.movie:
             raise InputFileError("--movie: expected a result file or config as SOURCE (a GSD file holds frames a "
@@ -171,6 +170,11 @@ def snapshot_checks(a) -> tuple[Path, str]:
     else:
         out = Path("snapshot.png" if not a.movie else "movie.gif")
     check_output(out, ext[1:], protect=[src] if src else [])
+    if kind != "trajectory":  # the device last: Warp's start (and its warnings) only for a valid call
+        try:
+            resolve_device(dev)
+        except SimulationError as e:  # "run.device = 'cuda:3': this machine has 0 CUDA device(s)"
+            raise InputFileError(f"--device {dev}: {str(e).split(': ', 1)[-1]}") from None
     return out, kind
 
 
