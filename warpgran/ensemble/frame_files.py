@@ -21,7 +21,7 @@ from pathlib import Path
 from collections.abc import Sequence
 
 from .checkpoint import RunDirectory
-from .trajectory import gsd_module, read_identity, read_labels, trajectory_path
+from .trajectory import gsd_module, read_identity, trajectory_path
 
 #: longest suffix :func:`warpgran.ensemble.output_files.atomic_path` adds to a name while the
 #: frame writer rewrites a file: ``.tmp`` + the pid (at most 7 digits: Linux's pid_max is at most
@@ -129,7 +129,7 @@ def check_place(f: FrameFile, result: Path, fix: str = MOVE_IT) -> str | None:
     if not stat.S_ISREG(mode):
         raise FrameFileError(f"{what} is not a regular file (a device, FIFO or socket); refusing to write to it")
     try:
-        name, run_id, _ = read_identity(path)
+        name, run_id, _, _ = read_identity(path)
     except ValueError as e:
         raise FrameFileError(f"{what} {e}; refusing to replace it: {fix}") from None
     if name is not None and name != result.name:
@@ -180,8 +180,7 @@ def check_resume(ens, tasks: Sequence, batches: Sequence, rundir: RunDirectory, 
             raise FrameFileError(f"{head} is missing (task {f.task} has run {cycles} cycle(s)); {todo}")
         if found != run_id:
             raise FrameFileError(f"{head} holds frames of another run (run id {found}, this run {run_id}); {todo}")
-        _, _, steps = read_identity(f.path)
-        labels = read_labels(f.path)
+        _, _, steps, labels = read_identity(f.path)
         if labels != {(f.point, f.realisation)}:
             shown = ", ".join(f"point {p} realisation {r}" for p, r in sorted(labels))
             raise FrameFileError(f"{head} holds frames of {shown}, not of point {f.point} realisation "

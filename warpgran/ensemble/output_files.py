@@ -14,6 +14,9 @@ from typing import Iterator, Sequence
 
 import h5py
 
+from ..config.limits import PATH_ECHO_MAX
+from ..config.sections import clipped as _clipped
+
 
 # ------------------------------------------------------------------ atomic files
 
@@ -101,26 +104,25 @@ def is_warpgran_result(path: str | os.PathLike) -> bool:
     return (name.decode() if isinstance(name, bytes) else name) == "warpgran"
 
 
-def _check_not_foreign(path: Path, what: str) -> None:
-    """Refuse an existing ``path`` that is not a regular file (a device, FIFO, socket or a
-    dangling link): replacing or opening it would not be writing a file of ours."""
+def clipped(path) -> str:
+    """A file name as an error line shows it: whole up to Linux's PATH_MAX, line breaks escaped."""
+    return _clipped(path, PATH_ECHO_MAX)
+
+
+def refuse_special_file(path: str | os.PathLike, head: str, expected: str = "a file name") -> None:
+    """Refuse an existing ``path`` that is not a regular file (a directory, device, FIFO, socket
+    or a dangling link): replacing or opening it would not be writing a file of ours. ``head``
+    starts the one-line error (``--out: the result file X``, ``--json X:``)."""
     try:
         mode = os.stat(path).st_mode
     except FileNotFoundError:
-        raise OutputPathError(f"--out: {what} {path} is a link to nothing; refusing to replace it") from None
+        raise OutputPathError(f"{head} is a link to nothing; refusing to replace it") from None
+    except (OSError, ValueError) as e:
+        raise OutputPathError(f"{head} cannot be used ({getattr(e, 'strerror', None) or e})") from None
     if stat.S_ISDIR(mode):
-        raise OutputPathError(f"--out: {what} {path} is a directory, expected a file name")
+        raise OutputPathError(f"{head} is a directory, expected {expected}")
     if not stat.S_ISREG(mode):
-        raise OutputPathError(f"--out: {what} {path} is not a regular file (a device, FIFO or socket); "
-                              f"refusing to write to it")
-
-
-def _shown(path) -> str:
-    # a path in a one-line error: line breaks escaped, whole up to PATH_MAX (as paths.clipped)
-    from ..config.limits import PATH_ECHO_MAX
-    from ..config.sections import clipped
-
-    return clipped(path, PATH_ECHO_MAX)
+        raise OutputPathError(f"{head} is not a regular file (a device, FIFO or socket); refusing to write to it")
 
 
 def is_warpgran_png(path: str | os.PathLike) -> bool:
@@ -180,13 +182,13 @@ def check_output_path(path: str | os.PathLike, protect: Sequence[str | os.PathLi
         except OSError:
             pass
     if path.exists() or path.is_symlink():
-        _check_not_foreign(path, "the result file")
+        refuse_special_file(path, f"--out: the result file {clipped(path)}")
         if not is_warpgran_result(path):
             raise OutputPathError(f"--out {path}: exists and is not a warpgran result file; refusing to overwrite "
                                   f"it (move it away or choose another --out)")
     lock = path.with_name(path.name + ".lock")
     if lock.exists() or lock.is_symlink():
-        _check_not_foreign(lock, "the lock file")
+        refuse_special_file(lock, f"--out: the lock file {clipped(lock)}")
         try:
             with open(lock, "rb") as f:
                 head = f.read(OutputLock.MAX_BYTES + 1)
@@ -211,12 +213,12 @@ def check_parent(path: str | os.PathLike, option: str = "--out") -> Path:
             break
         anc = anc.parent
     if not anc.is_dir():
-        raise OutputPathError(f"{option} {_shown(path)}: {_shown(anc)} is not a directory")
+        raise OutputPathError(f"{option} {clipped(path)}: {clipped(anc)} is not a directory")
     probe = anc / f".{path.name}.probe{os.getpid()}.{secrets.token_hex(4)}"
     try:
         fd = os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
     except OSError as e:
-        raise OutputPathError(f"{option} {_shown(path)}: cannot create files in {_shown(anc)} ({e.strerror or e})") from None
+        raise OutputPathError(f"{option} {clipped(path)}: cannot create files in {clipped(anc)} ({e.strerror or e})") from None
     os.close(fd)
     os.unlink(probe)
     return anc

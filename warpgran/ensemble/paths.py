@@ -27,9 +27,8 @@ import stat
 from pathlib import Path
 from collections.abc import Callable, Iterable, Sequence
 
-from ..config.limits import PATH_ECHO_MAX
-from ..config.sections import clipped as _clipped
-from .output_files import HDF5_SIGNATURE, OutputPathError, atomic_path, check_parent, is_warpgran_png, png_software
+from .output_files import (HDF5_SIGNATURE, OutputPathError, atomic_path, check_parent, clipped, is_warpgran_png,
+                           png_software, refuse_special_file)
 
 #: the first 8 bytes of a GSD file (gsd/gsd.c: GSD_MAGIC_ID 0x65DF65DF65DF65DF, little endian)
 GSD_SIGNATURE = (0x65DF65DF65DF65DF).to_bytes(8, "little")
@@ -46,11 +45,6 @@ PDF_TAIL_BYTES = 1 << 20
 CREATOR = "warpgran"
 #: the first line of Table I's CSV (warpgran.tools.plot.write_teff_table)
 TEFF_HEADER = "A0,phi,alpha,kT_eff,kT_eff_err,U0,U0_err,chi2,dof"
-
-
-def clipped(path) -> str:
-    """A file name as an error line shows it: whole up to Linux's PATH_MAX, line breaks escaped."""
-    return _clipped(path, PATH_ECHO_MAX)
 
 
 class InputFileError(ValueError):
@@ -301,21 +295,6 @@ OUTPUT_KINDS: dict[str, tuple[str, str, Callable[[Path], bool]]] = {
 }
 
 
-def _refuse_foreign(path: Path, option: str, expected: str) -> None:
-    """Refuse an existing entry at ``path`` that is not a regular file."""
-    try:
-        mode = os.stat(path).st_mode
-    except FileNotFoundError:
-        raise OutputPathError(f"{option} {clipped(path)}: is a link to nothing; refusing to replace it") from None
-    except (OSError, ValueError) as e:
-        raise OutputPathError(f"{option} {clipped(path)}: cannot be used ({getattr(e, 'strerror', None) or e})") from None
-    if stat.S_ISDIR(mode):
-        raise OutputPathError(f"{option} {clipped(path)}: is a directory, expected {expected}")
-    if not stat.S_ISREG(mode):
-        raise OutputPathError(f"{option} {clipped(path)}: is not a regular file (a device, FIFO or socket); "
-                              f"refusing to write to it")
-
-
 def _same_file(a: Path, b: str | os.PathLike) -> bool:
     try:
         return os.path.samefile(a, b)
@@ -351,7 +330,7 @@ def check_output(path: str | os.PathLike, kind: str, protect: Iterable[str | os.
     if text.strip() == "" or p.name in ("", ".", ".."):
         raise OutputPathError(f"{option} {text!r}: expected a file name ending in {suffix}")
     if p.exists() or p.is_symlink():
-        _refuse_foreign(p, option, f"a file name ending in {suffix}")
+        refuse_special_file(p, f"{option} {clipped(p)}:", f"a file name ending in {suffix}")
         for q in protect:
             if _same_file(p, q):
                 raise OutputPathError(f"{option} {clipped(p)}: is the input file {clipped(q)}; refusing to replace it")

@@ -100,6 +100,7 @@ from typing import Callable, Sequence
 
 from . import phases
 from .arguments import EXIT_FAILURE, EXIT_USAGE, HelpFormatter, OneLineParser, add_version
+from .checkpoint import RunDirectory
 from ..config.sections import ConfigError
 from .context import RunContext, RunState, TestHooks, TestInterrupt, WriteError
 from .phases import UsageError
@@ -162,8 +163,7 @@ def _result_complete(ctx: RunContext, state: RunState) -> bool:
     after the result's atomic write (a review found ranks above 0 reporting 143 after it)."""
     if state.result_written:
         return True
-    run_dir = ctx.out.with_name(ctx.out.name + ".run")
-    return ctx.rank > 0 and state.handed_over and ctx.out.exists() and not run_dir.exists()
+    return ctx.rank > 0 and state.handed_over and ctx.out.exists() and not RunDirectory(ctx.out).path.exists()
 
 
 def _expire(ctx: RunContext, state: RunState, signum: int):

@@ -80,50 +80,40 @@ def _chunk(f, i: int, name: str):
     return None
 
 
-def read_identity(path: str | os.PathLike) -> tuple[str | None, str | None, list[int]]:
-    """(result name, run id, the frames' steps) of a frame file; (None, None, []) for a GSD file
-    without frames. ValueError (one line: ``is not a GSD file`` ...) for anything else: not GSD,
-    damaged, without warpgran's identity, or with frames of several runs. Reads the steps and
-    the two log chunks only (``gsd.fl``), never the particles: cheap on a long trajectory."""
+def read_identity(path: str | os.PathLike) -> tuple[str | None, str | None, list[int], set[tuple[int, int]]]:
+    """(result name, run id, the frames' steps, the (sweep point, realisation) pairs the frames
+    say they show) of a frame file; (None, None, [], set()) for a GSD file without frames. A
+    frame file as written has one pair, that of its name (not so when frame files were swapped or
+    copied over each other; -1 where a frame lacks one). ValueError (one line: ``is not a GSD
+    file`` ...) for anything else: not GSD, damaged, without warpgran's identity, or with frames
+    of several runs. Reads the steps and the log chunks only (``gsd.fl``), never the particles:
+    cheap on a long trajectory."""
     gsd_module()
     import gsd.fl
 
-    names, ids, steps = set(), set(), []
+    names, ids, steps, labels = set(), set(), [], set()
+    keys = ("configuration/step", "log/warpgran/result", "log/warpgran/run_id", "log/warpgran/point",
+            "log/warpgran/realisation")
     try:
         with gsd.fl.open(os.fspath(path), mode="r") as f:
             for i in range(f.nframes):
-                step, name, run_id = (_chunk(f, i, k) for k in ("configuration/step", "log/warpgran/result",
-                                                                   "log/warpgran/run_id"))
+                step, name, run_id, point, realisation = (_chunk(f, i, k) for k in keys)
                 steps.append(0 if step is None else int(step[0]))
                 names.add(_ascii(name))
                 ids.add(_ascii(run_id))
+                labels.add((-1 if point is None else int(point[0]), -1 if realisation is None else int(realisation[0])))
     except (RuntimeError, OSError, ValueError, KeyError) as e:
         msg = str(e).splitlines()[0] if str(e) else e.__class__.__name__
         raise ValueError("is not a GSD file" if "Not a GSD file" in msg
                          else f"cannot be read as GSD (damaged or truncated: {msg})") from None
     if not steps:
-        return None, None, []
+        return None, None, [], set()
     if None in names or None in ids:
         raise ValueError("is a GSD file that warpgran did not write for a result (no warpgran/result, "
                          "warpgran/run_id in its frames)")
     if len(names) > 1 or len(ids) > 1:
         raise ValueError(f"mixes the frames of {max(len(names), len(ids))} runs")
-    return names.pop(), ids.pop(), steps
-
-
-def read_labels(path: str | os.PathLike) -> set[tuple[int, int]]:
-    """The (sweep point, realisation) pairs the frames of a warpgran frame file say they show
-    (``log/warpgran/point``, ``log/warpgran/realisation``; -1 where a frame lacks one). Reads
-    those two log chunks only. A file :func:`read_identity` accepted has one pair, that of its
-    name, unless frame files were swapped or copied over each other."""
-    import gsd.fl
-
-    with gsd.fl.open(os.fspath(path), mode="r") as f:
-        out = set()
-        for i in range(f.nframes):
-            p, r = (_chunk(f, i, k) for k in ("log/warpgran/point", "log/warpgran/realisation"))
-            out.add((-1 if p is None else int(p[0]), -1 if r is None else int(r[0])))
-    return out
+    return names.pop(), ids.pop(), steps, labels
 
 
 def _point_of(point, g: int) -> int:
