@@ -95,7 +95,7 @@ def lattice_test(dirs: dict, fit: dict) -> dict:
         per.append({"alpha": a, **s, "theta_mean": float(np.mean(dirs["theta"][m])),
                     "theta_mean_err": float(np.std(dirs["theta"][m], ddof=1) / math.sqrt(m.sum())),
                     "riding_all": -angular.harmonic_slope(a, fit),
-                    "riding_cos4": -(-4.0 * c4 * math.sin(4.0 * a))})
+                    "riding_cos4": -angular.harmonic_slope(a, {"harmonics": [4], "c": [c4]})})
     out = {"per_alpha": per}
     for name in ("riding_all", "riding_cos4"):
         out[name] = angular.riding_test([p["slope"] for p in per], [p["slope_err"] for p in per],

@@ -82,7 +82,9 @@ def write_archive(paths: list[str], records: list[dict], out: str) -> None:
         for k in ARCHIVED + tuple(k for k in ARCHIVED_IF_PRESENT if all(r.get(k) is not None for r in recs)):
             # the order series as float32 (half the bytes a device call carries): |Psi_6| and the
             # director to 1e-7, far below their spread over realisations (0.05 and 0.13 rad)
-            data = np.stack([np.asarray(r[k]) for r in recs]).astype(np.float32 if k in ARCHIVED_IF_PRESENT else None)
+            data = np.stack([np.asarray(r[k]) for r in recs])
+            if k in ARCHIVED_IF_PRESENT:
+                data = data.astype(np.float32)
             f.create_dataset(k, data=data, compression="gzip", compression_opts=9, shuffle=True)
 
 

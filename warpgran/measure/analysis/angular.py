@@ -40,10 +40,7 @@ def harmonic_fit(alpha: Sequence[float], F: Sequence[float], F_err: Sequence[flo
     if not (e > 0).all():
         raise ValueError("harmonic_fit: every error must be positive")
     X = np.stack([np.cos(k * a) for k in harmonics], axis=1)
-    Xw, yw = X / e[:, None], y / e
-    cov = np.linalg.inv(Xw.T @ Xw)
-    c = cov @ Xw.T @ yw
-    chi2 = float(np.sum((yw - Xw @ c) ** 2))
+    c, cov, chi2 = _weighted_lstsq(X, y, e)
     dof = len(a) - len(harmonics)
     return {"harmonics": [int(k) for k in harmonics], "c": c.tolist(), "c_err": np.sqrt(np.diag(cov)).tolist(),
             "chi2": chi2, "dof": dof, "p": float(chi2_dist.sf(chi2, dof)), "model": (X @ c).tolist()}
@@ -106,18 +103,16 @@ def riding_test(slopes: Sequence[float], errs: Sequence[float], predicted: Seque
     k, s_0 with errors, the fit's chi^2 and dof, and ``k_z`` = (k - 1)/k_err (how many errors k
     lies from riding) and ``k_zero_z`` = k / k_err.
     """
-    fit_ = _line(np.asarray(predicted, dtype=np.float64), np.asarray(slopes, dtype=np.float64),
-                 np.asarray(errs, dtype=np.float64))
-    k, k_err = fit_["b"], fit_["b_err"]
-    return {"k": k, "k_err": k_err, "s0": fit_["a"], "s0_err": fit_["a_err"], "chi2": fit_["chi2"],
-            "dof": fit_["dof"], "k_z": (k - 1.0) / k_err, "k_zero_z": k / k_err}
+    x, y, e = (np.asarray(v, dtype=np.float64) for v in (predicted, slopes, errs))
+    (s0, k), cov, chi2 = _weighted_lstsq(np.stack([np.ones_like(x), x], axis=1), y, e)
+    k_err = math.sqrt(cov[1, 1])
+    return {"k": float(k), "k_err": k_err, "s0": float(s0), "s0_err": math.sqrt(cov[0, 0]), "chi2": chi2,
+            "dof": len(x) - 2, "k_z": (k - 1.0) / k_err, "k_zero_z": k / k_err}
 
 
-def _line(x: np.ndarray, y: np.ndarray, e: np.ndarray) -> dict:
-    # y = a + b x, weighted by 1/e^2
-    X = np.stack([np.ones_like(x), x], axis=1) / e[:, None]
-    cov = np.linalg.inv(X.T @ X)
-    a, b = cov @ X.T @ (y / e)
-    chi2 = float(np.sum((y / e - X @ np.array([a, b])) ** 2))
-    return {"a": float(a), "b": float(b), "a_err": float(math.sqrt(cov[0, 0])), "b_err": float(math.sqrt(cov[1, 1])),
-            "chi2": chi2, "dof": len(x) - 2}
+def _weighted_lstsq(X: np.ndarray, y: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    # the coefficients minimising sum ((y - X c) / e)^2, their covariance and that chi^2
+    Xw, yw = X / e[:, None], y / e
+    cov = np.linalg.inv(Xw.T @ Xw)
+    c = cov @ Xw.T @ yw
+    return c, cov, float(np.sum((yw - Xw @ c) ** 2))
