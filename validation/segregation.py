@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from warpgran.ensemble.io import read_observables, read_point_config  # noqa: E402
+from warpgran.ensemble.paths import InputFileError, check_result  # noqa: E402
 from warpgran.measure.analysis import pair_additivity  # noqa: E402
 from warpgran.measure.analysis.order import (band_series, contact_clusters, growth,  # noqa: E402
                                              pair_correlation)
@@ -100,13 +101,9 @@ ADD_DR, ADD_N_ALPHA, ADD_R_MAX = 0.25, 3, 6.0
 
 def free_pairs(paths: list[str]) -> dict:
     """{(phi, A0, Lambda_y, mass): (file, pair_polar, L)} of the free-pair points of ``paths``."""
-    import h5py
-
     out = {}
     for path in paths:
-        with h5py.File(path, "r") as f:
-            n = int(f["parameters"].attrs["n_points"])
-        for p in range(n):
+        for p in range(check_result(path, "--pair")):
             cfg = read_point_config(path, p)
             if cfg["inclusions"]["mode"] != "free":
                 continue
@@ -145,13 +142,13 @@ def main(argv=None) -> int:
                     help="free-pair result files: each mixture point is compared with the free pair of its "
                          "(phi, A0, Lambda_y, mass), g(r, alpha) against g_2 = exp(-U / k_B T_eff)")
     args = ap.parse_args(argv)
-    pairs = free_pairs(args.pair)
+    try:
+        pairs = free_pairs(args.pair)
+        points = [(path, check_result(path, "RESULT")) for path in args.results]  # every file before any work
+    except InputFileError as e:
+        ap.error(str(e))
     rows = []
-    for path in args.results:
-        import h5py
-
-        with h5py.File(path, "r") as f:
-            n = int(f["parameters"].attrs["n_points"])
+    for path, n in points:
         for p in range(n):
             obs, cfg = read_observables(path, p), read_point_config(path, p)
             if "intruder_frames" not in obs:
