@@ -94,6 +94,18 @@ def test_bench_particle_counts(bench_json):
     assert _scene_config("fixed").n_inclusions == _scene_config("free").n_inclusions == 2
 
 
+def test_bench_mixture_scene(tmp_path):
+    # issue 28 item 5: the mixture's row counts the bed's grains and the intruders that
+    # inclusions.area_fraction gives (N_I = f L^2 / (pi diameter^2 / 4), rounded as config does)
+    argv = _bench_argv(tmp_path, variants=("default",), scenes=("mixture",), batches=(2,))
+    assert bench.main(argv) == 0
+    (row,) = json.loads((tmp_path / "bench.json").read_text())["rows"]
+    cfg = _scene_config("mixture")
+    assert cfg.inclusions.mode == "mixture" and cfg.n_inclusions >= 3  # 0.1 x 64 / 1.77 = 3.6
+    assert row["particles"] == 2 * (cfg.n_grains + cfg.n_inclusions)
+    assert row["scene"] == "mixture" and row["steps"] > 0
+
+
 def test_bench_steps_and_seconds(bench_json):
     for r in bench_json["rows"]:
         cfg = _scene_config(r["scene"], r["variant"])

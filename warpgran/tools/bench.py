@@ -31,6 +31,9 @@ SCENES = {
     "bed": ["inclusions.mode=none"],
     "fixed": ["inclusions.mode=fixed", "inclusions.d=2.0"],
     "free": ["inclusions.mode=free"],
+    # issue 28's study scene: free intruders at the study's middle area fraction, their frames
+    # recorded every 20 cycles as configs/segregation/bands_L64.toml records them
+    "mixture": ["inclusions.mode=mixture", "inclusions.area_fraction=0.1", "measure.intruder_every=20"],
 }
 
 
@@ -161,7 +164,7 @@ def main(argv=None, prog: str = "python -m warpgran.tools.bench") -> int:
     rows: list[Row] = []
     name = wp.get_device(device).name
     print(f"# warpgran.bench on {device} ({name}), warp {wp.config.version}, {time.strftime('%Y-%m-%d')}")
-    print(f"# {'scene':6s} {'phi':>5s} {'prec':8s} {'R':>6s} {'particles':>10s} {'variant':14s} "
+    print(f"# {'scene':7s} {'phi':>5s} {'prec':8s} {'R':>6s} {'particles':>10s} {'variant':14s} "
           f"{'us/step':>9s} {'steps/s':>10s} {'pstep/s':>10s}")
     grid = [(sc, phi, prec, R, v) for sc in args.scenes for phi in args.phi for prec in args.precision
             for R in args.batches for v in args.variants]
@@ -177,7 +180,7 @@ def main(argv=None, prog: str = "python -m warpgran.tools.bench") -> int:
             raise SystemExit(f"error: {e}")
         row = Row(scene, phi, prec, R, particles, variant, steps, sec)
         rows.append(row)
-        print(f"  {scene:6s} {phi:5.2f} {prec:8s} {R:6d} {particles:10d} {variant:14s} "
+        print(f"  {scene:7s} {phi:5.2f} {prec:8s} {R:6d} {particles:10d} {variant:14s} "
               f"{1e6 * sec / steps:9.1f} {row.steps_per_s:10.3g} {row.particle_steps_per_s:10.3g}", flush=True)
     if args.json:
         from ..ensemble.paths import write_text
