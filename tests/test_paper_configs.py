@@ -245,6 +245,15 @@ def test_pair_report_reads_the_tiny_table1_runs(runner, tmp_path, capsys):
     assert mod.main(["--free", str(free), "--tail-d-min", str(tail_d_min), "--json", str(out2)]) == 0
     j2 = json.loads(out2.read_text())
     assert j2["free"] == j["free"] and j2["fixed"] == {} and j2["table1"] == []
+    # --fixed-json: the fixed pairs from this report's JSON give the same weighted Table I as the
+    # result files (the curves round-trip through JSON exactly: doubles written with repr)
+    out3 = tmp_path / "free_rerun.json"
+    assert mod.main(["--free", str(free), "--fixed-json", str(out), "--tail-d-min", str(tail_d_min),
+                     "--json", str(out3)]) == 0
+    j3 = json.loads(out3.read_text())
+    assert j3["table1"] == j["table1"] and j3["fixed"] == j["fixed"] and j3["free"] == j["free"]
+    with pytest.raises(SystemExit):  # one way to give the fixed pairs, not both
+        mod.main(["--free", str(free), "--fixed", str(fixed), "--fixed-json", str(out)])
 
 
 def test_pool_forces_equals_force_curves_and_refuses_a_repeated_seed(runner):

@@ -124,15 +124,27 @@ def test_script_runs_on_the_stored_pairs_and_matches_the_committed_json(t1, tmp_
     # pair_report.py stored F_2 from the same inverse_square_fit on the same numbers: equal but for
     # rounding of O(10) values (1e-9 is far above it)
     assert fresh["max_abs_F2_refit_minus_stored"] < 1e-9
+
+
+def test_the_committed_json_is_its_recorded_command(t1, tmp_path, capsys):
+    # docs/data/table1_protocols.json: all 16 rows redone from the free-pair rerun of issue 32 item 5
+    # (docs/data/pair_free_rerun.json, pair_report.py --fixed-json), by the command it records
     committed = ROOT / "docs/data/table1_protocols.json"
-    if committed.exists():
-        old = json.loads(committed.read_text())
-        assert old["verdict"] == fresh["verdict"]
-        for a, b in zip(old["rows"], fresh["rows"]):
-            # the same deterministic arithmetic on the same input; 1e-12 allows a different BLAS
-            assert (a["protocol"] is None) == (b["protocol"] is None)
-            if a["protocol"] is not None:
-                assert a["protocol"] == pytest.approx(b["protocol"], rel=1e-12)
+    old = json.loads(committed.read_text())
+    argv = old["command"].split()
+    assert argv[:2] == ["python", "validation/table1_protocols.py"] and "--free" in argv
+    out = tmp_path / "t.json"
+    argv = [str(ROOT / a) if a.startswith("docs/") else a for a in argv[2:]]
+    argv[argv.index("--json") + 1] = str(out)
+    assert t1.main(argv) == 0
+    capsys.readouterr()
+    fresh = json.loads(out.read_text())
+    assert old["verdict"] == fresh["verdict"] and len(fresh["rows"]) == 16
+    assert all(r["protocol"] is not None for r in fresh["rows"])  # the pi/4 rows too
+    for a, b in zip(old["rows"], fresh["rows"]):
+        # the same deterministic arithmetic on the same input; 1e-12 allows a different BLAS
+        for k in ("protocol", "weighted"):
+            assert a[k] == pytest.approx(b[k], rel=1e-12), k
 
 
 def test_a_bin_without_error_is_dropped_or_kept_on_request(t1):

@@ -166,13 +166,24 @@ def main(argv=None) -> int:
     ap.add_argument("--fixed", nargs="+", default=[],
                     help="fixed-pair result files (fig06 / table1); without them only the free pairs are reported "
                          "(a free-pair rerun, for table1_protocols.py --free)")
+    ap.add_argument("--fixed-json", help="the fixed pairs from an earlier report's JSON instead of result files (its "
+                                         "'fixed' curves, e.g. docs/data/pair_gpu_h100.json): Table I's weighted fit "
+                                         "of a free-pair rerun against the fixed pairs already measured")
     ap.add_argument("--tail-d-min", type=float, default=TAIL_D_MIN,
                     help="smallest gap of the a/d and F_2/d^2 tail fits [sigma_g] (default %(default)s)")
     ap.add_argument("--json", help="write everything here")
     a = ap.parse_args(argv)
     free = [free_pair(r, a.tail_d_min) for r in plot.read_records(*a.free)]
-    fixed_recs = [{**r, **an.condition(r["config"])} for r in (plot.read_records(*a.fixed) if a.fixed else [])]
-    curves, fixed = fixed_pair(fixed_recs, a.tail_d_min)
+    if a.fixed and a.fixed_json:
+        ap.error("--fixed and --fixed-json: give the fixed pairs one way")
+    if a.fixed_json:
+        fixed = json.loads(Path(a.fixed_json).read_text())["fixed"]
+        curves = {(float(c["A0"]), float(c["phi"]), float(c["alpha"])):
+                  {k: np.array(c[k], dtype=np.float64) for k in ("d", "F_r", "F_r_err", "F_t", "F_t_err")}
+                  for c in fixed.values()}
+    else:
+        fixed_recs = [{**r, **an.condition(r["config"])} for r in (plot.read_records(*a.fixed) if a.fixed else [])]
+        curves, fixed = fixed_pair(fixed_recs, a.tail_d_min)
     lands = {(float(r["config"]["drive"]["A0"]), float(r["config"]["grains"]["phi"])):
              {"pair_polar": r["pair_polar"], "L": float(r["config"]["box"]["L"])} for r in plot.read_records(*a.free)}
     table = an.effective_temperature_table({k: v for k, v in curves.items() if k[:2] in lands}, lands, a.tail_d_min)

@@ -1,11 +1,17 @@
 """Table I on the paper's own protocol, then the normalisations it may have used (issue 17 item 4).
 
-    python validation/table1_protocols.py docs/data/pair_gpu_h100.json --json docs/data/table1_protocols.json
+    python validation/pair_report.py --free campaign/table1_free_pair.h5 --fixed-json docs/data/pair_gpu_h100.json \
+        --json docs/data/pair_free_rerun.json
+    python validation/table1_protocols.py docs/data/pair_gpu_h100.json --free docs/data/pair_free_rerun.json \
+        --json docs/data/table1_protocols.json
 
 Data: ``docs/data/pair_gpu_h100.json`` (validation/pair_report.py on the H100 run of 2026-12-13,
 docs/reproduction.md "Free and fixed pairs at reduced statistics": free pairs 512 realisations x
 512 cycles after 64; fixed pairs 64 realisations x 32 cycles after 16, d = 0..8 step 0.5, alpha =
-0, pi/4, pi/2). Its "table1" rows are warpgran's weighted fit (column "weighted"), kept as they are.
+0, pi/4, pi/2). Its "table1" rows are warpgran's weighted fit (column "weighted"). With ``--free``
+the free pairs, and the weighted fit where that JSON has one, come from a free-pair rerun instead:
+docs/data/pair_free_rerun.json is configs/campaign/table1_free_pair.toml (the same protocol, seed
+2050, an H100 on 2026-12-23) against the same fixed pairs, with the centred pi/4 window.
 
 Choices, each one a reading of the paper (Sec. III.C and Table I):
 
@@ -82,6 +88,8 @@ PAPER = {
     (1.5, 0.75, 0.0): 0.16, (1.5, 0.75, math.pi / 4): 0.26, (1.5, 0.75, math.pi / 2): 0.95, (1.5, 0.75, None): 0.21,
 }
 
+PAPER_ROWS = [{"A0": k[0], "phi": k[1], "alpha": k[2]} for k in PAPER]
+
 LAMBDA_X = 50.0                         # noise.Lambda_x, docs/model.md
 M_SIGMA2_OMEGA2 = (2.0 * math.pi) ** 2  # m0 = sigma_g = 1, omega = 2 pi / tau with tau = 1
 #: <t_k> per (phi, A0) [m0 sigma_g^2 / tau^2]: verdict campaign, H200, 2026-12-17 (see the docstring)
@@ -90,6 +98,16 @@ T_K = {(0.6, 0.75): (1.6977, 0.0003), (0.6, 1.5): (1.7091, 0.0003),
 PROFILE = {0.0: "along", round(math.pi / 4, 4): "diagonal", round(math.pi / 2, 4): "across", None: "all"}
 FACTOR = 2.0   # "magnitude reproduced": within this factor of the paper, same sign
 Z_TIE = 2.0    # a paper change of 0 is matched by a change within this many errors of 0
+#: Table I's angles in its order; alpha None is the angle average "-"
+ALPHAS = (0.0, math.pi / 4, math.pi / 2, None)
+
+
+def redone_alphas(rows: list[dict]) -> list:
+    """The angles of :data:`ALPHAS` whose rows are redone at every (A0, phi): all four with a pair
+    report that has the pi/4 profile, else 0, pi/2 and "-"."""
+    conds = {(r["A0"], r["phi"]) for r in PAPER_ROWS}
+    have = {(r["A0"], r["phi"], _key_alpha(r["alpha"])) for r in rows}
+    return [a for a in ALPHAS if all((A0, phi, _key_alpha(a)) in have for A0, phi in conds)]
 
 
 def paper_chi2_fit(U_paper: np.ndarray, lnP: np.ndarray) -> dict:
@@ -249,8 +267,9 @@ def _summary(rows: list[dict], v: str) -> dict:
                     "sd_ln_ratio": float(np.std(np.log(pos))),
                     "geometric_mean_ratio": float(np.exp(np.mean(np.log(pos))))})
     per_alpha = {}
-    for name, a in (("0", 0.0), ("pi/2", math.pi / 2), ("-", None)):
-        ra = np.array([r[v] / r["paper"] for r in rows if r["alpha"] == a])
+    for a in redone_alphas(rows):
+        name = _alpha_name(a)
+        ra = np.array([r[v] / r["paper"] for r in rows if _key_alpha(r["alpha"]) == _key_alpha(a)])
         pa = ra[ra > 0]
         per_alpha[name] = {"ratios": ra.tolist(), "opposite_sign": int(np.sum(ra <= 0)),
                            "positive_max_over_min": float(pa.max() / pa.min()) if len(pa) else None}
@@ -262,15 +281,16 @@ def _summary(rows: list[dict], v: str) -> dict:
 
 def _trends(rows: list[dict], v: str) -> dict:
     """Signs of the change with A0 (fixed phi, alpha) and with phi (fixed A0, alpha)."""
-    by = {(r["A0"], r["phi"], r["alpha"]): r for r in rows}
+    by = {(r["A0"], r["phi"], _key_alpha(r["alpha"])): r for r in rows}
     changes = []
     for (what, lo, hi) in (("A0", 0.75, 1.5), ("phi", 0.6, 0.75)):
         for fixed_val in ((0.6, 0.75) if what == "A0" else (0.75, 1.5)):
-            for alpha in (0.0, math.pi / 2, None):
+            for alpha in redone_alphas(rows):
+                ka = _key_alpha(alpha)
                 if what == "A0":
-                    a, b = by[(lo, fixed_val, alpha)], by[(hi, fixed_val, alpha)]
+                    a, b = by[(lo, fixed_val, ka)], by[(hi, fixed_val, ka)]
                 else:
-                    a, b = by[(fixed_val, lo, alpha)], by[(fixed_val, hi, alpha)]
+                    a, b = by[(fixed_val, lo, ka)], by[(fixed_val, hi, ka)]
                 dp = b["paper"] - a["paper"]
                 dv = b[v] - a[v]
                 ev = (math.hypot(a[v + "_err"], b[v + "_err"]) if v != "paper" and a.get(v + "_err") is not None
@@ -291,12 +311,14 @@ def any_condition_scalar(rows: list[dict], v: str = "protocol", step_dex: float 
     """What no positive scalar c(phi, A0) dividing kT (the bed pressure, <t_k>, any bed property)
     can change, and the most trends one can match. Signs and the ratios between the alphas of one
     condition are unchanged by it. The trends: c(0.6, 0.75) = 1 and the other three on a grid of
-    10^(-span..span) in steps of ``step_dex``, each of the 12 changes matched as in :func:`_trends`."""
-    by = {(r["A0"], r["phi"], r["alpha"]): r for r in rows}
+    10^(-span..span) in steps of ``step_dex``, each of the changes matched as in :func:`_trends`
+    (four for each redone angle)."""
+    by = {(r["A0"], r["phi"], _key_alpha(r["alpha"])): r for r in rows}
+    alphas = [_key_alpha(a) for a in redone_alphas(rows)]
     conds = [(0.75, 0.6), (1.5, 0.6), (0.75, 0.75), (1.5, 0.75)]   # (A0, phi)
     within = {}
     for A0, phi in conds:
-        rat = np.array([by[(A0, phi, a)][v] / by[(A0, phi, a)]["paper"] for a in (0.0, math.pi / 2, None)])
+        rat = np.array([by[(A0, phi, a)][v] / by[(A0, phi, a)]["paper"] for a in alphas])
         pos = rat[rat > 0]
         within[f"{A0},{phi}"] = float(pos.max() / pos.min()) if len(pos) > 1 else None
     g = 10.0 ** np.arange(-span_dex, span_dex + step_dex / 2, step_dex)
@@ -305,7 +327,7 @@ def any_condition_scalar(rows: list[dict], v: str = "protocol", step_dex: float 
     count = np.zeros((len(g),) * 3, dtype=np.int16)
     pairs = [((0.75, phi), (1.5, phi)) for phi in (0.6, 0.75)] + [((A0, 0.6), (A0, 0.75)) for A0 in (0.75, 1.5)]
     for lo, hi in pairs:
-        for alpha in (0.0, math.pi / 2, None):
+        for alpha in alphas:
             a, b = by[(*lo, alpha)], by[(*hi, alpha)]
             cl, ch = c[cidx[lo]], c[cidx[hi]]
             dv = b[v] / ch - a[v] / cl
@@ -317,7 +339,7 @@ def any_condition_scalar(rows: list[dict], v: str = "protocol", step_dex: float 
                 count += np.sign(dv) == np.sign(dp)
     best = int(count.max())
     return {"opposite_sign_rows": int(sum(by[k][v] * by[k]["paper"] <= 0 for k in by)),
-            "within_condition_max_over_min": within, "most_trends_matched": f"{best}/12",
+            "within_condition_max_over_min": within, "most_trends_matched": f"{best}/{4 * len(alphas)}",
             "grid": f"c(0.6, 0.75) = 1, others 10^[-{span_dex:g}, {span_dex:g}] in {step_dex:g} dex"}
 
 
@@ -351,7 +373,10 @@ def report(res: dict) -> str:
         lines.append(f"{r['A0']:>5} {r['phi']:>5} {_alpha_name(r['alpha']):>5} " + " ".join(cells)
                      + f"  {r.get('n_d', '-')}")
     lines.append("")
-    lines.append("ratio variant / paper over the 12 redone rows (alpha = 0, pi/2, -):")
+    redone = [r for r in res["rows"] if r.get("protocol") is not None]
+    n = len(redone)
+    lines.append(f"ratio variant / paper over the {n} redone rows (alpha = "
+                 + ", ".join(_alpha_name(a) for a in redone_alphas(redone)) + "):")
     for v, s in res["summary"].items():
         if v == "any_condition_scalar":
             lines.append(f"  any positive c(phi, A0) (the bed pressure included): {s['opposite_sign_rows']} rows keep "
@@ -363,10 +388,10 @@ def report(res: dict) -> str:
             lines.append(f"  {v}: not available ({s['why']})")
             continue
         lines.append(f"  {v:>21}: " + " ".join(f"{x:.3g}" for x in s["ratios"]))
-        lines.append(f"  {'':>21}  opposite sign {s['opposite_sign']}/12; positive ratios max/min "
+        lines.append(f"  {'':>21}  opposite sign {s['opposite_sign']}/{n}; positive ratios max/min "
                      f"{s.get('positive_max_over_min', float('nan')):.3g}, sd(ln) {s.get('sd_ln_ratio', float('nan')):.3g}, "
                      f"geometric mean {s.get('geometric_mean_ratio', float('nan')):.3g}; within x{FACTOR:g} "
-                     f"and same sign: {s['within_factor']}/12; trends matched {s['trends_matched']} "
+                     f"and same sign: {s['within_factor']}/{n}; trends matched {s['trends_matched']} "
                      f"({res['trends'][v]['significant_mismatches']} mismatches beyond {Z_TIE:g} errors)")
         lines.append(f"  {'':>21}  max/min of the positive ratios per alpha: " + ", ".join(
             f"{k} {_fmt(x['positive_max_over_min'], w=1)} ({x['opposite_sign']} opposite)"
@@ -410,16 +435,22 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("pairs", help="docs/data/pair_gpu_h100.json (validation/pair_report.py's output)")
     ap.add_argument("--free", help="take the free-pair profiles from this pair_report.py JSON instead (a free-pair "
-                                   "rerun with the pi/4 profile, configs/campaign/table1_free_pair.toml)")
+                                   "rerun with the pi/4 profile, configs/campaign/table1_free_pair.toml), and its "
+                                   "weighted Table I where it has one (pair_report.py --fixed-json)")
     ap.add_argument("--json", help="write every number here")
     a = ap.parse_args(argv)
     data = json.loads(Path(a.pairs).read_text())
     if a.free:
-        data["free"] = json.loads(Path(a.free).read_text())["free"]
+        rerun = json.loads(Path(a.free).read_text())
+        data["free"] = rerun["free"]
+        if rerun.get("table1"):  # its weighted fit against these fixed pairs (pair_report.py --fixed-json)
+            data["table1"] = rerun["table1"]
     res = compute(data)
     print(report(res))
     if a.json:
         res["source"] = str(a.pairs) if not a.free else f"{a.pairs} (fixed pairs), {a.free} (free pairs)"
+        res["command"] = " ".join(["python", "validation/table1_protocols.py", *(argv if argv is not None
+                                                                                  else sys.argv[1:])])
         Path(a.json).write_text(json.dumps(_clean(res), indent=1) + "\n")
     return 0
 
