@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from warpgran.measure.analysis.order import (band_order, band_series, band_spacing, contact_clusters, growth,
-                                             pair_correlation, size_distribution, structure_factor)
+from warpgran.measure.analysis.order import (axis_spectrum, band_order, band_series, band_spacing,
+                                             cluster_alignment, contact_clusters, growth, pair_correlation,
+                                             size_distribution, structure_factor)
 
 L = 24.0
 
@@ -105,6 +106,52 @@ def test_a_straight_chain_is_one_cluster_along_its_own_axis(angle):
     assert c["orientation"][0] == pytest.approx(folded, abs=1e-9)
     assert c["anisotropy"][0] == pytest.approx(1.0, abs=1e-9)
     np.testing.assert_allclose(size_distribution([c]), [2 / 7, 0, 0, 0, 5 / 7])
+
+
+def _chain(angle: float, start, n: int = 5) -> np.ndarray:
+    u = np.array([math.cos(angle), math.sin(angle)])
+    return (np.asarray(start, dtype=float) + np.arange(n)[:, None] * 1.5 * u) % L
+
+
+def test_cluster_alignment_of_planted_chains():
+    # chains along e_x give cos 2 theta = +1, across -1, at 45 degrees 0 (float64 eigenvectors:
+    # 1e-9); a pair (size 2) and a lone intruder are below min_size 3 and do not count
+    along = np.concatenate([_chain(0.0, [1.0, 2.0]), _chain(0.0, [1.0, 12.0], n=2), [[18.0, 20.0]]])
+    across = np.concatenate([_chain(math.pi / 2, [3.0, 1.0]), _chain(math.pi / 2, [13.0, 1.0], n=4)])
+    diag = _chain(math.pi / 4, [2.0, 2.0])
+    a = cluster_alignment(contact_clusters(np.stack([along, along[::-1]]), L, contact=1.6))
+    np.testing.assert_allclose(a, [1.0, 1.0], atol=1e-9)
+    assert cluster_alignment(contact_clusters(across, L, contact=1.6))[0] == pytest.approx(-1.0, abs=1e-9)
+    assert cluster_alignment(contact_clusters(diag, L, contact=1.6))[0] == pytest.approx(0.0, abs=1e-9)
+    # half of each: their mean
+    both = np.concatenate([_chain(0.0, [1.0, 2.0]), _chain(math.pi / 2, [13.0, 6.0])])
+    assert cluster_alignment(contact_clusters(both, L, contact=1.6))[0] == pytest.approx(0.0, abs=1e-9)
+    # no cluster of 3: NaN, not a made-up 0
+    assert math.isnan(cluster_alignment(contact_clusters(np.array([[1.0, 1.0], [9.0, 9.0]]), L, 1.6))[0])
+
+
+def test_axis_spectrum_of_planted_bands_and_an_ideal_gas():
+    # three bands of constant x (spacing L / 3), members evenly spaced in y: S(k_n e_x) = N at
+    # n = 3, 6 and 0 elsewhere on that axis; on the other axis S = N at n = per_band only (here
+    # 30 > n_max), else 0 (sums of unit phasors in float64: 1e-18 N^2)
+    x = _stripes(3, 30)
+    s = axis_spectrum(x, L, n_max=8)
+    assert list(s["n"]) == list(range(1, 9)) and s["k_along"].shape == s["k_across"].shape == (1, 8)
+    peak = np.isin(s["n"], [3, 6])
+    np.testing.assert_allclose(s["k_along"][0][peak], len(x), rtol=1e-12)
+    assert np.all(s["k_along"][0][~peak] < 1e-18 * len(x) ** 2)
+    assert np.all(s["k_across"][0] < 1e-18 * len(x) ** 2)
+    # turned bands swap the axes exactly
+    t = axis_spectrum(_stripes(3, 30, along_x=False), L, n_max=8)
+    np.testing.assert_allclose(t["k_across"], s["k_along"], rtol=1e-12, atol=1e-12)
+    # an ideal gas: 1 on both axes; each mean over F frames has standard error sqrt((1 - 1/N) / F)
+    # (test_ideal_gas_structure_factor_is_one); 16 values at 4.5 s.e.
+    rng = np.random.default_rng(7)
+    F, N = 3000, 40
+    g = axis_spectrum(rng.uniform(0, L, (F, N, 2)), L, n_max=8)
+    se = math.sqrt((1 - 1 / N) / F)
+    for key in ("k_along", "k_across"):
+        assert np.all(np.abs(g[key].mean(axis=0) - 1.0) < 4.5 * se), key
 
 
 def test_a_compact_cluster_is_isotropic():

@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import json
+import math
 
 import h5py
 import numpy as np
@@ -15,7 +16,7 @@ from conftest import load_script
 
 from warpgran.ensemble.io import read_observables, read_point_config
 from warpgran.ensemble.sweep import load_ensemble
-from warpgran.measure.analysis.order import band_series, contact_clusters, growth
+from warpgran.measure.analysis.order import axis_spectrum, band_series, contact_clusters, growth
 from warpgran.tools import cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,3 +89,17 @@ def test_segregation_config_runs_tiny_through_warpgran_run(name, tmp_path):
         a = row["pair_additivity"]
         assert a["free_pair"] == "free.h5" and len(a["r_edges"]) == 25 and np.shape(a["g_mix"]) == (24, 3)
         assert a["dof"] >= 0 and len(a["contact_pair"]) == 3
+        # the late spectrum on the axes is each realisation's mean of axis_spectrum over the last
+        # third of the frames (here 1 of 4), averaged over the realisations (the same float64 sums)
+        sp = row["spectrum"]
+        direct = axis_spectrum(frames[:, -1], cfg["box"]["L"])
+        assert sp["n"] == list(range(1, 9))
+        assert [v[0] for v in sp["k_along"]] == pytest.approx(direct["k_along"].mean(axis=0).tolist(), rel=1e-12)
+        assert [v[0] for v in sp["k_across"]] == pytest.approx(direct["k_across"].mean(axis=0).tolist(), rel=1e-12)
+        al = row["clusters"]["alignment"][0]
+        assert math.isnan(al) or -1.0 <= al <= 1.0
+        # the figure and the snapshot are written
+        fig, shot = tmp_path / "b.png", tmp_path / "s.png"
+        assert load_script("validation/segregation.py").main([str(out), "--figure", str(fig), "--snapshot",
+                                                              str(shot)]) == 0
+        assert fig.read_bytes()[:4] == shot.read_bytes()[:4] == b"\x89PNG"

@@ -32,8 +32,8 @@ sys.path.insert(0, str(ROOT))
 from warpgran.ensemble.io import read_observables, read_point_config  # noqa: E402
 from warpgran.ensemble.paths import InputFileError, check_result  # noqa: E402
 from warpgran.measure.analysis import pair_additivity  # noqa: E402
-from warpgran.measure.analysis.order import (band_series, contact_clusters, growth,  # noqa: E402
-                                             pair_correlation)
+from warpgran.measure.analysis.order import (axis_spectrum, band_series, cluster_alignment,  # noqa: E402
+                                             contact_clusters, growth, pair_correlation)
 from warpgran.measure.schema import frame_cycles  # noqa: E402
 from warpgran.measure.statistics import realisation_mean_error  # noqa: E402
 
@@ -61,18 +61,41 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
            "n_intruders": frames.shape[2], "realisations": R, "frames": T, "last_cycle": int(cycles[-1]),
            "B_t": s["B"].mean(axis=0).tolist(),
            "B_t_err": (s["B"].std(axis=0, ddof=1) / math.sqrt(R)).tolist() if R > 1 else [math.nan] * T,
+           "B_max_t": s["B_max"].mean(axis=0).tolist(),
+           "B_max_t_err": (s["B_max"].std(axis=0, ddof=1) / math.sqrt(R)).tolist() if R > 1 else [math.nan] * T,
            "cycles": cycles.tolist(), "seed": cfg["run"]["seed"]}
     for key in ("B", "B_max", "spacing"):
         g = growth(s[key])
         out[key] = {k: g[k] for k in ("late", "late_err", "late_minus_early", "late_minus_early_err",
                                       "still_growing")}
-    b = out["B"]
+    b, bm = out["B"], out["B_max"]
     z = b["late"] / b["late_err"] if b["late_err"] > 0 else math.nan
-    out["verdict"] = ("bands perpendicular to the shaking" if z > 3 else "bands along the shaking" if z < -3
-                      else f"no bands: |B| < {abs(b['late']) + 2 * b['late_err']:.3f} (2 s.e.)")
+    zm = bm["late"] / bm["late_err"] if bm["late_err"] > 0 else math.nan
+    bound = f"|B| < {abs(b['late']) + 2 * b['late_err']:.3f} (2 s.e.)"
+    if abs(z) > 3:  # one band in the box: the smallest k carries the order
+        out["verdict"] = f"box-spanning bands {'perpendicular to' if z > 0 else 'along'} the shaking"
+    elif abs(zm) > 3:  # bands of a shorter spacing (B_max is odd under x <-> y, so 0 without order)
+        out["verdict"] = (f"bands {'perpendicular to' if zm > 0 else 'along'} the shaking at spacing "
+                          f"{out['spacing']['late']:.0f} (B_max {zm:+.0f} s.e.), not box-spanning: {bound}")
+    else:
+        out["verdict"] = f"no bands: {bound}, |B_max| < {abs(bm['late']) + 2 * bm['late_err']:.3f}"
+    if out["spacing"]["still_growing"] or bm["still_growing"]:
+        out["verdict"] += "; still coarsening"
     if R < MIN_REALISATIONS:  # a standard error from a few realisations is itself uncertain by ~1/sqrt(2(R-1))
         out["verdict"] = f"undecided (R = {R} < {MIN_REALISATIONS}; would read: {out['verdict']})"
-    out["B_z"] = z
+    out["B_z"], out["B_max_z"] = z, zm
+    # the late structure factor on the two axes, each realisation's late mean one sample: S at k
+    # along e_x (density waves along the shaking: bands perpendicular to it) against k along e_y
+    late = max(1, T // 3)
+    sp = axis_spectrum(frames[:, -late:].reshape(R * late, *frames.shape[2:]), L)
+    a = sp["k_along"].reshape(R, late, -1).mean(axis=1)
+    c = sp["k_across"].reshape(R, late, -1).mean(axis=1)
+    ones = np.ones(R)
+    out["spectrum"] = {"n": sp["n"].tolist(), "spacing": (L / sp["n"]).tolist(),
+                       "k_along": [realisation_mean_error(a[:, i], ones) for i in range(a.shape[1])],
+                       "k_across": [realisation_mean_error(c[:, i], ones) for i in range(c.shape[1])],
+                       "along_minus_across": [realisation_mean_error(a[:, i] - c[:, i], ones)
+                                              for i in range(a.shape[1])]}
     clusters = contact_clusters(frames[:, -1], L, CONTACT * sigma)
     sizes = np.concatenate([c["sizes"] for c in clusters])
     big = [(o, a) for c in clusters for o, a, n in zip(c["orientation"], c["anisotropy"], c["sizes"][c["sizes"] > 1])
@@ -81,13 +104,17 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
                        "fraction_in_clusters_of_3_or_more": float(sizes[sizes >= 3].sum() / sizes.sum()),
                        "orientation_deg_mean": float(np.degrees(np.mean([o for o, _ in big]))) if big else math.nan,
                        "anisotropy_mean": float(np.mean([a for _, a in big])) if big else math.nan}
+    # the clusters' alignment <cos 2 theta> (+1 along the shaking, -1 across), each realisation's
+    # mean over every other late frame one sample (frames 20 cycles apart are correlated anyway)
+    al = np.array([np.nanmean(cluster_alignment(contact_clusters(frames[r, -late::2], L, CONTACT * sigma)))
+                   for r in range(R)])
+    ok = np.isfinite(al)
+    out["clusters"]["alignment"] = realisation_mean_error(al[ok], np.ones(int(ok.sum())))
     # g(r, alpha) of each realisation's late frames (the same frame count each, so their mean is
     # the pooled g); r in [sigma, 1.25 sigma) is contact, alpha bins [0, 30), [30, 60), [60, 90] deg
-    late = max(1, T // 3)
     g = np.stack([pair_correlation(frames[r, -late:], L, r_max=min(4.0 * sigma, L / 2), dr=0.25 * sigma,
                                    n_alpha=3)["g"] for r in range(R)])
     contact = 4
-    ones = np.ones(R)
     out["g_contact"] = {"along": realisation_mean_error(g[:, contact, 0], ones),
                         "across": realisation_mean_error(g[:, contact, 2], ones),
                         "all_bins": g.mean(axis=0).tolist()}
@@ -138,6 +165,8 @@ def main(argv=None) -> int:
     ap.add_argument("results", nargs="+", help="mixture result files (warpgran run configs/segregation/...)")
     ap.add_argument("--json", help="write the numbers here")
     ap.add_argument("--figure", help="draw B(t) of every point here (PNG)")
+    ap.add_argument("--snapshot", help="draw the intruders of realisation 0 at the last frame of each point (at most "
+                                       "four) here (PNG)")
     ap.add_argument("--pair", nargs="+", default=[],
                     help="free-pair result files: each mixture point is compared with the free pair of its "
                          "(phi, A0, Lambda_y, mass), g(r, alpha) against g_2 = exp(-U / k_B T_eff)")
@@ -147,26 +176,36 @@ def main(argv=None) -> int:
         points = [(path, check_result(path, "RESULT")) for path in args.results]  # every file before any work
     except InputFileError as e:
         ap.error(str(e))
-    rows = []
+    rows, shots = [], []
     for path, n in points:
         for p in range(n):
             obs, cfg = read_observables(path, p), read_point_config(path, p)
             if "intruder_frames" not in obs:
                 continue
             row = {"file": shown(path), "point": p, **point_summary(obs["intruder_frames"], cfg)}
+            if args.snapshot and len(shots) < 4:
+                shots.append((row, obs["intruder_frames"][0, -1], cfg["inclusions"]["diameter"]))
             key = (cfg["grains"]["phi"], cfg["drive"]["A0"], cfg["noise"]["Lambda_y"], cfg["inclusions"]["mass"])
             if key in pairs:
                 row["pair_additivity"] = additivity_summary(obs["intruder_frames"], cfg, pairs[key])
             rows.append(row)
     print(f"{'phi':>5} {'f':>5} {'A0':>5} {'L':>5} {'N_I':>5} {'R':>3} {'cycles':>6}  {'B late':>15} {'grows':>5} "
-          f"{'B_max late':>15} {'spacing':>13} {'<s>':>5} {'g along/across':>15}  verdict")
+          f"{'B_max late':>15} {'spacing':>13} {'<s>':>5} {'align':>13} {'g along/across':>15}  verdict")
     for r in rows:
         b, bm, sp, g = r["B"], r["B_max"], r["spacing"], r["g_contact"]
         print(f"{r['phi']:5.2f} {r['area_fraction']:5.2f} {r['A0']:5.2f} {r['L']:5.0f} {r['n_intruders']:5d} "
               f"{r['realisations']:3d} {r['last_cycle']:6d}  {b['late']:+7.3f} +- {b['late_err']:.3f} "
               f"{'yes' if b['still_growing'] else 'no':>5} {bm['late']:+7.3f} +- {bm['late_err']:.3f} "
               f"{sp['late']:6.1f} +- {sp['late_err']:4.1f} {r['clusters']['mean_size_by_intruder']:5.2f} "
+              f"{r['clusters']['alignment'][0]:+6.3f}+-{r['clusters']['alignment'][1]:.3f} "
               f"{g['along'][0]:7.2f}/{g['across'][0]:<7.2f}  {r['verdict']}")
+    for r in rows:
+        sp = r["spectrum"]
+        print(f"  point {r['point']} ({r['file']}), late S(k) on the axes, k = 2 pi n / L: n, spacing L/n, "
+              "S(k e_x), S(k e_y), their difference in s.e.")
+        for n, lam, a, c, d in zip(sp["n"], sp["spacing"], sp["k_along"], sp["k_across"], sp["along_minus_across"]):
+            print(f"    {n:2d} {lam:6.1f}  {a[0]:8.2f} +- {a[1]:6.2f}  {c[0]:8.2f} +- {c[1]:6.2f}  "
+                  f"{d[0] / d[1] if d[1] > 0 else math.nan:+6.1f}")
     for r in rows:
         a = r.get("pair_additivity")
         if a:
@@ -183,21 +222,50 @@ def main(argv=None) -> int:
     if args.figure and rows:
         from matplotlib.figure import Figure
 
-        fig = Figure(figsize=(6.0, 4.6), layout="constrained")
-        ax = fig.subplots()
+        fig = Figure(figsize=(9.0, 4.8), layout="constrained")
+        ax, axs = fig.subplots(1, 2)
         for r in rows:
             lab = (f"$\\phi$ = {r['phi']:g}, f = {r['area_fraction']:g}, $A_0$ = {r['A0']:g}, "
                    f"$\\Lambda_y$ = {r['Lambda_y']:g}, M = {r['mass']:g}, L = {r['L']:g}, R = {r['realisations']}")
             line, = ax.plot(r["cycles"], r["B_t"], label=lab)
-            lo = np.array(r["B_t"]) - np.array(r["B_t_err"])
-            hi = np.array(r["B_t"]) + np.array(r["B_t_err"])
-            ax.fill_between(r["cycles"], lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+            for key, ls in (("B_t", "-"), ("B_max_t", "--")):
+                if key == "B_max_t":
+                    ax.plot(r["cycles"], r[key], ls, color=line.get_color())
+                lo = np.array(r[key]) - np.array(r[key + "_err"])
+                hi = np.array(r[key]) + np.array(r[key + "_err"])
+                ax.fill_between(r["cycles"], lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+            sp = r["spectrum"]
+            for key, mk in (("k_along", "o"), ("k_across", "s")):
+                v = np.array(sp[key])
+                axs.errorbar(sp["n"], v[:, 0], yerr=v[:, 1], fmt=mk + ("-" if key == "k_along" else ":"),
+                             color=line.get_color(), ms=3, capsize=2, mfc="none" if key == "k_across" else None)
         ax.axhline(0.0, color="0.5", lw=0.8)
         ax.set_xlabel(r"time [tray cycles $\tau$]")
-        ax.set_ylabel(r"band order $B$ (mean over realisations)")
+        ax.set_ylabel(r"band order: $B$ (smallest $k$, solid), $B_\max$ ($n \leq 8$, dashed)")
+        axs.axhline(1.0, color="0.5", lw=0.8)
+        axs.set_xlabel(r"$n$ ($k = 2\pi n / L$)")
+        axs.set_ylabel(r"late $S(k)$: $k \parallel e_x$ (circles), $k \parallel e_y$ (squares)")
+        axs.set_yscale("log")
         fig.legend(loc="outside lower center", fontsize=6, ncols=1,
                    title="bands: standard error across realisations", title_fontsize=6)
         fig.savefig(args.figure, dpi=150)
+    if args.snapshot and shots:
+        from matplotlib.collections import EllipseCollection
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(4.2 * len(shots), 4.6), layout="constrained")
+        axes = np.atleast_1d(fig.subplots(1, len(shots)))
+        for ax, (r, x, diam) in zip(axes, shots):
+            ax.add_collection(EllipseCollection(diam, diam, 0.0, units="xy", offsets=x, offset_transform=ax.transData,
+                                                facecolors="tab:orange", edgecolors="k", linewidths=0.3))
+            ax.set_xlim(0, r["L"])
+            ax.set_ylim(0, r["L"])
+            ax.set_aspect("equal")
+            ax.set_xlabel(r"$x$ [$\sigma_g$] (shaking axis)")
+            ax.set_ylabel(r"$y$ [$\sigma_g$]")
+            ax.set_title(f"{r['file']}: realisation 0, cycle {r['last_cycle']}\n$\\Lambda_y$ = {r['Lambda_y']:g}, "
+                         f"B = {r['B']['late']:+.2f}, $B_\\max$ = {r['B_max']['late']:+.2f} (late, all)", fontsize=7)
+        fig.savefig(args.snapshot, dpi=150)
     return 0
 
 

@@ -191,6 +191,28 @@ def contact_clusters(positions, L: float, contact: float) -> list[dict]:
     return out
 
 
+def cluster_alignment(clusters: list[dict], min_size: int = 3) -> np.ndarray:
+    """The orientational order of each frame's clusters against the shaking axis: the mean of
+    ``cos 2 theta`` over its clusters of at least ``min_size`` intruders (theta the major axis's
+    angle to e_x, :func:`contact_clusters`): +1 when every cluster lies along the shaking axis, -1
+    when every one lies across it (the building block of bands perpendicular to the shaking), 0
+    for no preference. NaN for a frame without such a cluster."""
+    out = []
+    for c in clusters:
+        big = c["sizes"][c["sizes"] > 1] >= min_size  # orientation is listed for clusters of 2 or more
+        out.append(float(np.mean(np.cos(2.0 * c["orientation"][big]))) if big.any() else math.nan)
+    return np.array(out)
+
+
+def axis_spectrum(positions, L: float, n_max: int = 8) -> dict:
+    """``S(k)`` on the two axes of the k grid, frame by frame: ``S(2 pi n / L, 0)`` ("k_along", a
+    density wave along the shaking axis e_x, i.e. bands perpendicular to the shaking) and
+    ``S(0, 2 pi n / L)`` ("k_across", bands along the shaking), ``n = 1 .. n_max``; each of shape
+    (frames, n_max). An ideal gas gives 1 on both, bands of spacing L / m a peak at n = m on one."""
+    n, S = structure_factor(positions, L, n_max=n_max)
+    return {"n": np.arange(1, n_max + 1), "k_along": S[:, n_max + 1:, n_max], "k_across": S[:, n_max, n_max + 1:]}
+
+
 def size_distribution(clusters: list[dict], n_max: int | None = None) -> np.ndarray:
     """The number-weighted cluster size distribution over frames: entry ``s - 1`` is the fraction
     of intruders that belong to a cluster of ``s`` (sums to 1)."""
