@@ -140,7 +140,7 @@ def test_engine_options_name_the_bad_field():
         EngineOptions(path="gpu")
     with pytest.raises(ValueError, match="EngineOptions.onchip_lanes = 2048"):
         EngineOptions(onchip_lanes=2048)
-    with pytest.raises(ValueError, match="EngineOptions.onchip_list = 'cells': expected one of grid, block"):
+    with pytest.raises(ValueError, match="EngineOptions.onchip_list = 'cells': expected one of auto, grid, block"):
         EngineOptions(onchip_list="cells")
 
 

@@ -8,6 +8,7 @@ import pytest
 from conftest import tiny
 from warpgran.engine import onchip, options
 from warpgran.engine.options import choose_path
+from warpgran.engine.simulation import Simulation
 
 
 def test_an_engine_named_in_the_config_is_taken_as_it_is():
@@ -43,3 +44,32 @@ def test_auto_on_a_card_follows_the_measured_rule(card):
     # what does not fit one block (L = 128) always takes the HashGrid path
     card.add(15600)
     assert choose_path(cfg, 15600, 4096, "cuda:0") == "hashgrid"
+
+
+def test_the_onchip_list_follows_the_measured_rule(card):
+    import warp as wp
+
+    from warpgran.engine.options import EngineOptions, choose_onchip_list
+
+    auto = EngineOptions()
+    assert auto.onchip_list == "auto"
+    # a lane per particle (L = 32, 975 particles): the block's own list, faster in every such row
+    assert choose_onchip_list(auto, 975, wp.float32, "cuda:0", 992, 18) == "block"
+    # several particles a lane (L = 64, 3898): the grid list
+    assert choose_onchip_list(auto, 3898, wp.float32, "cuda:0", 1024, 36) == "grid"
+    # the block list's tiles do not fit: the grid list
+    card.add(1000)
+    assert choose_onchip_list(auto, 1000, wp.float64, "cuda:0", 1024, 18) == "grid"
+    # a list named is taken as it is
+    for where in ("grid", "block"):
+        assert choose_onchip_list(EngineOptions(onchip_list=where), 3898, wp.float32, "cuda:0", 1024, 36) == where
+
+
+def test_the_onchip_list_stays_the_grid_list_on_the_cpu():
+    import warp as wp
+
+    from warpgran.engine.options import EngineOptions, choose_onchip_list
+
+    assert choose_onchip_list(EngineOptions(), 500, wp.float32, "cpu", 1, 12) == "grid"
+    sim = Simulation(tiny(L=8.0), realisations=[0], device="cpu", options=EngineOptions(path="onchip"))
+    assert sim.onchip.list == "grid" and not sim.onchip.block_list

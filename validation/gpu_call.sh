@@ -95,7 +95,7 @@ if stage equivalence 150; then
 fi
 if stage bench 200; then
     python -m warpgran.tools.bench "${bench[@]}" \
-        --variants path=hashgrid path=onchip path=onchip+list=block path=onchip+list=block+lanes=512 \
+        --variants path=hashgrid path=onchip+list=grid path=onchip+list=block path=onchip+list=block+lanes=512 \
         --json "$out/bench_head.json" | grep -v "^Module"
     done_stage bench
 fi
@@ -113,13 +113,13 @@ if stage device_tests 200; then
 fi
 if stage bench64 90; then
     python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1024 --precision float64 \
-        --variants path=hashgrid path=onchip path=onchip+list=block --json "$out/bench_onchip64.json" \
+        --variants path=hashgrid path=onchip+list=grid path=onchip+list=block --json "$out/bench_onchip64.json" \
         | grep -v "^Module"
     done_stage bench64
 fi
 if stage bench_L64 120; then  # issue 19 item 5: the larger box on chip (four particles a lane), beside the HashGrid path
     python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 256 --set box.L=64 \
-        --set measure.profiles=off --variants path=hashgrid path=onchip path=onchip+list=block \
+        --set measure.profiles=off --variants path=hashgrid path=onchip+list=grid path=onchip+list=block \
         --json "$out/bench_L64.json" | grep -v "^Module"
     done_stage bench_L64
 fi

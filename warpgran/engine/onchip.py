@@ -322,15 +322,18 @@ class OnChip:
     """The on-chip path of a simulation: its kernel (:func:`onchip_kernel`), the lanes of a block
     and where the Verlet list is built.
 
-    ``options`` are the simulation's :class:`~warpgran.engine.options.EngineOptions`
-    (``onchip_lanes``, ``onchip_list``); ``cells`` the grid's cells per axis. Raises
-    :class:`~warpgran.engine.faults.SimulationError` where a realisation does not fit one block.
+    ``lanes`` per block (:func:`block_dim`); ``where`` the Verlet list is built, ``"grid"`` or
+    ``"block"`` (:func:`warpgran.engine.options.choose_onchip_list`); ``cells`` the grid's cells per
+    axis. Raises :class:`~warpgran.engine.faults.SimulationError` where a realisation does not
+    fit one block.
     """
 
-    def __init__(self, scalar, variant: StepVariant, n: int, device, options, cells: int):
-        #: lanes per block (:func:`block_dim`)
-        self.lanes = block_dim(n, device, options.onchip_lanes)
-        cells = cells if options.onchip_list == "block" else 0
+    def __init__(self, scalar, variant: StepVariant, n: int, device, lanes: int, where: str, cells: int):
+        #: lanes per block
+        self.lanes = lanes
+        #: where the Verlet list is built: "grid" (before each launch) or "block" (in the launch)
+        self.list = where
+        cells = cells if where == "block" else 0
         if not fits(n, scalar, device, self.lanes, cells):
             raise SimulationError(f"run.engine = 'onchip': a realisation of {n} particles needs "
                                   f"{shared_bytes(n, scalar, cells)} bytes of shared memory, more than the "
