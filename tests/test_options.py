@@ -49,7 +49,8 @@ def test_auto_on_a_card_follows_the_measured_rule(card):
 def test_the_onchip_list_follows_the_measured_rule(card):
     import warp as wp
 
-    from warpgran.engine.options import EngineOptions, choose_onchip_list
+    from warpgran.engine.onchip import choose_onchip_list
+    from warpgran.engine.options import EngineOptions
 
     auto = EngineOptions()
     assert auto.onchip_list == "auto"
@@ -68,7 +69,8 @@ def test_the_onchip_list_follows_the_measured_rule(card):
 def test_the_onchip_list_stays_the_grid_list_on_the_cpu():
     import warp as wp
 
-    from warpgran.engine.options import EngineOptions, choose_onchip_list
+    from warpgran.engine.onchip import choose_onchip_list
+    from warpgran.engine.options import EngineOptions
 
     assert choose_onchip_list(EngineOptions(), 500, wp.float32, "cpu", 1, 12) == "grid"
     sim = Simulation(tiny(L=8.0), realisations=[0], device="cpu", options=EngineOptions(path="onchip"))

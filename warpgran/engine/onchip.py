@@ -94,6 +94,23 @@ def block_dim(n: int, device, lanes: int | None = None) -> int:
     return min(MAX_BLOCK, 32 * ((n + 31) // 32))
 
 
+def choose_onchip_list(options, n: int, scalar, device: str, lanes: int, cells: int) -> str:
+    """Where the on-chip path of a batch builds its Verlet list: ``options.onchip_list`` (of an
+    :class:`~warpgran.engine.options.EngineOptions`), or for ``auto`` the rule of
+    docs/benchmarks.md ("Choosing the step path"), from rows measured side by side on an H100 and
+    an H200 (2026-12-23): on CUDA the block's own list where a realisation has a lane per particle
+    (at most :data:`MAX_BLOCK`) and its tiles fit, 1.09 to 1.22 times the grid list's rate in
+    every such row (bed, fixed pair, mixture; R = 1 and 1024; float32 and float64); else, and on
+    the CPU (whose tests have run the grid list since it was written), the grid list: at L = 64
+    (four particles a lane) the grid list was 1.03 times faster at R = 256 and 1.7 times at R = 1.
+    Both give the same list entry for entry and the same trajectory bit for bit (tested)."""
+    if options.onchip_list != "auto":
+        return options.onchip_list
+    if not wp.get_device(device).is_cuda or n > MAX_BLOCK:
+        return "grid"
+    return "block" if fits(n, scalar, device, lanes, cells) else "grid"
+
+
 def block_list_funcs(scalar, n: int, n_incl: int, cells: int):
     """The ``@wp.func``s of the Verlet list a block builds from its shared tiles (``cells`` > 0).
 
@@ -322,18 +339,17 @@ class OnChip:
     """The on-chip path of a simulation: its kernel (:func:`onchip_kernel`), the lanes of a block
     and where the Verlet list is built.
 
-    ``lanes`` per block (:func:`block_dim`); ``where`` the Verlet list is built, ``"grid"`` or
-    ``"block"`` (:func:`warpgran.engine.options.choose_onchip_list`); ``cells`` the grid's cells per
-    axis. Raises :class:`~warpgran.engine.faults.SimulationError` where a realisation does not
-    fit one block.
+    ``options`` are the simulation's :class:`~warpgran.engine.options.EngineOptions`
+    (``onchip_lanes``, ``onchip_list``); ``cells`` the grid's cells per axis. Raises
+    :class:`~warpgran.engine.faults.SimulationError` where a realisation does not fit one block.
     """
 
-    def __init__(self, scalar, variant: StepVariant, n: int, device, lanes: int, where: str, cells: int):
-        #: lanes per block
-        self.lanes = lanes
+    def __init__(self, scalar, variant: StepVariant, n: int, device, options, cells: int):
+        #: lanes per block (:func:`block_dim`)
+        self.lanes = block_dim(n, device, options.onchip_lanes)
         #: where the Verlet list is built: "grid" (before each launch) or "block" (in the launch)
-        self.list = where
-        cells = cells if where == "block" else 0
+        self.list = choose_onchip_list(options, n, scalar, device, self.lanes, cells)
+        cells = cells if self.list == "block" else 0
         if not fits(n, scalar, device, self.lanes, cells):
             raise SimulationError(f"run.engine = 'onchip': a realisation of {n} particles needs "
                                   f"{shared_bytes(n, scalar, cells)} bytes of shared memory, more than the "

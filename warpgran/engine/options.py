@@ -38,7 +38,7 @@ class EngineOptions:
     CUDA; on the CPU one, or with Warp's CPU blocks one per particle). ``onchip_list``: where
     the on-chip path's Verlet list is built, ``"grid"`` (the HashGrid path's rebuild before each
     launch) or ``"block"`` (in the block at the launch's start, from its shared tiles; the same
-    list entry for entry), or ``"auto"`` (:func:`choose_onchip_list`).
+    list entry for entry), or ``"auto"`` (:func:`warpgran.engine.onchip.choose_onchip_list`).
     """
 
     gather: int = 4
@@ -95,23 +95,6 @@ def choose_overlap(options: EngineOptions, path: str, rebuild_every: int, device
         # dt = 1e-3, halves of 4 steps: 29.2 against 22.2 us/step without, docs/benchmarks.md)
         return possible and half >= 8 and wp.get_device(device).is_cuda and particles <= OVERLAP_MAX_PARTICLES
     return bool(options.overlap) and possible
-
-
-def choose_onchip_list(options: EngineOptions, n: int, scalar, device: str, lanes: int, cells: int) -> str:
-    """Where the on-chip path of a batch builds its Verlet list: :attr:`EngineOptions.onchip_list`,
-    or for ``auto`` the rule of docs/benchmarks.md ("Choosing the step path"), from rows measured
-    side by side on an H100 and an H200 (2026-12-23): on CUDA the block's own list where a
-    realisation has a lane per particle (at most :data:`~warpgran.engine.onchip.MAX_BLOCK`) and
-    its tiles fit, 1.09 to 1.22 times the grid list's rate in every such row (bed, fixed pair,
-    mixture; R = 1 and 1024; float32 and float64); else, and on the CPU (whose tests have run the
-    grid list since it was written), the grid list: at L = 64 (four particles a lane) the grid
-    list was 1.03 times faster at R = 256 and 1.7 times at R = 1. Both give the same list entry
-    for entry and the same trajectory bit for bit (tested)."""
-    if options.onchip_list != "auto":
-        return options.onchip_list
-    if not wp.get_device(device).is_cuda or n > onchip.MAX_BLOCK:
-        return "grid"
-    return "block" if onchip.fits(n, scalar, device, lanes, cells) else "grid"
 
 
 def choose_path(cfg, n: int, R: int, device: str) -> str:

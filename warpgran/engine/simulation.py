@@ -25,8 +25,7 @@ import numpy as np
 import warp as wp
 
 from . import faults, onchip, relaxation
-from .options import (DEFAULT_OPTIONS, EngineOptions, choose_onchip_list, choose_overlap, choose_path,
-                      resolve_device)
+from .options import DEFAULT_OPTIONS, EngineOptions, choose_overlap, choose_path, resolve_device
 from ..config.loading import Config
 from .integrate import make_step_params, ou_constants, step_buffers, step_kernel, step_state, step_variants
 from .neighbors import GridLayout, NeighborList, rebuild_interval
@@ -195,11 +194,8 @@ class Simulation:
         ap = make_step_params(cfg, S, self.n, RELAX_STREAM)
         self._params = {"run": sp, "forces": sp, "quench": ap, "anneal": ap}
         #: the on-chip path (:class:`warpgran.engine.onchip.OnChip`), or None on the HashGrid path
-        self.onchip = None
-        if self.path == "onchip":
-            lanes = onchip.block_dim(self.n, self.device, self.options.onchip_lanes)
-            where = choose_onchip_list(self.options, self.n, S, self.device, lanes, self.layout.cells)
-            self.onchip = onchip.OnChip(S, variants["run"], self.n, self.device, lanes, where, self.layout.cells)
+        self.onchip = (onchip.OnChip(S, variants["run"], self.n, self.device, self.options, self.layout.cells)
+                       if self.path == "onchip" else None)
 
     # ------------------------------------------------------------------ stepping
     def _step_record(self):

@@ -130,7 +130,7 @@ def _parse(argv, prog: str):
     add_list(ap, "--variants", str, ("default",),
              "variants, each tokens joined by '+': default, bare (no accumulators), nonoise, notray, rebuild=K, "
              "field_every=K, gather=1|4, overlap=0|1, path=hashgrid|onchip, lanes=K (on-chip lanes per block), "
-             "list=auto|grid|block (where the on-chip path builds its Verlet list; auto by default)")
+             "list=auto|grid|block (where the on-chip path builds its Verlet list)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="extra config override (repeatable)")
     ap.add_argument("--json", default=None, help="also write the rows as JSON here")
