@@ -144,6 +144,13 @@ def test_axis_spectrum_of_planted_bands_and_an_ideal_gas():
     # turned bands swap the axes exactly
     t = axis_spectrum(_stripes(3, 30, along_x=False), L, n_max=8)
     np.testing.assert_allclose(t["k_across"], s["k_along"], rtol=1e-12, atol=1e-12)
+    # the axes of the full k grid, computed alone: the same sums in another order (float64
+    # round-off of sums of N unit phasors, far below 1e-10 relative)
+    y = np.random.default_rng(3).uniform(0, L, (5, 40, 2))
+    n_grid, S = structure_factor(y, L, n_max=8)
+    a = axis_spectrum(y, L, n_max=8)
+    np.testing.assert_allclose(a["k_along"], S[:, 9:, 8], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(a["k_across"], S[:, 8, 9:], rtol=1e-10, atol=1e-12)
     # an ideal gas: 1 on both axes; each mean over F frames has standard error sqrt((1 - 1/N) / F)
     # (test_ideal_gas_structure_factor_is_one); 16 values at 4.5 s.e.
     rng = np.random.default_rng(7)

@@ -59,6 +59,33 @@ def structure_factor(positions, L: float, n_max: int = 8) -> tuple[np.ndarray, n
     return n, np.abs(rho) ** 2 / x.shape[1]
 
 
+def axis_spectrum(positions, L: float, n_max: int = 8) -> dict:
+    """``S(k)`` on the two axes of the k grid, frame by frame: ``S(2 pi n / L, 0)`` ("k_along", a
+    density wave along the shaking axis e_x, i.e. bands perpendicular to the shaking) and
+    ``S(0, 2 pi n / L)`` ("k_across", bands along the shaking), ``n = 1 .. n_max``; each of shape
+    (frames, n_max). The axes' entries of :func:`structure_factor`, computed alone (2 n_max modes
+    instead of (2 n_max + 1)^2). An ideal gas gives 1 on both, bands of spacing L / m a peak at
+    n = m on one."""
+    x = _frames(positions)
+    n = np.arange(1, n_max + 1)
+    k = 2.0 * math.pi * n / L
+    S = [np.abs(np.exp(-1j * x[..., a, None] * k).sum(axis=1)) ** 2 / x.shape[1] for a in (0, 1)]
+    return {"n": n, "k_along": S[0], "k_across": S[1]}
+
+
+def _order(sx: np.ndarray, sy: np.ndarray) -> np.ndarray:
+    # B = (S_x - S_y) / (S_x + S_y) of the largest S on each axis over the columns given
+    sx, sy = sx.max(axis=1), sy.max(axis=1)
+    return (sx - sy) / (sx + sy)
+
+
+def _spacing(along: np.ndarray, L: float) -> np.ndarray:
+    # L / n* of the largest S(2 pi n / L, 0), the smallest n at a tie (1e-9 relative)
+    top = along.max(axis=1, keepdims=True)
+    first = np.argmax(along >= top * (1.0 - 1e-9), axis=1)  # the first n at the maximum
+    return L / (first + 1.0)
+
+
 def band_order(positions, L: float, n_max: int = 1) -> np.ndarray:
     """The band order parameter of each frame, ``B = (S_x - S_y) / (S_x + S_y)``: with
     ``n_max = 1`` (the default) ``S_x = S(2 pi / L, 0)`` and ``S_y = S(0, 2 pi / L)``, the smallest
@@ -66,21 +93,15 @@ def band_order(positions, L: float, n_max: int = 1) -> np.ndarray:
     n_max`` on each axis (bands of any spacing down to ``L / n_max``). +1 for bands perpendicular
     to the shaking (stripes of constant x), -1 for stripes of constant y, 0 on average without
     order (then S_x and S_y are alike distributed)."""
-    n, S = structure_factor(positions, L, n_max=n_max)
-    sx = S[:, n_max + 1:, n_max].max(axis=1)
-    sy = S[:, n_max, n_max + 1:].max(axis=1)
-    return (sx - sy) / (sx + sy)
+    s = axis_spectrum(positions, L, n_max=n_max)
+    return _order(s["k_along"], s["k_across"])
 
 
 def band_spacing(positions, L: float, n_max: int = 8) -> np.ndarray:
     """The dominant band spacing of each frame, ``L / n*`` [sigma_g]: ``n*`` the ``n`` of the
     largest ``S(2 pi n / L, 0)`` over ``n = 1 .. n_max``, the smallest one at a tie (within 1e-9
     relative: sharp bands of spacing ``L / n`` weigh every harmonic ``n, 2n, ...`` alike)."""
-    n, S = structure_factor(positions, L, n_max=n_max)
-    along = S[:, n_max + 1:, n_max]  # n_x = 1 .. n_max, n_y = 0
-    top = along.max(axis=1, keepdims=True)
-    first = np.argmax(along >= top * (1.0 - 1e-9), axis=1)  # the first n at the maximum
-    return L / (first + 1.0)
+    return _spacing(axis_spectrum(positions, L, n_max=n_max)["k_along"], L)
 
 
 def _separations(x: np.ndarray, L: float) -> np.ndarray:
@@ -204,15 +225,6 @@ def cluster_alignment(clusters: list[dict], min_size: int = 3) -> np.ndarray:
     return np.array(out)
 
 
-def axis_spectrum(positions, L: float, n_max: int = 8) -> dict:
-    """``S(k)`` on the two axes of the k grid, frame by frame: ``S(2 pi n / L, 0)`` ("k_along", a
-    density wave along the shaking axis e_x, i.e. bands perpendicular to the shaking) and
-    ``S(0, 2 pi n / L)`` ("k_across", bands along the shaking), ``n = 1 .. n_max``; each of shape
-    (frames, n_max). An ideal gas gives 1 on both, bands of spacing L / m a peak at n = m on one."""
-    n, S = structure_factor(positions, L, n_max=n_max)
-    return {"n": np.arange(1, n_max + 1), "k_along": S[:, n_max + 1:, n_max], "k_across": S[:, n_max, n_max + 1:]}
-
-
 def size_distribution(clusters: list[dict], n_max: int | None = None) -> np.ndarray:
     """The number-weighted cluster size distribution over frames: entry ``s - 1`` is the fraction
     of intruders that belong to a cluster of ``s`` (sums to 1)."""
@@ -231,9 +243,10 @@ def band_series(frames, L: float, n_max: int = 8) -> dict:
     if x.ndim != 4 or x.shape[-1] != 2:
         raise ValueError(f"frames of shape {x.shape}: expected (realisations, times, N, 2)")
     R, T = x.shape[:2]
-    flat = x.reshape(R * T, *x.shape[2:])
-    return {"B": band_order(flat, L).reshape(R, T), "B_max": band_order(flat, L, n_max).reshape(R, T),
-            "spacing": band_spacing(flat, L, n_max).reshape(R, T)}
+    s = axis_spectrum(x.reshape(R * T, *x.shape[2:]), L, n_max)  # one spectrum for all three
+    along, across = s["k_along"], s["k_across"]
+    return {"B": _order(along[:, :1], across[:, :1]).reshape(R, T), "B_max": _order(along, across).reshape(R, T),
+            "spacing": _spacing(along, L).reshape(R, T)}
 
 
 def growth(series, fraction: float = 1.0 / 3.0) -> dict:
