@@ -88,8 +88,6 @@ PAPER = {
     (1.5, 0.75, 0.0): 0.16, (1.5, 0.75, math.pi / 4): 0.26, (1.5, 0.75, math.pi / 2): 0.95, (1.5, 0.75, None): 0.21,
 }
 
-PAPER_ROWS = [{"A0": k[0], "phi": k[1], "alpha": k[2]} for k in PAPER]
-
 LAMBDA_X = 50.0                         # noise.Lambda_x, docs/model.md
 M_SIGMA2_OMEGA2 = (2.0 * math.pi) ** 2  # m0 = sigma_g = 1, omega = 2 pi / tau with tau = 1
 #: <t_k> per (phi, A0) [m0 sigma_g^2 / tau^2]: verdict campaign, H200, 2026-12-17 (see the docstring)
@@ -105,7 +103,7 @@ ALPHAS = (0.0, math.pi / 4, math.pi / 2, None)
 def redone_alphas(rows: list[dict]) -> list:
     """The angles of :data:`ALPHAS` whose rows are redone at every (A0, phi): all four with a pair
     report that has the pi/4 profile, else 0, pi/2 and "-"."""
-    conds = {(r["A0"], r["phi"]) for r in PAPER_ROWS}
+    conds = {(A0, phi) for A0, phi, _ in PAPER}
     have = {(r["A0"], r["phi"], _key_alpha(r["alpha"])) for r in rows}
     return [a for a in ALPHAS if all((A0, phi, _key_alpha(a)) in have for A0, phi in conds)]
 
@@ -282,10 +280,11 @@ def _summary(rows: list[dict], v: str) -> dict:
 def _trends(rows: list[dict], v: str) -> dict:
     """Signs of the change with A0 (fixed phi, alpha) and with phi (fixed A0, alpha)."""
     by = {(r["A0"], r["phi"], _key_alpha(r["alpha"])): r for r in rows}
+    alphas = redone_alphas(rows)
     changes = []
     for (what, lo, hi) in (("A0", 0.75, 1.5), ("phi", 0.6, 0.75)):
         for fixed_val in ((0.6, 0.75) if what == "A0" else (0.75, 1.5)):
-            for alpha in redone_alphas(rows):
+            for alpha in alphas:
                 ka = _key_alpha(alpha)
                 if what == "A0":
                     a, b = by[(lo, fixed_val, ka)], by[(hi, fixed_val, ka)]
