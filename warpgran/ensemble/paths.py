@@ -55,10 +55,15 @@ class InputFileError(ValueError):
 # ------------------------------------------------------------------ inputs
 
 
+def _named(path: str | os.PathLike, option: str) -> str:
+    """How a refusal names an input: its option, then the path (clipped)."""
+    return f"{option + ' ' if option else ''}{clipped(path)}"
+
+
 def _regular_file(path: str | os.PathLike, what: str, option: str) -> bytes:
     """The first 8 bytes of ``path`` after checking it is a readable, non-empty regular file."""
     p = Path(path)
-    name = f"{option + ' ' if option else ''}{clipped(p)}"
+    name = _named(p, option)
     try:
         st = os.stat(p)
     except FileNotFoundError:
@@ -101,7 +106,7 @@ def check_result(path: str | os.PathLike, option: str = "") -> int:
 
     what = "a warpgran result file (HDF5 of warpgran run)"
     head = _regular_file(path, what, option)
-    name = f"{option + ' ' if option else ''}{clipped(path)}"
+    name = _named(path, option)
     if head != HDF5_SIGNATURE:
         raise InputFileError(f"{name}: is {_kind_of(head)}, expected {what}")
     try:
@@ -133,7 +138,7 @@ def check_config(path: str | os.PathLike, option: str = "") -> Path:
     most :data:`MAX_CONFIG_BYTES` (its TOML is checked by :func:`warpgran.config.load_config`)."""
     what = "a config (TOML text)"
     head = _regular_file(path, what, option)
-    name = f"{option + ' ' if option else ''}{clipped(path)}"
+    name = _named(path, option)
     if head in (HDF5_SIGNATURE, GSD_SIGNATURE):
         raise InputFileError(f"{name}: is {_kind_of(head)}, expected {what}")
     size = os.stat(path).st_size
@@ -151,7 +156,7 @@ def check_trajectory(path: str | os.PathLike, option: str = "") -> int:
     frame (the ``gsd`` package is needed to read it); returns its number of frames."""
     what = "a GSD trajectory of [trajectory]"
     head = _regular_file(path, what, option)
-    name = f"{option + ' ' if option else ''}{clipped(path)}"
+    name = _named(path, option)
     if head != GSD_SIGNATURE:
         raise InputFileError(f"{name}: is {_kind_of(head)}, expected {what}")
     try:
@@ -185,7 +190,7 @@ def check_source(path: str | os.PathLike, option: str = "",
         kind = {HDF5_SIGNATURE: "result", GSD_SIGNATURE: "trajectory"}.get(head, "config")
     if kind not in allowed:
         names = {"result": "a result file", "trajectory": "a GSD trajectory", "config": "a config (TOML)"}
-        raise InputFileError(f"{option + ' ' if option else ''}{clipped(path)}: is {names[kind]}, expected "
+        raise InputFileError(f"{_named(path, option)}: is {names[kind]}, expected "
                              f"{' or '.join(names[k] for k in allowed)}")
     {"result": check_result, "trajectory": check_trajectory, "config": check_config}[kind](path, option)
     return kind
