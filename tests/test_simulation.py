@@ -269,3 +269,18 @@ def test_a_blow_up_from_soft_contacts_names_the_stiffness():
         sim.run(cycles=1)
     assert "likely cause: contact.k = 10.0 too soft" in str(e.value), str(e.value)
     assert soft_contact_cause(tiny("inclusions.mode=none")) is None
+
+
+def test_an_overlap_at_a_heavy_intruder_names_the_intruders_collision_overlap():
+    # closed form: two intruders meeting at v_rel = A0 omega + 12 sqrt(Lambda_x / (gamma_I M)) + 1
+    # overlap by v_rel sqrt(M / (2 k)) of an intruder diameter (the undamped spring, mu = M / 2);
+    # at the defaults (A0 = 1.5, M = 50, k = 2.5e4) 0.276 against contact.max_overlap = 0.2, and
+    # under it at k = 1e5 (the k^-1/2 law docs/segregation.md measured at phi = 0.75)
+    v_rel = 1.5 * 2 * math.pi + 12 * math.sqrt(50.0 / (20.0 * 50.0)) + 1.0
+    delta = v_rel * math.sqrt(25.0 / 2.5e4) / 1.5
+    mix = tiny("inclusions.mode=mixture", "inclusions.number=4", L=12.0)
+    assert f"overlap by {delta:.3g} of their contact distance" in soft_contact_cause(mix, intruder=True)
+    assert soft_contact_cause(mix) is None  # a grain's overlap keeps the grains' estimate (and dt)
+    assert soft_contact_cause(tiny("inclusions.mode=mixture", "inclusions.number=4", "contact.k=1e5",
+                                   "contact.gamma=66.0", L=12.0), intruder=True) is None
+    assert soft_contact_cause(tiny("inclusions.mode=fixed"), intruder=True) is None  # pinned: they do not meet

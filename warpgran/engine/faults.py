@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 
 from . import contact as _contact
+from ..config.sections import OMEGA
 from .neighbors import speed_bound
 
 
@@ -49,7 +50,7 @@ def fault_message(sim) -> str | None:
     code, slot, particle = int(st[0]), int(st[1]), int(st[2])
     step = int(st[4]) * 1_000_000_000 + int(st[3])
     where = f"{_particle(sim, slot, particle)}, step {step} (t = {step * cfg.run.dt:.6g})"
-    dt_cause = soft_contact_cause(cfg) or (
+    dt_cause = soft_contact_cause(cfg, intruder=particle < sim.n_incl) or (
                 f"likely cause: run.dt = {cfg.run.dt} too large for contact.k = {cfg.contact.k} "
                 f"(shortest contact time {cfg.contact_time_min:.4g} = {cfg.contact_time_min / cfg.run.dt:.0f} dt; "
                 f"dense or stiff beds need dt <= t_c/40 or less, docs/reliability.md)")
@@ -66,7 +67,7 @@ def fault_message(sim) -> str | None:
     return f"unknown kernel status {code} at {where}"  # pragma: no cover
 
 
-def soft_contact_cause(cfg) -> str | None:
+def soft_contact_cause(cfg, intruder: bool = False) -> str | None:
     """The likely cause of an overlap where the contacts of ``cfg`` are too soft for its speeds,
     or None where the time step is to blame.
 
@@ -75,7 +76,26 @@ def soft_contact_cause(cfg) -> str | None:
     rebuild policy's bound, :mod:`warpgran.engine.neighbors`) overlap beyond
     ``contact.max_overlap`` even when integrated exactly: delta = v_rel sqrt(mu / k) for the
     undamped spring, mu = m_min / 2. At the defaults delta = 0.13 against the bound 0.18.
+
+    With ``intruder`` (the overlap is at an intruder) and intruders that move (a free pair or a
+    mixture), the same for two intruders: a dense bed carries an intruder at up to the tray's
+    speed against one held back (measured at phi = 0.75: intruders reach 10 sigma_g/tau,
+    docs/segregation.md), plus two opposite 6-sigma thermal speeds of an intruder, plus 1,
+    with mu = M / 2. At the defaults (A0 = 1.5, M = 50) delta = 0.28 of the intruders' contact
+    distance against the bound 0.2: measured, the largest such overlap scales as k^-1/2 and not
+    with dt, as a collision's does.
     """
+    inc = cfg.inclusions
+    if intruder and inc.mode in ("free", "mixture"):
+        tray = cfg.drive.A0 * OMEGA
+        thermal = math.sqrt(max(cfg.noise.Lambda_x, cfg.noise.Lambda_y) / (inc.gamma * inc.mass)) if inc.gamma > 0 else 0.0
+        v_rel = tray + 12.0 * thermal + 1.0
+        delta = v_rel * math.sqrt(0.5 * inc.mass / cfg.contact.k) / inc.diameter
+        if delta > cfg.contact.max_overlap:
+            return (f"likely cause: contact.k = {cfg.contact.k} too soft for the intruders' speeds (drive.A0 = "
+                    f"{cfg.drive.A0}, inclusions.mass = {inc.mass}): two intruders meeting at {v_rel:.3g} sigma_g/tau "
+                    f"overlap by {delta:.3g} of their contact distance, beyond contact.max_overlap = "
+                    f"{cfg.contact.max_overlap}; raise contact.k or contact.max_overlap (docs/segregation.md)")
     p = cfg.grains.polydispersity
     tray, thermal = speed_bound(cfg)
     v_rel = tray + 12.0 * thermal + 1.0
