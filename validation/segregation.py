@@ -3,6 +3,7 @@ shaking? (docs/segregation.md)
 
     python validation/segregation.py results/bands_L64.h5 [more.h5 ...] [--json out.json] [--figure out.png] \
         [--pair results/free_pair.h5 ...]
+    python validation/segregation.py results/bands_L64.h5.run ...   # the finished points of a stopped run
 
 For every sweep point: the band order parameter B at the box's smallest k and B_max up to
 n_max = 8 (warpgran.measure.analysis.order), their late mean (the last third of the frames) with
@@ -29,6 +30,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from warpgran.config.toml import toml_loads  # noqa: E402
+from warpgran.ensemble.checkpoint import CorruptFile, ManifestMismatch, RunDirectory  # noqa: E402
 from warpgran.ensemble.io import read_observables, read_point_config  # noqa: E402
 from warpgran.ensemble.paths import InputFileError, check_result  # noqa: E402
 from warpgran.measure.analysis import pair_additivity  # noqa: E402
@@ -160,6 +163,32 @@ def additivity_summary(frames: np.ndarray, cfg: dict, pair: tuple) -> dict:
             "contact_pair": gp["g"][ring].tolist(), "contact_pair_err": gp["g_err"][ring].tolist()}
 
 
+def stopped_run(path: str) -> dict[int, tuple[dict, dict]]:
+    """The finished points of a stopped run's directory ``<result>.run`` (one point's engine
+    check ends a whole run; the others' completion records stay), as ``{point: (observables,
+    config)}``: each task's ``intruder_frames`` joined over realisations in order (a "stack"
+    result, as the result file would hold it). The points left out are named on stderr."""
+    rundir = RunDirectory(path[: -len(".run")])
+    if not rundir.exists():
+        raise InputFileError(f"RESULT {path}: not a run directory (no manifest.json)")
+    done = rundir.finished_points()
+    total = len(json.loads(rundir.manifest_path.read_text())["points"])
+    left = [p for p in range(total) if p not in done]
+    if left:
+        print(f"segregation: {shown(path)}: points {left} not finished, left out", file=sys.stderr)
+    return {p: ({"intruder_frames": np.concatenate([r["intruder_frames"] for r in records])}, toml_loads(text))
+            for p, (text, records) in done.items() if all("intruder_frames" in r for r in records)}
+
+
+def read_points(path: str, points):
+    """(point, (observables, config)) of a result file (``points`` its count) or a stopped run."""
+    if isinstance(points, dict):
+        yield from sorted(points.items())
+    else:
+        for p in range(points):
+            yield p, (read_observables(path, p), read_point_config(path, p))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="validation/segregation.py", description=__doc__.splitlines()[0])
     ap.add_argument("results", nargs="+", help="mixture result files (warpgran run configs/segregation/...)")
@@ -173,13 +202,13 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         pairs = free_pairs(args.pair)
-        points = [(path, check_result(path, "RESULT")) for path in args.results]  # every file before any work
-    except InputFileError as e:
+        sources = [(path, stopped_run(path) if path.endswith(".run") else check_result(path, "RESULT"))
+                   for path in args.results]  # every file before any work
+    except (InputFileError, CorruptFile, ManifestMismatch) as e:
         ap.error(str(e))
     rows, shots = [], []
-    for path, n in points:
-        for p in range(n):
-            obs, cfg = read_observables(path, p), read_point_config(path, p)
+    for path, points in sources:
+        for p, (obs, cfg) in read_points(path, points):
             if "intruder_frames" not in obs:
                 continue
             row = {"file": shown(path), "point": p, **point_summary(obs["intruder_frames"], cfg)}
@@ -263,7 +292,8 @@ def main(argv=None) -> int:
             ax.set_aspect("equal")
             ax.set_xlabel(r"$x$ [$\sigma_g$] (shaking axis)")
             ax.set_ylabel(r"$y$ [$\sigma_g$]")
-            ax.set_title(f"{r['file']}: realisation 0, cycle {r['last_cycle']}\n$\\Lambda_y$ = {r['Lambda_y']:g}, "
+            ax.set_title(f"{r['file']}: point {r['point']}, realisation 0, cycle {r['last_cycle']}\n"
+                         f"f = {r['area_fraction']:g}, $A_0$ = {r['A0']:g}, M = {r['mass']:g}, $\\Lambda_y$ = {r['Lambda_y']:g}, "
                          f"B = {r['B']['late']:+.2f}, $B_\\max$ = {r['B_max']['late']:+.2f} (late, all)", fontsize=7)
         fig.savefig(args.snapshot, dpi=150)
     return 0

@@ -229,6 +229,37 @@ class RunDirectory:
     def task_path(self, task: int, kind: str) -> Path:
         return self.path / f"task-{task:06d}.{kind}.h5"
 
+    def finished_points(self) -> dict[int, tuple[str, list[dict[str, np.ndarray]]]]:
+        """The sweep points of a stopped run whose tasks are all done, for analysis of what
+        finished (a run that one point's engine check ended keeps the others' records here).
+
+        Returns ``{point: (resolved point TOML, [arrays of each task, by first realisation])}``.
+        Each record's checksum is checked (:func:`load_arrays`) and so is its fingerprint against
+        the manifest (the task it claims to be); a point with a task not done is left out.
+        Raises :class:`CorruptFile` or :class:`ManifestMismatch` (one line) naming the file.
+        """
+        from .protocol import task_fingerprint
+        from .scheduler import Task
+
+        try:
+            manifest = json.loads(self.manifest_path.read_text())
+            points, tasks = list(manifest["points"]), [tuple(map(int, t)) for t in manifest["tasks"]]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise ManifestMismatch(f"{self.manifest_path} is not a readable run-directory manifest ({e})") from None
+        out: dict[int, tuple[str, list[dict[str, np.ndarray]]]] = {}
+        for p, text in enumerate(points):
+            mine = sorted((first, stop, i) for i, (q, first, stop) in enumerate(tasks) if q == p)
+            if not mine or not all(self.task_path(i, "done").exists() for _, _, i in mine):
+                continue
+            records = []
+            for first, stop, i in mine:
+                arrays, attrs = load_arrays(self.task_path(i, "done"))
+                if attrs.get("fingerprint") != task_fingerprint(text, Task(i, p, first, stop)):
+                    raise ManifestMismatch(f"{self.task_path(i, 'done')} is not task {i} of {self.manifest_path}")
+                records.append(arrays)
+            out[p] = (text, records)
+        return out
+
     def checkpoint_cycles(self, task: int) -> int | None:
         """Cycles done by ``task``'s checkpoint (its ``cycles_done`` attribute), None without one.
         Reads the attribute only, without the checksum check of :func:`load_arrays`: for progress
