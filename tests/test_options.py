@@ -37,10 +37,12 @@ def test_auto_on_a_card_follows_the_measured_rule(card):
     # a realisation of a lane per particle (L = 32: 975 particles): on chip at any batch size
     assert choose_path(cfg, 975, 1, "cuda:0") == "onchip"
     assert choose_path(cfg, 975, 1024, "cuda:0") == "onchip"
-    # several particles a lane (L = 64: 3898): on chip once the batch fills the multiprocessors
+    # several particles a lane (L = 64: 3898): on chip once the batch holds a realisation for
+    # every fifth multiprocessor (27 of 132; the H100 crossed over between R = 16 and R = 32)
     assert choose_path(cfg, 3898, 1, "cuda:0") == "hashgrid"
-    assert choose_path(cfg, 3898, 131, "cuda:0") == "hashgrid"
-    assert choose_path(cfg, 3898, 132, "cuda:0") == "onchip"
+    assert choose_path(cfg, 3898, 26, "cuda:0") == "hashgrid"
+    assert choose_path(cfg, 3898, 27, "cuda:0") == "onchip"
+    assert choose_path(cfg, 3898, 64, "cuda:0") == "onchip"  # the segregation study's batch: 1.6 times
     # what does not fit one block (L = 128) always takes the HashGrid path
     card.add(15600)
     assert choose_path(cfg, 15600, 4096, "cuda:0") == "hashgrid"
