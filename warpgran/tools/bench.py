@@ -22,6 +22,7 @@ from ..config.sections import ConfigError
 from ..config.loading import load_config
 from ..measure.observables.measurement import Measurement
 from ..engine import options
+from ..engine.faults import SimulationError
 from ..engine.simulation import Simulation
 from ..engine.options import resolve_device
 from ..ensemble.arguments import quiet_warp
@@ -178,6 +179,9 @@ def main(argv=None, prog: str = "python -m warpgran.tools.bench") -> int:
                                                options=options.EngineOptions(**opts))
         except ConfigError as e:
             raise SystemExit(f"error: {e}")
+        except SimulationError as e:  # a variant this scene cannot take (too large for one block): say so, go on
+            print(f"  {scene:7s} {phi:5.2f} {prec:8s} {R:6d} {'-':>10s} {variant:14s} skipped: {e}", flush=True)
+            continue
         row = Row(scene, phi, prec, R, particles, variant, steps, sec)
         rows.append(row)
         print(f"  {scene:7s} {phi:5.2f} {prec:8s} {R:6d} {particles:10d} {variant:14s} "
