@@ -23,7 +23,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SEG = ROOT / "configs" / "segregation"
 CONFIGS = sorted(p.name for p in SEG.glob("*.toml"))
 #: each config's one change from bands_L64.toml's physics (run.seed aside), as its header says
-CHANGES = {"bands_L64.toml": {}, "bands_L64_phi060.toml": {}, "bands_L128.toml": {("box", "L"): 128.0},
+CHANGES = {"bands_L64.toml": {}, "bands_L64_phi060.toml": {},
+           "bands_L64_phi075.toml": {("contact", "max_overlap"): 0.35, ("neighbors", "rebuild_every"): 10}, "bands_L128.toml": {("box", "L"): 128.0},
            "control_isotropic_noise.toml": {("noise", "Lambda_y"): 50.0},
            "control_no_tray.toml": {("drive", "A0"): 0.0},
            "control_grain_density.toml": {("inclusions", "mass"): 3.375},
