@@ -108,10 +108,16 @@ def test_segregation_config_runs_tiny_through_warpgran_run(name, tmp_path):
         al = row["clusters"]["alignment"][0]
         assert math.isnan(al) or -1.0 <= al <= 1.0
         # the figure and the snapshot are written
-        fig, shot = tmp_path / "b.png", tmp_path / "s.png"
+        fig, shot, movie = tmp_path / "b.png", tmp_path / "s.png", tmp_path / "m.gif"
         assert load_script("validation/segregation.py").main([str(out), "--figure", str(fig), "--snapshot",
-                                                              str(shot)]) == 0
+                                                              str(shot), "--movie", str(movie), "--movie-every",
+                                                              "2", "--show", "0"]) == 0
         assert fig.read_bytes()[:4] == shot.read_bytes()[:4] == b"\x89PNG"
+        from PIL import Image
+
+        with Image.open(movie) as gif:  # 4 stored frames, every second one: 2 GIF frames
+            assert gif.format == "GIF" and gif.n_frames == 2
+        assert [p.name for p in tmp_path.iterdir() if ".tmp" in p.name] == []  # no temporaries left
 
 
 def test_segregation_reads_the_finished_points_of_a_stopped_run(tmp_path):

@@ -4,6 +4,7 @@ shaking? (docs/segregation.md)
     python validation/segregation.py results/bands_L64.h5 [more.h5 ...] [--json out.json] [--figure out.png] \
         [--pair results/free_pair.h5 ...]
     python validation/segregation.py results/bands_L64.h5.run ...   # the finished points of a stopped run
+    python validation/segregation.py RESULT.h5 --show 0 2 --snapshot s.png --movie m.gif [--movie-every 4]
 
 For every sweep point: the band order parameter B at the box's smallest k and B_max up to
 n_max = 8 (warpgran.measure.analysis.order), their late mean (the last third of the frames) with
@@ -194,8 +195,13 @@ def main(argv=None) -> int:
     ap.add_argument("results", nargs="+", help="mixture result files (warpgran run configs/segregation/...)")
     ap.add_argument("--json", help="write the numbers here")
     ap.add_argument("--figure", help="draw B(t) of every point here (PNG)")
-    ap.add_argument("--snapshot", help="draw the intruders of realisation 0 at the last frame of each point (at most "
-                                       "four) here (PNG)")
+    ap.add_argument("--snapshot", help="draw the intruders of realisation 0 at the last frame of each point shown "
+                                       "(--show) here (PNG)")
+    ap.add_argument("--movie", help="a GIF of the intruders of realisation 0 of each point shown (--show), one GIF "
+                                    "frame per --movie-every stored frames, from the first to the last")
+    ap.add_argument("--movie-every", type=int, default=4, help="stored frames per GIF frame (default 4)")
+    ap.add_argument("--show", type=int, nargs="+", metavar="ROW",
+                    help="rows of the table (0, 1, ...) that --snapshot and --movie draw; default the first four")
     ap.add_argument("--pair", nargs="+", default=[],
                     help="free-pair result files: each mixture point is compared with the free pair of its "
                          "(phi, A0, Lambda_y, mass), g(r, alpha) against g_2 = exp(-U / k_B T_eff)")
@@ -206,14 +212,16 @@ def main(argv=None) -> int:
                    for path in args.results]  # every file before any work
     except (InputFileError, CorruptFile, ManifestMismatch) as e:
         ap.error(str(e))
+    if args.movie_every < 1:
+        ap.error(f"--movie-every {args.movie_every}: expected a whole number >= 1")
     rows, shots = [], []
     for path, points in sources:
         for p, (obs, cfg) in read_points(path, points):
             if "intruder_frames" not in obs:
                 continue
             row = {"file": shown(path), "point": p, **point_summary(obs["intruder_frames"], cfg)}
-            if args.snapshot and len(shots) < 4:
-                shots.append((row, obs["intruder_frames"][0, -1], cfg["inclusions"]["diameter"]))
+            if (args.snapshot or args.movie) and (len(rows) in args.show if args.show else len(shots) < 4):
+                shots.append((row, obs["intruder_frames"][0], cfg["inclusions"]["diameter"]))
             key = (cfg["grains"]["phi"], cfg["drive"]["A0"], cfg["noise"]["Lambda_y"], cfg["inclusions"]["mass"])
             if key in pairs:
                 row["pair_additivity"] = additivity_summary(obs["intruder_frames"], cfg, pairs[key])
@@ -279,24 +287,54 @@ def main(argv=None) -> int:
                    title="bands: standard error across realisations", title_fontsize=6)
         fig.savefig(args.figure, dpi=150)
     if args.snapshot and shots:
-        from matplotlib.collections import EllipseCollection
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(4.2 * len(shots), 4.6), layout="constrained")
-        axes = np.atleast_1d(fig.subplots(1, len(shots)))
-        for ax, (r, x, diam) in zip(axes, shots):
-            ax.add_collection(EllipseCollection(diam, diam, 0.0, units="xy", offsets=x, offset_transform=ax.transData,
-                                                facecolors="tab:orange", edgecolors="k", linewidths=0.3))
-            ax.set_xlim(0, r["L"])
-            ax.set_ylim(0, r["L"])
-            ax.set_aspect("equal")
-            ax.set_xlabel(r"$x$ [$\sigma_g$] (shaking axis)")
-            ax.set_ylabel(r"$y$ [$\sigma_g$]")
-            ax.set_title(f"{r['file']}: point {r['point']}, realisation 0, cycle {r['last_cycle']}\n"
-                         f"f = {r['area_fraction']:g}, $A_0$ = {r['A0']:g}, M = {r['mass']:g}, $\\Lambda_y$ = {r['Lambda_y']:g}, "
-                         f"B = {r['B']['late']:+.2f}, $B_\\max$ = {r['B_max']['late']:+.2f} (late, all)", fontsize=7)
+        fig = _intruder_figure(shots)
+        for ax, (r, x, diam) in zip(fig.axes, shots):
+            _draw_intruders(ax, r, x[-1], diam, r["last_cycle"])
         fig.savefig(args.snapshot, dpi=150)
+    if args.movie and shots:
+        from warpgran.ensemble.output_files import atomic_path
+        from warpgran.tools.snapshot import gif_writer
+
+        frames = min(x.shape[0] for _, x, _ in shots)
+        fig = _intruder_figure(shots)
+        with atomic_path(Path(args.movie)) as tmp:
+            gif = Path(tmp).with_suffix(".gif")  # Pillow picks the format from the suffix
+            writer = gif_writer(fps=8)
+            try:
+                with writer.saving(fig, str(gif), 80):
+                    for t in range(0, frames, args.movie_every):
+                        for ax, (r, x, diam) in zip(fig.axes, shots):
+                            ax.clear()
+                            _draw_intruders(ax, r, x[t], diam, r["cycles"][t])
+                        writer.grab_frame()
+                gif.replace(tmp)
+            finally:
+                gif.unlink(missing_ok=True)
     return 0
+
+
+def _intruder_figure(shots):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4.2 * len(shots), 4.6), layout="constrained")
+    fig.subplots(1, len(shots), squeeze=False)
+    return fig
+
+
+def _draw_intruders(ax, r: dict, x: np.ndarray, diam: float, cycle):
+    """Realisation 0's intruders ``x`` (N_I, 2) of table row ``r`` at ``cycle``, to scale."""
+    from matplotlib.collections import EllipseCollection
+
+    ax.add_collection(EllipseCollection(diam, diam, 0.0, units="xy", offsets=x, offset_transform=ax.transData,
+                                        facecolors="tab:orange", edgecolors="k", linewidths=0.3))
+    ax.set_xlim(0, r["L"])
+    ax.set_ylim(0, r["L"])
+    ax.set_aspect("equal")
+    ax.set_xlabel(r"$x$ [$\sigma_g$] (shaking axis)")
+    ax.set_ylabel(r"$y$ [$\sigma_g$]")
+    ax.set_title(f"{r['file']}: point {r['point']}, realisation 0, cycle {cycle:g}\n"
+                 f"f = {r['area_fraction']:g}, $A_0$ = {r['A0']:g}, M = {r['mass']:g}, $\\Lambda_y$ = {r['Lambda_y']:g}, "
+                 f"B = {r['B']['late']:+.2f}, $B_\\max$ = {r['B_max']['late']:+.2f} (late, all)", fontsize=7)
 
 
 if __name__ == "__main__":

@@ -249,7 +249,7 @@ def save_png(pic: Picture, path: str | os.PathLike, dpi: int = 150) -> Path:
     return path
 
 
-def _writer(fps: int):
+def gif_writer(fps: int):
     """matplotlib's PillowWriter whose GIF carries the comment ``warpgran <version>``, by which
     a later movie knows it may replace this file (:func:`warpgran.ensemble.paths.is_warpgran_gif`)."""
     from matplotlib.animation import PillowWriter
@@ -273,7 +273,7 @@ def save_movie(sim, path: str | os.PathLike, cycles: int = 2, frames_per_cycle: 
     stops = [round(k * spc / frames_per_cycle) for k in range(cycles * frames_per_cycle + 1)]
     fig = figure(picture_of(sim, 0, label), size=5.0)
     ax = fig.axes[0]
-    writer = _writer(fps)
+    writer = gif_writer(fps)
     # Pillow picks the format from the name's suffix: the temporary file keeps ".gif"
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.gif")
     try:
