@@ -136,7 +136,7 @@ if stage bench_large 240; then  # issue 29 item 4: one large system against a ba
 open(sys.argv[1], 'w'), indent=1)" "$out/bench_large.json"
     done_stage bench_large
 fi
-if stage bench_mixture 200; then  # issue 28 item 5 and the study's price: the mixture beside the bed
+if stage bench_mixture 60; then  # issue 28 item 5 and the study's price: the mixture beside the bed
     # (phi = 0.6, f = 0.1 as decisive_L64.toml); "default" is run.engine = auto (docs/benchmarks.md)
     for pair in "64 64" "128 16" "256 4"; do
         set -- $pair  # L, realisations (the study's 64 at L = 64; fewer where a realisation is larger)
@@ -147,6 +147,13 @@ if stage bench_mixture 200; then  # issue 28 item 5 and the study's price: the m
     python -c "import json, glob, sys; json.dump({f: json.load(open(f)) for f in sorted(glob.glob('/tmp/bench_mix_L*.json'))}, \
 open(sys.argv[1], 'w'), indent=1)" "$out/bench_mixture.json"
     done_stage bench_mixture
+fi
+if stage bench_crossover 90; then  # issue 29 item 1: where the on-chip path starts to win at L = 64
+    # (choose_path's 5 R >= sm_count came from R = 16 and 32 on an H100, 2026-12-23: pin it between)
+    python -m warpgran.tools.bench --device cuda:0 --scenes mixture --phi 0.6 --batches 20 24 28 40 --L 64 \
+        --steps 400 --set measure.profiles=off --variants default path=hashgrid path=onchip+list=grid \
+        --json "$out/bench_crossover.json" | grep -v "^Module"
+    done_stage bench_crossover
 fi
 if stage ncu 160; then
     if command -v ncu > /dev/null; then  # the on-chip kernel's profile (issue 19, item 4)
