@@ -118,6 +118,9 @@ def test_segregation_config_runs_tiny_through_warpgran_run(name, tmp_path):
         with Image.open(movie) as gif:  # 4 stored frames, every second one: 2 GIF frames
             assert gif.format == "GIF" and gif.n_frames == 2
         assert [p.name for p in tmp_path.iterdir() if ".tmp" in p.name] == []  # no temporaries left
+        with pytest.raises(SystemExit) as e:  # a row the table does not have: one line, before any picture
+            load_script("validation/segregation.py").main([str(out), "--movie", str(tmp_path / "n.gif"), "--show", "1"])
+        assert e.value.code == 2 and not (tmp_path / "n.gif").exists()
 
 
 def test_segregation_reads_the_finished_points_of_a_stopped_run(tmp_path):

@@ -226,6 +226,8 @@ def main(argv=None) -> int:
             if key in pairs:
                 row["pair_additivity"] = additivity_summary(obs["intruder_frames"], cfg, pairs[key])
             rows.append(row)
+    if args.show and max(args.show) >= len(rows) or args.show and min(args.show) < 0:
+        ap.error(f"--show {' '.join(map(str, args.show))}: the table has rows 0 to {len(rows) - 1}")
     print(f"{'phi':>5} {'f':>5} {'A0':>5} {'L':>5} {'N_I':>5} {'R':>3} {'cycles':>6}  {'B late':>15} {'grows':>5} "
           f"{'B_max late':>15} {'spacing':>13} {'<s>':>5} {'align':>13} {'g along/across':>15}  verdict")
     for r in rows:
