@@ -104,6 +104,13 @@ def load_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[st
 
 
 
+def record_fingerprint(point_toml: str, point: int, first: int, stop: int) -> str:
+    """The fingerprint a task's checkpoint and completion record carry: a SHA-256 of its point's
+    resolved TOML and its place (sweep point, realisations ``first .. stop-1``), so a record
+    of another config or task layout is never taken for it."""
+    return hashlib.sha256(f"{point_toml}\n{point}:{first}:{stop}".encode()).hexdigest()
+
+
 # ------------------------------------------------------------------ run directory
 
 class ManifestMismatch(ValueError):
@@ -238,9 +245,6 @@ class RunDirectory:
         the manifest (the task it claims to be); a point with a task not done is left out.
         Raises :class:`CorruptFile` or :class:`ManifestMismatch` (one line) naming the file.
         """
-        from .protocol import task_fingerprint
-        from .scheduler import Task
-
         try:
             manifest = json.loads(self.manifest_path.read_text())
             points, tasks = list(manifest["points"]), [tuple(map(int, t)) for t in manifest["tasks"]]
@@ -254,7 +258,7 @@ class RunDirectory:
             records = []
             for first, stop, i in mine:
                 arrays, attrs = load_arrays(self.task_path(i, "done"))
-                if attrs.get("fingerprint") != task_fingerprint(text, Task(i, p, first, stop)):
+                if attrs.get("fingerprint") != record_fingerprint(text, p, first, stop):
                     raise ManifestMismatch(f"{self.task_path(i, 'done')} is not task {i} of {self.manifest_path}")
                 records.append(arrays)
             out[p] = (text, records)

@@ -28,7 +28,7 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from . import trajectory
-from .checkpoint import CorruptFile, RunDirectory, load_arrays, save_arrays
+from .checkpoint import CorruptFile, RunDirectory, load_arrays, record_fingerprint, save_arrays
 from ..config.sections import ConfigError
 from ..config.loading import load_config
 from .context import RunContext, RunState, WriteError
@@ -216,9 +216,7 @@ def adopt_older_points(rundir, point_toml: list[str]) -> list[str]:
 
 
 def task_fingerprint(point_toml: str, task: Task) -> str:
-    import hashlib
-
-    return hashlib.sha256(f"{point_toml}\n{task.point}:{task.first}:{task.stop}".encode()).hexdigest()
+    return record_fingerprint(point_toml, task.point, task.first, task.stop)
 
 
 def batch_fingerprint(batch: Batch, fingerprints: Mapping[int, str]) -> str:
