@@ -110,7 +110,7 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
                        "anisotropy_mean": float(np.mean([a for _, a in big])) if big else math.nan}
     # the clusters' alignment <cos 2 theta> (+1 along the shaking, -1 across), each realisation's
     # mean over every other late frame one sample (frames 20 cycles apart are correlated anyway)
-    al = np.array([np.nanmean(cluster_alignment(contact_clusters(frames[r, -late::2], L, CONTACT * sigma)))
+    al = np.array([_finite_mean(cluster_alignment(contact_clusters(frames[r, -late::2], L, CONTACT * sigma)))
                    for r in range(R)])
     ok = np.isfinite(al)
     out["clusters"]["alignment"] = realisation_mean_error(al[ok], np.ones(int(ok.sum())))
@@ -162,6 +162,13 @@ def additivity_summary(frames: np.ndarray, cfg: dict, pair: tuple) -> dict:
             "r_edges": gp["r_edges"].tolist(), "g_mix": gm.tolist(), "g_pair": gp["g"].tolist(),
             "contact_mix": gm[ring].tolist(), "contact_mix_err": em[ring].tolist(),
             "contact_pair": gp["g"][ring].tolist(), "contact_pair_err": gp["g_err"][ring].tolist()}
+
+
+def _finite_mean(values) -> float:
+    """The mean of the finite values (a frame without a cluster of 3 has no alignment), NaN if none."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else math.nan
 
 
 def stopped_run(path: str) -> dict[int, tuple[dict, dict]]:
