@@ -10,7 +10,7 @@ runs one realisation of a mixture (``configs/segregation/decisive_L64.toml`` shr
 restitution stays the model's), with the engine's own stops moved out of the way
 (``contact.max_overlap = 0.9``, ``neighbors.skin = 1.5``) so that the run goes on through the
 events that stop a production run. Every ``--sample`` of a cycle it computes, from the positions
-by brute force (a periodic k-d tree, not the engine's lists), the largest overlap
+by brute force (`scene.pair_overlaps_np`, not the engine's lists), the largest overlap
 delta / ((sigma_i + sigma_j) / 2) of each contact kind (intruder-intruder, intruder-grain,
 grain-grain) and the largest grain speed relative to the tray, |v - v_s(t)| [sigma_g/tau].
 
@@ -32,13 +32,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from warpgran.config.loading import load_config  # noqa: E402
 from warpgran.config.sections import ConfigError  # noqa: E402
+from warpgran.engine.scene import pair_overlaps_np  # noqa: E402
 from warpgran.ensemble.sweep import load_ensemble  # noqa: E402
 
 #: the production stop (contact.max_overlap's default), to count samples beyond it
@@ -60,22 +60,17 @@ def parse_variant(text: str) -> dict[str, float]:
 
 
 def largest_overlaps(x: np.ndarray, diameter: np.ndarray, n_incl: int, L: float) -> dict[str, float]:
-    """Largest delta / contact distance of each contact kind, brute force over a periodic k-d tree.
+    """Largest delta / contact distance of each contact kind, from the host's brute-force pair
+    finder (:func:`warpgran.engine.scene.pair_overlaps_np`, not the engine's lists).
 
-    ``x`` (n, 2) positions in [0, L); intruders are the first ``n_incl`` particles. 0 where a
-    kind has no contact.
+    ``x`` (n, 2) positions; intruders are the first ``n_incl`` particles. 0 where a kind has no
+    contact.
     """
-    tree = cKDTree(np.mod(x, L), boxsize=L)
-    pairs = tree.query_pairs(float(diameter.max()), output_type="ndarray")
-    out = dict.fromkeys(KINDS, 0.0)
-    if pairs.size == 0:
-        return out
+    pairs, delta = pair_overlaps_np(x, diameter, L)
     i, j = pairs[:, 0], pairs[:, 1]
-    d = x[i] - x[j]
-    d -= L * np.round(d / L)
-    reach = 0.5 * (diameter[i] + diameter[j])
-    frac = (reach - np.hypot(d[:, 0], d[:, 1])) / reach
+    frac = delta / (0.5 * (diameter[i] + diameter[j]))
     kind = (i < n_incl).astype(int) + (j < n_incl).astype(int)  # 2, 1, 0 intruders in the pair
+    out = dict.fromkeys(KINDS, 0.0)
     for k, name in zip((2, 1, 0), KINDS):
         sel = (kind == k) & (frac > 0)
         if sel.any():

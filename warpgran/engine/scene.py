@@ -218,16 +218,19 @@ def batch_scenes(cfg: Config, indices, slot_configs=None, scenes=None) -> tuple[
     return slot_configs, scenes
 
 
-def max_overlap_np(x: np.ndarray, diameter: np.ndarray, L: float) -> float:
-    """Largest overlap (sigma_i + sigma_j)/2 - r_ij over all pairs [sigma_g] (brute force, host)."""
+def pair_overlaps_np(x: np.ndarray, diameter: np.ndarray, L: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair closer than the largest diameter, brute force on the host (a periodic k-d
+    tree): ``(pairs (P, 2) of particle indices, overlap (sigma_i + sigma_j)/2 - r_ij (P,))``
+    [sigma_g]; the overlap is negative for a pair near but not in contact."""
     from scipy.spatial import cKDTree
 
     xx = wrap_np(np.asarray(x, dtype=np.float64), L)
-    tree = cKDTree(xx, boxsize=L)
-    pairs = tree.query_pairs(float(np.max(diameter)), output_type="ndarray")
-    if len(pairs) == 0:
-        return 0.0
-    d = xx[pairs[:, 0]] - xx[pairs[:, 1]]
-    d = minimum_image_np(d, L)
-    r = np.linalg.norm(d, axis=1)
-    return float(np.max(0.5 * (diameter[pairs[:, 0]] + diameter[pairs[:, 1]]) - r))
+    pairs = cKDTree(xx, boxsize=L).query_pairs(float(np.max(diameter)), output_type="ndarray")
+    d = minimum_image_np(xx[pairs[:, 0]] - xx[pairs[:, 1]], L)
+    return pairs, 0.5 * (diameter[pairs[:, 0]] + diameter[pairs[:, 1]]) - np.linalg.norm(d, axis=1)
+
+
+def max_overlap_np(x: np.ndarray, diameter: np.ndarray, L: float) -> float:
+    """Largest overlap (sigma_i + sigma_j)/2 - r_ij over all pairs [sigma_g] (brute force, host)."""
+    _, delta = pair_overlaps_np(x, diameter, L)
+    return float(np.max(delta)) if delta.size else 0.0
