@@ -301,24 +301,18 @@ def main(argv=None) -> int:
             _draw_intruders(ax, r, x[-1], diam, r["last_cycle"])
         fig.savefig(args.snapshot, dpi=150)
     if args.movie and shots:
-        from warpgran.ensemble.output_files import atomic_path
-        from warpgran.tools.snapshot import gif_writer
+        from warpgran.tools.snapshot import save_gif
 
-        frames = min(x.shape[0] for _, x, _ in shots)
         fig = _intruder_figure(shots)
-        with atomic_path(Path(args.movie)) as tmp:
-            gif = Path(tmp).with_suffix(".gif")  # Pillow picks the format from the suffix
-            writer = gif_writer(fps=8)
-            try:
-                with writer.saving(fig, str(gif), 80):
-                    for t in range(0, frames, args.movie_every):
-                        for ax, (r, x, diam) in zip(fig.axes, shots):
-                            ax.clear()
-                            _draw_intruders(ax, r, x[t], diam, r["cycles"][t])
-                        writer.grab_frame()
-                gif.replace(tmp)
-            finally:
-                gif.unlink(missing_ok=True)
+        stored = range(0, min(x.shape[0] for _, x, _ in shots), args.movie_every)
+
+        def draw_frame(i):
+            t = stored[i]
+            for ax, (r, x, diam) in zip(fig.axes, shots):
+                ax.clear()
+                _draw_intruders(ax, r, x[t], diam, r["cycles"][t])
+
+        save_gif(args.movie, fig, len(stored), draw_frame)
     return 0
 
 

@@ -249,7 +249,7 @@ def save_png(pic: Picture, path: str | os.PathLike, dpi: int = 150) -> Path:
     return path
 
 
-def gif_writer(fps: int):
+def _gif_writer(fps: int):
     """matplotlib's PillowWriter whose GIF carries the comment ``warpgran <version>``, by which
     a later movie knows it may replace this file (:func:`warpgran.ensemble.paths.is_warpgran_gif`)."""
     from matplotlib.animation import PillowWriter
@@ -262,32 +262,43 @@ def gif_writer(fps: int):
     return Writer(fps=fps)
 
 
-def save_movie(sim, path: str | os.PathLike, cycles: int = 2, frames_per_cycle: int = 16, fps: int = 8,
-               dpi: int = 80, label: str | None = None) -> Path:
-    """A GIF of ``sim``'s slot 0 over ``cycles`` more tray cycles, ``frames_per_cycle`` frames a
-    cycle (evenly spaced in time, to the nearest step) plus the first, via matplotlib's
-    PillowWriter. Advances ``sim``. Returns the path."""
+def save_gif(path: str | os.PathLike, fig, frames: int, draw_frame, fps: int = 8, dpi: int = 80) -> Path:
+    """A GIF of ``frames`` frames of ``fig``: ``draw_frame(i)`` redraws the figure for frame ``i``
+    before it is grabbed. Written under a temporary name beside ``path`` and renamed, so a failed
+    movie leaves no file. Returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    spc = sim.spc
-    stops = [round(k * spc / frames_per_cycle) for k in range(cycles * frames_per_cycle + 1)]
-    fig = figure(picture_of(sim, 0, label), size=5.0)
-    ax = fig.axes[0]
-    writer = gif_writer(fps)
+    writer = _gif_writer(fps)
     # Pillow picks the format from the name's suffix: the temporary file keeps ".gif"
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.gif")
     try:
         with writer.saving(fig, str(tmp), dpi):
-            done = 0
-            for s in stops:
-                if s > done:
-                    sim.run(steps=s - done)
-                    done = s
-                ax.clear()
-                draw(ax, picture_of(sim, 0, label))
+            for i in range(frames):
+                draw_frame(i)
                 writer.grab_frame()
         os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def save_movie(sim, path: str | os.PathLike, cycles: int = 2, frames_per_cycle: int = 16, fps: int = 8,
+               dpi: int = 80, label: str | None = None) -> Path:
+    """A GIF of ``sim``'s slot 0 over ``cycles`` more tray cycles, ``frames_per_cycle`` frames a
+    cycle (evenly spaced in time, to the nearest step) plus the first, via matplotlib's
+    PillowWriter (:func:`save_gif`). Advances ``sim``. Returns the path."""
+    stops = [round(k * sim.spc / frames_per_cycle) for k in range(cycles * frames_per_cycle + 1)]
+    fig = figure(picture_of(sim, 0, label), size=5.0)
+    ax = fig.axes[0]
+    done = 0
+
+    def draw_frame(i):
+        nonlocal done
+        if stops[i] > done:
+            sim.run(steps=stops[i] - done)
+            done = stops[i]
+        ax.clear()
+        draw(ax, picture_of(sim, 0, label))
+
+    return save_gif(path, fig, len(stops), draw_frame, fps, dpi)
