@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 
 from . import contact as _contact
-from ..config.sections import OMEGA
 from .neighbors import speed_bound
 
 
@@ -67,6 +66,13 @@ def fault_message(sim) -> str | None:
     return f"unknown kernel status {code} at {where}"  # pragma: no cover
 
 
+def _head_on(tray: float, thermal: float, mass: float, k: float) -> tuple[float, float]:
+    # two particles of ``mass`` meeting at the bed's relative speed bound (tray + two opposite
+    # 6-sigma thermal speeds + 1) and their undamped spring's largest overlap v sqrt(mu / k)
+    v_rel = tray + 12.0 * thermal + 1.0
+    return v_rel, v_rel * math.sqrt(0.5 * mass / k)
+
+
 def soft_contact_cause(cfg, intruder: bool = False) -> str | None:
     """The likely cause of an overlap where the contacts of ``cfg`` are too soft for its speeds,
     or None where the time step is to blame.
@@ -85,21 +91,18 @@ def soft_contact_cause(cfg, intruder: bool = False) -> str | None:
     distance against the bound 0.2: measured, the largest such overlap scales as k^-1/2 and not
     with dt, as a collision's does.
     """
+    tray, thermal = speed_bound(cfg)
     inc = cfg.inclusions
     if intruder and inc.mode in ("free", "mixture"):
-        tray = cfg.drive.A0 * OMEGA
-        thermal = math.sqrt(max(cfg.noise.Lambda_x, cfg.noise.Lambda_y) / (inc.gamma * inc.mass)) if inc.gamma > 0 else 0.0
-        v_rel = tray + 12.0 * thermal + 1.0
-        delta = v_rel * math.sqrt(0.5 * inc.mass / cfg.contact.k) / inc.diameter
-        if delta > cfg.contact.max_overlap:
+        thermal_i = math.sqrt(max(cfg.noise.Lambda_x, cfg.noise.Lambda_y) / (inc.gamma * inc.mass)) if inc.gamma > 0 else 0.0
+        v_rel, delta = _head_on(tray, thermal_i, inc.mass, cfg.contact.k)
+        if delta > cfg.contact.max_overlap * inc.diameter:
             return (f"likely cause: contact.k = {cfg.contact.k} too soft for the intruders' speeds (drive.A0 = "
                     f"{cfg.drive.A0}, inclusions.mass = {inc.mass}): two intruders meeting at {v_rel:.3g} sigma_g/tau "
-                    f"overlap by {delta:.3g} of their contact distance, beyond contact.max_overlap = "
+                    f"overlap by {delta / inc.diameter:.3g} of their contact distance, beyond contact.max_overlap = "
                     f"{cfg.contact.max_overlap}; raise contact.k or contact.max_overlap (docs/segregation.md)")
     p = cfg.grains.polydispersity
-    tray, thermal = speed_bound(cfg)
-    v_rel = tray + 12.0 * thermal + 1.0
-    delta = v_rel * math.sqrt(0.5 * (1.0 - p) ** 3 / cfg.contact.k)
+    v_rel, delta = _head_on(tray, thermal, (1.0 - p) ** 3, cfg.contact.k)
     if delta <= cfg.contact.max_overlap * (1.0 - p):
         return None
     return (f"likely cause: contact.k = {cfg.contact.k} too soft for the grains' speeds (drive.A0 = "
