@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from warpgran.measure.analysis.order import (axis_spectrum, band_order, band_series, band_spacing,
-                                             cluster_alignment, contact_clusters, growth, pair_correlation,
-                                             size_distribution, structure_factor)
+                                             cluster_alignment, cluster_series, contact_clusters, growth,
+                                             pair_correlation, size_distribution, structure_factor)
 
 L = 24.0
 
@@ -128,6 +128,24 @@ def test_cluster_alignment_of_planted_chains():
     assert cluster_alignment(contact_clusters(both, L, contact=1.6))[0] == pytest.approx(0.0, abs=1e-9)
     # no cluster of 3: NaN, not a made-up 0
     assert math.isnan(cluster_alignment(contact_clusters(np.array([[1.0, 1.0], [9.0, 9.0]]), L, 1.6))[0])
+
+
+def test_cluster_series_of_a_planted_rotation_and_growth():
+    # two realisations whose clusters turn from along the shaking to across it while they grow:
+    # frame 0 two chains of 3 along e_x and a lone intruder, frame 1 one chain of 5 across and two
+    # lone ones, frame 2 only lone intruders (7 each frame). The alignment is +1, -1 and NaN (no
+    # cluster of 3; float64 eigenvectors: 1e-9), the intruder-weighted mean size sum s^2 / sum s
+    # (2 x 9 + 1) / 7, (25 + 2) / 7 and 1, exactly
+    f0 = np.concatenate([_chain(0.0, [1.0, 2.0], n=3), _chain(0.0, [1.0, 12.0], n=3), [[18.0, 20.0]]])
+    f1 = np.concatenate([_chain(math.pi / 2, [3.0, 1.0]), [[18.0, 20.0], [12.0, 16.0]]])
+    f2 = np.array([[1.0 + 3.2 * i, 1.0 + 3.1 * i] for i in range(7)])
+    frames = np.stack([np.stack([f0, f1, f2]), np.stack([f0[::-1], f1[::-1], f2[::-1]])])
+    s = cluster_series(frames, L, contact=1.6)
+    np.testing.assert_allclose(s["alignment"][:, :2], [[1.0, -1.0]] * 2, atol=1e-9)
+    assert np.isnan(s["alignment"][:, 2]).all()
+    np.testing.assert_allclose(s["mean_size"], [[19 / 7, 27 / 7, 1.0]] * 2, rtol=1e-12)
+    with pytest.raises(ValueError, match="expected"):
+        cluster_series(frames[0], L, contact=1.6)
 
 
 def test_axis_spectrum_of_planted_bands_and_an_ideal_gas():

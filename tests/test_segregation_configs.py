@@ -24,7 +24,9 @@ SEG = ROOT / "configs" / "segregation"
 CONFIGS = sorted(p.name for p in SEG.glob("*.toml"))
 #: each config's one change from bands_L64.toml's physics (run.seed aside), as its header says
 CHANGES = {"bands_L64.toml": {}, "bands_L64_phi060.toml": {},
-           "bands_L64_phi075.toml": {("contact", "max_overlap"): 0.35, ("neighbors", "rebuild_every"): 10}, "bands_L128.toml": {("box", "L"): 128.0},
+           "bands_L64_phi075.toml": {("contact", "max_overlap"): 0.35, ("neighbors", "rebuild_every"): 10},
+           "dense_L64_f020.toml": {("contact", "max_overlap"): 0.35, ("neighbors", "rebuild_every"): 10},
+           "bands_L128.toml": {("box", "L"): 128.0},
            "control_isotropic_noise.toml": {("noise", "Lambda_y"): 50.0},
            "control_no_tray.toml": {("drive", "A0"): 0.0},
            "control_grain_density.toml": {("inclusions", "mass"): 3.375},
@@ -66,6 +68,8 @@ def test_segregation_config_runs_tiny_through_warpgran_run(name, tmp_path):
     sweep = ["sweep.inclusions.area_fraction=[0.2]", "sweep.drive.A0=[1.5]"] if "bands" in name else []
     if name == "controls_L64_phi060.toml":  # one of its four points
         sweep = ["sweep.drive.A0=[0.0]", "sweep.inclusions.mass=[3.375]"]
+    if name == "dense_L64_f020.toml":  # its f is 0.2 already; one of its two drives
+        sweep = ["sweep.drive.A0=[1.5]"]
     argv = ["run", str(SEG / name), "--out", str(out), "--no-figure", "--quiet", "--device", "cpu"]
     for s in TINY + sweep:
         argv += ["--set", s]

@@ -132,7 +132,7 @@ if stage bench_large 240; then  # issue 29 item 4: one large system against a ba
             --set measure.profiles=off --variants path=hashgrid path=onchip --json "/tmp/bench_L32_R$2.json" \
             | grep -v "^Module"
     done
-    python -c "import json, glob, sys; json.dump({f: json.load(open(f)) for f in sorted(glob.glob('/tmp/bench_L*.json'))}, \
+    python -c "import json, glob, os, sys; json.dump({os.path.basename(f): json.load(open(f)) for f in sorted(glob.glob('/tmp/bench_L*.json'))}, \
 open(sys.argv[1], 'w'), indent=1)" "$out/bench_large.json"
     done_stage bench_large
 fi
@@ -144,7 +144,7 @@ if stage bench_mixture 60; then  # issue 28 item 5 and the study's price: the mi
             --steps 400 --set measure.profiles=off --variants default path=hashgrid --json "/tmp/bench_mix_L$1.json" \
             | grep -v "^Module"
     done
-    python -c "import json, glob, sys; json.dump({f: json.load(open(f)) for f in sorted(glob.glob('/tmp/bench_mix_L*.json'))}, \
+    python -c "import json, glob, os, sys; json.dump({os.path.basename(f): json.load(open(f)) for f in sorted(glob.glob('/tmp/bench_mix_L*.json'))}, \
 open(sys.argv[1], 'w'), indent=1)" "$out/bench_mixture.json"
     done_stage bench_mixture
 fi

@@ -10,7 +10,8 @@ For every sweep point: the band order parameter B at the box's smallest k and B_
 n_max = 8 (warpgran.measure.analysis.order), their late mean (the last third of the frames) with
 the standard error across realisations, whether they still grow (late minus early at 3 s.e.),
 the band spacing, the contact clusters of the last frame (sizes; orientation and anisotropy of
-clusters of 3 or more) and g(r, alpha) of the late frames at contact along (alpha < 30 deg) and
+clusters of 3 or more), the clusters' alignment and mean size against time (from which cycle
+they lie across the shaking) and g(r, alpha) of the late frames at contact along (alpha < 30 deg) and
 across (alpha > 60 deg) the shaking axis. The verdict of a point: bands perpendicular (B > 0 at
 3 s.e.), along (B < 0 at 3 s.e.), or none, with the bound |B| < 2 s.e. + |mean|; undecided
 below 16 realisations, whose standard error is itself too uncertain. With ``--pair``, each
@@ -37,7 +38,7 @@ from warpgran.ensemble.io import read_observables, read_point_config  # noqa: E4
 from warpgran.ensemble.paths import InputFileError, check_result  # noqa: E402
 from warpgran.measure.analysis import pair_additivity  # noqa: E402
 from warpgran.measure.analysis.order import (axis_spectrum, band_series, cluster_alignment,  # noqa: E402
-                                             contact_clusters, growth, pair_correlation)
+                                             cluster_series, contact_clusters, growth, pair_correlation)
 from warpgran.measure.schema import frame_cycles  # noqa: E402
 from warpgran.measure.statistics import realisation_mean_error  # noqa: E402
 
@@ -114,6 +115,7 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
                    for r in range(R)])
     ok = np.isfinite(al)
     out["clusters"]["alignment"] = realisation_mean_error(al[ok], np.ones(int(ok.sum())))
+    out["clusters"].update(cluster_history(frames, L, CONTACT * sigma, cycles, out["clusters"]["alignment"]))
     # g(r, alpha) of each realisation's late frames (the same frame count each, so their mean is
     # the pooled g); r in [sigma, 1.25 sigma) is contact, alpha bins [0, 30), [30, 60), [60, 90] deg
     g = np.stack([pair_correlation(frames[r, -late:], L, r_max=min(4.0 * sigma, L / 2), dr=0.25 * sigma,
@@ -123,6 +125,36 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
                         "across": realisation_mean_error(g[:, contact, 2], ones),
                         "all_bins": g.mean(axis=0).tolist()}
     return out
+
+
+#: stored frames of the clusters' history at most (every T // HISTORY_FRAMES-th, and the last)
+HISTORY_FRAMES = 40
+
+
+def cluster_history(frames: np.ndarray, L: float, contact: float, cycles: np.ndarray, late: tuple) -> dict:
+    """The clusters' alignment and intruder-weighted mean size against time (:func:`cluster_series`
+    on at most :data:`HISTORY_FRAMES` + 1 stored frames), each with its standard error across the
+    realisations (a frame's realisations without a cluster of 3 left out of its alignment), and
+    ``across_from``: where the late alignment ``late`` (mean, error) lies across the shaking (below
+    zero at 3 s.e.), the first of those cycles from which every later one's alignment is below
+    zero; None where the late clusters do not lie across."""
+    R, T = frames.shape[:2]
+    picked = sorted(set(range(0, T, max(1, T // HISTORY_FRAMES))) | {T - 1})
+    s = cluster_series(frames[:, picked], L, contact)
+    al, size = [], []
+    for t in range(len(picked)):
+        ok = np.isfinite(s["alignment"][:, t])
+        al.append(realisation_mean_error(s["alignment"][ok, t], np.ones(int(ok.sum())))
+                  if ok.sum() >= 2 else (math.nan, math.nan))
+        size.append(realisation_mean_error(s["mean_size"][:, t], np.ones(R)))
+    across = None
+    if late[0] < -3.0 * late[1]:
+        below = [m < 0.0 for m, _ in al]
+        first = next(t for t in range(len(below)) if all(below[t:])) if below[-1] else None
+        across = None if first is None else int(cycles[picked[first]])
+    return {"history_cycles": [int(cycles[i]) for i in picked], "alignment_t": [a[0] for a in al],
+            "alignment_t_err": [a[1] for a in al], "mean_size_t": [m[0] for m in size],
+            "mean_size_t_err": [m[1] for m in size], "across_from": across}
 
 
 #: the grid of the pair-additivity comparison: 0.25 sigma_g rings (5 of the free pair's default
@@ -201,7 +233,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="validation/segregation.py", description=__doc__.splitlines()[0])
     ap.add_argument("results", nargs="+", help="mixture result files (warpgran run configs/segregation/...)")
     ap.add_argument("--json", help="write the numbers here")
-    ap.add_argument("--figure", help="draw B(t) of every point here (PNG)")
+    ap.add_argument("--figure", help="draw B(t), the late S(k) and the clusters' alignment against time of every "
+                                     "point here (PNG)")
     ap.add_argument("--snapshot", help="draw the intruders of realisation 0 at the last frame of each point shown "
                                        "(--show) here (PNG)")
     ap.add_argument("--movie", help="a GIF of the intruders of realisation 0 of each point shown (--show), one GIF "
@@ -253,6 +286,13 @@ def main(argv=None) -> int:
             print(f"    {n:2d} {lam:6.1f}  {a[0]:8.2f} +- {a[1]:6.2f}  {c[0]:8.2f} +- {c[1]:6.2f}  "
                   f"{d[0] / d[1] if d[1] > 0 else math.nan:+6.1f}")
     for r in rows:
+        c = r["clusters"]
+        at = np.unique(np.geomspace(1, len(c["history_cycles"]), 8).astype(int) - 1)
+        print(f"  point {r['point']} ({r['file']}), the clusters against time: cycle, alignment <cos 2 theta>, "
+              f"mean size; across the shaking from cycle {c['across_from']}")
+        print("    " + "  ".join(f"{c['history_cycles'][i]}: {c['alignment_t'][i]:+.2f} +- {c['alignment_t_err'][i]:.2f}"
+                                 f" ({c['mean_size_t'][i]:.1f})" for i in at))
+    for r in rows:
         a = r.get("pair_additivity")
         if a:
             part = "no ring parts" if a["parting_r"] is None else f"parts from r = {a['parting_r']:g}"
@@ -268,8 +308,8 @@ def main(argv=None) -> int:
     if args.figure and rows:
         from matplotlib.figure import Figure
 
-        fig = Figure(figsize=(9.0, 4.8), layout="constrained")
-        ax, axs = fig.subplots(1, 2)
+        fig = Figure(figsize=(13.0, 4.8), layout="constrained")
+        ax, axs, axc = fig.subplots(1, 3)
         for r in rows:
             lab = (f"$\\phi$ = {r['phi']:g}, f = {r['area_fraction']:g}, $A_0$ = {r['A0']:g}, "
                    f"$\\Lambda_y$ = {r['Lambda_y']:g}, M = {r['mass']:g}, L = {r['L']:g}, R = {r['realisations']}")
@@ -280,6 +320,9 @@ def main(argv=None) -> int:
                 lo = np.array(r[key]) - np.array(r[key + "_err"])
                 hi = np.array(r[key]) + np.array(r[key + "_err"])
                 ax.fill_between(r["cycles"], lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+            c = r["clusters"]
+            axc.errorbar(c["history_cycles"], c["alignment_t"], yerr=c["alignment_t_err"], fmt="o-", ms=2,
+                         capsize=1.5, color=line.get_color())
             sp = r["spectrum"]
             for key, mk in (("k_along", "o"), ("k_across", "s")):
                 v = np.array(sp[key])
@@ -292,6 +335,10 @@ def main(argv=None) -> int:
         axs.set_xlabel(r"$n$ ($k = 2\pi n / L$)")
         axs.set_ylabel(r"late $S(k)$: $k \parallel e_x$ (circles), $k \parallel e_y$ (squares)")
         axs.set_yscale("log")
+        axc.axhline(0.0, color="0.5", lw=0.8)
+        axc.set_xscale("log")
+        axc.set_xlabel(r"time [tray cycles $\tau$]")
+        axc.set_ylabel(r"clusters of 3 or more: $\langle\cos 2\theta\rangle$ (+1 along the shaking, -1 across)")
         fig.legend(loc="outside lower center", fontsize=6, ncols=1,
                    title="bands: standard error across realisations", title_fontsize=6)
         fig.savefig(args.figure, dpi=150)

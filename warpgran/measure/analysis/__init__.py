@@ -29,13 +29,13 @@ from .jumps import jump_distribution, jump_statistics, msd_curve, msd_exponent
 from .landscape import (angle_window, coarsen_landscape, conditional_angular, contact_density, density_at_angle,
                         display_factor, fold_landscape, inverse_distance_fit, landscape_density, minus_log,
                         radial_density, radial_density_from_landscape)
-from .order import (band_order, band_series, band_spacing, contact_clusters, growth, pair_correlation,
-                    size_distribution, structure_factor)
+from .order import (band_order, band_series, band_spacing, cluster_series, contact_clusters, growth,
+                    pair_correlation, size_distribution, structure_factor)
 from .paper import LANDSCAPE_MIN_COUNTS, b2_threshold, lambda_x, paper_numbers, record_condition, records_of
 from .profiles import additivity, fold_outer, profile_excess, profile_strip, surface_distance
 
 __all__ = ["LANDSCAPE_MIN_COUNTS", "additivity", "angle_average", "angle_window", "b2_threshold", "band_order",
-           "band_series", "band_spacing", "contact_clusters", "growth", "pair_correlation", "size_distribution",
+           "band_series", "band_spacing", "cluster_series", "contact_clusters", "growth", "pair_correlation", "size_distribution",
            "structure_factor", "bed_by_phase",
            "bed_energy_stats", "bed_relaxation", "block_mean_error", "coarsen_landscape", "condition",
            "conditional_angular", "config_value", "contact_density", "cos2_fit", "density_at_angle",

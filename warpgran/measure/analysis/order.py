@@ -249,6 +249,21 @@ def band_series(frames, L: float, n_max: int = 8) -> dict:
             "spacing": _spacing(along, L).reshape(R, T)}
 
 
+def cluster_series(frames, L: float, contact: float, min_size: int = 3) -> dict:
+    """The contact clusters' state in every frame of every realisation: ``frames`` (R, T, N, 2)
+    gives ``{"alignment": (R, T), "mean_size": (R, T)}``, the clusters' alignment
+    ``<cos 2 theta>`` over clusters of at least ``min_size`` (:func:`cluster_alignment`; +1 along
+    the shaking, -1 across, NaN for a frame without such a cluster) and the intruder-weighted mean
+    cluster size ``sum s^2 / sum s`` (1 when no intruder touches another, N for one cluster)."""
+    x = np.asarray(frames, dtype=np.float64)
+    if x.ndim != 4 or x.shape[-1] != 2:
+        raise ValueError(f"frames of shape {x.shape}: expected (realisations, times, N, 2)")
+    R, T = x.shape[:2]
+    clusters = contact_clusters(x.reshape(R * T, *x.shape[2:]), L, contact)
+    size = np.array([(c["sizes"] ** 2).sum() / c["sizes"].sum() for c in clusters], dtype=np.float64)
+    return {"alignment": cluster_alignment(clusters, min_size).reshape(R, T), "mean_size": size.reshape(R, T)}
+
+
 def growth(series, fraction: float = 1.0 / 3.0) -> dict:
     """Whether a time series (R, T), one row per realisation, still changes: the mean over the
     last ``fraction`` of the times minus that over the first, per realisation, averaged over the
