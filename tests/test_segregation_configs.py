@@ -16,7 +16,8 @@ from conftest import load_script
 
 from warpgran.ensemble.io import read_observables, read_point_config
 from warpgran.ensemble.sweep import load_ensemble
-from warpgran.measure.analysis.order import axis_spectrum, band_series, contact_clusters, growth
+from warpgran.measure.analysis.order import (axis_spectrum, band_series, cluster_series, contact_clusters, growth,
+                                             pair_correlation)
 from warpgran.tools import cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -111,12 +112,25 @@ def test_segregation_config_runs_tiny_through_warpgran_run(name, tmp_path):
         assert [v[0] for v in sp["k_across"]] == pytest.approx(direct["k_across"].mean(axis=0).tolist(), rel=1e-12)
         al = row["clusters"]["alignment"][0]
         assert math.isnan(al) or -1.0 <= al <= 1.0
-        # the figure and the snapshot are written
-        fig, shot, movie = tmp_path / "b.png", tmp_path / "s.png", tmp_path / "m.gif"
-        assert load_script("validation/segregation.py").main([str(out), "--figure", str(fig), "--snapshot",
-                                                              str(shot), "--movie", str(movie), "--movie-every",
-                                                              "2", "--show", "0"]) == 0
-        assert fig.read_bytes()[:4] == shot.read_bytes()[:4] == b"\x89PNG"
+        # the clusters' history: every one of the 4 frames (fewer than HISTORY_FRAMES), each the
+        # mean over the realisations of cluster_series (the same float64 sums)
+        c = row["clusters"]
+        assert c["history_cycles"] == [1, 2, 3, 4]
+        sizes = cluster_series(frames, cfg["box"]["L"], 1.05 * cfg["inclusions"]["diameter"])["mean_size"]
+        assert c["mean_size_t"] == pytest.approx(sizes.mean(axis=0).tolist(), rel=1e-12)
+        assert all(math.isnan(a) or -1.0 <= a <= 1.0 for a in c["alignment_t"])
+        # the g map is pair_correlation of the late third (here the last frame) of every realisation
+        seg = load_script("validation/segregation.py")
+        gm = seg.g_map(frames, cfg)
+        direct = pair_correlation(frames[:, -1:].reshape(-1, n_i, 2), cfg["box"]["L"],
+                                  r_max=min(4.0 * cfg["inclusions"]["diameter"], cfg["box"]["L"] / 2), dr=0.125,
+                                  n_alpha=9)
+        np.testing.assert_array_equal(gm["counts"], direct["counts"])
+        # the figure, the snapshot and the g map are written
+        fig, shot, movie, gmap = tmp_path / "b.png", tmp_path / "s.png", tmp_path / "m.gif", tmp_path / "g.png"
+        assert seg.main([str(out), "--figure", str(fig), "--snapshot", str(shot), "--movie", str(movie),
+                         "--movie-every", "2", "--show", "0", "--gmap", str(gmap)]) == 0
+        assert fig.read_bytes()[:4] == shot.read_bytes()[:4] == gmap.read_bytes()[:4] == b"\x89PNG"
         from PIL import Image
 
         with Image.open(movie) as gif:  # 4 stored frames, every second one: 2 GIF frames

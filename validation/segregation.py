@@ -240,6 +240,8 @@ def main(argv=None) -> int:
     ap.add_argument("--movie", help="a GIF of the intruders of realisation 0 of each point shown (--show), one GIF "
                                     "frame per --movie-every stored frames, from the first to the last")
     ap.add_argument("--movie-every", type=int, default=4, help="stored frames per GIF frame (default 4)")
+    ap.add_argument("--gmap", help="draw g(r, alpha) of the late frames, all realisations, of each point shown "
+                                   "(--show) here (PNG): a quarter disc, the shaking axis horizontal")
     ap.add_argument("--show", type=int, nargs="+", metavar="ROW",
                     help="rows of the table (0, 1, ...) that --snapshot and --movie draw; default the first four")
     ap.add_argument("--pair", nargs="+", default=[],
@@ -254,14 +256,16 @@ def main(argv=None) -> int:
         ap.error(str(e))
     if args.movie_every < 1:
         ap.error(f"--movie-every {args.movie_every}: expected a whole number >= 1")
-    rows, shots = [], []
+    rows, shots, maps = [], [], []
     for path, points in sources:
         for p, (obs, cfg) in read_points(path, points):
             if "intruder_frames" not in obs:
                 continue
             row = {"file": shown(path), "point": p, **point_summary(obs["intruder_frames"], cfg)}
-            if (args.snapshot or args.movie) and (len(rows) in args.show if args.show else len(shots) < 4):
+            if (args.snapshot or args.movie or args.gmap) and (len(rows) in args.show if args.show else len(shots) < 4):
                 shots.append((row, obs["intruder_frames"][0], cfg["inclusions"]["diameter"]))
+                if args.gmap:
+                    maps.append((row, g_map(obs["intruder_frames"], cfg)))
             key = (cfg["grains"]["phi"], cfg["drive"]["A0"], cfg["noise"]["Lambda_y"], cfg["inclusions"]["mass"])
             if key in pairs:
                 row["pair_additivity"] = additivity_summary(obs["intruder_frames"], cfg, pairs[key])
@@ -338,10 +342,12 @@ def main(argv=None) -> int:
         axc.axhline(0.0, color="0.5", lw=0.8)
         axc.set_xscale("log")
         axc.set_xlabel(r"time [tray cycles $\tau$]")
-        axc.set_ylabel(r"clusters of 3 or more: $\langle\cos 2\theta\rangle$ (+1 along the shaking, -1 across)")
+        axc.set_ylabel(r"cluster alignment $\langle\cos 2\theta\rangle$ (+1 along, -1 across)")
         fig.legend(loc="outside lower center", fontsize=6, ncols=1,
                    title="bands: standard error across realisations", title_fontsize=6)
         fig.savefig(args.figure, dpi=150)
+    if args.gmap and maps:
+        _draw_g_maps(maps).savefig(args.gmap, dpi=150)
     if args.snapshot and shots:
         fig = _intruder_figure(shots)
         for ax, (r, x, diam) in zip(fig.axes, shots):
@@ -361,6 +367,43 @@ def main(argv=None) -> int:
 
         save_gif(args.movie, fig, len(stored), draw_frame)
     return 0
+
+
+#: the g(r, alpha) maps' grid: rings of 0.125 sigma_g out to 4 intruder diameters, 10-degree angle bins
+GMAP_DR, GMAP_N_ALPHA, GMAP_DIAMETERS = 0.125, 9, 4.0
+
+
+def g_map(frames: np.ndarray, cfg: dict) -> dict:
+    """g(r, alpha) of the intruders over the late third of the frames of every realisation
+    (:func:`pair_correlation` on :data:`GMAP_DR` rings and :data:`GMAP_N_ALPHA` angle bins, out
+    to :data:`GMAP_DIAMETERS` intruder diameters or L / 2)."""
+    L, sigma = cfg["box"]["L"], cfg["inclusions"]["diameter"]
+    R, T = frames.shape[:2]
+    late = max(1, T // 3)
+    return pair_correlation(frames[:, -late:].reshape(R * late, *frames.shape[2:]), L,
+                            r_max=min(GMAP_DIAMETERS * sigma, L / 2), dr=GMAP_DR, n_alpha=GMAP_N_ALPHA)
+
+
+def _draw_g_maps(maps):
+    """A quarter disc of g(r, alpha) per shown point (alpha from the shaking axis, on a log scale)."""
+    from matplotlib.colors import LogNorm
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(3.6 * len(maps) + 1.0, 4.4), layout="constrained")
+    top = max(float(np.nanmax(g["g"])) for _, g in maps)
+    norm = LogNorm(vmin=0.1, vmax=max(top, 1.0))
+    for i, (r, g) in enumerate(maps):
+        ax = fig.add_subplot(1, len(maps), i + 1, projection="polar")
+        a, rr = np.meshgrid(g["alpha_edges"], g["r_edges"])
+        mesh = ax.pcolormesh(a, rr, np.where(g["g"] > 0, g["g"], np.nan), norm=norm, cmap="magma", shading="flat")
+        ax.set_thetamin(0.0)
+        ax.set_thetamax(90.0)
+        ax.set_title(f"$\\phi$ = {r['phi']:g}, f = {r['area_fraction']:g}, $A_0$ = {r['A0']:g}, M = {r['mass']:g}\n"
+                     f"L = {r['L']:g}, R = {r['realisations']}, late third of {r['last_cycle']} cycles", fontsize=7, pad=16)
+        ax.tick_params(labelsize=6)
+    fig.supxlabel(r"radius $r$ [$\sigma_g$]; angle $\alpha$ from the shaking axis (0$^\circ$: along it)", fontsize=8)
+    fig.colorbar(mesh, ax=fig.axes, shrink=0.8, label=r"intruders' $g(r, \alpha)$ (1: ideal gas)")
+    return fig
 
 
 def _intruder_figure(shots):

@@ -1,0 +1,67 @@
+"""validation/particle_order.py (issue 29 item 4): the grains renumbered in the HashGrid's cell
+order are the same particles, inclusions first, and the probe runs and records both orders.
+Its speeds are measured by running it, never asserted here."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import load_script
+
+from warpgran.config.loading import load_config
+from warpgran.engine.neighbors import GridLayout
+from warpgran.engine.scene import build_scene
+
+po = load_script("validation/particle_order.py")
+
+
+def test_cell_order_is_row_major_over_cells():
+    # one point in each cell of a 4 x 4 grid of width 2.5, shuffled: the order is cell row y,
+    # then cell column x, exactly (integers: no rounding question)
+    L, w = 10.0, 2.5
+    cy, cx = np.divmod(np.arange(16), 4)
+    x = np.column_stack([(cx + 0.5) * w, (cy + 0.5) * w])
+    perm = np.random.default_rng(3).permutation(16)
+    order = po.cell_order(x[perm], L, w)
+    np.testing.assert_array_equal(perm[order], np.arange(16))
+    # within one cell, by x
+    y = np.array([[1.2, 0.3], [0.4, 0.9], [0.8, 0.1]])
+    np.testing.assert_array_equal(po.cell_order(y, L, w), [1, 2, 0])
+
+
+def test_spatially_numbered_scene_is_the_same_particles_inclusions_first():
+    cfg = load_config(None, ["box.L=16", "inclusions.mode=fixed", "inclusions.d=2.0", "grains.polydispersity=0.1"])
+    scene = build_scene(cfg, 0)
+    w = GridLayout.of(cfg).cell_width
+    ordered = po.spatially_numbered(scene, cfg.box.L, w)
+    assert po.same_particles(scene, ordered) and ordered.n_incl == scene.n_incl
+    np.testing.assert_array_equal(ordered.x[: scene.n_incl], scene.x[: scene.n_incl])
+    # the grains now run through the cells in row-major order
+    g = ordered.x[scene.n_incl:]
+    cell = np.minimum((g / w).astype(int), int(round(cfg.box.L / w)) - 1)
+    key = cell[:, 1] * 10_000 + cell[:, 0]
+    assert np.all(np.diff(key) >= 0)
+    # a scene with one particle changed is not the same
+    other = po.spatially_numbered(scene, cfg.box.L, w)
+    other.x[-1] += 0.01
+    assert not po.same_particles(scene, other)
+
+
+def test_probe_runs_both_orders_and_records_them(tmp_path, capsys):
+    out = tmp_path / "o.json"
+    assert po.main(["--L", "12", "--steps", "8", "--repeats", "1", "--json", str(out)]) == 0
+    rec = json.loads(out.read_text())
+    (row,) = rec["rows"]
+    assert rec["creator"] == "validation/particle_order.py" and row["L"] == 12.0
+    assert set(row["particle_steps_per_s"]) == {"random", "cell"} and row["steps"] >= 8
+    assert row["ratio"] == pytest.approx(row["particle_steps_per_s"]["cell"] / row["particle_steps_per_s"]["random"])
+    assert "cell / random" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, needle", [(["--steps", "0"], "--steps 0"), (["--L", "1"], "box.L")])
+def test_bad_input_is_one_line(argv, needle, capsys):
+    with pytest.raises(SystemExit) as e:
+        po.main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert needle in err[-1] and "Traceback" not in "".join(err)

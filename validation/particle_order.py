@@ -1,0 +1,146 @@
+"""Does the grains' index order cost a large system its speed? (issue 29 item 4)
+
+    python validation/particle_order.py --device cuda:0 --L 128 256 512 1024 [--steps 400] [--json out.json]
+
+On an H200 one realisation of 1e6 particles ran at 0.28 of the particle-step rate of a batch of
+L = 32 realisations with as many particles, on the same HashGrid path (docs/benchmarks.md). The
+hypothesis: ``scene.build_scene`` numbers the grains in random order (``rng.choice`` of lattice
+sites), while the step kernel's threads run in the grid's cell order, so each thread gathers
+its own state, its list row and its neighbours' positions from random places in the whole
+system's arrays. In a batch those places lie within one realisation, which the caches hold.
+
+This probe tests it without touching the engine. For each box side it builds realisation 0 of
+the bed as the engine would, and beside it **the same configuration renumbered in space**. The
+grains are put in the HashGrid's cell order (row-major over cells of the engine's
+``GridLayout`` width, by x within a cell), with diameter, mass, drag and tray flag moved with
+them and the inclusions kept first. Then it times ``--steps`` steps of each on the HashGrid path,
+alternately, ``--repeats`` times after a warm-up, and prints the particle-steps per second and
+their ratio.
+
+The renumbered system is the same physical state (the same set of particles; checked). Its
+trajectory is not the same bit for bit, since the noise is keyed by particle index, so a faster
+spatial order would be a change of the scene's numbering with golden files of its own. Speed
+only: it measures, it decides nothing about the physics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from warpgran.config.loading import load_config  # noqa: E402
+from warpgran.config.sections import ConfigError  # noqa: E402
+from warpgran.engine.neighbors import GridLayout  # noqa: E402
+from warpgran.engine.options import EngineOptions  # noqa: E402
+from warpgran.engine.scene import SceneState, build_scene  # noqa: E402
+
+
+def cell_order(x: np.ndarray, L: float, width: float) -> np.ndarray:
+    """Indices that sort positions ``x`` (n, 2) into row-major cell order (cell row y, then cell
+    column x, then x within the cell): the order of a HashGrid's cells, ``(cy dim_x + cx)``."""
+    cells = int(round(L / width))
+    c = np.minimum((np.asarray(x) / width).astype(np.int64), cells - 1)
+    return np.lexsort((x[:, 0], c[:, 0], c[:, 1]))
+
+
+def spatially_numbered(scene: SceneState, L: float, width: float) -> SceneState:
+    """``scene`` with its grains renumbered in cell order (inclusions stay first)."""
+    k = scene.n_incl
+    perm = np.concatenate([np.arange(k), k + cell_order(scene.x[k:], L, width)])
+    return replace(scene, x=scene.x[perm], diameter=scene.diameter[perm], mass=scene.mass[perm],
+                   gamma=scene.gamma[perm], tray=scene.tray[perm])
+
+
+def same_particles(a: SceneState, b: SceneState) -> bool:
+    """Whether two scenes hold the same particles, in any order (rows of x, diameter, mass, gamma, tray)."""
+    rows = [np.column_stack([s.x, s.diameter, s.mass, s.gamma, s.tray]) for s in (a, b)]
+    return all(np.array_equal(r[np.lexsort(r.T[::-1])], rows[0][np.lexsort(rows[0].T[::-1])]) for r in rows[1:])
+
+
+def prepared(cfg, scene: SceneState, device: str, steps: int) -> tuple[object, int]:
+    """A HashGrid-path simulation of ``scene`` after a warm-up of two list intervals (compiles and
+    captures), and ``steps`` rounded to whole list intervals."""
+    import warp as wp
+
+    from warpgran.engine.simulation import Simulation
+
+    sim = Simulation(cfg, device=device, scenes=[scene], options=EngineOptions(path="hashgrid"))
+    S = sim.rebuild_every
+    sim.run(steps=2 * S)
+    wp.synchronize_device(sim.device)
+    return sim, max(S, (steps // S) * S)
+
+
+def timed(sim, steps: int) -> float:
+    """Wall seconds of ``steps`` more steps of ``sim``."""
+    import warp as wp
+
+    wp.synchronize_device(sim.device)
+    t0 = time.perf_counter()
+    sim.run(steps=steps)
+    wp.synchronize_device(sim.device)
+    return time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="validation/particle_order.py", description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu", help="warp device (default cpu)")
+    ap.add_argument("--L", type=float, nargs="+", default=[64.0, 128.0], help="box sides [sigma_g]")
+    ap.add_argument("--phi", type=float, default=0.75, help="grains.phi (default 0.75, as bench_large)")
+    ap.add_argument("--steps", type=int, default=200, help="timed steps a repeat (default 200)")
+    ap.add_argument("--repeats", type=int, default=3, help="alternating timings of each order (default 3)")
+    ap.add_argument("--json", help="write the rows here")
+    args = ap.parse_args(argv)
+    if args.steps < 1 or args.repeats < 1:
+        ap.error(f"--steps {args.steps} --repeats {args.repeats}: expected whole numbers >= 1")
+    import warp as wp
+
+    from warpgran.ensemble.arguments import quiet_warp
+
+    quiet_warp()
+    wp.init()
+    rows = []
+    print(f"# validation/particle_order.py on {args.device} ({wp.get_device(args.device).name}), warp {wp.__version__}, "
+          f"phi = {args.phi}, HashGrid path, one realisation, {args.steps} steps x {args.repeats}")
+    print(f"# {'L':>6} {'particles':>9}  {'random order':>13}  {'cell order':>13}  {'cell / random':>13}")
+    for L in args.L:
+        try:
+            cfg = load_config(None, [f"box.L={L}", f"grains.phi={args.phi}", "inclusions.mode=none",
+                                     "run.realisations=1"])
+        except ConfigError as e:
+            ap.error(str(e))
+        scene = build_scene(cfg, 0)
+        ordered = spatially_numbered(scene, cfg.box.L, GridLayout.of(cfg).cell_width)
+        assert same_particles(scene, ordered)
+        sims = {}
+        for name, s in (("random", scene), ("cell", ordered)):
+            sims[name], steps = prepared(cfg, s, args.device, args.steps)
+        best = {"random": math.inf, "cell": math.inf}
+        for _ in range(args.repeats):  # alternate, and keep each order's fastest (least disturbed) repeat
+            for name in ("random", "cell"):
+                best[name] = min(best[name], timed(sims[name], steps))
+        n = scene.n
+        rate = {k: steps * n / v for k, v in best.items()}
+        rows.append({"L": L, "particles": n, "steps": steps, "seconds": best,
+                     "particle_steps_per_s": rate, "ratio": rate["cell"] / rate["random"]})
+        print(f"  {L:6.0f} {n:9d}  {rate['random']:13.3e}  {rate['cell']:13.3e}  {rate['cell'] / rate['random']:13.2f}",
+              flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"creator": "validation/particle_order.py", "device": args.device,
+                                               "device_name": wp.get_device(args.device).name, "warp": wp.__version__,
+                                               "argv": sys.argv, "rows": rows}, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
