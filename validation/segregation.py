@@ -55,6 +55,14 @@ def shown(path) -> str:
     return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else p.name
 
 
+def _z(mean: float, err: float) -> float:
+    """mean / err in standard errors: infinite for a nonzero mean without scatter (every
+    realisation alike, e.g. perfect bands), NaN for zero over zero or an undefined error."""
+    if err > 0:
+        return mean / err
+    return math.copysign(math.inf, mean) if err == 0 and mean != 0 else math.nan
+
+
 def point_summary(frames: np.ndarray, cfg: dict) -> dict:
     """The numbers of one sweep point from its ``intruder_frames`` (R, T, N_I, 2)."""
     L, sigma = cfg["box"]["L"], cfg["inclusions"]["diameter"]
@@ -73,22 +81,6 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
         g = growth(s[key])
         out[key] = {k: g[k] for k in ("late", "late_err", "late_minus_early", "late_minus_early_err",
                                       "still_growing")}
-    b, bm = out["B"], out["B_max"]
-    z = b["late"] / b["late_err"] if b["late_err"] > 0 else math.nan
-    zm = bm["late"] / bm["late_err"] if bm["late_err"] > 0 else math.nan
-    bound = f"|B| < {abs(b['late']) + 2 * b['late_err']:.3f} (2 s.e.)"
-    if abs(z) > 3:  # one band in the box: the smallest k carries the order
-        out["verdict"] = f"box-spanning bands {'perpendicular to' if z > 0 else 'along'} the shaking"
-    elif abs(zm) > 3:  # bands of a shorter spacing (B_max is odd under x <-> y, so 0 without order)
-        out["verdict"] = (f"bands {'perpendicular to' if zm > 0 else 'along'} the shaking at spacing "
-                          f"{out['spacing']['late']:.0f} (B_max {zm:+.0f} s.e.), not box-spanning: {bound}")
-    else:
-        out["verdict"] = f"no bands: {bound}, |B_max| < {abs(bm['late']) + 2 * bm['late_err']:.3f}"
-    if out["spacing"]["still_growing"] or bm["still_growing"]:
-        out["verdict"] += "; still coarsening"
-    if R < MIN_REALISATIONS:  # a standard error from a few realisations is itself uncertain by ~1/sqrt(2(R-1))
-        out["verdict"] = f"undecided (R = {R} < {MIN_REALISATIONS}; would read: {out['verdict']})"
-    out["B_z"], out["B_max_z"] = z, zm
     # the late structure factor on the two axes, each realisation's late mean one sample: S at k
     # along e_x (density waves along the shaking: bands perpendicular to it) against k along e_y
     late = max(1, T // 3)
@@ -101,6 +93,28 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
                        "k_across": [realisation_mean_error(c[:, i], ones) for i in range(c.shape[1])],
                        "along_minus_across": [realisation_mean_error(a[:, i] - c[:, i], ones)
                                               for i in range(a.shape[1])]}
+    b, bm = out["B"], out["B_max"]
+    z, zm = _z(b["late"], b["late_err"]), _z(bm["late"], bm["late_err"])
+    bound = f"|B| < {abs(b['late']) + 2 * b['late_err']:.3f} (2 s.e.)"
+    # the axis the bands' density waves run along (e_x for bands perpendicular to the shaking),
+    # and whether the box's own mode n = 1 is that axis's strongest: only then is it one band a box
+    wave = out["spectrum"]["k_along" if (zm if abs(zm) > 3 else z) > 0 else "k_across"]
+    peak_n = int(np.argmax([v[0] for v in wave])) + 1
+    side = "perpendicular to" if (zm if abs(zm) > 3 else z) > 0 else "along"
+    if abs(z) > 3 and peak_n == 1:  # one band in the box: the smallest k carries the order
+        out["verdict"] = f"box-spanning bands {side} the shaking"
+    elif abs(zm) > 3:  # bands of a shorter spacing (B_max is odd under x <-> y, so 0 without order)
+        box = (f"the box's mode ordered too (B {z:+.0f} s.e.) but weaker than n = {peak_n}" if abs(z) > 3
+               else f"not box-spanning: {bound}")
+        out["verdict"] = (f"bands {side} the shaking at spacing {out['spacing']['late']:.0f} "
+                          f"(B_max {zm:+.0f} s.e.), {box}")
+    else:
+        out["verdict"] = f"no bands: {bound}, |B_max| < {abs(bm['late']) + 2 * bm['late_err']:.3f}"
+    if out["spacing"]["still_growing"] or bm["still_growing"]:
+        out["verdict"] += "; still coarsening"
+    if R < MIN_REALISATIONS:  # a standard error from a few realisations is itself uncertain by ~1/sqrt(2(R-1))
+        out["verdict"] = f"undecided (R = {R} < {MIN_REALISATIONS}; would read: {out['verdict']})"
+    out["B_z"], out["B_max_z"], out["peak_n"] = z, zm, peak_n
     clusters = contact_clusters(frames[:, -1], L, CONTACT * sigma)
     sizes = np.concatenate([c["sizes"] for c in clusters])
     big = [(o, a) for c in clusters for o, a, n in zip(c["orientation"], c["anisotropy"], c["sizes"][c["sizes"] > 1])
@@ -264,8 +278,10 @@ def main(argv=None) -> int:
             row = {"file": shown(path), "point": p, **point_summary(obs["intruder_frames"], cfg)}
             if (args.snapshot or args.movie or args.gmap) and (len(rows) in args.show if args.show else len(shots) < 4):
                 shots.append((row, obs["intruder_frames"][0], cfg["inclusions"]["diameter"]))
-                if args.gmap:
-                    maps.append((row, g_map(obs["intruder_frames"], cfg)))
+                if args.gmap:  # the map's numbers go into the JSON beside the picture
+                    gm = g_map(obs["intruder_frames"], cfg)
+                    row["g_map"] = {k: gm[k].tolist() for k in ("r_edges", "alpha_edges", "g", "counts")}
+                    maps.append((row, gm))
             key = (cfg["grains"]["phi"], cfg["drive"]["A0"], cfg["noise"]["Lambda_y"], cfg["inclusions"]["mass"])
             if key in pairs:
                 row["pair_additivity"] = additivity_summary(obs["intruder_frames"], cfg, pairs[key])
