@@ -18,31 +18,33 @@ po = load_script("validation/particle_order.py")
 def test_cell_order_is_row_major_over_cells():
     # one point in each cell of a 4 x 4 grid of width 2.5, shuffled: the order is cell row y,
     # then cell column x, exactly (integers: no rounding question)
-    L, w = 10.0, 2.5
+    layout = GridLayout(cells=4, cell_width=2.5, layers=2)
+    w = layout.cell_width
     cy, cx = np.divmod(np.arange(16), 4)
     x = np.column_stack([(cx + 0.5) * w, (cy + 0.5) * w])
     perm = np.random.default_rng(3).permutation(16)
-    order = po.cell_order(x[perm], L, w)
+    order = po.cell_order(x[perm], layout)
     np.testing.assert_array_equal(perm[order], np.arange(16))
     # within one cell, by x
     y = np.array([[1.2, 0.3], [0.4, 0.9], [0.8, 0.1]])
-    np.testing.assert_array_equal(po.cell_order(y, L, w), [1, 2, 0])
+    np.testing.assert_array_equal(po.cell_order(y, layout), [1, 2, 0])
 
 
 def test_spatially_numbered_scene_is_the_same_particles_inclusions_first():
     cfg = load_config(None, ["box.L=16", "inclusions.mode=fixed", "inclusions.d=2.0", "grains.polydispersity=0.1"])
     scene = build_scene(cfg, 0)
-    w = GridLayout.of(cfg).cell_width
-    ordered = po.spatially_numbered(scene, cfg.box.L, w)
+    layout = GridLayout.of(cfg)
+    w = layout.cell_width
+    ordered = po.spatially_numbered(scene, layout)
     assert po.same_particles(scene, ordered) and ordered.n_incl == scene.n_incl
     np.testing.assert_array_equal(ordered.x[: scene.n_incl], scene.x[: scene.n_incl])
     # the grains now run through the cells in row-major order
     g = ordered.x[scene.n_incl:]
-    cell = np.minimum((g / w).astype(int), int(round(cfg.box.L / w)) - 1)
+    cell = np.minimum((g / w).astype(int), layout.cells - 1)
     key = cell[:, 1] * 10_000 + cell[:, 0]
     assert np.all(np.diff(key) >= 0)
     # a scene with one particle changed is not the same
-    other = po.spatially_numbered(scene, cfg.box.L, w)
+    other = po.spatially_numbered(scene, layout)
     other.x[-1] += 0.01
     assert not po.same_particles(scene, other)
 

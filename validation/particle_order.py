@@ -45,18 +45,18 @@ from warpgran.engine.options import EngineOptions  # noqa: E402
 from warpgran.engine.scene import SceneState, build_scene  # noqa: E402
 
 
-def cell_order(x: np.ndarray, L: float, width: float) -> np.ndarray:
-    """Indices that sort positions ``x`` (n, 2) into row-major cell order (cell row y, then cell
-    column x, then x within the cell): the order of a HashGrid's cells, ``(cy dim_x + cx)``."""
-    cells = int(round(L / width))
-    c = np.minimum((np.asarray(x) / width).astype(np.int64), cells - 1)
+def cell_order(x: np.ndarray, layout: GridLayout) -> np.ndarray:
+    """Indices that sort positions ``x`` (n, 2) in [0, L) into row-major cell order of
+    ``layout`` (cell row y, then cell column x, then x within the cell): the order of a
+    HashGrid's cells, ``(cy dim_x + cx)``."""
+    c = np.minimum((np.asarray(x) / layout.cell_width).astype(np.int64), layout.cells - 1)
     return np.lexsort((x[:, 0], c[:, 0], c[:, 1]))
 
 
-def spatially_numbered(scene: SceneState, L: float, width: float) -> SceneState:
-    """``scene`` with its grains renumbered in cell order (inclusions stay first)."""
+def spatially_numbered(scene: SceneState, layout: GridLayout) -> SceneState:
+    """``scene`` with its grains renumbered in ``layout``'s cell order (inclusions stay first)."""
     k = scene.n_incl
-    perm = np.concatenate([np.arange(k), k + cell_order(scene.x[k:], L, width)])
+    perm = np.concatenate([np.arange(k), k + cell_order(scene.x[k:], layout)])
     return replace(scene, x=scene.x[perm], diameter=scene.diameter[perm], mass=scene.mass[perm],
                    gamma=scene.gamma[perm], tray=scene.tray[perm])
 
@@ -120,7 +120,7 @@ def main(argv=None) -> int:
         except ConfigError as e:
             ap.error(str(e))
         scene = build_scene(cfg, 0)
-        ordered = spatially_numbered(scene, cfg.box.L, GridLayout.of(cfg).cell_width)
+        ordered = spatially_numbered(scene, GridLayout.of(cfg))
         assert same_particles(scene, ordered)
         sims = {}
         for name, s in (("random", scene), ("cell", ordered)):

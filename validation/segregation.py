@@ -37,7 +37,7 @@ from warpgran.ensemble.checkpoint import CorruptFile, ManifestMismatch, RunDirec
 from warpgran.ensemble.io import read_observables, read_point_config  # noqa: E402
 from warpgran.ensemble.paths import InputFileError, check_result  # noqa: E402
 from warpgran.measure.analysis import pair_additivity  # noqa: E402
-from warpgran.measure.analysis.order import (axis_spectrum, band_series, cluster_alignment,  # noqa: E402
+from warpgran.measure.analysis.order import (axis_spectrum, band_series,  # noqa: E402
                                              cluster_series, contact_clusters, growth, pair_correlation)
 from warpgran.measure.schema import frame_cycles  # noqa: E402
 from warpgran.measure.statistics import realisation_mean_error  # noqa: E402
@@ -98,9 +98,10 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
     bound = f"|B| < {abs(b['late']) + 2 * b['late_err']:.3f} (2 s.e.)"
     # the axis the bands' density waves run along (e_x for bands perpendicular to the shaking),
     # and whether the box's own mode n = 1 is that axis's strongest: only then is it one band a box
-    wave = out["spectrum"]["k_along" if (zm if abs(zm) > 3 else z) > 0 else "k_across"]
+    perpendicular = (zm if abs(zm) > 3 else z) > 0
+    wave = out["spectrum"]["k_along" if perpendicular else "k_across"]
     peak_n = int(np.argmax([v[0] for v in wave])) + 1
-    side = "perpendicular to" if (zm if abs(zm) > 3 else z) > 0 else "along"
+    side = "perpendicular to" if perpendicular else "along"
     if abs(z) > 3 and peak_n == 1:  # one band in the box: the smallest k carries the order
         out["verdict"] = f"box-spanning bands {side} the shaking"
     elif abs(zm) > 3:  # bands of a shorter spacing (B_max is odd under x <-> y, so 0 without order)
@@ -125,8 +126,7 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
                        "anisotropy_mean": float(np.mean([a for _, a in big])) if big else math.nan}
     # the clusters' alignment <cos 2 theta> (+1 along the shaking, -1 across), each realisation's
     # mean over every other late frame one sample (frames 20 cycles apart are correlated anyway)
-    al = np.array([_finite_mean(cluster_alignment(contact_clusters(frames[r, -late::2], L, CONTACT * sigma)))
-                   for r in range(R)])
+    al = np.array([_finite_mean(a) for a in cluster_series(frames[:, -late::2], L, CONTACT * sigma)["alignment"]])
     ok = np.isfinite(al)
     out["clusters"]["alignment"] = realisation_mean_error(al[ok], np.ones(int(ok.sum())))
     out["clusters"].update(cluster_history(frames, L, CONTACT * sigma, cycles, out["clusters"]["alignment"]))
@@ -257,7 +257,7 @@ def main(argv=None) -> int:
     ap.add_argument("--gmap", help="draw g(r, alpha) of the late frames, all realisations, of each point shown "
                                    "(--show) here (PNG): a quarter disc, the shaking axis horizontal")
     ap.add_argument("--show", type=int, nargs="+", metavar="ROW",
-                    help="rows of the table (0, 1, ...) that --snapshot and --movie draw; default the first four")
+                    help="rows of the table (0, 1, ...) that --snapshot, --movie and --gmap draw; default the first four")
     ap.add_argument("--pair", nargs="+", default=[],
                     help="free-pair result files: each mixture point is compared with the free pair of its "
                          "(phi, A0, Lambda_y, mass), g(r, alpha) against g_2 = exp(-U / k_B T_eff)")

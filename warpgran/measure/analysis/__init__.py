@@ -35,8 +35,8 @@ from .paper import LANDSCAPE_MIN_COUNTS, b2_threshold, lambda_x, paper_numbers, 
 from .profiles import additivity, fold_outer, profile_excess, profile_strip, surface_distance
 
 __all__ = ["LANDSCAPE_MIN_COUNTS", "additivity", "angle_average", "angle_window", "b2_threshold", "band_order",
-           "band_series", "band_spacing", "cluster_series", "contact_clusters", "growth", "pair_correlation", "size_distribution",
-           "structure_factor", "bed_by_phase",
+           "band_series", "band_spacing", "cluster_series", "contact_clusters", "growth", "pair_correlation",
+           "size_distribution", "structure_factor", "bed_by_phase",
            "bed_energy_stats", "bed_relaxation", "block_mean_error", "coarsen_landscape", "condition",
            "conditional_angular", "config_value", "contact_density", "cos2_fit", "density_at_angle",
            "display_factor", "effective_temperature", "effective_temperature_table", "fold_landscape", "fold_outer",
