@@ -37,6 +37,23 @@ def tiny(*overrides, L=10.0, **kw):
     return small_config(*overrides, L=L)
 
 
+def assert_same_measurements(cfg, device, options_a, options_b, steps=400):
+    """Every accumulator of ``cfg`` (realisations 0 and 1) after ``steps`` steps is the same bit
+    for bit under two :class:`~warpgran.engine.options.EngineOptions` (at least four of them)."""
+    import numpy as np
+    from warpgran.measure.observables.measurement import Measurement
+
+    results = []
+    for options in (options_a, options_b):
+        m = Measurement(cfg, [0, 1], device=device, options=options)
+        m.sim.run(steps=steps)
+        results.append(m.results())
+    a, b = results
+    assert a.keys() == b.keys() and len(a) >= 4
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
 def tiny_toml(cycles=2, realisations=3, batch: int | None = 2, extra: str = "",
               sweep: str = '"inclusions.d" = [0.5, 1.0]') -> str:
     """A tiny fixed-pair ensemble config as TOML text: an 8 x 8 box at phi = 0.5, dt = 5e-4, one

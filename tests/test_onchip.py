@@ -5,11 +5,10 @@ import numpy as np
 import pytest
 import warp as wp
 
-from conftest import tiny
+from conftest import assert_same_measurements, tiny
 from warpgran.engine.simulation import Simulation
 from warpgran.engine.faults import SimulationError
 from warpgran.engine import onchip
-from warpgran.measure.observables.measurement import Measurement
 from warpgran.engine.options import EngineOptions
 
 
@@ -83,15 +82,7 @@ def test_onchip_measurements_are_the_fused_kernels(device):
     # every accumulator of a fixed pair (pair forces from the force ring, bed energies, profiles,
     # landscape) sees the same states at its chunk ends, so its sums are the same bit for bit
     cfg = tiny("inclusions.mode=fixed", "inclusions.d=2.0", "grains.phi=0.6", "run.realisations=2", L=9.0)
-    results = []
-    for path in ("hashgrid", "onchip"):
-        m = Measurement(cfg, [0, 1], device=device, options=EngineOptions(path=path))
-        m.sim.run(steps=400)
-        results.append(m.results())
-    a, b = results
-    assert a.keys() == b.keys() and len(a) >= 4
-    for k in a:
-        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert_same_measurements(cfg, device, EngineOptions(path="hashgrid"), EngineOptions(path="onchip"))
 
 
 def test_a_realisation_too_large_for_one_block_is_refused_with_its_size():

@@ -24,7 +24,7 @@ OVERRIDES = {"grains.phi": 0.75, "inclusions.mode": "fixed", "drive.A0": 1.5, "i
 
 
 def run(out: str, device: str, cycles: int, path: str | None, where: str | None = None,
-        numbering: str = "random"):
+        numbering: str = "random", contact_warps: int = 0):
     # the package face (warpgran.load_config, warpgran.Simulation), which every version has
     import warpgran as wg
 
@@ -37,12 +37,13 @@ def run(out: str, device: str, cycles: int, path: str | None, where: str | None 
     elif numbering != "random":
         raise SystemExit(f"engine_equivalence: --numbering {numbering}: this warpgran numbers the grains at random only")
     Simulation = wg.Simulation
-    if path is None:
+    if path is None and not contact_warps:
         sim = Simulation(cfg, device=device)
-    else:  # an engine path of this checkout (EngineOptions.path, .onchip_list), not of older ones
+    else:  # an engine path of this checkout (EngineOptions.path, .onchip_list, .contact_warps), not of older ones
         from warpgran.engine.options import EngineOptions
 
-        sim = Simulation(cfg, device=device, options=EngineOptions(path=path, onchip_list=where or "grid"))
+        sim = Simulation(cfg, device=device, options=EngineOptions(path=path, onchip_list=where or "grid",
+                                                                   contact_warps=contact_warps))
     sim.run(cycles=cycles)
     np.savez(out, x=sim.positions(unwrapped=True), v=sim.velocities(), f=sim.inclusion_grain_forces(),
              version=np.array(getattr(wg, "__file__", "")))
@@ -71,12 +72,14 @@ def main(argv=None):
     r.add_argument("--list", default=None, help="EngineOptions.onchip_list with --path onchip: grid or block")
     r.add_argument("--numbering", choices=("random", "lattice"), default="random",
                    help="scene.numbering (default random, which every engine version has)")
+    r.add_argument("--contact-warps", type=int, default=0,
+                   help="EngineOptions.contact_warps: the wide step's contact warps (default 0: the fused kernel)")
     c = sub.add_parser("compare")
     c.add_argument("a")
     c.add_argument("b")
     args = ap.parse_args(argv)
     if args.cmd == "run":
-        run(args.out, args.device, args.cycles, args.path, args.list, args.numbering)
+        run(args.out, args.device, args.cycles, args.path, args.list, args.numbering, args.contact_warps)
         return 0
     return compare(args.a, args.b)
 

@@ -86,7 +86,7 @@ bundle_records() {  # bundle_records NAME PATTERN: the bench records matching PA
     [ ${#files[@]} -gt 0 ] && tar -czf "$out/$1.tgz" -C "$(dirname "$2")" "${files[@]}"; true
 }
 bench=(--device cuda:0 --scenes bed fixed --phi 0.75 --batches 1 1024 --set measure.profiles=off)
-if stage equivalence 150; then
+if stage equivalence 180; then
     python validation/engine_equivalence.py run /tmp/eq_head.npz --device cuda:0 | tail -1
     for where in grid block; do
         python validation/engine_equivalence.py run /tmp/eq_$where.npz --device cuda:0 --path onchip --list $where \
@@ -107,6 +107,14 @@ if stage equivalence 150; then
         --path onchip --list block | tail -1
     echo "scene.numbering = lattice: on-chip, list block, against the HashGrid path:" | tee -a "$out/check.txt"
     python validation/engine_equivalence.py compare /tmp/eq_lat.npz /tmp/eq_lat_block.npz | tee -a "$out/check.txt"
+    # the wide step (issue 29 item 3) against the fused kernel, with one and with seven contact warps
+    for warps in 1 7; do
+        python validation/engine_equivalence.py run /tmp/eq_lat_w$warps.npz --device cuda:0 --numbering lattice \
+            --path hashgrid --contact-warps $warps | tail -1
+        echo "scene.numbering = lattice: the wide step, $warps contact warps, against the fused kernel:" \
+            | tee -a "$out/check.txt"
+        python validation/engine_equivalence.py compare /tmp/eq_lat.npz /tmp/eq_lat_w$warps.npz | tee -a "$out/check.txt"
+    done
     done_stage equivalence
 fi
 if stage bench 200; then
@@ -124,7 +132,7 @@ if [ -d .gpu/base/warpgran ] && stage bench_base 100; then
 fi
 if stage device_tests 200; then
     # -k cuda: the tests that take the device fixture (the packed warp-lang has no CPU compiler)
-    WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q --maxfail=6 tests/test_onchip.py -k cuda 2>&1 | tail -25 \
+    WARPGRAN_TEST_DEVICES=cuda:0 python -m pytest -q --maxfail=6 tests/test_onchip.py tests/test_wide.py -k cuda 2>&1 | tail -25 \
         | tee -a "$out/check.txt"
     done_stage device_tests
 fi
@@ -187,6 +195,17 @@ if stage bench_lattice 240; then  # issue 29 items 1 and 2 under the lattice num
         | grep -v "^Module"
     bundle_records bench_lattice "/tmp/bench_lat_*.json"
     done_stage bench_lattice
+fi
+if stage bench_wide 150; then  # issue 29 item 3: the wide step (a particle's contacts over K warps, its noise beside them)
+    # against the fused kernel where batches leave the card idle: one realisation at L = 32 and 64, and small batches
+    python -m warpgran.tools.bench --device cuda:0 --scenes bed fixed --phi 0.75 --batches 1 4 16 --steps 2000 \
+        --set measure.profiles=off --variants path=hashgrid path=hashgrid+warps=1 path=hashgrid+warps=3 \
+        path=hashgrid+warps=7 path=onchip --json "/tmp/bench_wide_L32.json" | grep -v "^Module"
+    python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 --L 64 --steps 1000 \
+        --set measure.profiles=off --variants path=hashgrid path=hashgrid+warps=3 path=hashgrid+warps=7 \
+        --json "/tmp/bench_wide_L64.json" | grep -v "^Module"
+    bundle_records bench_wide "/tmp/bench_wide_*.json"
+    done_stage bench_wide
 fi
 if stage r1_anatomy 90; then  # issue 29 item 3: where one realisation's 10 us a step go
     # the accumulators, the noise and the rebuilds taken out one by one, beside the on-chip path;

@@ -1,6 +1,6 @@
 """What a step kernel is made of, instruction by instruction, without a GPU (issue 29 item 2).
 
-    python validation/onchip_sass.py [--kernel onchip|step] [--scene bed] [--phi 0.75] [--L 32]
+    python validation/onchip_sass.py [--kernel onchip|step|wide [--warps 7]] [--scene bed] [--phi 0.75] [--L 32]
         [--precision float32] [--list block|grid] [--lanes 1024] [--arch 90] [--set KEY=VALUE ...]
         [--without noise tray images] [--executed NCU_SOURCE.csv [--realisations R]]
         [--nvdisasm PATH] [--cuobjdump PATH] [--json out.json]
@@ -10,7 +10,8 @@ relaxed, gives the step variant, the particle count and the grid: ``--kernel onc
 :func:`warpgran.engine.onchip.onchip_kernel` with ``--lanes`` lanes a block and the Verlet list
 built in the block (``--list block``, what ``auto`` picks on a card for L = 32) or before the
 launch (``grid``); ``--kernel step`` is the HashGrid path's
-:func:`warpgran.engine.integrate.step_kernel`), compiles it ahead of time for sm_ARCH with
+:func:`warpgran.engine.integrate.step_kernel`, ``--kernel wide`` its wide step
+:func:`warpgran.engine.wide.wide_step_kernel` with ``--warps`` contact warps), compiles it ahead of time for sm_ARCH with
 Warp's own NVRTC (``wp.compile_aot_module``, line information on), and reads the machine code
 (SASS) with ``nvdisasm --print-line-info-inline`` and its resources with ``cuobjdump
 -res-usage``. Both tools come with the CUDA toolkit, or as the wheels ``nvidia-cuda-nvdisasm``
@@ -232,7 +233,7 @@ def build_kernel(args):
     import warp as wp
 
     from warpgran.config.loading import load_config
-    from warpgran.engine import onchip
+    from warpgran.engine import onchip, wide
     from warpgran.engine.integrate import step_kernel, step_variants
     from warpgran.engine.simulation import Simulation
     from warpgran.tools.bench import SCENES
@@ -247,6 +248,10 @@ def build_kernel(args):
     if args.kernel == "step":  # a launch is one step
         return (lambda v: step_kernel(scalar, v)[1]), variant, 256, \
             f"HashGrid step kernel, {what}, gather = {variant.gather}", sim.n, 1
+    if args.kernel == "wide":  # a launch is one step, a block 32 particles over warps + 1 warps
+        rows = sim.lists[0].capacity
+        return (lambda v: wide.wide_step_kernel(scalar, v, args.warps, rows)), variant, \
+            wide.block_threads(args.warps), f"wide step kernel, {what}, {args.warps} contact warps", sim.n, 1
     cells = sim.layout.cells if args.list == "block" else 0
     # the lanes a card's run takes (OnChip: block_dim, and at least a warp as the launch bound)
     lanes = args.lanes if args.lanes is not None else onchip.cuda_block_dim(sim.n)
@@ -319,7 +324,8 @@ def print_table(title: str, res: dict, table: dict[str, Counter]) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="validation/onchip_sass.py", description=__doc__.splitlines()[0])
-    ap.add_argument("--kernel", choices=("onchip", "step"), default="onchip")
+    ap.add_argument("--kernel", choices=("onchip", "step", "wide"), default="onchip")
+    ap.add_argument("--warps", type=int, default=7, help="--kernel wide: its contact warps (default 7)")
     ap.add_argument("--scene", choices=("bed", "fixed", "free", "mixture"), default="bed")
     ap.add_argument("--phi", type=float, default=0.75, help="grains.phi (default 0.75)")
     ap.add_argument("--L", type=float, default=32.0, help="box.L [sigma_g] (default 32)")
@@ -356,7 +362,7 @@ def main(argv=None) -> int:
         make, variant, block_dim, title, n_particles, steps_per_launch = build_kernel(args)
     except (FileNotFoundError, ConfigError, ValueError) as e:
         ap.error(str(e))
-    kernel_file = ENGINE / ("onchip.py" if args.kernel == "onchip" else "integrate.py")
+    kernel_file = ENGINE / {"onchip": "onchip.py", "step": "integrate.py", "wide": "wide.py"}[args.kernel]
     kernel_lines = kernel_file.read_text().splitlines()
     sass, res = compile_sass(make(variant), block_dim, args.arch, *tools)
     table = attribute(sass, kernel_lines, kernel_file)
@@ -365,11 +371,12 @@ def main(argv=None) -> int:
     words = list(sys.argv[1:] if argv is None else argv)
     record = {"creator": "validation/onchip_sass.py", "argv": ["python", "validation/onchip_sass.py", *words],
               "title": title, **provenance(tools), "warp": wp.__version__, "arch": args.arch, "kernel": args.kernel,
-              "lanes": args.lanes if args.kernel == "onchip" else 256, "cells": getattr(args, "cells", 0),
+              "lanes": block_dim, "cells": getattr(args, "cells", 0),
               "variant": asdict(variant), "particles": n_particles, "resources": res,
               "parts": [{"statement": k, **c} for k, c in table.items()], "without": {}}
     if args.without:
-        steps = ("forces", "advance") if args.kernel == "onchip" else ("neighbour_sum", "advance")
+        steps = {"onchip": ("forces", "advance"), "step": ("neighbour_sum", "advance"),
+                 "wide": ("noise", "advance")}[args.kernel]
         base = {k: sum(table.get(k, Counter()).values()) for k in steps}
         base_all = sum(sum(c.values()) for c in table.values())
         print(f"\n# the same kernel compiled without a part (static instructions; change from the run's kernel)")

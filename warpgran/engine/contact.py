@@ -28,12 +28,19 @@ STATUS_SKIN = 3
 
 
 @wp.func
-def normal_force(dx: Any, dv: Any, dist: Any, reach: Any, k: Any, gamma: Any):
-    # dx = x_i - x_j (minimum image), dist = |dx| < reach = (sigma_i + sigma_j)/2
+def normal_magnitude(dx: Any, dv: Any, dist: Any, reach: Any, k: Any, gamma: Any):
+    # dx = x_i - x_j (minimum image), dist = |dx| < reach = (sigma_i + sigma_j)/2: the force's
+    # magnitude and direction, which a thread that does not sum them hands on (warpgran.engine.wide)
     n = dx / dist
     delta = reach - dist
     vn = wp.dot(dv, n)
     f = wp.max(k * delta - gamma * vn, type(k)(0.0))
+    return f, n
+
+
+@wp.func
+def normal_force(dx: Any, dv: Any, dist: Any, reach: Any, k: Any, gamma: Any):
+    f, n = normal_magnitude(dx, dv, dist, reach, k, gamma)
     return f * n
 
 

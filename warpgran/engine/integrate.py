@@ -281,7 +281,28 @@ def record_contacts_func(scalar, variant: StepVariant):
 
 
 @functools.lru_cache(maxsize=None)
-def advance_func(scalar, variant: StepVariant):
+def noise_func(scalar):
+    """The ``@wp.func`` of one particle's standard normal pair of a step, the integrator's zeta.
+
+    ``noise(p, keys, step_n, g, li)``: Philox-4x32-10 of the counter (step n, its high word,
+    particle ``li`` of realisation ``g``, the stream ``p.stream``) under the realisation's key
+    ``keys[g]``, mapped by Box-Muller (:mod:`warpgran.engine.noise`) to a vector of two
+    independent standard normals.
+    """
+    gaussian_pair = gaussian_pair_func(scalar)
+    StepParams = step_params(scalar)
+
+    @wp.func
+    def noise(p: StepParams, keys: wp.array(dtype=wp.vec2ui), step_n: wp.int64, g: int, li: int):
+        k = keys[g]
+        w = philox4x32_10(wp.uint32(step_n), wp.uint32(step_n >> wp.int64(32)), wp.uint32(li), p.stream, k[0], k[1])
+        return gaussian_pair(w[0], w[1])
+
+    return noise
+
+
+@functools.lru_cache(maxsize=None)
+def advance_func(scalar, variant: StepVariant, noise_given: bool = False):
     """The ``@wp.func`` of one particle's integrator step, shared by every step kernel.
 
     ``advance(p, rec, keys, consts, x_ref, step_n, kc, i, g, li, xi, vi, f)`` returns particle i's
@@ -290,20 +311,22 @@ def advance_func(scalar, variant: StepVariant):
     module docstring's update (tray phase, Philox noise, pinning, drift, periodic wrap). It counts
     periodic crossings in ``rec.image`` and flags a non-finite velocity or a move beyond the
     list's skin (reference ``x_ref``) in ``rec.status``. Returns ``x(n+1)`` with the grid layer
-    of ``xi`` in z.
+    of ``xi`` in z. With ``noise_given`` the function takes the step's normal pair ``z``
+    (:func:`noise_func`, computed by another thread) instead of ``keys``:
+    ``advance(p, rec, z, consts, x_ref, ...)``, the same update bit for bit.
     """
     V = variant
     n_incl = V.n_incl
     vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
     vec4 = wp.types.vector(4, scalar)
-    gaussian_pair = gaussian_pair_func(scalar)
+    noise = noise_func(scalar)
     StepParams = step_params(scalar)
     StepRecord = step_buffers(scalar)[1]
 
     @wp.func
-    def advance(p: StepParams, rec: StepRecord, keys: wp.array(dtype=wp.vec2ui), consts: wp.array(dtype=vec4),
-                x_ref: vec3, step_n: wp.int64, kc: int, i: int, g: int, li: int, xi: vec3, vi: vec2, f: vec2):
+    def advance_z(p: StepParams, rec: StepRecord, z: vec2, consts: wp.array(dtype=vec4),
+                  x_ref: vec3, step_n: wp.int64, kc: int, i: int, g: int, li: int, xi: vec3, vi: vec2, f: vec2):
         c = consts[i]  # (a, a/gamma, noise amplitude, tray coupling s)
         target = vec2(scalar(0.0), scalar(0.0))
         if wp.static(V.tray):
@@ -312,10 +335,6 @@ def advance_func(scalar, variant: StepVariant):
             target = vec2(c[3] * p.A0_omega * p.tray_sine[kc], scalar(0.0))
         vn = vi + c[0] * (target - vi) + c[1] * f
         if wp.static(V.noise):
-            k = keys[g]
-            w = philox4x32_10(wp.uint32(step_n), wp.uint32(step_n >> wp.int64(32)), wp.uint32(li),
-                              p.stream, k[0], k[1])
-            z = gaussian_pair(w[0], w[1])
             vn = vn + c[2] * vec2(p.sqrt_Lambda_x * scalar(z[0]), p.sqrt_Lambda_y * scalar(z[1]))
         is_pinned = False
         if wp.static(V.pinned):
@@ -339,6 +358,17 @@ def advance_func(scalar, variant: StepVariant):
             xn = vec3(nx, ny, xi[2])  # z carries the realisation's grid layer
             check_skin(p, rec.status, nx, ny, x_ref, g, li, step_n)
         return xn, vn
+
+    if noise_given:
+        return advance_z
+
+    @wp.func
+    def advance(p: StepParams, rec: StepRecord, keys: wp.array(dtype=wp.vec2ui), consts: wp.array(dtype=vec4),
+                x_ref: vec3, step_n: wp.int64, kc: int, i: int, g: int, li: int, xi: vec3, vi: vec2, f: vec2):
+        z = vec2(scalar(0.0), scalar(0.0))
+        if wp.static(V.noise):
+            z = noise(p, keys, step_n, g, li)
+        return advance_z(p, rec, z, consts, x_ref, step_n, kc, i, g, li, xi, vi, f)
 
     return advance
 

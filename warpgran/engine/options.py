@@ -8,7 +8,7 @@ import dataclasses
 
 import warp as wp
 
-from . import onchip
+from . import onchip, wide
 from .faults import SimulationError
 
 
@@ -47,6 +47,7 @@ class EngineOptions:
     path: str | None = None
     onchip_lanes: int | None = None
     onchip_list: str = "auto"
+    contact_warps: int = 0
 
     def __post_init__(self):
         if self.gather not in (1, 4):
@@ -58,6 +59,9 @@ class EngineOptions:
                              f"{', '.join(ONCHIP_LISTS)}")
         if self.onchip_lanes is not None and not 1 <= self.onchip_lanes <= onchip.MAX_BLOCK:
             raise ValueError(f"EngineOptions.onchip_lanes = {self.onchip_lanes}: expected 1 to {onchip.MAX_BLOCK}")
+        if not 0 <= self.contact_warps <= wide.MAX_CONTACT_WARPS:
+            raise ValueError(f"EngineOptions.contact_warps = {self.contact_warps}: expected 0 to "
+                             f"{wide.MAX_CONTACT_WARPS}")
         if self.reduce_lanes < 1 or self.reduce_lanes & (self.reduce_lanes - 1):
             raise ValueError(f"EngineOptions.reduce_lanes = {self.reduce_lanes}: expected a power of two")
 

@@ -24,7 +24,7 @@ from typing import Iterable, Sequence
 import numpy as np
 import warp as wp
 
-from . import faults, onchip, relaxation
+from . import faults, onchip, relaxation, wide
 from .options import DEFAULT_OPTIONS, EngineOptions, choose_overlap, choose_path, resolve_device
 from ..config.loading import Config
 from .integrate import make_step_params, ou_constants, step_buffers, step_kernel, step_state, step_variants
@@ -196,6 +196,10 @@ class Simulation:
         #: the on-chip path (:class:`warpgran.engine.onchip.OnChip`), or None on the HashGrid path
         self.onchip = (onchip.OnChip(S, variants["run"], self.n, self.device, self.options, self.layout.cells)
                        if self.path == "onchip" else None)
+        #: the wide step's kernel (:mod:`warpgran.engine.wide`) that runs the dynamics on the
+        #: HashGrid path with ``EngineOptions.contact_warps`` > 0, else None
+        self.wide = (wide.wide_step_kernel(S, variants["run"], self.options.contact_warps, self.lists[0].capacity)
+                     if self.path == "hashgrid" and self.options.contact_warps else None)
 
     # ------------------------------------------------------------------ stepping
     def _step_record(self):
@@ -208,10 +212,13 @@ class Simulation:
     def _launch_dynamics(self, mode: str, cur: int, nxt: int, lst: NeighborList, snap: NeighborList | None = None):
         # one step kernel: state cur -> nxt with the list lst; with snap, x(n) into snap's reference
         consts = self._quench_consts if mode == "quench" else self.consts
-        wp.launch(self._kernels[mode], dim=self.R * self.n, device=self.device,
-                  inputs=[self._params[mode], lst.record, self._states[cur], self.keys, consts,
-                          self.radius, self.frozen, int(snap is not None)],
-                  outputs=[self._states[nxt], self._record, (snap or lst).x_ref])
+        inputs = [self._params[mode], lst.record, self._states[cur], self.keys, consts, self.radius, self.frozen,
+                  int(snap is not None)]
+        outputs = [self._states[nxt], self._record, (snap or lst).x_ref]
+        if mode == "run" and self.wide is not None:
+            wide.launch(self.wide, self.options.contact_warps, self.R * self.n, self.device, inputs, outputs)
+            return
+        wp.launch(self._kernels[mode], dim=self.R * self.n, device=self.device, inputs=inputs, outputs=outputs)
 
     def _launch_step(self, mode: str, lst: NeighborList, snap: NeighborList | None = None):
         cur, nxt = self._cur, 1 - self._cur

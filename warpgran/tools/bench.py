@@ -85,7 +85,7 @@ def time_batch(overrides: list[str], device: str, steps: int, accumulators: bool
 
 
 #: the variant tokens that take no value (``--variants``); ``rebuild=K``, ``field_every=K`` and
-#: ``lanes=K`` take a count
+#: ``lanes=K`` and ``warps=K`` take a count
 VARIANT_WORDS = ("default", "bare", "nonoise", "notray", "gather=1", "gather=4", "overlap=0", "overlap=1",
                  "path=hashgrid", "path=onchip", "list=auto", "list=grid", "list=block", "numbering=lattice",
                  "numbering=random")
@@ -109,6 +109,8 @@ def variant_settings(variant: str) -> tuple[list[str], bool, dict]:
             opts["path"] = token.split("=")[1]
         elif token.startswith("lanes="):  # on-chip lanes per block (several particles a lane)
             opts["onchip_lanes"] = int(token.split("=")[1])
+        elif token.startswith("warps="):  # the wide step's contact warps (HashGrid path; 0: off)
+            opts["contact_warps"] = int(token.split("=")[1])
         elif token.startswith("list="):  # the on-chip list: the HashGrid's, or the block's own
             opts["onchip_list"] = token.split("=")[1]
         elif token.startswith("overlap="):  # list rebuilds beside the steps, or not
@@ -136,6 +138,7 @@ def _parse(argv, prog: str):
     add_list(ap, "--variants", str, ("default",),
              "variants, each tokens joined by '+': default, bare (no accumulators), nonoise, notray, rebuild=K, "
              "field_every=K, gather=1|4, overlap=0|1, path=hashgrid|onchip, lanes=K (on-chip lanes per block), "
+             "warps=K (the wide step's contact warps on the HashGrid path), "
              "list=auto|grid|block (where the on-chip path builds its Verlet list), numbering=lattice|random "
              "(scene.numbering, lattice unless set)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -150,7 +153,7 @@ def _parse(argv, prog: str):
     for variant in args.variants:
         for token in variant.split("+"):
             if token not in VARIANT_WORDS and not (
-                    token.startswith(("rebuild=", "field_every=", "lanes=")) and token.split("=", 1)[1].isdigit()):
+                    token.startswith(("rebuild=", "field_every=", "lanes=", "warps=")) and token.split("=", 1)[1].isdigit()):
                 ap.error(f"--variants: unknown variant {token!r}")
     if args.json is not None:  # before the first row: a record must not be lost at the end
         from ..ensemble.output_files import OutputPathError

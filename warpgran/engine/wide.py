@@ -1,0 +1,212 @@
+"""The wide step: one particle's step spread over several warps, for batches too small to fill a GPU.
+
+The fused step kernel (:func:`warpgran.engine.integrate.step_kernel`) gives each particle one
+thread. With one realisation of a thousand particles that is a few blocks on a GPU of 132
+multiprocessors, and a step lasts as long as one thread's chain of dependent instructions: about
+1450 of them, 11 us on an H100 (docs/benchmarks.md, "One realisation's anatomy"). The wide step
+splits that chain over a block of ``32 (K + 1)`` threads that owns 32 consecutive particles of
+the grid's cell order (``lst.order``):
+
+1. warps 0 to K - 1 take the particles' Verlet-list slots, warp w the slots w, w + K, w + 2K, ...
+   of each of the 32 (lane q, particle q: the list's ``nbr[slot, i]`` loads are coalesced). Each
+   thread computes its slot's contact, :func:`warpgran.engine.contact.normal_magnitude`, and
+   leaves the magnitude, the direction and the overlap bound's term in a shared tile;
+2. warp K meanwhile draws the 32 particles' noise (:func:`warpgran.engine.integrate.noise_func`:
+   Philox and Box-Muller, a quarter of the step's code), in a warp of its own so that it runs
+   beside the contacts instead of after them (the lanes of one warp would take turns);
+3. after the tile's barrier warp K sums each particle's contacts in list order, ``f = f + f_m n``
+   term by term as :func:`warpgran.engine.contact.neighbour_sum_func` does, and advances it by
+   :func:`warpgran.engine.integrate.advance_func` with the noise it drew.
+
+Every term, the order of the sum and the integrator are the fused kernel's, so the step is the
+same bit for bit (tests/test_wide.py, and the golden files' trajectories on this path). It runs
+the dynamics only (``mode = "run"``); the relaxation and the force evaluation keep the fused
+kernel, whose results the wide step takes over unchanged. On the CPU a block is one lane
+(unless ``warp.config.enable_cpu_blocks``) that plays the block's threads in turn, each phase in
+the same order, so the tests run the same code path. Chosen by ``EngineOptions.contact_warps``.
+"""
+
+import functools
+import math
+
+import warp as wp
+
+from .contact import normal_magnitude
+from .integrate import (StepVariant, advance_func, check_skin, cycle_step, noise_func, record_contacts_func,
+                        step_buffers, step_params)
+from .neighbors import list_structs
+from .space import minimum_image
+
+#: particles a block of the wide step owns: one warp's lanes
+PARTICLES_PER_BLOCK = 32
+#: contact warps a block may have (blocks of at most 32 (K + 1) = 1024 threads)
+MAX_CONTACT_WARPS = 31
+
+
+def block_threads(contact_warps: int) -> int:
+    """Threads of a wide step's block: the contact warps and the noise warp, 32 (K + 1)."""
+    return PARTICLES_PER_BLOCK * (contact_warps + 1)
+
+
+def blocks(particles: int) -> int:
+    """Blocks of a wide step over ``particles`` (R n) particles: one per 32."""
+    return -(-particles // PARTICLES_PER_BLOCK)
+
+
+@functools.lru_cache(maxsize=None)
+def wide_step_kernel(scalar, variant: StepVariant, contact_warps: int, rows: int):
+    """Build the wide step kernel for floating type ``scalar``, ``contact_warps`` (K) warps of
+    contact threads and Verlet lists of ``rows`` rows (:func:`warpgran.engine.neighbors.max_neighbors`).
+
+    It takes the fused step kernel's arguments (``p, lst, s_in, keys, consts, radius, frozen,
+    snap`` and the outputs ``s_out, rec, x_snap``) and computes the same step (the module
+    docstring), launched by :func:`launch` as ``wp.launch_tiled(dim=[blocks], block_dim=32 (K + 1))``.
+    """
+    V = variant
+    if not V.integrate or V.track_overlap or V.freezable:
+        raise ValueError("the wide step runs the dynamics only (not the relaxation or a force evaluation)")
+    if not 1 <= contact_warps <= MAX_CONTACT_WARPS:
+        raise ValueError(f"contact_warps = {contact_warps}: expected 1 to {MAX_CONTACT_WARPS}")
+    K = contact_warps
+    Q = PARTICLES_PER_BLOCK
+    threads = block_threads(K)
+    rounds = math.ceil(rows / K)  # passes of the contact warps over a list's rows
+    terms = Q * rows  # shared entries of the contact terms, particle q's slot s at q rows + s
+    entries = terms + Q  # and the noise pairs after them (tile shapes are compile-time constants)
+    n_incl = V.n_incl
+    vec2 = wp.types.vector(2, scalar)
+    vec3 = wp.types.vector(3, scalar)
+    vec4 = wp.types.vector(4, scalar)
+    StepParams = step_params(scalar)
+    StepState, StepRecord = step_buffers(scalar)
+    VerletList = list_structs(scalar)[0]
+    noise = noise_func(scalar)
+    advance = advance_func(scalar, V, noise_given=True)
+    record_contacts = record_contacts_func(scalar, V)
+
+    @wp.kernel(enable_backward=False, module="unique", launch_bounds=threads)
+    def wide_step(
+        p: StepParams,
+        lst: VerletList,
+        s_in: StepState,
+        keys: wp.array(dtype=wp.vec2ui),
+        consts: wp.array(dtype=vec4),
+        radius: wp.array(dtype=scalar),
+        frozen: wp.array(dtype=wp.int32),
+        snap: int,
+        # outputs
+        s_out: StepState,
+        rec: StepRecord,
+        x_snap: wp.array(dtype=vec3),
+    ):
+        b, lane = wp.tid()
+        lanes = wp.block_dim()
+        per_lane = threads // lanes  # the block's threads each lane plays (1 on a card)
+        total = lst.order.shape[0]
+        step_n = s_in.clock[0]
+        # (f_m, n_x, n_y, overlap term) of each listed slot, then the noise pair of each particle
+        T = wp.tile_zeros(shape=entries, dtype=vec4, storage="shared")
+        # 0: slot not in contact, 1: in contact with an inclusion, 2: with a grain
+        C = wp.tile_zeros(shape=terms, dtype=wp.int32, storage="shared")
+        for r in range(rounds):
+            for k in range(per_lane):
+                t_b = lane + k * lanes
+                w = t_b // Q
+                q = t_b - w * Q
+                t = b * Q + q
+                e = int(0)
+                val = vec4(scalar(0.0), scalar(0.0), scalar(0.0), scalar(0.0))
+                code = int(0)
+                term = bool(False)
+                drawn = bool(False)
+                if t < total:
+                    i = lst.order[t]
+                    g = i // p.n
+                    slot = w + r * K
+                    if w < K:
+                        if slot < wp.min(lst.count[i], rows):
+                            # one listed neighbour j: neighbour_sum's pair term, not yet summed
+                            term = True
+                            e = q * rows + slot
+                            j = lst.nbr[slot, i]
+                            xi = s_in.x[i]
+                            xj = s_in.x[j]
+                            ri = radius[i]
+                            rj = radius[j]
+                            dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
+                            reach = ri + rj
+                            r2 = wp.dot(dx, dx)
+                            if r2 < reach * reach:
+                                dist = wp.sqrt(r2)
+                                fm, nv = normal_magnitude(dx, s_in.v[i] - s_in.v[j], dist, reach, p.k, p.gamma)
+                                val = vec4(fm, nv[0], nv[1], (reach - dist) - p.max_overlap * reach)
+                                code = 1
+                                if wp.static(n_incl > 0):
+                                    if j - g * p.n >= n_incl:
+                                        code = 2
+                    if wp.static(V.noise):
+                        if w == K and r == 0:
+                            # the noise warp draws while the contact warps gather
+                            drawn = True
+                            e = terms + q
+                            z = noise(p, keys, step_n, g, i - g * p.n)
+                            val = vec4(scalar(z[0]), scalar(z[1]), scalar(0.0), scalar(0.0))
+                wp.tile_scatter_masked(T, e, val, term or drawn)
+                wp.tile_scatter_masked(C, e, code, term)
+        for k in range(per_lane):
+            t_b = lane + k * lanes
+            w = t_b // Q
+            q = t_b - w * Q
+            t = b * Q + q
+            if w == K and t < total:
+                if t == 0:
+                    s_out.clock[0] = step_n + wp.int64(1)
+                i = lst.order[t]
+                g = i // p.n
+                li = i - g * p.n
+                xi = s_in.x[i]
+                vi = s_in.v[i]
+                if snap != 0:
+                    # as the fused kernel: x(n) for the list built beside the next steps, and its check
+                    x_snap[i] = xi
+                    check_skin(p, rec.status, xi[0], xi[1], lst.x_ref[i], g, li, step_n)
+                # the contacts in list order, as neighbour_sum adds them: the same sum bit for bit
+                f = vec2(scalar(0.0), scalar(0.0))
+                fg = vec2(scalar(0.0), scalar(0.0))
+                worst = scalar(0.0)
+                for s in range(wp.min(lst.count[i], rows)):
+                    code = C[q * rows + s]
+                    if code != 0:
+                        a = T[q * rows + s]
+                        fij = a[0] * vec2(a[1], a[2])
+                        f = f + fij
+                        if wp.static(n_incl > 0):
+                            if code == 2:
+                                fg = fg + fij
+                        worst = wp.max(worst, a[3])
+                rec.force[i] = f
+                record_contacts(rec, step_n, g, li, fg, worst, scalar(0.0))
+                kc = int(0)
+                if wp.static(V.tray):
+                    kc = cycle_step(p, step_n)
+                zq = T[terms + q]
+                xn, vn = advance(p, rec, vec2(zq[0], zq[1]), consts, lst.x_ref[i], step_n, kc, i, g, li, xi, vi, f)
+                s_out.v[i] = vn
+                s_out.x[i] = xn
+
+    return wide_step
+
+
+def lanes(contact_warps: int, device) -> int:
+    """Lanes a wide step's block runs on ``device``: all its threads on CUDA; on the CPU one,
+    which plays them in turn, unless Warp's CPU blocks are enabled."""
+    if wp.get_device(device).is_cuda or wp.config.enable_cpu_blocks:
+        return block_threads(contact_warps)
+    return 1
+
+
+def launch(kernel, contact_warps: int, particles: int, device, inputs: list, outputs: list):
+    """Launch a :func:`wide_step_kernel` over ``particles`` particles with the fused step
+    kernel's ``inputs`` and ``outputs``."""
+    wp.launch_tiled(kernel, dim=[blocks(particles)], block_dim=lanes(contact_warps, device), device=device,
+                    inputs=inputs, outputs=outputs)
