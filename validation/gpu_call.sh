@@ -117,6 +117,17 @@ if stage equivalence 180; then
     done
     done_stage equivalence
 fi
+if stage bench_wide 150; then  # issue 29 item 3: the wide step (a particle's contacts over K warps, its noise beside them)
+    # against the fused kernel where batches leave the card idle: one realisation at L = 32 and 64, and small batches
+    python -m warpgran.tools.bench --device cuda:0 --scenes bed fixed --phi 0.75 --batches 1 16 --steps 4000 \
+        --set measure.profiles=off --variants path=hashgrid path=hashgrid+warps=1 path=hashgrid+warps=3 \
+        path=hashgrid+warps=7 path=onchip --json "/tmp/bench_wide_L32.json" | grep -v "^Module"
+    python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 --L 64 --steps 1000 \
+        --set measure.profiles=off --variants path=hashgrid path=hashgrid+warps=3 path=hashgrid+warps=7 \
+        --json "/tmp/bench_wide_L64.json" | grep -v "^Module"
+    bundle_records bench_wide "/tmp/bench_wide_*.json"
+    done_stage bench_wide
+fi
 if stage bench 200; then
     python -m warpgran.tools.bench "${bench[@]}" \
         --variants path=hashgrid path=onchip+list=grid path=onchip+list=block path=onchip+list=block+lanes=512 \
@@ -195,17 +206,6 @@ if stage bench_lattice 240; then  # issue 29 items 1 and 2 under the lattice num
         | grep -v "^Module"
     bundle_records bench_lattice "/tmp/bench_lat_*.json"
     done_stage bench_lattice
-fi
-if stage bench_wide 150; then  # issue 29 item 3: the wide step (a particle's contacts over K warps, its noise beside them)
-    # against the fused kernel where batches leave the card idle: one realisation at L = 32 and 64, and small batches
-    python -m warpgran.tools.bench --device cuda:0 --scenes bed fixed --phi 0.75 --batches 1 4 16 --steps 2000 \
-        --set measure.profiles=off --variants path=hashgrid path=hashgrid+warps=1 path=hashgrid+warps=3 \
-        path=hashgrid+warps=7 path=onchip --json "/tmp/bench_wide_L32.json" | grep -v "^Module"
-    python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 --L 64 --steps 1000 \
-        --set measure.profiles=off --variants path=hashgrid path=hashgrid+warps=3 path=hashgrid+warps=7 \
-        --json "/tmp/bench_wide_L64.json" | grep -v "^Module"
-    bundle_records bench_wide "/tmp/bench_wide_*.json"
-    done_stage bench_wide
 fi
 if stage r1_anatomy 90; then  # issue 29 item 3: where one realisation's 10 us a step go
     # the accumulators, the noise and the rebuilds taken out one by one, beside the on-chip path;
