@@ -94,6 +94,19 @@ def test_the_on_chip_kernel_compiles_for_sm_90_and_its_noise_has_a_price(tmp_pat
     assert "| noise |" in capsys.readouterr().out
 
 
+@pytest.mark.skipif(_tools() is None, reason="needs nvdisasm and cuobjdump (the CUDA toolkit or the sass extra)")
+def test_the_wide_step_compiles_for_sm_90_with_its_noise_apart(tmp_path):
+    # the wide step's census names its own statements: the noise warp's draw, a contact's
+    # magnitude and the integrator; without noise the draw's code is gone
+    out = tmp_path / "wide.json"
+    assert sass.main(["--kernel", "wide", "--warps", "3", "--L", "16", "--without", "noise", "--json", str(out)]) == 0
+    rec = json.loads(out.read_text())
+    parts = {p["statement"] for p in rec["parts"]}
+    assert {"noise", "normal_magnitude", "advance"} <= parts
+    assert rec["lanes"] == 128 and rec["kernel"] == "wide"
+    assert rec["without"]["noise"]["noise"] == 0
+
+
 def test_executed_counts_are_matched_to_this_builds_code_by_address():
     # Nsight Compute's source page (one kernel): its rows matched by address to the listing,
     # thread counts summed per statement; a row whose opcode differs from this build's is refused
