@@ -39,10 +39,13 @@ CHANGES = {"bands_L64.toml": {}, "bands_L64_phi060.toml": {},
            "control_no_tray_isotropic.toml": {("drive", "A0"): 0.0, ("noise", "Lambda_y"): 50.0, ("run", "cycles"): 1000},
            "control_grain_density.toml": {("inclusions", "mass"): 3.375},
            "decisive_L64.toml": {("run", "realisations"): 64},
+           "dilute_L64_f002.toml": {("inclusions", "area_fraction"): 0.02},
            "decisive_isotropic_L64.toml": {("run", "realisations"): 64, ("noise", "Lambda_y"): 50.0},
            # four points, in sweep order: no tray and grain mass; no tray; grain mass; neither
            "controls_L64_phi060.toml": [{("drive", "A0"): 0.0, ("inclusions", "mass"): 3.375},
                                         {("drive", "A0"): 0.0}, {("inclusions", "mass"): 3.375}, {}]}
+#: the grid's intruder fraction a config below the grid is compared with (its change is the fraction)
+BELOW_GRID = {"dilute_L64_f002.toml": 0.05}
 #: shrink a run: a 12 x 12 box, two realisations, four cycles with a frame each, one sweep point
 TINY = ["box.L=12", "run.realisations=2", "run.cycles=4", "measure.intruder_every=1", "sweep.grains.phi=[0.6]"]
 
@@ -60,7 +63,7 @@ def test_segregation_config_loads_and_changes_only_what_it_says(name):
         cfg = p.cfg
         assert cfg.inclusions.mode == "mixture" and cfg.run.transient_cycles == 0 and cfg.measure.intruder_every > 0
         # the bands_L64.toml point of the same phi and f (and A0, which only no_tray changes)
-        base = ref[(cfg.grains.phi, cfg.inclusions.area_fraction, cfg.drive.A0 or 1.5)]
+        base = ref[(cfg.grains.phi, BELOW_GRID.get(name, cfg.inclusions.area_fraction), cfg.drive.A0 or 1.5)]
         a, b = cfg.to_dict(), base.to_dict()
         diff = {(s, k): a[s][k] for s in a for k in a[s] if a[s][k] != b[s][k] and (s, k) != ("run", "seed")}
         want = CHANGES[name][i] if isinstance(CHANGES[name], list) else CHANGES[name]
