@@ -134,7 +134,12 @@ def test_bench_steps_and_seconds(bench_json):
 def test_bench_unknown_variant_or_scene_is_a_clear_error_before_any_row(tmp_path, capsys):
     # checked up front (argparse error, exit 2): a typo in the last variant must not cost the rows before it
     for kw, word in ((dict(variants=("default", "default+bogus"), scenes=("bed",)), "unknown variant 'bogus'"),
-                     (dict(variants=("default",), scenes=("bed", "beds")), "unknown scene 'beds'")):
+                     (dict(variants=("default",), scenes=("bed", "beds")), "unknown scene 'beds'"),
+                     # past the engine's bounds: named with its range, not a traceback at its row
+                     (dict(variants=("default", "warps=40"), scenes=("bed",)),
+                      "EngineOptions.contact_warps = 40: expected 0 to 31"),
+                     (dict(variants=("path=onchip+lanes=2000",), scenes=("bed",)),
+                      "EngineOptions.onchip_lanes = 2000: expected 1 to 1024")):
         with pytest.raises(SystemExit) as e:
             bench.main(_bench_argv(tmp_path, batches=(1,), json_name=None, **kw))
         assert e.value.code == 2

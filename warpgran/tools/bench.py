@@ -155,6 +155,10 @@ def _parse(argv, prog: str):
             if token not in VARIANT_WORDS and not (
                     token.startswith(("rebuild=", "field_every=", "lanes=", "warps=")) and token.split("=", 1)[1].isdigit()):
                 ap.error(f"--variants: unknown variant {token!r}")
+        try:  # the engine's own bounds (lanes=, warps=), before the first row
+            options.EngineOptions(**variant_settings(variant)[2])
+        except ValueError as e:
+            ap.error(f"--variants {variant}: {e}")
     if args.json is not None:  # before the first row: a record must not be lost at the end
         from ..ensemble.output_files import OutputPathError
         from ..ensemble.paths import check_output
