@@ -117,15 +117,34 @@ if stage equivalence 180; then
     done
     done_stage equivalence
 fi
-if stage bench_wide 150; then  # issue 29 item 3: the wide step (a particle's contacts over K warps, its noise beside them)
-    # against the fused kernel where batches leave the card idle: one realisation at L = 32 and 64, and small batches
-    python -m warpgran.tools.bench --device cuda:0 --scenes bed fixed --phi 0.75 --batches 1 16 --steps 4000 \
+if stage bench_targets 150; then  # issue 29's "Done when": its targets in one table, one card, one run, both paths and
+    # the wide step (a particle's contacts over K warps, its noise beside them; issue 29 item 3) beside them;
+    # validation/bench_table.py marks each target reached or not
+    python -m warpgran.tools.bench --device cuda:0 --scenes bed fixed --phi 0.75 --batches 1 1024 \
+        --precision float32 float64 --steps 2000 --set measure.profiles=off \
+        --variants path=hashgrid path=onchip path=hashgrid+warps=3 path=hashgrid+warps=7 \
+        --json "$out/bench_targets.json" | grep -v "^Module"
+    done_stage bench_targets
+fi
+if stage bench_wide 150; then  # issue 29 item 3: the wide step where batches leave the card idle, beyond bench_targets'
+    # R = 1: a small batch at L = 32, and one realisation at L = 64
+    python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 4 16 --steps 2000 \
         --set measure.profiles=off --variants path=hashgrid path=hashgrid+warps=1 path=hashgrid+warps=3 \
         path=hashgrid+warps=7 path=onchip --json "/tmp/bench_wide_L32.json" | grep -v "^Module"
-    python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 --L 64 --steps 1000 \
+    python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 --L 64 --steps 2000 \
         --set measure.profiles=off --variants path=hashgrid path=hashgrid+warps=3 path=hashgrid+warps=7 \
         --json "/tmp/bench_wide_L64.json" | grep -v "^Module"
     bundle_records bench_wide "/tmp/bench_wide_*.json"
+    if command -v ncu > /dev/null; then  # each kernel's time and instructions at R = 1: fused, then 7 warps
+        for warps in 0 7; do
+            echo "ncu, one realisation, contact_warps $warps (validation/profile_step.py 1 hashgrid lattice $warps):" \
+                | tee -a "$out/check.txt"
+            timeout 45 ncu --profile-from-start off --graph-profiling node --print-summary per-kernel --metrics \
+gpu__time_duration.sum,sm__inst_executed.sum,smsp__issue_active.avg.pct_of_peak_sustained_active \
+                python validation/profile_step.py 1 hashgrid lattice $warps 2>&1 | grep -v "^==PROF==" | tail -40 \
+                >> "$out/check.txt"
+        done
+    fi
     done_stage bench_wide
 fi
 if stage bench 200; then

@@ -1,7 +1,7 @@
 """A bed for Nsight Compute: warm up, then 32 steps (two rebuilds) between cuProfilerStart/Stop.
 
-    python validation/profile_step.py [R] [ENGINE] [NUMBERING]   # run.engine (default hashgrid),
-                                                                  # scene.numbering (default lattice)
+    python validation/profile_step.py [R] [ENGINE] [NUMBERING] [WARPS]   # run.engine (default hashgrid),
+                                      # scene.numbering (default lattice), EngineOptions.contact_warps (0)
 
     ncu --profile-from-start off --graph-profiling node --print-summary per-kernel \\
         --metrics gpu__time_duration.sum,dram__bytes_read.sum,dram__bytes_write.sum,... \\
@@ -17,14 +17,17 @@ import sys
 import warp as wp
 
 from warpgran.config.loading import load_config
+from warpgran.engine.options import EngineOptions
 from warpgran.engine.simulation import Simulation
 
 wp.config.quiet = True
 R = int(sys.argv[1]) if len(sys.argv) > 1 else 1024
 engine = sys.argv[2] if len(sys.argv) > 2 else "hashgrid"
 numbering = sys.argv[3] if len(sys.argv) > 3 else "lattice"
+warps = int(sys.argv[4]) if len(sys.argv) > 4 else 0  # the wide step's contact warps (warpgran.engine.wide)
 sim = Simulation(load_config(None, {"grains.phi": 0.75, "run.realisations": R, "run.device": "cuda:0", "box.L": 32.0,
-                                    "run.engine": engine, "scene.numbering": numbering}))
+                                    "run.engine": engine, "scene.numbering": numbering}),
+                 options=EngineOptions(contact_warps=warps))
 sim.run(steps=64)  # compiles, captures the chunk graph and warms the caches
 wp.synchronize()
 cuda = ctypes.CDLL("libcuda.so.1")
@@ -32,4 +35,5 @@ cuda.cuProfilerStart()
 sim.run(steps=32)
 wp.synchronize()
 cuda.cuProfilerStop()
-print("profiled R =", R, "rebuild_every", sim.rebuild_every, "engine", sim.path, "numbering", numbering)
+print("profiled R =", R, "rebuild_every", sim.rebuild_every, "engine", sim.path, "numbering", numbering,
+      "contact_warps", warps)
