@@ -104,10 +104,12 @@ def wide_step_kernel(scalar, variant: StepVariant, contact_warps: int, rows: int
         per_lane = threads // lanes  # the block's threads each lane plays (1 on a card)
         total = lst.order.shape[0]
         step_n = s_in.clock[0]
-        # (f_m, n_x, n_y, overlap term) of each listed slot, then the noise pair of each particle
-        T = wp.tile_zeros(shape=entries, dtype=vec4, storage="shared")
+        # (f_m, n_x, n_y, overlap term) of each listed slot, then the noise pair of each particle;
+        # not zeroed (a fill and a barrier on every thread's path): a slot's entries are read only
+        # where this step wrote them, and the noise only where there is noise
+        T = wp.tile_empty(shape=entries, dtype=vec4, storage="shared")
         # 0: slot not in contact, 1: in contact with an inclusion, 2: with a grain
-        C = wp.tile_zeros(shape=terms, dtype=wp.int32, storage="shared")
+        C = wp.tile_empty(shape=terms, dtype=wp.int32, storage="shared")
         for r in range(rounds):
             for k in range(per_lane):
                 t_b = lane + k * lanes
