@@ -96,15 +96,17 @@ def test_the_on_chip_kernel_compiles_for_sm_90_and_its_noise_has_a_price(tmp_pat
 
 @pytest.mark.skipif(_tools() is None, reason="needs nvdisasm and cuobjdump (the CUDA toolkit or the sass extra)")
 def test_the_wide_step_compiles_for_sm_90_with_its_noise_apart(tmp_path):
-    # the wide step's census names its own statements: the noise warp's draw, a contact's
-    # magnitude and the integrator; without noise the draw's code is gone
+    # the wide step's census names its kernel's two calls: the threads' draw before the barrier
+    # (a contact term, or the noise) and the noise warp's finish after it; without noise the
+    # draw loses Philox and Box-Muller and the finish is about the same
     out = tmp_path / "wide.json"
     assert sass.main(["--kernel", "wide", "--warps", "3", "--L", "16", "--without", "noise", "--json", str(out)]) == 0
     rec = json.loads(out.read_text())
-    parts = {p["statement"] for p in rec["parts"]}
-    assert {"noise", "normal_magnitude", "advance"} <= parts
+    parts = {p["statement"]: sum(v for k, v in p.items() if k != "statement") for p in rec["parts"]}
+    assert {"draw", "finish", "wp.tile_scatter_masked"} <= set(parts)
     assert rec["lanes"] == 128 and rec["kernel"] == "wide"
-    assert rec["without"]["noise"]["noise"] == 0
+    # Philox's ten rounds and Box-Muller: about 300 instructions at warp-lang 1.20.1 (2026-12-24); half as the bound
+    assert rec["without"]["noise"]["draw"] < parts["draw"] - 150
 
 
 def test_executed_counts_are_matched_to_this_builds_code_by_address():

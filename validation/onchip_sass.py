@@ -376,7 +376,7 @@ def main(argv=None) -> int:
               "parts": [{"statement": k, **c} for k, c in table.items()], "without": {}}
     if args.without:
         steps = {"onchip": ("forces", "advance"), "step": ("neighbour_sum", "advance"),
-                 "wide": ("noise", "advance")}[args.kernel]
+                 "wide": ("draw", "finish")}[args.kernel]
         base = {k: sum(table.get(k, Counter()).values()) for k in steps}
         base_all = sum(sum(c.values()) for c in table.values())
         print(f"\n# the same kernel compiled without a part (static instructions; change from the run's kernel)")

@@ -370,6 +370,23 @@ class OnChip:
         self.kernel = onchip_kernel(scalar, variant, n, max(self.lanes, 32), cells)
         self.device = device
 
+    @classmethod
+    def of(cls, sim, variant: StepVariant):
+        """The on-chip path of a :class:`~warpgran.engine.simulation.Simulation` ``sim`` whose
+        dynamics is ``variant``, or None on the HashGrid path."""
+        if sim.path != "onchip":
+            return None
+        return cls(sim.scalar, variant, sim.n, sim.device, sim.options, sim.layout.cells)
+
+    @staticmethod
+    def check_observers(observers):
+        """Raise :class:`~warpgran.engine.faults.SimulationError` unless every observer samples at
+        chunk ends (``chunk_only``): a launch runs a whole chunk, so no per-step kernel can run."""
+        for ob in observers:
+            if not getattr(ob, "chunk_only", False):
+                raise SimulationError(f"run.engine = 'onchip' runs a chunk per launch: observer "
+                                      f"{type(ob).__name__} must sample at chunk ends (chunk_only = True)")
+
     def launch(self, p, lst: NeighborList, states, start: int, clocks: wp.array, keys, consts, radius, steps: int,
                rec) -> int:
         """Advance every realisation ``steps`` steps from state buffer ``start`` (of the two

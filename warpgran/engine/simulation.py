@@ -194,12 +194,9 @@ class Simulation:
         ap = make_step_params(cfg, S, self.n, RELAX_STREAM, self.device, tray_sine=sp.tray_sine)  # one table
         self._params = {"run": sp, "forces": sp, "quench": ap, "anneal": ap}
         #: the on-chip path (:class:`warpgran.engine.onchip.OnChip`), or None on the HashGrid path
-        self.onchip = (onchip.OnChip(S, variants["run"], self.n, self.device, self.options, self.layout.cells)
-                       if self.path == "onchip" else None)
-        #: the wide step's kernel (:mod:`warpgran.engine.wide`) that runs the dynamics on the
-        #: HashGrid path with ``EngineOptions.contact_warps`` > 0, else None
-        self.wide = (wide.wide_step_kernel(S, variants["run"], self.options.contact_warps, self.lists[0].capacity)
-                     if self.path == "hashgrid" and self.options.contact_warps else None)
+        self.onchip = onchip.OnChip.of(self, variants["run"])
+        #: the wide step of the dynamics (:class:`warpgran.engine.wide.WideStep`), or None
+        self.wide = wide.WideStep.of(self, variants["run"])
 
     # ------------------------------------------------------------------ stepping
     def _step_record(self):
@@ -216,8 +213,7 @@ class Simulation:
                   int(snap is not None)]
         outputs = [self._states[nxt], self._record, (snap or lst).x_ref]
         if mode == "run" and self.wide is not None:
-            wide.launch(self.wide, self.options.contact_warps, self.R * self.n, self.device, inputs, outputs)
-            return
+            return self.wide.launch(inputs, outputs)
         wp.launch(self._kernels[mode], dim=self.R * self.n, device=self.device, inputs=inputs, outputs=outputs)
 
     def _launch_step(self, mode: str, lst: NeighborList, snap: NeighborList | None = None):
@@ -334,7 +330,7 @@ class Simulation:
             rebuild lists[0] from x (NeighborList.rebuild): x_ref <- x, the HashGrid (a z layer per
                 realisation), each particle's neighbours within r_i + r_j + skin
             repeat rebuild_every times, with state buffers A (step n) and B (step n + 1):
-                one fused kernel, a thread per particle:
+                one fused kernel, a thread per particle (or the wide step, EngineOptions.contact_warps):
                     F_i <- contact forces of (x_A, v_A) over i's neighbours; grain forces on inclusions
                     v_B, x_B <- the integrator (v_s at t or t + dt/2; noise keyed by (key, n, particle))
                     clock_B <- clock_A + 1   (device counter: a captured graph sees it advance)
@@ -360,10 +356,7 @@ class Simulation:
         """
         self._require_ok()
         if self.onchip is not None:
-            for ob in self.observers:
-                if not getattr(ob, "chunk_only", False):
-                    raise SimulationError(f"run.engine = 'onchip' runs a chunk per launch: observer "
-                                          f"{type(ob).__name__} must sample at chunk ends (chunk_only = True)")
+            self.onchip.check_observers(self.observers)
         if (cycles is None) == (steps is None):
             raise ValueError("give exactly one of cycles or steps")
         self._forces_evaluated = False  # graph replays run no Python: reset it here, not per chunk

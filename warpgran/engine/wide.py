@@ -28,6 +28,7 @@ the same order, so the tests run the same code path. Chosen by ``EngineOptions.c
 
 import functools
 import math
+from typing import Any
 
 import warp as wp
 
@@ -54,13 +55,133 @@ def blocks(particles: int) -> int:
 
 
 @functools.lru_cache(maxsize=None)
+def draw_func(scalar, variant: StepVariant, contact_warps: int, rows: int):
+    """The ``@wp.func`` of what a wide step's thread computes before the barrier (the module
+    docstring), for floating type ``scalar``, ``contact_warps`` (K) and lists of ``rows`` rows.
+
+    ``draw(p, lst, s_in, keys, radius, t, w, q, r, step_n)``: what thread (warp w, lane q) of the
+    block adds in pass r for the particle of cell-order place t: ``(entry, value, code, term,
+    drawn)``, a contact term (magnitude, direction, overlap term; code 1 with an inclusion, 2 with
+    a grain) or, for the noise warp in the first pass, the particle's normal pair.
+    """
+    V = variant
+    K = contact_warps
+    terms = PARTICLES_PER_BLOCK * rows  # shared entries of the contact terms, particle q's slot s at q rows + s
+    n_incl = V.n_incl
+    vec2 = wp.types.vector(2, scalar)
+    vec4 = wp.types.vector(4, scalar)
+    StepParams = step_params(scalar)
+    StepState = step_buffers(scalar)[0]
+    VerletList = list_structs(scalar)[0]
+    noise = noise_func(scalar)
+
+    @wp.func
+    def draw(p: StepParams, lst: VerletList, s_in: StepState, keys: wp.array(dtype=wp.vec2ui),
+             radius: wp.array(dtype=scalar), t: int, w: int, q: int, r: int, step_n: wp.int64):
+        e = int(0)
+        val = vec4(scalar(0.0), scalar(0.0), scalar(0.0), scalar(0.0))
+        code = int(0)
+        term = bool(False)
+        drawn = bool(False)
+        i = lst.order[t]
+        g = i // p.n
+        slot = w + r * K
+        if w < K:
+            if slot < wp.min(lst.count[i], rows):
+                # one listed neighbour j: neighbour_sum's pair term, not yet summed
+                term = True
+                e = q * rows + slot
+                j = lst.nbr[slot, i]
+                xi = s_in.x[i]
+                xj = s_in.x[j]
+                dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
+                reach = radius[i] + radius[j]
+                r2 = wp.dot(dx, dx)
+                if r2 < reach * reach:
+                    dist = wp.sqrt(r2)
+                    fm, nv = normal_magnitude(dx, s_in.v[i] - s_in.v[j], dist, reach, p.k, p.gamma)
+                    val = vec4(fm, nv[0], nv[1], (reach - dist) - p.max_overlap * reach)
+                    code = 1
+                    if wp.static(n_incl > 0):
+                        if j - g * p.n >= n_incl:
+                            code = 2
+        if wp.static(V.noise):
+            if w == K and r == 0:
+                # the noise warp draws while the contact warps gather
+                drawn = True
+                e = terms + q
+                z = noise(p, keys, step_n, g, i - g * p.n)
+                val = vec4(scalar(z[0]), scalar(z[1]), scalar(0.0), scalar(0.0))
+        return e, val, code, term, drawn
+
+    return draw
+
+
+@functools.lru_cache(maxsize=None)
+def finish_func(scalar, variant: StepVariant, rows: int):
+    """The ``@wp.func`` of the noise warp's work after the barrier, for floating type ``scalar``
+    and lists of ``rows`` rows: ``finish(p, lst, s_in, consts, rec, s_out, x_snap, snap, T, C, t,
+    q, step_n)`` sums particle t's contacts (the shared tiles T, C) in list order and advances it
+    by the integrator with the normal pair the warp drew."""
+    V = variant
+    terms = PARTICLES_PER_BLOCK * rows
+    n_incl = V.n_incl
+    vec2 = wp.types.vector(2, scalar)
+    vec3 = wp.types.vector(3, scalar)
+    vec4 = wp.types.vector(4, scalar)
+    StepParams = step_params(scalar)
+    StepState, StepRecord = step_buffers(scalar)
+    VerletList = list_structs(scalar)[0]
+    advance = advance_func(scalar, V, noise_given=True)
+    record_contacts = record_contacts_func(scalar, V)
+
+    @wp.func
+    def finish(p: StepParams, lst: VerletList, s_in: StepState, consts: wp.array(dtype=vec4), rec: StepRecord,
+               s_out: StepState, x_snap: wp.array(dtype=vec3), snap: int, T: Any, C: Any, t: int, q: int,
+               step_n: wp.int64):
+        i = lst.order[t]
+        g = i // p.n
+        li = i - g * p.n
+        xi = s_in.x[i]
+        if snap != 0:
+            # as the fused kernel: x(n) for the list built beside the next steps, and its check
+            x_snap[i] = xi
+            check_skin(p, rec.status, xi[0], xi[1], lst.x_ref[i], g, li, step_n)
+        # the contacts in list order, as neighbour_sum adds them: the same sum bit for bit
+        f = vec2(scalar(0.0), scalar(0.0))
+        fg = vec2(scalar(0.0), scalar(0.0))
+        worst = scalar(0.0)
+        for s in range(wp.min(lst.count[i], rows)):
+            code = C[q * rows + s]
+            if code != 0:
+                a = T[q * rows + s]
+                fij = a[0] * vec2(a[1], a[2])
+                f = f + fij
+                if wp.static(n_incl > 0):
+                    if code == 2:
+                        fg = fg + fij
+                worst = wp.max(worst, a[3])
+        rec.force[i] = f
+        record_contacts(rec, step_n, g, li, fg, worst, scalar(0.0))
+        kc = int(0)
+        if wp.static(V.tray):
+            kc = cycle_step(p, step_n)
+        zq = T[terms + q]
+        xn, vn = advance(p, rec, vec2(zq[0], zq[1]), consts, lst.x_ref[i], step_n, kc, i, g, li, xi, s_in.v[i], f)
+        s_out.v[i] = vn
+        s_out.x[i] = xn
+
+    return finish
+
+
+@functools.lru_cache(maxsize=None)
 def wide_step_kernel(scalar, variant: StepVariant, contact_warps: int, rows: int):
     """Build the wide step kernel for floating type ``scalar``, ``contact_warps`` (K) warps of
     contact threads and Verlet lists of ``rows`` rows (:func:`warpgran.engine.neighbors.max_neighbors`).
 
     It takes the fused step kernel's arguments (``p, lst, s_in, keys, consts, radius, frozen,
     snap`` and the outputs ``s_out, rec, x_snap``) and computes the same step (the module
-    docstring), launched by :func:`launch` as ``wp.launch_tiled(dim=[blocks], block_dim=32 (K + 1))``.
+    docstring), launched by :meth:`WideStep.launch` as ``wp.launch_tiled(dim=[blocks], block_dim=32 (K + 1))``.
     """
     V = variant
     if not V.integrate or V.track_overlap or V.freezable:
@@ -71,34 +192,20 @@ def wide_step_kernel(scalar, variant: StepVariant, contact_warps: int, rows: int
     Q = PARTICLES_PER_BLOCK
     threads = block_threads(K)
     rounds = math.ceil(rows / K)  # passes of the contact warps over a list's rows
-    terms = Q * rows  # shared entries of the contact terms, particle q's slot s at q rows + s
-    entries = terms + Q  # and the noise pairs after them (tile shapes are compile-time constants)
-    n_incl = V.n_incl
-    vec2 = wp.types.vector(2, scalar)
+    terms = Q * rows
+    entries = terms + Q  # the contact terms, then the noise pairs (tile shapes are compile-time constants)
     vec3 = wp.types.vector(3, scalar)
     vec4 = wp.types.vector(4, scalar)
     StepParams = step_params(scalar)
     StepState, StepRecord = step_buffers(scalar)
     VerletList = list_structs(scalar)[0]
-    noise = noise_func(scalar)
-    advance = advance_func(scalar, V, noise_given=True)
-    record_contacts = record_contacts_func(scalar, V)
+    draw = draw_func(scalar, V, K, rows)
+    finish = finish_func(scalar, V, rows)
 
     @wp.kernel(enable_backward=False, module="unique", launch_bounds=threads)
-    def wide_step(
-        p: StepParams,
-        lst: VerletList,
-        s_in: StepState,
-        keys: wp.array(dtype=wp.vec2ui),
-        consts: wp.array(dtype=vec4),
-        radius: wp.array(dtype=scalar),
-        frozen: wp.array(dtype=wp.int32),
-        snap: int,
-        # outputs
-        s_out: StepState,
-        rec: StepRecord,
-        x_snap: wp.array(dtype=vec3),
-    ):
+    def wide_step(p: StepParams, lst: VerletList, s_in: StepState, keys: wp.array(dtype=wp.vec2ui),
+                  consts: wp.array(dtype=vec4), radius: wp.array(dtype=scalar), frozen: wp.array(dtype=wp.int32),
+                  snap: int, s_out: StepState, rec: StepRecord, x_snap: wp.array(dtype=vec3)):
         b, lane = wp.tid()
         lanes = wp.block_dim()
         per_lane = threads // lanes  # the block's threads each lane plays (1 on a card)
@@ -112,89 +219,25 @@ def wide_step_kernel(scalar, variant: StepVariant, contact_warps: int, rows: int
         C = wp.tile_empty(shape=terms, dtype=wp.int32, storage="shared")
         for r in range(rounds):
             for k in range(per_lane):
-                t_b = lane + k * lanes
-                w = t_b // Q
-                q = t_b - w * Q
-                t = b * Q + q
+                w = (lane + k * lanes) // Q
+                q = lane + k * lanes - w * Q
                 e = int(0)
                 val = vec4(scalar(0.0), scalar(0.0), scalar(0.0), scalar(0.0))
                 code = int(0)
                 term = bool(False)
                 drawn = bool(False)
-                if t < total:
-                    i = lst.order[t]
-                    g = i // p.n
-                    slot = w + r * K
-                    if w < K:
-                        if slot < wp.min(lst.count[i], rows):
-                            # one listed neighbour j: neighbour_sum's pair term, not yet summed
-                            term = True
-                            e = q * rows + slot
-                            j = lst.nbr[slot, i]
-                            xi = s_in.x[i]
-                            xj = s_in.x[j]
-                            ri = radius[i]
-                            rj = radius[j]
-                            dx = minimum_image(vec2(xi[0] - xj[0], xi[1] - xj[1]), p.L)
-                            reach = ri + rj
-                            r2 = wp.dot(dx, dx)
-                            if r2 < reach * reach:
-                                dist = wp.sqrt(r2)
-                                fm, nv = normal_magnitude(dx, s_in.v[i] - s_in.v[j], dist, reach, p.k, p.gamma)
-                                val = vec4(fm, nv[0], nv[1], (reach - dist) - p.max_overlap * reach)
-                                code = 1
-                                if wp.static(n_incl > 0):
-                                    if j - g * p.n >= n_incl:
-                                        code = 2
-                    if wp.static(V.noise):
-                        if w == K and r == 0:
-                            # the noise warp draws while the contact warps gather
-                            drawn = True
-                            e = terms + q
-                            z = noise(p, keys, step_n, g, i - g * p.n)
-                            val = vec4(scalar(z[0]), scalar(z[1]), scalar(0.0), scalar(0.0))
+                if b * Q + q < total:
+                    e, val, code, term, drawn = draw(p, lst, s_in, keys, radius, b * Q + q, w, q, r, step_n)
+                # every thread takes part in both scatters, whose barriers order the passes
                 wp.tile_scatter_masked(T, e, val, term or drawn)
                 wp.tile_scatter_masked(C, e, code, term)
         for k in range(per_lane):
-            t_b = lane + k * lanes
-            w = t_b // Q
-            q = t_b - w * Q
-            t = b * Q + q
-            if w == K and t < total:
-                if t == 0:
+            w = (lane + k * lanes) // Q
+            q = lane + k * lanes - w * Q
+            if w == K and b * Q + q < total:
+                if b * Q + q == 0:
                     s_out.clock[0] = step_n + wp.int64(1)
-                i = lst.order[t]
-                g = i // p.n
-                li = i - g * p.n
-                xi = s_in.x[i]
-                vi = s_in.v[i]
-                if snap != 0:
-                    # as the fused kernel: x(n) for the list built beside the next steps, and its check
-                    x_snap[i] = xi
-                    check_skin(p, rec.status, xi[0], xi[1], lst.x_ref[i], g, li, step_n)
-                # the contacts in list order, as neighbour_sum adds them: the same sum bit for bit
-                f = vec2(scalar(0.0), scalar(0.0))
-                fg = vec2(scalar(0.0), scalar(0.0))
-                worst = scalar(0.0)
-                for s in range(wp.min(lst.count[i], rows)):
-                    code = C[q * rows + s]
-                    if code != 0:
-                        a = T[q * rows + s]
-                        fij = a[0] * vec2(a[1], a[2])
-                        f = f + fij
-                        if wp.static(n_incl > 0):
-                            if code == 2:
-                                fg = fg + fij
-                        worst = wp.max(worst, a[3])
-                rec.force[i] = f
-                record_contacts(rec, step_n, g, li, fg, worst, scalar(0.0))
-                kc = int(0)
-                if wp.static(V.tray):
-                    kc = cycle_step(p, step_n)
-                zq = T[terms + q]
-                xn, vn = advance(p, rec, vec2(zq[0], zq[1]), consts, lst.x_ref[i], step_n, kc, i, g, li, xi, vi, f)
-                s_out.v[i] = vn
-                s_out.x[i] = xn
+                finish(p, lst, s_in, consts, rec, s_out, x_snap, snap, T, C, b * Q + q, q, step_n)
 
     return wide_step
 
@@ -207,8 +250,24 @@ def lanes(contact_warps: int, device) -> int:
     return 1
 
 
-def launch(kernel, contact_warps: int, particles: int, device, inputs: list, outputs: list):
-    """Launch a :func:`wide_step_kernel` over ``particles`` particles with the fused step
-    kernel's ``inputs`` and ``outputs``."""
-    wp.launch_tiled(kernel, dim=[blocks(particles)], block_dim=lanes(contact_warps, device), device=device,
-                    inputs=inputs, outputs=outputs)
+class WideStep:
+    """The wide step of a simulation's dynamics: its kernel (:func:`wide_step_kernel`) for
+    ``contact_warps`` warps, ``particles`` (R n) and ``rows`` list rows on ``device``."""
+
+    def __init__(self, scalar, variant: StepVariant, contact_warps: int, rows: int, particles: int, device):
+        self.kernel = wide_step_kernel(scalar, variant, contact_warps, rows)
+        self.contact_warps, self.particles, self.device = contact_warps, particles, device
+
+    @classmethod
+    def of(cls, sim, variant: StepVariant):
+        """The wide step of a :class:`~warpgran.engine.simulation.Simulation` ``sim`` whose
+        dynamics is ``variant``, or None: on the on-chip path, or with ``contact_warps = 0``."""
+        warps = sim.options.contact_warps
+        if sim.path != "hashgrid" or not warps:
+            return None
+        return cls(sim.scalar, variant, warps, sim.lists[0].capacity, sim.R * sim.n, sim.device)
+
+    def launch(self, inputs: list, outputs: list):
+        """One step with the fused step kernel's ``inputs`` and ``outputs``."""
+        wp.launch_tiled(self.kernel, dim=[blocks(self.particles)], block_dim=lanes(self.contact_warps, self.device),
+                        device=self.device, inputs=inputs, outputs=outputs)
