@@ -302,6 +302,27 @@ def noise_func(scalar):
 
 
 @functools.lru_cache(maxsize=None)
+def relaxed_func(scalar, variant: StepVariant):
+    """The ``@wp.func`` of the velocity update's force-free part, ``relaxed(p, c, kc, vi) = v + a
+    (s v_s(t*) - v)`` for a particle of constants ``c`` (:func:`ou_constants` and the tray coupling
+    s) at step ``kc`` of the cycle: the first two terms of the update, in its order of evaluation."""
+    vec2 = wp.types.vector(2, scalar)
+    vec4 = wp.types.vector(4, scalar)
+    StepParams = step_params(scalar)
+
+    @wp.func
+    def relaxed(p: StepParams, c: vec4, kc: int, vi: vec2):
+        target = vec2(scalar(0.0), scalar(0.0))
+        if wp.static(variant.tray):
+            # the phase factor from its table: a load instead of a division and a sine in every
+            # particle-step, the same bits (tests/test_golden.py)
+            target = vec2(c[3] * p.A0_omega * p.tray_sine[kc], scalar(0.0))
+        return vi + c[0] * (target - vi)
+
+    return relaxed
+
+
+@functools.lru_cache(maxsize=None)
 def advance_func(scalar, variant: StepVariant, noise_given: bool = False):
     """The ``@wp.func`` of one particle's integrator step, shared by every step kernel.
 
@@ -311,9 +332,10 @@ def advance_func(scalar, variant: StepVariant, noise_given: bool = False):
     module docstring's update (tray phase, Philox noise, pinning, drift, periodic wrap). It counts
     periodic crossings in ``rec.image`` and flags a non-finite velocity or a move beyond the
     list's skin (reference ``x_ref``) in ``rec.status``. Returns ``x(n+1)`` with the grid layer
-    of ``xi`` in z. With ``noise_given`` the function takes the step's normal pair ``z``
-    (:func:`noise_func`, computed by another thread) instead of ``keys``:
-    ``advance(p, rec, z, consts, x_ref, ...)``, the same update bit for bit.
+    of ``xi`` in z. With ``noise_given`` the function takes the update's force-free part ``pre``
+    (:func:`relaxed_func`) and the step's normal pair ``z`` (:func:`noise_func`), computed by
+    other threads, instead of ``keys`` and ``kc``: ``advance(p, rec, pre, z, consts, x_ref,
+    step_n, i, g, li, xi, vi, f)``, the same update bit for bit.
     """
     V = variant
     n_incl = V.n_incl
@@ -321,19 +343,15 @@ def advance_func(scalar, variant: StepVariant, noise_given: bool = False):
     vec3 = wp.types.vector(3, scalar)
     vec4 = wp.types.vector(4, scalar)
     noise = noise_func(scalar)
+    relaxed = relaxed_func(scalar, V)
     StepParams = step_params(scalar)
     StepRecord = step_buffers(scalar)[1]
 
     @wp.func
-    def advance_z(p: StepParams, rec: StepRecord, z: vec2, consts: wp.array(dtype=vec4),
-                  x_ref: vec3, step_n: wp.int64, kc: int, i: int, g: int, li: int, xi: vec3, vi: vec2, f: vec2):
+    def advance_from(p: StepParams, rec: StepRecord, pre: vec2, z: vec2, consts: wp.array(dtype=vec4),
+                     x_ref: vec3, step_n: wp.int64, i: int, g: int, li: int, xi: vec3, vi: vec2, f: vec2):
         c = consts[i]  # (a, a/gamma, noise amplitude, tray coupling s)
-        target = vec2(scalar(0.0), scalar(0.0))
-        if wp.static(V.tray):
-            # the phase factor from its table: a load instead of a division and a sine in every
-            # particle-step, the same bits (tests/test_golden.py)
-            target = vec2(c[3] * p.A0_omega * p.tray_sine[kc], scalar(0.0))
-        vn = vi + c[0] * (target - vi) + c[1] * f
+        vn = pre + c[1] * f  # v + a (s v_s - v) + (a / gamma) F, added in this order
         if wp.static(V.noise):
             vn = vn + c[2] * vec2(p.sqrt_Lambda_x * scalar(z[0]), p.sqrt_Lambda_y * scalar(z[1]))
         is_pinned = False
@@ -360,7 +378,7 @@ def advance_func(scalar, variant: StepVariant, noise_given: bool = False):
         return xn, vn
 
     if noise_given:
-        return advance_z
+        return advance_from
 
     @wp.func
     def advance(p: StepParams, rec: StepRecord, keys: wp.array(dtype=wp.vec2ui), consts: wp.array(dtype=vec4),
@@ -368,7 +386,7 @@ def advance_func(scalar, variant: StepVariant, noise_given: bool = False):
         z = vec2(scalar(0.0), scalar(0.0))
         if wp.static(V.noise):
             z = noise(p, keys, step_n, g, li)
-        return advance_z(p, rec, z, consts, x_ref, step_n, kc, i, g, li, xi, vi, f)
+        return advance_from(p, rec, relaxed(p, consts[i], kc, vi), z, consts, x_ref, step_n, i, g, li, xi, vi, f)
 
     return advance
 

@@ -13,7 +13,10 @@ the grid's cell order (``lst.order``):
    leaves the magnitude, the direction and the overlap bound's term in a shared tile;
 2. warp K meanwhile draws the 32 particles' noise (:func:`warpgran.engine.integrate.noise_func`:
    Philox and Box-Muller, a quarter of the step's code), in a warp of its own so that it runs
-   beside the contacts instead of after them (the lanes of one warp would take turns);
+   beside the contacts instead of after them (the lanes of one warp would take turns), and the
+   force-free part of their velocity update (the tray's phase, the particle's constants:
+   :func:`warpgran.engine.integrate.relaxed_func`), so that after the barrier only what needs the
+   force is left;
 3. after the tile's barrier warp K sums each particle's contacts in list order, ``f = f + f_m n``
    term by term as :func:`warpgran.engine.contact.neighbour_sum_func` does, and advances it by
    :func:`warpgran.engine.integrate.advance_func` with the noise it drew.
@@ -34,7 +37,7 @@ import warp as wp
 
 from .contact import normal_magnitude
 from .integrate import (StepVariant, advance_func, check_skin, cycle_step, noise_func, record_contacts_func,
-                        step_buffers, step_params)
+                        relaxed_func, step_buffers, step_params)
 from .neighbors import list_structs
 from .space import minimum_image
 
@@ -59,10 +62,11 @@ def draw_func(scalar, variant: StepVariant, contact_warps: int, rows: int):
     """The ``@wp.func`` of what a wide step's thread computes before the barrier (the module
     docstring), for floating type ``scalar``, ``contact_warps`` (K) and lists of ``rows`` rows.
 
-    ``draw(p, lst, s_in, keys, radius, t, w, q, r, step_n)``: what thread (warp w, lane q) of the
-    block adds in pass r for the particle of cell-order place t: ``(entry, value, code, term,
-    drawn)``, a contact term (magnitude, direction, overlap term; code 1 with an inclusion, 2 with
-    a grain) or, for the noise warp in the first pass, the particle's normal pair.
+    ``draw(p, lst, s_in, keys, consts, radius, t, w, q, r, step_n)``: what thread (warp w, lane q)
+    of the block adds in pass r for the particle of cell-order place t: ``(entry, value, code,
+    term, drawn)``, a contact term (magnitude, direction, overlap term; code 1 with an inclusion,
+    2 with a grain) or, for the noise warp in the first pass, the particle's normal pair and the
+    velocity update's force-free part (:func:`warpgran.engine.integrate.relaxed_func`).
     """
     V = variant
     K = contact_warps
@@ -74,10 +78,12 @@ def draw_func(scalar, variant: StepVariant, contact_warps: int, rows: int):
     StepState = step_buffers(scalar)[0]
     VerletList = list_structs(scalar)[0]
     noise = noise_func(scalar)
+    relaxed = relaxed_func(scalar, V)
 
     @wp.func
     def draw(p: StepParams, lst: VerletList, s_in: StepState, keys: wp.array(dtype=wp.vec2ui),
-             radius: wp.array(dtype=scalar), t: int, w: int, q: int, r: int, step_n: wp.int64):
+             consts: wp.array(dtype=vec4), radius: wp.array(dtype=scalar), t: int, w: int, q: int, r: int,
+             step_n: wp.int64):
         e = int(0)
         val = vec4(scalar(0.0), scalar(0.0), scalar(0.0), scalar(0.0))
         code = int(0)
@@ -105,13 +111,19 @@ def draw_func(scalar, variant: StepVariant, contact_warps: int, rows: int):
                     if wp.static(n_incl > 0):
                         if j - g * p.n >= n_incl:
                             code = 2
-        if wp.static(V.noise):
-            if w == K and r == 0:
-                # the noise warp draws while the contact warps gather
-                drawn = True
-                e = terms + q
+        if w == K and r == 0:
+            # the noise warp draws while the contact warps gather, and takes the update's
+            # force-free part (the tray's phase, the particle's constants) off the path after the barrier
+            drawn = True
+            e = terms + q
+            z = vec2(scalar(0.0), scalar(0.0))
+            if wp.static(V.noise):
                 z = noise(p, keys, step_n, g, i - g * p.n)
-                val = vec4(scalar(z[0]), scalar(z[1]), scalar(0.0), scalar(0.0))
+            kc = int(0)
+            if wp.static(V.tray):
+                kc = cycle_step(p, step_n)
+            pre = relaxed(p, consts[i], kc, s_in.v[i])
+            val = vec4(z[0], z[1], pre[0], pre[1])
         return e, val, code, term, drawn
 
     return draw
@@ -163,11 +175,9 @@ def finish_func(scalar, variant: StepVariant, rows: int):
                 worst = wp.max(worst, a[3])
         rec.force[i] = f
         record_contacts(rec, step_n, g, li, fg, worst, scalar(0.0))
-        kc = int(0)
-        if wp.static(V.tray):
-            kc = cycle_step(p, step_n)
-        zq = T[terms + q]
-        xn, vn = advance(p, rec, vec2(zq[0], zq[1]), consts, lst.x_ref[i], step_n, kc, i, g, li, xi, s_in.v[i], f)
+        zq = T[terms + q]  # the noise warp's own draw: (z, the update's force-free part)
+        xn, vn = advance(p, rec, vec2(zq[2], zq[3]), vec2(zq[0], zq[1]), consts, lst.x_ref[i], step_n, i, g, li, xi,
+                         s_in.v[i], f)
         s_out.v[i] = vn
         s_out.x[i] = xn
 
@@ -227,7 +237,7 @@ def wide_step_kernel(scalar, variant: StepVariant, contact_warps: int, rows: int
                 term = bool(False)
                 drawn = bool(False)
                 if b * Q + q < total:
-                    e, val, code, term, drawn = draw(p, lst, s_in, keys, radius, b * Q + q, w, q, r, step_n)
+                    e, val, code, term, drawn = draw(p, lst, s_in, keys, consts, radius, b * Q + q, w, q, r, step_n)
                 # every thread takes part in both scatters, whose barriers order the passes
                 wp.tile_scatter_masked(T, e, val, term or drawn)
                 wp.tile_scatter_masked(C, e, code, term)
