@@ -56,20 +56,22 @@ def test_grouped_neighbour_gathering_is_bitwise_the_same(device, mode, monkeypat
 def test_trajectory_does_not_depend_on_the_rebuild_schedule(device, mode, monkeypatch):
     # each neighbour list is in index order, so the forces are summed in the same order whenever
     # the list was built: the overlapped rebuild (each list built half an interval ahead, on a
-    # side stream on CUDA, in order on the CPU) and a shorter rebuild interval give the same
-    # trajectory bit for bit as the plain schedule (320 steps of a chaotic bed would amplify any
-    # difference in the last bit)
+    # side stream on CUDA, in order on the CPU), a shorter rebuild interval and a wider skin
+    # (longer lists, rebuilt every 25 steps here: what the wide step may take for one realisation) give the
+    # same trajectory bit for bit as the plain schedule (320 steps of a chaotic bed would amplify
+    # any difference in the last bit)
     from warpgran.engine import simulation
 
     extra = ["inclusions.d=0.25"] if mode == "fixed" else []
     cfg = tiny(f"inclusions.mode={mode}", *extra, "grains.phi=0.75", L=9.0)
     state = Simulation(cfg, realisations=[0, 1], device=device).state_dict()
     runs = []
-    for overlap, every in ((False, 0), (True, 0), (False, 4)):
+    for overlap, every, skin in ((False, 0, 0.6), (True, 0, 0.6), (False, 4, 0.6), (False, 0, 1.2)):
         monkeypatch.setattr(simulation, "DEFAULT_OPTIONS", options.EngineOptions(overlap=overlap))
-        c = cfg.replace([f"neighbors.rebuild_every={every}"]) if every else cfg
+        c = cfg.replace([f"neighbors.rebuild_every={every}"] if every else [f"neighbors.skin={skin}"])
         sim = Simulation(c, realisations=[0, 1], device=device, relax=False)
-        assert sim.overlap == overlap and len(sim.lists) == 1 + overlap and (every or sim.rebuild_every == 16)
+        assert sim.overlap == overlap and len(sim.lists) == 1 + overlap
+        assert sim.rebuild_every == (every or {0.6: 16, 1.2: 25}[skin])
         sim.load_state_dict(state)
         sim.run(steps=320)
         runs.append(sim)

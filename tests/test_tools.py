@@ -117,6 +117,13 @@ def test_bench_numbering_variant_sets_scene_numbering():
     assert bench.variant_settings("numbering=random") == (["scene.numbering=random"], True, {})
 
 
+def test_bench_wide_step_and_skin_variants():
+    # issue 29 item 3: the wide step's contact warps are an engine option, the skin a config key
+    # (longer lists, rarer rebuilds; the same trajectory, as the lists are in index order)
+    assert bench.variant_settings("path=hashgrid+warps=7+skin=1.6") == (["neighbors.skin=1.6"], True,
+                                                                        {"path": "hashgrid", "contact_warps": 7})
+
+
 def test_bench_steps_and_seconds(bench_json):
     for r in bench_json["rows"]:
         cfg = _scene_config(r["scene"], r["variant"])
@@ -139,7 +146,8 @@ def test_bench_unknown_variant_or_scene_is_a_clear_error_before_any_row(tmp_path
                      (dict(variants=("default", "warps=40"), scenes=("bed",)),
                       "EngineOptions.contact_warps = 40: expected 0 to 31"),
                      (dict(variants=("path=onchip+lanes=2000",), scenes=("bed",)),
-                      "EngineOptions.onchip_lanes = 2000: expected 1 to 1024")):
+                      "EngineOptions.onchip_lanes = 2000: expected 1 to 1024"),
+                     (dict(variants=("skin=wide",), scenes=("bed",)), "unknown variant 'skin=wide'")):
         with pytest.raises(SystemExit) as e:
             bench.main(_bench_argv(tmp_path, batches=(1,), json_name=None, **kw))
         assert e.value.code == 2

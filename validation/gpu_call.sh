@@ -128,9 +128,13 @@ if stage bench_targets 150; then  # issue 29's "Done when": its targets in one t
 fi
 if stage bench_wide 150; then  # issue 29 item 3: the wide step where batches leave the card idle, beyond bench_targets'
     # R = 1: a small batch at L = 32, and one realisation at L = 64
-    python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 4 16 --steps 2000 \
+    # skin=1.6: lists of 53 rows rebuilt every 40 steps instead of 21 every 16 (the same bits): the
+    # wide step spreads the longer lists over its warps, and the overlapped rebuild (57 us at R = 1
+    # on the H100) must hide behind halves of 20 faster steps, not 8
+    python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 4 16 --steps 4000 \
         --set measure.profiles=off --variants path=hashgrid path=hashgrid+warps=1 path=hashgrid+warps=3 \
-        path=hashgrid+warps=7 path=onchip --json "/tmp/bench_wide_L32.json" | grep -v "^Module"
+        path=hashgrid+warps=7 path=hashgrid+skin=1.6 path=hashgrid+warps=7+skin=1.6 \
+        path=hashgrid+warps=15+skin=1.6 path=onchip --json "/tmp/bench_wide_L32.json" | grep -v "^Module"
     python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 --L 64 --steps 2000 \
         --set measure.profiles=off --variants path=hashgrid path=hashgrid+warps=3 path=hashgrid+warps=7 \
         --json "/tmp/bench_wide_L64.json" | grep -v "^Module"

@@ -85,7 +85,7 @@ def time_batch(overrides: list[str], device: str, steps: int, accumulators: bool
 
 
 #: the variant tokens that take no value (``--variants``); ``rebuild=K``, ``field_every=K`` and
-#: ``lanes=K`` and ``warps=K`` take a count
+#: ``lanes=K`` and ``warps=K`` take a count, ``skin=X`` a length [sigma_g]
 VARIANT_WORDS = ("default", "bare", "nonoise", "notray", "gather=1", "gather=4", "overlap=0", "overlap=1",
                  "path=hashgrid", "path=onchip", "list=auto", "list=grid", "list=block", "numbering=lattice",
                  "numbering=random")
@@ -117,10 +117,20 @@ def variant_settings(variant: str) -> tuple[list[str], bool, dict]:
             opts["overlap"] = token == "overlap=1"
         elif token.startswith("numbering="):  # the grains indexed row by row of the starting lattice
             ov += [f"scene.numbering={token.split('=')[1]}"]  # (the default) or in random order
+        elif token.startswith("skin="):  # a wider Verlet skin: longer lists, rarer rebuilds, the same bits
+            ov += [f"neighbors.skin={float(token.split('=')[1])}"]
         elif token.startswith(("rebuild=", "field_every=")):
             key = "neighbors.rebuild_every" if token[0] == "r" else "measure.field_every"
             ov += [f"{key}={int(token.split('=')[1])}"]
     return ov, acc, opts
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _parse(argv, prog: str):
@@ -138,7 +148,7 @@ def _parse(argv, prog: str):
     add_list(ap, "--variants", str, ("default",),
              "variants, each tokens joined by '+': default, bare (no accumulators), nonoise, notray, rebuild=K, "
              "field_every=K, gather=1|4, overlap=0|1, path=hashgrid|onchip, lanes=K (on-chip lanes per block), "
-             "warps=K (the wide step's contact warps on the HashGrid path), "
+             "warps=K (the wide step's contact warps on the HashGrid path), skin=X (neighbors.skin), "
              "list=auto|grid|block (where the on-chip path builds its Verlet list), numbering=lattice|random "
              "(scene.numbering, lattice unless set)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -153,7 +163,8 @@ def _parse(argv, prog: str):
     for variant in args.variants:
         for token in variant.split("+"):
             if token not in VARIANT_WORDS and not (
-                    token.startswith(("rebuild=", "field_every=", "lanes=", "warps=")) and token.split("=", 1)[1].isdigit()):
+                    token.startswith(("rebuild=", "field_every=", "lanes=", "warps=")) and token.split("=", 1)[1].isdigit()
+                    or token.startswith("skin=") and _is_number(token.split("=", 1)[1])):
                 ap.error(f"--variants: unknown variant {token!r}")
         try:  # the engine's own bounds (lanes=, warps=), before the first row
             options.EngineOptions(**variant_settings(variant)[2])
