@@ -90,13 +90,16 @@ def test_a_realisation_too_large_for_one_block_is_refused_with_its_size():
     assert onchip.fits(975, wp.float32) and onchip.fits(3900, wp.float32) and not onchip.fits(3900, wp.float64)
     assert onchip.shared_limit("cpu") == onchip.SHARED_BUDGET  # on CUDA also the card's own limit
     # the byte counts Warp's sm_90 compile of the kernel gave (its dynamic tiles from the
-    # module's .meta, plus tile_sort's static buffers read with ptxas -v; 2026-12-17, no GPU):
-    # variant A at n = 975 in float32, and the block's own list at L = 32 and L = 64 (a radix
-    # sort beyond 2048 keys), which still fits; n = 4900 with its list would not
-    assert onchip.shared_bytes(975, wp.float32) == 31232
-    assert onchip.shared_bytes(975, wp.float32, cells=18) == 41632 + 8192
-    assert onchip.shared_bytes(3898, wp.float32, cells=37) == 166928 + 33424
-    assert onchip.fits(3898, wp.float32, cells=37) and not onchip.fits(4900, wp.float32, cells=41)
+    # module's .meta, plus tile_sort's static buffers read with ptxas -v; 2026-12-17, no GPU; the
+    # dynamic tiles again on 2026-12-24 with the packed (x, y, layer, r) tile, 16 bytes a particle
+    # more: 46832 and 57232 at n = 975, 187120 at n = 3898 with the grid's list): variant A at
+    # n = 975 in float32, and the block's own list at L = 32 and L = 64 (a radix sort beyond 2048
+    # keys), which no longer fits since the packed tile (auto takes the grid's list there anyway)
+    assert onchip.shared_bytes(975, wp.float32) == 46832
+    assert onchip.shared_bytes(975, wp.float32, cells=18) == 57232 + 8192
+    assert onchip.shared_bytes(3898, wp.float32) == 187120
+    assert onchip.shared_bytes(3898, wp.float32, cells=37) == 166928 + 62368 + 33424
+    assert onchip.fits(3898, wp.float32) and not onchip.fits(3898, wp.float32, cells=37)
     cfg = tiny("grains.phi=0.75", "run.precision=float64", L=64.0)
     with pytest.raises(SimulationError, match="run.engine = .onchip.: a realisation of .* shared memory.*hashgrid"):
         Simulation(cfg, realisations=[0], device="cpu", relax=False, options=EngineOptions(path="onchip"))

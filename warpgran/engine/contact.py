@@ -77,7 +77,7 @@ def pair_term_func(scalar, Params, n_incl: int, track_overlap: bool):
     return pair_term
 
 
-def neighbour_sum_func(scalar, Params, n_incl: int, track_overlap: bool, gather: int):
+def neighbour_sum_func(scalar, Params, n_incl: int, track_overlap: bool, gather: int, packed: bool = False):
     """The ``@wp.func`` summing :func:`normal_force` over particle i's Verlet-list neighbours.
 
     ``neighbour_sum(p, count, nbr, x, v, radius, base, i, g, xi, vi, ri)`` returns ``(f, fg, worst,
@@ -89,7 +89,9 @@ def neighbour_sum_func(scalar, Params, n_incl: int, track_overlap: bool, gather:
     at a time (their loads independent of each other), adding the terms in list order, so the sum
     is the same bit for bit as ``gather = 1``. The state ``x``, ``v``, ``radius`` is read at
     ``j - base`` for the listed global index j: the batch's arrays with ``base = 0``, or one
-    realisation's shared-memory tiles with ``base = g n`` (:mod:`warpgran.engine.onchip`).
+    realisation's shared-memory tiles with ``base = g n`` (:mod:`warpgran.engine.onchip`). With
+    ``packed`` (and ``gather = 1``) ``x`` holds ``(x, y, layer, r)`` in one 4-vector a particle and
+    ``radius`` is not read: one 16-byte load a neighbour for its position and radius.
     """
     vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
@@ -132,6 +134,12 @@ def neighbour_sum_func(scalar, Params, n_incl: int, track_overlap: bool, gather:
                 f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, kk + 1 < nc, g, j1, xi, vi, ri, x1, w1, r1)
                 f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, kk + 2 < nc, g, j2, xi, vi, ri, x2, w2, r2)
                 f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, kk + 3 < nc, g, j3, xi, vi, ri, x3, w3, r3)
+        elif wp.static(packed):
+            for kk in range(nc):
+                j = nbr[kk, i]
+                pj = x[j - base]  # (x, y, layer, r)
+                f, fg, worst, worst_abs = pair_term(p, f, fg, worst, worst_abs, True, g, j, xi, vi, ri,
+                                                    vec3(pj[0], pj[1], pj[2]), v[j - base], pj[3])
         else:
             for kk in range(nc):
                 j = nbr[kk, i]

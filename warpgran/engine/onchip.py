@@ -57,11 +57,13 @@ def _sort_scratch(n: int, lanes: int = MAX_BLOCK) -> int:
 
 
 def shared_bytes(n: int, scalar, cells: int = 0) -> int:
-    """Shared memory [bytes] of one realisation's tiles: x (vec3), v and F (vec2), radius; with
+    """Shared memory [bytes] of one realisation's tiles: x (vec3), v and F (vec2), radius, the
+    steps' packed positions and radii (vec4); with
     a list built in the block (``cells`` > 0 per axis), its sort keys and particle indices
     (int32 each), the cells' first and last entries, and ``wp.tile_sort``'s scratch."""
     size = 8 if scalar == wp.float64 else 4
-    tiles = [3 * size * n, 2 * size * n, size * n, 2 * size * n]  # x, v, radius, F
+    # x, v, radius, F, and the steps' packed (x, y, layer, r)
+    tiles = [3 * size * n, 2 * size * n, size * n, 2 * size * n, 4 * size * n]
     if cells:
         tiles += [4 * n, 4 * n, 4 * cells * cells, 4 * cells * cells]  # keys, indices, first, last
     # Warp places each tile at a 16-byte boundary
@@ -200,16 +202,18 @@ def block_list_funcs(scalar, n: int, n_incl: int, cells: int):
 
 
 def step_phase_funcs(scalar, variant: StepVariant, n: int):
-    """The ``@wp.func``s of one on-chip step's two phases, each lane over its particles.
+    """The ``@wp.func``s of one on-chip step's two phases, each lane over its particles, and of
+    the packed tile they work on.
 
-    ``forces(p, lst, rec, X, Vel, Rad, F, g, lane, lanes, per_lane, step_n, last)``: phase 1, the
-    fused kernel's contact sum from the step's state tiles into the force tile ``F`` (on the
-    chunk's ``last`` step also into ``rec.force``); each scatter ends in a barrier, so no lane
-    writes the state below before every lane has read it here.
-    ``advance(p, lst, rec, keys, consts, X, Vel, F, g, lane, lanes, per_lane, step_n, kc)``: phase 2,
+    ``forces(p, lst, rec, P, Vel, F, g, lane, lanes, per_lane, step_n, last)``: phase 1, the
+    fused kernel's contact sum from the step's state tiles (``P``: (x, y, layer, r) a particle)
+    into the force tile ``F`` (on the chunk's ``last`` step also into ``rec.force``); each scatter
+    ends in a barrier, so no lane writes the state below before every lane has read it here.
+    ``advance(p, lst, rec, keys, consts, P, Vel, F, g, lane, lanes, per_lane, step_n, kc)``: phase 2,
     each lane advances its own particles in place by :func:`warpgran.engine.integrate.advance_func`
     (``kc`` the step's place in its cycle, :func:`~warpgran.engine.integrate.cycle_step`, which the
-    kernel counts on from the launch's first step).
+    kernel counts on from the launch's first step). ``pack(X, Rad, P, ...)`` fills ``P`` from the
+    position and radius tiles, ``unpack(P, X, ...)`` puts its positions back into ``X``.
     """
     vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
@@ -221,12 +225,12 @@ def step_phase_funcs(scalar, variant: StepVariant, n: int):
     # loads, which shared memory does not have, and costs registers the block cannot spare (ptxas
     # for sm_90 at 64 registers: 140 B of spill stores in float32 with 4, 32 B with 1); the sum
     # is the same bit for bit either way
-    neighbour_sum = neighbour_sum_func(scalar, StepParams, variant.n_incl, False, 1)
+    neighbour_sum = neighbour_sum_func(scalar, StepParams, variant.n_incl, False, 1, packed=True)
     record_contacts = record_contacts_func(scalar, variant)
     advance_one = advance_func(scalar, variant)
 
     @wp.func
-    def forces(p: StepParams, lst: VerletList, rec: StepRecord, X: Any, Vel: Any, Rad: Any, F: Any, g: int,
+    def forces(p: StepParams, lst: VerletList, rec: StepRecord, P: Any, Vel: Any, F: Any, g: int,
                lane: int, lanes: int, per_lane: int, step_n: wp.int64, last: bool):
         base = g * n
         for k in range(per_lane):
@@ -235,8 +239,9 @@ def step_phase_funcs(scalar, variant: StepVariant, n: int):
             f = vec2(scalar(0.0), scalar(0.0))
             if valid:
                 i = base + li
-                f, fg, worst, worst_abs = neighbour_sum(p, lst.count, lst.nbr, X, Vel, Rad, base, i, g, X[li],
-                                                        Vel[li], Rad[li])
+                pi = P[li]
+                f, fg, worst, worst_abs = neighbour_sum(p, lst.count, lst.nbr, P, Vel, P, base, i, g,
+                                                        vec3(pi[0], pi[1], pi[2]), Vel[li], pi[3])
                 if last:
                     rec.force[i] = f
                 record_contacts(rec, step_n, g, li, fg, worst, worst_abs)
@@ -244,22 +249,49 @@ def step_phase_funcs(scalar, variant: StepVariant, n: int):
 
     @wp.func
     def advance(p: StepParams, lst: VerletList, rec: StepRecord, keys: wp.array(dtype=wp.vec2ui),
-                consts: wp.array(dtype=vec4), X: Any, Vel: Any, F: Any, g: int, lane: int, lanes: int,
+                consts: wp.array(dtype=vec4), P: Any, Vel: Any, F: Any, g: int, lane: int, lanes: int,
                 per_lane: int, step_n: wp.int64, kc: int):
         base = g * n
         for k in range(per_lane):
             li = lane + k * lanes
             valid = li < n
-            xn = vec3(scalar(0.0), scalar(0.0), scalar(0.0))
+            pn = vec4(scalar(0.0), scalar(0.0), scalar(0.0), scalar(0.0))
             vn = vec2(scalar(0.0), scalar(0.0))
             if valid:
                 i = base + li
-                xn, vn = advance_one(p, rec, keys, consts, lst.x_ref[i], step_n, kc, i, g, li, X[li], Vel[li],
-                                     F[li])
-            wp.tile_scatter_masked(X, li, xn, valid)
+                pi = P[li]
+                xn, vn = advance_one(p, rec, keys, consts, lst.x_ref[i], step_n, kc, i, g, li,
+                                     vec3(pi[0], pi[1], pi[2]), Vel[li], F[li])
+                pn = vec4(xn[0], xn[1], xn[2], pi[3])
+            wp.tile_scatter_masked(P, li, pn, valid)
             wp.tile_scatter_masked(Vel, li, vn, valid)
 
-    return forces, advance
+    @wp.func
+    def pack(X: Any, Rad: Any, P: Any, lane: int, lanes: int, per_lane: int):
+        # each particle's position and radius as one 16-byte entry, (x, y, layer, r): a neighbour's
+        # gather is then one load instead of four (a vec3 at an odd index is not 8-byte aligned)
+        for k in range(per_lane):
+            li = lane + k * lanes
+            valid = li < n
+            pv = vec4(scalar(0.0), scalar(0.0), scalar(0.0), scalar(0.0))
+            if valid:
+                xl = X[li]
+                pv = vec4(xl[0], xl[1], xl[2], Rad[li])
+            wp.tile_scatter_masked(P, li, pv, valid)
+
+    @wp.func
+    def unpack(P: Any, X: Any, lane: int, lanes: int, per_lane: int):
+        # the packed positions back into the x tile, for a store to the state buffers
+        for k in range(per_lane):
+            li = lane + k * lanes
+            valid = li < n
+            xv = vec3(scalar(0.0), scalar(0.0), scalar(0.0))
+            if valid:
+                pl = P[li]
+                xv = vec3(pl[0], pl[1], pl[2])
+            wp.tile_scatter_masked(X, li, xv, valid)
+
+    return forces, advance, pack, unpack
 
 
 @functools.lru_cache(maxsize=None)
@@ -285,7 +317,7 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, 
     StepParams = step_params(scalar)
     StepState, StepRecord = step_buffers(scalar)
     VerletList, ListParams = list_structs(scalar)
-    forces, advance = step_phase_funcs(scalar, variant, n)
+    forces, advance, pack, unpack = step_phase_funcs(scalar, variant, n)
     cell_keys, cell_bounds, list_lanes = block_list_funcs(scalar, n, variant.n_incl, cells)  # compiled where cells > 0
     n_cells = cells * cells  # a compile-time constant, as tile shapes must be
 
@@ -327,18 +359,24 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, 
             Last = wp.tile_zeros(shape=n_cells, dtype=wp.int32, storage="shared")
             cell_bounds(Key, First, Last, lane, lanes, per_lane)
             list_lanes(lp, lst, X, Rad, Idx, First, Last, g, lane, lanes, per_lane)
+        # the steps read and write positions and radii packed (x, y, layer, r); X is the launch's
+        # start until it is unpacked for a store
+        P = wp.tile_empty(shape=n, dtype=vec4, storage="shared")
+        pack(X, Rad, P, lane, lanes, per_lane)
         step_n = s_in.clock[0]
         kc = cycle_step(p, step_n)  # then counted: one remainder a launch, not one a particle-step
         for s in range(steps):
             last = s == steps - 1
             if last:
                 # the last step's input is what the other state buffer holds after step launches
+                unpack(P, X, lane, lanes, per_lane)
                 wp.tile_store(x_last, X, offset=base)
                 wp.tile_store(v_last, Vel, offset=base)
-            forces(p, lst, rec, X, Vel, Rad, F, g, lane, lanes, per_lane, step_n, last)
-            advance(p, lst, rec, keys, consts, X, Vel, F, g, lane, lanes, per_lane, step_n, kc)
+            forces(p, lst, rec, P, Vel, F, g, lane, lanes, per_lane, step_n, last)
+            advance(p, lst, rec, keys, consts, P, Vel, F, g, lane, lanes, per_lane, step_n, kc)
             step_n = step_n + wp.int64(1)
             kc = wp.where(kc + 1 == int(p.steps_per_cycle), 0, kc + 1)
+        unpack(P, X, lane, lanes, per_lane)
         wp.tile_store(x_final, X, offset=base)
         wp.tile_store(v_final, Vel, offset=base)
 
