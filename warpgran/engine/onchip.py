@@ -202,8 +202,7 @@ def block_list_funcs(scalar, n: int, n_incl: int, cells: int):
 
 
 def step_phase_funcs(scalar, variant: StepVariant, n: int):
-    """The ``@wp.func``s of one on-chip step's two phases, each lane over its particles, and of
-    the packed tile they work on.
+    """The ``@wp.func``s of one on-chip step's two phases, each lane over its particles.
 
     ``forces(p, lst, rec, P, Vel, F, g, lane, lanes, per_lane, step_n, last)``: phase 1, the
     fused kernel's contact sum from the step's state tiles (``P``: (x, y, layer, r) a particle)
@@ -212,8 +211,7 @@ def step_phase_funcs(scalar, variant: StepVariant, n: int):
     ``advance(p, lst, rec, keys, consts, P, Vel, F, g, lane, lanes, per_lane, step_n, kc)``: phase 2,
     each lane advances its own particles in place by :func:`warpgran.engine.integrate.advance_func`
     (``kc`` the step's place in its cycle, :func:`~warpgran.engine.integrate.cycle_step`, which the
-    kernel counts on from the launch's first step). ``pack(X, Rad, P, ...)`` fills ``P`` from the
-    position and radius tiles, ``unpack(P, X, ...)`` puts its positions back into ``X``.
+    kernel counts on from the launch's first step). ``P`` is :func:`packed_tile_funcs`'s.
     """
     vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
@@ -266,6 +264,18 @@ def step_phase_funcs(scalar, variant: StepVariant, n: int):
             wp.tile_scatter_masked(P, li, pn, valid)
             wp.tile_scatter_masked(Vel, li, vn, valid)
 
+    return forces, advance
+
+
+def packed_tile_funcs(scalar, n: int):
+    """The ``@wp.func``s of the steps' packed tile ``P``, (x, y, layer, r) a particle, each lane
+    over its particles: ``pack(X, Rad, P, lane, lanes, per_lane)`` fills it from the position and
+    radius tiles; ``store(P, X, Vel, x_out, v_out, base, lane, lanes, per_lane)`` puts its
+    positions back into ``X`` and stores both state tiles to a state buffer's arrays at ``base``."""
+    vec2 = wp.types.vector(2, scalar)
+    vec3 = wp.types.vector(3, scalar)
+    vec4 = wp.types.vector(4, scalar)
+
     @wp.func
     def pack(X: Any, Rad: Any, P: Any, lane: int, lanes: int, per_lane: int):
         # each particle's position and radius as one 16-byte entry, (x, y, layer, r): a neighbour's
@@ -291,7 +301,15 @@ def step_phase_funcs(scalar, variant: StepVariant, n: int):
                 xv = vec3(pl[0], pl[1], pl[2])
             wp.tile_scatter_masked(X, li, xv, valid)
 
-    return forces, advance, pack, unpack
+    @wp.func
+    def store(P: Any, X: Any, Vel: Any, x_out: wp.array(dtype=vec3), v_out: wp.array(dtype=vec2), base: int,
+              lane: int, lanes: int, per_lane: int):
+        # the block's state into a state buffer (its positions unpacked first)
+        unpack(P, X, lane, lanes, per_lane)
+        wp.tile_store(x_out, X, offset=base)
+        wp.tile_store(v_out, Vel, offset=base)
+
+    return pack, store
 
 
 @functools.lru_cache(maxsize=None)
@@ -317,7 +335,8 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, 
     StepParams = step_params(scalar)
     StepState, StepRecord = step_buffers(scalar)
     VerletList, ListParams = list_structs(scalar)
-    forces, advance, pack, unpack = step_phase_funcs(scalar, variant, n)
+    forces, advance = step_phase_funcs(scalar, variant, n)
+    pack, store = packed_tile_funcs(scalar, n)
     cell_keys, cell_bounds, list_lanes = block_list_funcs(scalar, n, variant.n_incl, cells)  # compiled where cells > 0
     n_cells = cells * cells  # a compile-time constant, as tile shapes must be
 
@@ -340,10 +359,6 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, 
         g, lane = wp.tid()
         lanes = wp.block_dim()
         base = g * n
-        x_last = s_last.x
-        v_last = s_last.v
-        x_final = s_final.x  # (a tile is stored to a local array, not to a struct's field)
-        v_final = s_final.v
         X = wp.tile_load(s_in.x, shape=n, offset=base, storage="shared")
         Vel = wp.tile_load(s_in.v, shape=n, offset=base, storage="shared")
         Rad = wp.tile_load(radius, shape=n, offset=base, storage="shared")
@@ -369,16 +384,12 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, 
             last = s == steps - 1
             if last:
                 # the last step's input is what the other state buffer holds after step launches
-                unpack(P, X, lane, lanes, per_lane)
-                wp.tile_store(x_last, X, offset=base)
-                wp.tile_store(v_last, Vel, offset=base)
+                store(P, X, Vel, s_last.x, s_last.v, base, lane, lanes, per_lane)
             forces(p, lst, rec, P, Vel, F, g, lane, lanes, per_lane, step_n, last)
             advance(p, lst, rec, keys, consts, P, Vel, F, g, lane, lanes, per_lane, step_n, kc)
             step_n = step_n + wp.int64(1)
             kc = wp.where(kc + 1 == int(p.steps_per_cycle), 0, kc + 1)
-        unpack(P, X, lane, lanes, per_lane)
-        wp.tile_store(x_final, X, offset=base)
-        wp.tile_store(v_final, Vel, offset=base)
+        store(P, X, Vel, s_final.x, s_final.v, base, lane, lanes, per_lane)
 
     return onchip
 
