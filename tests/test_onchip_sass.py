@@ -83,7 +83,7 @@ def test_the_on_chip_kernel_compiles_for_sm_90_and_its_noise_has_a_price(tmp_pat
     rec = json.loads(out.read_text())
     parts = {p["statement"]: p for p in rec["parts"]}
     # a step is the kernel body's forces and advance calls, the contact law floating point
-    assert {"forces", "advance", "wp.tile_load", "wp.tile_store"} <= set(parts)
+    assert {"forces", "advance", "wp.tile_load", "pack", "store"} <= set(parts)  # store: unpack, then the tile stores
     assert parts["forces"]["fp32"] > 0 and rec["resources"]["reg"] > 0
     # compiled without noise, the integrator step loses Philox and Box-Muller (and nothing else
     # of the step's code grows by as much)
