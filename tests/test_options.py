@@ -46,6 +46,14 @@ def test_auto_on_a_card_follows_the_measured_rule(card):
     # what does not fit one block (L = 128) always takes the HashGrid path
     card.add(15600)
     assert choose_path(cfg, 15600, 4096, "cuda:0") == "hashgrid"
+    # float64 (a stack of 232 bytes a lane on chip): like several particles a lane, on chip only
+    # once the batch fills a fifth of the card (an H200, 2026-12-24: at R = 1 the HashGrid path
+    # was 1.37 times faster for the bed, 1.23 for the fixed pair; at R = 1024 on chip 1.5 times)
+    f64 = tiny("run.precision=float64")
+    assert choose_path(f64, 975, 1, "cuda:0") == "hashgrid"
+    assert choose_path(f64, 975, 26, "cuda:0") == "hashgrid"
+    assert choose_path(f64, 975, 27, "cuda:0") == "onchip"
+    assert choose_path(f64, 975, 1024, "cuda:0") == "onchip"
 
 
 def test_the_onchip_list_follows_the_measured_rule(card):

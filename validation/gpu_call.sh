@@ -230,6 +230,21 @@ if stage bench_lattice 240; then  # issue 29 items 1 and 2 under the lattice num
     bundle_records bench_lattice "/tmp/bench_lat_*.json"
     done_stage bench_lattice
 fi
+if stage ncu_r1_stalls 90; then  # issue 29 item 3: what one realisation's step kernel waits on for its ~9 us
+    # (the wide step, with half the fused kernel's chain of instructions, took as long: 2026-12-24,
+    # docs/benchmarks.md): the warp-state statistics say whether instruction fetch, constant-cache
+    # misses of the parameter structs or the loads at a launch's start
+    if command -v ncu > /dev/null; then
+        for warps in 0 7; do
+            echo "ncu warp states, one realisation, contact_warps $warps:" | tee -a "$out/check.txt"
+            timeout 40 ncu --profile-from-start off --graph-profiling node --kernel-name regex:step \
+                --launch-count 2 --section WarpStateStats --section SchedulerStats --section LaunchStats \
+                python validation/profile_step.py 1 hashgrid lattice $warps 2>&1 | grep -v "^==PROF==" | tail -60 \
+                >> "$out/check.txt"
+        done
+    fi
+    done_stage ncu_r1_stalls
+fi
 if stage r1_anatomy 90; then  # issue 29 item 3: where one realisation's 10 us a step go
     # the accumulators, the noise and the rebuilds taken out one by one, beside the on-chip path;
     # then each kernel's time on the card (the rest of a step's wall time is launch overhead)

@@ -107,11 +107,12 @@ def choose_path(cfg, n: int, R: int, device: str) -> str:
     by side on an H200 (2026-12-23):
 
     * on CUDA the on-chip path where a realisation fits one block and either has at most
-      :data:`~warpgran.engine.onchip.MAX_BLOCK` particles (a lane each: L = 32, 2.2 times the
-      HashGrid path's rate at R = 1024, as fast at R = 1) or the batch has a realisation for
-      every fifth streaming multiprocessor, ``5 R >= sm_count`` (L = 64 on an H100: 0.78 times
-      the HashGrid path's rate at R = 16, 1.10 at 32, 1.62 at 64, 2.4 at 128; at R = 1 one
-      block on one multiprocessor was 2.8 times slower on an H200);
+      :data:`~warpgran.engine.onchip.MAX_BLOCK` particles in float32 (a lane each: L = 32, 1.5 to
+      2.2 times the HashGrid path's rate at R = 1024, as fast at R = 1) or the batch has a
+      realisation for every fifth streaming multiprocessor, ``5 R >= sm_count`` (L = 64 on an
+      H100: 0.78 times the HashGrid path's rate at R = 16, 1.10 at 32, 1.62 at 64, 2.4 at 128; at
+      R = 1 one block on one multiprocessor was 2.8 times slower on an H200; float64 at L = 32
+      on an H200, 2026-12-24: 0.73 times at R = 1, 1.5 at R = 1024);
     * else, and on the CPU (the reference device of the tests, whose paths give the same bits),
       the HashGrid path.
     """
@@ -123,4 +124,5 @@ def choose_path(cfg, n: int, R: int, device: str) -> str:
     scalar = wp.float64 if cfg.run.precision == "float64" else wp.float32
     if not onchip.fits(n, scalar, device, onchip.block_dim(n, device)):
         return "hashgrid"
-    return "onchip" if n <= onchip.MAX_BLOCK or 5 * R >= dev.sm_count else "hashgrid"
+    lane_each = n <= onchip.MAX_BLOCK and scalar == wp.float32
+    return "onchip" if lane_each or 5 * R >= dev.sm_count else "hashgrid"
