@@ -3,7 +3,7 @@ its state, or compare two such files bit for bit (issue 17: "a change of engine 
 equivalence check first"; the CPU's golden files cover the CPU, this covers a GPU).
 
     python validation/engine_equivalence.py run OUT.npz [--device cuda:0] [--cycles 4] [--path onchip [--list block]]
-        [--numbering random|lattice]
+        [--numbering random|lattice] [--contact-warps K]
     python validation/engine_equivalence.py compare A.npz B.npz
 
 ``run`` uses only the library API that every engine version has (``load_config``,

@@ -223,7 +223,7 @@ def wide_step_kernel(scalar, variant: StepVariant, contact_warps: int, rows: int
         step_n = s_in.clock[0]
         # (f_m, n_x, n_y, overlap term) of each listed slot, then the noise pair of each particle;
         # not zeroed (a fill and a barrier on every thread's path): a slot's entries are read only
-        # where this step wrote them, and the noise only where there is noise
+        # where this step wrote them, the noise warp's after its first pass wrote them
         T = wp.tile_empty(shape=entries, dtype=vec4, storage="shared")
         # 0: slot not in contact, 1: in contact with an inclusion, 2: with a grain
         C = wp.tile_empty(shape=terms, dtype=wp.int32, storage="shared")
@@ -236,7 +236,7 @@ def wide_step_kernel(scalar, variant: StepVariant, contact_warps: int, rows: int
                 code = int(0)
                 term = bool(False)
                 drawn = bool(False)
-                if b * Q + q < total:
+                if b * Q + q < total and (w < K or r == 0):  # the noise warp draws in the first pass only
                     e, val, code, term, drawn = draw(p, lst, s_in, keys, consts, radius, b * Q + q, w, q, r, step_n)
                 # every thread takes part in both scatters, whose barriers order the passes
                 wp.tile_scatter_masked(T, e, val, term or drawn)
