@@ -37,17 +37,19 @@ def test_auto_on_a_card_follows_the_measured_rule(card):
     # a realisation of a lane per particle (L = 32: 975 particles): on chip at any batch size
     assert choose_path(cfg, 975, 1, "cuda:0") == "onchip"
     assert choose_path(cfg, 975, 1024, "cuda:0") == "onchip"
-    # several particles a lane (L = 64: 3898): on chip once the batch holds a realisation for
-    # every fifth multiprocessor (27 of 132; the H100 crossed over between R = 16 and R = 32)
+    # several particles a lane (L = 64: 3898): on chip once the batch puts a block on every
+    # multiprocessor (132; an H200 under the lattice numbering, 2026-12-24: the HashGrid path was
+    # 1.22 times faster at R = 64, the on-chip path 1.20 times at R = 256)
     assert choose_path(cfg, 3898, 1, "cuda:0") == "hashgrid"
-    assert choose_path(cfg, 3898, 26, "cuda:0") == "hashgrid"
-    assert choose_path(cfg, 3898, 27, "cuda:0") == "onchip"
-    assert choose_path(cfg, 3898, 64, "cuda:0") == "onchip"  # the segregation study's batch: 1.6 times
+    assert choose_path(cfg, 3898, 64, "cuda:0") == "hashgrid"  # the segregation study's batch
+    assert choose_path(cfg, 3898, 131, "cuda:0") == "hashgrid"
+    assert choose_path(cfg, 3898, 132, "cuda:0") == "onchip"
+    assert choose_path(cfg, 3898, 256, "cuda:0") == "onchip"
     # what does not fit one block (L = 128) always takes the HashGrid path
     card.add(15600)
     assert choose_path(cfg, 15600, 4096, "cuda:0") == "hashgrid"
-    # float64 (a stack of 232 bytes a lane on chip): like several particles a lane, on chip only
-    # once the batch fills a fifth of the card (an H200, 2026-12-24: at R = 1 the HashGrid path
+    # float64 (a stack of 232 bytes a lane on chip) with a lane a particle: on chip only once the
+    # batch holds a realisation for every fifth multiprocessor (an H200, 2026-12-24: at R = 1 the HashGrid path
     # was 1.37 times faster for the bed, 1.23 for the fixed pair; at R = 1024 on chip 1.5 times)
     f64 = tiny("run.precision=float64")
     assert choose_path(f64, 975, 1, "cuda:0") == "hashgrid"

@@ -104,15 +104,18 @@ def choose_overlap(options: EngineOptions, path: str, rebuild_every: int, device
 def choose_path(cfg, n: int, R: int, device: str) -> str:
     """The step path of a batch of ``R`` realisations of ``n`` particles: ``run.engine``, or for
     ``auto`` the rule of docs/benchmarks.md ("Choosing the step path"), from rows measured side
-    by side on an H200 (2026-12-23):
+    by side on an H200 (2026-12-23 and 24):
 
-    * on CUDA the on-chip path where a realisation fits one block and either has at most
-      :data:`~warpgran.engine.onchip.MAX_BLOCK` particles in float32 (a lane each: L = 32, 1.5 to
-      2.2 times the HashGrid path's rate at R = 1024, as fast at R = 1) or the batch has a
-      realisation for every fifth streaming multiprocessor, ``5 R >= sm_count`` (L = 64 on an
-      H100: 0.78 times the HashGrid path's rate at R = 16, 1.10 at 32, 1.62 at 64, 2.4 at 128; at
-      R = 1 one block on one multiprocessor was 2.8 times slower on an H200; float64 at L = 32
-      on an H200, 2026-12-24: 0.73 times at R = 1, 1.5 at R = 1024);
+    * on CUDA the on-chip path where a realisation fits one block and
+      - has at most :data:`~warpgran.engine.onchip.MAX_BLOCK` particles in float32 (a lane each:
+        L = 32, 1.5 times the HashGrid path's rate at R = 1024, as fast at R = 1), at any ``R``;
+      - has more (several particles a lane) and the batch fills the card with a block on every
+        streaming multiprocessor, ``R >= sm_count`` (L = 64 bed under the lattice numbering,
+        2026-12-24: 0.51 times the HashGrid path's rate at R = 16, 0.82 at 64, 1.20 at 256;
+        the mixture at R = 64, 0.87);
+      - is float64 with a lane each and the batch holds a realisation for every fifth
+        multiprocessor, ``5 R >= sm_count`` (L = 32, 2026-12-24: 0.73 times at R = 1, 1.5 at
+        R = 1024);
     * else, and on the CPU (the reference device of the tests, whose paths give the same bits),
       the HashGrid path.
     """
@@ -124,5 +127,8 @@ def choose_path(cfg, n: int, R: int, device: str) -> str:
     scalar = wp.float64 if cfg.run.precision == "float64" else wp.float32
     if not onchip.fits(n, scalar, device, onchip.block_dim(n, device)):
         return "hashgrid"
-    lane_each = n <= onchip.MAX_BLOCK and scalar == wp.float32
-    return "onchip" if lane_each or 5 * R >= dev.sm_count else "hashgrid"
+    if n > onchip.MAX_BLOCK:
+        return "onchip" if R >= dev.sm_count else "hashgrid"
+    if scalar == wp.float32:
+        return "onchip"
+    return "onchip" if 5 * R >= dev.sm_count else "hashgrid"
