@@ -7,7 +7,7 @@ import pytest
 
 from conftest import tiny
 from warpgran.engine.simulation import Simulation
-from warpgran.engine.faults import SimulationError, soft_contact_cause
+from warpgran.engine.faults import SimulationError, intruder_collision_note, soft_contact_cause
 from warpgran.engine import options, reference
 from warpgran.engine.scene import build_scene, max_overlap_np
 
@@ -286,3 +286,17 @@ def test_an_overlap_at_a_heavy_intruder_names_the_intruders_collision_overlap():
     assert soft_contact_cause(tiny("inclusions.mode=mixture", "inclusions.number=4", "contact.k=1e5",
                                    "contact.gamma=66.0", L=12.0), intruder=True) is None
     assert soft_contact_cause(tiny("inclusions.mode=fixed"), intruder=True) is None  # pinned: they do not meet
+
+
+def test_an_intruder_overlap_below_the_collision_estimate_names_both_causes():
+    # the estimate is no bound (phi = 0.75, f = 0.2, A0 = 1.5 crossed 0.35 where it gives 0.276,
+    # docs/segregation.md): where run.dt is named at a moving intruder, the estimate comes with
+    # it, the same closed form as above; pinned intruders and grains get the time step alone
+    v_rel = 1.5 * 2 * math.pi + 12 * math.sqrt(50.0 / (20.0 * 50.0)) + 1.0
+    delta = v_rel * math.sqrt(25.0 / 2.5e4) / 1.5
+    mix = tiny("inclusions.mode=mixture", "inclusions.number=4", "contact.max_overlap=0.35", L=12.0)
+    assert soft_contact_cause(mix, intruder=True) is None
+    note = intruder_collision_note(mix)
+    assert note.startswith("; or an intruder collision") and f"overlap by {delta:.3g} of their" in note
+    assert intruder_collision_note(tiny("inclusions.mode=fixed")) == ""
+    assert intruder_collision_note(tiny("inclusions.mode=none")) == ""

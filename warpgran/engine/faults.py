@@ -49,10 +49,12 @@ def fault_message(sim) -> str | None:
     code, slot, particle = int(st[0]), int(st[1]), int(st[2])
     step = int(st[4]) * 1_000_000_000 + int(st[3])
     where = f"{_particle(sim, slot, particle)}, step {step} (t = {step * cfg.run.dt:.6g})"
-    dt_cause = soft_contact_cause(cfg, intruder=particle < sim.n_incl) or (
+    at_intruder = particle < sim.n_incl
+    dt_cause = soft_contact_cause(cfg, intruder=at_intruder) or (
                 f"likely cause: run.dt = {cfg.run.dt} too large for contact.k = {cfg.contact.k} "
                 f"(shortest contact time {cfg.contact_time_min:.4g} = {cfg.contact_time_min / cfg.run.dt:.0f} dt; "
-                f"dense or stiff beds need dt <= t_c/40 or less, docs/reliability.md)")
+                f"dense or stiff beds need dt <= t_c/40 or less, docs/reliability.md)"
+                f"{intruder_collision_note(cfg) if at_intruder else ''}")
     if code == _contact.STATUS_OVERLAP:
         return (f"overlap above contact.max_overlap = {cfg.contact.max_overlap} of the contact distance at "
                 f"{where}; {dt_cause}")
@@ -71,6 +73,30 @@ def _head_on(tray: float, thermal: float, mass: float, k: float) -> tuple[float,
     # 6-sigma thermal speeds + 1) and their undamped spring's largest overlap v sqrt(mu / k)
     v_rel = tray + 12.0 * thermal + 1.0
     return v_rel, v_rel * math.sqrt(0.5 * mass / k)
+
+
+def _intruders_head_on(cfg) -> tuple[float, float]:
+    # two moving intruders at the bed's relative speed bound (their thermal speed from the
+    # larger noise strength): (v_rel, largest overlap / their contact distance, the diameter)
+    inc = cfg.inclusions
+    tray, _ = speed_bound(cfg)
+    thermal_i = math.sqrt(max(cfg.noise.Lambda_x, cfg.noise.Lambda_y) / (inc.gamma * inc.mass)) if inc.gamma > 0 else 0.0
+    v_rel, delta = _head_on(tray, thermal_i, inc.mass, cfg.contact.k)
+    return v_rel, delta / inc.diameter
+
+
+def intruder_collision_note(cfg) -> str:
+    """Where an overlap at a moving intruder stays below :func:`soft_contact_cause`'s estimate
+    and the time step is named: the estimate itself, as the other cause to rule out ("" for
+    pinned or no intruders). The estimate is not a bound: a dense mixture's largest collisions
+    exceeded it (phi = 0.75, f = 0.2, A0 = 1.5: above 0.35 where it gives 0.28,
+    docs/segregation.md, "The f = 0.2 points"), and halving dt did not move them."""
+    if cfg.inclusions.mode not in ("free", "mixture"):
+        return ""
+    v_rel, share = _intruders_head_on(cfg)
+    return (f"; or an intruder collision: two intruders meeting at {v_rel:.3g} sigma_g/tau overlap by "
+            f"{share:.3g} of their contact distance by the head-on estimate, which dense mixtures' "
+            f"largest collisions have exceeded (then raise contact.max_overlap or contact.k; docs/segregation.md)")
 
 
 def soft_contact_cause(cfg, intruder: bool = False) -> str | None:
@@ -94,12 +120,11 @@ def soft_contact_cause(cfg, intruder: bool = False) -> str | None:
     tray, thermal = speed_bound(cfg)
     inc = cfg.inclusions
     if intruder and inc.mode in ("free", "mixture"):
-        thermal_i = math.sqrt(max(cfg.noise.Lambda_x, cfg.noise.Lambda_y) / (inc.gamma * inc.mass)) if inc.gamma > 0 else 0.0
-        v_rel, delta = _head_on(tray, thermal_i, inc.mass, cfg.contact.k)
-        if delta > cfg.contact.max_overlap * inc.diameter:
+        v_rel, share = _intruders_head_on(cfg)
+        if share > cfg.contact.max_overlap:
             return (f"likely cause: contact.k = {cfg.contact.k} too soft for the intruders' speeds (drive.A0 = "
                     f"{cfg.drive.A0}, inclusions.mass = {inc.mass}): two intruders meeting at {v_rel:.3g} sigma_g/tau "
-                    f"overlap by {delta / inc.diameter:.3g} of their contact distance, beyond contact.max_overlap = "
+                    f"overlap by {share:.3g} of their contact distance, beyond contact.max_overlap = "
                     f"{cfg.contact.max_overlap}; raise contact.k or contact.max_overlap (docs/segregation.md)")
     p = cfg.grains.polydispersity
     v_rel, delta = _head_on(tray, thermal, (1.0 - p) ** 3, cfg.contact.k)
