@@ -210,7 +210,7 @@ if stage bench_numbering 90; then  # issue 29 item 4: scene.numbering = lattice 
     bundle_records bench_numbering "/tmp/bench_num_*.json"
     done_stage bench_numbering
 fi
-if stage bench_lattice 240; then  # issue 29 items 1 and 2 under the lattice numbering (the default since 2026-12-24):
+if stage bench_lattice 90; then  # issue 29 items 1 and 2 under the lattice numbering (the default since 2026-12-24):
     # does the on-chip path gain from it too (fewer bank conflicts in its neighbour gathers?), and
     # does choose_path's rule, measured with the random numbering, still pick the faster path?
     python -m warpgran.tools.bench --device cuda:0 --scenes bed --phi 0.75 --batches 1 1024 --steps 400 \
@@ -230,17 +230,22 @@ if stage bench_lattice 240; then  # issue 29 items 1 and 2 under the lattice num
     bundle_records bench_lattice "/tmp/bench_lat_*.json"
     done_stage bench_lattice
 fi
-if stage ncu_r1_stalls 90; then  # issue 29 item 3: what one realisation's step kernel waits on for its ~9 us
+if stage ncu_r1_stalls 40; then  # issue 29 item 3: what one realisation's step kernel waits on for its ~9 us
     # (the wide step, with half the fused kernel's chain of instructions, took as long: 2026-12-24,
     # docs/benchmarks.md): the warp-state statistics say whether instruction fetch, constant-cache
     # misses of the parameter structs or the loads at a launch's start
     if command -v ncu > /dev/null; then
         for warps in 0 7; do
             echo "ncu warp states, one realisation, contact_warps $warps:" | tee -a "$out/check.txt"
+            # each stall reason's warps per issued instruction, by name (no_instruction: the
+            # instruction cache; imc_miss: the constant cache; long_scoreboard: global loads), not
+            # the section's summary, whose tail cut the reasons off on 2026-12-24
             timeout 40 ncu --profile-from-start off --graph-profiling node --kernel-name regex:step \
-                --launch-count 2 --section WarpStateStats --section SchedulerStats --section LaunchStats \
-                python validation/profile_step.py 1 hashgrid lattice $warps 2>&1 | grep -v "^==PROF==" | tail -60 \
-                >> "$out/check.txt"
+                --launch-count 2 --metrics gpu__time_duration.sum,sm__inst_executed.sum,\
+regex:smsp__average_warps_issue_stalled_.*_per_issue_active\.ratio,\
+smsp__average_warp_latency_per_inst_issued.ratio \
+                python validation/profile_step.py 1 hashgrid lattice $warps 2>&1 | grep -v "^==PROF==" \
+                | grep -E "step|duration|inst_executed|stalled|latency" | tail -80 >> "$out/check.txt"
         done
     fi
     done_stage ncu_r1_stalls
@@ -291,23 +296,24 @@ smsp__issue_active.avg.pct_of_peak_sustained_active,l1tex__data_pipe_lsu_wavefro
     fi
     done_stage ncu
 fi
-if stage ncu_numbering 120; then  # issue 29 item 2: are the on-chip kernel's bank conflicts its random neighbour
+if stage ncu_numbering 60; then  # issue 29 item 2: are the on-chip kernel's bank conflicts its random neighbour
     # gathers? (the same kernel, the grains in random and in lattice order; 34.5e6 of 66.3e6
     # shared wavefronts were conflicts with the random numbering, 2026-12-23)
     if command -v ncu > /dev/null; then
         for numbering in random lattice; do
-            timeout 55 ncu --profile-from-start off --graph-profiling node --print-summary per-kernel --metrics \
+            timeout 55 ncu --profile-from-start off --graph-profiling node --kernel-name regex:onchip \
+                --print-summary per-kernel --metrics \
 gpu__time_duration.sum,sm__inst_executed.sum,l1tex__data_bank_conflicts_pipe_lsu_mem_shared.sum,\
 l1tex__data_pipe_lsu_wavefronts_mem_shared.sum,smsp__issue_active.avg.pct_of_peak_sustained_active \
                 python validation/profile_step.py 1024 onchip "$numbering" 2>&1 | grep -v "^==PROF==" \
-                | tail -20 | tee -a "$out/check.txt"
+                | grep -E "onchip|duration|inst_executed|shared|issue_active" | tee -a "$out/check.txt"
         done
     else
         echo "gpu_call: no ncu on this machine" | tee -a "$out/check.txt"
     fi
     done_stage ncu_numbering
 fi
-if stage ncu_source 150; then  # issue 29 item 2: instructions executed per SASS address of the on-chip kernel,
+if stage ncu_source 60; then  # issue 29 item 2: instructions executed per SASS address of the on-chip kernel,
     # read here by validation/onchip_sass.py --executed (which checks them against its own build)
     if command -v ncu > /dev/null; then
         timeout 120 ncu --profile-from-start off --graph-profiling node --kernel-name regex:onchip \
@@ -340,7 +346,7 @@ if stage sanitizer 250; then
     fi
     done_stage sanitizer
 fi
-if stage pareto 300; then  # issue 19 item 4: run time against error on the on-chip path
+if stage pareto 150; then  # issue 19 item 4: run time against error on the on-chip path
     python -m warpgran.tools.pareto --device cuda:0 --engine onchip --realisations 256 --cycles 2 --transient 1 \
         --precisions float32 --json "$out/pareto_onchip.json" 2>&1 | grep -v "^Module" | tail -30
     done_stage pareto
