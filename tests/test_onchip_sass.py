@@ -126,6 +126,8 @@ def test_executed_counts_are_matched_to_this_builds_code_by_address():
     assert counts[0] == (0, "FFMA R1, R2, R3, R4", 10.0, 320.0) and counts[-1][3] is None
     table = sass.executed_table(code, counts)
     assert table == {"forces": 480.0, "advance": 64.0 + 32.0}  # a missing thread count: 32 a warp instruction
+    # issued: 32 lanes a warp instruction whether active or predicated off (the LDS.64's 160 of 320)
+    assert sass.executed_table(code, counts, issued=True) == {"forces": 640.0, "advance": 64.0 + 32.0}
     with pytest.raises(ValueError, match="differ from this build"):
         sass.executed_table(code, [(0x10, "FADD R1, R2, R3", 1.0, 32.0)])
     with pytest.raises(ValueError, match="no source table"):

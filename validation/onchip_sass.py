@@ -178,11 +178,13 @@ def executed_counts(csv_text: str) -> list[tuple[int, str, float, float | None]]
     return rows
 
 
-def executed_table(code: list[tuple[int, str, str]], counts) -> dict[str, float]:
+def executed_table(code: list[tuple[int, str, str]], counts, issued: bool = False) -> dict[str, float]:
     """Thread instructions executed by kernel statement: ``counts`` (:func:`executed_counts`) matched
     to this build's ``code`` (:func:`listing`) by address (offsets from the kernel's start; absolute
     addresses are shifted by the smallest). The card's kernel must be this build's: every counted
-    address must hold the same opcode here (else ValueError)."""
+    address must hold the same opcode here (else ValueError). ``issued``: 32 per warp instruction
+    instead (the lanes of a warp an instruction occupies, active or not: ``sm__inst_executed`` x
+    32, the basis of the 1270 a particle-step that docs/benchmarks.md quotes for 85750b7)."""
     by_address = {a: (key, op) for a, key, op in code}
     table: dict[str, float] = {}
 
@@ -201,7 +203,7 @@ def executed_table(code: list[tuple[int, str, str]], counts) -> dict[str, float]
                          f"(first at 0x{a:x}: {text!r}): the card ran another kernel")
     for a, _, warp, thread in counts:
         key = by_address[a][0]
-        table[key] = table.get(key, 0.0) + (thread if thread is not None else 32.0 * warp)
+        table[key] = table.get(key, 0.0) + (thread if thread is not None and not issued else 32.0 * warp)
     return table
 
 
@@ -395,20 +397,24 @@ def main(argv=None) -> int:
     if args.executed is not None:
         try:
             counts = executed_counts(args.executed.read_text())
-            done = executed_table(listing(sass, kernel_lines, kernel_file), counts)
+            code = listing(sass, kernel_lines, kernel_file)
+            done, issued = executed_table(code, counts), executed_table(code, counts, issued=True)
         except (OSError, ValueError) as e:
             ap.error(f"--executed {args.executed}: {e}")
         per = args.realisations * n_particles * steps_per_launch  # particle-steps of one launch
-        print(f"\n# executed on the card ({args.executed.name}): thread instructions per particle-step, "
-              f"one launch of {steps_per_launch} steps x {args.realisations} realisations x {n_particles} particles")
-        print("| kernel statement | per particle-step | share |")
-        print("| --- | --- | --- |")
-        total = sum(done.values())
+        print(f"\n# executed on the card ({args.executed.name}): per particle-step, one launch of "
+              f"{steps_per_launch} steps x {args.realisations} realisations x {n_particles} particles; thread "
+              f"instructions (active lanes) and issued (32 a warp instruction)")
+        print("| kernel statement | thread instructions | share | issued | active lanes |")
+        print("| --- | --- | --- | --- | --- |")
+        total, total_issued = sum(done.values()), sum(issued.values())
         for key in sorted(done, key=lambda k: -done[k]):
-            print(f"| {key} | {done[key] / per:.1f} | {done[key] / total:.1%} |")
-        print(f"| **all** | {total / per:.1f} | 100% |")
+            print(f"| {key} | {done[key] / per:.1f} | {done[key] / total:.1%} | {issued[key] / per:.1f} "
+                  f"| {done[key] / issued[key]:.0%} |")
+        print(f"| **all** | {total / per:.1f} | 100% | {total_issued / per:.1f} | {total / total_issued:.0%} |")
         record["executed"] = {"source": args.executed.name, "particle_steps": per,
-                              "per_particle_step": {k: v / per for k, v in done.items()}}
+                              "per_particle_step": {k: v / per for k, v in done.items()},
+                              "issued_per_particle_step": {k: v / per for k, v in issued.items()}}
     if args.json:
         Path(args.json).write_text(json.dumps(record, indent=1) + "\n")
     return 0
