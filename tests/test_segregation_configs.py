@@ -187,6 +187,35 @@ def test_segregation_reads_the_finished_points_of_a_stopped_run(tmp_path):
     assert e.value.code == 2
 
 
+def test_segregation_reads_a_checkpointed_point_up_to_its_last_frame(tmp_path):
+    # a run in progress (coarsening_L64_long.toml across sessions): with --checkpointed the point
+    # of one task is read from its checkpoint, the frames written so far and only those, as the
+    # run's own cycles k, 2 k, ... (here 3 of 4 frames, k = 1); without it the point is left out
+    from warpgran.ensemble import checkpoint, protocol, scheduler
+    e = load_ensemble(SEG / "bands_L64.toml", TINY + ["sweep.inclusions.area_fraction=[0.2]", "sweep.drive.A0=[1.5]"])
+    # one batch of both realisations (run.batch = 0 lets the ensemble choose; a batch of its own here)
+    tasks = scheduler.make_tasks([p.cfg.run.realisations for p in e.points], [p.cfg.run.realisations for p in e.points])
+    rd = checkpoint.RunDirectory(tmp_path / "r.h5")
+    rd.create({"points": [protocol.manifest_point_toml(p.cfg) for p in e.points],
+               "tasks": [[t.point, t.first, t.stop] for t in tasks]})
+    rng = np.random.default_rng(7)
+    frames = np.zeros((2, 4, 5, 2), np.float32)  # cycle 4's frame not yet written: zeros
+    frames[:, :3] = rng.uniform(0.0, 12.0, size=(2, 3, 5, 2))
+    checkpoint.save_arrays(rd.task_path(0, "ckpt"), {"acc/intruder_frames": frames},
+                           {"fingerprint": "f", "cycles_done": 3, "wall_time": 1.0})
+    seg = load_script("validation/segregation.py")
+    js = tmp_path / "v.json"
+    assert seg.main([str(rd.path), "--checkpointed", "--json", str(js)]) == 0
+    (row,) = json.loads(js.read_text())["points"]
+    assert row["frames"] == 3 and row["last_cycle"] == 3 and row["cycles"] == [1, 2, 3]
+    assert np.allclose(row["B_t"], band_series(frames[:, :3], 12.0)["B"].mean(axis=0))
+    assert list(seg.stopped_run(str(rd.path))) == []  # without it: not finished, left out
+    # a checkpoint whose frames are not this task's realisations alone (a shared batch) is not read
+    checkpoint.save_arrays(rd.task_path(0, "ckpt"), {"acc/intruder_frames": np.zeros((3, 4, 5, 2), np.float32)},
+                           {"fingerprint": "f", "cycles_done": 3, "wall_time": 1.0})
+    assert list(seg.stopped_run(str(rd.path), checkpointed=True)) == []
+
+
 def test_every_segregation_config_has_its_own_seed():
     # a replicate or a control with another config's seed would share its realisations' starts
     # and noise (a point's seed is run.seed hashed with its sweep values), so no two may repeat one

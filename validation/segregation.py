@@ -34,14 +34,14 @@ sys.path.insert(0, str(ROOT))
 
 from warpgran.config.loading import stored_table  # noqa: E402
 from warpgran.config.toml import toml_loads  # noqa: E402
-from warpgran.ensemble.checkpoint import CorruptFile, ManifestMismatch, RunDirectory  # noqa: E402
+from warpgran.ensemble.checkpoint import CorruptFile, ManifestMismatch, RunDirectory, load_arrays  # noqa: E402
 from warpgran.ensemble.io import read_observables, read_point_config  # noqa: E402
 from warpgran.ensemble.paths import InputFileError, check_result  # noqa: E402
 from warpgran.measure.analysis import pair_additivity  # noqa: E402
 from warpgran.measure.analysis.order import (axis_spectrum, band_series,  # noqa: E402
                                              cluster_series, coarsening_law, contact_clusters, growth,
                                              pair_correlation)
-from warpgran.measure.schema import frame_cycles  # noqa: E402
+from warpgran.measure.schema import frame_cycles, frame_every  # noqa: E402
 from warpgran.measure.statistics import realisation_mean_error  # noqa: E402
 
 #: intruders closer than this many diameters are in contact (a gap of 5 % of a diameter)
@@ -229,22 +229,56 @@ def _finite_mean(values) -> float:
     return float(v.mean()) if v.size else math.nan
 
 
-def stopped_run(path: str) -> dict[int, tuple[dict, dict]]:
+def stopped_run(path: str, checkpointed: bool = False) -> dict[int, tuple[dict, dict]]:
     """The finished points of a stopped run's directory ``<result>.run`` (one point's engine
     check ends a whole run; the others' completion records stay), as ``{point: (observables,
     config)}``: each task's ``intruder_frames`` joined over realisations in order (a "stack"
-    result, as the result file would hold it). The points left out are named on stderr."""
+    result, as the result file would hold it). With ``checkpointed``, also each unfinished point
+    of one task in a batch of its own that has a checkpoint (:func:`checkpointed_point`). The
+    points left out are named on stderr."""
     rundir = RunDirectory(path[: -len(".run")])
     if not rundir.exists():
         raise InputFileError(f"RESULT {path}: not a run directory (no manifest.json)")
     done = rundir.finished_points()
-    total = len(json.loads(rundir.manifest_path.read_text())["points"])
-    left = [p for p in range(total) if p not in done]
+    out = {p: ({"intruder_frames": np.concatenate([r["intruder_frames"] for r in records])},
+               stored_table(toml_loads(text)))
+           for p, (text, records) in done.items() if all("intruder_frames" in r for r in records)}
+    manifest = json.loads(rundir.manifest_path.read_text())
+    left = [p for p in range(len(manifest["points"])) if p not in done]
+    for p in list(left) if checkpointed else []:
+        part = checkpointed_point(rundir, manifest, p)
+        if part is not None:
+            out[p] = part
+            left.remove(p)
+            print(f"segregation: {shown(path)}: point {p} read from its checkpoint, "
+                  f"{part[1]['run']['cycles']} of its cycles (unfinished)", file=sys.stderr)
     if left:
         print(f"segregation: {shown(path)}: points {left} not finished, left out", file=sys.stderr)
-    return {p: ({"intruder_frames": np.concatenate([r["intruder_frames"] for r in records])},
-                stored_table(toml_loads(text)))
-            for p, (text, records) in done.items() if all("intruder_frames" in r for r in records)}
+    return out
+
+
+def checkpointed_point(rundir, manifest: dict, p: int) -> tuple[dict, dict] | None:
+    """Point ``p``'s frames so far, from the checkpoint of its single task, when that task is a
+    batch of its own (the checkpoint then holds exactly its realisations): ``(observables,
+    config)`` with ``run.cycles`` cut to the whole frames written (an interim look at a run in
+    progress; the errors are still those of its realisations). None where the point has several
+    tasks, no checkpoint, or one shared with other tasks. The checkpoint's checksum is checked."""
+    tasks = [(i, int(first), int(stop)) for i, (q, first, stop) in enumerate(manifest["tasks"]) if int(q) == p]
+    if len(tasks) != 1 or not rundir.task_path(tasks[0][0], "ckpt").exists():
+        return None
+    i, first, stop = tasks[0]
+    arrays, attrs = load_arrays(rundir.task_path(i, "ckpt"))
+    frames = arrays.get("acc/intruder_frames")
+    if frames is None or frames.shape[0] != stop - first:
+        return None
+    cfg = stored_table(toml_loads(manifest["points"][p]))
+    every = frame_every(cfg["run"]["transient_cycles"] + cfg["run"]["cycles"], cfg["measure"]["intruder_every"])
+    written = int(attrs["cycles_done"]) // every
+    if written < 1:
+        return None
+    # the frames' cycles k, 2 k, ... up to the last written, k fixed (intruder_every = 0 resolves by the run's length)
+    cfg["run"]["transient_cycles"], cfg["run"]["cycles"], cfg["measure"]["intruder_every"] = 0, written * every, every
+    return {"intruder_frames": frames[:, :written]}, cfg
 
 
 def read_points(path: str, points):
@@ -271,13 +305,16 @@ def main(argv=None) -> int:
                                    "(--show) here (PNG): a quarter disc, the shaking axis horizontal")
     ap.add_argument("--show", type=int, nargs="+", metavar="ROW",
                     help="rows of the table (0, 1, ...) that --snapshot, --movie and --gmap draw; default the first four")
+    ap.add_argument("--checkpointed", action="store_true",
+                    help="a run directory's unfinished points of one task with a checkpoint too, up to its last "
+                         "frame (an interim look at a run in progress)")
     ap.add_argument("--pair", nargs="+", default=[],
                     help="free-pair result files: each mixture point is compared with the free pair of its "
                          "(phi, A0, Lambda_y, mass), g(r, alpha) against g_2 = exp(-U / k_B T_eff)")
     args = ap.parse_args(argv)
     try:
         pairs = free_pairs(args.pair)
-        sources = [(path, stopped_run(path) if path.endswith(".run") else check_result(path, "RESULT"))
+        sources = [(path, stopped_run(path, args.checkpointed) if path.endswith(".run") else check_result(path, "RESULT"))
                    for path in args.results]  # every file before any work
     except (InputFileError, CorruptFile, ManifestMismatch) as e:
         ap.error(str(e))
