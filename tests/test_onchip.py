@@ -69,7 +69,7 @@ def test_onchip_blocks_of_several_lanes_give_the_same_trajectory():
     wp.config.enable_cpu_blocks = True
     try:
         for lanes in (7, None):
-            for where in ("grid", "block"):  # the block's list: a cooperative sort, then the cells
+            for where in ("grid", "block"):  # the block's list: a counting sort with atomics, then the cells
                 got, other = _run(cfg, EngineOptions(path="onchip", onchip_lanes=lanes, onchip_list=where), "cpu",
                                   steps=43)
                 assert other.onchip.lanes == (lanes or sim.n)
@@ -90,15 +90,17 @@ def test_a_realisation_too_large_for_one_block_is_refused_with_its_size():
     assert onchip.fits(975, wp.float32) and onchip.fits(3900, wp.float32) and not onchip.fits(3900, wp.float64)
     assert onchip.shared_limit("cpu") == onchip.SHARED_BUDGET  # on CUDA also the card's own limit
     # the byte counts Warp's sm_90 compile of the kernel gave (its dynamic tiles from the
-    # module's .meta, plus tile_sort's static buffers read with ptxas -v; 2026-12-17, no GPU; the
-    # dynamic tiles again on 2026-12-24 with the packed (x, y, layer, r) tile, 16 bytes a particle
-    # more: 46832 and 57232 at n = 975, 187120 at n = 3898 with the grid's list): variant A at
-    # n = 975 in float32, and the block's own list at L = 32 and L = 64 (a radix sort beyond 2048
-    # keys), which no longer fits since the packed tile (auto takes the grid's list there anyway)
+    # module's .meta, 2026-12-24, no GPU: 46832 at n = 975 and 187120 at n = 3898 with the grid's
+    # list; with the block's own list and its counting sort 61136 at n = 975 and 244896 at
+    # n = 3898 (cells 18 and 37), plus wp.tile_scan_exclusive's static buffers, 1440 bytes at
+    # n = 975 (cuobjdump -res-usage: static shared 6432 bytes, against 13184 with the bitonic sort's
+    # 8192: 13184 - 8192 + 1440), a copy of the 324 counts, 32 warp sums and an offset): variant A
+    # at n = 975 in float32, and the block's
+    # own list at L = 32 and L = 64, which does not fit (auto takes the grid's list there anyway)
     assert onchip.shared_bytes(975, wp.float32) == 46832
-    assert onchip.shared_bytes(975, wp.float32, cells=18) == 57232 + 8192
+    assert onchip.shared_bytes(975, wp.float32, cells=18) == 61136 + 1440
     assert onchip.shared_bytes(3898, wp.float32) == 187120
-    assert onchip.shared_bytes(3898, wp.float32, cells=37) == 166928 + 62368 + 33424
+    assert onchip.shared_bytes(3898, wp.float32, cells=37) == 244896 + 5488 + 144
     assert onchip.fits(3898, wp.float32) and not onchip.fits(3898, wp.float32, cells=37)
     cfg = tiny("grains.phi=0.75", "run.precision=float64", L=64.0)
     with pytest.raises(SimulationError, match="run.engine = .onchip.: a realisation of .* shared memory.*hashgrid"):

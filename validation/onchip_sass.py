@@ -19,7 +19,7 @@ and ``nvidia-cuda-cuobjdump``; no CUDA driver is needed.
 
 Each instruction is attributed, through the line table, to the statement of the kernel's own
 body it comes from: its outermost frame in the kernel's file (onchip.py: ``forces``, ``advance``,
-the list build's ``cell_keys``, ``wp.tile_sort``, ``list_lanes``, the tile loads and stores,
+the list build's ``cell_slots``, ``take_counts``, ``cell_places``, ``list_lanes``, the tile loads and stores,
 ``wp.tid``; integrate.py for the step kernel: ``neighbour_sum``, ``advance``, where a function of
 the same file inlined into ``advance`` may show under its own name, ``check_skin``). The
 frames below that are not used: Warp 1.20's line table names the wrong file or a line past a
@@ -105,7 +105,7 @@ def frames(group: list[tuple[str, int, str | None, int | None]]) -> list[tuple[s
 
 def statement(line: int, source_lines: list[str]) -> str:
     """The kernel body's statement at ``line``, as the table names it: the call it makes
-    (``forces``, ``wp.tile_sort``) or its first words."""
+    (``forces``, ``wp.tile_assign``) or its first words."""
     text = source_lines[line - 1].strip() if 0 < line <= len(source_lines) else "?"
     m = re.match(r"(?:[\w, \[\]]+=\s*)?([\w.]+)\(", text)
     return m.group(1) if m else " ".join(text.split()[:3]).rstrip(":")

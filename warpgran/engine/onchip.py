@@ -46,28 +46,24 @@ SHARED_BUDGET = 200 * 1024
 _WARP_SCRATCH_PER_LANE, _WARP_PADDING = 4, 64
 
 
-def _sort_scratch(n: int, lanes: int = MAX_BLOCK) -> int:
-    # wp.tile_sort's own static shared buffers for n int32 keys and values (warp-lang 1.20.1,
-    # native/tile.h and tile_radix_sort.h): up to 2048 entries a bitonic network over two
-    # buffers of the next power of two; beyond, a radix sort with 8 n bytes of buffers and
-    # 16 buckets of 4 bytes for each of 3 + lanes/32 rows
-    if n <= 2048:
-        return 2 * 4 * (1 << max(0, (n - 1).bit_length()))
-    return 8 * n + 4 * 16 * (3 + lanes // 32)
+def _scan_scratch(count: int) -> int:
+    # wp.tile_scan_exclusive's own static shared buffers for `count` int32 (warp-lang 1.20.1,
+    # native/tile_scan.h): a copy of the tile, a sum a warp of a 1024-lane block, and an offset
+    return -(-4 * count // 16) * 16 + 4 * 32 + 16
 
 
 def shared_bytes(n: int, scalar, cells: int = 0) -> int:
     """Shared memory [bytes] of one realisation's tiles: x (vec3), v and F (vec2), radius, the
-    steps' packed positions and radii (vec4); with
-    a list built in the block (``cells`` > 0 per axis), its sort keys and particle indices
-    (int32 each), the cells' first and last entries, and ``wp.tile_sort``'s scratch."""
+    steps' packed positions and radii (vec4); with a list built in the block (``cells`` > 0 per
+    axis), its grains' cells, places in their cell and indices grouped by cell (int32 each), the
+    cells' counts and first entries, and ``wp.tile_scan_exclusive``'s scratch."""
     size = 8 if scalar == wp.float64 else 4
     # x, v, radius, F, and the steps' packed (x, y, layer, r)
     tiles = [3 * size * n, 2 * size * n, size * n, 2 * size * n, 4 * size * n]
     if cells:
-        tiles += [4 * n, 4 * n, 4 * cells * cells, 4 * cells * cells]  # keys, indices, first, last
+        tiles += [4 * n, 4 * n, 4 * n, 4 * cells * cells, 4 * cells * cells]  # cell, slot, index; count, first
     # Warp places each tile at a 16-byte boundary
-    return sum(-(-b // 16) * 16 for b in tiles) + (_sort_scratch(n) if cells else 0)
+    return sum(-(-b // 16) * 16 for b in tiles) + (_scan_scratch(cells * cells) if cells else 0)
 
 
 def shared_limit(device=None, lanes: int = MAX_BLOCK) -> int:
@@ -119,61 +115,82 @@ def choose_onchip_list(options, n: int, scalar, device: str, lanes: int, cells: 
     return "block" if fits(n, scalar, device, lanes, cells) else "grid"
 
 
-def block_list_funcs(scalar, n: int, n_incl: int, cells: int):
-    """The ``@wp.func``s of the Verlet list a block builds from its shared tiles (``cells`` > 0).
+def cell_sort_funcs(scalar, n: int, n_incl: int, cells: int):
+    """The ``@wp.func``s that group a block's grains cell by cell (a counting sort) for its
+    Verlet list (:func:`block_list_funcs`), each lane over its particles ``lane + k lanes``,
+    k < ``per_lane`` (a barrier ends every scatter).
 
-    Each lane loops over its particles ``lane + k lanes``, k < ``per_lane`` (a barrier ends
-    every scatter). ``cell_keys(X, Key, Idx, ...)``: each grain's key is its cell (as
-    ``wp.HashGrid`` computes it) times n plus its index, an inclusion's the key past the last
-    cell (the grid does not hold them); ``wp.tile_sort(Key, Idx)`` then orders them.
-    ``cell_bounds(Key, First, Last, ...)``: each cell's entries [First, Last) in the sorted
-    order (both 0 for an empty cell). ``list_lanes(lp, lst, X, Rad, Idx, First, Last, ...)``:
-    each lane lists its own particles, visiting the cells the HashGrid query of radius
-    ``r_i + reach_extra`` visits, with the same distance test
-    (:func:`warpgran.engine.neighbors.neighbor_list_kernel`).
+    ``cell_slots(X, Cell, Slot, counts, g, cell_inv, ...)``: each grain's cell (as
+    ``wp.HashGrid`` computes it) into ``Cell`` and its place among its cell's grains into
+    ``Slot``, from an atomic count in the block's row ``g`` of the global ``counts``; an
+    inclusion's cell is ``cells^2`` (the grid does not hold them). ``take_counts(counts, Count,
+    First, g, ...)``: the row into the tile ``Count``, left at zero for the next launch (both
+    with atomics), and each cell's first entry, the counts' exclusive scan, into ``First``.
+    ``cell_places(Cell, Slot, First, Idx, ...)``: each grain's index at its cell's first entry
+    plus its place. The places within a cell come in whatever order the atomics take, which
+    does not reach the list: it inserts every neighbour in index order
+    (:func:`warpgran.engine.neighbors.insert_sorted`).
     """
     n_cells = cells * cells
-    VerletList, ListParams = list_structs(scalar)
 
     @wp.func
-    def cell_keys(X: Any, Key: Any, Idx: Any, cell_inv: scalar, lane: int, lanes: int, per_lane: int):
+    def cell_slots(X: Any, Cell: Any, Slot: Any, counts: wp.array(dtype=wp.int32), g: int, cell_inv: scalar,
+                   lane: int, lanes: int, per_lane: int):
         for k in range(per_lane):
             li = lane + k * lanes
             valid = li < n
-            key = int(0)
-            if valid:
-                cell = n_cells
-                if li >= n_incl:
-                    xl = X[li]
-                    cell = wrap_cell(cell_coord(xl[0], cell_inv), cells) + cells * wrap_cell(
-                        cell_coord(xl[1], cell_inv), cells)
-                key = cell * n + li
-            wp.tile_scatter_masked(Key, li, key, valid)
-            wp.tile_scatter_masked(Idx, li, li, valid)
+            cell = n_cells
+            slot = int(0)
+            if valid and li >= n_incl:
+                xl = X[li]
+                cell = wrap_cell(cell_coord(xl[0], cell_inv), cells) + cells * wrap_cell(
+                    cell_coord(xl[1], cell_inv), cells)
+                slot = wp.atomic_add(counts, g * n_cells + cell, 1)
+            wp.tile_scatter_masked(Cell, li, cell, valid)
+            wp.tile_scatter_masked(Slot, li, slot, valid)
 
     @wp.func
-    def cell_bounds(Key: Any, First: Any, Last: Any, lane: int, lanes: int, per_lane: int):
+    def take_counts(counts: wp.array(dtype=wp.int32), Count: Any, First: Any, g: int, lane: int, lanes: int):
+        # an atomic exchange reads where the atomics counted (the L2), never a line another block
+        # of this launch left in the multiprocessor's L1, and clears in the same access
+        for k in range((n_cells + lanes - 1) // lanes):
+            c = lane + k * lanes
+            valid = c < n_cells
+            count = int(0)
+            if valid:
+                count = wp.atomic_exch(counts, g * n_cells + c, 0)
+            wp.tile_scatter_masked(Count, c, count, valid)
+        wp.tile_assign(First, wp.tile_scan_exclusive(Count), offset=(0,))
+
+    @wp.func
+    def cell_places(Cell: Any, Slot: Any, First: Any, Idx: Any, lane: int, lanes: int, per_lane: int):
         for k in range(per_lane):
             li = lane + k * lanes
-            cell = int(0)
-            opens = False
-            closes = False
+            cell = n_cells
             if li < n:
-                cell = Key[li] // n
-                if cell < n_cells:
-                    opens = True
-                    closes = True
-                    if li > 0:
-                        opens = Key[li - 1] // n != cell
-                    if li < n - 1:
-                        closes = Key[li + 1] // n != cell
-                else:
-                    cell = 0
-            wp.tile_scatter_masked(First, cell, li, opens)
-            wp.tile_scatter_masked(Last, cell, li + 1, closes)
+                cell = Cell[li]
+            grain = cell < n_cells
+            place = int(0)
+            if grain:
+                place = First[cell] + Slot[li]
+            wp.tile_scatter_masked(Idx, place, li, grain)
+
+    return cell_slots, take_counts, cell_places
+
+
+def block_list_funcs(scalar, n: int, n_incl: int, cells: int):
+    """The ``@wp.func``s of the Verlet list a block builds from its shared tiles (``cells`` > 0):
+    :func:`cell_sort_funcs`' three, then ``list_lanes(lp, lst, X, Rad, Idx, First, Count, ...)``:
+    each lane lists its own particles ``lane + k lanes``, visiting the cells the HashGrid query
+    of radius ``r_i + reach_extra`` visits, with the same distance test
+    (:func:`warpgran.engine.neighbors.neighbor_list_kernel`): the HashGrid path's list entry for
+    entry.
+    """
+    VerletList, ListParams = list_structs(scalar)
+    cell_slots, take_counts, cell_places = cell_sort_funcs(scalar, n, n_incl, cells)
 
     @wp.func
-    def list_lanes(lp: ListParams, lst: VerletList, X: Any, Rad: Any, Idx: Any, First: Any, Last: Any, g: int,
+    def list_lanes(lp: ListParams, lst: VerletList, X: Any, Rad: Any, Idx: Any, First: Any, Count: Any, g: int,
                    lane: int, lanes: int, per_lane: int):
         base = g * n
         for k in range(per_lane):
@@ -191,14 +208,15 @@ def block_list_funcs(scalar, n: int, n_incl: int, cells: int):
                     row = cells * wrap_cell(cy, cells)
                     for cx in range(x0, x1 + 1):
                         cell = row + wrap_cell(cx, cells)
-                        for e in range(First[cell], Last[cell]):
+                        first = First[cell]
+                        for e in range(first, first + Count[cell]):
                             jl = Idx[e]
                             if jl != li:
                                 c = list_if_within(lst.nbr, i, c, base + jl, xi, X[jl], ri, Rad[jl], lp.cut, lp.L)
                 c = list_inclusions(lst.nbr, i, c, xi, ri, X, Rad, base, base, n_incl, lp.cut, lp.L, lp.pinned)
                 close_list(lst.count, lst.nbr, lst.overflow, i, c, g, li)
 
-    return cell_keys, cell_bounds, list_lanes
+    return cell_slots, take_counts, cell_places, list_lanes
 
 
 def step_phase_funcs(scalar, variant: StepVariant, n: int):
@@ -330,14 +348,13 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, 
     """
     if not variant.integrate or variant.track_overlap or variant.freezable:
         raise ValueError("the on-chip kernel runs the dynamics only (not the relaxation or a force evaluation)")
-    vec2 = wp.types.vector(2, scalar)
-    vec4 = wp.types.vector(4, scalar)
+    vec2, vec4 = wp.types.vector(2, scalar), wp.types.vector(4, scalar)
     StepParams = step_params(scalar)
     StepState, StepRecord = step_buffers(scalar)
     VerletList, ListParams = list_structs(scalar)
     forces, advance = step_phase_funcs(scalar, variant, n)
     pack, store = packed_tile_funcs(scalar, n)
-    cell_keys, cell_bounds, list_lanes = block_list_funcs(scalar, n, variant.n_incl, cells)  # compiled where cells > 0
+    cell_slots, take_counts, cell_places, list_lanes = block_list_funcs(scalar, n, variant.n_incl, cells)  # where cells > 0
     n_cells = cells * cells  # a compile-time constant, as tile shapes must be
 
     # at most 65536 / lanes registers a lane (64 at 1024), so that the block can launch
@@ -351,6 +368,7 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, 
         consts: wp.array(dtype=vec4),
         radius: wp.array(dtype=scalar),
         steps: int,
+        cell_counts: wp.array(dtype=wp.int32),  # scratch: grains a cell, zero between launches
         # outputs
         s_last: StepState,
         s_final: StepState,
@@ -365,15 +383,16 @@ def onchip_kernel(scalar, variant: StepVariant, n: int, lanes: int = MAX_BLOCK, 
         F = wp.tile_zeros(shape=n, dtype=vec2, storage="shared")
         per_lane = (n + lanes - 1) // lanes  # the same for every lane: the barriers below are uniform
         if wp.static(cells > 0):
-            # ---- the Verlet list from this block's positions: grains sorted by (cell, index)
-            Key = wp.tile_zeros(shape=n, dtype=wp.int32, storage="shared")
-            Idx = wp.tile_zeros(shape=n, dtype=wp.int32, storage="shared")
-            cell_keys(X, Key, Idx, lp.cell_inv, lane, lanes, per_lane)
-            wp.tile_sort(Key, Idx)
+            # ---- the Verlet list from this block's positions: grains counted into cells, grouped
+            Cell = wp.tile_zeros(shape=n, dtype=wp.int32, storage="shared")
+            Slot = wp.tile_zeros(shape=n, dtype=wp.int32, storage="shared")
+            cell_slots(X, Cell, Slot, cell_counts, g, lp.cell_inv, lane, lanes, per_lane)
+            Count = wp.tile_zeros(shape=n_cells, dtype=wp.int32, storage="shared")
             First = wp.tile_zeros(shape=n_cells, dtype=wp.int32, storage="shared")
-            Last = wp.tile_zeros(shape=n_cells, dtype=wp.int32, storage="shared")
-            cell_bounds(Key, First, Last, lane, lanes, per_lane)
-            list_lanes(lp, lst, X, Rad, Idx, First, Last, g, lane, lanes, per_lane)
+            take_counts(cell_counts, Count, First, g, lane, lanes)
+            Idx = wp.tile_zeros(shape=n, dtype=wp.int32, storage="shared")
+            cell_places(Cell, Slot, First, Idx, lane, lanes, per_lane)
+            list_lanes(lp, lst, X, Rad, Idx, First, Count, g, lane, lanes, per_lane)
         # the steps read and write positions and radii packed (x, y, layer, r); X is the launch's
         # start until it is unpacked for a store
         P = wp.tile_empty(shape=n, dtype=vec4, storage="shared")
@@ -418,6 +437,10 @@ class OnChip:
         self.block_list = cells > 0
         self.kernel = onchip_kernel(scalar, variant, n, max(self.lanes, 32), cells)
         self.device = device
+        #: the block list's cell counts, a row of cells^2 a realisation, kept at zero between launches
+        #: (allocated at the first launch, before any graph is captured: the batch's size is the list's)
+        self.cell_counts = None
+        self._cells = cells
 
     @classmethod
     def of(cls, sim, variant: StepVariant):
@@ -443,8 +466,11 @@ class OnChip:
         ``steps`` step launches would, and return the buffer that holds the final state."""
         final = start ^ (steps % 2)
         last = 1 - final
+        if self.cell_counts is None:
+            self.cell_counts = wp.zeros(max(1, lst.R * self._cells * self._cells), dtype=wp.int32, device=self.device)
         wp.launch_tiled(self.kernel, dim=[lst.R], block_dim=self.lanes, device=self.device,
-                        inputs=[p, lst.params, lst.record, states[start], keys, consts, radius, steps],
+                        inputs=[p, lst.params, lst.record, states[start], keys, consts, radius, steps,
+                                self.cell_counts],
                         outputs=[states[last], states[final], rec])
         wp.launch(set_clocks, dim=1, device=self.device, inputs=[clocks, start, last, final, steps])
         return final
