@@ -418,11 +418,12 @@ class OnChip:
     and where the Verlet list is built.
 
     ``options`` are the simulation's :class:`~warpgran.engine.options.EngineOptions`
-    (``onchip_lanes``, ``onchip_list``); ``cells`` the grid's cells per axis. Raises
-    :class:`~warpgran.engine.faults.SimulationError` where a realisation does not fit one block.
+    (``onchip_lanes``, ``onchip_list``); ``cells`` the grid's cells per axis; ``R`` the batch's
+    realisations. Raises :class:`~warpgran.engine.faults.SimulationError` where a realisation does
+    not fit one block.
     """
 
-    def __init__(self, scalar, variant: StepVariant, n: int, device, options, cells: int):
+    def __init__(self, scalar, variant: StepVariant, n: int, device, options, cells: int, R: int):
         #: lanes per block (:func:`block_dim`)
         self.lanes = block_dim(n, device, options.onchip_lanes)
         #: where the Verlet list is built: "grid" (before each launch) or "block" (in the launch)
@@ -437,10 +438,9 @@ class OnChip:
         self.block_list = cells > 0
         self.kernel = onchip_kernel(scalar, variant, n, max(self.lanes, 32), cells)
         self.device = device
-        #: the block list's cell counts, a row of cells^2 a realisation, kept at zero between launches
-        #: (allocated at the first launch, before any graph is captured: the batch's size is the list's)
-        self.cell_counts = None
-        self._cells = cells
+        #: the block list's cell counts, a row of cells^2 for each of the R realisations, zero
+        #: between launches (one unused entry with the grid's list)
+        self.cell_counts = wp.zeros(max(1, R * cells * cells), dtype=wp.int32, device=device)
 
     @classmethod
     def of(cls, sim, variant: StepVariant):
@@ -448,7 +448,7 @@ class OnChip:
         dynamics is ``variant``, or None on the HashGrid path."""
         if sim.path != "onchip":
             return None
-        return cls(sim.scalar, variant, sim.n, sim.device, sim.options, sim.layout.cells)
+        return cls(sim.scalar, variant, sim.n, sim.device, sim.options, sim.layout.cells, sim.R)
 
     @staticmethod
     def check_observers(observers):
@@ -466,8 +466,6 @@ class OnChip:
         ``steps`` step launches would, and return the buffer that holds the final state."""
         final = start ^ (steps % 2)
         last = 1 - final
-        if self.cell_counts is None:
-            self.cell_counts = wp.zeros(max(1, lst.R * self._cells * self._cells), dtype=wp.int32, device=self.device)
         wp.launch_tiled(self.kernel, dim=[lst.R], block_dim=self.lanes, device=self.device,
                         inputs=[p, lst.params, lst.record, states[start], keys, consts, radius, steps,
                                 self.cell_counts],
