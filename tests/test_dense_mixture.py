@@ -41,3 +41,10 @@ def test_a_variant_needs_k_and_dt(text):
 
 def test_a_variant_parses():
     assert dm.parse_variant("k=2.5e4,dt=5e-4") == {"k": 2.5e4, "dt": 5e-4}
+
+
+def test_series_columns_keep_every_sample_to_four_digits():
+    rows = [{"t": 0.05, "grain_speed": 1.234567}, {"t": 0.1, "grain_speed": 0.000123456}]
+    got = dm.series_columns(rows)
+    assert got == {"t": [0.05, 0.1], "grain_speed": [1.235, 0.0001235]}
+    assert dm.series_columns([]) == {}

@@ -113,7 +113,17 @@ def run_variant(base_overrides: list[str], config: Path, variant: dict, cycles: 
     summary["grain_speed"] = {"max": max(r["grain_speed"] for r in rows),
                               "median": float(np.median([r["grain_speed"] for r in rows]))}
     return {"k": variant["k"], "dt": variant["dt"], "gamma": cfg.contact.gamma, "n_incl": n_incl,
-            "n_grains": sim.n - n_incl, "wall_s": time.time() - t0, "summary": summary, "series": rows}
+            "n_grains": sim.n - n_incl, "wall_s": time.time() - t0, "summary": summary,
+            "series": series_columns(rows)}
+
+
+def series_columns(rows: list[dict]) -> dict[str, list[float]]:
+    """The sampled rows as one list per quantity, each value to 4 significant digits.
+
+    The summary is taken from the full-precision rows; the stored series is for plotting, and
+    row-wise JSON of every sample made a 400-cycle record 10 MB (too big for the repository).
+    """
+    return {key: [float(f"{r[key]:.4g}") for r in rows] for key in rows[0]} if rows else {}
 
 
 def main(argv=None) -> int:
@@ -142,7 +152,7 @@ def main(argv=None) -> int:
     if args.json:
         tmp = args.json.with_suffix(args.json.suffix + ".part")
         tmp.write_text(json.dumps({"command": " ".join(["python", "validation/dense_mixture.py", *(argv or sys.argv[1:])]),
-                                   "results": results}, indent=1))
+                                   "results": results}, separators=(",", ":")))
         tmp.replace(args.json)
     return 0
 
