@@ -4,7 +4,7 @@
 #
 #   bash validation/gpu_pack.sh [BASE_COMMIT]
 #
-# Every call carries the repository as well (19 MB on 2026-12-23, most of it the verdict's
+# Every call carries the repository as well (19 MB on 2026-12-23, 32 MB on 2026-12-24, most of it the verdict's
 # archives in docs/data), and a call carries at most 64 MiB, so the pieces are cut to fit:
 # * .gpu/w1, .gpu/w2, .gpu/w3: the warp-lang wheel (../shared/gpu/pack_warp.sh's two 41 MB
 #   parts) re-cut into three parts of about 28 MB (w.aa, w.ab, w.ac), one a call;
@@ -37,4 +37,16 @@ rm -rf .gpu/base && mkdir -p .gpu/base
 git archive "$base" warpgran | tar -x -C .gpu/base
 echo "gpu_pack: .gpu/base holds warpgran at $base"
 du -sh .gpu/w1 .gpu/w2 .gpu/w3 .gpu/camp .gpu/camp2 .gpu/base
-echo "gpu_pack: the repository the calls carry: $(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1) bytes tracked"
+repo=$(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1)
+echo "gpu_pack: the repository the calls carry: $repo bytes tracked"
+# each call carries the repository and two of the folders; past 64 MiB the device refuses the
+# call before it starts (2026-12-24: two 10 MB records in docs/data did that), so say so here
+limit=$((64 * 1024 * 1024))
+for pair in "w1 camp" "w2 camp2" "w3 base"; do
+    set -- $pair
+    total=$((repo + $(du -sb ".gpu/$1" | cut -f1) + $(du -sb ".gpu/$2" | cut -f1)))
+    if [ "$total" -gt "$limit" ]; then
+        echo "gpu_pack: error: the call carrying .gpu/$1 and .gpu/$2 would be $total bytes, past the 64 MiB ($limit) a call carries; shrink what is tracked (git ls-files | xargs du -b | sort -n | tail)" >&2
+        exit 1
+    fi
+done
