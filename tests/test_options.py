@@ -16,8 +16,12 @@ def test_an_engine_named_in_the_config_is_taken_as_it_is():
         assert choose_path(tiny(f"run.engine={engine}"), 500, 1, "cpu") == engine
 
 
-def test_auto_keeps_the_reference_path_on_the_cpu():
+def test_auto_keeps_the_reference_path_on_the_cpu(caplog):
     assert choose_path(tiny(), 500, 64, "cpu") == "hashgrid"
+    # the CPU's rule is the reference, not a speed: a path named there is not warned about
+    with caplog.at_level("WARNING", logger="warpgran.engine.options"):
+        assert choose_path(tiny("run.engine=onchip"), 500, 64, "cpu") == "onchip"
+    assert caplog.text == ""
 
 
 @pytest.fixture
@@ -87,3 +91,22 @@ def test_the_onchip_list_stays_the_grid_list_on_the_cpu():
     assert choose_onchip_list(EngineOptions(), 500, wp.float32, "cpu", 1, 12) == "grid"
     sim = Simulation(tiny(L=8.0), realisations=[0], device="cpu", options=EngineOptions(path="onchip"))
     assert sim.onchip.list == "grid" and not sim.onchip.block_list
+
+
+def test_a_path_named_against_the_rule_is_kept_with_a_warning(card, caplog):
+    # the sixteenth session's slip (2026-12-24): batches of 16 at L = 64 forced on chip ran at
+    # half the HashGrid path's rate; the path is the user's to choose, the cost is logged
+    with caplog.at_level("WARNING", logger="warpgran.engine.options"):
+        assert choose_path(tiny("run.engine=onchip"), 3898, 16, "cuda:0") == "onchip"
+    assert "'auto' would take the hashgrid path" in caplog.text and "16 realisation(s) of 3898" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="warpgran.engine.options"):
+        # where the named path is the rule's own nothing is said
+        assert choose_path(tiny("run.engine=onchip"), 975, 1024, "cuda:0") == "onchip"
+        assert choose_path(tiny("run.engine=hashgrid"), 3898, 16, "cuda:0") == "hashgrid"
+    assert caplog.text == ""
+    # where the on-chip path does not fit, the engine's own message says so, not this one
+    card.add(15600)
+    with caplog.at_level("WARNING", logger="warpgran.engine.options"):
+        choose_path(tiny("run.engine=onchip"), 15600, 16, "cuda:0")
+    assert caplog.text == ""

@@ -5,12 +5,15 @@ them is a config key; :func:`resolve_device` turns ``run.device`` into a Warp de
 """
 
 import dataclasses
+import logging
 
 import warp as wp
 
 from . import onchip, wide
 from .faults import SimulationError
 
+
+log = logging.getLogger(__name__)
 
 #: the engine's step paths (:attr:`EngineOptions.path`)
 PATHS = ("hashgrid", "onchip")
@@ -118,17 +121,34 @@ def choose_path(cfg, n: int, R: int, device: str) -> str:
         R = 1024);
     * else, and on the CPU (the reference device of the tests, whose paths give the same bits),
       the HashGrid path.
+
+    A path named where the rule takes the other one on a card is kept, with a warning in the
+    log (the bits are the same; the time is not).
     """
-    if cfg.run.engine != "auto":
-        return cfg.run.engine
     dev = wp.get_device(device)
     if not dev.is_cuda:
-        return "hashgrid"
+        return "hashgrid" if cfg.run.engine == "auto" else cfg.run.engine
     scalar = wp.float64 if cfg.run.precision == "float64" else wp.float32
-    if not onchip.fits(n, scalar, device, onchip.block_dim(n, device)):
+    fits = onchip.fits(n, scalar, device, onchip.block_dim(n, device))
+    measured = _measured_path(n, R, scalar, fits, dev.sm_count)
+    if cfg.run.engine == "auto":
+        return measured
+    if cfg.run.engine != measured and fits:  # where it does not fit the engine says so itself
+        # a path named on a card where the rule measured the other one faster: the same bits
+        # either way, but a production run should know what it costs (2026-12-24: a batch of 16
+        # at L = 64 forced on chip ran at half the HashGrid path's rate)
+        log.warning("run.engine = %s: for %d realisation(s) of %d particles on %s, 'auto' would take "
+                    "the %s path, measured faster there (docs/benchmarks.md, \"Choosing the step path\")",
+                    cfg.run.engine, R, n, device, measured)
+    return cfg.run.engine
+
+
+def _measured_path(n: int, R: int, scalar, fits: bool, sm_count: int) -> str:
+    # choose_path's rule on a CUDA card of sm_count multiprocessors
+    if not fits:
         return "hashgrid"
     if n > onchip.MAX_BLOCK:
-        return "onchip" if R >= dev.sm_count else "hashgrid"
+        return "onchip" if R >= sm_count else "hashgrid"
     if scalar == wp.float32:
         return "onchip"
-    return "onchip" if 5 * R >= dev.sm_count else "hashgrid"
+    return "onchip" if 5 * R >= sm_count else "hashgrid"
