@@ -8,7 +8,7 @@ import pytest
 
 from warpgran.measure.analysis.order import (axis_spectrum, band_order, band_series, band_spacing,
                                              cluster_alignment, cluster_series, contact_clusters, growth,
-                                             pair_correlation, size_distribution, structure_factor)
+                                             pair_correlation, size_distribution, spanning, structure_factor)
 
 L = 24.0
 
@@ -177,6 +177,28 @@ def test_axis_spectrum_of_planted_bands_and_an_ideal_gas():
     se = math.sqrt((1 - 1 / N) / F)
     for key in ("k_along", "k_across"):
         assert np.all(np.abs(g[key].mean(axis=0) - 1.0) < 4.5 * se), key
+
+
+def test_a_band_that_closes_around_the_box_spans_it_and_islands_do_not():
+    # L = 24 holds 16 intruders 1.5 apart in a closed ring: a column at x = 5 wraps along e_y
+    # (a band perpendicular to the shaking), a row at y = 9 along e_x, and both together make one
+    # cluster that wraps both ways
+    ring = np.arange(16) * 1.5
+    column = np.stack([np.full(16, 5.0), ring], axis=1)
+    row = np.stack([ring + 0.5, np.full(16, 9.0)], axis=1)
+    # the column less one intruder: an open chain of 15 across the periodic edge, 22.5 long, is
+    # one cluster but no loop; two such islands in a row at the same x neither
+    island = column[1:]
+    islands = np.concatenate([column[1:7], column[9:15]])
+    got = [contact_clusters(x, L, contact=1.6)[0] for x in (column, row, island, islands)]
+    assert [list(c["spans"][0]) for c in got[:3]] == [[False, True], [True, False], [False, False]]
+    assert list(got[2]["sizes"]) == [15] and list(got[3]["sizes"]) == [6, 6]
+    np.testing.assert_array_equal(spanning(got), [[False, True], [True, False], [False, False], [False, False]])
+    # the row through the column's intruder at (5, 9): a cross of 31, closed both ways
+    cross = contact_clusters(np.concatenate([column, row[np.abs(row[:, 0] - 5.0) > 0.1]]), L, contact=1.6)[0]
+    assert list(cross["sizes"]) == [31] and list(cross["spans"][0]) == [True, True]
+    # no cluster of two: nothing spans
+    assert spanning(contact_clusters(np.array([[1.0, 1.0], [9.0, 9.0]]), L, contact=1.6)).tolist() == [[False, False]]
 
 
 def test_a_compact_cluster_is_isotropic():

@@ -210,6 +210,14 @@ def test_segregation_reads_a_checkpointed_point_up_to_its_last_frame(tmp_path):
     assert row["frames"] == 3 and row["last_cycle"] == 3 and row["cycles"] == [1, 2, 3]
     assert np.allclose(row["B_t"], band_series(frames[:, :3], 12.0)["B"].mean(axis=0))
     assert list(seg.stopped_run(str(rd.path))) == []  # without it: not finished, left out
+    # a checkpoint of fewer frames than an early and a late third need is left out with a line,
+    # not a traceback (a run stopped at its first frame, campaign/partial/bands_L64_phi075)
+    few = np.zeros((2, 4, 5, 2), np.float32)
+    few[:, :2] = frames[:, :2]
+    checkpoint.save_arrays(rd.task_path(0, "ckpt"), {"acc/intruder_frames": few},
+                           {"fingerprint": "f", "cycles_done": 2, "wall_time": 1.0})
+    assert seg.main([str(rd.path), "--checkpointed", "--json", str(js)]) == 0
+    assert json.loads(js.read_text())["points"] == []
     # a checkpoint whose frames are not this task's realisations alone (a shared batch) is not read
     checkpoint.save_arrays(rd.task_path(0, "ckpt"), {"acc/intruder_frames": np.zeros((3, 4, 5, 2), np.float32)},
                            {"fingerprint": "f", "cycles_done": 3, "wall_time": 1.0})

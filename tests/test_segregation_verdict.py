@@ -45,3 +45,15 @@ def test_verdict_of_planted_bands(counts, peak, start):
     # the same bands turned by 90 degrees (x <-> y) are bands along the shaking
     turned = seg.point_summary(_bands(counts, np.random.default_rng(11))[..., ::-1], CFG)
     assert turned["peak_n"] == peak and "along the shaking" in turned["verdict"], turned["verdict"]
+
+
+def test_a_closed_band_is_counted_as_spanning_the_box():
+    # one band of 36 intruders 24/36 = 0.67 apart in y (x jitter 0.3) closes around the box across
+    # the shaking in every realisation; three bands of 8, 3.0 apart in y, leave room for a grain
+    # between neighbours (linked below 1.5 + BAND_GAP = 2.5) and span nothing; turned, along
+    one = seg.point_summary(_bands((36,), np.random.default_rng(5)), CFG)["clusters"]
+    assert (one["spanning_across"], one["spanning_along"]) == (R, 0)
+    three = seg.point_summary(_bands((8, 8, 8), np.random.default_rng(5)), CFG)["clusters"]
+    assert (three["spanning_across"], three["spanning_along"]) == (0, 0)
+    turned = seg.point_summary(_bands((36,), np.random.default_rng(5))[..., ::-1], CFG)["clusters"]
+    assert (turned["spanning_across"], turned["spanning_along"]) == (0, R)

@@ -40,12 +40,16 @@ from warpgran.ensemble.paths import InputFileError, check_result  # noqa: E402
 from warpgran.measure.analysis import pair_additivity  # noqa: E402
 from warpgran.measure.analysis.order import (axis_spectrum, band_series,  # noqa: E402
                                              cluster_series, coarsening_law, contact_clusters, growth,
-                                             pair_correlation)
+                                             pair_correlation, spanning)
 from warpgran.measure.schema import frame_cycles, frame_every  # noqa: E402
 from warpgran.measure.statistics import realisation_mean_error  # noqa: E402
 
 #: intruders closer than this many diameters are in contact (a gap of 5 % of a diameter)
 CONTACT = 1.05
+#: frames a point needs for its early and late thirds (:func:`growth`)
+MIN_FRAMES = 3
+#: [sigma_g] the gap below which two intruders count as one band: a grain (diameter 1) does not fit
+BAND_GAP = 1.0
 #: the issue's least number of realisations for a verdict of a condition
 MIN_REALISATIONS = 16
 
@@ -130,6 +134,12 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
                        "fraction_in_clusters_of_3_or_more": float(sizes[sizes >= 3].sum() / sizes.sum()),
                        "orientation_deg_mean": float(np.degrees(np.mean([o for o, _ in big]))) if big else math.nan,
                        "anisotropy_mean": float(np.mean([a for _, a in big])) if big else math.nan}
+    # how many realisations' last frame holds one connected band around the whole box: across the
+    # shaking (wrapping along e_y, a closed band perpendicular to it) or along it (e_x); intruders
+    # are linked where no grain fits between them (centres closer than sigma_I + BAND_GAP), since
+    # a band of intruders holds grains among them and a contact criterion breaks it everywhere
+    wraps = spanning(contact_clusters(frames[:, -1], L, sigma + BAND_GAP))
+    out["clusters"]["spanning_across"], out["clusters"]["spanning_along"] = int(wraps[:, 1].sum()), int(wraps[:, 0].sum())
     # the clusters' alignment <cos 2 theta> (+1 along the shaking, -1 across), each realisation's
     # mean over every other late frame one sample (frames 20 cycles apart are correlated anyway)
     al = np.array([_finite_mean(a) for a in cluster_series(frames[:, -late::2], L, CONTACT * sigma)["alignment"]])
@@ -325,6 +335,10 @@ def main(argv=None) -> int:
         for p, (obs, cfg) in read_points(path, points):
             if "intruder_frames" not in obs:
                 continue
+            if obs["intruder_frames"].shape[1] < MIN_FRAMES:  # an early and a late third need 3 frames
+                print(f"segregation: {shown(path)}: point {p} has {obs['intruder_frames'].shape[1]} frame(s), "
+                      f"fewer than {MIN_FRAMES}: left out", file=sys.stderr)
+                continue
             row = {"file": shown(path), "point": p, **point_summary(obs["intruder_frames"], cfg)}
             if (args.snapshot or args.movie or args.gmap) and (len(rows) in args.show if args.show else len(shots) < 4):
                 shots.append((row, obs["intruder_frames"][0], cfg["inclusions"]["diameter"]))
@@ -359,7 +373,9 @@ def main(argv=None) -> int:
         c = r["clusters"]
         at = np.unique(np.geomspace(1, len(c["history_cycles"]), 8).astype(int) - 1)
         print(f"  point {r['point']} ({r['file']}), the clusters against time: cycle, alignment <cos 2 theta>, "
-              f"mean size; across the shaking from cycle {c['across_from']}")
+              f"mean size; across the shaking from cycle {c['across_from']}; at the last frame a connected band "
+              f"(no grain between intruders) spans the box across the shaking in {c['spanning_across']} of "
+              f"{r['realisations']} realisations, along it in {c['spanning_along']}")
         print("    " + "  ".join(f"{c['history_cycles'][i]}: {c['alignment_t'][i]:+.2f} +- {c['alignment_t_err'][i]:.2f}"
                                  f" ({c['mean_size_t'][i]:.1f})" for i in at))
     for r in rows:

@@ -184,6 +184,18 @@ def _unwrapped(x: np.ndarray, L: float, contact: float) -> np.ndarray:
     return out
 
 
+def _wraps(x: np.ndarray, y: np.ndarray, L: float, contact: float) -> tuple[bool, bool]:
+    """Whether one cluster wraps the periodic box along e_x and along e_y: ``y`` is its members
+    ``x`` unwrapped along a spanning tree (:func:`_unwrapped`); a contact whose unwrapped
+    separation differs from its minimum image by a box length closes a loop around the torus."""
+    i, j = np.triu_indices(len(x), k=1)
+    d = x[j] - x[i]
+    d -= L * np.round(d / L)
+    touching = (d ** 2).sum(axis=1) < contact ** 2
+    miss = np.abs((y[j] - y[i] - d)[touching])  # 0 or a multiple of L, up to round-off
+    return bool((miss[:, 0] > 0.5 * L).any()), bool((miss[:, 1] > 0.5 * L).any())
+
+
 def contact_clusters(positions, L: float, contact: float) -> list[dict]:
     """The contact clusters of each frame: intruders ``i, j`` with minimum-image distance below
     ``contact`` (e.g. 1.05 times the intruder diameter) are joined, transitively.
@@ -194,26 +206,37 @@ def contact_clusters(positions, L: float, contact: float) -> list[dict]:
     (1 for a straight chain, 0 for an isotropic cluster). The gyration tensor of a cluster is
     ``G = (1/n) sum (r - r_c)(r - r_c)^T`` over its members, unwrapped across the periodic edges.
     A cluster that percolates (wraps the box) has no unique unwrapping; its orientation is that
-    of the spanning tree's unwrapping.
+    of the spanning tree's unwrapping. ``spans`` (clusters of two or more, shape (n, 2)): whether
+    the cluster wraps the box along e_x and along e_y, i.e. is a connected path of contacts
+    around the torus; a band perpendicular to the shaking that spans the box wraps along e_y.
     """
     out = []
     for x in _frames(positions):
         labels = _label_clusters(x, L, contact)
         members = [np.flatnonzero(labels == lab) for lab in np.unique(labels)]
         members.sort(key=len, reverse=True)
-        orientation, anisotropy = [], []
+        orientation, anisotropy, spans = [], [], []
         for m in members:
             if len(m) < 2:
                 continue
             y = _unwrapped(x[m], L, contact)
+            spans.append(_wraps(x[m], y, L, contact))
             y -= y.mean(axis=0)
             w, v = np.linalg.eigh(y.T @ y / len(m))
             major = v[:, 1]
             orientation.append(math.atan2(abs(major[1]), abs(major[0])))
             anisotropy.append((w[1] - w[0]) / (w[1] + w[0]) if w.sum() > 0 else 0.0)
         out.append({"sizes": np.array([len(m) for m in members]), "orientation": np.array(orientation),
-                    "anisotropy": np.array(anisotropy)})
+                    "anisotropy": np.array(anisotropy), "spans": np.array(spans, dtype=bool).reshape(-1, 2)})
     return out
+
+
+def spanning(clusters: list[dict]) -> np.ndarray:
+    """Per frame of :func:`contact_clusters`, whether some cluster wraps the box along e_x and
+    whether some cluster wraps it along e_y: (frames, 2) booleans. A band perpendicular to the
+    shaking that is one connected cluster across the whole box is ``[False, True]``; islands in a
+    row, however aligned, are ``[False, False]``."""
+    return np.array([c["spans"].any(axis=0) for c in clusters], dtype=bool).reshape(-1, 2)
 
 
 def cluster_alignment(clusters: list[dict], min_size: int = 3) -> np.ndarray:
