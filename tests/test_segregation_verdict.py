@@ -53,7 +53,22 @@ def test_a_closed_band_is_counted_as_spanning_the_box():
     # between neighbours (linked below 1.5 + BAND_GAP = 2.5) and span nothing; turned, along
     one = seg.point_summary(_bands((36,), np.random.default_rng(5)), CFG)["clusters"]
     assert (one["spanning_across"], one["spanning_along"]) == (R, 0)
+    # closed at every one of the T frames (cycles 1 to T): from the first, in all R
+    assert one["closed_across_t"] == [R] * T and one["closed_from"] == 1
     three = seg.point_summary(_bands((8, 8, 8), np.random.default_rng(5)), CFG)["clusters"]
-    assert (three["spanning_across"], three["spanning_along"]) == (0, 0)
+    assert (three["spanning_across"], three["spanning_along"]) == (0, 0) and three["closed_from"] is None
     turned = seg.point_summary(_bands((36,), np.random.default_rng(5))[..., ::-1], CFG)["clusters"]
     assert (turned["spanning_across"], turned["spanning_along"]) == (0, R)
+
+
+def test_band_closure_counts_from_when_half_the_realisations_stay_closed():
+    # 16 realisations x 6 frames; realisation r holds the closed band of 36 from frame r // 3 on
+    # and before it a square lattice of 36 intruders 4.0 apart (nothing linked below 2.5), so
+    # min(16, 3 (t + 1)) are closed at frame t, and half of them (8) from frame 2 on: cycle 3
+    band = _bands((36,), np.random.default_rng(2))
+    g = (np.arange(6) + 0.5) * 4.0
+    lattice = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+    frames = np.array([[band[r, t] if t >= r // 3 else lattice for t in range(T)] for r in range(R)])
+    got = seg.band_closure(frames, L, 2.5, np.arange(1, T + 1))
+    assert got["closed_across_t"] == [min(R, 3 * (t + 1)) for t in range(T)]
+    assert got["closed_along_t"] == [0] * T and got["closed_from"] == 3

@@ -138,8 +138,10 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
     # shaking (wrapping along e_y, a closed band perpendicular to it) or along it (e_x); intruders
     # are linked where no grain fits between them (centres closer than sigma_I + BAND_GAP), since
     # a band of intruders holds grains among them and a contact criterion breaks it everywhere
-    wraps = spanning(contact_clusters(frames[:, -1], L, sigma + BAND_GAP))
-    out["clusters"]["spanning_across"], out["clusters"]["spanning_along"] = int(wraps[:, 1].sum()), int(wraps[:, 0].sum())
+    closure = band_closure(frames, L, sigma + BAND_GAP, cycles)
+    out["clusters"]["spanning_across"] = closure["closed_across_t"][-1]
+    out["clusters"]["spanning_along"] = closure["closed_along_t"][-1]
+    out["clusters"].update(closure)
     # the clusters' alignment <cos 2 theta> (+1 along the shaking, -1 across), each realisation's
     # mean over every other late frame one sample (frames 20 cycles apart are correlated anyway)
     al = np.array([_finite_mean(a) for a in cluster_series(frames[:, -late::2], L, CONTACT * sigma)["alignment"]])
@@ -185,6 +187,23 @@ def cluster_history(frames: np.ndarray, L: float, contact: float, cycles: np.nda
     return {"history_cycles": [int(cycles[i]) for i in picked], "alignment_t": [a[0] for a in al],
             "alignment_t_err": [a[1] for a in al], "mean_size_t": [m[0] for m in size],
             "mean_size_t_err": [m[1] for m in size], "across_from": across}
+
+
+def band_closure(frames: np.ndarray, L: float, link: float, cycles: np.ndarray) -> dict:
+    """How many realisations hold a band closed around the box across the shaking (wrapping
+    along e_y) and along it (e_x) at the clusters' history frames (:func:`cluster_history`'s,
+    intruders linked below ``link``: :func:`spanning`), and ``closed_from``: the first of those
+    cycles from which at least half the realisations hold one across at every later frame; None
+    where the last frame has fewer."""
+    R, T = frames.shape[:2]
+    picked = sorted(set(range(0, T, max(1, T // HISTORY_FRAMES))) | {T - 1})
+    wraps = spanning(contact_clusters(frames[:, picked].reshape(-1, *frames.shape[2:]), L, link))
+    across = wraps[:, 1].reshape(R, len(picked)).sum(axis=0)
+    along = wraps[:, 0].reshape(R, len(picked)).sum(axis=0)
+    half = [2 * int(a) >= R for a in across]
+    first = next(t for t in range(len(half)) if all(half[t:])) if half[-1] else None
+    return {"closed_cycles": [int(cycles[i]) for i in picked], "closed_across_t": across.tolist(),
+            "closed_along_t": along.tolist(), "closed_from": None if first is None else int(cycles[picked[first]])}
 
 
 #: the grid of the pair-additivity comparison: 0.25 sigma_g rings (5 of the free pair's default
@@ -375,7 +394,8 @@ def main(argv=None) -> int:
         print(f"  point {r['point']} ({r['file']}), the clusters against time: cycle, alignment <cos 2 theta>, "
               f"mean size; across the shaking from cycle {c['across_from']}; at the last frame a connected band "
               f"(no grain between intruders) spans the box across the shaking in {c['spanning_across']} of "
-              f"{r['realisations']} realisations, along it in {c['spanning_along']}")
+              f"{r['realisations']} realisations, along it in {c['spanning_along']}; in half of them from cycle "
+              f"{c['closed_from']}")
         print("    " + "  ".join(f"{c['history_cycles'][i]}: {c['alignment_t'][i]:+.2f} +- {c['alignment_t_err'][i]:.2f}"
                                  f" ({c['mean_size_t'][i]:.1f})" for i in at))
     for r in rows:
