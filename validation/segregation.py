@@ -163,6 +163,11 @@ def point_summary(frames: np.ndarray, cfg: dict) -> dict:
 HISTORY_FRAMES = 40
 
 
+def history_frames(T: int) -> list[int]:
+    """The stored frames, of ``T``, that the clusters' history reads (:data:`HISTORY_FRAMES`)."""
+    return sorted(set(range(0, T, max(1, T // HISTORY_FRAMES))) | {T - 1})
+
+
 def cluster_history(frames: np.ndarray, L: float, contact: float, cycles: np.ndarray, late: tuple) -> dict:
     """The clusters' alignment and intruder-weighted mean size against time (:func:`cluster_series`
     on at most :data:`HISTORY_FRAMES` + 1 stored frames), each with its standard error across the
@@ -171,7 +176,7 @@ def cluster_history(frames: np.ndarray, L: float, contact: float, cycles: np.nda
     zero at 3 s.e.), the first of those cycles from which every later one's alignment is below
     zero; None where the late clusters do not lie across."""
     R, T = frames.shape[:2]
-    picked = sorted(set(range(0, T, max(1, T // HISTORY_FRAMES))) | {T - 1})
+    picked = history_frames(T)
     s = cluster_series(frames[:, picked], L, contact)
     al, size = [], []
     for t in range(len(picked)):
@@ -196,7 +201,7 @@ def band_closure(frames: np.ndarray, L: float, link: float, cycles: np.ndarray) 
     cycles from which at least half the realisations hold one across at every later frame; None
     where the last frame has fewer."""
     R, T = frames.shape[:2]
-    picked = sorted(set(range(0, T, max(1, T // HISTORY_FRAMES))) | {T - 1})
+    picked = history_frames(T)
     wraps = spanning(contact_clusters(frames[:, picked].reshape(-1, *frames.shape[2:]), L, link))
     across = wraps[:, 1].reshape(R, len(picked)).sum(axis=0)
     along = wraps[:, 0].reshape(R, len(picked)).sum(axis=0)

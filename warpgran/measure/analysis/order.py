@@ -166,34 +166,29 @@ def _label_clusters(x: np.ndarray, L: float, contact: float) -> np.ndarray:
     return np.array([root(a) for a in range(N)])
 
 
-def _unwrapped(x: np.ndarray, L: float, contact: float) -> np.ndarray:
+def _unwrapped(x: np.ndarray, L: float, contact: float) -> tuple[np.ndarray, tuple[bool, bool]]:
     """The positions of one cluster's members made contiguous across the periodic edges: each
-    member placed at its minimum-image offset from a member already placed that it touches."""
+    member placed at its minimum-image offset from a member already placed that it touches.
+    Also whether the cluster wraps the box along e_x and along e_y: a contact between placed
+    members whose placed separation differs from its minimum image by a box length closes a loop
+    around the torus."""
     placed = np.zeros(len(x), dtype=bool)
     out = x.copy()
     placed[0] = True
     frontier = [0]
+    wraps = np.zeros(2, dtype=bool)
     while frontier:
         a = frontier.pop()
         d = x - out[a]
         d -= L * np.round(d / L)
-        for b in np.flatnonzero(~placed & ((d ** 2).sum(axis=1) < contact ** 2)):
+        touching = (d ** 2).sum(axis=1) < contact ** 2
+        # 0 or a multiple of L, up to round-off, for every placed member a touches
+        wraps |= (np.abs(out[placed & touching] - out[a] - d[placed & touching]) > 0.5 * L).any(axis=0)
+        for b in np.flatnonzero(~placed & touching):
             out[b] = out[a] + d[b]
             placed[b] = True
             frontier.append(b)
-    return out
-
-
-def _wraps(x: np.ndarray, y: np.ndarray, L: float, contact: float) -> tuple[bool, bool]:
-    """Whether one cluster wraps the periodic box along e_x and along e_y: ``y`` is its members
-    ``x`` unwrapped along a spanning tree (:func:`_unwrapped`); a contact whose unwrapped
-    separation differs from its minimum image by a box length closes a loop around the torus."""
-    i, j = np.triu_indices(len(x), k=1)
-    d = x[j] - x[i]
-    d -= L * np.round(d / L)
-    touching = (d ** 2).sum(axis=1) < contact ** 2
-    miss = np.abs((y[j] - y[i] - d)[touching])  # 0 or a multiple of L, up to round-off
-    return bool((miss[:, 0] > 0.5 * L).any()), bool((miss[:, 1] > 0.5 * L).any())
+    return out, (bool(wraps[0]), bool(wraps[1]))
 
 
 def contact_clusters(positions, L: float, contact: float) -> list[dict]:
@@ -219,8 +214,8 @@ def contact_clusters(positions, L: float, contact: float) -> list[dict]:
         for m in members:
             if len(m) < 2:
                 continue
-            y = _unwrapped(x[m], L, contact)
-            spans.append(_wraps(x[m], y, L, contact))
+            y, wraps = _unwrapped(x[m], L, contact)
+            spans.append(wraps)
             y -= y.mean(axis=0)
             w, v = np.linalg.eigh(y.T @ y / len(m))
             major = v[:, 1]
