@@ -139,3 +139,39 @@ def test_probe_ages_a_lattice_numbered_realisation(tmp_path):
         assert r["ratio"] == pytest.approx(r["particle_steps_per_s"]["lattice"] / r["particle_steps_per_s"]["cell"])
     with pytest.raises(SystemExit):
         po.main(["--L", "12", "--age", "-1"])
+
+
+def test_aged_batch_of_a_production_config_carries_each_realisations_state(tmp_path, monkeypatch):
+    # --config: a batch of a segregation config's first sweep point, aged; the renumbered copy is
+    # handed, realisation by realisation, the running batch's particles with their velocities
+    # (as rows (x, v, diameter), in another order), inclusions first and unmoved, grains in cell order
+    made = po.prepared
+    checked = []
+
+    def prepared(cfg, scene, device, steps, relax=True, v=None):
+        if v is not None:  # the copy: compare with the running batch before anything steps
+            run = checked[0]
+            rx = run.x.numpy()[:, :2].astype(np.float64).reshape(len(scene), -1, 2)
+            rv, rd = run.velocities(), run.diameter.reshape(len(scene), -1)
+            for r, s in enumerate(scene):
+                mine = np.column_stack([s.x, v[r], s.diameter])
+                theirs = np.column_stack([rx[r], rv[r], rd[r]])
+                np.testing.assert_array_equal(mine[: s.n_incl], theirs[: s.n_incl])
+                np.testing.assert_array_equal(mine[np.lexsort(mine.T[::-1])], theirs[np.lexsort(theirs.T[::-1])])
+                np.testing.assert_array_equal(po.cell_permutation(s, GridLayout.of(cfg)), np.arange(s.n))
+            checked.append(len(scene))
+        sim, steps = made(cfg, scene, device, steps, relax, v)
+        if v is None:
+            checked.insert(0, sim)
+        return sim, steps
+
+    monkeypatch.setattr(po, "prepared", prepared)
+    out = tmp_path / "c.json"
+    assert po.main(["--config", "configs/segregation/bands_L128_decisive.toml", "--set", "box.L=16",
+                    "--realisations", "2", "--age", "0", "1", "--steps", "8", "--repeats", "1",
+                    "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["age_cycles"], r["realisations"], r["L"]) for r in rows] == [(0, 2, 16.0), (1, 2, 16.0)]
+    assert checked[1:] == [2, 2] and checked[0].n_incl > 0  # a mixture: inclusions kept first
+    with pytest.raises(SystemExit):
+        po.main(["--config", "configs/segregation/bands_L128_decisive.toml", "--realisations", "2"])  # no --age

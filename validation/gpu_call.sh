@@ -199,6 +199,14 @@ if stage particle_order 130; then  # issue 29 item 4: is bench_large's drop the 
         --json "$out/particle_order.json" 2>&1 | grep -v "^Module"
     done_stage particle_order
 fi
+if stage aged_mixture 240; then  # the L = 128 mixture ran at half the bench's rate: does a re-sort win it back?
+    # (docs/benchmarks.md, "The mixture in production"): the production batch aged 0, 200 and
+    # 1000 cycles, each age timed beside its own state renumbered in cell order
+    python validation/particle_order.py --device cuda:0 --config configs/segregation/bands_L128_decisive.toml \
+        --realisations 16 --age 0 200 1000 --steps 2000 --repeats 3 --json "$out/aged_mixture.json" 2>&1 \
+        | grep -v "^Module"
+    done_stage aged_mixture
+fi
 if stage bench_numbering 90; then  # issue 29 item 4: scene.numbering = lattice in a batch (the L = 128 study's) and alone
     # (2026-12-24, when random was the default: docs/benchmarks.md, "On the card: the numbering")
     python -m warpgran.tools.bench --device cuda:0 --scenes mixture --phi 0.6 --batches 16 --L 128 --steps 400 \

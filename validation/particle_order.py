@@ -2,6 +2,8 @@
 
     python validation/particle_order.py --device cuda:0 --L 128 256 512 1024 [--steps 400] [--json out.json]
     python validation/particle_order.py --L 128 --phi 0.6 --age 0 25 100 200   # how long the numbering lasts
+    python validation/particle_order.py --device cuda:0 --config configs/segregation/bands_L128_decisive.toml \
+        --realisations 16 --age 0 200 1000 --steps 2000   # the same for a production batch (sweep point 0)
 
 On an H200 one realisation of 1e6 particles ran at 0.28 of the particle-step rate of a batch of
 L = 32 realisations with as many particles, on the same HashGrid path (docs/benchmarks.md). The
@@ -22,7 +24,11 @@ the particle-steps per second and their ratios to the random order.
 
 With ``--age`` it asks instead how long ``scene.numbering = "lattice"`` lasts: it runs one
 lattice-numbered realisation to each age in turn and times it there beside the same state
-renumbered in cell order (velocities zeroed; a speed probe, not a continuation).
+renumbered in cell order (velocities carried; a speed probe, not a continuation). With
+``--config`` the aged probe runs a batch of ``--realisations`` of that config's first sweep
+point instead (``--set`` overrides; ``--L`` and ``--phi`` do not apply): the L = 128 mixture ran
+at half the bench's fresh-start rate in production, slowing over the run (docs/benchmarks.md,
+"The mixture in production"), and this asks how much of that a periodic re-sort would win back.
 
 The renumbered systems are the same physical state (the same set of particles; checked). Their
 trajectories is not the same bit for bit, since the noise is keyed by particle index, so a faster
@@ -51,6 +57,7 @@ from warpgran.engine.neighbors import GridLayout  # noqa: E402
 from warpgran.engine.options import EngineOptions  # noqa: E402
 from warpgran.engine.faults import SimulationError  # noqa: E402
 from warpgran.engine.scene import SceneState, build_scene  # noqa: E402
+from warpgran.ensemble.sweep import load_ensemble  # noqa: E402
 
 
 def cell_order(x: np.ndarray, layout: GridLayout) -> np.ndarray:
@@ -61,10 +68,16 @@ def cell_order(x: np.ndarray, layout: GridLayout) -> np.ndarray:
     return np.lexsort((x[:, 0], c[:, 0], c[:, 1]))
 
 
+def cell_permutation(scene: SceneState, layout: GridLayout) -> np.ndarray:
+    """The particle order of :func:`spatially_numbered`: the inclusions first, as they are, then
+    the grains in ``layout``'s cell order."""
+    k = scene.n_incl
+    return np.concatenate([np.arange(k), k + cell_order(scene.x[k:], layout)])
+
+
 def spatially_numbered(scene: SceneState, layout: GridLayout) -> SceneState:
     """``scene`` with its grains renumbered in ``layout``'s cell order (inclusions stay first)."""
-    k = scene.n_incl
-    perm = np.concatenate([np.arange(k), k + cell_order(scene.x[k:], layout)])
+    perm = cell_permutation(scene, layout)
     return replace(scene, x=scene.x[perm], diameter=scene.diameter[perm], mass=scene.mass[perm],
                    gamma=scene.gamma[perm], tray=scene.tray[perm])
 
@@ -75,15 +88,21 @@ def same_particles(a: SceneState, b: SceneState) -> bool:
     return all(np.array_equal(r[np.lexsort(r.T[::-1])], rows[0][np.lexsort(rows[0].T[::-1])]) for r in rows[1:])
 
 
-def prepared(cfg, scene: SceneState, device: str, steps: int, relax: bool = True) -> tuple[object, int]:
-    """A HashGrid-path simulation of ``scene`` (relaxed first unless ``relax`` is False: a state
-    taken from a running simulation) after a warm-up of two list intervals (compiles and
-    captures), and ``steps`` rounded to whole list intervals."""
+def prepared(cfg, scene, device: str, steps: int, relax: bool = True, v=None) -> tuple[object, int]:
+    """A HashGrid-path simulation of ``scene`` (a :class:`SceneState`, or a list of them for a
+    batch; relaxed first unless ``relax`` is False: a state taken from a running simulation)
+    after a warm-up of two list intervals (compiles and captures), and ``steps`` rounded to whole
+    list intervals. ``v`` (R, n, 2): the velocities to start from (else those of the relaxation,
+    or rest)."""
     import warp as wp
 
     from warpgran.engine.simulation import Simulation
 
-    sim = Simulation(cfg, device=device, scenes=[scene], options=EngineOptions(path="hashgrid"), relax=relax)
+    scenes = list(scene) if isinstance(scene, (list, tuple)) else [scene]
+    sim = Simulation(cfg, realisations=range(len(scenes)), device=device, scenes=scenes,
+                     options=EngineOptions(path="hashgrid"), relax=relax)
+    if v is not None:
+        sim.set_state(v=v)
     S = sim.rebuild_every
     sim.run(steps=2 * S)
     wp.synchronize_device(sim.device)
@@ -114,26 +133,35 @@ def best_seconds(sims: dict, steps: int, repeats: int) -> dict:
     return best
 
 
-def aged_rows(cfg, device: str, steps: int, repeats: int, ages) -> list[dict]:
-    """How long ``scene.numbering = "lattice"`` lasts: one lattice-numbered realisation run to
-    each of ``ages`` [cycles] in turn, timed at each beside its own state renumbered in the
-    grid's cell order (velocities zeroed, no relaxation: a speed probe, not a continuation)."""
-    lattice = build_scene(replace(cfg, scene=replace(cfg.scene, numbering="lattice")), 0)
+def aged_rows(cfg, device: str, steps: int, repeats: int, ages, realisations: int = 1) -> list[dict]:
+    """How long ``scene.numbering = "lattice"`` lasts: a batch of ``realisations`` lattice-numbered
+    realisations run to each of ``ages`` [cycles] in turn, timed at each beside its own state
+    (positions and velocities) with every realisation's grains renumbered in the grid's cell
+    order (no relaxation; the noise is keyed by index, so a speed probe, not a continuation)."""
+    lcfg = replace(cfg, scene=replace(cfg.scene, numbering="lattice"))
+    lattice = [build_scene(lcfg, i) for i in range(realisations)]
     layout = GridLayout.of(cfg)
     sim, steps = prepared(cfg, lattice, device, steps)
+    n = sum(s.n for s in lattice)
     done, rows = 0, []
     for age in sorted(ages):
         if age > done:
             sim.run(cycles=age - done)
             done = age
-        evolved = replace(lattice, x=sim.x.numpy()[:, :2].astype(np.float64))
-        fresh, _ = prepared(cfg, spatially_numbered(evolved, layout), device, steps, relax=False)
+        x = sim.x.numpy()[:, :2].astype(np.float64).reshape(realisations, -1, 2)
+        v = sim.velocities()
+        now = [replace(s, x=x[r]) for r, s in enumerate(lattice)]
+        perms = [cell_permutation(s, layout) for s in now]
+        evolved = [spatially_numbered(s, layout) for s in now]
+        assert all(same_particles(s, e) for s, e in zip(now, evolved))
+        fresh, _ = prepared(cfg, evolved, device, steps, relax=False, v=np.stack([v[r][p] for r, p in enumerate(perms)]))
         best = best_seconds({"lattice": sim, "cell": fresh}, steps, repeats)
         done += -(-repeats * steps // cfg.steps_per_cycle)  # the timing's own steps, rounded up
-        rate = {k: steps * lattice.n / v for k, v in best.items()}
-        rows.append({"L": cfg.box.L, "particles": lattice.n, "age_cycles": age, "steps": steps, "seconds": best,
-                     "particle_steps_per_s": rate, "ratio": rate["lattice"] / rate["cell"]})
-        print(f"  {cfg.box.L:6.0f} {lattice.n:9d} {age:8d}  {rate['lattice']:13.3e}  {rate['cell']:13.3e}  "
+        rate = {k: steps * n / v for k, v in best.items()}
+        rows.append({"L": cfg.box.L, "realisations": realisations, "particles": n, "age_cycles": age,
+                     "steps": steps, "seconds": best, "particle_steps_per_s": rate,
+                     "ratio": rate["lattice"] / rate["cell"]})
+        print(f"  {cfg.box.L:6.0f} {n:9d} {age:8d}  {rate['lattice']:13.3e}  {rate['cell']:13.3e}  "
               f"{rate['lattice'] / rate['cell']:14.2f}", flush=True)
     return rows
 
@@ -148,8 +176,17 @@ def main(argv=None) -> int:
     ap.add_argument("--age", type=int, nargs="+", metavar="CYCLES",
                     help="instead: run a lattice-numbered realisation to these ages [cycles] and time it at "
                          "each beside its state renumbered in cell order (how long the numbering lasts)")
+    ap.add_argument("--config", help="with --age: a config whose first sweep point the aged batch runs "
+                                     "(instead of the bed at --L and --phi)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="with --config: an override (repeatable)")
+    ap.add_argument("--realisations", type=int, default=1, help="with --config: the batch's realisations (default 1)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args(argv)
+    if args.config is not None and args.age is None:
+        ap.error("--config: only with --age (the aged batch of a production config)")
+    if args.realisations < 1:
+        ap.error(f"--realisations {args.realisations}: expected a whole number >= 1")
     if args.steps < 1 or args.repeats < 1:
         ap.error(f"--steps {args.steps} --repeats {args.repeats}: expected whole numbers >= 1")
     if args.age is not None and min(args.age) < 0:
@@ -162,13 +199,23 @@ def main(argv=None) -> int:
     wp.init()
     rows = []
     print(f"# validation/particle_order.py on {args.device} ({wp.get_device(args.device).name}), warp {wp.__version__}, "
-          f"phi = {args.phi}, HashGrid path, one realisation, {args.steps} steps x {args.repeats}")
+          f"{'' if args.config else f'phi = {args.phi}, '}HashGrid path, "
+          f"{f'{args.realisations} realisations' if args.config else 'one realisation'}, {args.steps} steps x {args.repeats}")
     if args.age is not None:
         print(f"# {'L':>6} {'particles':>9} {'age':>8}  {'lattice order':>13}  {'renumbered':>13}  "
               f"{'lattice / cell':>14}")
     else:
         print(f"# {'L':>6} {'particles':>9}  {'random order':>13}  {'cell order':>13}  {'lattice order':>13}  "
               f"{'cell / random':>13}  {'lattice / random':>16}")
+    if args.config is not None:
+        try:
+            point = load_ensemble(args.config, args.set + [f"run.realisations={args.realisations}"]).points[0]
+        except (ConfigError, OSError) as e:
+            ap.error(f"--config {args.config}: {e}")
+        cfg = point.cfg
+        print(f"# {args.config}, sweep point 0 ({point.label or 'no sweep'}), {args.realisations} realisations")
+        rows = aged_rows(cfg, args.device, args.steps, args.repeats, args.age, args.realisations)
+        args.L = []
     for L in args.L:
         try:
             # the random numbering (the default until 2026-12-24) is the reference column
