@@ -34,6 +34,12 @@ CHANGES = {"bands_L64.toml": {}, "bands_L64_phi060.toml": {},
            "bands_L128.toml": {("box", "L"): 128.0},
            "bands_L128_decisive.toml": {("box", "L"): 128.0, ("contact", "max_overlap"): 0.35,
                                         ("neighbors", "rebuild_every"): 10},
+           # the L = 128 grid in pieces of one session each, with the collision remedy
+           **{name: {("box", "L"): 128.0, ("contact", "max_overlap"): 0.35, ("neighbors", "rebuild_every"): 10}
+              for name in ("bands_L128_f005_phi060.toml", "bands_L128_f005_phi075.toml", "bands_L128_f010_A075.toml",
+                           "bands_L128_f020_A075.toml")},
+           "bands_L128_f020_A15.toml": {("box", "L"): 128.0, ("contact", "max_overlap"): 0.5,
+                                        ("neighbors", "rebuild_every"): 10},
            "coarsening_L64_long.toml": {("run", "cycles"): 40000, ("measure", "intruder_every"): 200},
            "control_isotropic_noise.toml": {("noise", "Lambda_y"): 50.0},
            "control_no_tray.toml": {("drive", "A0"): 0.0},
