@@ -127,4 +127,28 @@ def test_the_committed_record_is_what_its_command_gives(tmp_path):
         os.chdir(cwd)
     again = json.loads(out.read_text())
     for key in ("tails", "fits", "director", "lattice_test"):
-        assert again[key] == rec[key], key
+        assert_same_record(again[key], rec[key], key)
+
+
+#: relative tolerance of a regenerated record's floats: NumPy's float64 transcendental functions
+#: take SIMD code on AVX-512 hosts that differs from the C library's by a few units in the last
+#: place, and the fits carry that on (the largest difference measured on such a host,
+#: 2026-12-24, was 1.2e-15 relative, 5 ulp); 1e-13 allows 100 times that and is still 10 digits
+#: beyond what any figure of the record is quoted to
+RECORD_RTOL = 1e-13
+
+
+def assert_same_record(a, b, path):
+    """``a == b`` for nested JSON values, floats to :data:`RECORD_RTOL` (everything else exactly)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        assert a.keys() == b.keys(), path
+        for k in a:
+            assert_same_record(a[k], b[k], f"{path}/{k}")
+    elif isinstance(a, list) and isinstance(b, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_same_record(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert a == b or abs(a - b) <= RECORD_RTOL * max(abs(a), abs(b)), (path, a, b)
+    else:
+        assert a == b, (path, a, b)

@@ -41,6 +41,7 @@ from dataclasses import dataclass, replace
 from ..config.loading import Config
 from ..config.sections import OMEGA
 from .contact import STATUS_NONFINITE, STATUS_OVERLAP, STATUS_SKIN, neighbour_sum_func
+from .libm import expm1
 from .neighbors import list_structs
 from .noise import gaussian_pair_func, philox4x32_10
 from .space import minimum_image, wrap
@@ -55,7 +56,7 @@ def phi1(z: np.ndarray) -> np.ndarray:
     z = np.asarray(z, dtype=np.float64)
     out = np.ones_like(z)
     nz = z > 0
-    out[nz] = -np.expm1(-z[nz]) / z[nz]
+    out[nz] = -expm1(-z[nz]) / z[nz]  # libm's, on every host (warpgran.engine.libm)
     return out
 
 
@@ -68,7 +69,7 @@ def ou_constants(mass, gamma, dt: float) -> np.ndarray:
     m = np.asarray(mass, dtype=np.float64)
     g = np.asarray(gamma, dtype=np.float64)
     z = g * dt / m
-    a = -np.expm1(-z)
+    a = -expm1(-z)
     a_over_g = dt / m * phi1(z)
     c = np.sqrt(2.0 * dt * phi1(2.0 * z)) / m
     return np.stack([a, a_over_g, c], axis=-1)

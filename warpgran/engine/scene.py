@@ -19,6 +19,7 @@ import numpy as np
 
 from ..config.loading import Config
 from ..config.sections import SLOT_KEYS
+from .libm import cube
 from .space import minimum_image_np, wrap_np
 
 SCENE_STREAM = 0
@@ -198,7 +199,8 @@ def build_scene(cfg: Config, index: int) -> SceneState:
 
     n_incl = len(X)
     diameter = np.concatenate([np.full(n_incl, inc.diameter), sig])
-    mass = np.concatenate([np.full(n_incl, inc.mass), sig**3])
+    # [m0]; the C library's pow, not NumPy's SIMD one (warpgran.engine.libm)
+    mass = np.concatenate([np.full(n_incl, inc.mass), cube(sig)])
     gamma = np.concatenate([np.full(n_incl, inc.gamma), cfg.substrate.gamma_s * sig**2])
     tray = np.concatenate([np.zeros(n_incl), np.ones(N)])
     x = np.concatenate([X.reshape(-1, 2), xg])
