@@ -4,6 +4,7 @@ Measurement 7 of docs/model.md.
 """
 
 import functools
+import math
 
 import numpy as np
 import warp as wp
@@ -158,7 +159,7 @@ class Profiles(Accumulator):
         p.L = float(cfg.box.L)
         p.ns, p.nu, p.cell = geo["ns"], geo["nu"], geo["cell"]
         a = cfg.inclusions.alpha if sim.n_incl == 1 else 0.0
-        p.ux, p.uy = float(np.cos(a)), float(np.sin(a))
+        p.ux, p.uy = math.cos(a), math.sin(a)  # the C library's, on every host (warpgran.engine.libm)
         self.p = p
         self.mass = wp.array(sim.mass, dtype=wp.float64, device=sim.device)
         self.area = wp.array(np.pi * sim.diameter**2 / 4.0, dtype=wp.float64, device=sim.device)
