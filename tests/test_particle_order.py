@@ -175,3 +175,39 @@ def test_aged_batch_of_a_production_config_carries_each_realisations_state(tmp_p
     assert checked[1:] == [2, 2] and checked[0].n_incl > 0  # a mixture: inclusions kept first
     with pytest.raises(SystemExit):
         po.main(["--config", "configs/segregation/bands_L128_decisive.toml", "--realisations", "2"])  # no --age
+
+
+def test_gather_census_of_a_square_lattice_in_row_order_and_shuffled():
+    # unit diameters on a square lattice of spacing 1 with skin 0.5: the neighbours are the 4
+    # nearest (1) and the 4 diagonal (1.414 < 1.5), exactly 8 each. In row order (L = 32) a warp is
+    # one row, whose neighbours are 3 whole rows: 96 positions x 12 bytes = 36 sectors of 32 bytes
+    L = 32
+    g = np.arange(L) + 0.5
+    X, Y = np.meshgrid(g, g)
+    x = np.column_stack([X.ravel(), Y.ravel()])
+    d = np.ones(len(x))
+    c = po.gather_census(x, d, L, 0.5)
+    assert c["neighbours_mean"] == 8.0 and c["warp_longest_mean"] == 8.0 and c["warp_sectors_mean"] == 36.0
+    assert c["sectors_per_neighbour"] == 36.0 / (32 * 8)
+    # shuffled, the same lists touch sectors all over the array: 256 neighbours of a warp in at
+    # most 256 of the 384 sectors, and no fewer than 4 times the row order's (a shuffle that
+    # kept rows would be a 1e-100 chance)
+    perm = np.random.default_rng(1).permutation(len(x))
+    s = po.gather_census(x[perm], d, L, 0.5)
+    assert s["neighbours_mean"] == 8.0 and 4 * 36.0 < s["warp_sectors_mean"] <= 256
+
+
+def test_census_mode_counts_an_aged_batch_in_both_orders(tmp_path):
+    out = tmp_path / "n.json"
+    assert po.main(["--config", "configs/segregation/bands_L128_decisive.toml", "--set", "box.L=16", "--age", "0", "1",
+                    "--census", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["age_cycles"] for r in rows] == [0, 1]
+    for r in rows:
+        for order in ("lattice", "cell"):
+            c = r[order]
+            assert 0 < c["neighbours_mean"] <= c["warp_longest_mean"] and c["warp_sectors_mean"] > 0
+        # re-sorting permutes the particles: the lists' lengths are the same, only their places move
+        assert r["lattice"]["neighbours_mean"] == pytest.approx(r["cell"]["neighbours_mean"], rel=1e-12)
+    with pytest.raises(SystemExit):
+        po.main(["--L", "12", "--census"])  # --census needs --config and --age

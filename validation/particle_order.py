@@ -22,6 +22,12 @@ starting lattice, which the melt and relaxation then move a little). Then it tim
 steps of each on the HashGrid path, alternately, ``--repeats`` times after a warm-up, and prints
 the particle-steps per second and their ratios to the random order.
 
+With ``--census`` (and ``--config``, ``--age``) it counts instead of timing, device-independent:
+:func:`gather_census` gives each particle's list length, each warp's longest list (the warp
+walks as long as that) and the memory sectors a warp's neighbour gather touches, in the batch's
+own order and re-sorted in cell order: whether the lists grow as the intruders gather, and how
+much locality the numbering has lost, at each age.
+
 With ``--age`` it asks instead how long ``scene.numbering = "lattice"`` lasts: it runs one
 lattice-numbered realisation to each age in turn and times it there beside the same state
 renumbered in cell order (velocities carried; a speed probe, not a continuation). With
@@ -80,6 +86,46 @@ def spatially_numbered(scene: SceneState, layout: GridLayout) -> SceneState:
     perm = cell_permutation(scene, layout)
     return replace(scene, x=scene.x[perm], diameter=scene.diameter[perm], mass=scene.mass[perm],
                    gamma=scene.gamma[perm], tray=scene.tray[perm])
+
+
+#: bytes of one particle's position in the step kernel's array (vec3 of float32) and of one
+#: memory sector, the unit a GPU's loads are served in
+POSITION_BYTES, SECTOR_BYTES = 12, 32
+#: threads that load together (a warp)
+WARP = 32
+
+
+def gather_census(x: np.ndarray, diameter: np.ndarray, L: float, skin: float) -> dict:
+    """What a warp's neighbour gather costs for positions ``x`` (n, 2) stored in this order,
+    device-independent: the neighbours of each particle (centres closer than r_i + r_j + skin,
+    minimum image, as the Verlet list), then, for each run of :data:`WARP` consecutive
+    particles, the longest list (the warp walks as long as its longest) and the distinct
+    :data:`SECTOR_BYTES`-byte sectors their neighbours' positions lie in (at
+    :data:`POSITION_BYTES` a position). Returns the means over particles and warps, and the
+    sectors per neighbour."""
+    from scipy.spatial import cKDTree
+
+    n = len(x)
+    reach = 0.5 * (diameter.max() + diameter) + skin
+    tree = cKDTree(np.mod(x, L), boxsize=L)
+    rows = tree.query_ball_point(np.mod(x, L), reach)
+    lists = []
+    for i, cand in enumerate(rows):
+        cand = np.asarray([j for j in cand if j != i], dtype=np.int64)
+        d = x[cand] - x[i]
+        d -= L * np.round(d / L)
+        keep = np.hypot(d[:, 0], d[:, 1]) < 0.5 * (diameter[i] + diameter[cand]) + skin
+        lists.append(cand[keep])
+    length = np.array([len(li) for li in lists])
+    longest, sectors = [], []
+    for w in range(0, n, WARP):
+        members = lists[w:w + WARP]
+        longest.append(max(len(li) for li in members))
+        allj = np.concatenate(members) if members else np.zeros(0, np.int64)
+        sectors.append(len(np.unique(allj * POSITION_BYTES // SECTOR_BYTES)))
+    return {"neighbours_mean": float(length.mean()), "warp_longest_mean": float(np.mean(longest)),
+            "warp_sectors_mean": float(np.mean(sectors)),
+            "sectors_per_neighbour": float(np.sum(sectors) / max(length.sum(), 1))}
 
 
 def same_particles(a: SceneState, b: SceneState) -> bool:
@@ -166,6 +212,37 @@ def aged_rows(cfg, device: str, steps: int, repeats: int, ages, realisations: in
     return rows
 
 
+def census_rows(cfg, device: str, ages, realisations: int = 1) -> list[dict]:
+    """:func:`gather_census` of a lattice-numbered batch aged to each of ``ages`` [cycles], in its
+    own order and re-sorted in cell order, averaged over the realisations (no timing: what the
+    order costs a gather, and whether the lists grow as the intruders gather)."""
+    lcfg = replace(cfg, scene=replace(cfg.scene, numbering="lattice"))
+    lattice = [build_scene(lcfg, i) for i in range(realisations)]
+    layout = GridLayout.of(cfg)
+    sim, _ = prepared(cfg, lattice, device, 1)
+    done, rows = 0, []
+    for age in sorted(ages):
+        if age > done:
+            sim.run(cycles=age - done)
+            done = age
+        x = sim.x.numpy()[:, :2].astype(np.float64).reshape(realisations, -1, 2)
+        row = {"L": cfg.box.L, "realisations": realisations, "age_cycles": age}
+        for name in ("lattice", "cell"):
+            cs = []
+            for r, s in enumerate(lattice):
+                now = replace(s, x=x[r])
+                if name == "cell":
+                    now = spatially_numbered(now, layout)
+                cs.append(gather_census(now.x, now.diameter, cfg.box.L, cfg.neighbors.skin))
+            row[name] = {k: float(np.mean([c[k] for c in cs])) for k in cs[0]}
+        rows.append(row)
+        a, b = row["lattice"], row["cell"]
+        print(f"  {cfg.box.L:6.0f} {age:8d}  {a['neighbours_mean']:10.2f} {a['warp_longest_mean']:10.2f}  "
+              f"{a['warp_sectors_mean']:9.1f} {b['warp_sectors_mean']:9.1f}  "
+              f"{a['warp_sectors_mean'] / b['warp_sectors_mean']:8.2f}", flush=True)
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="validation/particle_order.py", description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu", help="warp device (default cpu)")
@@ -181,8 +258,13 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="with --config: an override (repeatable)")
     ap.add_argument("--realisations", type=int, default=1, help="with --config: the batch's realisations (default 1)")
+    ap.add_argument("--census", action="store_true",
+                    help="with --config and --age: count instead of timing (gather_census: the lists' lengths "
+                         "and the memory sectors a warp's gather touches, in the batch's order and in cell order)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args(argv)
+    if args.census and (args.config is None or args.age is None):
+        ap.error("--census: only with --config and --age")
     if args.config is not None and args.age is None:
         ap.error("--config: only with --age (the aged batch of a production config)")
     if args.realisations < 1:
@@ -201,10 +283,10 @@ def main(argv=None) -> int:
     print(f"# validation/particle_order.py on {args.device} ({wp.get_device(args.device).name}), warp {wp.__version__}, "
           f"{'' if args.config else f'phi = {args.phi}, '}HashGrid path, "
           f"{f'{args.realisations} realisations' if args.config else 'one realisation'}, {args.steps} steps x {args.repeats}")
-    if args.age is not None:
+    if args.age is not None and not args.census:
         print(f"# {'L':>6} {'particles':>9} {'age':>8}  {'lattice order':>13}  {'renumbered':>13}  "
               f"{'lattice / cell':>14}")
-    else:
+    elif args.age is None:
         print(f"# {'L':>6} {'particles':>9}  {'random order':>13}  {'cell order':>13}  {'lattice order':>13}  "
               f"{'cell / random':>13}  {'lattice / random':>16}")
     if args.config is not None:
@@ -214,7 +296,12 @@ def main(argv=None) -> int:
             ap.error(f"--config {args.config}: {e}")
         cfg = point.cfg
         print(f"# {args.config}, sweep point 0 ({point.label or 'no sweep'}), {args.realisations} realisations")
-        rows = aged_rows(cfg, args.device, args.steps, args.repeats, args.age, args.realisations)
+        if args.census:
+            print(f"# {'L':>6} {'age':>8}  {'neighbours':>10} {'warp max':>10}  {'sectors':>9} {'re-sorted':>9}  "
+                  f"{'ratio':>8}   (a particle's list; a warp's longest; a warp's 32-byte sectors)")
+            rows = census_rows(cfg, args.device, args.age, args.realisations)
+        else:
+            rows = aged_rows(cfg, args.device, args.steps, args.repeats, args.age, args.realisations)
         args.L = []
     for L in args.L:
         try:
