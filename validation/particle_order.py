@@ -179,22 +179,34 @@ def best_seconds(sims: dict, steps: int, repeats: int) -> dict:
     return best
 
 
-def aged_rows(cfg, device: str, steps: int, repeats: int, ages, realisations: int = 1) -> list[dict]:
-    """How long ``scene.numbering = "lattice"`` lasts: a batch of ``realisations`` lattice-numbered
-    realisations run to each of ``ages`` [cycles] in turn, timed at each beside its own state
-    (positions and velocities) with every realisation's grains renumbered in the grid's cell
-    order (no relaxation; the noise is keyed by index, so a speed probe, not a continuation)."""
+def aged_states(cfg, device: str, steps: int, ages, realisations: int):
+    """A batch of ``realisations`` lattice-numbered realisations run to each of ``ages`` [cycles]
+    in turn: yields ``(age, sim, scenes, x, steps)`` there, ``scenes`` the batch's own (their
+    ``x`` the start's), ``x`` (R, n, 2) the positions now and ``steps`` the timing's whole list
+    intervals (:func:`prepared`). What the consumer runs in between counts towards the next age."""
     lcfg = replace(cfg, scene=replace(cfg.scene, numbering="lattice"))
     lattice = [build_scene(lcfg, i) for i in range(realisations)]
-    layout = GridLayout.of(cfg)
     sim, steps = prepared(cfg, lattice, device, steps)
-    n = sum(s.n for s in lattice)
-    done, rows = 0, []
+    done = 0
     for age in sorted(ages):
         if age > done:
             sim.run(cycles=age - done)
             done = age
         x = sim.x.numpy()[:, :2].astype(np.float64).reshape(realisations, -1, 2)
+        before = sim.step
+        yield age, sim, lattice, x, steps
+        done += -(-(sim.step - before) // cfg.steps_per_cycle)  # the consumer's own steps, rounded up
+
+
+def aged_rows(cfg, device: str, steps: int, repeats: int, ages, realisations: int = 1) -> list[dict]:
+    """How long ``scene.numbering = "lattice"`` lasts: a batch of ``realisations`` lattice-numbered
+    realisations run to each of ``ages`` [cycles] in turn, timed at each beside its own state
+    (positions and velocities) with every realisation's grains renumbered in the grid's cell
+    order (no relaxation; the noise is keyed by index, so a speed probe, not a continuation)."""
+    layout = GridLayout.of(cfg)
+    rows = []
+    for age, sim, lattice, x, steps in aged_states(cfg, device, steps, ages, realisations):
+        n = sum(s.n for s in lattice)
         v = sim.velocities()
         now = [replace(s, x=x[r]) for r, s in enumerate(lattice)]
         perms = [cell_permutation(s, layout) for s in now]
@@ -202,7 +214,6 @@ def aged_rows(cfg, device: str, steps: int, repeats: int, ages, realisations: in
         assert all(same_particles(s, e) for s, e in zip(now, evolved))
         fresh, _ = prepared(cfg, evolved, device, steps, relax=False, v=np.stack([v[r][p] for r, p in enumerate(perms)]))
         best = best_seconds({"lattice": sim, "cell": fresh}, steps, repeats)
-        done += -(-repeats * steps // cfg.steps_per_cycle)  # the timing's own steps, rounded up
         rate = {k: steps * n / v for k, v in best.items()}
         rows.append({"L": cfg.box.L, "realisations": realisations, "particles": n, "age_cycles": age,
                      "steps": steps, "seconds": best, "particle_steps_per_s": rate,
@@ -216,16 +227,9 @@ def census_rows(cfg, device: str, ages, realisations: int = 1) -> list[dict]:
     """:func:`gather_census` of a lattice-numbered batch aged to each of ``ages`` [cycles], in its
     own order and re-sorted in cell order, averaged over the realisations (no timing: what the
     order costs a gather, and whether the lists grow as the intruders gather)."""
-    lcfg = replace(cfg, scene=replace(cfg.scene, numbering="lattice"))
-    lattice = [build_scene(lcfg, i) for i in range(realisations)]
     layout = GridLayout.of(cfg)
-    sim, _ = prepared(cfg, lattice, device, 1)
-    done, rows = 0, []
-    for age in sorted(ages):
-        if age > done:
-            sim.run(cycles=age - done)
-            done = age
-        x = sim.x.numpy()[:, :2].astype(np.float64).reshape(realisations, -1, 2)
+    rows = []
+    for age, _, lattice, x, _ in aged_states(cfg, device, 1, ages, realisations):
         row = {"L": cfg.box.L, "realisations": realisations, "age_cycles": age}
         for name in ("lattice", "cell"):
             cs = []
