@@ -63,6 +63,7 @@ from warpgran.engine.neighbors import GridLayout  # noqa: E402
 from warpgran.engine.options import EngineOptions  # noqa: E402
 from warpgran.engine.faults import SimulationError  # noqa: E402
 from warpgran.engine.scene import SceneState, build_scene  # noqa: E402
+from warpgran.engine.space import minimum_image_np, wrap_np  # noqa: E402
 from warpgran.ensemble.sweep import load_ensemble  # noqa: E402
 
 
@@ -106,26 +107,23 @@ def gather_census(x: np.ndarray, diameter: np.ndarray, L: float, skin: float) ->
     from scipy.spatial import cKDTree
 
     n = len(x)
-    reach = 0.5 * (diameter.max() + diameter) + skin
-    tree = cKDTree(np.mod(x, L), boxsize=L)
-    rows = tree.query_ball_point(np.mod(x, L), reach)
-    lists = []
-    for i, cand in enumerate(rows):
-        cand = np.asarray([j for j in cand if j != i], dtype=np.int64)
-        d = x[cand] - x[i]
-        d -= L * np.round(d / L)
-        keep = np.hypot(d[:, 0], d[:, 1]) < 0.5 * (diameter[i] + diameter[cand]) + skin
-        lists.append(cand[keep])
-    length = np.array([len(li) for li in lists])
-    longest, sectors = [], []
-    for w in range(0, n, WARP):
-        members = lists[w:w + WARP]
-        longest.append(max(len(li) for li in members))
-        allj = np.concatenate(members) if members else np.zeros(0, np.int64)
-        sectors.append(len(np.unique(allj * POSITION_BYTES // SECTOR_BYTES)))
-    return {"neighbours_mean": float(length.mean()), "warp_longest_mean": float(np.mean(longest)),
-            "warp_sectors_mean": float(np.mean(sectors)),
-            "sectors_per_neighbour": float(np.sum(sectors) / max(length.sum(), 1))}
+    xw = wrap_np(np.asarray(x, dtype=np.float64), L)
+    # the longest reach is sigma_max + skin; then each pair against its own r_i + r_j + skin
+    pairs = cKDTree(xw, boxsize=L).query_pairs(float(diameter.max()) + skin, output_type="ndarray")
+    d = minimum_image_np(xw[pairs[:, 1]] - xw[pairs[:, 0]], L)
+    pairs = pairs[np.hypot(d[:, 0], d[:, 1]) < 0.5 * (diameter[pairs[:, 0]] + diameter[pairs[:, 1]]) + skin]
+    i = np.concatenate([pairs[:, 0], pairs[:, 1]])  # every pair in both particles' lists
+    j = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    length = np.bincount(i, minlength=n)
+    warps = -(-n // WARP)
+    longest = np.zeros(warps, dtype=np.int64)
+    np.maximum.at(longest, np.arange(n) // WARP, length)
+    sector = j * POSITION_BYTES // SECTOR_BYTES
+    touched = np.unique((i // WARP) * (sector.max(initial=0) + 1) + sector)  # distinct (warp, sector)
+    sectors = np.bincount(touched // (sector.max(initial=0) + 1), minlength=warps)
+    return {"neighbours_mean": float(length.mean()), "warp_longest_mean": float(longest.mean()),
+            "warp_sectors_mean": float(sectors.mean()),
+            "sectors_per_neighbour": float(sectors.sum() / max(length.sum(), 1))}
 
 
 def same_particles(a: SceneState, b: SceneState) -> bool:
